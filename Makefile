@@ -1,0 +1,36 @@
+# One-command set-up: every target creates the venv if missing and installs pinned versions.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+# DDS discovery never leaves this machine; each invocation gets a domain of its own.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export ROS_DOMAIN_ID ?= $(shell echo $$(( ($$$$ % 90) + 5 )))
+export PYTHONPATH := $(CURDIR)$(if $(PYTHONPATH),:$(PYTHONPATH))
+export MPLBACKEND := Agg
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: all venv demo test bench clean
+
+all: test
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt constraints.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt -c constraints.txt
+	touch $@
+
+demo: $(STAMP)
+	$(PY) -m tvsl_control.cli.tvsl_demo paper000 --output out/demo --overwrite
+
+test: $(STAMP)
+	$(PY) -m pytest -q test
+
+bench: $(STAMP)
+	$(PY) -m tvsl_control.cli.bench
+
+clean:
+	rm -rf build install log out .pytest_cache

@@ -1,0 +1,1 @@
+"""Command-line tools: tvsl_design, itae_report, tvsl_demo."""

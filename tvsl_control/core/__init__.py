@@ -1,0 +1,1 @@
+"""Pure numerical core: numpy and Pinocchio only, never rclpy."""
