@@ -1,0 +1,73 @@
+"""Shared fixtures: ROS processes on loopback only, a DDS domain of their own per test."""
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+_domains = itertools.count()
+
+
+def ros_env(domain_id: int) -> dict:
+    """Environment for a ROS process: loopback discovery, its own domain, the repo importable."""
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
+    env['PYTHONUNBUFFERED'] = '1'
+    env['MPLBACKEND'] = 'Agg'
+    return env
+
+
+@pytest.fixture
+def domain_id() -> int:
+    """A domain id unlikely to be used by a parallel run (pid-based) or by another test here."""
+    return 1 + (os.getpid() * 7 + next(_domains)) % 100
+
+
+@pytest.fixture
+def ros(domain_id, monkeypatch):
+    """Puts this test process on the test's domain, and returns a process launcher for it."""
+    env = ros_env(domain_id)
+    for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID'):
+        monkeypatch.setenv(key, env[key])
+    launcher = Launcher(env)
+    yield launcher
+    launcher.stop_all()
+
+
+class Launcher:
+    """Starts `python -m MODULE ARGS` processes (as `ros2 run` would) and reaps them."""
+
+    def __init__(self, env: dict):
+        self.env = env
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, module: str, *args: str, **popen_kwargs) -> subprocess.Popen:
+        kwargs = dict(env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        kwargs.update(popen_kwargs)
+        proc = subprocess.Popen([sys.executable, '-m', module, *args], **kwargs)
+        self.procs.append(proc)
+        return proc
+
+    def stop(self, proc: subprocess.Popen, sig=signal.SIGINT, timeout: float = 10.0) -> str:
+        """Sends `sig`, waits, returns the combined output."""
+        if proc.poll() is None:
+            proc.send_signal(sig)
+        try:
+            out, _ = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+        return out or ''
+
+    def stop_all(self):
+        for proc in self.procs:
+            if proc.poll() is None:
+                self.stop(proc, timeout=5.0)
