@@ -1,0 +1,313 @@
+"""Controller design: paper 000 section 3 (optimal TVSL rates) and paper 001 (band, T_max).
+
+Paper 000 (Bartoszewicz & Zuk) moves each error on the line s = de + c(t) e, c(t) = A t up to
+t_f = c_f / A, then c_f. On the line the error is e0 exp(-A t^2 / 2) (eq. 7), then
+e0 exp(c_f (c_f - 2 A t) / 2 A) (eq. 9). The ITAE J(A) of eq. 12 falls as A grows, so the optimal
+A is the largest one for which the peak velocity (eq. 8/10) stays within v_max and the peak
+acceleration A |e0| (section 3.2) within a_max. Eqs. (14)-(23) give it case by case; this module
+implements those formulas literally, with e^B found by a bracketed root finder, and
+`peak_velocity` / `peak_acceleration` give the closed-form peaks the tests hold them against.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+SQRT_E = math.sqrt(math.e)
+
+
+class DesignError(ValueError):
+    """A design input breaks a rule of the method; the message names the rule."""
+
+
+# ----------------------------------------------------------------------------------------------
+# Paper 000: time-varying switching lines
+# ----------------------------------------------------------------------------------------------
+
+#: Branch names: which case of paper 000 section 3 gave A_opt.
+BRANCHES = {
+    'a': 'acceleration limit, eq. (19)',
+    'v1': 'velocity peak before t_f, eq. (14)',
+    'v2': 'velocity never binding, A -> infinity (section 3.1)',
+    'v3': 'velocity peak at t_f, eq. (16)',
+}
+
+
+@dataclass(frozen=True)
+class LineDesign:
+    """Optimal switching line of one joint (paper 000 section 3).
+
+    Attributes
+    ----------
+    A : float
+        Rotation rate of the line [1/s^2]; ``inf`` when the line may start at c_f (branch v2).
+    t_f : float
+        Time at which the line stops rotating, c_f / A [s].
+    itae : float
+        J(A) of eq. (12) [rad s^2 or m s^2].
+    branch : str
+        Case of section 3.3 that applied (a key of `BRANCHES`).
+    e0, v_max, a_max, c_f : float
+        The inputs [rad, rad/s, rad/s^2, 1/s].
+    """
+
+    A: float
+    t_f: float
+    itae: float
+    branch: str
+    e0: float
+    v_max: float
+    a_max: float
+    c_f: float
+
+    def as_dict(self) -> dict:
+        return {'A': self.A, 't_f': self.t_f, 'itae': self.itae, 'branch': self.branch,
+                'e0': self.e0, 'v_max': self.v_max, 'a_max': self.a_max, 'c_f': self.c_f}
+
+
+def itae(A: float, e0: float, c_f: float, horizon: float = math.inf) -> float:
+    """ITAE of the motion on the line, eq. (12); truncated at `horizon` [s] if finite.
+
+    Parameters
+    ----------
+    A : float
+        Rotation rate [1/s^2] (``inf``: the line is at c_f from t = 0).
+    e0 : float
+        Initial error [rad].
+    c_f : float
+        Final slope [1/s].
+    horizon : float
+        Upper limit of the integral (11) [s].
+    """
+    e0 = abs(e0)
+    if math.isinf(A):
+        # e = e0 exp(-c_f t): int_0^H t e0 exp(-c_f t) dt
+        H = horizon
+        tail = 0.0 if math.isinf(H) else math.exp(-c_f * H) * (H / c_f + 1.0 / c_f**2)
+        return e0 * (1.0 / c_f**2 - tail)
+    t_f = c_f / A
+    H = horizon
+    if H <= t_f:
+        return e0 / A * (1.0 - math.exp(-A * H * H / 2.0))
+    phase1 = e0 / A * (1.0 - math.exp(-A * t_f * t_f / 2.0))
+    # phase 2: e0 exp(c_f^2 / 2A - c_f t), integrated in closed form (exponents kept together
+    # so that a small A does not overflow)
+    def primitive(t):  # of t exp(c_f^2 / 2A - c_f t)
+        return -math.exp(c_f * c_f / (2.0 * A) - c_f * t) * (t / c_f + 1.0 / c_f**2)
+
+    upper = 0.0 if math.isinf(H) else primitive(H)
+    return phase1 + e0 * (upper - primitive(t_f))
+
+
+def error_on_line(t, A: float, e0: float, c_f: float):
+    """e(t), de(t), dde(t) of the motion on the line, eqs. (7)-(10) [rad, rad/s, rad/s^2]."""
+    t = np.asarray(t, dtype=float)
+    if math.isinf(A):
+        e = e0 * np.exp(-c_f * t)
+        return e, -c_f * e, c_f * c_f * e
+    t_f = c_f / A
+    before = t < t_f
+    e = np.where(before, e0 * np.exp(-A * t * t / 2.0),
+                 e0 * np.exp(c_f * (c_f - 2.0 * A * t) / (2.0 * A)))
+    de = np.where(before, -A * t * e, -c_f * e)
+    dde = np.where(before, -A * e * (1.0 - A * t * t), c_f * c_f * e)
+    return e, de, dde
+
+
+def peak_velocity(A: float, e0: float, c_f: float) -> float:
+    """max_t |de(t)| on the line (section 3.1) [rad/s]."""
+    e0 = abs(e0)
+    if math.isinf(A):
+        return c_f * e0
+    if A < c_f * c_f:  # t_m = 1/sqrt(A) < t_f = c_f / A
+        return e0 * math.sqrt(A / math.e)
+    return c_f * e0 * math.exp(-c_f * c_f / (2.0 * A))
+
+
+def peak_acceleration(A: float, e0: float, c_f: float) -> float:
+    """max_t |dde(t)| on the line, A |e0| at t = 0 (section 3.2) [rad/s^2]."""
+    return A * abs(e0)
+
+
+def _a_acc(e0, a_max):
+    return a_max / e0  # eq. (19)
+
+
+def _a_v1(e0, v_max):
+    return math.e * v_max**2 / e0**2  # eq. (14)
+
+
+def _a_v3(e0, v_max, c_f):
+    return -c_f**2 / (2.0 * math.log(v_max / (c_f * e0)))  # eq. (16)
+
+
+def boundary_error(v_max: float, a_max: float, c_f: float) -> float:
+    """e^B of eq. (22): the root of A^a(e0) - A^v3(e0) in (v_max/c_f, sqrt(e) v_max/c_f) [rad].
+
+    Found with Brent's bracketed method (paper: "bisection or regula falsi"). At the left end
+    A^v3 -> +inf and at the right end A^v3 = A^v1 = c_f^2 < A^a whenever
+    c_f < a_max / (sqrt(e) v_max), so the bracket always holds a sign change there.
+    """
+    lo, hi = v_max / c_f, SQRT_E * v_max / c_f
+
+    def f(e0):
+        return _a_acc(e0, a_max) - _a_v3(e0, v_max, c_f)
+
+    eps = 1e-12 * lo
+    a, b = lo * (1.0 + 1e-12) + eps, hi
+    if not f(a) < 0.0 < f(b):
+        raise DesignError(f'e^B bracket ({lo:g}, {hi:g}) holds no sign change of A^a - A^v3; '
+                          f'eq. (22) needs c_f < a_max / (sqrt(e) v_max)')
+    return brentq(f, a, b, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
+
+
+def _check_line_inputs(e0, v_max, a_max, c_f):
+    if not math.isfinite(e0) or e0 == 0.0:
+        raise DesignError(f'e_i(0) = {e0!r}: paper 000 eq. (2) needs a finite, nonzero initial error')
+    if not c_f > 0.0 or math.isinf(c_f):
+        raise DesignError(f'c_f = {c_f!r}: the final slope must be positive and finite (1/s)')
+    if not v_max > 0.0:
+        raise DesignError(f'v_max = {v_max!r}: the velocity limit must be positive (rad/s)')
+    if not a_max > 0.0:
+        raise DesignError(f'a_max = {a_max!r}: the acceleration limit must be positive (rad/s^2)')
+    if math.isinf(v_max) and math.isinf(a_max):
+        raise DesignError('v_max and a_max are both infinite: J(A) has no minimum (A -> infinity '
+                          'with an unbounded acceleration)')
+
+
+def design_line(e0: float, v_max: float, a_max: float, c_f: float) -> LineDesign:
+    """Optimal rotation rate of one switching line, paper 000 eqs. (14)-(23).
+
+    Parameters
+    ----------
+    e0 : float
+        Initial error e_i(0) = q_i(0) - q_di [rad]; nonzero.
+    v_max : float
+        Velocity limit v_i max [rad/s]; ``inf`` for the acceleration-only problem (3.2).
+    a_max : float
+        Acceleration limit a_i max [rad/s^2]; ``inf`` for the velocity-only problem (3.1).
+    c_f : float
+        Final slope c_fi [1/s].
+
+    Returns
+    -------
+    LineDesign
+
+    Raises
+    ------
+    DesignError
+        If an input breaks a rule (nonzero e0, positive limits and slope).
+    """
+    e0, v_max, a_max, c_f = float(e0), float(v_max), float(a_max), float(c_f)
+    _check_line_inputs(e0, v_max, a_max, c_f)
+    E = abs(e0)
+    if math.isinf(v_max):  # section 3.2 alone
+        A, branch = _a_acc(E, a_max), 'a'
+    elif math.isinf(a_max):  # section 3.1 alone
+        if E <= v_max / c_f:
+            A, branch = math.inf, 'v2'
+        elif E < SQRT_E * v_max / c_f:
+            A, branch = _a_v3(E, v_max, c_f), 'v3'
+        else:
+            A, branch = _a_v1(E, v_max), 'v1'
+    elif c_f >= a_max / (SQRT_E * v_max):  # eq. (21)
+        if E <= math.e * v_max**2 / a_max:
+            A, branch = _a_acc(E, a_max), 'a'
+        else:
+            A, branch = _a_v1(E, v_max), 'v1'
+    else:  # eq. (22)
+        if E <= boundary_error(v_max, a_max, c_f):
+            A, branch = _a_acc(E, a_max), 'a'
+        elif E <= SQRT_E * v_max / c_f:
+            A, branch = _a_v3(E, v_max, c_f), 'v3'
+        else:
+            A, branch = _a_v1(E, v_max), 'v1'
+    t_f = 0.0 if math.isinf(A) else c_f / A
+    return LineDesign(A=A, t_f=t_f, itae=itae(A, E, c_f), branch=branch,
+                      e0=e0, v_max=v_max, a_max=a_max, c_f=c_f)
+
+
+def design_lines(e0, v_max, a_max, c_f) -> tuple[LineDesign, ...]:
+    """`design_line` per joint; scalars broadcast to all joints."""
+    e0, v_max, a_max, c_f = np.broadcast_arrays(*(np.atleast_1d(np.asarray(x, dtype=float))
+                                                   for x in (e0, v_max, a_max, c_f)))
+    out = []
+    for i in range(e0.size):
+        try:
+            out.append(design_line(e0[i], v_max[i], a_max[i], c_f[i]))
+        except DesignError as exc:
+            raise DesignError(f'joint {i + 1}: {exc}') from None
+    return tuple(out)
+
+
+# ----------------------------------------------------------------------------------------------
+# Paper 001: quasi-sliding band (17) and the sampling-time bound (34)
+# ----------------------------------------------------------------------------------------------
+
+def check_reaching_law(h, T: float) -> None:
+    """Rules of Gao's reaching law (15): h > 0, T > 0 and 1 - h T > 0 for every joint."""
+    h = np.atleast_1d(np.asarray(h, dtype=float))
+    if not (T > 0.0 and math.isfinite(T)):
+        raise DesignError(f'sample time T = {T!r} s must be positive and finite')
+    if np.any(~np.isfinite(h)) or np.any(h <= 0.0):
+        raise DesignError(f'h = {h.tolist()}: the reaching rate h_i must be positive (eq. 15)')
+    bad = np.flatnonzero(1.0 - h * T <= 0.0)
+    if bad.size:
+        i = int(bad[0])
+        raise DesignError(f'1 - h T = {1.0 - h[i] * T:.6g} <= 0 for joint {i + 1} '
+                          f'(h = {h[i]:g}, T = {T:g} s): eq. (15) needs 1 - h T > 0')
+
+
+def quasi_sliding_band(epsilon, h, T: float) -> np.ndarray:
+    """Band width Delta_i = eps_i T / (1 - h_i T) of eq. (17) [rad/s].
+
+    Raises
+    ------
+    DesignError
+        If 1 - h T <= 0 or T <= 0.
+    """
+    check_reaching_law(h, T)
+    epsilon = np.asarray(epsilon, dtype=float)
+    return epsilon * T / (1.0 - np.asarray(h, dtype=float) * T)
+
+
+def sample_time_bound(band, epsilon_max, h, delta_a) -> float:
+    """T_max of eq. (34): min_i 2 Delta_i / (eps_i max + h_i Delta_i + delta_Ai) [s].
+
+    Parameters
+    ----------
+    band : array_like
+        Required steady-state bound Delta_i max on |s_i| [rad/s] (Remark 4: "select the
+        oscillation range").
+    epsilon_max : array_like
+        Largest switching gain eps_i in steady state [rad/s^2].
+    h, delta_a : array_like
+        Reaching rate [1/s] and delta_Ai of eq. (31) [rad/s^2].
+    """
+    band, epsilon_max, h, delta_a = (np.asarray(x, dtype=float)
+                                     for x in (band, epsilon_max, h, delta_a))
+    if np.any(band <= 0.0):
+        raise DesignError(f'band = {band.tolist()}: Delta_i max must be positive (eq. 34)')
+    return float(np.min(2.0 * band / (epsilon_max + h * band + delta_a)))
+
+
+def check_fractional_power(p: float, max_denominator: int = 99) -> tuple[int, int]:
+    """p = p1 / p2 with odd p1 < p2 (eq. 38); returns (p1, p2).
+
+    Raises
+    ------
+    DesignError
+        If p is not in (0, 1) or not a ratio of odd integers with denominator <= max_denominator.
+    """
+    from fractions import Fraction
+
+    if not (0.0 < p < 1.0):
+        raise DesignError(f'p = {p!r}: the terminal power must lie in (0, 1) (eq. 38)')
+    frac = Fraction(p).limit_denominator(max_denominator)
+    if abs(float(frac) - p) > 1e-12 or frac.numerator % 2 == 0 or frac.denominator % 2 == 0:
+        raise DesignError(f'p = {p!r}: must be p1/p2 with odd integers 0 < p1 < p2 (eq. 38), '
+                          f'e.g. 3/5')
+    return frac.numerator, frac.denominator
