@@ -1,0 +1,135 @@
+"""DLSMC / DTSMC (paper 001): the laws against Gao's reaching law, and section 5 in closed loop."""
+import numpy as np
+import pytest
+
+from tvsl_control.core.design import DesignError, quasi_sliding_band
+from tvsl_control.core.dsmc import DsmcLaw, signed_power
+from tvsl_control.core.model import load_model
+from tvsl_control.core.params import ParameterError, build_law
+from tvsl_control.core.scenario import load_scenario
+
+T = 0.002
+DELTA_D = np.array([[1, 0.1, 0], [0.1, 1, 0], [0, 0, 1.0]])
+
+
+class ConstantAcceleration:
+    """q_d = a t^2 / 2: dX_d(k) is exactly a T, as the Euler model (6) assumes (eq. 25)."""
+
+    def __init__(self, a):
+        self.a = np.asarray(a, dtype=float)
+
+    def __call__(self, t):
+        return 0.5 * self.a * t * t, self.a * t, self.a
+
+
+@pytest.mark.parametrize('terminal', [False, True])
+def test_laws_23_and_39_give_gaos_reaching_law_on_the_euler_model(terminal):
+    """With D^ = D and no disturbance, s(k+1) = (1 - h T) s(k) - T eps sgn(s(k)) (eq. 15)."""
+    arm = load_model('scara_3dof')
+    ref = ConstantAcceleration([0.4, -0.3, 0.1])
+    lam, h, p = np.array([3.0, 3.0, 3.0]), np.array([2.0, 2.0, 2.0]), 0.6
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        law = DsmcLaw(arm, ref, sample_time=T, lam=lam, h=h, delta_a=[5, 6, 5], delta_d=DELTA_D,
+                      p=p, terminal=terminal)
+        law.start(0.0, np.zeros(3), np.zeros(3))
+        q = rng.uniform(-1, 1, 3)
+        dq = rng.uniform(-2, 2, 3)
+        out = law.step(0.0, q, dq)
+        ddq = arm.forward_dynamics(q, dq, out.u)  # eq. (6): Euler step of the true model
+        q_d1, dq_d1, _ = ref(T)
+        e_p1 = (q + T * dq) - (0.0 + T * 0.0 + 0.0)  # q_d(0) = 0, dq_d(0) = 0 for this reference
+        e_v1 = dq + T * ddq - dq_d1
+        s1 = e_v1 + lam * (signed_power(e_p1, p) if terminal else e_p1)
+        expected = (1 - h * T) * out.s - T * out.gain * np.sign(out.s)
+        np.testing.assert_allclose(s1, expected, atol=1e-9)
+        # the gain is eq. (51) / (52)
+        e_v = dq
+        ahead = lam / T * signed_power(q + T * dq, p) if terminal else lam * e_v
+        eps = np.array([5, 6, 5]) + DELTA_D @ np.abs(-ref.a + ahead) + h * np.abs(out.s)
+        np.testing.assert_allclose(out.gain, eps, rtol=1e-12)
+
+
+def test_signed_power_is_the_real_odd_root():
+    x = np.array([-8.0, -1.0, 0.0, 1.0, 32.0])
+    np.testing.assert_allclose(signed_power(x, 3 / 5), [-(8 ** 0.6), -1, 0, 1, 8.0])
+
+
+def _run(name, T, duration=10.0, **controller):
+    sc = load_scenario(name).with_overrides(plant={'sample_time': T},
+                                            controller={'sample_time': T, **controller})
+    r = sc.simulate(duration=duration)
+    late = r.t > 3.0  # after the transient
+    e = r.q - r.q_d
+    return r, late, np.sqrt(np.mean(e[late] ** 2, axis=0))
+
+
+@pytest.fixture(scope='module')
+def section5():
+    return {name: _run(name, 0.002) for name in ('paper001_dlsmc', 'paper001_dtsmc')}
+
+
+def test_section5_both_laws_track_with_s_in_the_predicted_band(section5):
+    for name, (r, late, rms) in section5.items():
+        assert np.all(rms < 5e-3), (name, rms)  # [rad, rad, m] against references of ~1 rad
+        # eq. (17) with the largest steady-state gain; model errors (D^ = 0.95 D ...) and d(t)
+        # are outside the band's derivation, so allow a factor 2 (measured: up to 1.6)
+        band = quasi_sliding_band(np.max(r.gain[late], axis=0), 2.0, 0.002)
+        assert np.all(np.max(np.abs(r.s[late]), axis=0) <= 2.0 * band), name
+        assert np.all(np.isfinite(r.u))
+
+
+def test_section5_dtsmc_tracks_better_with_larger_torques(section5):
+    """Paper 001: "DTSMC presents a better transient response and smaller tracking error"."""
+    (rl, _, rms_l), (rt, _, rms_t) = section5['paper001_dlsmc'], section5['paper001_dtsmc']
+    assert np.all(rms_t < 0.2 * rms_l)  # measured: ~30x smaller
+    # "... while the control signal values are high in the first steps" and it chatters more
+    assert np.all(np.max(np.abs(rt.u), axis=0) > np.max(np.abs(rl.u), axis=0))
+    tv = lambda u: np.sum(np.abs(np.diff(u, axis=0)), axis=0)
+    assert np.all(tv(rt.u) > tv(rl.u))
+
+
+@pytest.mark.parametrize('name', ['paper001_dlsmc', 'paper001_dtsmc'])
+def test_section5_longer_sampling_time_tracks_worse(name):
+    """Figs. 7-8: T = 0.04 s against T = 0.004 s."""
+    _, _, fast = _run(name, 0.004)
+    _, _, slow = _run(name, 0.04)
+    assert np.all(slow > 5 * fast), (fast, slow)
+
+
+def test_boundary_layer_reduces_chattering():
+    r_sign, _, _ = _run('paper001_dlsmc', 0.002, duration=4.0)
+    r_bl, _, rms_bl = _run('paper001_dlsmc', 0.002, duration=4.0, **{'dsmc.boundary': [0.01] * 3})
+    tv = lambda u: np.sum(np.abs(np.diff(u, axis=0)), axis=0)
+    assert np.all(tv(r_bl.u) < 0.5 * tv(r_sign.u))
+    assert np.all(rms_bl < 2e-2)  # the price: a wider band (delta of eq. 47 ~ band)
+
+
+@pytest.mark.parametrize('change, rule', [
+    ({'dsmc.h': [-2.0]}, 'must be > 0'),
+    ({'dsmc.h': [600.0]}, r'1 - h T'),
+    ({'dsmc.lambda': [3.0, 3.0]}, 'expected 1 or one per joint'),
+    ({'dsmc.delta_d': [1.0, 0.0]}, 'n\\*n'),
+    ({'dsmc.p': 0.5}, 'odd integers'),
+    ({'law': 'dtsmc', 'dsmc.p': 0.5}, 'odd integers'),
+    ({'dsmc.band_max': [0.01, 0.01, 0.01], 'sample_time': 0.04}, 'T_max'),
+])
+def test_invalid_dsmc_parameters_are_refused_naming_the_rule(change, rule):
+    base = dict(load_scenario('paper001_dlsmc').controller)
+    if change.get('law') != 'dtsmc' and 'dsmc.p' in change:
+        base['law'] = 'dtsmc'
+    with pytest.raises(ParameterError, match=rule) as info:
+        build_law({**base, **change})
+    assert isinstance(info.value, ValueError)
+
+
+def test_band_max_accepts_a_sample_time_below_T_max():
+    base = dict(load_scenario('paper001_dlsmc').controller)
+    law = build_law({**base, 'dsmc.band_max': [0.05, 0.05, 0.05]})
+    assert isinstance(law, DsmcLaw)
+
+
+def test_dsmc_law_rejects_bad_construction():
+    arm = load_model('scara_3dof')
+    with pytest.raises(DesignError):
+        DsmcLaw(arm, [0, 0, 0], sample_time=0.0, lam=3, h=2, delta_a=5, delta_d=np.eye(3))

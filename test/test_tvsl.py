@@ -1,0 +1,159 @@
+"""TVSL laws (paper 000): the laws' algebra, and the closed loop against eqs. (7)-(12).
+
+Tolerances: the printed law (5) is a continuous-time law; sampled with a zero-order hold its
+excess over eq. (12) is O(T) (sign switching at the sample rate), so the test asserts the excess
+shrinks with T and is within 2 % at T = 0.1 ms, as the issue asks. The discrete law is checked
+against the promises of the issue at T = 2 ms.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from tvsl_control.core import design as dz
+from tvsl_control.core.disturbance import Disturbance
+from tvsl_control.core.model import ModelScale, load_model
+from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.tvsl import TvslLaw
+
+E0 = np.array([math.pi, math.pi / 3])
+CF = np.array([1.0, 2.0])
+HORIZON = 6.0  # [s]; the ITAE of eq. (12) is truncated at the same horizon (design.itae)
+
+
+def _closed_form_itae():
+    return np.array([dz.itae(d.A, d.e0, d.c_f, horizon=HORIZON)
+                     for d in dz.design_lines(E0, 2.0, 4.0, CF)])
+
+
+def _excess(law: str, T: float):
+    sc = load_scenario('paper000').with_overrides(plant={'sample_time': T},
+                                                  controller={'sample_time': T, 'law': law})
+    m = sc.simulate(duration=HORIZON, substeps=1 if T < 1e-3 else 4).metrics()
+    return (m.itae / _closed_form_itae() - 1.0,
+            m.max_abs_velocity / 2.0 - 1.0,
+            m.max_abs_acceleration / 4.0 - 1.0,
+            m.largest_rise)
+
+
+def _random_state(rng, n):
+    return rng.uniform(-np.pi, np.pi, n), rng.uniform(-3, 3, n)
+
+
+@pytest.mark.parametrize('tau', [0.0, 0.3, 0.7, 2.0])
+def test_law5_gives_the_lyapunov_derivative_of_the_paper(tau):
+    """With u of law (5) and an exact model, s'D s_dot + s'D_dot s/2 = -sum gamma|s| - s'd."""
+    rng = np.random.default_rng(1)
+    arm = load_model('planar_2dof')
+    gamma = np.array([0.3, 0.4])
+    for _ in range(50):
+        q, dq = _random_state(rng, 2)
+        law = TvslLaw(arm, [0.2, -0.4], v_max=2, a_max=4, c_f=CF, gamma=gamma)
+        law.start(0.0, q - dq * 0, np.zeros(2))
+        out = law.step(tau, q, dq)
+        d = rng.uniform(-0.3, 0.3, 2)
+        ddq = arm.forward_dynamics(q, dq, out.u - d)
+        c, dc = law.slope(tau)
+        e = q - law.reference.position
+        s = dq + c * e
+        s_dot = ddq + c * dq + dc * e
+        D, C = arm.inertia(q), arm.coriolis(q, dq)
+        D_dot = C + C.T  # Christoffel C: D_dot = C + C^T
+        v_dot = s @ D @ s_dot + 0.5 * s @ D_dot @ s
+        assert v_dot == pytest.approx(-np.sum(gamma * np.abs(s)) - s @ d, abs=1e-9)
+        np.testing.assert_allclose(out.s, s, atol=1e-12)
+
+
+def test_law6_makes_s_dot_the_switching_term():
+    """Law (6): s_dot = -zeta sgn(s) - D^-1 d exactly (exact model)."""
+    rng = np.random.default_rng(2)
+    arm = load_model('planar_2dof')
+    zeta = np.array([1.5, 2.5])
+    for _ in range(50):
+        q, dq = _random_state(rng, 2)
+        law = TvslLaw(arm, [0.1, 0.2], v_max=2, a_max=4, c_f=CF, zeta=zeta, form='identity')
+        law.start(0.0, q, np.zeros(2))
+        out = law.step(0.4, q, dq)
+        d = rng.uniform(-0.3, 0.3, 2)
+        ddq = arm.forward_dynamics(q, dq, out.u - d)
+        c, dc = law.slope(0.4)
+        e = q - law.reference.position
+        s_dot = ddq + c * dq + dc * e
+        expected = -zeta * np.sign(out.s) - np.linalg.solve(arm.inertia(q), d)
+        np.testing.assert_allclose(s_dot, expected, atol=1e-9)
+
+
+def test_no_reaching_phase_the_motion_starts_on_the_line():
+    sc = load_scenario('paper000')
+    r = sc.with_overrides(controller={'law': 'tvsl_discrete'}).simulate(duration=0.5)
+    assert np.all(r.s[0] == 0.0)
+    # step 1 pays for the disturbance not yet estimated: |s| ~ T |D^-1 d(0)| ~ 1e-2 rad/s
+    assert np.max(np.abs(r.s[1])) < 0.02
+    assert np.max(np.abs(r.s[2:])) < 1e-4  # then on the line, far below |de| ~ 1 rad/s
+
+
+def test_boundary_layer_replaces_the_sign():
+    arm = load_model('planar_2dof')
+    law = TvslLaw(arm, [0.0, 0.0], v_max=2, a_max=4, c_f=1, gamma=0.5, boundary=0.1)
+    law.start(0.0, [1.0, 1.0], [0.0, 0.0])
+    pure = TvslLaw(arm, [0.0, 0.0], v_max=2, a_max=4, c_f=1, gamma=0.5)
+    pure.start(0.0, [1.0, 1.0], [0.0, 0.0])
+    q, dq = np.array([0.9, 1.0]), np.array([-0.05, 0.02])
+    a, b = law.step(0.2, q, dq), pure.step(0.2, q, dq)
+    # u differs by gamma (sgn(s) - s / (|s| + delta))
+    np.testing.assert_allclose(b.u - a.u, -0.5 * (np.sign(a.s) - a.s / (np.abs(a.s) + 0.1)),
+                               atol=1e-12)
+
+
+def test_printed_law5_approaches_the_paper_as_T_shrinks():
+    rows = {T: _excess('tvsl', T) for T in (2e-3, 5e-4, 1e-4)}
+    for k, name in enumerate(('itae', 'velocity', 'acceleration', 'rise')):
+        worst = [np.max(np.maximum(rows[T][k], 0.0)) for T in (2e-3, 5e-4, 1e-4)]
+        if name == 'velocity':  # joint 1 rides its velocity limit: never above it here
+            assert max(worst) <= 1e-3, worst
+        else:
+            assert worst[0] > worst[1] > worst[2], (name, worst)
+    itae, vel, acc, rise = rows[1e-4]
+    assert np.all(itae < 0.02) and np.all(vel < 0.02) and np.all(acc < 0.02)
+    assert np.all(itae > -0.02)  # not better than the optimum either
+    assert np.max(rise) < 0.02 * (math.pi / 3)
+
+
+def test_discrete_tvsl_keeps_the_promises_at_2ms():
+    itae, vel, acc, rise = _excess('tvsl_discrete', 2e-3)
+    assert np.all(np.abs(itae) < 0.01)
+    assert np.all(vel <= 0.01)
+    assert np.all(acc <= 0.02)
+    assert np.all(rise <= 1e-5)
+
+
+def test_discrete_tvsl_is_robust_to_paper001_model_errors():
+    scale = {'model_scale.inertia': 0.95, 'model_scale.coriolis': 0.8,
+             'model_scale.gravity': 0.9, 'model_scale.friction': 0.95}
+    sc = load_scenario('paper000').with_overrides(controller={'law': 'tvsl_discrete', **scale})
+    m = sc.simulate(duration=HORIZON).metrics()
+    assert np.all(np.abs(m.itae / _closed_form_itae() - 1) < 0.01)
+    assert np.all(m.max_abs_velocity <= 2.0 * 1.01)
+    assert np.all(m.max_abs_acceleration <= 4.0 * 1.05)
+    assert np.all(m.largest_rise <= 1e-5)
+    # the printed law with gamma = d_max does not cover a 10 % gravity error: it is the
+    # disturbance observer, not luck, that keeps the discrete law on its line
+    printed = load_scenario('paper000').with_overrides(controller={'law': 'tvsl', **scale})
+    assert np.max(printed.simulate(duration=HORIZON).metrics().largest_rise) > 0.05
+
+
+def test_zero_initial_error_holds_the_joint():
+    arm = load_model('planar_2dof')
+    law = TvslLaw(arm, [0.5, 0.2], v_max=2, a_max=4, c_f=1, gamma=0.1)
+    designs = law.start(0.0, [0.5, 1.0], [0.0, 0.0])
+    assert designs[0].branch == 'none' and designs[1].branch in dz.BRANCHES
+    out = law.step(0.0, np.array([0.5, 1.0]), np.zeros(2))
+    assert np.all(np.isfinite(out.u))
+
+
+def test_effort_limits_saturate_and_report():
+    arm = load_model('planar_2dof')
+    law = TvslLaw(arm, [0.0, 0.0], v_max=2, a_max=4, c_f=1, gamma=0.1, effort_limits=[1.0, 50])
+    law.start(0.0, [3.0, 1.0], [0.0, 0.0])
+    out = law.step(0.0, np.array([3.0, 1.0]), np.zeros(2))
+    assert abs(out.u[0]) == pytest.approx(1.0) and out.saturated[0] and not out.saturated[1]

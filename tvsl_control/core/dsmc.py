@@ -1,0 +1,119 @@
+r"""Discrete linear and terminal sliding mode with Gao's reaching law (paper 001).
+
+With e_p = q - q_d, e_v = dq - dq_d and dX_d(k) = dq_d(k) - dq_d(k-1):
+
+DLSMC
+    surface (7)   s(k) = e_v(k) + lambda e_p(k)
+    law (23)      u(k) = C^ dq + G^ + F^ + D^ (dX_d/T - lambda e_v - h s - eps(k) sw(s))
+    gain (51)     eps(k) = delta_A + delta_D |-dX_d/T + lambda e_v| + h |s|
+DTSMC
+    surface (38)  s(k) = e_v(k) + lambda e_p(k)^p
+    law (39)      u(k) = C^ dq + G^ + F^ + D^ (dX_d/T - (lambda/T) ((e_p + T e_v)^p - e_p^p)
+                                                 - h s - eps(k) sw(s))
+    gain (52)     eps(k) = delta_A + delta_D |-dX_d/T + (lambda/T) (e_p + T e_v)^p| + h |s|
+
+x^p is the sign-preserving power sign(x) |x|^p: for p = p1/p2 with odd p1, p2 that is the real
+odd root the paper means. With the Euler model (6) and D^ = D both laws give Gao's reaching law
+(15) s(k+1) = (1 - h T) s(k) - T eps sgn(s(k)), whose band is eq. (17).
+sw(s) is sgn(s), or s / (|s| + delta) with the boundary layer of eq. (47).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .design import DesignError, check_fractional_power, check_reaching_law
+from .law import ControlOutput, EffortLimit, per_joint, switching
+from .reference import SetPoint
+
+LAWS = ('dlsmc', 'dtsmc')
+
+
+def signed_power(x: np.ndarray, p: float) -> np.ndarray:
+    """sign(x) |x|^p, the real p-th power for p = odd/odd."""
+    return np.sign(x) * np.abs(x) ** p
+
+
+class DsmcLaw:
+    """DLSMC (``terminal=False``) or DTSMC (``terminal=True``) of paper 001.
+
+    Parameters
+    ----------
+    model : NominalModel or ArmModel
+        The controller's estimates D^, C^, G^, F^.
+    reference : callable
+        t -> (q_d, dq_d, ddq_d) [rad, rad/s, rad/s^2], t since the motion start; or a set-point.
+    sample_time : float
+        T [s].
+    lam : array_like
+        lambda_i > 0 [1/s for DLSMC; rad^(1-p)/s for DTSMC].
+    h : array_like
+        Reaching rate h_i > 0 with 1 - h_i T > 0 [1/s].
+    delta_a : array_like
+        delta_A of eq. (31), per joint (the diagonal of the paper's matrix) [rad/s^2].
+    delta_d : array_like
+        delta_D of eq. (31), n x n or n*n row-major [-].
+    p : float
+        Terminal power p1/p2, odd integers, 0 < p < 1 (DTSMC only).
+    boundary : array_like
+        delta_i of eq. (47) [rad/s]; 0 = pure sign.
+    effort_limits : array_like, optional
+        |u_i| limit [N m or N].
+    """
+
+    def __init__(self, model, reference, *, sample_time: float, lam, h, delta_a, delta_d,
+                 p: float = 0.6, boundary=0.0, terminal: bool = False, effort_limits=None):
+        n = model.n
+        self.model = model
+        self.data = model.create_data()
+        self.reference = reference if callable(reference) else SetPoint(reference)
+        self.n = n
+        self.T = float(sample_time)
+        self.lam = per_joint(lam, 'dsmc.lambda', n, positive=True)
+        self.h = per_joint(h, 'dsmc.h', n, positive=True)
+        check_reaching_law(self.h, self.T)
+        self.delta_a = per_joint(delta_a, 'dsmc.delta_a', n, nonnegative=True)
+        dd = np.asarray(delta_d, dtype=float)
+        if dd.size != n * n:
+            raise DesignError(f'dsmc.delta_d has {dd.size} values, expected n*n = {n * n} '
+                              f'(row-major)')
+        if not np.all(np.isfinite(dd)) or np.any(dd < 0.0):
+            raise DesignError(f'dsmc.delta_d = {dd.ravel().tolist()} must be finite and >= 0 '
+                              f'(bounds on |D^-1 D - I|_ij, eq. 31)')
+        self.delta_d = dd.reshape(n, n)
+        self.terminal = bool(terminal)
+        self.p = float(p)
+        if self.terminal:
+            check_fractional_power(self.p)
+        self.boundary = per_joint(boundary, 'dsmc.boundary', n, nonnegative=True)
+        self.saturate = EffortLimit(effort_limits, n)
+        self.t0 = None
+
+    def start(self, t0: float, q, dq) -> None:
+        """Begin tracking at (t0, q, dq)."""
+        self.t0 = float(t0)
+        _, self._dq_d_prev, _ = self.reference(-self.T)
+
+    def step(self, t: float, q, dq) -> ControlOutput:
+        """Torque for the state (q, dq) sampled at t [s]."""
+        if self.t0 is None:
+            self.start(t, q, dq)
+        T, lam, h = self.T, self.lam, self.h
+        q_d, dq_d, _ = self.reference(t - self.t0)
+        e_p, e_v = q - q_d, dq - dq_d
+        ff = (dq_d - self._dq_d_prev) / T  # dX_d(k) / T
+        if self.terminal:
+            ahead = lam / T * signed_power(e_p + T * e_v, self.p)
+            s = e_v + lam * signed_power(e_p, self.p)
+            shaping = ahead - lam / T * signed_power(e_p, self.p)
+            eps = self.delta_a + self.delta_d @ np.abs(-ff + ahead) + h * np.abs(s)
+        else:
+            s = e_v + lam * e_p
+            shaping = lam * e_v
+            eps = self.delta_a + self.delta_d @ np.abs(-ff + lam * e_v) + h * np.abs(s)
+        m, data = self.model, self.data
+        D = m.inertia(q, data)
+        n_hat = m.nonlinear(q, dq, data) + m.friction_torque(dq)
+        u = n_hat + D @ (ff - shaping - h * s - eps * switching(s, self.boundary))
+        u, sat = self.saturate(u)
+        self._dq_d_prev = dq_d
+        return ControlOutput(u, s, lam, eps, q_d, dq_d, sat)

@@ -1,0 +1,273 @@
+"""Every user-facing parameter of arm_sim and smc_controller, and how they build the core objects.
+
+One table per node (`PLANT_PARAMS`, `CONTROLLER_PARAMS`): name, default, unit, range, whether a
+live change is safe, and a description. The nodes declare their ROS parameters from these
+tables, the README's parameter reference is generated from them, and `build_plant` /
+`build_law` turn a flat ``{name: value}`` dict into core objects -- the same code for the
+in-process simulation, the nodes' start-up and their on-set validation (build a candidate,
+keep the running one if it raises).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .design import DesignError, sample_time_bound
+from .disturbance import Disturbance
+from .dsmc import DsmcLaw
+from .law import per_joint
+from .model import Friction, ModelScale, load_model
+from .reference import SetPoint, Sinusoid
+from .tvsl import FORMS, TvslLaw
+
+LAW_NAMES = ('tvsl', 'tvsl_discrete', 'dlsmc', 'dtsmc')
+
+
+class ParameterError(ValueError):
+    """A parameter value breaks a rule; the message names the parameter and the rule."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter: ``kind`` is 'double', 'double[]', 'string', 'string[]', 'bool' or 'int'."""
+
+    name: str
+    default: object
+    kind: str
+    unit: str
+    description: str
+    live: bool = True
+    low: float | None = None
+    high: float | None = None
+    choices: tuple = field(default=())
+
+
+def _p(*args, **kw) -> Param:
+    return Param(*args, **kw)
+
+
+PLANT_PARAMS = (
+    _p('model', 'planar_2dof', 'string', '-', "arm: 'planar_2dof' (paper 000 eq. 24), "
+       "'scara_3dof' (paper 001 eq. 48-49, consistent form) or a URDF path", live=False),
+    _p('sample_time', 0.002, 'double', 's', 'T: period of joint_states and of the held command',
+       live=False, low=1e-5, high=1.0),
+    _p('initial_positions', [], 'double[]', 'rad | m', 'q(0); empty: zeros', live=False),
+    _p('initial_velocities', [], 'double[]', 'rad/s | m/s', 'dq(0); empty: rest', live=False),
+    _p('disturbance.amplitude', [], 'double[]', 'N m | N', 'A_i of d_i(t) = A_i cos(w_i t + phi_i)'),
+    _p('disturbance.frequency', [], 'double[]', 'rad/s', 'w_i of the disturbance'),
+    _p('disturbance.phase', [], 'double[]', 'rad', 'phi_i of the disturbance'),
+    _p('friction.viscous', [], 'double[]', 'N m s/rad', "F^v; empty: the model's own (eq. 49 for "
+       'scara_3dof, none for planar_2dof)', low=0.0),
+    _p('friction.coulomb', [], 'double[]', 'N m', "F^d; empty: the model's own", low=0.0),
+    _p('effort_limits', [], 'double[]', 'N m | N', 'commands saturate at +-limit; empty: none',
+       low=0.0),
+    _p('lockstep', False, 'bool', '-', 'after publishing state k, wait for its command before '
+       'integrating to k+1 (deterministic, faster than real time)', live=False),
+    _p('publish_clock', False, 'bool', '-', 'publish simulation time on clock', live=False),
+    _p('duration', 0.0, 'double', 's', 'stop after this much simulated time; 0: run until '
+       'shut down', live=False, low=0.0),
+    _p('substeps', 4, 'int', '-', 'integrator sub-steps per sample period', live=False, low=1,
+       high=1000),
+    _p('command_timeout', 50, 'int', 'periods', 'no command for this many periods (real time) '
+       'applies zero torque until commands return', low=1, high=1000000),
+)
+
+CONTROLLER_PARAMS = (
+    _p('law', 'tvsl', 'string', '-', "'tvsl' (paper 000 law as printed), 'tvsl_discrete', "
+       "'dlsmc', 'dtsmc'", live=False, choices=LAW_NAMES),
+    _p('model', 'planar_2dof', 'string', '-', "the controller's nominal model (as arm_sim's "
+       'model)', live=False),
+    _p('model_scale.inertia', 1.0, 'double', '-', 'D^ = factor * D (paper 001: 0.95)', low=0.0),
+    _p('model_scale.coriolis', 1.0, 'double', '-', 'C^ = factor * C (paper 001: 0.8)', low=0.0),
+    _p('model_scale.gravity', 1.0, 'double', '-', 'G^ = factor * G (paper 001: 0.9)', low=0.0),
+    _p('model_scale.friction', 1.0, 'double', '-', 'F^ = factor * F (paper 001: 0.95)', low=0.0),
+    _p('friction.viscous', [], 'double[]', 'N m s/rad', "nominal F^v; empty: the model's own",
+       low=0.0),
+    _p('friction.coulomb', [], 'double[]', 'N m', "nominal F^d; empty: the model's own", low=0.0),
+    _p('joints', [], 'string[]', '-', "joint names, in the order of the command's data; empty: "
+       "the model's", live=False),
+    _p('sample_time', 0.002, 'double', 's', 'T the laws are designed for (must match arm_sim)',
+       live=False, low=1e-5, high=1.0),
+    _p('target_positions', [], 'double[]', 'rad | m', 'q_d of a set-point motion; setting it '
+       'starts a new motion from the current state; empty: hold the first state received'),
+    _p('reference.type', 'setpoint', 'string', '-', "'setpoint' (target_positions) or "
+       "'sinusoid' (q_d = offset + amplitude sin(frequency t + phase))",
+       choices=('setpoint', 'sinusoid')),
+    _p('reference.offset', [0.0], 'double[]', 'rad | m', 'sinusoid offset'),
+    _p('reference.amplitude', [0.0], 'double[]', 'rad | m', 'sinusoid amplitude'),
+    _p('reference.frequency', [0.0], 'double[]', 'rad/s', 'sinusoid frequency'),
+    _p('reference.phase', [0.0], 'double[]', 'rad', 'sinusoid phase'),
+    _p('tvsl.v_max', [2.0], 'double[]', 'rad/s', 'velocity limit v_i max (eq. 13)', low=0.0),
+    _p('tvsl.a_max', [4.0], 'double[]', 'rad/s^2', 'acceleration limit a_i max (eq. 18)', low=0.0),
+    _p('tvsl.c_f', [1.0], 'double[]', '1/s', 'final slope c_fi of the line (eq. 4)', low=0.0),
+    _p('tvsl.gamma', [0.0], 'double[]', 'N m', 'switching gain of law (5), >= d_i max', low=0.0),
+    _p('tvsl.zeta', [0.0], 'double[]', 'rad/s^2', 'switching gain of law (6)', low=0.0),
+    _p('tvsl.form', 'inertia', 'string', '-', "'inertia' = law (5), 'identity' = law (6)",
+       choices=FORMS),
+    _p('tvsl.boundary', [0.0], 'double[]', 'rad/s', 'boundary layer delta_i (eq. 47); 0 = sign',
+       low=0.0),
+    _p('dsmc.lambda', [3.0], 'double[]', '1/s', 'surface slope lambda_i (eqs. 7, 38)', low=0.0),
+    _p('dsmc.h', [2.0], 'double[]', '1/s', 'reaching rate h_i (eq. 15), 1 - h T > 0', low=0.0),
+    _p('dsmc.p', 0.6, 'double', '-', 'terminal power p1/p2, odd integers (eq. 38)', low=0.0,
+       high=1.0),
+    _p('dsmc.delta_a', [5.0], 'double[]', 'rad/s^2', 'delta_A of eq. (31) per joint', low=0.0),
+    _p('dsmc.delta_d', [], 'double[]', '-', 'delta_D of eq. (31), n*n row-major; empty: identity',
+       low=0.0),
+    _p('dsmc.boundary', [0.0], 'double[]', 'rad/s', 'boundary layer delta_i (eq. 47); 0 = sign',
+       low=0.0),
+    _p('dsmc.band_max', [], 'double[]', 'rad/s', 'required bound Delta_i max on |s_i| (Remark 4); '
+       'if set, T must stay below T_max of eq. (34); empty: not checked', low=0.0),
+    _p('effort_limits', [], 'double[]', 'N m | N', "the controller's own torque limits; empty: "
+       'none', low=0.0),
+    _p('state_timeout', 25, 'int', 'periods', 'no joint_states for this many periods: stop '
+       'commanding (publish zero torque) until states return', low=1, high=1000000),
+)
+
+
+def defaults(table) -> dict:
+    return {p.name: p.default for p in table}
+
+
+def _arr(params: dict, name: str) -> np.ndarray:
+    return np.asarray(params[name], dtype=float)
+
+
+def _model(spec: str):
+    try:
+        return load_model(spec)
+    except ValueError as exc:
+        raise ParameterError(f'model: {exc}') from None
+
+
+def _friction(params: dict, model):
+    vis, cou = _arr(params, 'friction.viscous'), _arr(params, 'friction.coulomb')
+    if vis.size == 0 and cou.size == 0:
+        return model
+    n = model.n
+    vis = per_joint(vis, 'friction.viscous', n, nonnegative=True, error=ParameterError) \
+        if vis.size else model.friction.viscous
+    cou = per_joint(cou, 'friction.coulomb', n, nonnegative=True, error=ParameterError) \
+        if cou.size else model.friction.coulomb
+    return model.with_friction(Friction(viscous=vis, coulomb=cou))
+
+
+@dataclass(frozen=True)
+class PlantSetup:
+    """What arm_sim integrates: the true model, T, initial state, disturbance, limits."""
+
+    model: object
+    sample_time: float
+    q0: np.ndarray
+    dq0: np.ndarray
+    disturbance: Disturbance
+    effort_limits: np.ndarray
+
+
+def build_plant(params: dict) -> PlantSetup:
+    """arm_sim's objects from its parameters (`PLANT_PARAMS` names); raises ParameterError."""
+    p = {**defaults(PLANT_PARAMS), **params}
+    model = _friction(p, _model(p['model']))
+    n = model.n
+
+    def vec(name, empty):
+        a = _arr(p, name)
+        return np.full(n, empty) if a.size == 0 else per_joint(a, name, n, error=ParameterError)
+
+    T = float(p['sample_time'])
+    if not (T > 0.0 and math.isfinite(T)):
+        raise ParameterError(f'sample_time = {T!r} must be > 0')
+    amp = vec('disturbance.amplitude', 0.0)
+    dist = Disturbance(amp, vec('disturbance.frequency', 0.0), vec('disturbance.phase', 0.0))
+    lim = vec('effort_limits', np.inf)
+    if np.any(lim <= 0.0):
+        raise ParameterError(f'effort_limits = {lim.tolist()} must be > 0')
+    return PlantSetup(model, T, vec('initial_positions', 0.0), vec('initial_velocities', 0.0),
+                      dist, lim)
+
+
+def controller_model(params: dict):
+    """The controller's nominal model: D^, C^, G^, F^ as scaled copies of `model`."""
+    p = {**defaults(CONTROLLER_PARAMS), **params}
+    model = _friction(p, _model(p['model']))
+    scale = ModelScale(*(float(p[f'model_scale.{k}'])
+                         for k in ('inertia', 'coriolis', 'gravity', 'friction')))
+    return model.scaled(scale)
+
+
+def build_reference(params: dict, n: int, q_start=None):
+    """SetPoint (target_positions, or `q_start` when empty) or Sinusoid."""
+    p = {**defaults(CONTROLLER_PARAMS), **params}
+    if p['reference.type'] == 'sinusoid':
+        try:
+            return Sinusoid(*(per_joint(_arr(p, f'reference.{k}'), f'reference.{k}', n,
+                                        error=ParameterError)
+                              for k in ('offset', 'amplitude', 'frequency', 'phase')))
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+    target = _arr(p, 'target_positions')
+    if target.size == 0:
+        target = np.zeros(n) if q_start is None else np.asarray(q_start, dtype=float)
+    if target.size != n:
+        raise ParameterError(f'target_positions has {target.size} values, expected one per '
+                             f'joint ({n})')
+    return SetPoint(target)
+
+
+def build_law(params: dict, model=None, q_start=None):
+    """smc_controller's law from its parameters; `model` defaults to `controller_model(params)`.
+
+    Raises
+    ------
+    ParameterError
+        Naming the parameter and the rule it breaks (the law's DesignError is wrapped).
+    """
+    p = {**defaults(CONTROLLER_PARAMS), **params}
+    law = p['law']
+    if law not in LAW_NAMES:
+        raise ParameterError(f'law = {law!r} must be one of {LAW_NAMES}')
+    model = controller_model(p) if model is None else model
+    n = model.n
+    T = float(p['sample_time'])
+    lim = _arr(p, 'effort_limits')
+    lim = None if lim.size == 0 else lim
+    ref = build_reference(p, n, q_start)
+    try:
+        if law in ('tvsl', 'tvsl_discrete'):
+            if not isinstance(ref, SetPoint):
+                raise ParameterError("tvsl laws drive a set-point: reference.type must be "
+                                     "'setpoint'")
+            return TvslLaw(model, ref, v_max=_arr(p, 'tvsl.v_max'), a_max=_arr(p, 'tvsl.a_max'),
+                           c_f=_arr(p, 'tvsl.c_f'), gamma=_arr(p, 'tvsl.gamma'),
+                           zeta=_arr(p, 'tvsl.zeta'), form=p['tvsl.form'],
+                           boundary=_arr(p, 'tvsl.boundary'),
+                           discrete=(law == 'tvsl_discrete'), sample_time=T, effort_limits=lim)
+        dd = _arr(p, 'dsmc.delta_d')
+        law_obj = DsmcLaw(model, ref, sample_time=T, lam=_arr(p, 'dsmc.lambda'),
+                          h=_arr(p, 'dsmc.h'), delta_a=_arr(p, 'dsmc.delta_a'),
+                          delta_d=np.eye(n) if dd.size == 0 else dd, p=float(p['dsmc.p']),
+                          boundary=_arr(p, 'dsmc.boundary'), terminal=(law == 'dtsmc'),
+                          effort_limits=lim)
+        _check_sample_time_bound(p, law_obj, ref)
+        return law_obj
+    except DesignError as exc:
+        raise ParameterError(str(exc)) from None
+
+
+def _check_sample_time_bound(p: dict, law: DsmcLaw, ref) -> None:
+    band = _arr(p, 'dsmc.band_max')
+    if band.size == 0:
+        return
+    band = per_joint(band, 'dsmc.band_max', law.n, positive=True)
+    # Steady state on the surface: |-dX_d/T + lambda e_v| ~ |ddq_d|, so eps_max of eq. (34) is
+    # delta_A + delta_D max|ddq_d| + h Delta_max (eq. 31 with |s| <= Delta_max).
+    if isinstance(ref, Sinusoid):
+        acc = np.abs(ref.amplitude) * ref.frequency**2
+    else:
+        acc = np.zeros(law.n)
+    eps_max = law.delta_a + law.delta_d @ acc + law.h * band
+    t_max = sample_time_bound(band, eps_max, law.h, law.delta_a)
+    if law.T >= t_max:
+        raise DesignError(f'sample_time = {law.T:g} s is not below T_max = {t_max:.6g} s of eq. '
+                          f'(34) for dsmc.band_max = {band.tolist()}')

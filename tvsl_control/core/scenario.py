@@ -1,0 +1,95 @@
+"""Scenarios: the ROS parameter files in config/ read as plain dicts, runnable in-process.
+
+A scenario file holds ``arm_sim`` and ``smc_controller`` sections in the ``ros__parameters``
+form a ROS 2 user passes with ``--params-file``. Reading the same file here keeps the in-process
+simulation and the three-process pipeline on identical settings.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from .params import build_law, build_plant
+from .sim import SimResult, simulate
+
+SCENARIOS = {
+    'paper000': 'paper000_tvsl.yaml',
+    'paper001_dlsmc': 'paper001_dlsmc.yaml',
+    'paper001_dtsmc': 'paper001_dtsmc.yaml',
+}
+
+
+class ScenarioError(ValueError):
+    """A scenario name or file that cannot be used."""
+
+
+def config_dir() -> Path:
+    """config/ of the source tree, or share/tvsl_control/config of an install."""
+    here = Path(__file__).resolve()
+    candidates = [here.parents[2] / 'config']
+    for parent in here.parents:
+        candidates.append(parent / 'share' / 'tvsl_control' / 'config')
+    for c in candidates:
+        if (c / SCENARIOS['paper000']).is_file():
+            return c
+    raise ScenarioError('cannot find the config/ directory with the scenario files')
+
+
+def flatten(d: dict, prefix: str = '') -> dict:
+    """{'tvsl': {'v_max': x}} -> {'tvsl.v_max': x}, as ROS flattens nested parameters."""
+    out = {}
+    for k, v in d.items():
+        key = f'{prefix}{k}'
+        if isinstance(v, dict):
+            out.update(flatten(v, key + '.'))
+        else:
+            out[key] = v
+    return out
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Parameters per node (flat dicts) and the file they came from."""
+
+    name: str
+    path: Path
+    plant: dict
+    controller: dict
+
+    def with_overrides(self, plant: dict | None = None, controller: dict | None = None):
+        return Scenario(self.name, self.path, {**self.plant, **(plant or {})},
+                        {**self.controller, **(controller or {})})
+
+    def simulate(self, duration: float | None = None, substeps: int | None = None) -> SimResult:
+        """Run the scenario in-process (same settings as the node pipeline in lockstep)."""
+        setup = build_plant(self.plant)
+        law = build_law(self.controller, q_start=setup.q0)
+        dur = float(self.plant.get('duration') or 10.0) if duration is None else duration
+        sub = int(self.plant.get('substeps', 4)) if substeps is None else substeps
+        return simulate(setup.model, law, sample_time=setup.sample_time, duration=dur,
+                        q0=setup.q0, dq0=setup.dq0, disturbance=setup.disturbance, substeps=sub,
+                        effort_limits=setup.effort_limits)
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A scenario by name (`SCENARIOS`) or by path to a parameter file."""
+    path = Path(name_or_path)
+    if name_or_path in SCENARIOS:
+        path = config_dir() / SCENARIOS[name_or_path]
+    if not path.is_file():
+        raise ScenarioError(f'unknown scenario {name_or_path!r}: not one of '
+                            f'{sorted(SCENARIOS)} and not a file')
+    try:
+        doc = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f'{path}: not valid YAML ({exc.__class__.__name__})') from None
+
+    def section(node):
+        sec = doc.get(node, {}) or {}
+        return flatten(sec.get('ros__parameters', {}) or {})
+
+    return Scenario(path.stem if name_or_path not in SCENARIOS else name_or_path, path,
+                    section('arm_sim'), section('smc_controller'))
+

@@ -1,0 +1,89 @@
+"""In-process closed loop: the plant integrated over T with the law's torque held (zero-order hold).
+
+This is the same sampled loop as arm_sim + smc_controller in lockstep, without DDS: state k is
+sampled at t_k = k T, the law answers with u_k, the plant integrates u_k over [t_k, t_k + T].
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import integrate
+from .disturbance import Disturbance
+from .metrics import MotionMetrics, evaluate
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Sampled closed-loop run, arrays of shape (N,) or (N, n).
+
+    t [s]; q, dq [rad, rad/s]; ddq = mean acceleration over the step that starts at t_k
+    [rad/s^2]; u = torque held over that step [N m]; s, c, gain, q_d, dq_d as in
+    `ControlOutput`; saturated (bool).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    u: np.ndarray
+    s: np.ndarray
+    c: np.ndarray
+    gain: np.ndarray
+    q_d: np.ndarray
+    dq_d: np.ndarray
+    saturated: np.ndarray
+
+    def metrics(self, **kwargs) -> MotionMetrics:
+        return evaluate(self.t, self.q, self.dq, self.q_d, self.dq_d, self.u, **kwargs)
+
+
+def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
+             disturbance: Disturbance | None = None, substeps: int | None = None,
+             effort_limits=None) -> SimResult:
+    """Run `law` against `plant` from (q0, dq0) for `duration` seconds.
+
+    Parameters
+    ----------
+    plant : ArmModel
+        The true arm (with its friction).
+    law : TvslLaw or DsmcLaw
+        Anything with ``start(t0, q, dq)`` and ``step(t, q, dq) -> ControlOutput``.
+    sample_time : float
+        T [s].
+    duration : float
+        Length of the run [s]; N = round(duration / T) + 1 samples.
+    q0, dq0 : array_like
+        Initial state [rad, rad/s]; dq0 defaults to rest.
+    disturbance : Disturbance, optional
+        d(t) added to the plant (eq. 1).
+    substeps : int, optional
+        Integrator sub-steps per period (integrate.step's default when None).
+    effort_limits : array_like, optional
+        The plant clips the held torque to +-limit (as arm_sim does); `u` records what was applied.
+    """
+    T = float(sample_time)
+    N = int(round(duration / T)) + 1
+    n = plant.n
+    q = np.array(q0, dtype=float)
+    dq = np.zeros(n) if dq0 is None else np.array(dq0, dtype=float)
+    data = plant.create_data()
+    out = {k: np.empty((N, n)) for k in ('q', 'dq', 'u', 's', 'c', 'gain', 'q_d', 'dq_d')}
+    sat = np.zeros((N, n), dtype=bool)
+    lim = None if effort_limits is None or not np.any(np.isfinite(effort_limits)) else \
+        np.asarray(effort_limits, dtype=float)
+    law.start(0.0, q, dq)
+    for k in range(N):
+        t = k * T
+        o = law.step(t, q, dq)
+        u = o.u if lim is None else np.clip(o.u, -lim, lim)
+        out['q'][k], out['dq'][k] = q, dq
+        out['u'][k], out['s'][k], out['c'][k], out['gain'][k] = u, o.s, o.c, o.gain
+        out['q_d'][k], out['dq_d'][k], sat[k] = o.q_d, o.dq_d, o.saturated
+        if k + 1 < N:
+            q, dq = integrate.step(plant, data, q, dq, u, t, T, disturbance, substeps)
+    ddq = np.empty((N, n))
+    ddq[:-1] = np.diff(out['dq'], axis=0) / T
+    ddq[-1] = ddq[-2] if N > 1 else 0.0
+    return SimResult(t=np.arange(N) * T, ddq=ddq, saturated=sat, **out)
