@@ -157,3 +157,20 @@ def test_effort_limits_saturate_and_report():
     law.start(0.0, [3.0, 1.0], [0.0, 0.0])
     out = law.step(0.0, np.array([3.0, 1.0]), np.zeros(2))
     assert abs(out.u[0]) == pytest.approx(1.0) and out.saturated[0] and not out.saturated[1]
+
+
+def test_a_retuned_law_resumes_the_same_motion():
+    """A live gain change (a new law object) keeps t0, e(0) and the step memory."""
+    from tvsl_control.core.params import build_law
+    sc = load_scenario('paper000').with_overrides(controller={'law': 'tvsl_discrete'})
+    q0 = np.array([3.9269908169872414, 1.4959965017094252])
+    old = build_law(sc.controller, q_start=q0)
+    old.start(0.0, q0, np.zeros(2))
+    a = old.step(0.0, q0, np.zeros(2))
+    old.step(0.002, q0 + 1e-6, np.array([-1e-3, -1e-3]))
+    new = build_law({**sc.controller, 'tvsl.gamma': [1.0, 1.0]}, q_start=q0)
+    new.resume(old)
+    assert new.t0 == old.t0 and [d.A for d in new.designs] == [d.A for d in old.designs]
+    x = (0.004, q0 + 2e-6, np.array([-2e-3, -2e-3]))
+    np.testing.assert_allclose(new.step(*x).u, old.step(*x).u)
+    assert np.all(np.isfinite(a.u))

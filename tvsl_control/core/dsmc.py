@@ -93,6 +93,11 @@ class DsmcLaw:
         self.t0 = float(t0)
         _, self._dq_d_prev, _ = self.reference(-self.T)
 
+    def resume(self, old: 'DsmcLaw') -> None:
+        """Carry on `old`'s motion (same t0, same previous reference velocity)."""
+        if old.t0 is not None:
+            self.t0, self._dq_d_prev = old.t0, old._dq_d_prev
+
     def step(self, t: float, q, dq) -> ControlOutput:
         """Torque for the state (q, dq) sampled at t [s]."""
         if self.t0 is None:

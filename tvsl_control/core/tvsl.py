@@ -130,9 +130,18 @@ class TvslLaw:
         self._A = np.array([d.A if math.isfinite(d.A) else 0.0 for d in designs])
         self._t_f = np.array([d.t_f for d in designs])
         self.t0 = float(t0)
+        self.q_start = q.copy()
         self._prev = None  # (u, n^, D^, dq) of the last discrete step
         self._lumped = None  # lumped-error estimate of the last step
         return self.designs
+
+    def resume(self, old: 'TvslLaw') -> None:
+        """Carry on `old`'s motion (same t0, same e(0), same step memory) with this law's gains."""
+        if old.t0 is None:
+            return
+        self.start(old.t0, old.q_start, np.zeros(self.n))
+        if self.discrete and old.discrete:
+            self._prev, self._lumped = old._prev, old._lumped
 
     def slope(self, tau: float):
         """(c(tau), dc/dt(tau)) of eq. (4) at time tau [s] since the motion start."""
