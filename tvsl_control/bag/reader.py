@@ -1,0 +1,889 @@
+"""Fast, crash-tolerant reading of rosbag2 MCAP bags into numpy arrays.
+
+``read_bag(directory)`` indexes every message of the bag without decoding it: top-level MCAP
+records are walked once, chunks are located, and the message positions inside each chunk are
+taken from the chunk's message-index records (vectorised), with only the gaps between indexed
+messages (schemas, channels, unindexed messages) parsed record by record. No summary section
+is needed, so a bag whose writer was killed reads up to its last complete chunk; a cut
+record at the end is ignored.
+
+Typed accessors decode CDR without a per-message Python loop: the messages of one stream
+share their CDR layout (same joint names, same array lengths), so one message is parsed as a
+template, every message with the same length is compared with it on the bytes that define
+the layout (string lengths and contents, sequence counts; never padding), and the numeric
+fields of all matching messages are gathered with numpy at fixed offsets. Messages that do
+not match start a new template.
+
+Accessors:
+  * sensor_msgs/msg/JointState      -> JointStates(stamp, log_time, names, position, velocity,
+                                                   effort, stamp_ns, log_time_ns)
+  * std_msgs/msg/Float64MultiArray  -> Float64MultiArrays(log_time, data, log_time_ns)
+  * rosgraph_msgs/msg/Clock         -> ClockTimes(time, log_time, time_ns, log_time_ns)
+Times in seconds are float64; the *_ns fields are int64 nanoseconds. Rows are in log-time
+order. Joint columns follow ``names`` (first appearance order); a joint or array a message
+does not carry (e.g. an empty effort) is NaN.
+"""
+from __future__ import annotations
+
+import mmap
+import os
+import struct
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, NamedTuple, Optional, Union
+
+import numpy as np
+
+from . import metadata as _metadata
+from .errors import BagError
+
+MAGIC = b'\x89MCAP0\r\n'
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
+OP_MESSAGE_INDEX, OP_DATA_END = 7, 15
+_KNOWN_OPS = set(range(1, 16))
+
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+FLOAT64_MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
+CLOCK = 'rosgraph_msgs/msg/Clock'
+
+_MAX_TEMPLATES = 64
+_BATCH = 1 << 16
+
+_u16 = struct.Struct('<H').unpack_from
+_u32 = struct.Struct('<I').unpack_from
+_u64 = struct.Struct('<Q').unpack_from
+
+
+# ============================================================== public data types
+
+class Record(NamedTuple):
+    """One serialized message, as bag_play needs it."""
+    topic: str
+    type: str
+    log_time_ns: int
+    data: bytes
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    name: str
+    type: str
+    count: int
+    serialization_format: str = 'cdr'
+    offered_qos_profiles: str = ''
+    type_description_hash: str = ''
+
+
+@dataclass(frozen=True)
+class JointStates:
+    stamp: np.ndarray          # (N,) header.stamp [s]
+    log_time: np.ndarray       # (N,) receive time [s]
+    names: tuple
+    position: np.ndarray       # (N, n)
+    velocity: np.ndarray       # (N, n)
+    effort: np.ndarray         # (N, n)
+    stamp_ns: np.ndarray       # (N,) int64
+    log_time_ns: np.ndarray    # (N,) int64
+
+    def __len__(self) -> int:
+        return len(self.log_time)
+
+
+@dataclass(frozen=True)
+class Float64MultiArrays:
+    log_time: np.ndarray       # (N,) [s]
+    data: np.ndarray           # (N, m); NaN-padded if lengths differ
+    log_time_ns: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.log_time)
+
+
+@dataclass(frozen=True)
+class ClockTimes:
+    time: np.ndarray           # (N,) clock value [s]
+    log_time: np.ndarray       # (N,) [s]
+    time_ns: np.ndarray
+    log_time_ns: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.log_time)
+
+
+# ============================================================== MCAP indexing
+
+def _string(buf, p: int, end: int) -> tuple[str, int]:
+    if p + 4 > end:
+        raise ValueError('string past record end')
+    n = _u32(buf, p)[0]
+    q = p + 4 + n
+    if q > end:
+        raise ValueError('string past record end')
+    return bytes(buf[p + 4:q]).decode('utf-8'), q
+
+
+def _decompressor(name: str) -> Callable[[bytes, int], bytes]:
+    if name == 'zstd':
+        for module in ('compression.zstd', 'backports.zstd'):
+            try:
+                mod = __import__(module, fromlist=['decompress'])
+                return lambda data, size, _m=mod: _m.decompress(data)
+            except ImportError:
+                pass
+        try:
+            import zstandard
+            return lambda data, size: zstandard.ZstdDecompressor().decompress(
+                data, max_output_size=size)
+        except ImportError:
+            pass
+        raise BagError('bag uses zstd chunk compression but no zstd module is installed')
+    if name == 'lz4':
+        try:
+            import lz4.frame
+        except ImportError:
+            raise BagError('bag uses lz4 chunk compression but lz4 is not installed') from None
+        return lambda data, size: lz4.frame.decompress(data)
+    raise BagError(f'unsupported chunk compression {name!r}')
+
+
+class _McapFile:
+    """Message positions, channels and schemas of one .mcap file."""
+
+    def __init__(self, path: Path, verify_crc: bool = True):
+        self.path = path
+        self.schemas: dict[int, tuple[str, str, bytes]] = {}
+        self.channels: dict[int, tuple[str, str, int, dict]] = {}
+        self.complete = False       # DataEnd (so a summary) reached
+        self.truncated = False      # a record was cut
+        self.profile = ''
+        try:
+            size = path.stat().st_size
+        except OSError as exc:
+            raise BagError(f'{path}: {exc.strerror}') from None
+        if size < len(MAGIC) + 9:
+            raise BagError(f'{path}: empty or truncated to nothing ({size} bytes)')
+        with open(path, 'rb') as handle:
+            self._mmap = mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ)
+        buf = self._mmap
+        if buf[:len(MAGIC)] != MAGIC:
+            raise BagError(f'{path}: not an MCAP file (bad magic)')
+        extra = bytearray()       # decompressed chunks, addressed after the file's bytes
+        positions: list[np.ndarray] = []
+        chunks = self._walk(buf, size, verify_crc, extra, positions)
+        del chunks
+        if extra:
+            arena = bytearray(buf)
+            arena += extra
+            self.arena = bytes(arena)
+            try:
+                self._mmap.close()
+            except BufferError:
+                pass
+            self._mmap = None
+        else:
+            self.arena = buf
+        self.u8 = np.frombuffer(self.arena, dtype=np.uint8)
+        pos = np.concatenate(positions) if positions else np.zeros(0, np.int64)
+        self._index_messages(pos)
+
+    # -------------------------------------------------- top level
+
+    def _walk(self, buf, size: int, verify_crc: bool, extra: bytearray,
+              positions: list) -> int:
+        p = len(MAGIC)
+        first = True
+        nchunks = 0
+        last_chunk: Optional[dict] = None
+        while True:
+            if p + 9 > size:
+                self.truncated = p != size
+                break
+            op = buf[p]
+            length = _u64(buf, p + 1)[0]
+            body = p + 9
+            end = body + length
+            if end > size:
+                self.truncated = True
+                break
+            if op == 0:
+                # zero fill after a crash (allocated but never written): end of data
+                self.truncated = True
+                break
+            if op not in _KNOWN_OPS and op < 0x80:
+                raise BagError(f'{self.path}: corrupt data at byte {p} (opcode {op:#x})')
+            try:
+                if first:
+                    if op != OP_HEADER:
+                        raise BagError(f'{self.path}: corrupt (first record is not a header)')
+                    self.profile, _ = _string(buf, body, end)
+                    first = False
+                elif op == OP_CHUNK:
+                    if last_chunk is not None:
+                        positions.append(self._chunk_messages(last_chunk))
+                    last_chunk = self._chunk(buf, body, end, size, verify_crc, extra)
+                    nchunks += 1
+                elif op == OP_MESSAGE_INDEX:
+                    if last_chunk is not None:
+                        channel = _u16(buf, body)[0]
+                        n = _u32(buf, body + 2)[0]
+                        if body + 6 + n > end or n % 16:
+                            raise ValueError('bad message index')
+                        pairs = np.frombuffer(buf, dtype='<u8', count=n // 8, offset=body + 6)
+                        last_chunk['index'].append((channel, pairs[1::2].astype(np.int64)))
+                elif op == OP_SCHEMA:
+                    self._schema(buf, body, end)
+                elif op == OP_CHANNEL:
+                    self._channel(buf, body, end)
+                elif op == OP_MESSAGE:
+                    positions.append(np.array([p], dtype=np.int64))
+                elif op in (OP_DATA_END, OP_FOOTER):
+                    self.complete = op == OP_DATA_END
+                    break
+            except (ValueError, struct.error, UnicodeDecodeError) as exc:
+                raise BagError(f'{self.path}: corrupt record at byte {p} ({exc})') from None
+            p = end
+        if first:
+            raise BagError(f'{self.path}: truncated to nothing (no complete header)')
+        if last_chunk is not None:
+            positions.append(self._chunk_messages(last_chunk))
+        return nchunks
+
+    def _schema(self, buf, body: int, end: int) -> None:
+        sid = _u16(buf, body)[0]
+        name, q = _string(buf, body + 2, end)
+        encoding, q = _string(buf, q, end)
+        n = _u32(buf, q)[0]
+        if q + 4 + n > end:
+            raise ValueError('schema data past record end')
+        self.schemas[sid] = (name, encoding, bytes(buf[q + 4:q + 4 + n]))
+
+    def _channel(self, buf, body: int, end: int) -> None:
+        cid, sid = struct.unpack_from('<HH', buf, body)
+        topic, q = _string(buf, body + 4, end)
+        encoding, q = _string(buf, q, end)
+        n = _u32(buf, q)[0]
+        q += 4
+        mend = q + n
+        if mend > end:
+            raise ValueError('channel metadata past record end')
+        meta = {}
+        while q < mend:
+            key, q = _string(buf, q, mend)
+            value, q = _string(buf, q, mend)
+            meta[key] = value
+        self.channels[cid] = (topic, encoding, sid, meta)
+
+    def _chunk(self, buf, body: int, end: int, size: int, verify_crc: bool,
+               extra: bytearray) -> dict:
+        _start, _end, usize = struct.unpack_from('<QQQ', buf, body)
+        crc = _u32(buf, body + 24)[0]
+        compression, q = _string(buf, body + 28, end)
+        rlen = _u64(buf, q)[0]
+        data_start = q + 8
+        data_end = data_start + rlen
+        if data_end > end:
+            raise ValueError('chunk records past record end')
+        if compression:
+            raw = _decompressor(compression)(bytes(buf[data_start:data_end]), usize)
+            if len(raw) != usize:
+                raise ValueError('decompressed size mismatch')
+            if verify_crc and crc and zlib.crc32(raw) != crc:
+                raise BagError(f'{self.path}: corrupt chunk at byte {body - 9} (CRC mismatch)')
+            data_start = size + len(extra)
+            extra += raw
+            data_end = data_start + len(raw)
+            source = None
+        else:
+            if verify_crc and crc and zlib.crc32(memoryview(buf)[data_start:data_end]) != crc:
+                raise BagError(f'{self.path}: corrupt chunk at byte {body - 9} (CRC mismatch)')
+            source = buf
+        return {'start': data_start, 'end': data_end, 'index': [], 'raw': raw if compression
+                else None, 'source': source, 'file_pos': body - 9}
+
+    # -------------------------------------------------- inside chunks
+
+    def _chunk_messages(self, chunk: dict) -> np.ndarray:
+        """Absolute (arena) positions of the message records of one chunk."""
+        start, end = chunk['start'], chunk['end']
+        if chunk['raw'] is not None:
+            local, base = chunk['raw'], start
+        else:
+            local, base = chunk['source'], 0
+        u8 = np.frombuffer(local, dtype=np.uint8)
+        try:
+            indexed = (np.concatenate([off for _, off in chunk['index']]) + start
+                       if chunk['index'] else np.zeros(0, np.int64))
+            if len(indexed):
+                indexed = np.sort(indexed)
+                if np.any(indexed[1:] == indexed[:-1]):
+                    indexed = np.unique(indexed)
+                rel = indexed - base
+                if rel[0] < start - base or rel[-1] + 9 > end - base:
+                    raise ValueError
+                if not np.all(u8[rel] == OP_MESSAGE):
+                    raise ValueError
+                lengths = _gather(u8, rel + 1, '<u8').astype(np.int64)
+                if np.any(lengths < 22):
+                    raise ValueError
+                ends = indexed + 9 + lengths
+                if ends[-1] > end or np.any(ends[:-1] > indexed[1:]):
+                    raise ValueError
+                gap_starts = np.concatenate(([start], ends))
+                gap_ends = np.concatenate((indexed, [end]))
+            else:
+                raise ValueError
+        except ValueError:
+            indexed = np.zeros(0, np.int64)
+            gap_starts = np.array([start])
+            gap_ends = np.array([end])
+        found: list[int] = []
+        for g in np.nonzero(gap_ends > gap_starts)[0]:
+            self._scan(local, base, int(gap_starts[g]), int(gap_ends[g]), found, chunk)
+        if found:
+            indexed = np.sort(np.concatenate((indexed, np.array(found, dtype=np.int64))))
+        return indexed
+
+    def _scan(self, local, base: int, p: int, end: int, found: list, chunk: dict) -> None:
+        """Parses records in [p, end) (arena addresses) of one chunk, one by one."""
+        while p < end:
+            q = p - base
+            if p + 9 > end:
+                raise BagError(f'{self.path}: corrupt chunk at byte {chunk["file_pos"]}')
+            op = local[q]
+            length = _u64(local, q + 1)[0]
+            rec_end = p + 9 + length
+            if rec_end > end:
+                raise BagError(f'{self.path}: corrupt chunk at byte {chunk["file_pos"]}')
+            try:
+                if op == OP_MESSAGE:
+                    if length < 22:
+                        raise ValueError('short message record')
+                    found.append(p)
+                elif op == OP_SCHEMA:
+                    self._schema(local, q + 9, rec_end - base)
+                elif op == OP_CHANNEL:
+                    self._channel(local, q + 9, rec_end - base)
+                else:
+                    raise ValueError(f'record {op:#x} inside a chunk')
+            except (ValueError, struct.error, UnicodeDecodeError) as exc:
+                raise BagError(f'{self.path}: corrupt chunk at byte {chunk["file_pos"]} '
+                               f'({exc})') from None
+            p = rec_end
+
+    def _index_messages(self, pos: np.ndarray) -> None:
+        u8 = self.u8
+        self.msg_pos = pos
+        if len(pos) == 0:
+            self.channel_ids = np.zeros(0, np.uint16)
+            self.log_time = np.zeros(0, np.int64)
+            self.data_pos = np.zeros(0, np.int64)
+            self.data_len = np.zeros(0, np.int64)
+            return
+        self.channel_ids = _gather(u8, pos + 9, '<u2')
+        self.log_time = _gather(u8, pos + 15, '<u8').astype(np.int64)
+        self.data_pos = pos + 31
+        self.data_len = _gather(u8, pos + 1, '<u8').astype(np.int64) - 22
+        present = np.nonzero(np.bincount(self.channel_ids))[0].tolist()
+        unknown = set(present) - set(self.channels)
+        if unknown:
+            raise BagError(f'{self.path}: messages on undeclared channel(s) {sorted(unknown)}')
+
+    def data(self, i: int) -> bytes:
+        a = int(self.data_pos[i])
+        return bytes(self.arena[a:a + int(self.data_len[i])])
+
+    def close(self) -> None:
+        self.u8 = None
+        if isinstance(self.arena, mmap.mmap):
+            try:
+                self.arena.close()
+            except BufferError:
+                pass
+        self.arena = None
+
+
+# ============================================================== vectorised gathers
+
+def _rows(u8: np.ndarray, width: int) -> np.ndarray:
+    """Read-only (len - width + 1, width) view whose row p is bytes p .. p+width-1."""
+    return np.lib.stride_tricks.as_strided(u8, shape=(len(u8) - width + 1, width),
+                                           strides=(1, 1), writeable=False)
+
+
+def _gather(u8: np.ndarray, pos: np.ndarray, dtype: str, n: Optional[int] = None) -> np.ndarray:
+    """Values of `dtype` at byte positions `pos` of `u8`: shape (M,), or (M, n) with n."""
+    dt = np.dtype(dtype)
+    count = 1 if n is None else n
+    pos = np.asarray(pos, dtype=np.int64)
+    if count == 0 or len(pos) == 0:
+        shape = (len(pos),) if n is None else (len(pos), count)
+        return np.zeros(shape, dtype=dt.newbyteorder('='))
+    raw = _rows(u8, dt.itemsize * count)[pos]        # (M, itemsize*count), C-contiguous
+    out = raw.view(dt)
+    out = out[:, 0] if n is None else out
+    if not dt.isnative:
+        out = out.astype(dt.newbyteorder('='))
+    return out
+
+
+def _matches(u8: np.ndarray, pos: np.ndarray, data: bytes, check: tuple) -> np.ndarray:
+    """Boolean (M,): message at pos has the template's bytes at every offset in `check`."""
+    width = max(check) + 1
+    wide = (width + 7) // 8 * 8
+    if len(pos) and int(pos.max()) + wide <= len(u8) and len(data) >= wide:
+        width = wide
+    mask = np.zeros(width, dtype=np.uint8)
+    mask[list(check)] = 0xFF
+    tmpl = np.frombuffer(data, dtype=np.uint8, count=width) & mask
+    word = np.uint64 if width % 8 == 0 else np.uint8
+    mask_w, tmpl_w = mask.view(word), tmpl.view(word)
+    ok = np.empty(len(pos), dtype=bool)
+    rows = _rows(u8, width)
+    for b in range(0, len(pos), _BATCH):
+        got = rows[pos[b:b + _BATCH]].view(word)
+        ok[b:b + _BATCH] = ~np.any((got & mask_w) != tmpl_w, axis=1)
+    return ok
+
+
+# ============================================================== CDR layouts
+
+class _Layout(NamedTuple):
+    check: tuple          # byte offsets (into data) that define the layout
+    fields: dict          # name -> (offset, dtype, n): n None = scalar, else n-vector
+    meta: dict            # decoded strings etc.
+
+
+class _Cdr:
+    def __init__(self, data: bytes):
+        if len(data) < 4:
+            raise ValueError('CDR data shorter than its header')
+        self.data = data
+        self.little = bool(data[1] & 1)
+        self.e = '<' if self.little else '>'
+        self.p = 4
+        self.check: list[int] = [0, 1]
+
+    def align(self, n: int) -> None:
+        self.p += (-(self.p - 4)) % n
+
+    def u32(self, check: bool = True) -> int:
+        self.align(4)
+        if self.p + 4 > len(self.data):
+            raise ValueError('CDR data too short')
+        v = struct.unpack_from(self.e + 'I', self.data, self.p)[0]
+        if check:
+            self.check.extend(range(self.p, self.p + 4))
+        self.p += 4
+        return v
+
+    def string(self) -> str:
+        n = self.u32()
+        if n == 0 or self.p + n > len(self.data) or self.data[self.p + n - 1] != 0:
+            raise ValueError('bad CDR string')
+        s = self.data[self.p:self.p + n - 1].decode('utf-8')
+        self.check.extend(range(self.p, self.p + n - 1))
+        self.p += n
+        return s
+
+    def scalar(self, code: str) -> int:
+        size = struct.calcsize(code)
+        self.align(size)
+        if self.p + size > len(self.data):
+            raise ValueError('CDR data too short')
+        off = self.p
+        self.p += size
+        return off
+
+    def f64_seq(self) -> tuple[int, int]:
+        n = self.u32()
+        if n:
+            self.align(8)
+        off = self.p
+        self.p += 8 * n
+        if self.p > len(self.data):
+            raise ValueError('CDR sequence past data end')
+        return off, n
+
+
+def _layout_joint_state(data: bytes) -> _Layout:
+    c = _Cdr(data)
+    sec = c.scalar('i')
+    nsec = c.scalar('I')
+    frame_id = c.string()
+    names = tuple(c.string() for _ in range(c.u32()))
+    fields = {'sec': (sec, c.e + 'i4', None), 'nsec': (nsec, c.e + 'u4', None)}
+    for name in ('position', 'velocity', 'effort'):
+        off, n = c.f64_seq()
+        fields[name] = (off, c.e + 'f8', n)
+    return _Layout(tuple(c.check), fields, {'names': names, 'frame_id': frame_id})
+
+
+def _layout_float64_multi_array(data: bytes) -> _Layout:
+    c = _Cdr(data)
+    dims = []
+    for _ in range(c.u32()):
+        label = c.string()
+        dims.append((label, c.u32(), c.u32()))
+    data_offset = c.u32()
+    off, n = c.f64_seq()
+    return _Layout(tuple(c.check), {'data': (off, c.e + 'f8', n)},
+                   {'dims': tuple(dims), 'data_offset': data_offset})
+
+
+def _layout_clock(data: bytes) -> _Layout:
+    c = _Cdr(data)
+    sec = c.scalar('i')
+    nsec = c.scalar('I')
+    return _Layout(tuple(c.check),
+                   {'sec': (sec, c.e + 'i4', None), 'nsec': (nsec, c.e + 'u4', None)}, {})
+
+
+_LAYOUTS = {
+    JOINT_STATE: _layout_joint_state,
+    FLOAT64_MULTI_ARRAY: _layout_float64_multi_array,
+    CLOCK: _layout_clock,
+}
+
+
+class _Group(NamedTuple):
+    rows: np.ndarray      # indices into the stream (sorted-by-time order)
+    layout: _Layout
+    values: dict          # field -> array
+
+
+def _decode_stream(f: _McapFile, idx: np.ndarray, parse: Callable[[bytes], _Layout],
+                   topic: str) -> list[_Group]:
+    """Groups of equal CDR layout among messages `idx` of file `f`, with their field values."""
+    u8 = f.u8
+    pos = f.data_pos[idx]
+    lens = f.data_len[idx]
+    remaining = np.arange(len(idx))
+    groups: list[_Group] = []
+    while len(remaining):
+        first = int(remaining[0])
+        data = f.data(int(idx[first]))
+        try:
+            layout = parse(data)
+        except (ValueError, UnicodeDecodeError, struct.error) as exc:
+            raise BagError(f'{f.path}: message {first} on {topic} does not decode '
+                           f'({exc})') from None
+        if len(groups) >= _MAX_TEMPLATES:
+            rows = np.array([first])       # degenerate stream: one message per template
+        else:
+            cand = remaining[lens[remaining] == lens[first]]
+            rows = cand[_matches(u8, pos[cand], data, layout.check)]
+        values = {}
+        at = pos[rows]
+        for name, (off, dtype, n) in layout.fields.items():
+            if n is None:
+                values[name] = _gather(u8, at + off, dtype)
+            elif n:
+                values[name] = _gather(u8, at + off, dtype, n)
+            else:
+                values[name] = np.zeros((len(rows), 0))
+        groups.append(_Group(rows, layout, values))
+        if len(rows) == len(remaining):
+            break
+        mask = np.ones(len(remaining), dtype=bool)
+        mask[np.searchsorted(remaining, rows)] = False
+        remaining = remaining[mask]
+    return groups
+
+
+# ============================================================== the bag
+
+def _is_identity(order: np.ndarray) -> bool:
+    return len(order) == 0 or (int(order[0]) == 0 and int(order[-1]) == len(order) - 1
+                               and bool(np.all(np.diff(order) == 1)))
+
+
+def _time_order(times: np.ndarray) -> np.ndarray:
+    """Stable permutation sorting `times` (arange if already sorted)."""
+    if len(times) < 2 or bool(np.all(times[1:] >= times[:-1])):
+        return np.arange(len(times))
+    return np.argsort(times, kind='stable')
+
+
+def _resolve_files(path: Path) -> tuple[Path, list[Path], Optional[dict]]:
+    if path.is_file():
+        if path.name == _metadata.METADATA_FILE:
+            path = path.parent
+        else:
+            return path.parent, [path], None
+    if not path.is_dir():
+        raise BagError(f'{path}: no such bag (not a directory or .mcap file)')
+    meta = None
+    try:
+        meta = _metadata.read_metadata(path)
+    except BagError:
+        meta = None           # a damaged metadata.yaml: the .mcap files still tell everything
+    files: list[Path] = []
+    if meta is not None:
+        for rel in meta.get('relative_file_paths') or []:
+            candidate = path / Path(str(rel)).name
+            if candidate.is_file():
+                files.append(candidate)
+    if not files:
+        def order(p: Path):
+            stem = p.stem.rsplit('_', 1)
+            return (int(stem[1]) if len(stem) == 2 and stem[1].isdigit() else 0, p.name)
+        files = sorted(path.glob('*.mcap'), key=order)
+    if not files:
+        raise BagError(f'{path}: no .mcap file in the bag directory')
+    return path, files, meta
+
+
+class Bag:
+    """An indexed bag; arrays are decoded on demand (and cached)."""
+
+    def __init__(self, path: Path, files: list[_McapFile], meta: Optional[dict]):
+        self.path = path
+        self.metadata = meta
+        self._files = files
+        self.files = [f.path for f in files]
+        self.complete = all(f.complete for f in files)
+        self.truncated = any(f.truncated or not f.complete for f in files)
+        self._cache: dict = {}
+        # per topic: list of (file, indices sorted by log time)
+        self._streams: dict[str, list[tuple[_McapFile, np.ndarray]]] = {}
+        infos: dict[str, dict] = {}
+        for f in files:
+            if len(f.channel_ids) == 0:
+                continue
+            order = _time_order(f.log_time)
+            ch_sorted = f.channel_ids[order]
+            for cid in np.nonzero(np.bincount(ch_sorted))[0].tolist():
+                topic, encoding, sid, meta_ch = f.channels[cid]
+                type_name = f.schemas.get(sid, ('', '', b''))[0]
+                idx = order[ch_sorted == cid]
+                self._streams.setdefault(topic, []).append((f, idx))
+                info = infos.setdefault(topic, {
+                    'name': topic, 'type': type_name, 'count': 0,
+                    'serialization_format': encoding,
+                    'offered_qos_profiles': meta_ch.get('offered_qos_profiles', ''),
+                    'type_description_hash': meta_ch.get('topic_type_hash', '')})
+                if info['type'] != type_name:
+                    raise BagError(f'{path}: topic {topic} has two types '
+                                   f'({info["type"]}, {type_name})')
+                info['count'] += len(idx)
+        self.topics: dict[str, TopicInfo] = {k: TopicInfo(**v) for k, v in sorted(infos.items())}
+        times = [f.log_time for f in files if len(f.log_time)]
+        self.message_count = int(sum(len(t) for t in times))
+        self.start_ns = int(min(t.min() for t in times)) if times else 0
+        self.end_ns = int(max(t.max() for t in times)) if times else 0
+
+    # -------------------------------------------------- basics
+
+    def __enter__(self) -> 'Bag':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._cache.clear()
+        self._streams.clear()
+        for f in self._files:
+            f.close()
+
+    @property
+    def duration(self) -> float:
+        return (self.end_ns - self.start_ns) * 1e-9
+
+    def topic(self, name: Optional[str] = None, type_name: Optional[str] = None) -> str:
+        """Full topic name for `name` (exact, '/'+name, or a unique suffix match), or the
+        unique topic of `type_name` when name is None."""
+        if name is None:
+            found = [t for t, i in self.topics.items() if i.type == type_name]
+            if len(found) != 1:
+                raise BagError(f'{self.path}: {len(found)} topics of type {type_name} '
+                               f'({", ".join(found) or "none"}); name one')
+            return found[0]
+        if name in self.topics:
+            return name
+        if '/' + name.lstrip('/') in self.topics:
+            return '/' + name.lstrip('/')
+        found = [t for t in self.topics if t.endswith('/' + name.lstrip('/'))]
+        if len(found) == 1:
+            return found[0]
+        raise BagError(f'{self.path}: no topic {name!r} (has {", ".join(self.topics) or "none"})')
+
+    def _typed(self, name: Optional[str], type_name: str) -> str:
+        topic = self.topic(name, type_name)
+        if self.topics[topic].type != type_name:
+            raise BagError(f'{self.path}: {topic} is {self.topics[topic].type}, not {type_name}')
+        return topic
+
+    def _log_times(self, topic: str) -> np.ndarray:
+        parts = [f.log_time[idx] for f, idx in self._streams[topic]]
+        return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+
+    def _groups(self, topic: str, parse) -> tuple[list, np.ndarray, int]:
+        """Groups over all files with rows offset into one concatenated stream, the
+        permutation that sorts that stream by log time, and its length."""
+        groups = []
+        base = 0
+        for f, idx in self._streams[topic]:
+            for g in _decode_stream(f, idx, parse, topic):
+                groups.append(g._replace(rows=g.rows + base))
+            base += len(idx)
+        return groups, _time_order(self._log_times(topic)), base
+
+    # -------------------------------------------------- typed arrays
+
+    def joint_states(self, topic: Optional[str] = None) -> JointStates:
+        topic = self._typed(topic, JOINT_STATE)
+        key = ('js', topic)
+        if key not in self._cache:
+            groups, order, n = self._groups(topic, _layout_joint_state)
+            rank = np.empty(n, np.int64)
+            rank[order] = np.arange(n)
+            names: list[str] = []
+            for g in sorted(groups, key=lambda g: int(rank[g.rows].min())):
+                for nm in g.layout.meta['names']:
+                    if nm not in names:
+                        names.append(nm)
+            col = {nm: i for i, nm in enumerate(names)}
+            everything = np.arange(len(names))
+            stamp_ns = np.zeros(n, np.int64)
+            arrays: dict = {'position': None, 'velocity': None, 'effort': None}
+            for g in groups:
+                v = g.values
+                stamp_ns[g.rows] = v['sec'].astype(np.int64) * 1_000_000_000 + v['nsec']
+                cols = np.array([col[nm] for nm in g.layout.meta['names']], dtype=np.int64)
+                whole = len(g.rows) == n and np.array_equal(cols, everything)
+                for k in arrays:
+                    a = v[k]
+                    if a.shape[1] == 0:
+                        continue
+                    if a.shape[1] != len(cols):
+                        raise BagError(f'{self.path}: {topic}: {k} has {a.shape[1]} values '
+                                       f'for {len(cols)} names')
+                    if whole:
+                        arrays[k] = a
+                        continue
+                    if arrays[k] is None:
+                        arrays[k] = np.full((n, len(names)), np.nan)
+                    if np.array_equal(cols, everything):
+                        arrays[k][g.rows] = a
+                    else:
+                        arrays[k][np.ix_(g.rows, cols)] = a
+            for k in arrays:
+                if arrays[k] is None:
+                    arrays[k] = np.full((n, len(names)), np.nan)
+            log_ns = self._log_times(topic)
+            if not _is_identity(order):
+                log_ns, stamp_ns = log_ns[order], stamp_ns[order]
+                arrays = {k: a[order] for k, a in arrays.items()}
+            self._cache[key] = JointStates(
+                stamp=stamp_ns * 1e-9, log_time=log_ns * 1e-9, names=tuple(names),
+                position=arrays['position'], velocity=arrays['velocity'],
+                effort=arrays['effort'], stamp_ns=stamp_ns, log_time_ns=log_ns)
+        return self._cache[key]
+
+    def float64_multi_array(self, topic: Optional[str] = None) -> Float64MultiArrays:
+        topic = self._typed(topic, FLOAT64_MULTI_ARRAY)
+        key = ('fma', topic)
+        if key not in self._cache:
+            groups, order, n = self._groups(topic, _layout_float64_multi_array)
+            width = max((g.values['data'].shape[1] for g in groups), default=0)
+            data = np.full((n, width), np.nan)
+            for g in groups:
+                a = g.values['data']
+                data[g.rows, :a.shape[1]] = a
+            log_ns = self._log_times(topic)[order]
+            self._cache[key] = Float64MultiArrays(log_time=log_ns * 1e-9, data=data[order],
+                                                  log_time_ns=log_ns)
+        return self._cache[key]
+
+    def clock(self, topic: Optional[str] = None) -> ClockTimes:
+        topic = self._typed(topic, CLOCK)
+        key = ('clock', topic)
+        if key not in self._cache:
+            groups, order, n = self._groups(topic, _layout_clock)
+            time_ns = np.zeros(n, np.int64)
+            for g in groups:
+                time_ns[g.rows] = (g.values['sec'].astype(np.int64) * 1_000_000_000
+                                   + g.values['nsec'])
+            log_ns = self._log_times(topic)[order]
+            time_ns = time_ns[order]
+            self._cache[key] = ClockTimes(time=time_ns * 1e-9, log_time=log_ns * 1e-9,
+                                          time_ns=time_ns, log_time_ns=log_ns)
+        return self._cache[key]
+
+    def read(self, topic: str) -> Any:
+        """The typed arrays of `topic`, whatever of the supported types it is."""
+        topic = self.topic(topic)
+        type_name = self.topics[topic].type
+        if type_name == JOINT_STATE:
+            return self.joint_states(topic)
+        if type_name == FLOAT64_MULTI_ARRAY:
+            return self.float64_multi_array(topic)
+        if type_name == CLOCK:
+            return self.clock(topic)
+        raise BagError(f'{self.path}: no array reader for {type_name} ({topic}); use raw()')
+
+    # -------------------------------------------------- raw messages
+
+    def raw(self, topic: str) -> tuple[np.ndarray, list]:
+        """(log_time_ns (N,), [serialized bytes]) of one topic, in log-time order."""
+        topic = self.topic(topic)
+        times, datas = [], []
+        for f, idx in self._streams[topic]:
+            times.append(f.log_time[idx])
+            datas.extend(f.data(int(i)) for i in idx)
+        t = np.concatenate(times) if times else np.zeros(0, np.int64)
+        order = np.argsort(t, kind='stable')
+        return t[order], [datas[i] for i in order]
+
+    def records(self, topics: Optional[Iterable[str]] = None) -> Iterator[Record]:
+        """Every message (or those of `topics`) in log-time order."""
+        wanted = set(self.topic(t) for t in topics) if topics is not None else set(self.topics)
+        parts = []
+        for topic in sorted(wanted):
+            for k, (f, idx) in enumerate(self._streams[topic]):
+                parts.append((topic, f, idx))
+        if not parts:
+            return
+        times = np.concatenate([f.log_time[idx] for _, f, idx in parts])
+        which = np.concatenate([np.full(len(idx), k, np.int32)
+                                for k, (_, _, idx) in enumerate(parts)])
+        where = np.concatenate([idx for _, _, idx in parts])
+        order = np.argsort(times, kind='stable')
+        types = [self.topics[t].type for t, _, _ in parts]
+        for i in order.tolist():
+            k = int(which[i])
+            topic, f, _ = parts[k]
+            yield Record(topic, types[k], int(times[i]), f.data(int(where[i])))
+
+
+def read_bag(directory: Union[str, os.PathLike], *, verify_crc: bool = True,
+             allow_empty: bool = False) -> Bag:
+    """Indexes a bag directory (or a single .mcap file). Raises BagError, one line, if it is
+    missing, corrupt, truncated to nothing or (unless allow_empty) holds no message."""
+    path = Path(directory)
+    root, paths, meta = _resolve_files(path)
+    files = []
+    try:
+        for p in paths:
+            files.append(_McapFile(p, verify_crc=verify_crc))
+    except BaseException:
+        for f in files:
+            f.close()
+        raise
+    bag = Bag(root, files, meta)
+    if bag.message_count == 0 and not allow_empty:
+        bag.close()
+        raise BagError(f'{root}: bag holds no messages')
+    return bag
+
+
+def iter_records(directory: Union[str, os.PathLike],
+                 topics: Optional[Iterable[str]] = None) -> Iterator[Record]:
+    """(topic, type, log_time_ns, data) of every message, in log-time order."""
+    bag = read_bag(directory)
+    try:
+        yield from bag.records(topics)
+    finally:
+        bag.close()
