@@ -1,0 +1,505 @@
+"""Arm models on Pinocchio: D(q), C(q, dq), G(q), friction and forward dynamics.
+
+The arm is paper 001's eq. 1,
+
+    D(q) q'' + C(q, q') q' + G(q) + F(q') + d(t) = u,
+
+with ``C`` the Christoffel matrix (``D' - 2C`` skew-symmetric, what Pinocchio's
+``computeCoriolisMatrix`` returns) and ``F`` the friction of eq. 2 / eq. 49
+(:class:`Friction`). Units: SI, revolute joints in rad, rad/s, N m; prismatic joints in m, m/s, N.
+
+:class:`ArmModel` is the true arm (what the simulator integrates), :class:`NominalModel` the
+controller's estimate ``D^ = a D, C^ = b C, G^ = c G, F^ = f F`` (:class:`ModelScale`).
+
+Threading: every dynamics method takes an optional Pinocchio ``data`` (scratch space, one per
+thread or node, from :meth:`ArmModel.create_data`). With ``data=None`` the model's own internal
+scratch Data is used, which is NOT thread-safe. Methods return fresh arrays.
+
+Builtin arms (:data:`BUILTIN_MODELS`, package data ``tvsl_control/urdf/*.urdf``):
+
+``planar_2dof``
+    Paper 000 eq. 24: l1 = 0.4 m, l2 = 0.3 m, point masses m1 = m2 = 1 kg, g = 9.81 m/s^2,
+    no friction.
+``scara_3dof``
+    Paper 001 eq. 48 in its consistent form (the printed D12 has the wrong sign, see
+    :mod:`tvsl_control.core.closed_form`): m = (1.0, 0.8, 0.5) kg, l1 = 1.0, l2 = 0.8 m,
+    g = 9.8 m/s^2, friction of eq. 49: viscous 12, Coulomb 0.2 on every joint.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+import pinocchio as pin
+
+__all__ = ['ModelError', 'Friction', 'ModelScale', 'ArmModel', 'NominalModel',
+           'BUILTIN_MODELS', 'builtin_urdf_path', 'load_model']
+
+BUILTIN_MODELS = ('planar_2dof', 'scara_3dof')
+
+_BUILTIN_DEFAULTS = {
+    # name: (gravity [m/s^2], viscous [N m s/rad], coulomb [N m])
+    'planar_2dof': (9.81, 0.0, 0.0),
+    'scara_3dof': (9.8, 12.0, 0.2),
+}
+
+
+class ModelError(ValueError):
+    """A model cannot be built or used: unknown builtin, bad URDF path or content, bad sizes."""
+
+
+def _vector(x, n, what, nonneg=True):
+    a = np.array(x, dtype=float).reshape(-1)
+    if a.size == 1 and n != 1:
+        a = np.full(n, a[0])
+    if a.shape != (n,):
+        raise ModelError(f'{what} must have {n} entries (one per joint), got {a.size}')
+    if not np.all(np.isfinite(a)):
+        raise ModelError(f'{what} must be finite, got {a}')
+    if nonneg and np.any(a < 0):
+        raise ModelError(f'{what} must be >= 0, got {a}')
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class Friction:
+    """Joint friction of paper 001, eq. 2 (and eq. 49 when ``static`` is None).
+
+    ``F_i(q') = Fv_i q'_i + sgn(q'_i) [Fd_i + (Fs_i - Fd_i) exp(-|q'_i| / eps)]``,
+    with ``sgn(0) = 0``. Without ``static`` the bracket is just ``Fd_i`` (eq. 49).
+
+    At rest (``q'_i = 0``) the force is not given by this formula but by stiction: the
+    integrator (:mod:`tvsl_control.core.integrate`) holds the joint while the force needed is
+    within ``breakaway`` (``Fs`` if given, else ``Fd``).
+
+    Parameters
+    ----------
+    viscous : array_like, shape (n,)
+        Fv [N m s/rad] (prismatic: N s/m). A scalar (in any of the three) is broadcast to the
+        length of the others.
+    coulomb : array_like, shape (n,)
+        Fd, dynamic (Coulomb) friction [N m] (prismatic: N).
+    static : array_like, shape (n,), optional
+        Fs, static friction [N m]; None: no Stribeck term.
+    stribeck_velocity : float
+        eps of eq. 2 [rad/s], > 0.
+    """
+
+    viscous: np.ndarray
+    coulomb: np.ndarray
+    static: np.ndarray | None = None
+    stribeck_velocity: float = 0.01
+
+    def __post_init__(self):
+        sizes = [np.size(x) for x in (self.viscous, self.coulomb, self.static) if x is not None]
+        n = max(sizes)
+        object.__setattr__(self, 'viscous', _vector(self.viscous, n, 'viscous friction'))
+        object.__setattr__(self, 'coulomb', _vector(self.coulomb, n, 'Coulomb friction'))
+        if self.static is not None:
+            object.__setattr__(self, 'static', _vector(self.static, n, 'static friction'))
+        eps = float(self.stribeck_velocity)
+        if not (eps > 0 and math.isfinite(eps)):
+            raise ModelError(f'stribeck_velocity must be > 0 and finite, got {self.stribeck_velocity}')
+        object.__setattr__(self, 'stribeck_velocity', eps)
+
+    def __eq__(self, other):
+        if not isinstance(other, Friction):
+            return NotImplemented
+        same_static = (self.static is None and other.static is None) or (
+            self.static is not None and other.static is not None
+            and np.array_equal(self.static, other.static))
+        return (np.array_equal(self.viscous, other.viscous)
+                and np.array_equal(self.coulomb, other.coulomb) and same_static
+                and self.stribeck_velocity == other.stribeck_velocity)
+
+    def __hash__(self):
+        return hash((self.viscous.tobytes(), self.coulomb.tobytes(),
+                     None if self.static is None else self.static.tobytes(),
+                     self.stribeck_velocity))
+
+    @property
+    def n(self) -> int:
+        return self.viscous.size
+
+    @property
+    def breakaway(self) -> np.ndarray:
+        """The stiction level [N m]: Fs if given, else Fd."""
+        return self.coulomb if self.static is None else self.static
+
+    @property
+    def has_dry(self) -> bool:
+        """True when some joint has a discontinuous (Coulomb or static) term."""
+        return bool(np.any(self.breakaway > 0) or np.any(self.coulomb > 0))
+
+    def torque(self, dq) -> np.ndarray:
+        """F(dq) of eq. 2 (eq. 49 without ``static``) [N m], shape of ``dq`` (..., n)."""
+        dq = np.asarray(dq, dtype=float)
+        s = np.sign(dq)
+        if self.static is None:
+            return self.viscous * dq + s * self.coulomb
+        return self.viscous * dq + s * (self.coulomb + (self.static - self.coulomb)
+                                        * np.exp(-np.abs(dq) / self.stribeck_velocity))
+
+    @classmethod
+    def none(cls, n: int) -> 'Friction':
+        """No friction on ``n`` joints."""
+        return cls(np.zeros(n), np.zeros(n))
+
+
+@dataclass(frozen=True)
+class ModelScale:
+    """Factors of the controller's estimates (paper 001): D^ = inertia D, C^ = coriolis C,
+    G^ = gravity G, F^ = friction F. Each must be finite and >= 0 (1 = exact, 0 = ignored)."""
+
+    inertia: float = 1.0
+    coriolis: float = 1.0
+    gravity: float = 1.0
+    friction: float = 1.0
+
+    def __post_init__(self):
+        for name in ('inertia', 'coriolis', 'gravity', 'friction'):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v >= 0):
+                raise ModelError(f'ModelScale.{name} must be finite and >= 0, got {v}')
+            object.__setattr__(self, name, v)
+
+
+_f = np.asarray  # used as _f(x) with float arrays; lists and int arrays are converted too
+
+
+def _limits(values, sign):
+    a = np.array(values, dtype=float)
+    a[~np.isfinite(a) | (np.abs(a) >= 1e300)] = sign * np.inf
+    a.setflags(write=False)
+    return a
+
+
+class ArmModel:
+    """An immutable arm: a Pinocchio model (revolute and prismatic joints only), gravity, friction.
+
+    Build with :meth:`from_urdf` or :func:`load_model`. The dynamics methods (``inertia``,
+    ``coriolis``, ``gravity``, ``nonlinear``, ``forward_dynamics``, energies) take ``q``, ``dq``
+    as float arrays of shape (n,) and an optional ``data`` from :meth:`create_data`; with
+    ``data=None`` an internal scratch Data is used (not thread-safe).
+
+    Attributes
+    ----------
+    name : str
+    n : int
+        Degrees of freedom (nq = nv).
+    joint_names : tuple of str
+    joint_types : tuple of str
+        'revolute' or 'prismatic' per joint.
+    gravity_acceleration : float
+        g [m/s^2], acting along -z of the base frame.
+    friction : Friction
+    position_lower, position_upper : ndarray, shape (n,)
+        Joint limits [rad or m], +-inf where the URDF gives none.
+    effort_limits : ndarray, shape (n,)
+        |u_i| limits [N m or N], inf where none (URDF effort absent or <= 0).
+    velocity_limits : ndarray, shape (n,)
+        [rad/s or m/s], inf where none.
+    pin_model : pinocchio.Model
+        Do not modify it; the ArmModel and its derived models share it.
+    urdf_path : str or None
+    """
+
+    __slots__ = ('name', 'n', 'joint_names', 'joint_types', 'gravity_acceleration', 'friction',
+                 'position_lower', 'position_upper', 'effort_limits', 'velocity_limits',
+                 'pin_model', 'urdf_path', '_data', '_needs_sym', '_visc', '_coul', '_stat',
+                 '_eps', '__weakref__')
+
+    def __init__(self, pin_model, *, name: str, gravity: float, friction: Friction | None = None,
+                 urdf_path: str | None = None):
+        g = float(gravity)
+        if not (math.isfinite(g) and g >= 0):
+            raise ModelError(f'gravity must be finite and >= 0, got {gravity}')
+        if pin_model.nq != pin_model.nv:
+            raise ModelError(
+                f'model {name!r} has nq = {pin_model.nq} != nv = {pin_model.nv}: only revolute '
+                'and prismatic joints are supported (a URDF "continuous" or floating joint is not; '
+                'use "revolute" with wide limits)')
+        n = pin_model.nv
+        if n == 0:
+            raise ModelError(f'model {name!r} has no moving joints')
+        types = []
+        for j in range(1, pin_model.njoints):
+            jm = pin_model.joints[j]
+            short = jm.shortname()
+            if jm.nq != 1 or jm.nv != 1:
+                raise ModelError(f'joint {pin_model.names[j]!r} of {name!r} is {short} with '
+                                 f'nq = {jm.nq}, nv = {jm.nv}; only 1-DOF revolute/prismatic '
+                                 'joints are supported')
+            if short.startswith('JointModelP'):
+                types.append('prismatic')
+            elif short.startswith('JointModelR'):
+                types.append('revolute')
+            else:
+                raise ModelError(f'joint {pin_model.names[j]!r} of {name!r} is {short}; only '
+                                 'revolute and prismatic joints are supported')
+        pin_model = pin_model.copy()
+        grav = pin_model.gravity
+        grav.linear = np.array([0.0, 0.0, -g])
+        pin_model.gravity = grav
+        friction = Friction.none(n) if friction is None else friction
+        if not isinstance(friction, Friction):
+            raise ModelError(f'friction must be a Friction, got {type(friction).__name__}')
+        if friction.n != n:
+            raise ModelError(f'friction has {friction.n} joints, model {name!r} has {n}')
+        s = object.__setattr__
+        s(self, 'name', str(name))
+        s(self, 'n', n)
+        s(self, 'joint_names', tuple(pin_model.names[1:]))
+        s(self, 'joint_types', tuple(types))
+        s(self, 'gravity_acceleration', g)
+        s(self, 'friction', friction)
+        s(self, 'position_lower', _limits(pin_model.lowerPositionLimit, -1))
+        s(self, 'position_upper', _limits(pin_model.upperPositionLimit, +1))
+        eff = np.array(pin_model.effortLimit, dtype=float)
+        eff[~(eff > 0)] = np.inf
+        s(self, 'effort_limits', _limits(eff, +1))
+        vel = np.array(pin_model.velocityLimit, dtype=float)
+        vel[~(vel > 0)] = np.inf
+        s(self, 'velocity_limits', _limits(vel, +1))
+        s(self, 'pin_model', pin_model)
+        s(self, 'urdf_path', urdf_path)
+        s(self, '_data', pin_model.createData())
+        # Pinocchio's Python crba fills the lower triangle too; check once, symmetrise if not.
+        probe = np.linspace(0.3, 1.1, n)
+        M = pin.crba(pin_model, self._data, probe)
+        s(self, '_needs_sym', not np.array_equal(M, M.T))
+        s(self, '_visc', friction.viscous)
+        s(self, '_coul', friction.coulomb)
+        s(self, '_stat', None if friction.static is None else friction.static - friction.coulomb)
+        s(self, '_eps', friction.stribeck_velocity)
+
+    def __setattr__(self, key, value):
+        raise AttributeError(f'ArmModel is immutable (tried to set {key!r}); use with_friction()')
+
+    def __delattr__(self, key):
+        raise AttributeError('ArmModel is immutable')
+
+    def __repr__(self):
+        return (f'ArmModel({self.name!r}, n={self.n}, joints={self.joint_names}, '
+                f'g={self.gravity_acceleration})')
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_urdf(cls, path, name: str | None = None, gravity: float = 9.81,
+                  friction: Friction | None = None) -> 'ArmModel':
+        """Load an arm from a URDF file.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            URDF file.
+        name : str, optional
+            Model name; default: the URDF robot name.
+        gravity : float
+            g [m/s^2], along -z of the base frame.
+        friction : Friction, optional
+            Joint friction; default none (URDF ``<dynamics>`` tags are not read).
+
+        Raises
+        ------
+        ModelError
+            Missing or unreadable file, a URDF Pinocchio rejects, unsupported joints.
+        """
+        path = os.fspath(path)
+        if not os.path.isfile(path):
+            raise ModelError(f'URDF file not found: {path!r}')
+        try:
+            pm = pin.buildModelFromUrdf(path)
+        except Exception as exc:  # pinocchio raises ValueError / RuntimeError / std::exception
+            raise ModelError(f'cannot build a model from URDF {path!r}: {exc}') from exc
+        return cls(pm, name=name or pm.name or os.path.splitext(os.path.basename(path))[0],
+                   gravity=gravity, friction=friction, urdf_path=path)
+
+    def with_friction(self, friction: Friction) -> 'ArmModel':
+        """The same arm with another friction (shares the Pinocchio model)."""
+        return ArmModel(self.pin_model, name=self.name, gravity=self.gravity_acceleration,
+                        friction=friction, urdf_path=self.urdf_path)
+
+    def scaled(self, scale: ModelScale) -> 'NominalModel':
+        """The controller's estimate of this arm, scaled by ``scale``."""
+        return NominalModel(self, scale)
+
+    def create_data(self):
+        """A fresh scratch ``pinocchio.Data``, one per user (thread / node)."""
+        return self.pin_model.createData()
+
+    # ------------------------------------------------------------------ dynamics (hot)
+    def inertia(self, q, data=None) -> np.ndarray:
+        """D(q), shape (n, n), symmetric [kg m^2 / kg] (pin.crba)."""
+        M = pin.crba(self.pin_model, self._data if data is None else data, _f(q))
+        if self._needs_sym:
+            M = np.triu(M) + np.triu(M, 1).T
+        return M
+
+    def coriolis(self, q, dq, data=None) -> np.ndarray:
+        """Christoffel C(q, dq), shape (n, n) (pin.computeCoriolisMatrix); D' - 2C is skew."""
+        return pin.computeCoriolisMatrix(self.pin_model, self._data if data is None else data,
+                                         _f(q), _f(dq))
+
+    def gravity(self, q, data=None) -> np.ndarray:
+        """G(q), shape (n,) [N m / N] (pin.computeGeneralizedGravity)."""
+        return pin.computeGeneralizedGravity(self.pin_model,
+                                             self._data if data is None else data, _f(q))
+
+    def nonlinear(self, q, dq, data=None) -> np.ndarray:
+        """C(q, dq) dq + G(q), shape (n,) (pin.nonLinearEffects)."""
+        return pin.nonLinearEffects(self.pin_model, self._data if data is None else data, _f(q),
+                                    _f(dq))
+
+    def friction_torque(self, dq) -> np.ndarray:
+        """F(dq) of eq. 2 / 49, sgn(0) = 0, shape (n,)."""
+        dq = np.asarray(dq, dtype=float)
+        if self._stat is None:
+            return self._visc * dq + np.sign(dq) * self._coul
+        return self._visc * dq + np.sign(dq) * (
+            self._coul + self._stat * np.exp(-np.abs(dq) / self._eps))
+
+    def forward_dynamics(self, q, dq, tau, data=None) -> np.ndarray:
+        """q'' solving D q'' + C q' + G + F(q') = tau, shape (n,) (pin.aba).
+
+        ``F`` uses sgn(0) = 0, i.e. no stiction at rest: for the stick/slip behaviour use
+        :mod:`tvsl_control.core.integrate`. Subtract a disturbance from ``tau`` first.
+        """
+        dq = _f(dq)
+        tau = _f(tau) - self.friction_torque(dq)
+        return pin.aba(self.pin_model, self._data if data is None else data, _f(q), dq, tau)
+
+    def kinetic_energy(self, q, dq, data=None) -> float:
+        """dq^T D(q) dq / 2 [J]."""
+        return float(pin.computeKineticEnergy(self.pin_model,
+                                              self._data if data is None else data, _f(q),
+                                              _f(dq)))
+
+    def potential_energy(self, q, data=None) -> float:
+        """Gravitational potential energy [J] (zero with every link's centre of mass at z = 0)."""
+        return float(pin.computePotentialEnergy(self.pin_model,
+                                                self._data if data is None else data, _f(q)))
+
+
+class NominalModel:
+    """The controller's estimate of an :class:`ArmModel`: ``D^ = a D``, ``C^ = b C``,
+    ``G^ = c G``, ``F^ = f F`` with ``(a, b, c, f)`` the fields of :class:`ModelScale`.
+
+    Same call signatures as :class:`ArmModel` for ``inertia``, ``coriolis``, ``gravity``,
+    ``nonlinear`` (= C^ dq + G^), ``friction_torque``, ``create_data``; attributes ``n``,
+    ``joint_names``, ``name``, ``scale``, ``base`` (the ArmModel), ``effort_limits``,
+    ``gravity_acceleration``.
+    """
+
+    __slots__ = ('base', 'scale', 'name', 'n', 'joint_names', 'joint_types', 'effort_limits',
+                 'gravity_acceleration', '_a', '_b', '_c', '_f', '_same')
+
+    def __init__(self, base: ArmModel, scale: ModelScale | None = None):
+        scale = ModelScale() if scale is None else scale
+        if not isinstance(scale, ModelScale):
+            raise ModelError(f'scale must be a ModelScale, got {type(scale).__name__}')
+        s = object.__setattr__
+        s(self, 'base', base)
+        s(self, 'scale', scale)
+        s(self, 'name', base.name)
+        s(self, 'n', base.n)
+        s(self, 'joint_names', base.joint_names)
+        s(self, 'joint_types', base.joint_types)
+        s(self, 'effort_limits', base.effort_limits)
+        s(self, 'gravity_acceleration', base.gravity_acceleration)
+        s(self, '_a', scale.inertia)
+        s(self, '_b', scale.coriolis)
+        s(self, '_c', scale.gravity)
+        s(self, '_f', scale.friction)
+        s(self, '_same', scale.coriolis == scale.gravity)
+
+    def __setattr__(self, key, value):
+        raise AttributeError('NominalModel is immutable')
+
+    def __repr__(self):
+        return f'NominalModel({self.name!r}, {self.scale})'
+
+    def create_data(self):
+        return self.base.create_data()
+
+    def inertia(self, q, data=None) -> np.ndarray:
+        """D^(q) = scale.inertia D(q), shape (n, n)."""
+        M = self.base.inertia(q, data)
+        if self._a != 1.0:
+            M *= self._a
+        return M
+
+    def coriolis(self, q, dq, data=None) -> np.ndarray:
+        """C^(q, dq) = scale.coriolis C(q, dq), shape (n, n)."""
+        C = self.base.coriolis(q, dq, data)
+        if self._b != 1.0:
+            C *= self._b
+        return C
+
+    def gravity(self, q, data=None) -> np.ndarray:
+        """G^(q) = scale.gravity G(q), shape (n,)."""
+        G = self.base.gravity(q, data)
+        if self._c != 1.0:
+            G *= self._c
+        return G
+
+    def nonlinear(self, q, dq, data=None) -> np.ndarray:
+        """C^ dq + G^, shape (n,)."""
+        h = self.base.nonlinear(q, dq, data)
+        if self._same:
+            if self._b != 1.0:
+                h *= self._b
+            return h
+        G = self.base.gravity(q, data)
+        return self._b * (h - G) + self._c * G
+
+    def friction_torque(self, dq) -> np.ndarray:
+        """F^(dq) = scale.friction F(dq), shape (n,)."""
+        F = self.base.friction_torque(dq)
+        if self._f != 1.0:
+            F *= self._f
+        return F
+
+
+def builtin_urdf_path(name: str) -> str:
+    """Filesystem path of a builtin arm's URDF (package data)."""
+    if name not in BUILTIN_MODELS:
+        raise ModelError(f'unknown builtin model {name!r}; builtins: {", ".join(BUILTIN_MODELS)}')
+    ref = resources.files('tvsl_control').joinpath('urdf', f'{name}.urdf')
+    path = os.fspath(ref)
+    if not os.path.isfile(path):
+        raise ModelError(f'builtin model {name!r}: URDF missing from the package ({path})')
+    return path
+
+
+def load_model(spec: str) -> ArmModel:
+    """A builtin arm by name (with its paper's g and friction), or an arm from a URDF path.
+
+    Parameters
+    ----------
+    spec : str
+        'planar_2dof' (g = 9.81, no friction), 'scara_3dof' (g = 9.8, eq. 49 friction: viscous
+        12, Coulomb 0.2 on every joint), or a path to a URDF file (g = 9.81, no friction).
+
+    Raises
+    ------
+    ModelError
+        Unknown name (neither a builtin nor an existing file), or a URDF that cannot be loaded.
+    """
+    spec = os.fspath(spec)
+    if spec in BUILTIN_MODELS:
+        g, visc, coul = _BUILTIN_DEFAULTS[spec]
+        path = builtin_urdf_path(spec)
+        pm = pin.buildModelFromUrdf(path)
+        n = pm.nv
+        return ArmModel(pm, name=spec, gravity=g, urdf_path=path,
+                        friction=Friction(np.full(n, visc), np.full(n, coul)))
+    looks_like_path = os.sep in spec or spec.endswith('.urdf') or os.path.exists(spec)
+    if not looks_like_path:
+        raise ModelError(f'unknown model {spec!r}: not a builtin ({", ".join(BUILTIN_MODELS)}) '
+                         'and not a URDF path')
+    return ArmModel.from_urdf(spec)
