@@ -1,0 +1,83 @@
+"""itae_report: offline evaluation of a bag -- ITAE per joint (eq. 11), constraint checks, plots.
+
+    itae_report BAG [--json FILE] [--plot DIR] [--params-file SCENARIO.yaml]
+                    [--v-max V1,V2] [--a-max A1,A2] [--c-f C1,C2] [--window S]
+
+t is measured from the motion start (the first state smc_controller answered). Limits for the
+verdicts come from --v-max/--a-max, or from the smc_controller section of --params-file; with
+c_f known the report also gives paper 000's closed-form ITAE (eq. 12) over the same horizon.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..bag.reader import read_bag
+from ..core.metrics import ACCELERATION_WINDOW
+from ..core.scenario import ScenarioError, load_scenario
+from ..report import Limits, ReportError, format_table, report, run_from_bag
+
+
+def _floats(text):
+    try:
+        return [float(x) for x in text.split(',') if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r} is not a comma-separated list of numbers')
+
+
+def limits_from(args, n: int) -> Limits | None:
+    v = a = cf = None
+    if args.params_file:
+        ctl = load_scenario(args.params_file).controller
+        if str(ctl.get('law', 'tvsl')).startswith('tvsl'):
+            v, a, cf = ctl.get('tvsl.v_max'), ctl.get('tvsl.a_max'), ctl.get('tvsl.c_f')
+    v = args.v_max or v
+    a = args.a_max or a
+    cf = args.c_f or cf
+    if v is None and a is None:
+        return None
+    full = lambda x: np.broadcast_to(np.asarray(x if x is not None else [np.inf], float), (n,))
+    return Limits(full(v), full(a), None if cf is None else full(cf))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='itae_report', description=__doc__.split('\n')[0])
+    ap.add_argument('bag', help='bag directory (metadata.yaml + .mcap) or an .mcap file')
+    ap.add_argument('--json', metavar='FILE', help="write the report as JSON ('-': stdout)")
+    ap.add_argument('--plot', metavar='DIR', help='write PNG figures into DIR')
+    ap.add_argument('--params-file', metavar='YAML', help='scenario file for limits and c_f')
+    ap.add_argument('--v-max', type=_floats)
+    ap.add_argument('--a-max', type=_floats)
+    ap.add_argument('--c-f', type=_floats)
+    ap.add_argument('--window', type=float, default=ACCELERATION_WINDOW,
+                    help='acceleration window [s] (default 0.02)')
+    args = ap.parse_args(argv)
+    try:
+        with read_bag(args.bag) as bag:
+            run = run_from_bag(bag)
+        limits = limits_from(args, len(run.names))
+        doc = report(run, limits, window=args.window)
+    except (ReportError, ScenarioError, ValueError, OSError) as exc:
+        print(f'itae_report: {args.bag}: {exc}', file=sys.stderr)
+        return 2
+    print(format_table(doc))
+    if args.json:
+        text = json.dumps(doc, indent=2, default=float)
+        if args.json == '-':
+            print(text)
+        else:
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.json).write_text(text + '\n')
+    if args.plot:
+        from ..plots import plot_run
+        for p in plot_run(run, args.plot, limits):
+            print(f'wrote {p}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
