@@ -66,6 +66,9 @@ PLANT_PARAMS = (
     _p('lockstep', False, 'bool', '-', 'after publishing state k, wait for its command before '
        'integrating to k+1 (deterministic, faster than real time)', live=False),
     _p('publish_clock', False, 'bool', '-', 'publish simulation time on clock', live=False),
+    _p('wait_for_subscribers', 1, 'int', '-', 'lockstep: publish the first state once '
+       'joint_states has this many subscribers (e.g. 2: controller and recorder)', live=False,
+       low=0, high=100),
     _p('duration', 0.0, 'double', 's', 'stop after this much simulated time; 0: run until '
        'shut down', live=False, low=0.0),
     _p('substeps', 4, 'int', '-', 'integrator sub-steps per sample period', live=False, low=1,
