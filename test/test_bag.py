@@ -1,0 +1,496 @@
+"""BagWriter / read_bag against independent readers (rosbags, mcap + mcap-ros2-support)."""
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import struct
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap.exceptions import EndOfFile
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap_ros2.decoder import DecoderFactory
+from rclpy.serialization import serialize_message
+from rosbags.rosbag2 import Reader as RosbagsReader
+from rosbags.typesys import Stores, get_typestore
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from tvsl_control.bag import definitions
+from tvsl_control.bag.errors import BagError
+from tvsl_control.bag.reader import read_bag
+from tvsl_control.bag.writer import BagWriter
+
+JS, FMA, CLK = 'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray', \
+    'rosgraph_msgs/msg/Clock'
+T0 = 1_765_000_000_123_456_789
+QOS_YAML = '\n'.join([
+    '- history: keep_last', '  depth: 10', '  reliability: reliable', '  durability: volatile',
+    '  deadline:', '    sec: 9223372036', '    nsec: 854775807',
+    '  lifespan:', '    sec: 9223372036', '    nsec: 854775807',
+    '  liveliness: automatic',
+    '  liveliness_lease_duration:', '    sec: 9223372036', '    nsec: 854775807',
+    '  avoid_ros_namespace_conventions: false'])
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def share(pkg: str, name: str) -> str:
+    return (Path(sys.prefix) / 'share' / pkg / 'msg' / f'{name}.msg').read_text()
+
+
+def rosbags_decode(raw: bytes, msgtype: str):
+    """rosbags' deserializer. Its size check allows 3 trailing bytes, but Fast CDR (rclpy)
+    pads a message that ends in an empty float64[] to 8: accept up to 7, and no more."""
+    msgdef = TYPESTORE.get_msgdef(msgtype)
+    msg, pos = msgdef.deserialize_cdr_le(raw[4:], 0, msgdef.cls, TYPESTORE)
+    assert 0 <= len(raw) - 4 - pos <= 7
+    return msg
+
+
+def make_messages(n_js: int = 400, seed: int = 3):
+    """(topic, type, log_time_ns, ros message, serialized) in log-time order.
+
+    Serialized once: Fast CDR leaves alignment padding uninitialised, so serializing the same
+    message twice need not give the same bytes."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n_js):
+        t = T0 + i * 5_000_000 + int(rng.integers(0, 1000))
+        js = JointState()
+        stamp = i * 0.005
+        js.header.stamp.sec = int(stamp)
+        js.header.stamp.nanosec = int(round((stamp - int(stamp)) * 1e9))
+        js.header.frame_id = 'base_link' if i < 300 else ''
+        if i < 250:
+            js.name = ['joint1', 'joint2']
+        else:                      # a broadcaster that reorders and adds a joint
+            js.name = ['joint3', 'joint2', 'joint1']
+        k = len(js.name)
+        js.position = rng.normal(size=k).tolist()
+        js.velocity = rng.normal(size=k).tolist()
+        js.effort = [] if i % 7 == 3 else rng.normal(size=k).tolist()
+        out.append(('/joint_states', JS, t, js, serialize_message(js)))
+        cmd = Float64MultiArray()
+        if i % 50 == 0:
+            cmd.layout.dim = [MultiArrayDimension(label='joints', size=2, stride=2)]
+        cmd.data = rng.normal(size=2).tolist()
+        out.append(('/effort_controller/commands', FMA, t + 100_000, cmd, serialize_message(cmd)))
+        if i % 4 == 0:
+            clk = Clock()
+            clk.clock.sec = 100 + i // 200
+            clk.clock.nanosec = (i % 200) * 5_000_000
+            out.append(('/clock', CLK, t + 200_000, clk, serialize_message(clk)))
+    return out
+
+
+def write_bag(directory: Path, messages, **kwargs) -> Path:
+    with BagWriter(directory, **kwargs) as writer:
+        writer.add_topic('/joint_states', JS, QOS_YAML)
+        writer.add_topic('/effort_controller/commands', FMA, QOS_YAML)
+        writer.add_topic('/clock', CLK)
+        for topic, _, t, _, data in messages:
+            writer.write(topic, data, t, publish_time_ns=t - 1000)
+    return directory
+
+
+@pytest.fixture(scope='module')
+def sample(tmp_path_factory):
+    messages = make_messages()
+    bag = write_bag(tmp_path_factory.mktemp('bags') / 'sample', messages, chunk_size=4096)
+    return bag, messages
+
+
+def js_equal(a, b) -> bool:
+    return (a.header.stamp.sec == b.header.stamp.sec
+            and a.header.stamp.nanosec == b.header.stamp.nanosec
+            and a.header.frame_id == b.header.frame_id and list(a.name) == list(b.name)
+            and list(a.position) == list(b.position) and list(a.velocity) == list(b.velocity)
+            and list(a.effort) == list(b.effort))
+
+
+def fma_equal(a, b) -> bool:
+    return (list(a.data) == list(b.data) and a.layout.data_offset == b.layout.data_offset
+            and [(d.label, d.size, d.stride) for d in a.layout.dim]
+            == [(d.label, d.size, d.stride) for d in b.layout.dim])
+
+
+def same(msgtype, got, sent) -> bool:
+    if msgtype == JS:
+        return js_equal(got, sent)
+    if msgtype == FMA:
+        return fma_equal(got, sent)
+    return got.clock.sec == sent.clock.sec and got.clock.nanosec == sent.clock.nanosec
+
+
+# ------------------------------------------------------------------ definitions
+
+def test_definition_text_is_rosbag2s_ros2msg_layout():
+    sep = '\n' + '=' * 80 + '\n'
+    expected_js = (share('sensor_msgs', 'JointState') + sep + 'MSG: std_msgs/Header\n'
+                   + share('std_msgs', 'Header') + sep + 'MSG: builtin_interfaces/Time\n'
+                   + share('builtin_interfaces', 'Time'))
+    assert definitions.message_definition(JS) == ('ros2msg', expected_js)
+    expected_fma = (share('std_msgs', 'Float64MultiArray') + sep + 'MSG: std_msgs/MultiArrayLayout\n'
+                    + share('std_msgs', 'MultiArrayLayout') + sep
+                    + 'MSG: std_msgs/MultiArrayDimension\n' + share('std_msgs', 'MultiArrayDimension'))
+    assert definitions.full_text(FMA) == expected_fma
+    assert definitions.full_text('rosgraph_msgs/Clock') == (
+        share('rosgraph_msgs', 'Clock') + sep + 'MSG: builtin_interfaces/Time\n'
+        + share('builtin_interfaces', 'Time'))
+    assert definitions.type_description_hash(JS).startswith('RIHS01_')
+    with pytest.raises(BagError):
+        definitions.message_definition('no_such_pkg/msg/Nothing')
+
+
+# ------------------------------------------------------------------ MCAP structure
+
+def test_mcap_schema_channels_profile_and_summary(sample):
+    bag, messages = sample
+    path = bag / 'sample_0.mcap'
+    with open(path, 'rb') as handle:
+        reader = make_reader(handle)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        meta = list(reader.iter_metadata())
+    assert header.profile == 'ros2'
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == len(messages)
+    schemas = {s.name: s for s in summary.schemas.values()}
+    assert set(schemas) == {JS, FMA, CLK}
+    for name, schema in schemas.items():
+        assert schema.encoding == 'ros2msg'
+        assert schema.data.decode() == definitions.full_text(name)
+    channels = {c.topic: c for c in summary.channels.values()}
+    assert set(channels) == {'/joint_states', '/effort_controller/commands', '/clock'}
+    for topic, channel in channels.items():
+        assert channel.message_encoding == 'cdr'
+        assert channel.metadata['offered_qos_profiles'] == (QOS_YAML if topic != '/clock' else '[]')
+        assert channel.metadata['topic_type_hash'] == definitions.type_description_hash(
+            summary.schemas[channel.schema_id].name)
+    by_channel = {c.id: sum(1 for m in messages if m[0] == c.topic) for c in channels.values()}
+    assert dict(summary.statistics.channel_message_counts) == by_channel
+    assert len(summary.chunk_indexes) > 5
+    (record,) = [m for m in meta if m.name == 'rosbag2']
+    serialized = yaml.safe_load(record.metadata['serialized_metadata'])
+    assert serialized['message_count'] == len(messages)
+
+
+def test_mcap_ros2_decoder_reads_every_message(sample):
+    bag, messages = sample
+    with open(bag / 'sample_0.mcap', 'rb') as handle:
+        reader = make_reader(handle, decoder_factories=[DecoderFactory()])
+        got = [(c.topic, s.name, m.log_time, m.publish_time, d)
+               for s, c, m, d in reader.iter_decoded_messages(log_time_order=True)]
+    assert len(got) == len(messages)
+    for (topic, msgtype, t, pub, decoded), (s_topic, s_type, s_t, sent, _) in zip(got, messages):
+        assert (topic, msgtype, t, pub) == (s_topic, s_type, s_t, s_t - 1000)
+        assert same(msgtype, decoded, sent)
+
+
+def test_rosbags_reads_every_message(sample):
+    bag, messages = sample
+    with RosbagsReader(bag) as reader:
+        assert reader.message_count == len(messages)
+        conns = {c.topic: c for c in reader.connections}
+        assert {t: c.msgtype for t, c in conns.items()} == {
+            '/joint_states': JS, '/effort_controller/commands': FMA, '/clock': CLK}
+        for topic, conn in conns.items():
+            assert conn.msgcount == sum(1 for m in messages if m[0] == topic)
+            assert conn.msgdef.data == definitions.full_text(conn.msgtype)
+            assert conn.ext.serialization_format == 'cdr'
+        qos = conns['/joint_states'].ext.offered_qos_profiles
+        assert len(qos) == 1 and qos[0].depth == 10
+        got = [(c.topic, c.msgtype, t, rosbags_decode(raw, c.msgtype))
+               for c, t, raw in reader.messages()]
+    assert len(got) == len(messages)
+    got.sort(key=lambda g: g[2])
+    for (topic, msgtype, t, decoded), (s_topic, _, s_t, sent, _) in zip(got, messages):
+        assert (topic, t) == (s_topic, s_t)
+        if msgtype == JS:
+            assert (decoded.header.stamp.sec, decoded.header.stamp.nanosec) == \
+                (sent.header.stamp.sec, sent.header.stamp.nanosec)
+            assert decoded.name == list(sent.name)
+            for field in ('position', 'velocity', 'effort'):
+                assert decoded.__getattribute__(field).tolist() == list(getattr(sent, field))
+        elif msgtype == FMA:
+            assert decoded.data.tolist() == list(sent.data)
+            assert [d.label for d in decoded.layout.dim] == [d.label for d in sent.layout.dim]
+        else:
+            assert (decoded.clock.sec, decoded.clock.nanosec) == \
+                (sent.clock.sec, sent.clock.nanosec)
+
+
+def test_metadata_yaml_has_what_rosbag2_needs(sample):
+    bag, messages = sample
+    text = (bag / 'metadata.yaml').read_text()
+    info = yaml.safe_load(text)['rosbag2_bagfile_information']
+    assert list(info) == ['version', 'storage_identifier', 'duration', 'starting_time',
+                          'message_count', 'topics_with_message_count', 'compression_format',
+                          'compression_mode', 'relative_file_paths', 'files', 'custom_data',
+                          'ros_distro']
+    assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
+    assert info['ros_distro'] == 'jazzy'
+    assert info['relative_file_paths'] == ['sample_0.mcap']
+    times = [m[2] for m in messages]
+    assert info['starting_time'] == {'nanoseconds_since_epoch': min(times)}
+    assert info['duration'] == {'nanoseconds': max(times) - min(times)}
+    assert info['message_count'] == len(messages)
+    assert info['compression_format'] == '' and info['compression_mode'] == ''
+    assert info['files'] == [{'path': 'sample_0.mcap',
+                              'starting_time': {'nanoseconds_since_epoch': min(times)},
+                              'duration': {'nanoseconds': max(times) - min(times)},
+                              'message_count': len(messages)}]
+    topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
+    for name, entry in topics.items():
+        meta = entry['topic_metadata']
+        assert entry['message_count'] == sum(1 for m in messages if m[0] == name)
+        assert meta['serialization_format'] == 'cdr'
+        assert meta['type_description_hash'] == definitions.type_description_hash(meta['type'])
+        expected = yaml.safe_load(QOS_YAML) if name != '/clock' else []
+        assert meta['offered_qos_profiles'] == expected
+    # yaml-cpp's block layout, as rosbag2 writes it
+    assert '\n        offered_qos_profiles:\n          - history: keep_last\n            depth: 10\n' \
+        in text
+    assert '\n  custom_data: ~\n' in text and '\n  compression_format: ""\n' in text
+
+
+# ------------------------------------------------------------------ fast reader
+
+def test_fast_reader_agrees_with_rosbags(sample):
+    bag, messages = sample
+    with RosbagsReader(bag) as reader:
+        decoded = {}
+        for conn, t, raw in reader.messages():
+            decoded.setdefault(conn.topic, []).append((t, rosbags_decode(raw, conn.msgtype)))
+    for v in decoded.values():
+        v.sort(key=lambda x: x[0])
+    with read_bag(bag) as ours:
+        assert ours.complete and not ours.truncated
+        assert {t: (i.type, i.count) for t, i in ours.topics.items()} == {
+            t: (msgtype, len(decoded[t])) for t, msgtype in
+            [('/joint_states', JS), ('/effort_controller/commands', FMA), ('/clock', CLK)]}
+        js = ours.joint_states()
+        ref = decoded['/joint_states']
+        assert js.names == ('joint1', 'joint2', 'joint3')
+        assert js.log_time_ns.tolist() == [t for t, _ in ref]
+        np.testing.assert_array_equal(js.log_time, np.array([t for t, _ in ref]) * 1e-9)
+        assert js.stamp_ns.tolist() == [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+                                        for _, m in ref]
+        for field in ('position', 'velocity', 'effort'):
+            expected = np.full((len(ref), 3), np.nan)
+            for row, (_, m) in enumerate(ref):
+                values = getattr(m, field)
+                for name, value in zip(m.name, values):
+                    expected[row, js.names.index(name)] = value
+            np.testing.assert_array_equal(getattr(js, field), expected)
+        cmd = ours.float64_multi_array('effort_controller/commands')
+        ref = decoded['/effort_controller/commands']
+        np.testing.assert_array_equal(cmd.data, np.array([m.data for _, m in ref]))
+        assert cmd.log_time_ns.tolist() == [t for t, _ in ref]
+        clk = ours.clock()
+        ref = decoded['/clock']
+        assert clk.time_ns.tolist() == [m.clock.sec * 10**9 + m.clock.nanosec for _, m in ref]
+        np.testing.assert_allclose(clk.time, clk.time_ns * 1e-9)
+        records = list(ours.records())
+        assert [r.log_time_ns for r in records] == [m[2] for m in messages]
+        assert [r.data for r in records] == [m[4] for m in messages]
+        assert [r.topic for r in records] == [m[0] for m in messages]
+
+
+# ------------------------------------------------------------------ crashes
+
+def chunk_ends(path: Path) -> list[tuple[int, int]]:
+    """(end offset of chunk, messages in it), from the intact file's summary."""
+    with open(path, 'rb') as handle:
+        summary = make_reader(handle).get_summary()
+    out = []
+    with open(path, 'rb') as handle:
+        data = handle.read()
+    for index in summary.chunk_indexes:
+        n = sum(len(data[o + 9 + 2 + 4:o + 9 + 2 + 4 + struct.unpack_from(
+            '<I', data, o + 9 + 2)[0]]) // 16 for o in index.message_index_offsets.values())
+        out.append((index.chunk_start_offset + index.chunk_length, n))
+    return out
+
+
+@pytest.mark.parametrize('fraction', [0.55, 0.9])
+def test_truncated_mcap_reads_up_to_last_complete_chunk(sample, tmp_path, fraction):
+    bag, messages = sample
+    original = bag / 'sample_0.mcap'
+    cut_bag = tmp_path / 'cut'
+    cut_bag.mkdir()
+    data = original.read_bytes()
+    cut = int(len(data) * fraction)
+    (cut_bag / 'cut_0.mcap').write_bytes(data[:cut])     # no metadata.yaml either
+    expected = sum(n for end, n in chunk_ends(original) if end <= cut)
+    assert 0 < expected < len(messages)
+
+    # an independent streaming reader gets the same messages, then hits the cut (mcap 1.6
+    # raises EndOfFile, or struct.error when the cut falls inside a message-index record)
+    streamed = []
+    with open(cut_bag / 'cut_0.mcap', 'rb') as handle:
+        with pytest.raises((EndOfFile, struct.error)):
+            for record in StreamReader(handle).records:
+                if isinstance(record, Message):
+                    streamed.append((record.log_time, record.data))
+    assert len(streamed) == expected
+
+    with read_bag(cut_bag) as ours:
+        assert not ours.complete and ours.truncated
+        assert ours.message_count == expected
+        records = list(ours.records())
+        assert [(r.log_time_ns, r.data) for r in records] == sorted(streamed)
+        assert [(r.topic, r.log_time_ns) for r in records] == \
+            [(m[0], m[2]) for m in messages[:expected]]
+        js = ours.joint_states()
+        with read_bag(bag) as full:
+            whole = full.joint_states()
+            cols = [whole.names.index(n) for n in js.names]
+            np.testing.assert_array_equal(js.position, whole.position[:len(js), cols])
+            np.testing.assert_array_equal(js.stamp, whole.stamp[:len(js)])
+
+
+def test_writer_closes_a_chunk_every_flush_period(tmp_path):
+    """Simulated SIGKILL: copy the files while the writer is still open."""
+    directory = tmp_path / 'live'
+    writer = BagWriter(directory, flush_period_s=0.2)
+    try:
+        assert yaml.safe_load((directory / 'metadata.yaml').read_text())[
+            'rosbag2_bagfile_information']['message_count'] == 0
+        writer.add_topic('/joint_states', JS)
+        sent = []
+        for i in range(20):
+            m = JointState()
+            m.name = ['a']
+            m.position = [float(i)]
+            sent.append(serialize_message(m))
+            writer.write('/joint_states', sent[-1], T0 + i)
+        time.sleep(0.6)               # no further writes: the flusher thread closes the chunk
+        snapshot = tmp_path / 'snapshot'
+        shutil.copytree(directory, snapshot)
+    finally:
+        writer.finish()
+        writer.finish()               # idempotent
+    info = yaml.safe_load((snapshot / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['message_count'] == 20
+    assert info['relative_file_paths'] == ['live_0.mcap']
+    with read_bag(snapshot) as bag:
+        assert not bag.complete
+        assert [r.data for r in bag.records()] == sent
+    with open(snapshot / 'live_0.mcap', 'rb') as handle:
+        got = []
+        with pytest.raises(EndOfFile):
+            for record in StreamReader(handle).records:
+                if isinstance(record, Message):
+                    got.append(record.data)
+    assert got == sent
+    with read_bag(directory) as bag:
+        assert bag.complete and bag.message_count == 20
+
+
+# ------------------------------------------------------------------ refusals and errors
+
+def test_overwrite_is_refused_unless_asked(tmp_path):
+    directory = tmp_path / 'bag'
+    write_bag(directory, make_messages(5))
+    with pytest.raises(BagError, match='already exists'):
+        BagWriter(directory)
+    assert issubclass(BagError, ValueError)
+    (directory / 'notes.txt').write_text('keep me')
+    write_bag(directory, make_messages(3), overwrite=True)
+    assert (directory / 'notes.txt').read_text() == 'keep me'
+    with read_bag(directory) as bag:
+        assert bag.topics['/joint_states'].count == 3
+    with pytest.raises(BagError):
+        BagWriter(tmp_path / 'file.txt' / '..')
+    (tmp_path / 'plain').write_text('x')
+    with pytest.raises(BagError, match='not a directory'):
+        BagWriter(tmp_path / 'plain')
+
+
+def test_writer_rejects_misuse(tmp_path):
+    with BagWriter(tmp_path / 'b') as writer:
+        with pytest.raises(BagError):
+            writer.write('/nope', b'\x00\x01\x00\x00', T0)
+        with pytest.raises(BagError):
+            writer.add_topic('relative', JS)
+        writer.add_topic('/x', JS)
+        with pytest.raises(BagError):
+            writer.add_topic('/x', FMA)
+    with pytest.raises(BagError):
+        writer.write('/x', b'', T0)
+
+
+def one_line_error(path) -> str:
+    with pytest.raises(BagError) as info:
+        read_bag(path)
+    message = str(info.value)
+    assert message and '\n' not in message
+    return message
+
+
+def test_empty_and_corrupt_bags_raise_bag_error(tmp_path, sample):
+    bag, _ = sample
+    assert 'no such bag' in one_line_error(tmp_path / 'missing')
+    (tmp_path / 'emptydir').mkdir()
+    assert 'no .mcap' in one_line_error(tmp_path / 'emptydir')
+    with BagWriter(tmp_path / 'nomsg') as writer:
+        writer.add_topic('/joint_states', JS)
+    assert 'no messages' in one_line_error(tmp_path / 'nomsg')
+    assert read_bag(tmp_path / 'nomsg', allow_empty=True).message_count == 0
+
+    data = (bag / 'sample_0.mcap').read_bytes()
+    cases = {
+        'zero': b'',
+        'magic': data[:8],
+        'header_cut': data[:20],
+        'random': os.urandom(4096),
+        'garbage_after_header': data[:8] + b'\x55' * 100,
+    }
+    flipped = bytearray(data)
+    flipped[len(data) // 3] ^= 0xFF      # inside a chunk: its CRC no longer matches
+    cases['flipped'] = bytes(flipped)
+    for name, content in cases.items():
+        d = tmp_path / name
+        d.mkdir()
+        (d / f'{name}_0.mcap').write_bytes(content)
+        one_line_error(d)
+    assert 'CRC' in one_line_error(tmp_path / 'flipped')
+
+
+def test_single_mcap_and_missing_metadata(sample, tmp_path):
+    bag, messages = sample
+    with read_bag(bag / 'sample_0.mcap') as direct:
+        assert direct.message_count == len(messages)
+    copy = tmp_path / 'nometa'
+    copy.mkdir()
+    shutil.copy(bag / 'sample_0.mcap', copy / 'whatever.mcap')
+    with read_bag(copy) as b:
+        assert b.message_count == len(messages) and b.metadata is None
+        assert len(b.joint_states()) == sum(1 for m in messages if m[0] == '/joint_states')
+
+
+def test_every_cut_point_reads_complete_chunks_only(sample, tmp_path):
+    bag, messages = sample
+    original = bag / 'sample_0.mcap'
+    data = original.read_bytes()
+    ends = chunk_ends(original)
+    rng = np.random.default_rng(0)
+    cuts = sorted(set(rng.integers(100, len(data), 25).tolist()
+                      + [e for e, _ in ends[:3]] + [e + 1 for e, _ in ends[:3]]))
+    d = tmp_path / 'cut'
+    d.mkdir()
+    for cut in cuts:
+        (d / 'cut_0.mcap').write_bytes(data[:cut])
+        expected = sum(n for end, n in ends if end <= cut)
+        with read_bag(d, allow_empty=True) as ours:
+            assert ours.message_count == expected, cut
+            assert [r.log_time_ns for r in ours.records()] == [m[2] for m in messages[:expected]]
