@@ -25,6 +25,7 @@ $(STAMP): requirements.txt constraints.txt
 
 demo: $(STAMP)
 	$(PY) -m tvsl_control.cli.tvsl_demo paper000 --output out/demo --overwrite
+	$(PY) -m tvsl_control.cli.reproduce paper000
 
 test: $(STAMP)
 	$(PY) -m pytest -q test

@@ -1,0 +1,64 @@
+"""colcon build makes the install tree `ros2 run tvsl_control EXE` needs (ament index + lib/PKG)."""
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+EXECUTABLES = {'arm_sim', 'smc_controller', 'mcap_recorder', 'bag_play', 'itae_report',
+               'tvsl_design', 'tvsl_demo'}
+
+
+@pytest.fixture(scope='module')
+def install_tree(tmp_path_factory):
+    ws = tmp_path_factory.mktemp('ws')
+    src = ws / 'src' / 'tvsl_control'
+    ignore = shutil.ignore_patterns('.venv', '.git', 'build', 'install', 'log', 'out',
+                                    '__pycache__', '*.mcap')
+    shutil.copytree(REPO, src, ignore=ignore)
+    colcon = Path(sys.executable).with_name('colcon')
+    env = dict(os.environ)
+    env['PATH'] = f'{colcon.parent}{os.pathsep}{env["PATH"]}'
+    out = subprocess.run([str(colcon), 'build', '--base-paths', 'src'], cwd=ws, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    return ws / 'install' / 'tvsl_control'
+
+
+def ros2_run(prefix_path: str, package: str, executable: str) -> Path:
+    """What `ros2 run` does: find PKG through the ament index, then <prefix>/lib/PKG/EXE."""
+    for prefix in prefix_path.split(os.pathsep):
+        marker = Path(prefix) / 'share' / 'ament_index' / 'resource_index' / 'packages' / package
+        if marker.is_file():
+            exe = Path(prefix) / 'lib' / package / executable
+            if exe.is_file() and os.access(exe, os.X_OK):
+                return exe
+    raise FileNotFoundError(f'{package} {executable}')
+
+
+def test_install_tree_has_executables_marker_and_data(install_tree):
+    assert EXECUTABLES <= {p.name for p in (install_tree / 'lib' / 'tvsl_control').iterdir()}
+    share = install_tree / 'share' / 'tvsl_control'
+    assert (share / 'package.xml').is_file()
+    assert {'paper000_tvsl.yaml', 'paper001_dlsmc.yaml', 'paper001_dtsmc.yaml'} <= {
+        p.name for p in (share / 'config').iterdir()}
+    assert {'planar_2dof.urdf', 'scara_3dof.urdf'} <= {p.name for p in (share / 'urdf').iterdir()}
+
+
+def test_installed_executable_runs_from_the_install_tree(install_tree):
+    exe = ros2_run(str(install_tree), 'tvsl_control', 'tvsl_design')
+    site = next((install_tree / 'lib').glob('python3*/site-packages'))
+    env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
+    env['PYTHONPATH'] = str(site)  # what sourcing install/setup.bash adds
+    out = subprocess.run([str(exe), '--e0', '3.14159265,1.04719755', '--v-max', '2',
+                          '--a-max', '4', '--c-f', '1,2'], env=env, cwd='/', capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert '1.1072' in out.stdout and '3.8197' in out.stdout
+    # the installed package is imported, not the source tree
+    probe = subprocess.run([sys.executable, '-c', 'import tvsl_control; print(tvsl_control.__file__)'],
+                           env=env, cwd='/', capture_output=True, text=True)
+    assert str(site) in probe.stdout

@@ -1,0 +1,129 @@
+"""tvsl_demo: run a scenario through the real nodes, as a launch file would, then report it.
+
+    tvsl_demo SCENARIO [--output DIR] [--overwrite] [--duration S] [--law LAW]
+
+SCENARIO is paper000 | paper001_dlsmc | paper001_dtsmc or a parameter file. The demo starts
+mcap_recorder, smc_controller and arm_sim as separate processes on this machine's loopback
+(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), waits for arm_sim to finish its `duration`, stops
+the others with SIGINT, and runs itae_report on the bag (table, JSON, plots under DIR).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from ..core.scenario import ScenarioError, load_scenario
+
+
+def _node(module: str, *ros_args: str, env: dict, log) -> subprocess.Popen:
+    cmd = [sys.executable, '-m', f'tvsl_control.nodes.{module}', '--ros-args', *ros_args]
+    return subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> int:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    return proc.wait()
+
+
+def _wait_for_recorder(env_domain: str, topics: list[str], timeout: float) -> bool:
+    """Until the recorder subscribes to the controller's topics (so the run loses nothing)."""
+    import rclpy
+    from rclpy.node import Node
+
+    rclpy.init(args=['--ros-args', '--disable-rosout-logs'])
+    try:
+        node = Node('tvsl_demo_probe')
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if all(node.count_subscribers(t) >= 1 for t in topics):
+                return True
+            time.sleep(0.05)
+        return False
+    finally:
+        rclpy.try_shutdown()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='tvsl_demo', description=__doc__.split('\n')[0])
+    ap.add_argument('scenario', nargs='?', default='paper000')
+    ap.add_argument('--output', default='out/demo', help='directory for bag, report and plots')
+    ap.add_argument('--overwrite', action='store_true', help='replace an existing output')
+    ap.add_argument('--duration', type=float, help='simulated seconds (default: the file\'s)')
+    ap.add_argument('--law', help='override smc_controller law')
+    ap.add_argument('--timeout', type=float, default=300.0, help='wall-clock limit [s]')
+    args = ap.parse_args(argv)
+    try:
+        sc = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        print(f'tvsl_demo: {exc}', file=sys.stderr)
+        return 2
+    out = Path(args.output)
+    bag = out / 'bag'
+    if out.exists():
+        if not args.overwrite:
+            print(f'tvsl_demo: {out} exists; pass --overwrite to replace it', file=sys.stderr)
+            return 2
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 80))
+    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
+    params = ['--params-file', str(sc.path)]
+    extra_sim, extra_ctl = [], []
+    if args.duration:
+        extra_sim += ['-p', f'duration:={args.duration}']
+    if args.law:
+        extra_ctl += ['-p', f'law:={args.law}']
+    log = open(out / 'nodes.log', 'w')
+    procs = {}
+    t_start = time.monotonic()
+    try:
+        procs['recorder'] = _node('mcap_recorder', '-p', f'output:={bag}', env=env, log=log)
+        procs['controller'] = _node('smc_controller', *params, *extra_ctl, env=env, log=log)
+        if not _wait_for_recorder(env['ROS_DOMAIN_ID'], ['/smc_controller/reference',
+                                                         '/smc_controller/sliding'], 30.0):
+            print('tvsl_demo: the recorder did not subscribe within 30 s (see nodes.log)',
+                  file=sys.stderr)
+            return 1
+        # lockstep: arm_sim holds state 0 until the controller and the recorder listen
+        procs['sim'] = _node('arm_sim', *params, '-p', 'wait_for_subscribers:=2', *extra_sim,
+                             env=env, log=log)
+        try:
+            rc = procs['sim'].wait(args.timeout)
+        except subprocess.TimeoutExpired:
+            print(f'tvsl_demo: arm_sim did not finish within {args.timeout:g} s', file=sys.stderr)
+            return 1
+        wall = time.monotonic() - t_start
+        if rc != 0:
+            print(f'tvsl_demo: arm_sim exited with {rc} (see {out / "nodes.log"})', file=sys.stderr)
+            return 1
+        time.sleep(0.3)  # the last command and reference reach the recorder
+    finally:
+        for name in ('controller', 'recorder', 'sim'):
+            if name in procs:
+                _stop(procs[name])
+        log.close()
+    print(f'{sc.name}: pipeline of 3 processes finished in {wall:.1f} s wall time; bag {bag}')
+    from .itae_report import main as report
+    return report([str(bag), '--params-file', str(sc.path), '--json', str(out / 'report.json'),
+                   '--plot', str(out / 'plots')])
+
+
+if __name__ == '__main__':
+    sys.exit(main())
