@@ -1,0 +1,46 @@
+"""Print the parameter reference (Markdown) from the parameter tables the nodes declare from.
+
+    python -m tvsl_control.cli.param_reference > section.md
+
+The README's "Parameter reference" section is this output; test_readme.py keeps them equal.
+"""
+from __future__ import annotations
+
+import sys
+
+from ..core.params import CONTROLLER_PARAMS, PLANT_PARAMS
+
+
+def _range(p) -> str:
+    if p.choices:
+        return ' \\| '.join(f'`{c}`' for c in p.choices)
+    if p.low is None and p.high is None:
+        return ''
+    lo = '' if p.low is None else f'{p.low:g}'
+    hi = '' if p.high is None else f'{p.high:g}'
+    return f'[{lo}, {hi}]' if hi else f'>= {lo}'
+
+
+def table(node: str, params) -> str:
+    rows = [f'### `{node}`', '',
+            '| parameter | type | unit | range | default | live | description |',
+            '|---|---|---|---|---|---|---|']
+    for p in params:
+        default = repr(p.default) if not isinstance(p.default, str) else f"'{p.default}'"
+        cell = lambda text: str(text).replace('|', '\\|')
+        rows.append(f'| `{p.name}` | {p.kind} | {cell(p.unit)} | {_range(p)} | `{default}` | '
+                    f'{"yes" if p.live else "no (read-only)"} | {cell(p.description)} |')
+    return '\n'.join(rows)
+
+
+def reference() -> str:
+    return table('arm_sim', PLANT_PARAMS) + '\n\n' + table('smc_controller', CONTROLLER_PARAMS)
+
+
+def main(argv=None) -> int:
+    print(reference())
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
