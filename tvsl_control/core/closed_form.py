@@ -247,5 +247,6 @@ def closed_form_arm(name: str, **params) -> ClosedFormArm:
     n, defaults = _FUNCS[name][:2]
     unknown = set(params) - set(defaults)
     if unknown:
-        raise ValueError(f'unknown parameters for {name}: {sorted(unknown)}; known: {sorted(defaults)}')
+        raise ValueError(f'unknown parameters for {name}: {sorted(unknown)}; '
+                         f'known: {sorted(defaults)}')
     return ClosedFormArm(name, n, {**defaults, **{k: float(v) for k, v in params.items()}})

@@ -103,7 +103,8 @@ class Friction:
             object.__setattr__(self, 'static', _vector(self.static, n, 'static friction'))
         eps = float(self.stribeck_velocity)
         if not (eps > 0 and math.isfinite(eps)):
-            raise ModelError(f'stribeck_velocity must be > 0 and finite, got {self.stribeck_velocity}')
+            raise ModelError('stribeck_velocity must be > 0 and finite, '
+                             f'got {self.stribeck_velocity}')
         object.__setattr__(self, 'stribeck_velocity', eps)
 
     def __eq__(self, other):
