@@ -215,6 +215,7 @@ def write_metadata(directory: Path, info: Mapping) -> None:
     text = metadata_text(info)
     fd, tmp = tempfile.mkstemp(prefix='.metadata.', suffix='.yaml.tmp', dir=directory)
     try:
+        os.fchmod(fd, 0o644)
         with os.fdopen(fd, 'w', encoding='utf-8') as handle:
             handle.write(text)
             handle.flush()

@@ -1,0 +1,179 @@
+"""mcap_recorder as a process over DDS; its bags checked with rosbags and mcap's stream reader."""
+from __future__ import annotations
+
+import signal
+import struct
+import time
+
+import pytest
+import rclpy
+import yaml
+from mcap.exceptions import EndOfFile
+from mcap.reader import make_reader
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosbags.rosbag2 import Reader as RosbagsReader
+from rosbags.typesys import Stores, get_typestore
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from tvsl_control.bag.reader import read_bag
+
+RATE = 200.0
+DURATION = 2.0
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+@pytest.fixture
+def node(ros):
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    n = rclpy.create_node('recorder_test', context=context)
+    yield n
+    n.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+def joint_state(i: int) -> JointState:
+    m = JointState()
+    m.header.stamp.sec = i // 1000
+    m.header.stamp.nanosec = (i % 1000) * 1_000_000
+    m.header.frame_id = 'base'
+    m.name = ['joint1', 'joint2']
+    m.position = [float(i), -0.5 * i]
+    m.velocity = [1.0 + i, 2.0]
+    m.effort = [0.25 * i, 3.0]
+    return m
+
+
+def wait_for_subscriber(pub, timeout: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout
+    while pub.get_subscription_count() < 1:
+        assert time.monotonic() < deadline, 'recorder never subscribed'
+        time.sleep(0.02)
+
+
+def publish_at_rate(pubs_and_makers, count: int, rate: float = RATE) -> None:
+    """Publishes `count` messages per publisher on a steady schedule."""
+    start = time.monotonic()
+    for i in range(count):
+        delay = start + i / rate - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        for pub, make in pubs_and_makers:
+            pub.publish(make(i))
+
+
+def start_recorder(ros, tmp_path, *extra):
+    bag = tmp_path / 'rec'
+    proc = ros.start('tvsl_control.nodes.mcap_recorder', '--ros-args', '-p', f'output:={bag}',
+                     *extra)
+    return proc, bag
+
+
+def check_rosbags_reads_exactly(bag, topic: str, count: int) -> None:
+    with RosbagsReader(bag) as reader:
+        (conn,) = [c for c in reader.connections if c.topic == topic]
+        assert conn.msgtype == 'sensor_msgs/msg/JointState'
+        got = [TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+               for _, _, raw in reader.messages(connections=[conn])]
+    assert len(got) == count
+    for i, m in enumerate(got):
+        sent = joint_state(i)
+        assert (m.header.stamp.sec, m.header.stamp.nanosec) == \
+            (sent.header.stamp.sec, sent.header.stamp.nanosec)
+        assert m.header.frame_id == 'base' and m.name == ['joint1', 'joint2']
+        assert m.position.tolist() == list(sent.position)
+        assert m.velocity.tolist() == list(sent.velocity)
+        assert m.effort.tolist() == list(sent.effort)
+
+
+def test_sigint_finishes_a_complete_bag(ros, node, tmp_path):
+    proc, bag = start_recorder(ros, tmp_path)
+    reliable = node.create_publisher(JointState, 'joint_states', 1000)
+    best_effort = node.create_publisher(
+        Float64MultiArray, 'effort_controller/commands',
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
+    wait_for_subscriber(reliable)
+    wait_for_subscriber(best_effort)
+    count = int(RATE * DURATION)
+    publish_at_rate([(reliable, joint_state),
+                     (best_effort, lambda i: Float64MultiArray(data=[float(i), 1.0]))], count)
+    time.sleep(0.3)
+    out = ros.stop(proc, signal.SIGINT)
+    assert proc.returncode == 0, out
+    assert f'/joint_states {count} [sensor_msgs/msg/JointState]' in out, out
+
+    with open(bag / 'rec_0.mcap', 'rb') as handle:
+        summary = make_reader(handle).get_summary()
+    assert summary is not None and summary.statistics is not None     # finished properly
+    check_rosbags_reads_exactly(bag, '/joint_states', count)
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
+    assert topics['/joint_states']['message_count'] == count
+    qos = topics['/effort_controller/commands']['topic_metadata']['offered_qos_profiles']
+    assert [q['reliability'] for q in qos] == ['best_effort']
+    assert topics['/joint_states']['topic_metadata']['offered_qos_profiles'][0][
+        'reliability'] == 'reliable'
+    # best effort over loopback: nearly everything arrives, in order
+    with read_bag(bag) as ours:
+        cmd = ours.float64_multi_array('effort_controller/commands')
+        assert len(cmd) >= 0.9 * count
+        assert (cmd.data[1:, 0] > cmd.data[:-1, 0]).all()
+        js = ours.joint_states()
+        assert js.position[:, 0].tolist() == [float(i) for i in range(count)]
+        # log time is receive time: it follows the publishing schedule
+        span = js.log_time[-1] - js.log_time[0]
+        assert 0.8 * (count - 1) / RATE < span < 2.0 * (count - 1) / RATE
+
+
+def test_sigterm_finishes_a_complete_bag_in_a_namespace(ros, node, tmp_path):
+    proc, bag = start_recorder(ros, tmp_path, '-r', '__ns:=/arm', '-p',
+                               'topics:=[joint_states, /clock]')
+    pub = node.create_publisher(JointState, '/arm/joint_states', 1000)
+    wait_for_subscriber(pub)
+    count = int(RATE * DURATION)
+    publish_at_rate([(pub, joint_state)], count)
+    time.sleep(0.3)
+    out = ros.stop(proc, signal.SIGTERM)
+    assert proc.returncode == 0, out
+    assert f'wrote {count} messages' in out, out
+    assert 'never published: /clock' in out
+    with open(bag / 'rec_0.mcap', 'rb') as handle:
+        reader = make_reader(handle)
+        summary = reader.get_summary()
+    assert summary is not None and summary.statistics.message_count == count
+    check_rosbags_reads_exactly(bag, '/arm/joint_states', count)
+
+
+def test_sigkill_loses_at_most_about_one_second(ros, node, tmp_path):
+    proc, bag = start_recorder(ros, tmp_path)
+    pub = node.create_publisher(JointState, 'joint_states', 1000)
+    wait_for_subscriber(pub)
+    count = int(RATE * (DURATION + 0.5))      # the kill falls inside a chunk, not at its end
+    publish_at_rate([(pub, joint_state)], count)
+    time.sleep(0.05)
+    proc.kill()
+    proc.communicate(timeout=10)
+
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['relative_file_paths'] == ['rec_0.mcap']
+    # a non-seeking reader opens it and reads up to where the writer was killed
+    got = []
+    with open(bag / 'rec_0.mcap', 'rb') as handle:
+        try:
+            for record in StreamReader(handle).records:
+                if isinstance(record, Message):
+                    got.append(record)
+        except (EndOfFile, struct.error):
+            pass
+    lost = count - len(got)
+    print(f'SIGKILL lost {lost} of {count} messages ({lost / RATE:.2f} s)')
+    assert 0 <= lost <= 1.5 * RATE, f'lost {lost} of {count}'
+    assert info['message_count'] == len(got)      # metadata.yaml matches what is on disk
+    decoded = [TYPESTORE.deserialize_cdr(m.data, 'sensor_msgs/msg/JointState') for m in got]
+    assert [m.position[0] for m in decoded] == [float(i) for i in range(len(got))]
+    with read_bag(bag) as ours:
+        assert not ours.complete
+        assert len(ours.joint_states()) == len(got)

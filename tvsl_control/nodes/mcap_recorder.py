@@ -1,0 +1,226 @@
+"""mcap_recorder: records topics into a rosbag2-compatible MCAP bag (what `ros2 bag record` does).
+
+    mcap_recorder --ros-args -p output:=run1 -p topics:="[joint_states, clock]"
+
+Parameters (read-only, set at start):
+  output        bag directory to create (default ``bag_<YYYY_MM_DD-HH_MM_SS>``)
+  topics        topic names; relative names resolve in the node's namespace (default: what the
+                demo publishes: joint_states, effort_controller/commands,
+                smc_controller/reference, smc_controller/sliding, clock)
+  overwrite     replace an existing bag in `output` (default false: refuse)
+  flush_period  the longest time [s] a received message stays in memory before it is in the
+                file (a chunk is closed at least this often; default 1.0)
+
+Each topic's type is taken from the ROS graph (polled until a publisher appears, so topics may
+come up later). Messages are taken serialized (raw) and written unchanged; log time = receive
+time on the node's clock, publish time = the publisher's source timestamp. The subscription QoS
+adapts to the publishers as rosbag2 does (reliable only if all publishers are, transient local
+only if all are), and their offered profiles are stored in the bag. SIGINT or SIGTERM finishes
+the bag (summary, metadata.yaml) and the node logs what it recorded. After SIGKILL the bag
+still opens, missing at most the last flush_period of messages.
+"""
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+import threading
+import time
+from typing import Optional
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from ..bag import definitions
+from ..bag.errors import BagError
+from ..bag.metadata import qos_profile_dict, qos_profiles_yaml
+from ..bag.writer import BagWriter
+
+DEFAULT_TOPICS = ['joint_states', 'effort_controller/commands', 'smc_controller/reference',
+                  'smc_controller/sliding', 'clock']
+DISCOVERY_PERIOD = 0.1
+QUEUE_DEPTH = 1000
+
+
+def message_class(type_name: str):
+    """'pkg/msg/Name' -> the generated Python class."""
+    pkg, sub, name = definitions.split_type(type_name)
+    try:
+        return getattr(importlib.import_module(f'{pkg}.{sub}'), name)
+    except (ImportError, AttributeError):
+        raise BagError(f'message type {type_name} is not installed') from None
+
+
+def adapted_qos(infos) -> QoSProfile:
+    """A subscription profile compatible with every publisher in `infos` (rosbag2's rule)."""
+    profiles = [i.qos_profile for i in infos]
+    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
+    latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=QUEUE_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+class McapRecorder(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('mcap_recorder', **kwargs)
+        ro = dict(read_only=True)
+        self.declare_parameter(
+            'output', 'bag_' + time.strftime('%Y_%m_%d-%H_%M_%S'),
+            ParameterDescriptor(description='bag directory to create', **ro))
+        self.declare_parameter(
+            'topics', DEFAULT_TOPICS,
+            ParameterDescriptor(description='topics to record (relative: in this namespace)',
+                                **ro))
+        self.declare_parameter(
+            'overwrite', False,
+            ParameterDescriptor(description='replace an existing bag in output', **ro))
+        self.declare_parameter(
+            'flush_period', 1.0,
+            ParameterDescriptor(description='max seconds a message stays unwritten', **ro))
+
+        output = str(self.get_parameter('output').value)
+        topics = self.get_parameter('topics').value
+        if not output:
+            raise BagError('parameter output must name a bag directory')
+        if not topics or not all(isinstance(t, str) and t for t in topics):
+            raise BagError('parameter topics must be a non-empty list of topic names')
+        flush = float(self.get_parameter('flush_period').value)
+
+        self.resolved: list[str] = []
+        for name in topics:
+            full = self.resolve_topic_name(name)
+            if full not in self.resolved:
+                self.resolved.append(full)
+        self.writer = BagWriter(output, overwrite=bool(self.get_parameter('overwrite').value),
+                                flush_period_s=flush)
+        self.counts: dict[str, int] = {}
+        self.types: dict[str, str] = {}
+        self._subs = {}
+        self._failed: set[str] = set()
+        self._lock = threading.Lock()
+        self._finished = False
+        self.get_logger().info(
+            f'recording into {self.writer.directory}: {", ".join(self.resolved)}')
+        self._timer = self.create_timer(DISCOVERY_PERIOD, self._discover)
+        self._discover()
+
+    # -------------------------------------------------------------- discovery
+
+    def _discover(self) -> None:
+        for topic in self.resolved:
+            if topic in self._subs or topic in self._failed:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            types = sorted({i.topic_type for i in infos})
+            type_name = types[0]
+            if len(types) > 1:
+                self.get_logger().warning(
+                    f'{topic} is published with several types {types}; recording {type_name}')
+            infos = [i for i in infos if i.topic_type == type_name]
+            try:
+                cls = message_class(type_name)
+                type_hash = str(infos[0].topic_type_hash)
+                self.writer.add_topic(
+                    topic, type_name, qos_profiles_yaml(qos_profile_dict(i.qos_profile)
+                                                        for i in infos),
+                    type_description_hash=type_hash if type_hash.startswith('RIHS') else None)
+            except BagError as exc:
+                self.get_logger().error(f'not recording {topic}: {exc}')
+                self._failed.add(topic)
+                continue
+            qos = adapted_qos(infos)
+            self.types[topic] = type_name
+            self.counts[topic] = 0
+            self._subs[topic] = self.create_subscription(
+                cls, topic, lambda msg, info, topic=topic: self._on_message(topic, msg, info),
+                qos, raw=True)
+            self.get_logger().info(
+                f'subscribed to {topic} [{type_name}] '
+                f'({qos.reliability.name.lower()}, {qos.durability.name.lower()})')
+        if all(t in self._subs or t in self._failed for t in self.resolved):
+            self._timer.cancel()
+
+    def _on_message(self, topic: str, data: bytes, info) -> None:
+        now = self.get_clock().now().nanoseconds
+        publish = info.get('source_timestamp') if isinstance(info, dict) else None
+        with self._lock:
+            if self._finished:
+                return
+            self.writer.write(topic, data, now, publish_time_ns=publish or now)
+            self.counts[topic] += 1
+
+    # -------------------------------------------------------------- end
+
+    @property
+    def message_count(self) -> int:
+        return sum(self.counts.values())
+
+    def finish(self) -> None:
+        with self._lock:
+            if self._finished:
+                return
+            self._finished = True
+            self.writer.finish()
+        parts = [f'{t} {self.counts[t]} [{self.types[t]}]' for t in self.resolved
+                 if t in self.types]
+        missing = [t for t in self.resolved if t not in self.types]
+        summary = (f'wrote {self.message_count} messages to {self.writer.directory}: '
+                   + (', '.join(parts) if parts else 'no topic appeared'))
+        if missing:
+            summary += '; never published: ' + ', '.join(missing)
+        self.get_logger().info(summary)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    node: Optional[McapRecorder] = None
+    executor = SingleThreadedExecutor()
+    code = 0
+    try:
+        node = McapRecorder()
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        # take what is already queued, briefly, before closing the bag
+        last, quiet_since, deadline = -1, time.monotonic(), time.monotonic() + 0.5
+        while rclpy.ok() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+            if node.message_count != last:
+                last, quiet_since = node.message_count, time.monotonic()
+            elif time.monotonic() - quiet_since > 0.1:
+                break
+    except BagError as exc:
+        print(f'mcap_recorder: error: {exc}', file=sys.stderr)
+        code = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.finish()
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
