@@ -151,3 +151,13 @@ def type_description_hash(type_name: str) -> str:
     except (BagError, OSError, ValueError):
         pass
     return ''
+
+
+def message_class(type_name: str):
+    """'pkg/msg/Name' -> the generated Python message class (for rclpy endpoints)."""
+    import importlib
+    pkg, sub, name = split_type(type_name)
+    try:
+        return getattr(importlib.import_module(f'{pkg}.{sub}'), name)
+    except (ImportError, AttributeError):
+        raise BagError(f'message type {type_name} is not installed') from None

@@ -691,6 +691,15 @@ class Bag:
     def duration(self) -> float:
         return (self.end_ns - self.start_ns) * 1e-9
 
+    def time_range(self, topics: Optional[Iterable[str]] = None) -> tuple[int, int]:
+        """(first, last) log time [ns] over `topics` (default all); (0, 0) if none."""
+        names = [self.topic(t) for t in topics] if topics is not None else list(self.topics)
+        times = [self._log_times(t) for t in names]
+        times = [t for t in times if len(t)]
+        if not times:
+            return 0, 0
+        return int(min(t.min() for t in times)), int(max(t.max() for t in times))
+
     def topic(self, name: Optional[str] = None, type_name: Optional[str] = None) -> str:
         """Full topic name for `name` (exact, '/'+name, or a unique suffix match), or the
         unique topic of `type_name` when name is None."""

@@ -21,7 +21,6 @@ still opens, missing at most the last flush_period of messages.
 """
 from __future__ import annotations
 
-import importlib
 import signal
 import sys
 import threading
@@ -45,15 +44,6 @@ DEFAULT_TOPICS = ['joint_states', 'effort_controller/commands', 'smc_controller/
                   'smc_controller/sliding', 'clock']
 DISCOVERY_PERIOD = 0.1
 QUEUE_DEPTH = 1000
-
-
-def message_class(type_name: str):
-    """'pkg/msg/Name' -> the generated Python class."""
-    pkg, sub, name = definitions.split_type(type_name)
-    try:
-        return getattr(importlib.import_module(f'{pkg}.{sub}'), name)
-    except (ImportError, AttributeError):
-        raise BagError(f'message type {type_name} is not installed') from None
 
 
 def adapted_qos(infos) -> QoSProfile:
@@ -128,7 +118,7 @@ class McapRecorder(Node):
                     f'{topic} is published with several types {types}; recording {type_name}')
             infos = [i for i in infos if i.topic_type == type_name]
             try:
-                cls = message_class(type_name)
+                cls = definitions.message_class(type_name)
                 type_hash = str(infos[0].topic_type_hash)
                 self.writer.add_topic(
                     topic, type_name, qos_profiles_yaml(qos_profile_dict(i.qos_profile)

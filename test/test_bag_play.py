@@ -1,0 +1,202 @@
+"""bag_play as a process: completeness, order, timing, --rate, --topics, --clock, --loop."""
+from __future__ import annotations
+
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from tvsl_control.bag.writer import BagWriter
+
+T0 = 1_765_000_000_000_000_000
+PLAY = 'tvsl_control.nodes.bag_play'
+
+
+def schedule() -> list[int]:
+    """Irregular log times [ns]: 60 at 10 ms, a 300 ms pause, 40 at 5 ms (span 1.085 s)."""
+    t = [i * 10_000_000 for i in range(60)]
+    t += [t[-1] + 300_000_000 + i * 5_000_000 for i in range(40)]
+    return [T0 + x for x in t]
+
+
+@pytest.fixture(scope='module')
+def bag(tmp_path_factory):
+    directory = tmp_path_factory.mktemp('play') / 'src'
+    times = schedule()
+    js_data, cmd_data, clock_data = [], [], []
+    with BagWriter(directory) as writer:
+        writer.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+        writer.add_topic('/effort_controller/commands', 'std_msgs/msg/Float64MultiArray')
+        writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
+        for i, t in enumerate(times):
+            m = JointState()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(i * 10_000_000, 10**9)
+            m.name = ['joint1', 'joint2']
+            m.position = [float(i), 2.0 * i]
+            js_data.append(serialize_message(m))
+            writer.write('/joint_states', js_data[-1], t)
+            if i % 2 == 0:
+                cmd_data.append(serialize_message(Float64MultiArray(data=[float(i)])))
+                writer.write('/effort_controller/commands', cmd_data[-1], t + 1000)
+            if i % 10 == 0:
+                c = Clock()
+                c.clock.sec = 5               # a recorded sim clock, far from the log times
+                c.clock.nanosec = i
+                clock_data.append(serialize_message(c))
+                writer.write('/clock', clock_data[-1], t + 2000)
+    return directory, times, js_data, cmd_data, clock_data
+
+
+class Listener:
+    """Subscriptions in this process, spun in a thread; records (arrival, bytes)."""
+
+    def __init__(self):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('play_listener', context=self.context)
+        self.got: dict[str, list] = {}
+        self.lock = threading.Lock()
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+
+    def subscribe(self, topic, cls, qos=None):
+        self.got[topic] = []
+
+        def on_message(data, topic=topic):
+            with self.lock:
+                self.got[topic].append((time.monotonic(), data))
+        self.node.create_subscription(cls, topic, on_message, qos or QoSProfile(depth=1000),
+                                      raw=True)
+
+    def start(self):
+        self.thread.start()
+        return self
+
+    def data(self, topic):
+        with self.lock:
+            return [d for _, d in self.got[topic]]
+
+    def arrivals(self, topic):
+        with self.lock:
+            return np.array([t for t, _ in self.got[topic]])
+
+    def close(self):
+        self.executor.shutdown()
+        self.thread.join(timeout=5)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def listener(ros):
+    lis = Listener()
+    yield lis
+    lis.close()
+
+
+def run_to_end(ros, *args, timeout=30.0) -> str:
+    proc = ros.start(PLAY, *args)
+    try:
+        proc.wait(timeout=timeout)
+    except Exception:
+        pass
+    out = ros.stop(proc)
+    assert proc.returncode == 0, out
+    return out
+
+
+def wait_until(predicate, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while not predicate() and time.monotonic() < deadline:
+        time.sleep(0.02)
+
+
+def test_plays_everything_in_order_with_original_spacing(ros, listener, bag):
+    directory, times, js_data, cmd_data, clock_data = bag
+    listener.subscribe('/joint_states', JointState)
+    listener.subscribe('/effort_controller/commands', Float64MultiArray)
+    listener.subscribe('/clock', Clock)
+    listener.start()
+    out = run_to_end(ros, str(directory), '--wait-for-subscribers', '10')
+    assert 'played' in out, out
+    wait_until(lambda: len(listener.data('/joint_states')) >= len(js_data))
+    assert listener.data('/joint_states') == js_data            # every message, in order
+    assert listener.data('/effort_controller/commands') == cmd_data
+    assert listener.data('/clock') == clock_data                 # recorded, replayed as is
+    arrivals = listener.arrivals('/joint_states')
+    span = (times[-1] - times[0]) * 1e-9
+    assert abs((arrivals[-1] - arrivals[0]) - span) < 0.3 * span
+    gaps = np.diff(arrivals)
+    assert int(np.argmax(gaps)) == 59 and gaps[59] > 0.2        # the recorded pause is there
+
+
+def test_rate_two_halves_the_duration_and_topics_filters(ros, listener, bag):
+    directory, times, js_data, _, _ = bag
+    listener.subscribe('/joint_states', JointState)
+    listener.subscribe('/effort_controller/commands', Float64MultiArray)
+    listener.start()
+    run_to_end(ros, str(directory), '--rate', '2', '--topics', 'joint_states',
+               '--wait-for-subscribers', '10')
+    wait_until(lambda: len(listener.data('/joint_states')) >= len(js_data))
+    assert listener.data('/joint_states') == js_data
+    arrivals = listener.arrivals('/joint_states')
+    half = (times[-1] - times[0]) * 1e-9 / 2
+    assert abs((arrivals[-1] - arrivals[0]) - half) < 0.3 * half
+    time.sleep(0.2)
+    assert listener.data('/effort_controller/commands') == []
+
+
+def test_clock_publishes_bag_time(ros, listener, bag):
+    directory, times, js_data, _, _ = bag
+    listener.subscribe('/joint_states', JointState)
+    listener.subscribe('/clock', Clock, QoSProfile(depth=100,
+                                                   reliability=ReliabilityPolicy.BEST_EFFORT))
+    listener.start()
+    out = run_to_end(ros, str(directory), '--topics', '/joint_states', '/clock', '--clock', '50',
+                     '--wait-for-subscribers', '10')
+    assert 'recorded /clock is not replayed' in out
+    wait_until(lambda: len(listener.data('/joint_states')) >= len(js_data))
+    assert listener.data('/joint_states') == js_data
+    from rclpy.serialization import deserialize_message
+    clocks = [deserialize_message(d, Clock).clock for d in listener.data('/clock')]
+    values = np.array([c.sec * 10**9 + c.nanosec for c in clocks])
+    span = times[-1] - times[0]
+    assert len(values) >= 0.5 * 50 * span * 1e-9
+    assert np.all(np.diff(values) >= 0)
+    assert values.min() >= times[0] and values.max() <= times[-1] + 0.2e9   # bag time, not 5 s
+    assert values.max() >= times[-1] - 0.1e9
+
+
+def test_loop_repeats_until_interrupted(ros, listener, bag):
+    directory, _, js_data, _, _ = bag
+    listener.subscribe('/joint_states', JointState)
+    listener.start()
+    proc = ros.start(PLAY, str(directory), '--loop', '--rate', '4', '--topics', '/joint_states',
+                     '--wait-for-subscribers', '10')
+    wait_until(lambda: len(listener.data('/joint_states')) > len(js_data) + 10, timeout=20)
+    out = ros.stop(proc, signal.SIGINT)
+    assert proc.returncode == 0, out
+    got = listener.data('/joint_states')
+    assert got[:len(js_data)] == js_data
+    assert got[len(js_data):len(js_data) + 10] == js_data[:10]
+
+
+def test_bad_bag_is_a_one_line_error(ros, tmp_path, bag):
+    (tmp_path / 'empty').mkdir()
+    for args in ([str(tmp_path / 'missing')], [str(tmp_path / 'empty')],
+                 [str(bag[0]), '--topics', '/not_there']):
+        proc = ros.start(PLAY, *args)
+        out = ros.stop(proc, timeout=30) if proc.wait(timeout=30) is not None else ''
+        assert proc.returncode == 1
+        lines = [line for line in out.splitlines() if 'error' in line]
+        assert len(lines) == 1 and lines[0].startswith('bag_play: error: '), out

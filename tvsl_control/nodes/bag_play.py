@@ -1,0 +1,246 @@
+"""bag_play: replays a recorded bag, the job of `ros2 bag play`.
+
+    bag_play BAG [--rate R] [--loop] [--topics T [T ...]] [--clock [HZ]]
+                 [--delay S] [--wait-for-subscribers [TIMEOUT]] [--ros-args ...]
+
+Messages are published serialized, exactly as recorded, on the recorded topic names (remaps
+given with --ros-args -r apply), in log-time order, with their original log-time spacing
+divided by R. The schedule is absolute: message k goes out at start + (t_k - t_0) / R on the
+steady clock, so sleep errors do not accumulate. Publishers use the recorded publishers' QoS
+(reliability and durability when they all agree, else reliable/volatile) with a deep queue.
+
+Start-up: after creating the publishers bag_play waits --delay seconds (default 0.5) so that
+subscribers already running are discovered; with --wait-for-subscribers it first waits, up to
+TIMEOUT seconds (default 10), until every publisher it created has at least one subscriber.
+
+--clock [HZ] publishes rosgraph_msgs/Clock on /clock at HZ (default 40) carrying the bag's
+time (log time of the replay position), as `ros2 bag play --clock` does; a /clock topic
+recorded in the bag is then not replayed. --loop replays until interrupted. At the end bag_play
+waits (up to 2 s) for reliable subscribers to acknowledge, then exits 0. A bag that cannot be
+read or a --topics name not in it: one-line error on stderr, exit status 1.
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from typing import Optional
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+
+from ..bag import definitions
+from ..bag.errors import BagError
+from ..bag.metadata import parse_qos_profiles
+from ..bag.reader import CLOCK, Bag, read_bag
+
+QUEUE_DEPTH = 1000
+CLOCK_TOPIC = '/clock'
+
+
+def playback_qos(offered_qos_profiles: str) -> QoSProfile:
+    """Publisher QoS from the recorded publishers' offers (rosbag2's adapt_offer rule)."""
+    reliability, durability = ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE
+    try:
+        profiles = parse_qos_profiles(offered_qos_profiles)
+    except BagError:
+        profiles = []
+    rel = {str(p.get('reliability', '')) for p in profiles if isinstance(p, dict)}
+    dur = {str(p.get('durability', '')) for p in profiles if isinstance(p, dict)}
+    if rel == {'best_effort'}:
+        reliability = ReliabilityPolicy.BEST_EFFORT
+    if dur == {'transient_local'}:
+        durability = DurabilityPolicy.TRANSIENT_LOCAL
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QUEUE_DEPTH,
+                      reliability=reliability, durability=durability)
+
+
+def parse_args(argv):
+    ap = argparse.ArgumentParser(
+        prog='bag_play', description='Replay a rosbag2 MCAP bag with its original timing.')
+    ap.add_argument('bag', help='bag directory (metadata.yaml + .mcap) or an .mcap file')
+    ap.add_argument('--rate', '-r', type=float, default=1.0,
+                    help='playback speed factor (default 1.0)')
+    ap.add_argument('--loop', '-l', action='store_true', help='replay until interrupted')
+    ap.add_argument('--topics', nargs='+', metavar='TOPIC',
+                    help='replay only these topics (default: all)')
+    ap.add_argument('--clock', nargs='?', type=float, const=40.0, default=None, metavar='HZ',
+                    help='publish /clock from the bag time at HZ (default 40 when given)')
+    ap.add_argument('--delay', type=float, default=0.5, metavar='S',
+                    help='seconds to wait before the first message (default 0.5)')
+    ap.add_argument('--wait-for-subscribers', nargs='?', type=float, const=10.0, default=None,
+                    metavar='TIMEOUT',
+                    help='first wait (up to TIMEOUT s, default 10) for a subscriber on '
+                         'every replayed topic')
+    args = ap.parse_args(argv)
+    if not args.rate > 0:
+        ap.error('--rate must be positive')
+    if args.clock is not None and not args.clock > 0:
+        ap.error('--clock HZ must be positive')
+    if args.delay < 0:
+        ap.error('--delay must not be negative')
+    return args
+
+
+class Player:
+    def __init__(self, node, bag: Bag, args, stop: threading.Event):
+        self.node = node
+        self.bag = bag
+        self.args = args
+        self.stop = stop
+        self.log = node.get_logger()
+        if args.topics:
+            self.topics = []
+            for t in args.topics:
+                full = bag.topic(t)
+                if full not in self.topics:
+                    self.topics.append(full)
+        else:
+            self.topics = list(bag.topics)
+        if args.clock is not None and CLOCK_TOPIC in self.topics and \
+                bag.topics[CLOCK_TOPIC].type == CLOCK:
+            self.topics.remove(CLOCK_TOPIC)
+            self.log.warning('--clock given: the recorded /clock is not replayed')
+        self.pubs = {}
+        for t in self.topics:
+            info = bag.topics[t]
+            cls = definitions.message_class(info.type)
+            self.pubs[t] = node.create_publisher(cls, t, playback_qos(info.offered_qos_profiles))
+        self.clock_pub = None
+        if args.clock is not None:
+            from rosgraph_msgs.msg import Clock
+            self._clock_cls = Clock
+            self.clock_pub = node.create_publisher(
+                Clock, CLOCK_TOPIC, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.count = sum(bag.topics[t].count for t in self.topics)
+
+    # -------------------------------------------------------------- waiting
+
+    def sleep(self, seconds: float) -> bool:
+        """Sleeps, waking early on stop; returns False if stopped."""
+        end = time.monotonic() + seconds
+        while not self.stop.is_set():
+            left = end - time.monotonic()
+            if left <= 0:
+                return True
+            time.sleep(min(left, 0.05))
+        return False
+
+    def wait_for_subscribers(self, timeout: float) -> bool:
+        pubs = list(self.pubs.values()) + ([self.clock_pub] if self.clock_pub else [])
+        deadline = time.monotonic() + timeout
+        while not self.stop.is_set():
+            missing = [p.topic_name for p in pubs if p.get_subscription_count() < 1]
+            if not missing:
+                return True
+            if time.monotonic() > deadline:
+                self.log.warning(f'no subscriber after {timeout:g} s on: {", ".join(missing)}')
+                return True
+            time.sleep(0.02)
+        return False
+
+    # -------------------------------------------------------------- playing
+
+    def publish_clock(self, bag_ns: int) -> None:
+        msg = self._clock_cls()
+        msg.clock.sec, msg.clock.nanosec = divmod(int(bag_ns), 1_000_000_000)
+        self.clock_pub.publish(msg)
+
+    def play_once(self) -> int:
+        rate = self.args.rate
+        first = None
+        sent = 0
+        period = 1.0 / self.args.clock if self.clock_pub else None
+        start = time.monotonic()
+        next_tick = start
+        records = self.bag.records(self.topics)
+        for rec in records:
+            if first is None:
+                first = rec.log_time_ns
+                if self.clock_pub:
+                    self.publish_clock(first)
+                    next_tick = start + period
+            due = start + (rec.log_time_ns - first) * 1e-9 / rate
+            while not self.stop.is_set():
+                now = time.monotonic()
+                if period and next_tick <= now and next_tick <= due:
+                    self.publish_clock(first + int((next_tick - start) * rate * 1e9))
+                    next_tick += period
+                    continue
+                if now >= due:
+                    break
+                wake = min(due, next_tick) if period else due
+                time.sleep(min(max(wake - now, 0.0), 0.05))
+            if self.stop.is_set():
+                break
+            self.pubs[rec.topic].publish(rec.data)
+            sent += 1
+        if self.clock_pub and first is not None and not self.stop.is_set():
+            self.publish_clock(first + int((time.monotonic() - start) * rate * 1e9))
+        return sent
+
+    def finish(self) -> None:
+        for pub in self.pubs.values():
+            pub.wait_for_all_acked(Duration(seconds=2.0))
+
+
+def main(argv=None) -> int:
+    argv = sys.argv if argv is None else argv
+    args = parse_args(remove_ros_args(argv)[1:])
+    try:
+        bag = read_bag(args.bag)
+    except (BagError, OSError) as exc:
+        print(f'bag_play: error: {exc}', file=sys.stderr)
+        return 1
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = rclpy.create_node('bag_play')
+    code = 0
+    try:
+        player = Player(node, bag, args, stop)
+        log = node.get_logger()
+        first, last = bag.time_range(player.topics)
+        span = (last - first) * 1e-9
+        log.info(f'playing {bag.path}: {player.count} messages on {len(player.topics)} '
+                 f'topics, {span:.3f} s at rate {args.rate:g}'
+                 + (f', /clock at {args.clock:g} Hz' if player.clock_pub else ''))
+        ready = True
+        if args.wait_for_subscribers is not None:
+            ready = player.wait_for_subscribers(args.wait_for_subscribers)
+        if ready and player.sleep(args.delay):
+            loops = 0
+            while not stop.is_set():
+                t0 = time.monotonic()
+                sent = player.play_once()
+                loops += 1
+                log.info(f'played {sent} messages in {time.monotonic() - t0:.3f} s'
+                         + (f' (loop {loops})' if args.loop else ''))
+                if not args.loop or sent == 0:
+                    break
+        player.finish()
+    except BagError as exc:
+        print(f'bag_play: error: {exc}', file=sys.stderr)
+        code = 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        bag.close()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
