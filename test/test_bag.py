@@ -281,7 +281,7 @@ def test_fast_reader_agrees_with_rosbags(sample):
         ref = decoded['/joint_states']
         assert js.names == ('joint1', 'joint2', 'joint3')
         assert js.log_time_ns.tolist() == [t for t, _ in ref]
-        np.testing.assert_array_equal(js.log_time, np.array([t for t, _ in ref]) * 1e-9)
+        np.testing.assert_array_equal(js.log_time, np.array([t for t, _ in ref]) / 1e9)
         assert js.stamp_ns.tolist() == [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
                                         for _, m in ref]
         for field in ('position', 'velocity', 'effort'):
@@ -298,7 +298,7 @@ def test_fast_reader_agrees_with_rosbags(sample):
         clk = ours.clock()
         ref = decoded['/clock']
         assert clk.time_ns.tolist() == [m.clock.sec * 10**9 + m.clock.nanosec for _, m in ref]
-        np.testing.assert_allclose(clk.time, clk.time_ns * 1e-9)
+        np.testing.assert_allclose(clk.time, clk.time_ns / 1e9)
         records = list(ours.records())
         assert [r.log_time_ns for r in records] == [m[2] for m in messages]
         assert [r.data for r in records] == [m[4] for m in messages]
@@ -494,3 +494,61 @@ def test_every_cut_point_reads_complete_chunks_only(sample, tmp_path):
         with read_bag(d, allow_empty=True) as ours:
             assert ours.message_count == expected, cut
             assert [r.log_time_ns for r in ours.records()] == [m[2] for m in messages[:expected]]
+
+
+def test_fast_reader_with_many_layouts(tmp_path):
+    """More distinct CDR layouts than templates (a counter in frame_id, growing names)."""
+    sent = []
+    with BagWriter(tmp_path / 'many') as writer:
+        writer.add_topic('/joint_states', JS)
+        for i in range(300):
+            m = JointState()
+            m.header.stamp.sec = i
+            m.header.frame_id = f'frame{i}'
+            m.name = [f'j{k}' for k in range(1 + i % 5)]
+            m.position = [i + 0.1 * k for k in range(len(m.name))]
+            m.velocity = [] if i % 3 else [-1.0 * k for k in range(len(m.name))]
+            m.effort = [0.5] * len(m.name)
+            sent.append(m)
+            writer.write('/joint_states', serialize_message(m), T0 + i)
+    with read_bag(tmp_path / 'many') as bag:
+        js = bag.joint_states()
+    assert js.names == tuple(f'j{k}' for k in range(5))
+    assert js.stamp.tolist() == [float(i) for i in range(300)]
+    for i, m in enumerate(sent):
+        n = len(m.name)
+        np.testing.assert_array_equal(js.position[i, :n], m.position)
+        assert np.isnan(js.position[i, n:]).all()
+        if m.velocity:
+            np.testing.assert_array_equal(js.velocity[i, :n], m.velocity)
+        else:
+            assert np.isnan(js.velocity[i]).all()
+
+
+def test_fast_reader_reads_compressed_chunks_of_another_writer(tmp_path):
+    """An MCAP written by mcap's own Writer with lz4 chunks (as `ros2 bag record` can with a
+    storage preset), no metadata.yaml, no message index."""
+    from mcap.writer import CompressionType, IndexType, Writer
+    messages = make_messages(120)
+    d = tmp_path / 'other'
+    d.mkdir()
+    with open(d / 'other_0.mcap', 'wb') as handle:
+        w = Writer(handle, chunk_size=2000, compression=CompressionType.LZ4,
+                   index_types=IndexType.CHUNK)
+        w.start(profile='ros2', library='test')
+        schemas, channels = {}, {}
+        for topic, msgtype, t, _, data in messages:
+            if msgtype not in schemas:
+                schemas[msgtype] = w.register_schema(msgtype, 'ros2msg',
+                                                     definitions.full_text(msgtype).encode())
+            if topic not in channels:
+                channels[topic] = w.register_channel(topic, 'cdr', schemas[msgtype])
+            w.add_message(channels[topic], log_time=t, data=data, publish_time=t)
+        w.finish()
+    with read_bag(d) as bag:
+        assert bag.message_count == len(messages)
+        assert [r.data for r in bag.records()] == [m[4] for m in messages]
+        js = bag.joint_states()
+        assert len(js) == sum(1 for m in messages if m[0] == '/joint_states')
+        np.testing.assert_array_equal(js.position[:, 0], [m[3].position[0] for m in messages
+                                                           if m[0] == '/joint_states'])

@@ -552,42 +552,58 @@ class _Group(NamedTuple):
     values: dict          # field -> array
 
 
+def _parse(f: _McapFile, i: int, parse: Callable[[bytes], _Layout], topic: str):
+    data = f.data(i)
+    try:
+        return data, parse(data)
+    except (ValueError, UnicodeDecodeError, struct.error) as exc:
+        raise BagError(f'{f.path}: a message on {topic} does not decode ({exc})') from None
+
+
+def _values(u8: np.ndarray, at: np.ndarray, layout: _Layout) -> dict:
+    values = {}
+    for name, (off, dtype, n) in layout.fields.items():
+        if n is None:
+            values[name] = _gather(u8, at + off, dtype)
+        elif n:
+            values[name] = _gather(u8, at + off, dtype, n)
+        else:
+            values[name] = np.zeros((len(at), 0))
+    return values
+
+
 def _decode_stream(f: _McapFile, idx: np.ndarray, parse: Callable[[bytes], _Layout],
                    topic: str) -> list[_Group]:
-    """Groups of equal CDR layout among messages `idx` of file `f`, with their field values."""
+    """Groups of equal CDR layout among messages `idx` of file `f`, with their field values.
+
+    Up to _MAX_TEMPLATES layouts are found by comparing every message with a template
+    (vectorised); a stream with more distinct layouts than that (say, a counter in frame_id)
+    has the rest bucketed by a per-message parse, still linear in the number of messages."""
     u8 = f.u8
     pos = f.data_pos[idx]
     lens = f.data_len[idx]
     remaining = np.arange(len(idx))
     groups: list[_Group] = []
-    while len(remaining):
+    while len(remaining) and len(groups) < _MAX_TEMPLATES:
         first = int(remaining[0])
-        data = f.data(int(idx[first]))
-        try:
-            layout = parse(data)
-        except (ValueError, UnicodeDecodeError, struct.error) as exc:
-            raise BagError(f'{f.path}: message {first} on {topic} does not decode '
-                           f'({exc})') from None
-        if len(groups) >= _MAX_TEMPLATES:
-            rows = np.array([first])       # degenerate stream: one message per template
-        else:
-            cand = remaining[lens[remaining] == lens[first]]
-            rows = cand[_matches(u8, pos[cand], data, layout.check)]
-        values = {}
-        at = pos[rows]
-        for name, (off, dtype, n) in layout.fields.items():
-            if n is None:
-                values[name] = _gather(u8, at + off, dtype)
-            elif n:
-                values[name] = _gather(u8, at + off, dtype, n)
-            else:
-                values[name] = np.zeros((len(rows), 0))
-        groups.append(_Group(rows, layout, values))
+        data, layout = _parse(f, int(idx[first]), parse, topic)
+        cand = remaining[lens[remaining] == lens[first]]
+        rows = cand[_matches(u8, pos[cand], data, layout.check)]
+        groups.append(_Group(rows, layout, _values(u8, pos[rows], layout)))
         if len(rows) == len(remaining):
+            remaining = remaining[:0]
             break
         mask = np.ones(len(remaining), dtype=bool)
         mask[np.searchsorted(remaining, rows)] = False
         remaining = remaining[mask]
+    buckets: dict = {}
+    for r in remaining.tolist():
+        data, layout = _parse(f, int(idx[r]), parse, topic)
+        key = (len(data), layout.check, bytes(data[c] for c in layout.check))
+        buckets.setdefault(key, (layout, []))[1].append(r)
+    for layout, rows in buckets.values():
+        rows = np.array(rows, dtype=np.int64)
+        groups.append(_Group(rows, layout, _values(u8, pos[rows], layout)))
     return groups
 
 
@@ -689,7 +705,7 @@ class Bag:
 
     @property
     def duration(self) -> float:
-        return (self.end_ns - self.start_ns) * 1e-9
+        return (self.end_ns - self.start_ns) / 1e9
 
     def time_range(self, topics: Optional[Iterable[str]] = None) -> tuple[int, int]:
         """(first, last) log time [ns] over `topics` (default all); (0, 0) if none."""
@@ -786,7 +802,7 @@ class Bag:
                 log_ns, stamp_ns = log_ns[order], stamp_ns[order]
                 arrays = {k: a[order] for k, a in arrays.items()}
             self._cache[key] = JointStates(
-                stamp=stamp_ns * 1e-9, log_time=log_ns * 1e-9, names=tuple(names),
+                stamp=stamp_ns / 1e9, log_time=log_ns / 1e9, names=tuple(names),
                 position=arrays['position'], velocity=arrays['velocity'],
                 effort=arrays['effort'], stamp_ns=stamp_ns, log_time_ns=log_ns)
         return self._cache[key]
@@ -802,7 +818,7 @@ class Bag:
                 a = g.values['data']
                 data[g.rows, :a.shape[1]] = a
             log_ns = self._log_times(topic)[order]
-            self._cache[key] = Float64MultiArrays(log_time=log_ns * 1e-9, data=data[order],
+            self._cache[key] = Float64MultiArrays(log_time=log_ns / 1e9, data=data[order],
                                                   log_time_ns=log_ns)
         return self._cache[key]
 
@@ -817,7 +833,7 @@ class Bag:
                                    + g.values['nsec'])
             log_ns = self._log_times(topic)[order]
             time_ns = time_ns[order]
-            self._cache[key] = ClockTimes(time=time_ns * 1e-9, log_time=log_ns * 1e-9,
+            self._cache[key] = ClockTimes(time=time_ns / 1e9, log_time=log_ns / 1e9,
                                           time_ns=time_ns, log_time_ns=log_ns)
         return self._cache[key]
 
