@@ -1,7 +1,6 @@
 """BagWriter / read_bag against independent readers (rosbags, mcap + mcap-ros2-support)."""
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import struct
@@ -14,7 +13,7 @@ import pytest
 import yaml
 from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
@@ -138,9 +137,11 @@ def test_definition_text_is_rosbag2s_ros2msg_layout():
                    + share('std_msgs', 'Header') + sep + 'MSG: builtin_interfaces/Time\n'
                    + share('builtin_interfaces', 'Time'))
     assert definitions.message_definition(JS) == ('ros2msg', expected_js)
-    expected_fma = (share('std_msgs', 'Float64MultiArray') + sep + 'MSG: std_msgs/MultiArrayLayout\n'
-                    + share('std_msgs', 'MultiArrayLayout') + sep
-                    + 'MSG: std_msgs/MultiArrayDimension\n' + share('std_msgs', 'MultiArrayDimension'))
+    expected_fma = (share('std_msgs', 'Float64MultiArray')
+                    + sep + 'MSG: std_msgs/MultiArrayLayout\n'
+                    + share('std_msgs', 'MultiArrayLayout')
+                    + sep + 'MSG: std_msgs/MultiArrayDimension\n'
+                    + share('std_msgs', 'MultiArrayDimension'))
     assert definitions.full_text(FMA) == expected_fma
     assert definitions.full_text('rosgraph_msgs/Clock') == (
         share('rosgraph_msgs', 'Clock') + sep + 'MSG: builtin_interfaces/Time\n'
@@ -172,7 +173,8 @@ def test_mcap_schema_channels_profile_and_summary(sample):
     assert set(channels) == {'/joint_states', '/effort_controller/commands', '/clock'}
     for topic, channel in channels.items():
         assert channel.message_encoding == 'cdr'
-        assert channel.metadata['offered_qos_profiles'] == (QOS_YAML if topic != '/clock' else '[]')
+        expected = QOS_YAML if topic != '/clock' else '[]'
+        assert channel.metadata['offered_qos_profiles'] == expected
         assert channel.metadata['topic_type_hash'] == definitions.type_description_hash(
             summary.schemas[channel.schema_id].name)
     by_channel = {c.id: sum(1 for m in messages if m[0] == c.topic) for c in channels.values()}
@@ -257,8 +259,8 @@ def test_metadata_yaml_has_what_rosbag2_needs(sample):
         expected = yaml.safe_load(QOS_YAML) if name != '/clock' else []
         assert meta['offered_qos_profiles'] == expected
     # yaml-cpp's block layout, as rosbag2 writes it
-    assert '\n        offered_qos_profiles:\n          - history: keep_last\n            depth: 10\n' \
-        in text
+    assert ('\n        offered_qos_profiles:\n          - history: keep_last\n'
+            '            depth: 10\n') in text
     assert '\n  custom_data: ~\n' in text and '\n  compression_format: ""\n' in text
 
 

@@ -10,7 +10,7 @@ import rclpy
 import yaml
 from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
-from mcap.records import Channel, Message
+from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import Reader as RosbagsReader

@@ -140,7 +140,7 @@ def full_text(type_name: str) -> str:
 
 @functools.lru_cache(maxsize=None)
 def type_description_hash(type_name: str) -> str:
-    """The RIHS01 type hash rosidl generated for `type_name` (share/<pkg>/msg/<Name>.json), or ''."""
+    """The RIHS01 hash rosidl generated for `type_name` (share/<pkg>/msg/<Name>.json), or ''."""
     try:
         pkg, sub, name = split_type(type_name)
         path = find_interface_file(type_name, 'json')

@@ -26,7 +26,6 @@ import signal
 import sys
 import threading
 import time
-from typing import Optional
 
 import rclpy
 from rclpy.duration import Duration
