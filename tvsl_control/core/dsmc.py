@@ -22,7 +22,8 @@ from __future__ import annotations
 import numpy as np
 
 from .design import DesignError, check_fractional_power, check_reaching_law
-from .law import ControlOutput, EffortLimit, per_joint, switching
+from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, per_joint,
+                  reference_function, switching_function)
 from .reference import SetPoint
 
 LAWS = ('dlsmc', 'dtsmc')
@@ -87,6 +88,11 @@ class DsmcLaw:
         self.boundary = per_joint(boundary, 'dsmc.boundary', n, nonnegative=True)
         self.saturate = EffortLimit(effort_limits, n)
         self.t0 = None
+        # Per-step constants, fixed here: a retune builds a new law, it never mutates this one.
+        self._lam_T = self.lam / self.T
+        self._sw = switching_function(self.boundary)
+        self._dynamics = model_dynamics(model, self.data)
+        self._reference = reference_function(self.reference)
 
     def start(self, t0: float, q, dq) -> None:
         """Begin tracking at (t0, q, dq)."""
@@ -103,22 +109,26 @@ class DsmcLaw:
         if self.t0 is None:
             self.start(t, q, dq)
         T, lam, h = self.T, self.lam, self.h
-        q_d, dq_d, _ = self.reference(t - self.t0)
+        q_d, dq_d, _ = self._reference(t - self.t0)
         e_p, e_v = q - q_d, dq - dq_d
         ff = (dq_d - self._dq_d_prev) / T  # dX_d(k) / T
+        # D.dot rather than D @: the same BLAS product, half the call overhead on a 3-vector
+        # |x - ff| is |-ff + x| of eqs. (51)/(52) exactly (IEEE a - b = a + (-b)), one call less
         if self.terminal:
-            ahead = lam / T * signed_power(e_p + T * e_v, self.p)
-            s = e_v + lam * signed_power(e_p, self.p)
-            shaping = ahead - lam / T * signed_power(e_p, self.p)
-            eps = self.delta_a + self.delta_d @ np.abs(-ff + ahead) + h * np.abs(s)
+            lam_T = self._lam_T
+            # both odd roots in one pass over a 2n-vector: half the numpy calls
+            powers = signed_power(np.concatenate((e_p, e_p + T * e_v)), self.p)
+            p_ep, p_next = powers[:self.n], powers[self.n:]
+            ahead = lam_T * p_next
+            s = e_v + lam * p_ep
+            shaping = ahead - lam_T * p_ep
+            eps = self.delta_a + self.delta_d.dot(np.abs(ahead - ff)) + h * np.abs(s)
         else:
             s = e_v + lam * e_p
             shaping = lam * e_v
-            eps = self.delta_a + self.delta_d @ np.abs(-ff + lam * e_v) + h * np.abs(s)
-        m, data = self.model, self.data
-        D = m.inertia(q, data)
-        n_hat = m.nonlinear(q, dq, data) + m.friction_torque(dq)
-        u = n_hat + D @ (ff - shaping - h * s - eps * switching(s, self.boundary))
+            eps = self.delta_a + self.delta_d.dot(np.abs(shaping - ff)) + h * np.abs(s)
+        D, n_hat = self._dynamics(q, dq)
+        u = n_hat + D.dot(ff - shaping - h * s - eps * self._sw(s))
         u, sat = self.saturate(u)
         self._dq_d_prev = dq_d
-        return ControlOutput(u, s, lam, eps, q_d, dq_d, sat)
+        return control_output(u, s, lam, eps, q_d, dq_d, sat)

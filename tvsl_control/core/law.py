@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .design import DesignError
+from .reference import Sinusoid
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,67 @@ def switching(s: np.ndarray, boundary: np.ndarray) -> np.ndarray:
     return s / (np.abs(s) + boundary) if np.any(boundary) else np.sign(s)
 
 
+def switching_function(boundary: np.ndarray):
+    """`switching` with the boundary fixed: s -> sw(s). The laws call it every step, and
+    deciding ``np.any(boundary)`` once (it costs ~1.7 us on a 3-vector) is most of its price."""
+    if not np.any(boundary):
+        return np.sign
+    return lambda s: s / (np.abs(s) + boundary)
+
+
+def model_dynamics(model, data):
+    """(q, dq) -> (D^(q), C^ dq + G^ + F^(dq)) of a controller's model with scratch `data`.
+
+    The model's fused ``inertia_and_bias`` when it has one (one call instead of three), else
+    ``inertia`` and ``nonlinear + friction_torque``: the same numbers either way."""
+    fused = getattr(model, 'inertia_and_bias', None)
+    if fused is not None:
+        return lambda q, dq: fused(q, dq, data)
+    return lambda q, dq: (model.inertia(q, data),
+                          model.nonlinear(q, dq, data) + model.friction_torque(dq))
+
+
+def reference_function(reference):
+    """`reference` as a callable t -> (q_d, dq_d, ddq_d) for the laws' hot path, the same
+    numbers bit for bit.
+
+    For a `Sinusoid` the products of its constants (amplitude w, -amplitude w w) are taken
+    once, in the order ``Sinusoid.__call__`` multiplies them: 8 small numpy calls per step
+    instead of 12 and no dataclass attribute look-ups. Any other reference is used as it is.
+    """
+    if type(reference) is not Sinusoid:
+        return reference
+    w, phase, offset, amp = (reference.frequency, reference.phase, reference.offset,
+                             reference.amplitude)
+    amp_w = amp * w
+    neg_amp_w_w = -amp * w * w
+    sin, cos = np.sin, np.cos
+
+    def evaluate(t):
+        arg = w * t + phase
+        s = sin(arg)
+        return offset + amp * s, amp_w * cos(arg), neg_amp_w_w * s
+    return evaluate
+
+
+_new = object.__new__
+
+
+def control_output(u, s, c, gain, q_d, dq_d, saturated) -> 'ControlOutput':
+    """A ControlOutput without the frozen dataclass's per-field ``object.__setattr__``
+    (0.25 us instead of 0.7 us; the laws build one per step). Same object as the constructor's."""
+    o = _new(ControlOutput)
+    d = o.__dict__
+    d['u'] = u
+    d['s'] = s
+    d['c'] = c
+    d['gain'] = gain
+    d['q_d'] = q_d
+    d['dq_d'] = dq_d
+    d['saturated'] = saturated
+    return o
+
+
 def per_joint(x, name: str, n: int, *, positive: bool = False, nonnegative: bool = False,
               error=DesignError) -> np.ndarray:
     """Broadcast a scalar or length-n value to a read-only (n,) array, checking its sign."""
@@ -84,9 +146,11 @@ class EffortLimit:
             raise DesignError(f'effort_limits = {lim.tolist()} must be {n} values > 0 (inf: none)')
         self.limits = lim
         self.active = bool(np.any(np.isfinite(lim)))
+        self._low = -lim
 
     def __call__(self, u: np.ndarray):
         if not self.active:
             return u, np.zeros(u.size, dtype=bool)
-        clipped = np.clip(u, -self.limits, self.limits)
+        # = np.clip(u, -limits, limits) (NaN stays NaN), without np.clip's ~1.5 us of overhead
+        clipped = np.minimum(np.maximum(u, self._low), self.limits)
         return clipped, clipped != u

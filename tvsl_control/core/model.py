@@ -364,6 +364,17 @@ class ArmModel:
         return self._visc * dq + np.sign(dq) * (
             self._coul + self._stat * np.exp(-np.abs(dq) / self._eps))
 
+    def inertia_and_bias(self, q, dq, data=None):
+        """(D(q), C(q, dq) dq + G(q) + F(dq)): ``inertia`` and ``nonlinear + friction_torque``
+        in one call, the same arithmetic (the laws' hot path: one Python call instead of three)."""
+        pm = self.pin_model
+        data = self._data if data is None else data
+        q, dq = _f(q), _f(dq)
+        M = pin.crba(pm, data, q)
+        if self._needs_sym:
+            M = np.triu(M) + np.triu(M, 1).T
+        return M, pin.nonLinearEffects(pm, data, q, dq) + self.friction_torque(dq)
+
     def forward_dynamics(self, q, dq, tau, data=None) -> np.ndarray:
         """q'' solving D q'' + C q' + G + F(q') = tau, shape (n,) (pin.aba).
 
@@ -464,6 +475,34 @@ class NominalModel:
         if self._f != 1.0:
             F *= self._f
         return F
+
+    def inertia_and_bias(self, q, dq, data=None):
+        """(D^, C^ dq + G^ + F^): ``inertia`` and ``nonlinear + friction_torque`` in one call,
+        the same arithmetic in the same order (bit for bit), for the laws' hot path."""
+        base = self.base
+        pm = base.pin_model
+        data = base._data if data is None else data
+        q, dq = _f(q), _f(dq)
+        M = pin.crba(pm, data, q)
+        if base._needs_sym:
+            M = np.triu(M) + np.triu(M, 1).T
+        if self._a != 1.0:
+            M *= self._a
+        h = pin.nonLinearEffects(pm, data, q, dq)
+        if self._same:
+            if self._b != 1.0:
+                h *= self._b
+        else:
+            G = pin.computeGeneralizedGravity(pm, data, q)
+            h = self._b * (h - G) + self._c * G
+        # base.friction_torque(dq), inlined (its call layers cost as much as its arithmetic)
+        if base._stat is None:
+            F = base._visc * dq + np.sign(dq) * base._coul
+        else:
+            F = base.friction_torque(dq)
+        if self._f != 1.0:
+            F *= self._f
+        return M, h + F
 
 
 def builtin_urdf_path(name: str) -> str:

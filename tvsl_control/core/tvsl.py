@@ -47,7 +47,8 @@ import math
 import numpy as np
 
 from .design import DesignError, LineDesign, design_line
-from .law import ControlOutput, EffortLimit, per_joint, switching
+from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, per_joint,
+                  switching_function)
 from .reference import SetPoint
 
 FORMS = ('inertia', 'identity')  # eq. (5): V = s'Ds/2 ; eq. (6): V = s's/2
@@ -109,6 +110,9 @@ class TvslLaw:
         self.n = n
         self.t0 = None
         self.designs: tuple[LineDesign, ...] = ()
+        # Per-step constants, fixed here: a retune builds a new law, it never mutates this one.
+        self._sw = switching_function(self.boundary)
+        self._dynamics = model_dynamics(model, self.data)
 
     # -- the lines -------------------------------------------------------------------------
     def start(self, t0: float, q, dq) -> tuple[LineDesign, ...]:
@@ -129,6 +133,13 @@ class TvslLaw:
         # A = inf lines never rotate (t_f = 0); keep the product A t finite for np.where
         self._A = np.array([d.A if math.isfinite(d.A) else 0.0 for d in designs])
         self._t_f = np.array([d.t_f for d in designs])
+        # slope(): every line rotating before min t_f, every line final from max t_f on
+        self._t_f_min = float(self._t_f.min()) if self.n else 0.0
+        self._t_f_max = float(self._t_f.max()) if self.n else 0.0
+        self._c_final = self.c_f.copy()
+        self._c_final.setflags(write=False)
+        self._dc_final = np.zeros(self.n)
+        self._dc_final.setflags(write=False)
         self.t0 = float(t0)
         self.q_start = q.copy()
         self._prev = None  # (u, n^, D^, dq) of the last discrete step
@@ -145,6 +156,12 @@ class TvslLaw:
 
     def slope(self, tau: float):
         """(c(tau), dc/dt(tau)) of eq. (4) at time tau [s] since the motion start."""
+        # the same values as the np.where pair below; its two calls cost ~2 us a step, and
+        # after max t_f (most of a motion) the answer is a constant (read-only arrays)
+        if tau >= self._t_f_max:
+            return self._c_final, self._dc_final
+        if tau < self._t_f_min:
+            return self._A * tau, self._A.copy()
         rotating = tau < self._t_f
         c = np.where(rotating, self._A * tau, self.c_f)
         return c, np.where(rotating, self._A, 0.0)
@@ -159,32 +176,31 @@ class TvslLaw:
         e, de = q - q_d, dq - dq_d
         c, dc = self.slope(tau)
         s = de + c * e
-        m, data = self.model, self.data
-        D = m.inertia(q, data)
-        n_hat = m.nonlinear(q, dq, data) + m.friction_torque(dq)
+        D, n_hat = self._dynamics(q, dq)
+        # M.dot(x) rather than M @ x: the same BLAS product, half the call overhead
         if self.discrete:
             u, gain = self._discrete(tau, q, dq, D, n_hat), np.zeros(self.n)
         elif self.form == 'inertia':
-            C = m.coriolis(q, dq, data)
+            C = self.model.coriolis(q, dq, self.data)
             gain = self.gamma
-            u = n_hat + D @ (ddq_d - c * de - dc * e) - C @ s - gain * switching(s, self.boundary)
+            u = n_hat + D.dot(ddq_d - c * de - dc * e) - C.dot(s) - gain * self._sw(s)
         else:
             gain = self.zeta
-            u = n_hat + D @ (ddq_d - c * de - dc * e - gain * switching(s, self.boundary))
+            u = n_hat + D.dot(ddq_d - c * de - dc * e - gain * self._sw(s))
         u, sat = self.saturate(u)
         if self.discrete:
             self._prev = (u, n_hat, D, dq)
-        return ControlOutput(u, s, c, gain, q_d, dq_d, sat)
+        return control_output(u, s, c, gain, q_d, dq_d, sat)
 
     def _discrete(self, tau, q, dq, D, n_hat):
         T = self.T
         q_d1, dq_d1, _ = self.reference(tau + T)
         c1, _ = self.slope(tau + T)
         a = -(dq - dq_d1 + c1 * (q + T * dq - q_d1)) / (T + 0.5 * c1 * T * T)
-        u = D @ a + n_hat
+        u = D.dot(a) + n_hat
         if self._prev is not None:
             u_prev, n_prev, D_prev, dq_prev = self._prev
-            lumped = u_prev - n_prev - D_prev @ ((dq - dq_prev) / T)
+            lumped = u_prev - n_prev - D_prev.dot((dq - dq_prev) / T)
             # linear extrapolation to the coming step: the lag error falls from O(T) to O(T^2)
             ahead = lumped if self._lumped is None else 2.0 * lumped - self._lumped
             self._lumped = lumped
