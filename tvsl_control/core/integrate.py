@@ -36,6 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from .disturbance import Disturbance
+
 __all__ = ['SwitchEvent', 'Integrator', 'step', 'DEFAULT_MAX_SUBSTEP']
 
 DEFAULT_MAX_SUBSTEP = 1e-3
@@ -61,18 +63,28 @@ class SwitchEvent:
 
 
 class _Dist:
-    """d(t) with a one-entry cache (RK4 asks twice for t + h/2 and for the sub-step ends)."""
+    """d(t) with a one-entry cache (RK4 asks twice for t + h/2 and for the sub-step ends).
 
-    __slots__ = ('f', 't', 'v')
+    A :class:`Disturbance` is evaluated here with its own formula, ``A cos(w t + phi)`` (the
+    same operations, so the same numbers), without its call layers: d(t) is asked for three
+    times per RK4 step, and the layers cost as much as the arithmetic.
+    """
+
+    __slots__ = ('f', 't', 'v', '_awp')
 
     def __init__(self, f):
         self.f = f
         self.t = None
         self.v = None
+        self._awp = ((f.amplitude, f.frequency, f.phase) if type(f) is Disturbance else None)
 
     def __call__(self, t):
         if t != self.t:
-            self.v = np.asarray(self.f(t), dtype=float)
+            if self._awp is not None:
+                a, w, p = self._awp
+                self.v = a * np.cos(w * t + p)
+            else:
+                self.v = np.asarray(self.f(t), dtype=float)
             self.t = t
         return self.v
 
@@ -121,6 +133,7 @@ class Integrator:
         self._dry = (fr.coulomb > 0) | (self._level > 0)
         self._dryf = self._dry.astype(float)
         self._has_dry = bool(self._dry.any())
+        self._all_dry = bool(self._dry.all())
         extra = None if fr.static is None else fr.static - fr.coulomb
         self._strib = None if extra is None or not np.any(extra != 0) else extra
         self._inv_eps = 1.0 / fr.stribeck_velocity
@@ -158,8 +171,9 @@ class Integrator:
         q_in, dq_in = q, dq
         if not self._has_dry:
             acc = self._smooth_acc(data, u, None, dist)
+            fac = _factors(h, n)
             for k in range(nsub):
-                q, dq = _rk4(acc, t + k * h, q, dq, h)
+                q, dq = _rk4(acc, t + k * h, q, dq, h, fac)
         else:
             q, dq = self._advance_dry(data, q, dq, u, t, h, nsub, dist, events)
         if q is q_in:
@@ -183,6 +197,10 @@ class Integrator:
             if visc is None:
                 return lambda tt, qq, vv: aba(pm, data, qq, vv, ub)
             return lambda tt, qq, vv: aba(pm, data, qq, vv, ub - visc * vv)
+        if strib is None:  # the common case (eq. 49 friction, a disturbance), without branches
+            if visc is None:
+                return lambda tt, qq, vv: aba(pm, data, qq, vv, ub - dist(tt))
+            return lambda tt, qq, vv: aba(pm, data, qq, vv, ub - visc * vv - dist(tt))
 
         def acc(tt, qq, vv):
             tau = ub if visc is None else ub - visc * vv
@@ -254,7 +272,13 @@ class Integrator:
 
     def _mode(self, data, t, q, dq, u, dist):
         """Friction mode at a state: signs s (0 for held / non-dry joints) and held mask S."""
-        s = np.sign(dq) * self._dryf
+        if self._all_dry:
+            # every joint dry: s = sgn(dq) (times 1.0, exactly), and no joint rests iff all dq != 0
+            s = np.sign(dq)
+            if 0.0 not in dq.tolist():   # = dq.all() (NaN counts as moving), 8x cheaper
+                return s, None, None
+        else:
+            s = np.sign(dq) * self._dryf
         zero = self._dry & (dq == 0.0)
         if not zero.any():
             return s, None, None
@@ -308,10 +332,12 @@ class Integrator:
                 if acc is None:
                     q1, dq1 = q, dq
                 else:
-                    q1, dq1 = _rk4(acc, tc, q, dq, hh)
+                    # (the remainders after an event have step lengths that do not recur)
+                    q1, dq1 = _rk4(acc, tc, q, dq, hh, _factors(hh, self._n) if nev == 0 else None)
                 # --- did a sliding joint cross zero velocity, or a held joint break away?
+                # (tested on a list: ndarray.any() alone costs 0.6 us, more than the rest)
                 neg = s * dq1 < 0.0
-                cross = np.flatnonzero(neg) if neg.any() else None
+                cross = np.flatnonzero(neg) if True in neg.tolist() else None
                 brk = None
                 if lam_fn is not None:
                     over = np.abs(lam_fn(tc + hh, q1, dq1)) > level[iS]
@@ -355,18 +381,44 @@ def _record(events, t, crossed, was_held, S_new):
             events.append(SwitchEvent(float(t), int(j), 'breakaway'))
 
 
-def _rk4(acc, t, q, v, h):
-    """One classical RK4 step of q' = v, v' = acc(t, q, v)."""
+_FACTOR_CACHE: dict = {}
+_FACTOR_CACHE_SIZE = 256
+
+
+def _factors(h, n):
+    """(h/2, h, h/6, 2) as float arrays of shape (n,), cached per (h, n), for `_rk4`.
+
+    A float * array product costs 0.34 us on a 3-vector, an array * array one 0.21 us, and the
+    product is the same number; RK4 has ten of them. Step lengths repeat (T / substeps, and
+    (t + h) - t takes a few values per binade of t), so a small cache almost always hits.
+    """
+    key = (h, n)
+    f = _FACTOR_CACHE.get(key)
+    if f is None:
+        if len(_FACTOR_CACHE) >= _FACTOR_CACHE_SIZE:
+            _FACTOR_CACHE.clear()
+        f = tuple(np.full(n, x) for x in (0.5 * h, h, h / 6.0, 2.0))
+        for a in f:
+            a.setflags(write=False)
+        _FACTOR_CACHE[key] = f
+    return f
+
+
+def _rk4(acc, t, q, v, h, factors=None):
+    """One classical RK4 step of q' = v, v' = acc(t, q, v).
+
+    `factors`: (h/2, h, h/6, 2.0) as floats or as arrays from `_factors` (faster, same numbers).
+    """
     h2 = 0.5 * h
+    H2, H, H6, TWO = (h2, h, h / 6.0, 2.0) if factors is None else factors
     k1 = acc(t, q, v)
-    v2 = v + h2 * k1
-    k2 = acc(t + h2, q + h2 * v, v2)
-    v3 = v + h2 * k2
-    k3 = acc(t + h2, q + h2 * v2, v3)
-    v4 = v + h * k3
-    k4 = acc(t + h, q + h * v3, v4)
-    h6 = h / 6.0
-    return q + h6 * (v + 2.0 * (v2 + v3) + v4), v + h6 * (k1 + 2.0 * (k2 + k3) + k4)
+    v2 = v + H2 * k1
+    k2 = acc(t + h2, q + H2 * v, v2)
+    v3 = v + H2 * k2
+    k3 = acc(t + h2, q + H2 * v2, v3)
+    v4 = v + H * k3
+    k4 = acc(t + h, q + H * v3, v4)
+    return q + H6 * (v + TWO * (v2 + v3) + v4), v + H6 * (k1 + TWO * (k2 + k3) + k4)
 
 
 def _locate(acc, lam_fn, t0, q0, v0, h, s, cross, brk, tol, q1, v1):
