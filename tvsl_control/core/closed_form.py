@@ -54,7 +54,8 @@ import numpy as np
 __all__ = [
     'PLANAR_2DOF_DEFAULTS', 'SCARA_3DOF_DEFAULTS',
     'planar_inertia', 'planar_coriolis', 'planar_gravity', 'planar_potential_energy',
-    'scara_inertia', 'scara_coriolis', 'scara_gravity', 'scara_potential_energy',
+    'planar_nonlinear', 'scara_inertia', 'scara_coriolis', 'scara_gravity',
+    'scara_potential_energy', 'scara_nonlinear',
     'ClosedFormArm', 'closed_form_arm',
 ]
 
@@ -77,6 +78,17 @@ def _coupled_coriolis(h, dq, n):
     out[..., 0, 0] = -h * dq2
     out[..., 0, 1] = -h * (dq1 + dq2)
     out[..., 1, 0] = h * dq1
+    return out
+
+
+def _coupled_bias(h, dq):
+    """C(q, dq) dq of the two-link coupling h = b sin q2, shape of dq (the product written
+    out: einsum over the padded C costs 3x as much on a batch)."""
+    dq1 = dq[..., 0]
+    dq2 = dq[..., 1]
+    out = np.zeros(dq.shape)
+    out[..., 0] = -h * dq2 * dq1 - h * (dq1 + dq2) * dq2
+    out[..., 1] = h * dq1 * dq1
     return out
 
 
@@ -126,6 +138,14 @@ def planar_gravity(q, *, l1=0.4, l2=0.3, m1=1.0, m2=1.0, g=9.81):
     out[..., 1] = g * m2 * l2 * c12
     out[..., 0] = g * (m1 + m2) * l1 * np.cos(q[..., 0]) + out[..., 1]
     return out
+
+
+def planar_nonlinear(q, dq, *, l1=0.4, l2=0.3, m1=1.0, m2=1.0, g=9.81):
+    """C(q, dq) dq + G(q) of the planar arm [N m], shape (..., 2)."""
+    q = _arr(q, 2, 'q')
+    dq = _arr(dq, 2, 'dq')
+    h = m2 * l1 * l2 * np.sin(q[..., 1])
+    return _coupled_bias(h, dq) + planar_gravity(q, l1=l1, l2=l2, m1=m1, m2=m2, g=g)
 
 
 def planar_potential_energy(q, *, l1=0.4, l2=0.3, m1=1.0, m2=1.0, g=9.81):
@@ -180,6 +200,15 @@ def scara_gravity(q, *, l1=1.0, l2=0.8, m1=1.0, m2=0.8, m3=0.5, g=9.8):
     return out
 
 
+def scara_nonlinear(q, dq, *, l1=1.0, l2=0.8, m1=1.0, m2=0.8, m3=0.5, g=9.8):
+    """C(q, dq) dq + G(q) of the SCARA [N m, N m, N], shape (..., 3)."""
+    q = _arr(q, 3, 'q')
+    dq = _arr(dq, 3, 'dq')
+    out = _coupled_bias(l1 * l2 * (0.5 * m2 + m3) * np.sin(q[..., 1]), dq)
+    out[..., 2] -= m3 * g
+    return out
+
+
 def scara_potential_energy(q, *, l1=1.0, l2=0.8, m1=1.0, m2=0.8, m3=0.5, g=9.8):
     """Potential energy V(q) = -m3 g q3 of the SCARA [J], shape (...)."""
     q = _arr(q, 3, 'q')
@@ -190,9 +219,9 @@ def scara_potential_energy(q, *, l1=1.0, l2=0.8, m1=1.0, m2=0.8, m3=0.5, g=9.8):
 
 _FUNCS = {
     'planar_2dof': (2, PLANAR_2DOF_DEFAULTS, planar_inertia, planar_coriolis, planar_gravity,
-                    planar_potential_energy),
+                    planar_potential_energy, planar_nonlinear),
     'scara_3dof': (3, SCARA_3DOF_DEFAULTS, scara_inertia, scara_coriolis, scara_gravity,
-                   scara_potential_energy),
+                   scara_potential_energy, scara_nonlinear),
 }
 
 
@@ -221,9 +250,8 @@ class ClosedFormArm:
         return _FUNCS[self.name][5](q, **self.params)
 
     def nonlinear(self, q, dq):
-        """C(q, dq) dq + G(q), shape (..., n)."""
-        dq = np.asarray(dq, dtype=float)
-        return np.einsum('...ij,...j->...i', self.coriolis(q, dq), dq) + self.gravity(q)
+        """C(q, dq) dq + G(q), shape (..., n) (the product written out, not C @ dq)."""
+        return _FUNCS[self.name][6](q, dq, **self.params)
 
     def kinetic_energy(self, q, dq):
         """dq^T D dq / 2 [J], shape (...)."""
