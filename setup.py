@@ -31,6 +31,7 @@ setup(
             'itae_report = tvsl_control.cli.itae_report:main',
             'tvsl_design = tvsl_control.cli.tvsl_design:main',
             'tvsl_demo = tvsl_control.cli.tvsl_demo:main',
+            'tvsl_study = tvsl_control.cli.tvsl_study:main',
         ],
     },
 )
