@@ -90,6 +90,19 @@ def test_run_many_keeps_order_and_matches_serial():
     for a, b in zip(serial, pooled):
         np.testing.assert_array_equal(a['chattering_rate'], b['chattering_rate'])
         np.testing.assert_array_equal(a['rms_error'], b['rms_error'])
+    # with another thread alive the pool spawns its workers (a fork would copy held locks)
+    import threading
+    stop = threading.Event()
+    th = threading.Thread(target=stop.wait, daemon=True)
+    th.start()
+    try:
+        assert runner._start_method() == 'spawn'
+        spawned = runner.run_many(chattering.run_one, tasks[:2], workers=2)
+    finally:
+        stop.set()
+        th.join()
+    for a, b in zip(serial, spawned):
+        np.testing.assert_array_equal(a['chattering_rate'], b['chattering_rate'])
     assert runner.run_many(chattering.run_one, []) == []
     assert runner.default_workers() >= 1
     assert runner.sample_seeds(7, 4) == runner.sample_seeds(7, 4)
