@@ -380,10 +380,14 @@ class _McapFile:
             self.data_pos = np.zeros(0, np.int64)
             self.data_len = np.zeros(0, np.int64)
             return
-        self.channel_ids = _gather(u8, pos + 9, '<u2')
-        self.log_time = _gather(u8, pos + 15, '<u8').astype(np.int64)
+        # one gather of the record header [length u64, channel u16, sequence u32, log time
+        # u64] instead of three: each gather pass costs ~35 ns per message, whatever its width
+        head = _block(u8, pos + 1, 22)
+        self.data_len = _column(head, 0, '<u8').astype(np.int64) - 22
+        self.channel_ids = _column(head, 8, '<u2')
+        self.log_time = _column(head, 14, '<u8').astype(np.int64)
+        del head
         self.data_pos = pos + 31
-        self.data_len = _gather(u8, pos + 1, '<u8').astype(np.int64) - 22
         present = np.nonzero(np.bincount(self.channel_ids))[0].tolist()
         unknown = set(present) - set(self.channels)
         if unknown:
@@ -427,23 +431,58 @@ def _gather(u8: np.ndarray, pos: np.ndarray, dtype: str, n: Optional[int] = None
     return out
 
 
-def _matches(u8: np.ndarray, pos: np.ndarray, data: bytes, check: tuple) -> np.ndarray:
-    """Boolean (M,): message at pos has the template's bytes at every offset in `check`."""
-    width = max(check) + 1
+def _block(u8: np.ndarray, pos: np.ndarray, width: int) -> np.ndarray:
+    """(M, width) uint8: the bytes pos .. pos+width-1 of each position (one gather pass)."""
+    return _rows(u8, width)[np.asarray(pos, dtype=np.int64)]
+
+
+def _column(block: np.ndarray, off: int, dtype: str, n: Optional[int] = None) -> np.ndarray:
+    """Values of `dtype` at byte offset `off` of each row of `block`: (M,), or (M, n)."""
+    dt = np.dtype(dtype)
+    count = 1 if n is None else n
+    out = np.ascontiguousarray(block[:, off:off + dt.itemsize * count]).view(dt)
+    out = out[:, 0] if n is None else out
+    if not dt.isnative:
+        out = out.astype(dt.newbyteorder('='))
+    return out
+
+
+def _match_and_gather(u8: np.ndarray, pos: np.ndarray, data: bytes,
+                      layout: '_Layout') -> tuple[np.ndarray, dict]:
+    """(ok, values): which messages at `pos` have the template's bytes at every offset of
+    ``layout.check`` (compared as masked 64-bit words where the bounds allow), and the layout's
+    fields of every message (rows with ok False hold garbage).
+
+    One gather pass per batch over the bytes that the layout checks or reads, instead of one
+    pass for the check and one per field: each pass costs ~35 ns per message, the copy of the
+    extra bytes almost nothing. Batches of _BATCH messages keep the scratch block small.
+    """
+    check = layout.check
+    width = max(max(check) + 1, max((off + np.dtype(dt).itemsize * (1 if n is None else n)
+                                     for off, dt, n in layout.fields.values()), default=0))
     wide = (width + 7) // 8 * 8
     if len(pos) and int(pos.max()) + wide <= len(u8) and len(data) >= wide:
         width = wide
     mask = np.zeros(width, dtype=np.uint8)
     mask[list(check)] = 0xFF
-    tmpl = np.frombuffer(data, dtype=np.uint8, count=width) & mask
+    tmpl = np.frombuffer(data, dtype=np.uint8, count=min(width, len(data)))
+    tmpl = np.pad(tmpl, (0, width - len(tmpl))) & mask
     word = np.uint64 if width % 8 == 0 else np.uint8
     mask_w, tmpl_w = mask.view(word), tmpl.view(word)
-    ok = np.empty(len(pos), dtype=bool)
+    M = len(pos)
+    ok = np.empty(M, dtype=bool)
+    values = {}
+    for name, (off, dtype, n) in layout.fields.items():
+        dt = np.dtype(dtype).newbyteorder('=')
+        values[name] = np.empty((M,) if n is None else (M, n), dtype=dt)
     rows = _rows(u8, width)
-    for b in range(0, len(pos), _BATCH):
-        got = rows[pos[b:b + _BATCH]].view(word)
-        ok[b:b + _BATCH] = ~np.any((got & mask_w) != tmpl_w, axis=1)
-    return ok
+    for b in range(0, M, _BATCH):
+        block = rows[pos[b:b + _BATCH]]
+        ok[b:b + _BATCH] = ~np.any((block.view(word) & mask_w) != tmpl_w, axis=1)
+        for name, (off, dtype, n) in layout.fields.items():
+            if n != 0:
+                values[name][b:b + _BATCH] = _column(block, off, dtype, n)
+    return ok, values
 
 
 # ============================================================== CDR layouts
@@ -588,8 +627,13 @@ def _decode_stream(f: _McapFile, idx: np.ndarray, parse: Callable[[bytes], _Layo
         first = int(remaining[0])
         data, layout = _parse(f, int(idx[first]), parse, topic)
         cand = remaining[lens[remaining] == lens[first]]
-        rows = cand[_matches(u8, pos[cand], data, layout.check)]
-        groups.append(_Group(rows, layout, _values(u8, pos[rows], layout)))
+        ok, values = _match_and_gather(u8, pos[cand], data, layout)
+        if ok.all():
+            rows = cand
+        else:
+            rows = cand[ok]
+            values = {k: v[ok] for k, v in values.items()}
+        groups.append(_Group(rows, layout, values))
         if len(rows) == len(remaining):
             remaining = remaining[:0]
             break
