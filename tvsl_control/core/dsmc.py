@@ -90,6 +90,7 @@ class DsmcLaw:
         self.t0 = None
         # Per-step constants, fixed here: a retune builds a new law, it never mutates this one.
         self._lam_T = self.lam / self.T
+        self._T_n = np.full(n, self.T)   # T as an array: array op array is cheaper, same bits
         self._sw = switching_function(self.boundary)
         self._dynamics = model_dynamics(model, self.data)
         self._reference = reference_function(self.reference)
@@ -108,16 +109,17 @@ class DsmcLaw:
         """Torque for the state (q, dq) sampled at t [s]."""
         if self.t0 is None:
             self.start(t, q, dq)
-        T, lam, h = self.T, self.lam, self.h
+        lam, h = self.lam, self.h
         q_d, dq_d, _ = self._reference(t - self.t0)
         e_p, e_v = q - q_d, dq - dq_d
-        ff = (dq_d - self._dq_d_prev) / T  # dX_d(k) / T
+        T_n = self._T_n
+        ff = (dq_d - self._dq_d_prev) / T_n  # dX_d(k) / T
         # D.dot rather than D @: the same BLAS product, half the call overhead on a 3-vector
         # |x - ff| is |-ff + x| of eqs. (51)/(52) exactly (IEEE a - b = a + (-b)), one call less
         if self.terminal:
             lam_T = self._lam_T
             # both odd roots in one pass over a 2n-vector: half the numpy calls
-            powers = signed_power(np.concatenate((e_p, e_p + T * e_v)), self.p)
+            powers = signed_power(np.concatenate((e_p, e_p + T_n * e_v)), self.p)
             p_ep, p_next = powers[:self.n], powers[self.n:]
             ahead = lam_T * p_next
             s = e_v + lam * p_ep

@@ -73,16 +73,21 @@ def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
     sat = np.zeros((N, n), dtype=bool)
     lim = None if effort_limits is None or not np.any(np.isfinite(effort_limits)) else \
         np.asarray(effort_limits, dtype=float)
+    # the per-step work is a few us: local names for the arrays, and the plant's Integrator
+    # called directly (what integrate.step does after its per-call cache look-up)
+    Q, DQ, U, S, C, GAIN, QD, DQD = (out[k] for k in ('q', 'dq', 'u', 's', 'c', 'gain', 'q_d',
+                                                       'dq_d'))
+    advance = integrate.Integrator(plant, data)._advance
     law.start(0.0, q, dq)
     for k in range(N):
         t = k * T
         o = law.step(t, q, dq)
         u = o.u if lim is None else np.clip(o.u, -lim, lim)
-        out['q'][k], out['dq'][k] = q, dq
-        out['u'][k], out['s'][k], out['c'][k], out['gain'][k] = u, o.s, o.c, o.gain
-        out['q_d'][k], out['dq_d'][k], sat[k] = o.q_d, o.dq_d, o.saturated
+        Q[k], DQ[k] = q, dq
+        U[k], S[k], C[k], GAIN[k] = u, o.s, o.c, o.gain
+        QD[k], DQD[k], sat[k] = o.q_d, o.dq_d, o.saturated
         if k + 1 < N:
-            q, dq = integrate.step(plant, data, q, dq, u, t, T, disturbance, substeps)
+            q, dq = advance(data, q, dq, u, t, T, disturbance, substeps, None)
     ddq = np.empty((N, n))
     ddq[:-1] = np.diff(out['dq'], axis=0) / T
     ddq[-1] = ddq[-2] if N > 1 else 0.0
