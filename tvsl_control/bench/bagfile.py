@@ -1,0 +1,143 @@
+"""A long pipeline bag, made quickly: what the recorder would write for a 1 kHz run.
+
+Four topics, as ``mcap_recorder`` records the node pipeline: ``/joint_states``,
+``/smc_controller/reference``, ``/smc_controller/sliding`` (sensor_msgs/JointState, 3 joints)
+and ``/effort_controller/commands`` (std_msgs/Float64MultiArray), one of each per period.
+The values are smooth synthetic signals (a tracked sinusoid with a small error); the bytes
+are exactly what :mod:`tvsl_control.bag.cdr` encodes (checked on a sample of messages), the
+container is :class:`tvsl_control.bag.writer.BagWriter`'s. Encoding message by message
+through cdr.py would take longer than the benchmark itself, so each stream is encoded once
+as a template and the numbers are written into copies of it with numpy.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..bag import cdr
+from ..bag.from_run import COMMANDS, REFERENCE, SLIDING, STATES
+from ..bag.writer import BagWriter
+
+NAMES = ('joint1', 'joint2', 'joint3')
+_BLOCK = 20000
+
+
+def _offsets(template: bytes, markers) -> list[int]:
+    out = []
+    for m in markers:
+        raw = np.asarray(m, dtype='<f8').tobytes()
+        k = template.find(raw)
+        if k < 0 or template.find(raw, k + 1) >= 0:
+            raise AssertionError('marker not unique in the template')
+        out.append(k)
+    return out
+
+
+class _JointStateStream:
+    """CDR of JointState messages with 3 names and 3 (or 0) values per array."""
+
+    def __init__(self, arrays: int):
+        self.arrays = arrays
+        marks = [[1.25 + 10 * a, 2.25 + 10 * a, 3.25 + 10 * a] for a in range(arrays)]
+        pads = marks + [[]] * (3 - arrays)
+        self.template = cdr.joint_state(0, NAMES, *pads)
+        self.offsets = _offsets(self.template, marks)
+
+    def encode(self, stamp_ns: np.ndarray, values: list[np.ndarray]) -> np.ndarray:
+        m = len(stamp_ns)
+        buf = np.tile(np.frombuffer(self.template, np.uint8), (m, 1))
+        sec, nsec = np.divmod(stamp_ns, 1_000_000_000)
+        buf[:, 4:8] = sec.astype('<i4').view(np.uint8).reshape(m, 4)
+        buf[:, 8:12] = nsec.astype('<u4').view(np.uint8).reshape(m, 4)
+        for off, v in zip(self.offsets, values):
+            buf[:, off:off + 24] = np.ascontiguousarray(v, dtype='<f8').view(np.uint8).reshape(m, 24)
+        return buf
+
+
+class _CommandStream:
+    def __init__(self):
+        self.template = cdr.float64_multi_array([1.25, 2.25, 3.25])
+        self.offset = _offsets(self.template, [[1.25, 2.25, 3.25]])[0]
+
+    def encode(self, u: np.ndarray) -> np.ndarray:
+        m = len(u)
+        buf = np.tile(np.frombuffer(self.template, np.uint8), (m, 1))
+        buf[:, self.offset:self.offset + 24] = np.ascontiguousarray(u, '<f8').view(
+            np.uint8).reshape(m, 24)
+        return buf
+
+
+def _signals(k: np.ndarray, T: float):
+    t = k * T
+    w = np.array([1.0, 1.0, 1.0])
+    amp = np.array([1.0, 1.0, 0.2])
+    q_d = amp * np.sin(np.outer(t, w))
+    dq_d = amp * w * np.cos(np.outer(t, w))
+    err = 1e-3 * np.sin(np.outer(t, [7.0, 5.0, 3.0]))
+    q, dq = q_d + err, dq_d + 1e-3 * np.cos(np.outer(t, [7.0, 5.0, 3.0]))
+    u = 10.0 * np.cos(np.outer(t, [1.0, 1.3, 0.7])) + np.array([0.0, 0.0, -4.9])
+    s = (dq - dq_d) + 3.0 * (q - q_d)
+    return q, dq, q_d, dq_d, s, u
+
+
+def write_pipeline_bag(directory, *, duration: float = 3600.0, rate: float = 1000.0,
+                       check: int = 50) -> int:
+    """Write the bag (see the module docstring); returns the number of messages.
+
+    `check` messages of each stream are re-encoded with cdr.py and compared byte for byte.
+    """
+    T = 1.0 / rate
+    N = int(round(duration * rate))
+    js = _JointStateStream(3)
+    ref = _JointStateStream(2)
+    cmd = _CommandStream()
+    start_ns = 1_000_000_000
+    count = 0
+    rng = np.random.default_rng(0)
+    sample = set(rng.integers(0, N, check).tolist()) if check else set()
+    with BagWriter(directory, overwrite=True) as bag:
+        bag.add_topic(STATES, 'sensor_msgs/msg/JointState')
+        bag.add_topic(COMMANDS, 'std_msgs/msg/Float64MultiArray')
+        bag.add_topic(REFERENCE, 'sensor_msgs/msg/JointState')
+        bag.add_topic(SLIDING, 'sensor_msgs/msg/JointState')
+        write = bag.write
+        for b0 in range(0, N, _BLOCK):
+            k = np.arange(b0, min(N, b0 + _BLOCK))
+            q, dq, q_d, dq_d, s, u = _signals(k, T)
+            stamp = np.round(k * (T * 1e9)).astype(np.int64)
+            applied = np.vstack([u[:1] * 0.0 if b0 == 0 else _signals(k[:1] - 1, T)[5], u[:-1]])
+            lam = np.broadcast_to([3.0, 3.0, 3.0], s.shape)
+            gain = 5.0 + np.abs(s)
+            rows = {STATES: js.encode(stamp, [q, dq, applied]),
+                    REFERENCE: ref.encode(stamp, [q_d, dq_d]),
+                    SLIDING: js.encode(stamp, [s, lam, gain]),
+                    COMMANDS: cmd.encode(u)}
+            for j in sample.intersection(range(int(k[0]), int(k[-1]) + 1)):
+                i = j - int(k[0])
+                want = {STATES: cdr.joint_state(stamp[i], NAMES, q[i], dq[i], applied[i]),
+                        REFERENCE: cdr.joint_state(stamp[i], NAMES, q_d[i], dq_d[i]),
+                        SLIDING: cdr.joint_state(stamp[i], NAMES, s[i], lam[i], gain[i]),
+                        COMMANDS: cdr.float64_multi_array(u[i])}
+                for topic, raw in want.items():
+                    if rows[topic][i].tobytes() != raw:
+                        raise AssertionError(f'template encoding differs from cdr.py on {topic}')
+            states, refs, slid, cmds = (rows[STATES], rows[REFERENCE], rows[SLIDING],
+                                        rows[COMMANDS])
+            for i in range(len(k)):
+                log = start_ns + int(stamp[i])
+                write(STATES, states[i].tobytes(), log)
+                write(REFERENCE, refs[i].tobytes(), log)
+                write(SLIDING, slid[i].tobytes(), log)
+                write(COMMANDS, cmds[i].tobytes(), log + 1000)
+            count += 4 * len(k)
+    return count
+
+
+def bag_size(directory) -> int:
+    from pathlib import Path
+    return sum(p.stat().st_size for p in Path(directory).glob('*.mcap'))
+
+
+__all__ = ['write_pipeline_bag', 'bag_size', 'NAMES']
+_ = math

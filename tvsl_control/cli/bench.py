@@ -1,0 +1,96 @@
+"""bench: the benchmark suite (``make bench``; not part of ``make test``).
+
+    python -m tvsl_control.cli.bench [--quick] [--only NAME[,NAME]] [--list] [--output FILE]
+
+Runs every registered figure (tvsl_control/bench), prints the table and, for a full run of
+every figure, writes BENCHMARKS.md at the repository root with the machine described.
+``--quick`` (< 2 min) and ``--only`` print only, unless ``--output`` names a file.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import shutil
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+
+from ..bench import FIGURE_MODULES
+from ..bench import harness
+
+
+def _load() -> list:
+    for mod in FIGURE_MODULES:
+        importlib.import_module(mod)
+    return harness.REGISTRY
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    ap = argparse.ArgumentParser(prog='bench', description=__doc__.split('\n')[0])
+    ap.add_argument('--quick', action='store_true', help='fewer repetitions, smaller bag (< 2 min)')
+    ap.add_argument('--only', metavar='NAME', help='comma-separated figure names (see --list)')
+    ap.add_argument('--list', action='store_true', help='list the figures and exit')
+    ap.add_argument('--output', metavar='FILE', help='write the markdown report here '
+                    '(default: BENCHMARKS.md for a full run, nothing otherwise)')
+    ap.add_argument('--keep-tmp', action='store_true', help='keep the generated bags and runs')
+    args = ap.parse_args(argv)
+    figures = _load()
+    if args.list:
+        for f in figures:
+            print(f'{f.name:<16} {f.title}')
+        return 0
+    if args.only:
+        wanted = [w.strip() for w in args.only.split(',') if w.strip()]
+        unknown = set(wanted) - {f.name for f in figures}
+        if unknown:
+            print(f'bench: unknown figure(s) {sorted(unknown)}; --list shows them',
+                  file=sys.stderr)
+            return 2
+        figures = [f for f in figures if f.name in wanted]
+    output = args.output
+    if output is None and not args.quick and not args.only:
+        output = str(Path(__file__).resolve().parents[2] / 'BENCHMARKS.md')
+    mach = harness.machine()
+    print('machine: ' + '; '.join(f'{k}: {v}' for k, v in mach.items()))
+    tmp = tempfile.mkdtemp(prefix='tvsl-bench-')
+    rows, details, failed = [], [], []
+    t_start = time.perf_counter()
+    try:
+        for f in figures:
+            print(f'\n== {f.name}: {f.title}' + (f' ({f.quick_note})' if args.quick and
+                                                 f.quick_note else ''), flush=True)
+            t0 = time.perf_counter()
+            ctx = harness.Context(quick=args.quick, tmpdir=tempfile.mkdtemp(dir=tmp))
+            try:
+                res = f.fn(ctx)
+            except Exception:
+                traceback.print_exc()
+                failed.append(f.name)
+                continue
+            rows += res.rows
+            details.append((f, res))
+            print(harness.text_table(res.rows))
+            print(f'   ({time.perf_counter() - t0:.0f} s)', flush=True)
+    finally:
+        if args.keep_tmp:
+            print(f'kept {tmp}')
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
+    elapsed = time.perf_counter() - t_start
+    print('\n' + harness.table(rows))
+    if output:
+        text = harness.markdown(rows, details, mach=mach, argv=argv, elapsed=elapsed,
+                                quick=args.quick)
+        Path(output).write_text(text + '\n')
+        print(f'\nwrote {output}')
+    if failed:
+        print(f'bench: figure(s) failed: {", ".join(failed)}', file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
