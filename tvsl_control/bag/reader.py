@@ -49,6 +49,8 @@ CLOCK = 'rosgraph_msgs/msg/Clock'
 
 _MAX_TEMPLATES = 64
 _BATCH = 1 << 16
+_RELEASE_BYTES = 64 << 20     # drop mapped file pages from this process every so many bytes
+_PAGE = mmap.PAGESIZE
 
 _u16 = struct.Struct('<H').unpack_from
 _u32 = struct.Struct('<I').unpack_from
@@ -192,6 +194,7 @@ class _McapFile:
     def _walk(self, buf, size: int, verify_crc: bool, extra: bytearray,
               positions: list) -> int:
         p = len(MAGIC)
+        released = 0
         first = True
         nchunks = 0
         last_chunk: Optional[dict] = None
@@ -243,6 +246,9 @@ class _McapFile:
             except (ValueError, struct.error, UnicodeDecodeError) as exc:
                 raise BagError(f'{self.path}: corrupt record at byte {p} ({exc})') from None
             p = end
+            if p - released >= _RELEASE_BYTES:
+                self.release(released, p)
+                released = p
         if first:
             raise BagError(f'{self.path}: truncated to nothing (no complete header)')
         if last_chunk is not None:
@@ -373,7 +379,6 @@ class _McapFile:
 
     def _index_messages(self, pos: np.ndarray) -> None:
         u8 = self.u8
-        self.msg_pos = pos
         if len(pos) == 0:
             self.channel_ids = np.zeros(0, np.uint16)
             self.log_time = np.zeros(0, np.int64)
@@ -382,16 +387,44 @@ class _McapFile:
             return
         # one gather of the record header [length u64, channel u16, sequence u32, log time
         # u64] instead of three: each gather pass costs ~35 ns per message, whatever its width
-        head = _block(u8, pos + 1, 22)
-        self.data_len = _column(head, 0, '<u8').astype(np.int64) - 22
-        self.channel_ids = _column(head, 8, '<u2')
-        self.log_time = _column(head, 14, '<u8').astype(np.int64)
-        del head
-        self.data_pos = pos + 31
+        M = len(pos)
+        self.data_len = np.empty(M, np.int64)
+        self.channel_ids = np.empty(M, np.uint16)
+        self.log_time = np.empty(M, np.int64)
+        for b in range(0, M, _BATCH * 16):
+            at = pos[b:b + _BATCH * 16]
+            head = _block(u8, at + 1, 22)
+            self.data_len[b:b + len(at)] = _column(head, 0, '<u8').astype(np.int64) - 22
+            self.channel_ids[b:b + len(at)] = _column(head, 8, '<u2')
+            self.log_time[b:b + len(at)] = _column(head, 14, '<u8').astype(np.int64)
+            self.release_span(at, 31)
+        pos += 31             # in place: pos is ours, and 8 bytes a message add up
+        self.data_pos = pos
         present = np.nonzero(np.bincount(self.channel_ids))[0].tolist()
         unknown = set(present) - set(self.channels)
         if unknown:
             raise BagError(f'{self.path}: messages on undeclared channel(s) {sorted(unknown)}')
+
+    def release(self, lo: int, hi: int) -> None:
+        """Drop the mapped pages of bytes [lo, hi) from this process (MADV_DONTNEED). They
+        stay in the page cache and come back on the next access, so this changes nothing but
+        the resident size: without it, reading a bag maps all of it (2.4 GB for a 1-hour
+        1 kHz pipeline bag) into the reader's RSS."""
+        m = self._mmap
+        if m is None or not hasattr(m, 'madvise') or not hasattr(mmap, 'MADV_DONTNEED'):
+            return
+        lo = max(0, int(lo)) // _PAGE * _PAGE
+        hi = min(int(hi), len(m))
+        if hi > lo:
+            try:
+                m.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
+            except (OSError, ValueError):
+                pass
+
+    def release_span(self, pos: np.ndarray, width: int) -> None:
+        """`release` the byte range spanned by records at sorted-ish positions `pos`."""
+        if len(pos) and self._mmap is not None:
+            self.release(int(pos.min()), int(pos.max()) + width)
 
     def data(self, i: int) -> bytes:
         a = int(self.data_pos[i])
@@ -447,15 +480,16 @@ def _column(block: np.ndarray, off: int, dtype: str, n: Optional[int] = None) ->
     return out
 
 
-def _match_and_gather(u8: np.ndarray, pos: np.ndarray, data: bytes,
-                      layout: '_Layout') -> tuple[np.ndarray, dict]:
+def _match_and_gather(u8: np.ndarray, pos: np.ndarray, data: bytes, layout: '_Layout',
+                      release: Optional[Callable] = None) -> tuple[np.ndarray, dict]:
     """(ok, values): which messages at `pos` have the template's bytes at every offset of
     ``layout.check`` (compared as masked 64-bit words where the bounds allow), and the layout's
     fields of every message (rows with ok False hold garbage).
 
     One gather pass per batch over the bytes that the layout checks or reads, instead of one
     pass for the check and one per field: each pass costs ~35 ns per message, the copy of the
-    extra bytes almost nothing. Batches of _BATCH messages keep the scratch block small.
+    extra bytes almost nothing. Batches of _BATCH messages keep the scratch block small;
+    `release(positions, width)` is called after each (to drop the pages read).
     """
     check = layout.check
     width = max(max(check) + 1, max((off + np.dtype(dt).itemsize * (1 if n is None else n)
@@ -482,6 +516,8 @@ def _match_and_gather(u8: np.ndarray, pos: np.ndarray, data: bytes,
         for name, (off, dtype, n) in layout.fields.items():
             if n != 0:
                 values[name][b:b + _BATCH] = _column(block, off, dtype, n)
+        if release is not None:
+            release(pos[b:b + _BATCH], width)
     return ok, values
 
 
@@ -627,7 +663,7 @@ def _decode_stream(f: _McapFile, idx: np.ndarray, parse: Callable[[bytes], _Layo
         first = int(remaining[0])
         data, layout = _parse(f, int(idx[first]), parse, topic)
         cand = remaining[lens[remaining] == lens[first]]
-        ok, values = _match_and_gather(u8, pos[cand], data, layout)
+        ok, values = _match_and_gather(u8, pos[cand], data, layout, f.release_span)
         if ok.all():
             rows = cand
         else:
@@ -712,11 +748,12 @@ class Bag:
             if len(f.channel_ids) == 0:
                 continue
             order = _time_order(f.log_time)
-            ch_sorted = f.channel_ids[order]
+            in_order = _is_identity(order)   # the usual case: no permuted copy needed
+            ch_sorted = f.channel_ids if in_order else f.channel_ids[order]
             for cid in np.nonzero(np.bincount(ch_sorted))[0].tolist():
                 topic, encoding, sid, meta_ch = f.channels[cid]
                 type_name = f.schemas.get(sid, ('', '', b''))[0]
-                idx = order[ch_sorted == cid]
+                idx = np.flatnonzero(ch_sorted == cid) if in_order else order[ch_sorted == cid]
                 self._streams.setdefault(topic, []).append((f, idx))
                 info = infos.setdefault(topic, {
                     'name': topic, 'type': type_name, 'count': 0,
