@@ -1,0 +1,403 @@
+"""arm_sim: a simulated arm that integrates its own dynamics and publishes ``joint_states`` every T.
+
+Topics (relative names, so ``__ns`` moves them):
+
+``joint_states`` (sensor_msgs/JointState, published)
+    ``header.stamp`` = simulation time of the state (t = 0 at start, k T after k steps);
+    ``name`` = the model's joint names; ``position`` [rad | m]; ``velocity`` [rad/s | m/s];
+    ``effort`` = torque [N m | N] applied over the step that ended at this state (after
+    ``effort_limits``), zeros for the first state.
+``effort_controller/commands`` (std_msgs/Float64MultiArray, subscribed)
+    ``data[i]`` for joint i (the ros2_control JointGroupEffortController convention). The last
+    good command is held over the step (zero-order hold) and saturated at ``effort_limits``. A
+    command of the wrong length or with NaN/inf is dropped, counted and warned about (at most
+    once per 2 s); the last good command stays.
+``clock`` (rosgraph_msgs/Clock, published when ``publish_clock``)
+    the simulation time of each published state.
+
+Modes
+-----
+Lockstep (``lockstep: true``): publish state k, wait for a command, integrate to k+1 inside the
+command callback and publish k+1 -- deterministic, and as fast as the round trip allows. If no
+command arrives within 0.2 s the pending state is published again (same stamp), so a controller
+that connects late loses nothing; a controller answers each stamp once, so re-sends are harmless.
+
+Real time (``lockstep: false``): a thread keeps a wall-clock schedule with absolute deadlines
+t_start + k T (no drifting sleeps). At each deadline it takes the latest command, integrates one
+step and publishes. Until the first command arrives the arm is held at its initial state (brakes
+on; states are still published on schedule). After that, no command for ``command_timeout``
+periods applies zero torque (logged once, and again when commands return). Achieved rate, worst
+lateness (wake-up time after the deadline), schedule resets (a stall of more than 10 periods
+restarts the schedule instead of running a burst of catch-up steps) and steps that had no fresh
+command are logged at exit.
+
+``duration`` > 0 stops the run after that much simulated time (lockstep: once the last state has
+been answered) and exits 0 with a one-line summary (steps, sim time, wall time, real-time factor).
+A non-finite state or a position outside the model's limits stops the run with an error and exit
+code 1 -- the bad state is not published. A parameter problem at start-up exits with code 2.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from ..core import integrate
+from ..core.params import PLANT_PARAMS, ParameterError, build_plant
+from .parameters import NodeParameters, ShutdownSignals, startup_failure
+
+RESEND_AFTER = 0.2  # s without a command before a lockstep state is published again
+RESYNC_AFTER = 10  # periods of lateness after which the real-time schedule restarts
+WARN_EVERY = 2.0  # s between repeated warnings about bad commands
+PUBLISH_DEPTH = 100  # history of the reliable publishers (0.2 s at 500 Hz)
+
+
+class Diverged(RuntimeError):
+    """The simulated state left the model's domain."""
+
+
+class ArmSim(Node):
+    """The simulated arm (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('arm_sim', **kwargs)
+        self.params = NodeParameters(self, PLANT_PARAMS, validate=self._validate,
+                                     apply=self._apply)
+        values = self.params.declare()
+        setup = self._validate(values, ())
+        self._T = setup.sample_time
+        self._T_ns = int(round(self._T * 1e9))
+        self._lockstep = bool(values['lockstep'])
+        self._substeps = int(values['substeps'])
+        dur = float(values['duration'])
+        self._N = int(round(dur / self._T)) if dur > 0 else None
+        self._plant = self._plant_tuple(setup)
+        self._command_timeout = int(values['command_timeout'])
+        model = setup.model
+        self._n = model.n
+        self._lower = np.array(model.position_lower)
+        self._upper = np.array(model.position_upper)
+
+        # state
+        self._k = 0
+        self._q = np.array(setup.q0, dtype=float)
+        self._dq = np.array(setup.dq0, dtype=float)
+        self._effort = [0.0] * self._n
+        self._cmd = None  # (seq, u, monotonic time) of the last good command
+        self._cmd_seq = 0
+        self._bad_commands = 0
+        self._resends = 0
+        self.done = False
+        self.exit_code = 0
+        self._summary_logged = False
+        self._t_first_step = None
+        self._t_end = None
+        self._sent_wall = 0.0
+        # real-time statistics
+        self._rt_steps = 0
+        self._rt_start = None
+        self._worst_late = 0.0
+        self._late_sum = 0.0
+        self._resyncs = 0
+        self._stale = 0
+        self._timed_out = False
+
+        # reliable; a deep history lets a briefly starved subscriber (a recorder) catch up
+        qos = QoSProfile(depth=PUBLISH_DEPTH)
+        self._js = JointState()
+        self._js.name = list(model.joint_names)
+        self._pub = self.create_publisher(JointState, 'joint_states', qos)
+        self._clock_pub = None
+        if values['publish_clock']:
+            self._clock_msg = ClockMsg()
+            self._clock_pub = self.create_publisher(ClockMsg, 'clock', qos)
+        self._sub = self.create_subscription(Float64MultiArray, 'effort_controller/commands',
+                                             self._on_command, QoSProfile(depth=1))
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._thread = None
+        self._stop = threading.Event()
+        self._resend_timer = None
+        if self._lockstep:
+            self._resend_timer = self.create_timer(0.05, self._check_resend, clock=self._steady)
+        self.get_logger().info(
+            f'{model.name}: {self._n} joints {list(model.joint_names)}, T = {self._T:g} s, '
+            f'{"lockstep" if self._lockstep else "real time"}, '
+            f'duration {"unlimited" if self._N is None else f"{self._N * self._T:g} s"}, '
+            f'q(0) = {self._q.tolist()}')
+
+    # ------------------------------------------------------------------ parameters
+    def _validate(self, values: dict, changed: tuple):
+        setup = build_plant(values)
+        if not changed:  # start-up: the initial state must be inside the model's domain
+            m = setup.model
+            bad = (setup.q0 < m.position_lower) | (setup.q0 > m.position_upper)
+            if np.any(bad):
+                raise ParameterError(
+                    f'initial_positions = {setup.q0.tolist()} outside the limits of '
+                    f'{m.name}: lower {m.position_lower.tolist()}, upper '
+                    f'{m.position_upper.tolist()}')
+        return setup
+
+    def _apply(self, values: dict, changed: tuple):
+        setup = build_plant(values)
+        self._plant = self._plant_tuple(setup)  # one atomic swap, read once per step
+        self._command_timeout = int(values['command_timeout'])
+        self.get_logger().info(f'parameters changed: {", ".join(changed)}')
+
+    @staticmethod
+    def _plant_tuple(setup):
+        dist = setup.disturbance if np.any(setup.disturbance.amplitude) else None
+        lim = setup.effort_limits if np.any(np.isfinite(setup.effort_limits)) else None
+        return setup.model, setup.model.create_data(), dist, lim
+
+    # ------------------------------------------------------------------ stepping
+    def _publish(self):
+        ns = self._k * self._T_ns
+        stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        js = self._js
+        js.header.stamp = stamp
+        js.position = self._q.tolist()
+        js.velocity = self._dq.tolist()
+        js.effort = self._effort
+        self._pub.publish(js)
+        if self._clock_pub is not None:
+            self._clock_msg.clock = stamp
+            self._clock_pub.publish(self._clock_msg)
+
+    def _advance(self, u) -> None:
+        """Integrate state k -> k+1 with `u` held, then publish k+1; Diverged on a bad state."""
+        model, data, dist, lim = self._plant
+        if lim is not None:
+            u = np.clip(u, -lim, lim)
+        t = self._k * self._T
+        try:
+            q, dq = integrate.step(model, data, self._q, self._dq, u, t, self._T, dist,
+                                   self._substeps)
+        except Exception as exc:  # noqa: BLE001 -- whatever the integrator raises stops the run
+            raise Diverged(f'integration failed at t = {t:.6f} s: {type(exc).__name__}: {exc}') \
+                from None
+        if not (np.isfinite(q).all() and np.isfinite(dq).all()):
+            raise Diverged(f'non-finite state at t = {t + self._T:.6f} s: q = {q.tolist()}, '
+                           f'dq = {dq.tolist()} (torque {np.asarray(u).tolist()})')
+        if (q < self._lower).any() or (q > self._upper).any():
+            raise Diverged(f'position outside the limits of {model.name} at t = '
+                           f'{t + self._T:.6f} s: q = {q.tolist()}, lower '
+                           f'{self._lower.tolist()}, upper {self._upper.tolist()}')
+        self._k += 1
+        self._q, self._dq = q, dq
+        self._effort = u.tolist() if isinstance(u, np.ndarray) else list(u)
+        self._publish()
+
+    def _diverged(self, exc: Diverged) -> None:
+        self.get_logger().error(f'simulation diverged, stopping: {exc}')
+        self.exit_code = 1
+        self._end()
+
+    def _end(self) -> None:
+        if not self.done:
+            self._t_end = time.monotonic()
+            self.done = True
+            self._stop.set()
+
+    def _finish(self) -> None:
+        self._end()
+        self.log_summary()
+
+    # ------------------------------------------------------------------ commands
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        data = msg.data
+        if len(data) != self._n or not all(map(math.isfinite, data)):
+            self._bad_commands += 1
+            why = (f'{len(data)} values, expected {self._n}' if len(data) != self._n
+                   else 'non-finite values')
+            self.get_logger().warn(
+                f'dropped a command with {why} ({self._bad_commands} so far); holding the last '
+                'good command', throttle_duration_sec=WARN_EVERY)
+            return
+        u = np.array(data, dtype=float)
+        self._cmd_seq += 1
+        self._cmd = (self._cmd_seq, u, time.monotonic())
+        if not self._lockstep or self.done:
+            return
+        if self._t_first_step is None:
+            self._t_first_step = time.monotonic()
+        if self._N is not None and self._k >= self._N:
+            self._finish()  # the last state has been answered
+            return
+        try:
+            self._advance(u)
+        except Diverged as exc:
+            self._diverged(exc)
+            return
+        self._sent_wall = time.monotonic()
+
+    def _check_resend(self) -> None:
+        if self.done or time.monotonic() - self._sent_wall < RESEND_AFTER:
+            return
+        self._resends += 1
+        if self._resends == 1 or self._resends % 25 == 0:
+            self.get_logger().info(
+                f'no command for state {self._k} (t = {self._k * self._T:g} s) within '
+                f'{RESEND_AFTER:g} s; re-sending it (waiting for the controller)')
+        self._pub.publish(self._js)
+        if self._clock_pub is not None:
+            self._clock_pub.publish(self._clock_msg)
+        self._sent_wall = time.monotonic()
+
+    # ------------------------------------------------------------------ real time
+    def _run_realtime(self) -> None:
+        T = self._T
+        start = time.monotonic()
+        self._rt_start = start
+        self._publish()
+        j = 0  # deadline index since `start`
+        last_seq = 0
+        try:
+            while not self._stop.is_set():
+                j += 1
+                deadline = start + j * T
+                delay = deadline - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                now = time.monotonic()
+                late = now - deadline
+                self._late_sum += late
+                if late > self._worst_late:
+                    self._worst_late = late
+                if late > RESYNC_AFTER * T:
+                    self._resyncs += 1
+                    start, j = now, 0
+                if self._stop.is_set():
+                    break
+                cmd = self._cmd
+                if cmd is None:  # brakes on until the first command
+                    self._k += 1
+                    self._publish()
+                else:
+                    seq, u, when = cmd
+                    if now - when > self._command_timeout * T:
+                        if not self._timed_out:
+                            self._timed_out = True
+                            self.get_logger().warn(
+                                f'no command for {self._command_timeout} periods '
+                                f'({self._command_timeout * T:g} s): applying zero torque')
+                        u = np.zeros(self._n)
+                    elif self._timed_out:
+                        self._timed_out = False
+                        self.get_logger().info('commands are back: applying them again')
+                    if seq == last_seq:
+                        self._stale += 1
+                    last_seq = seq
+                    self._advance(u)
+                self._rt_steps += 1
+                if self._N is not None and self._k >= self._N:
+                    self._finish()
+                    break
+        except Diverged as exc:
+            self._diverged(exc)
+        except Exception as exc:  # noqa: BLE001 -- never a silently dead stepping thread
+            self.get_logger().error(f'real-time loop failed: {type(exc).__name__}: {exc}')
+            self.exit_code = 1
+            self._end()
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> None:
+        """Publish state 0 (lockstep) or start the real-time thread."""
+        if self._lockstep:
+            self._publish()
+            self._sent_wall = time.monotonic()
+        else:
+            self._thread = threading.Thread(target=self._run_realtime, name='arm_sim_rt',
+                                            daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        if self._t_end is None:
+            self._t_end = time.monotonic()
+
+    def flush(self, timeout: float = 1.0) -> None:
+        """Wait until subscribers acknowledged what was published (reliable QoS)."""
+        from rclpy.duration import Duration
+        try:
+            self._pub.wait_for_all_acked(Duration(seconds=timeout))
+        except Exception:  # noqa: BLE001 -- best effort at exit
+            pass
+
+    def log_summary(self) -> None:
+        if self._summary_logged:
+            return
+        self._summary_logged = True
+        end = self._t_end or time.monotonic()
+        sim = self._k * self._T
+        if self._lockstep:
+            begin = self._t_first_step or end
+        else:
+            begin = self._rt_start or end
+        wall = max(end - begin, 1e-9)
+        text = (f'{"finished" if self.done and self.exit_code == 0 else "stopped"}: '
+                f'{self._k} steps, sim time {sim:.3f} s, wall time {wall:.3f} s, '
+                f'real-time factor {sim / wall:.2f}')
+        if self._lockstep:
+            text += f'; lockstep, {self._resends} re-sends'
+        else:
+            rate = self._rt_steps / wall
+            mean = self._late_sum / max(self._rt_steps, 1)
+            text += (f'; real time: achieved rate {rate:.1f} Hz (target {1 / self._T:.1f} Hz), '
+                     f'lateness mean {mean * 1e3:.3f} ms, worst {self._worst_late * 1e3:.3f} ms, '
+                     f'{self._resyncs} '
+                     f'schedule resets, {self._stale} steps without a fresh command')
+        if self._bad_commands:
+            text += f', {self._bad_commands} bad commands dropped'
+        self.get_logger().info(text)
+
+
+def main(args=None) -> int:
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 -- e.g. an unreadable --params-file
+        return startup_failure(None, 'arm_sim', exc)
+    stop = ShutdownSignals()
+    node = None
+    try:
+        try:
+            node = ArmSim()
+        except ValueError as exc:  # ParameterError, ModelError, ...
+            return startup_failure(rclpy.logging.get_logger('arm_sim'), 'arm_sim', exc)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            node.start()
+            while rclpy.ok() and not node.done and not stop:
+                executor.spin_once(timeout_sec=0.05)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        node.stop()
+        node.log_summary()
+        if rclpy.ok() and node.done:
+            node.flush()
+        return node.exit_code
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())
