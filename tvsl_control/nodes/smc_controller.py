@@ -1,0 +1,377 @@
+"""smc_controller: the TVSL (paper 000, as printed or discrete), DLSMC or DTSMC law as a ROS node.
+
+Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_controller/...``):
+
+``joint_states`` (sensor_msgs/JointState, subscribed)
+    Mapped by ``name`` into the order of the ``joints`` parameter (default: the model's joint
+    names), never by index. Dropped (counted, warned at most once per 2 s): NaN/inf, position or
+    velocity arrays whose length differs from ``name``, missing joints, duplicate names, and a
+    stamp older than the last answered one. A stamp equal to the last answered one (a lockstep
+    re-send) is dropped silently, but counted. The controller's time t is ``header.stamp``;
+    the first valid state starts the motion (t = 0 of the law).
+``effort_controller/commands`` (std_msgs/Float64MultiArray, published)
+    One command per answered state, ``data[i]`` for ``joints[i]`` [N m | N] (the ros2_control
+    JointGroupEffortController convention). Never a non-finite value: if the law returns one, the
+    last safe command (zeros before the first) is published instead, with a warning and a count.
+``~/reference`` (sensor_msgs/JointState, published, same stamp as the state answered)
+    ``name`` = joints, ``position`` = q_d [rad | m], ``velocity`` = dq_d [rad/s | m/s]: what is
+    tracked.
+``~/sliding`` (sensor_msgs/JointState, published, same stamp)
+    ``name`` = joints, ``position`` = sliding variable s [rad/s], ``velocity`` = slope c(t) of
+    the switching line (TVSL; lambda for DSMC) [1/s], ``effort`` = switching gain (gamma_i of
+    law 5 [N m], (D zeta)_i of law 6, eps_i(k) of the DSMC laws, 0 for the discrete TVSL).
+
+A state is answered only once somebody subscribes to the commands: an answer nobody can hear
+would be lost, and in lockstep the re-sent state would then be dropped as already answered.
+
+At a motion start the TVSL design of section 3 of paper 000 is logged per joint (e(0), A, t_f,
+J of eq. 12 and the branch), matching ``tvsl_design``.
+
+Parameters: ``CONTROLLER_PARAMS`` of tvsl_control.core.params. A valid live change takes effect
+at the next state: the law is rebuilt from the merged parameters and resumes the running motion
+(``new.resume(old)``); a new ``target_positions`` instead starts a new motion at the next state.
+An invalid value is refused with the rule it breaks and the running law goes on.
+
+``state_timeout``: no joint_states for that many periods of the node's clock (ROS time: with
+``use_sim_time`` it follows ``clock``) after a motion started -> one zero command is published
+and a warning logged, until states return. In a lockstep run on wall time a stall of the
+simulator longer than that would insert a command the simulator takes as an answer; lockstep
+runs should use ``use_sim_time: true`` or a large ``state_timeout``.
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from ..core.params import CONTROLLER_PARAMS, ParameterError, build_law, controller_model
+from .parameters import NodeParameters, ShutdownSignals, startup_failure
+
+WARN_EVERY = 2.0  # s between repeated warnings of one kind
+PUBLISH_DEPTH = 100  # history of the reliable publishers (0.2 s at 500 Hz)
+_MODEL_KEYS = ('model', 'model_scale.inertia', 'model_scale.coriolis', 'model_scale.gravity',
+               'model_scale.friction', 'friction.viscous', 'friction.coulomb')
+
+
+def _model_key(values: dict) -> tuple:
+    return tuple(tuple(v) if isinstance(v, list) else v for v in (values[k] for k in _MODEL_KEYS))
+
+
+class SmcController(Node):
+    """The sliding-mode controller node (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('smc_controller', **kwargs)
+        self.params = NodeParameters(self, CONTROLLER_PARAMS, validate=self._validate,
+                                     apply=self._apply)
+        values = self.params.declare()
+        self._model_cache = (None, None)
+        model = self._nominal(values)
+        self._model_cache = (_model_key(values), model)
+        joints = tuple(values['joints']) or tuple(model.joint_names)
+        if len(joints) != model.n:
+            raise ParameterError(f'joints has {len(joints)} names, the model {model.name} has '
+                                 f'{model.n} joints')
+        if len(set(joints)) != len(joints):
+            raise ParameterError(f'joints = {list(joints)} has duplicate names')
+        self._joints = joints
+        self._n = model.n
+        self._T = float(values['sample_time'])
+        self._T_ns = int(round(self._T * 1e9))
+        self._values = values
+        self._law = build_law(values, model=model)  # start-up check; rebuilt at motion start
+        self._law_name = values['law']
+
+        # motion state
+        self._t0_ns = None
+        self._last_ns = -1
+        self._q_start = None
+        self._last_q = None
+        self._last_dq = None
+        self._pending = None  # (values, model, restart) of an accepted parameter change
+        self._safe = [0.0] * self._n
+        self._names_seen = None
+        self._idx = None
+        self._cmd_matched = False
+        # counters
+        self.answered = 0
+        self.duplicates = 0
+        self.dropped = {}
+        self.unsafe = 0
+        self.gaps = 0
+        self._unanswered = 0
+
+        self._cmd_msg = Float64MultiArray()
+        self._ref_msg = JointState()
+        self._ref_msg.name = list(joints)
+        self._sl_msg = JointState()
+        self._sl_msg.name = list(joints)
+        qos = QoSProfile(depth=PUBLISH_DEPTH)  # reliable; room for a starved recorder
+        self._cmd_pub = self.create_publisher(Float64MultiArray, 'effort_controller/commands',
+                                              qos)
+        self._ref_pub = self.create_publisher(JointState, '~/reference', qos)
+        self._sl_pub = self.create_publisher(JointState, '~/sliding', qos)
+        # depth 1: after a stall the newest state is answered, not a backlog whose commands would
+        # arrive too late to be applied to the states they were computed for (which the discrete
+        # TVSL's observer would misread as a disturbance); the skip is handled in _gap
+        self._sub = self.create_subscription(JointState, 'joint_states', self._on_state,
+                                             QoSProfile(depth=1))
+        self._timeout_timer = None
+        self._idle = False
+        self._progress = (0, 0)
+        self._make_timeout_timer(int(values['state_timeout']))
+        self.get_logger().info(
+            f'law {self._law_name} on {model.name}, joints {list(joints)}, T = {self._T:g} s; '
+            'waiting for joint_states')
+
+    # ------------------------------------------------------------------ parameters
+    def _nominal(self, values: dict):
+        key, model = self._model_cache
+        if key is not None and key == _model_key(values):
+            return model
+        return controller_model(values)
+
+    def _validate(self, values: dict, changed: tuple) -> None:
+        """Build (and trial-start) a candidate law; raises ValueError. No side effects."""
+        model = self._nominal(values)
+        restart = 'target_positions' in changed
+        started = self._t0_ns is not None
+        q_start = (self._last_q if restart else self._q_start) if started else None
+        law = build_law(values, model=model, q_start=q_start)
+        if started:
+            if restart:
+                law.start(0.0, self._last_q, self._last_dq)
+            else:
+                law.resume(self._law)
+
+    def _apply(self, values: dict, changed: tuple) -> None:
+        model = self._nominal(values)
+        self._model_cache = (_model_key(values), model)
+        restart = 'target_positions' in changed or (
+            self._pending is not None and self._pending[2])
+        self._pending = (values, model, restart)
+        if 'state_timeout' in changed:
+            self._make_timeout_timer(int(values['state_timeout']))
+        self.get_logger().info(
+            f'parameters changed: {", ".join(changed)}; '
+            f'{"a new motion starts" if restart else "the law is retuned"} at the next state')
+
+    def _make_timeout_timer(self, periods: int) -> None:
+        if self._timeout_timer is not None:
+            self.destroy_timer(self._timeout_timer)
+        self._timeout = periods * self._T
+        self._timeout_timer = self.create_timer(max(self._timeout / 4.0, 1e-3),
+                                                self._check_timeout)
+
+    # ------------------------------------------------------------------ helpers
+    def _drop(self, why: str, detail: str = '') -> None:
+        self.dropped[why] = self.dropped.get(why, 0) + 1
+        self.get_logger().warn(
+            f'dropped joint_states: {why}{detail} ({sum(self.dropped.values())} dropped so far)',
+            throttle_duration_sec=WARN_EVERY)
+
+    def _index(self, names) -> bool:
+        """Map msg.name into the joints order; False (and a drop) if it cannot be done."""
+        if len(set(names)) != len(names):
+            self._drop('duplicate joint names', f' {list(names)}')
+            return False
+        pos = {nm: i for i, nm in enumerate(names)}
+        missing = [j for j in self._joints if j not in pos]
+        if missing:
+            self._drop('missing joints', f' {missing} (got {list(names)})')
+            return False
+        self._idx = [pos[j] for j in self._joints]
+        self._names_seen = list(names)
+        return True
+
+    def _begin(self, ns: int, q, dq, values: dict, model) -> None:
+        """A new motion at this state (t = 0 of the law)."""
+        law = build_law(values, model=model, q_start=q)
+        designs = law.start(0.0, q, dq)
+        self._law = law
+        self._t0_ns = ns
+        self._q_start = q
+        log = self.get_logger()
+        log.info(f'motion start at stamp {ns * 1e-9:.6f} s: law {self._law_name}, '
+                 f'q = {q.tolist()}, dq = {dq.tolist()}')
+        if self._law_name.startswith('tvsl'):
+            for name, d in zip(self._joints, designs):
+                log.info(f'design {name}: e0 = {d.e0:.9g} rad, A = {d.A:.9g} 1/s^2, '
+                         f't_f = {d.t_f:.9g} s, J = {d.itae:.9g} rad s^2, branch {d.branch}')
+
+    def _swap(self, ns: int, q, dq) -> None:
+        values, model, restart = self._pending
+        self._pending = None
+        self._values = values
+        try:
+            if restart:
+                self._begin(ns, q, dq, values, model)
+                return
+            law = build_law(values, model=model, q_start=self._q_start)
+            law.resume(self._law)
+        except ValueError as exc:  # validated already; keep the running law if it still fails
+            self.get_logger().error(f'could not take the new parameters into use: {exc}')
+            return
+        self._law = law
+        self.get_logger().info(f'retuned law in use from the state at stamp {ns * 1e-9:.6f} s')
+
+    def _gap(self, ns: int) -> None:
+        """States were skipped (or the stamps do not advance by sample_time).
+
+        The discrete TVSL's one-step observer reads the change of velocity over the last step
+        as one period T; over a gap that estimate is wrong by the gap ratio and, fed back, can
+        grow. Its step memory is restarted instead (same motion, same lines: start() with the
+        motion's own t0 and e(0)), which costs the disturbance estimate of one step.
+        """
+        self.gaps += 1
+        gap = (ns - self._last_ns) * 1e-9
+        law = self._law
+        restarted = getattr(law, 'discrete', False)
+        if restarted:
+            law.start(0.0, self._q_start, np.zeros(self._n))
+        what = '; restarted the observer of the discrete law' if restarted else ''
+        self.get_logger().warn(
+            f'joint_states stamp advanced by {gap:.6g} s, sample_time is {self._T:g} s '
+            f'({self.gaps} gaps so far){what}', throttle_duration_sec=WARN_EVERY)
+
+    # ------------------------------------------------------------------ hot path
+    def _on_state(self, msg: JointState) -> None:
+        st = msg.header.stamp
+        ns = st.sec * 1_000_000_000 + st.nanosec
+        if ns <= self._last_ns:
+            if ns == self._last_ns:
+                self.duplicates += 1
+            else:
+                self._drop('stamp older than the last answered one',
+                           f' ({ns * 1e-9:.6f} s < {self._last_ns * 1e-9:.6f} s)')
+            return
+        names = msg.name
+        if names != self._names_seen and not self._index(names):
+            return
+        pos, vel = msg.position, msg.velocity
+        m = len(names)
+        if len(pos) != m or len(vel) != m:
+            self._drop('array lengths differ from name',
+                       f' ({m} names, {len(pos)} positions, {len(vel)} velocities)')
+            return
+        idx = self._idx
+        q = np.array([pos[i] for i in idx])
+        dq = np.array([vel[i] for i in idx])
+        if not (np.isfinite(q).all() and np.isfinite(dq).all()):
+            self._drop('non-finite position or velocity')
+            return
+        if not self._cmd_matched:
+            if self._cmd_pub.get_subscription_count() == 0:
+                self._unanswered += 1
+                if self._unanswered == 1:
+                    self.get_logger().info('joint_states arrive but nobody subscribes to '
+                                           'effort_controller/commands yet; not answering')
+                return
+            self._cmd_matched = True
+        if self._pending is not None:
+            self._swap(ns, q, dq)
+        elif self._t0_ns is not None and abs(ns - self._last_ns - self._T_ns) * 2 > self._T_ns:
+            self._gap(ns)
+        if self._t0_ns is None:
+            try:
+                self._begin(ns, q, dq, self._values, self._model_cache[1])
+            except ValueError as exc:
+                self._drop('cannot start a motion here', f': {exc}')
+                return
+        try:
+            out = self._law.step((ns - self._t0_ns) * 1e-9, q, dq)
+            u = out.u.tolist()
+            ok = all(map(math.isfinite, u))
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            out, ok = None, False
+            self.get_logger().error(f'law step failed: {exc}', throttle_duration_sec=WARN_EVERY)
+        if ok:
+            self._safe = u
+        else:
+            self.unsafe += 1
+            u = self._safe
+            self.get_logger().warn(
+                f'the law returned a non-finite torque at t = {(ns - self._t0_ns) * 1e-9:.6f} s;'
+                f' publishing the last safe command ({self.unsafe} so far)',
+                throttle_duration_sec=WARN_EVERY)
+        self._cmd_msg.data = u
+        self._cmd_pub.publish(self._cmd_msg)
+        self._last_ns = ns
+        self._last_q, self._last_dq = q, dq
+        self.answered += 1
+        if ok:
+            ref, sl = self._ref_msg, self._sl_msg
+            ref.header.stamp = st
+            ref.position = out.q_d.tolist()
+            ref.velocity = out.dq_d.tolist()
+            self._ref_pub.publish(ref)
+            sl.header.stamp = st
+            sl.position = out.s.tolist()
+            sl.velocity = out.c.tolist()
+            sl.effort = out.gain.tolist()
+            self._sl_pub.publish(sl)
+
+    # ------------------------------------------------------------------ state timeout
+    def _check_timeout(self) -> None:
+        if self._t0_ns is None:
+            return
+        now = self.get_clock().now().nanoseconds
+        count, since = self._progress
+        if self.answered != count:
+            self._progress = (self.answered, now)
+            if self._idle:
+                self._idle = False
+                self.get_logger().info('joint_states are back: commanding again')
+        elif not self._idle and now - since > self._timeout * 1e9:
+            self._idle = True
+            self._cmd_msg.data = [0.0] * self._n
+            self._cmd_pub.publish(self._cmd_msg)
+            self.get_logger().warn(f'no joint_states for {self._timeout:g} s: published zero '
+                                   'torque; waiting for states')
+
+    def log_summary(self) -> None:
+        drops = ', '.join(f'{k}: {v}' for k, v in self.dropped.items()) or 'none'
+        self.get_logger().info(
+            f'answered {self.answered} states, {self.duplicates} duplicate stamps, dropped '
+            f'{drops}, {self.unsafe} non-finite law outputs replaced, {self.gaps} stamp gaps')
+
+
+def main(args=None) -> int:
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 -- e.g. an unreadable --params-file
+        return startup_failure(None, 'smc_controller', exc)
+    stop = ShutdownSignals()
+    node = None
+    try:
+        try:
+            node = SmcController()
+        except ValueError as exc:  # ParameterError, DesignError, ModelError, ...
+            return startup_failure(rclpy.logging.get_logger('smc_controller'), 'smc_controller',
+                                   exc)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            while rclpy.ok() and not stop:
+                executor.spin_once(timeout_sec=0.05)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        node.log_summary()
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())
