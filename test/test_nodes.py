@@ -1,0 +1,538 @@
+"""arm_sim and smc_controller as real processes over DDS (the `ros` fixture: loopback, own domain).
+
+The test process is a ROS participant too (`Probe`): it collects topics, plays a fake plant, and
+changes parameters through rclpy's AsyncParameterClient -- what `ros2 param set` uses.
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from tvsl_control.core import design, metrics
+from tvsl_control.core.params import build_law
+from tvsl_control.core.scenario import load_scenario
+
+from conftest import REPO
+
+T = 0.002
+PAPER000 = str(REPO / 'config' / 'paper000_tvsl.yaml')
+PAPER001 = str(REPO / 'config' / 'paper001_dlsmc.yaml')
+SIM = 'tvsl_control.nodes.arm_sim'
+CTL = 'tvsl_control.nodes.smc_controller'
+
+
+# ---------------------------------------------------------------------- the test's participant
+class Probe:
+    """A node of the test process, spun in a thread; create everything before `start()`."""
+
+    def __init__(self):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('probe', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+
+    def _spin(self):
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 -- shutdown while waiting
+                if not self.context.ok():
+                    break
+                raise
+
+    def collect(self, msg_type, topic: str) -> list:
+        """All messages on `topic`, with their receive time, in a list that fills as they come."""
+        got = []
+        self.node.create_subscription(msg_type, topic,
+                                      lambda m: got.append((time.monotonic(), m)),
+                                      QoSProfile(depth=100000))
+        return got
+
+    def start(self):
+        self._thread.start()
+        return self
+
+    def close(self):
+        self.context.try_shutdown()
+        self._thread.join(timeout=5.0)
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def probe(ros):
+    p = Probe()
+    yield p
+    p.close()
+
+
+def wait_until(pred, timeout: float, what: str, step: float = 0.01):
+    deadline = time.monotonic() + timeout
+    while not pred():
+        assert time.monotonic() < deadline, f'timed out waiting for {what}'
+        time.sleep(step)
+
+
+def stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def by_stamp(received) -> dict:
+    """{stamp_ns: msg}, first copy of each stamp (lockstep re-sends repeat a stamp)."""
+    out = {}
+    for _, m in received:
+        out.setdefault(stamp_ns(m), m)
+    return out
+
+
+def finish(ros, proc, timeout: float = 60.0) -> tuple[int, str]:
+    """Wait for a process that ends by itself; its exit code and output."""
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        pass
+    out = ros.stop(proc)
+    return proc.returncode, out
+
+
+def summary_numbers(out: str) -> dict:
+    line = next(ln for ln in out.splitlines() if ': finished:' in ln or ': stopped:' in ln)
+    nums = {'line': line}
+    for key, pat in (('steps', r'(\d+) steps'), ('sim', r'sim time ([\d.]+) s'),
+                     ('wall', r'wall time ([\d.]+) s'), ('rtf', r'real-time factor ([\d.]+)'),
+                     ('rate', r'achieved rate ([\d.]+) Hz'),
+                     ('late_mean', r'lateness mean ([\d.]+) ms'),
+                     ('late_worst', r'worst ([\d.]+) ms'),
+                     ('stale', r'(\d+) steps without a fresh command')):
+        m = re.search(pat, line)
+        if m:
+            nums[key] = float(m.group(1))
+    return nums
+
+
+def designs_logged(out: str) -> dict:
+    pat = re.compile(r'design (\S+): e0 = (\S+) rad, A = (\S+) 1/s\^2, t_f = (\S+) s, '
+                     r'J = (\S+) rad s\^2, branch (\S+)')
+    return {m.group(1): {'e0': float(m.group(2)), 'A': float(m.group(3)),
+                         't_f': float(m.group(4)), 'itae': float(m.group(5)),
+                         'branch': m.group(6)}
+            for m in pat.finditer(out)}
+
+
+def tvsl_design_cli(e0, v_max, a_max, c_f) -> list:
+    fmt = lambda xs: ','.join(repr(float(x)) for x in xs)  # noqa: E731
+    res = subprocess.run([sys.executable, '-m', 'tvsl_control.cli.tvsl_design', '--e0', fmt(e0),
+                          '--v-max', fmt(v_max), '--a-max', fmt(a_max), '--c-f', fmt(c_f),
+                          '--json'], capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout)['joints']
+
+
+def start_lockstep_pair(ros, probe, sim_args=(), ctl_args=(), params=PAPER000):
+    """arm_sim first; once the probe hears its (re-sent) state 0, the controller."""
+    states = probe.collect(JointState, 'joint_states')
+    refs = probe.collect(JointState, 'smc_controller/reference')
+    sliding = probe.collect(JointState, 'smc_controller/sliding')
+    return states, refs, sliding, lambda: _launch(ros, probe, states, sim_args, ctl_args, params)
+
+
+def _launch(ros, probe, states, sim_args, ctl_args, params):
+    sim = ros.start(SIM, '--ros-args', '--params-file', params, *sim_args)
+    wait_until(lambda: states, 30.0, 'the first joint_states from arm_sim')
+    ctl = ros.start(CTL, '--ros-args', '--params-file', params, *ctl_args)
+    return sim, ctl
+
+
+# ---------------------------------------------------------------------- 1. lockstep, paper 000
+def test_lockstep_paper000_matches_the_in_process_run(ros, probe):
+    duration = 6.0
+    states, refs, _, launch = start_lockstep_pair(
+        ros, probe, sim_args=('-p', f'duration:={duration}'))
+    probe.start()
+    sim, ctl = launch()
+    rc, sim_out = finish(ros, sim)
+    time.sleep(0.2)
+    ctl_out = ros.stop(ctl)
+    print(sim_out, ctl_out, sep='\n')
+    assert rc == 0, sim_out
+    summary = summary_numbers(sim_out)
+    print(f'lockstep paper 000, T = 2 ms: {summary["line"]}')
+
+    N = int(round(duration / T))
+    js, rf = by_stamp(states), by_stamp(refs)
+    assert sorted(js) == [k * 2_000_000 for k in range(N + 1)], 'every state 0..N, once each'
+    # One reference per state. The probe may match the controller's publishers a moment after
+    # the controller started answering (DDS discovery), so it can miss the first few; the rest
+    # must be there, each with the stamp of its state, and (a set-point) all the same q_d.
+    assert set(rf) <= set(js)
+    first = min(rf)
+    assert sorted(rf) == [s for s in sorted(js) if s >= first]
+    print(f'the probe heard {len(rf)} of {len(js)} references (first at {first * 1e-9:g} s)')
+    assert len(rf) > 0.8 * len(js)
+    stamps = sorted(js)
+    t = np.array(stamps) * 1e-9
+    q = np.array([js[s].position for s in stamps])
+    dq = np.array([js[s].velocity for s in stamps])
+    effort = np.array([js[s].effort for s in stamps])
+    ref_q = np.array([rf[s].position for s in sorted(rf)])
+    ref_dq = np.array([rf[s].velocity for s in sorted(rf)])
+    np.testing.assert_array_equal(ref_q, np.broadcast_to(ref_q[0], ref_q.shape))
+    np.testing.assert_array_equal(ref_dq, 0.0)
+    q_d = np.broadcast_to(ref_q[0], q.shape)
+    dq_d = np.zeros_like(dq)
+    assert list(js[0].name) == ['joint1', 'joint2']
+
+    ref = load_scenario(PAPER000).simulate(duration=duration)
+    j_ros = metrics.evaluate(t, q, dq, q_d, dq_d).itae
+    j_sim = ref.metrics().itae
+    print(f'ITAE over DDS {j_ros}, in-process {j_sim}')
+    np.testing.assert_allclose(j_ros, j_sim, rtol=5e-3)
+    # the streams: same sampled loop, so nearly identical (sgn(s) may flip at |s| ~ 1e-16)
+    err_q = np.max(np.abs(q - ref.q))
+    print(f'max |q_DDS - q_in-process| = {err_q:.3g} rad')
+    assert err_q < 1e-9
+    np.testing.assert_allclose(q_d, ref.q_d, atol=1e-12)
+    np.testing.assert_allclose(effort[0], 0.0)
+    np.testing.assert_allclose(effort[1:], ref.u[:-1], atol=1e-9)
+
+    logged = designs_logged(ctl_out)
+    sc = load_scenario(PAPER000).controller
+    cli = tvsl_design_cli(q[0] - q_d[0], sc['tvsl.v_max'], sc['tvsl.a_max'], sc['tvsl.c_f'])
+    assert list(logged) == ['joint1', 'joint2'], ctl_out
+    for name, want in zip(('joint1', 'joint2'), cli):
+        got = logged[name]
+        assert got['branch'] == want['branch']
+        for key in ('A', 't_f', 'itae'):
+            assert got[key] == pytest.approx(want[key], rel=1e-7), (name, key)
+    # the values NOTES.md quotes for the paper's example
+    assert logged['joint1']['A'] == pytest.approx(1.1072, abs=1e-4)
+    assert logged['joint2']['A'] == pytest.approx(3.8197, abs=1e-4)
+
+
+# ---------------------------------------------------------------------- 2. real time
+def test_real_time_discrete_tvsl_keeps_eq12(ros, probe):
+    horizon = 5.0  # s of motion after the controller's first answer (discovery may take ~3 s)
+    states = probe.collect(JointState, 'joint_states')
+    refs = probe.collect(JointState, 'smc_controller/reference')
+    probe.start()
+    # arm_sim first, and the controller once the probe hears it: the probe then has every state
+    # of the motion (which starts, brakes off, with the controller's first answer)
+    sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'lockstep:=false',
+                    '-p', 'publish_clock:=false', '-p', 'duration:=0.0')
+    ctl = None
+    try:
+        wait_until(lambda: states, 30.0, 'joint_states in real time')
+        ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-p', 'law:=tvsl_discrete')
+        wait_until(lambda: refs, 30.0, 'the first answer of the controller')
+        t_ref = stamp_ns(refs[0][1])
+        end = t_ref + (horizon + 0.1) * 1e9
+        wait_until(lambda: states and stamp_ns(states[-1][1]) > end, 30.0,
+                   f'{horizon} s of motion')
+    except AssertionError:
+        sim_out = ros.stop(sim)
+        print(sim_out, ctl and ros.stop(ctl), sep='\n')
+        if 'diverged' in sim_out:
+            pytest.fail('the discrete TVSL diverged in real time: its one-step observer takes '
+                        'its own last torque as the one applied, which a late command (CPU '
+                        'contention) breaks; see the summary above for the stale-command count')
+        raise
+    sim_out = ros.stop(sim)
+    ctl_out = ros.stop(ctl)
+    print(sim_out, ctl_out, sep='\n')
+    assert sim.returncode == 0 and ctl.returncode == 0
+    s = summary_numbers(sim_out)
+    print(f'real time, T = 2 ms: achieved {s["rate"]:.1f} Hz, lateness mean '
+          f'{s["late_mean"]:.3f} ms, worst {s["late_worst"]:.3f} ms, '
+          f'{s["stale"]:.0f} steps without a fresh command')
+    assert 400.0 < s['rate'] < 520.0
+
+    m = re.search(r'motion start at stamp ([\d.]+) s', ctl_out)
+    assert m, ctl_out
+    t0_ns = int(round(float(m.group(1)) * 1e9))
+    assert t0_ns <= t_ref
+    js = by_stamp(states)
+    stamps = [k for k in sorted(js) if t0_ns <= k <= t0_ns + horizon * 1e9 + 1]
+    expected = int(round(horizon / T)) + 1
+    missing = sorted(set(range(t0_ns, stamps[-1] + 1, 2_000_000)) - set(stamps))
+    print(f'the probe missed {len(missing)} of {expected} states: {missing[:10]}')
+    assert len(stamps) == expected, 'the probe heard every state'
+    t = (np.array(stamps) - t0_ns) * 1e-9
+    q = np.array([js[k].position for k in stamps])
+    dq = np.array([js[k].velocity for k in stamps])
+    # brakes on until the first command: the motion starts at rest at q(0)
+    np.testing.assert_allclose(q[0], js[min(js)].position)
+    np.testing.assert_allclose(dq[0], 0.0)
+    sc = load_scenario(PAPER000).controller
+    q_d = np.array(sc['target_positions'])
+    got = metrics.evaluate(t, q, dq, q_d, np.zeros(2)).itae
+    want = [design.itae(d.A, d.e0, d.c_f, t[-1]) for d in
+            design.design_lines(q[0] - q_d, sc['tvsl.v_max'], sc['tvsl.a_max'], sc['tvsl.c_f'])]
+    print(f'ITAE real time {got}, eq. 12 {want} (horizon {t[-1]:.3f} s)')
+    np.testing.assert_allclose(got, want, rtol=0.02)
+
+
+# ---------------------------------------------------------------------- 3. live parameters
+class Params:
+    def __init__(self, probe, node_name: str):
+        self.client = AsyncParameterClient(probe.node, node_name)
+
+    def _wait(self, future, timeout=10.0):
+        wait_until(future.done, timeout, 'a parameter service answer')
+        return future.result()
+
+    def set(self, name, value, type_=None):
+        p = Parameter(name, value=value) if type_ is None else Parameter(name, type_, value)
+        return self._wait(self.client.set_parameters([p])).results[0]
+
+    def get(self, name):
+        v = self._wait(self.client.get_parameters([name])).values[0]
+        return Parameter.from_parameter_msg(ParameterMsg(name=name, value=v))
+
+    def value(self, name):
+        v = self.get(name).value
+        return v if isinstance(v, (str, bool, int, float)) else list(v)
+
+
+def gains_after(sliding, since: float) -> list:
+    return [tuple(m.effort) for when, m in list(sliding) if when > since]
+
+
+def test_live_parameters(ros, probe):
+    states, refs, sliding, launch = start_lockstep_pair(
+        ros, probe, sim_args=('-p', 'duration:=0.0'), ctl_args=('-p', 'state_timeout:=1000000'))
+    params = Params(probe, 'smc_controller')
+    probe.start()
+    sim, ctl = launch()
+    wait_until(lambda: len(sliding) > 200, 30.0, 'the motion to run')
+    assert params.client.wait_for_services(timeout_sec=10.0)
+    assert tuple(sliding[-1][1].effort) == (0.3, 0.4)
+
+    def newest(received):
+        return max(received, key=lambda wm: stamp_ns(wm[1]))[1]
+
+    def wait_for_gain(g):
+        wait_until(lambda: tuple(newest(sliding).effort) == g, 10.0, f'gains {g}')
+
+    # valid: an INTEGER_ARRAY for a double array (`ros2 param set ... tvsl.gamma "[1, 2]"`)
+    r = params.set('tvsl.gamma', [1, 2], Parameter.Type.INTEGER_ARRAY)
+    assert r.successful, r.reason
+    wait_for_gain((1.0, 2.0))
+    got = params.get('tvsl.gamma')
+    assert got.type_ == Parameter.Type.DOUBLE_ARRAY and list(got.value) == [1.0, 2.0]
+
+    # valid: an INTEGER for a double; a mixed YAML list (sent as STRING by ros2 param set)
+    r = params.set('model_scale.inertia', 1, Parameter.Type.INTEGER)
+    assert r.successful, r.reason
+    assert params.get('model_scale.inertia').value == 1.0
+    r = params.set('tvsl.gamma', '[0.5, 1]', Parameter.Type.STRING)
+    assert r.successful, r.reason
+    wait_for_gain((0.5, 1.0))
+
+    # invalid ones are refused with the rule, and the old value stays and keeps running
+    refused = {
+        'tvsl.gamma': ([-0.3, 0.4], r'tvsl\.gamma.*>= 0'),
+        'tvsl.c_f': ([1.0, 2.0, 3.0], r'tvsl\.c_f has 3 values, expected 1 or one per joint'),
+        'model': ('scara_3dof', r'read-only'),
+        'law': ('dlsmc', r'read-only'),
+        'model_scale.inertia': (-1.0, r'model_scale\.inertia.*(Min|>= 0)'),
+        'tvsl.form': ('sideways', r"tvsl\.form.*one of"),
+    }
+    for name, (value, reason) in refused.items():
+        before = params.value(name)
+        r = params.set(name, value)
+        assert not r.successful, name
+        assert re.search(reason, r.reason), (name, r.reason)
+        assert params.value(name) == before, name
+    # the probe may lag behind: judge by the stamp reached now plus some margin
+    horizon = stamp_ns(newest(states)) + 100 * 2_000_000
+    wait_until(lambda: stamp_ns(newest(sliding)) > horizon, 10.0, 'more states')
+    assert tuple(newest(sliding).effort) == (0.5, 1.0), 'the old law still runs'
+
+    # a new target starts a new motion at the next state
+    r = params.set('target_positions', [0.5, 0.2])
+    assert r.successful, r.reason
+    wait_until(lambda: tuple(newest(refs).position) == (0.5, 0.2), 10.0, 'the new target')
+
+    ctl_out = ros.stop(ctl, signal.SIGTERM)
+    sim_out = ros.stop(sim)
+    print(ctl_out, sim_out, sep='\n')
+    assert ctl.returncode == 0 and sim.returncode == 0
+    assert ctl_out.count('motion start at stamp') == 2
+    assert 'answered' in ctl_out and 'Traceback' not in ctl_out + sim_out
+    # each accepted change took effect at one state and stayed: old gains before it, new from it
+    gain = {stamp_ns(m): tuple(m.effort) for _, m in sliding}
+    swaps = [int(round(float(x) * 1e9)) for x in
+             re.findall(r'retuned law in use from the state at stamp ([\d.]+) s', ctl_out)]
+    assert len(swaps) == 3, ctl_out  # gamma, model_scale.inertia, gamma
+    seq = [gain[k] for k in sorted(gain)]
+    first_new = min(k for k, g in gain.items() if g == (1.0, 2.0))
+    assert first_new == swaps[0] and gain[swaps[0] - 2_000_000] == (0.3, 0.4)
+    assert seq == sorted(seq, key=[(0.3, 0.4), (1.0, 2.0), (0.5, 1.0)].index), 'no going back'
+    first_last = min(k for k, g in gain.items() if g == (0.5, 1.0))
+    assert first_last == swaps[2]
+
+
+# ---------------------------------------------------------------------- 4. joint order
+def joint_state(ns: int, names, q, dq) -> JointState:
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+    m.name = list(names)
+    m.position = [float(x) for x in q]
+    m.velocity = [float(x) for x in dq]
+    return m
+
+
+def test_joint_order_by_name_and_bad_states(ros, probe):
+    sc = load_scenario(PAPER001)
+    commands = probe.collect(Float64MultiArray, 'effort_controller/commands')
+    pub = probe.node.create_publisher(JointState, 'joint_states', QoSProfile(depth=10))
+    params = Params(probe, 'smc_controller')
+    probe.start()
+    ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER001,
+                    '-p', 'state_timeout:=1000000')
+    names = ('joint1', 'joint2', 'joint3')
+    rev = tuple(reversed(names))
+
+    def ask(ns, q, dq, order=rev, resend=True):
+        """Publish a state (reversed names) and wait for its answer, re-sending like arm_sim."""
+        n = len(commands)
+        q, dq = np.asarray(q), np.asarray(dq)
+        perm = [names.index(j) for j in order]
+        msg = joint_state(ns, order, q[perm], dq[perm])
+        deadline = time.monotonic() + 30.0
+        while len(commands) == n:
+            pub.publish(msg)
+            wait = time.monotonic() + 0.2
+            while len(commands) == n and time.monotonic() < wait:
+                time.sleep(0.001)
+            assert resend or len(commands) > n, 'no answer'
+            assert time.monotonic() < deadline, 'the controller never answered'
+        return np.array(commands[-1][1].data)
+
+    def no_answer(msg):
+        n = len(commands)
+        pub.publish(msg)
+        time.sleep(0.15)
+        assert len(commands) == n, 'a bad state was answered'
+
+    law = build_law(sc.controller)
+    q0, dq0 = np.array([0.3, -0.3, 0.1]), np.zeros(3)
+    law.start(0.0, q0, dq0)
+    rng = np.random.default_rng(1)
+    q, dq = q0, dq0
+    for k in range(40):
+        ns = k * 2_000_000
+        u = ask(ns, q, dq)
+        want = law.step(ns * 1e-9, q, dq).u
+        np.testing.assert_allclose(u, want, rtol=1e-12, atol=1e-12)
+        q = q + T * dq
+        dq = dq + rng.normal(0.0, 0.05, 3)
+        if k == 20:  # bad states in between: none is answered, the motion goes on
+            last = joint_state(ns, rev, q, dq)
+            no_answer(last)                               # same stamp as the answered one
+            no_answer(joint_state(ns - 2_000_000, rev, q, dq))  # older
+            no_answer(joint_state(ns + 1, rev, [math.nan, 0, 0], dq))
+            no_answer(joint_state(ns + 1, ('joint3', 'joint1'), q[:2], dq[:2]))
+            no_answer(joint_state(ns + 1, ('joint1', 'joint1', 'joint3'), q, dq))
+            bad = joint_state(ns + 1, rev, q, dq)
+            bad.velocity = [0.0]
+            no_answer(bad)
+
+    # dsmc.h with 1 - h T <= 0 is refused; the old value stays and the old law keeps running
+    assert params.client.wait_for_services(timeout_sec=10.0)
+    r = params.set('dsmc.h', [600.0, 2.0, 2.0])
+    assert not r.successful and '1 - h T' in r.reason, r.reason
+    assert list(params.get('dsmc.h').value) == [2.0, 2.0, 2.0]
+    ns = 40 * 2_000_000
+    np.testing.assert_allclose(ask(ns, q, dq), law.step(ns * 1e-9, q, dq).u, rtol=1e-12)
+
+    out = ros.stop(ctl)
+    print(out)
+    m = re.search(r'answered (\d+) states, (\d+) duplicate stamps, dropped (.*), (\d+) non', out)
+    assert m, out
+    assert int(m.group(1)) == 41 and int(m.group(2)) >= 1
+    for why in ('stamp older', 'non-finite position', 'missing joints', 'duplicate joint names',
+                'array lengths'):
+        assert why in m.group(3), m.group(3)
+
+
+# ---------------------------------------------------------------------- divergence, bad commands
+def test_bad_commands_are_dropped_and_divergence_stops_the_sim(ros, probe):
+    states = probe.collect(JointState, 'joint_states')
+    pub = probe.node.create_publisher(Float64MultiArray, 'effort_controller/commands',
+                                      QoSProfile(depth=10))
+    probe.start()
+    sim = ros.start(SIM, '--ros-args', '-p', 'model:=scara_3dof', '-p', 'lockstep:=true',
+                    '-p', 'initial_positions:=[0.0, 0.0, 0.5]', '-p', 'effort_limits:=[50.0]')
+    wait_until(lambda: states, 30.0, 'state 0')
+    wait_until(lambda: pub.get_subscription_count() > 0, 10.0, 'arm_sim to subscribe')
+    for data in ([1.0, 2.0], [0.0, math.nan, 0.0], [math.inf, 0.0, 0.0]):
+        pub.publish(Float64MultiArray(data=data))
+        time.sleep(0.05)  # arm_sim keeps only the newest command (depth 1)
+    time.sleep(0.3)
+    assert len(by_stamp(states)) == 1, 'a bad command advanced the simulation'
+    for _ in range(2000):  # joint 3 pushed up at the 50 N limit: it leaves [-1, 1] m
+        if sim.poll() is not None:
+            break
+        n = len(states)
+        pub.publish(Float64MultiArray(data=[0.0, 0.0, 500.0]))
+        wait_until(lambda: len(states) > n or sim.poll() is not None, 5.0, 'a step')
+    rc, out = finish(ros, sim, timeout=10.0)
+    print(out)
+    assert rc == 1, out
+    assert 'dropped a command with 2 values, expected 3' in out
+    assert '3 bad commands dropped' in out
+    assert 'position outside the limits' in out and 'Traceback' not in out
+    js = by_stamp(states)
+    assert all(math.isfinite(x) for m in js.values() for x in m.position)
+    assert max(m.position[2] for m in js.values()) <= 1.0
+    efforts = {m.effort[2] for m in js.values() if m.effort}
+    assert max(efforts) == 50.0, 'effort_limits saturate the applied force'
+
+
+# ---------------------------------------------------------------------- 5. bad parameter files
+def test_typo_in_a_params_file_exits_2_naming_it(ros, tmp_path):
+    doc = yaml.safe_load(open(PAPER000))
+    doc['smc_controller']['ros__parameters']['tvsl']['gama'] = [0.3, 0.4]
+    doc['arm_sim']['ros__parameters']['sample_tme'] = 0.002
+    bad = tmp_path / 'typo.yaml'
+    bad.write_text(yaml.safe_dump(doc))
+    value = tmp_path / 'value.yaml'
+    doc = yaml.safe_load(open(PAPER000))
+    doc['smc_controller']['ros__parameters']['dsmc'] = {'h': [2.0, 2.0]}
+    doc['smc_controller']['ros__parameters']['tvsl']['v_max'] = [2.0, -1.0]
+    value.write_text(yaml.safe_dump(doc))
+    cases = [
+        (CTL, bad, "unknown parameter 'tvsl.gama' (did you mean 'tvsl.gamma'?)"),
+        (SIM, bad, "unknown parameter 'sample_tme' (did you mean 'sample_time'?)"),
+        (CTL, value, 'tvsl.v_max = [2.0, -1.0] must be >= 0'),
+    ]
+    procs = [(ros.start(mod, '--ros-args', '--params-file', str(path)), text)
+             for mod, path, text in cases]
+    for proc, text in procs:
+        rc, out = finish(ros, proc, timeout=30.0)
+        print(out)
+        assert rc == 2, out
+        assert 'Traceback' not in out
+        lines = [ln for ln in out.splitlines() if text in ln]
+        assert len(lines) == 1, out
