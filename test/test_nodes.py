@@ -333,6 +333,17 @@ def test_live_parameters(ros, probe):
     def wait_for_gain(g):
         wait_until(lambda: tuple(newest(sliding).effort) == g, 10.0, f'gains {g}')
 
+    # descriptors as `ros2 param describe` shows them: type, unit, range, read-only
+    d = params._wait(params.client.describe_parameters(
+        ['sample_time', 'tvsl.gamma', 'state_timeout', 'law'])).descriptors
+    assert d[0].type == Parameter.Type.DOUBLE.value and d[0].read_only and '[s]' in d[0].description
+    assert (d[0].floating_point_range[0].from_value, d[0].floating_point_range[0].to_value) == \
+        (1e-5, 1.0)
+    assert d[1].type == Parameter.Type.DOUBLE_ARRAY.value and not d[1].read_only
+    assert '[N m]' in d[1].description and d[1].floating_point_range[0].from_value == 0.0
+    assert (d[2].integer_range[0].from_value, d[2].integer_range[0].to_value) == (1, 1000000)
+    assert d[3].read_only and 'tvsl_discrete' in d[3].description
+
     # valid: an INTEGER_ARRAY for a double array (`ros2 param set ... tvsl.gamma "[1, 2]"`)
     r = params.set('tvsl.gamma', [1, 2], Parameter.Type.INTEGER_ARRAY)
     assert r.successful, r.reason
@@ -440,13 +451,21 @@ def test_joint_order_by_name_and_bad_states(ros, probe):
     law.start(0.0, q0, dq0)
     rng = np.random.default_rng(1)
     q, dq = q0, dq0
-    for k in range(40):
+    for k in range(41):
         ns = k * 2_000_000
+        if k == 31:
+            continue  # stamp used by the wild state
         u = ask(ns, q, dq)
         want = law.step(ns * 1e-9, q, dq).u
         np.testing.assert_allclose(u, want, rtol=1e-12, atol=1e-12)
         q = q + T * dq
         dq = dq + rng.normal(0.0, 0.05, 3)
+        if k == 30:  # a finite state the law cannot answer finitely: the last safe command
+            ns = (k + 1) * 2_000_000
+            wild = np.array([1e200, 0.0, 0.0])
+            assert not np.isfinite(law.step(ns * 1e-9, q, wild).u).all()
+            np.testing.assert_array_equal(ask(ns, q, wild), u)
+            continue
         if k == 20:  # bad states in between: none is answered, the motion goes on
             last = joint_state(ns, rev, q, dq)
             no_answer(last)                               # same stamp as the answered one
@@ -463,14 +482,14 @@ def test_joint_order_by_name_and_bad_states(ros, probe):
     r = params.set('dsmc.h', [600.0, 2.0, 2.0])
     assert not r.successful and '1 - h T' in r.reason, r.reason
     assert list(params.get('dsmc.h').value) == [2.0, 2.0, 2.0]
-    ns = 40 * 2_000_000
+    ns = 41 * 2_000_000
     np.testing.assert_allclose(ask(ns, q, dq), law.step(ns * 1e-9, q, dq).u, rtol=1e-12)
 
     out = ros.stop(ctl)
     print(out)
-    m = re.search(r'answered (\d+) states, (\d+) duplicate stamps, dropped (.*), (\d+) non', out)
+    m = re.search(r'answered (\d+) states, (\d+) duplicate stamps, dropped (.*), (\d+) non-', out)
     assert m, out
-    assert int(m.group(1)) == 41 and int(m.group(2)) >= 1
+    assert int(m.group(1)) == 42 and int(m.group(2)) >= 1 and int(m.group(4)) == 1
     for why in ('stamp older', 'non-finite position', 'missing joints', 'duplicate joint names',
                 'array lengths'):
         assert why in m.group(3), m.group(3)
@@ -508,6 +527,41 @@ def test_bad_commands_are_dropped_and_divergence_stops_the_sim(ros, probe):
     assert max(m.position[2] for m in js.values()) <= 1.0
     efforts = {m.effort[2] for m in js.values() if m.effort}
     assert max(efforts) == 50.0, 'effort_limits saturate the applied force'
+
+
+def test_real_time_command_timeout_applies_zero_torque(ros, probe):
+    states = probe.collect(JointState, 'joint_states')
+    pub = probe.node.create_publisher(Float64MultiArray, 'effort_controller/commands',
+                                      QoSProfile(depth=10))
+    probe.start()
+    sim = ros.start(SIM, '--ros-args', '-p', 'lockstep:=false', '-p', 'command_timeout:=25',
+                    '-p', 'initial_positions:=[0.0, 0.0]')
+    wait_until(lambda: states, 30.0, 'joint_states')
+    wait_until(lambda: pub.get_subscription_count() > 0, 10.0, 'arm_sim to subscribe')
+    held = len(states)
+    time.sleep(0.1)
+    # brakes on until the first command: the arm has not moved
+    assert all(tuple(m.position) == (0.0, 0.0) for _, m in states[held:])
+    cmd = [10.0, 3.0]
+    pub.publish(Float64MultiArray(data=cmd))
+    time.sleep(0.3)  # 150 periods without a command: zero torque after 25
+    for _ in range(50):
+        pub.publish(Float64MultiArray(data=cmd))
+        time.sleep(0.002)
+    time.sleep(0.02)  # less than the timeout
+    out = ros.stop(sim, signal.SIGTERM)
+    print(out)
+    assert sim.returncode == 0, out
+    # once per timeout, and once when commands return (a stall of this process could add one)
+    assert 1 <= out.count('no command for 25 periods (0.05 s): applying zero torque') <= 2, out
+    assert 1 <= out.count('commands are back') <= 2, out
+    efforts = [tuple(m.effort) for m in by_stamp(states).values()]
+    runs = [efforts[0]]
+    for e in efforts[1:]:
+        if e != runs[-1]:
+            runs.append(e)
+    assert runs[:4] == [(0.0, 0.0), (10.0, 3.0), (0.0, 0.0), (10.0, 3.0)], runs
+    assert 'achieved rate' in out and 'worst' in out
 
 
 # ---------------------------------------------------------------------- 5. bad parameter files
