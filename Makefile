@@ -23,8 +23,11 @@ $(STAMP): requirements.txt constraints.txt
 	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt -c constraints.txt
 	touch $@
 
+# Paper 000's example through the three real nodes (lockstep), once with law (5) as printed and
+# once with the discrete-time TVSL, then the in-process table of both.
 demo: $(STAMP)
-	$(PY) -m tvsl_control.cli.tvsl_demo paper000 --output out/demo --overwrite
+	$(PY) -m tvsl_control.cli.tvsl_demo paper000 --output out/demo/tvsl --overwrite
+	$(PY) -m tvsl_control.cli.tvsl_demo paper000 --law tvsl_discrete --output out/demo/tvsl_discrete --overwrite
 	$(PY) -m tvsl_control.cli.reproduce paper000
 
 test: $(STAMP)

@@ -13,7 +13,7 @@ arm_sim:
       phase: [0.0, 0.0]
     lockstep: true
     publish_clock: true
-    duration: 10.0
+    duration: 6.0
 smc_controller:
   ros__parameters:
     law: tvsl
