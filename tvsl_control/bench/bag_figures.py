@@ -184,8 +184,13 @@ def itae_report_figure(ctx) -> Result:
         lines.append(f'| {name} | {t - prev:.2f} | {r:.0f} | {a:.0f} |')
         prev = t
     b0 = json.loads(base[0]['stdout'])
+    touch = run_child(['-c', 'import numpy as np, time; t = time.perf_counter(); '
+                       'a = np.ones(1 << 27); print(time.perf_counter() - t)'])
+    touch_s = float(touch['stdout'].strip())
+    sys_s = float(np.median([r['sys'] for r in runs]))
+    user_s = float(np.median([r['user'] for r in runs]))
     details = f"""
-Method: the benchmark writes a pipeline bag of {label} at 1 kHz ({n_msgs / 1e6:.1f} M messages,
+Method: the benchmark writes a pipeline bag ({label}) at 1 kHz ({n_msgs / 1e6:.1f} M messages,
 {size:.0f} MB: /joint_states, /smc_controller/reference and /smc_controller/sliding as
 sensor_msgs/JointState with 3 joints, /effort_controller/commands as Float64MultiArray; BagWriter
 and cdr.py, {gen:.0f} s, not timed), then runs `python -m tvsl_control.cli.itae_report BAG --json
@@ -206,17 +211,26 @@ Phases of one run (child process, `bag_figures phases`):
 
 What was changed: the reader gathers each batch of messages once for the layout check and all
 fields (before: one pass for the check and one per field, ~35 ns per message each) and the
-record headers once (before: three passes). Before, on the same bag: 16.8 s wall, index 4.6 s,
-each JointState topic 2.1-2.3 s. Now the reader's share is about {decode:.1f} s.
+record headers once (before: three passes); it drops the mapped pages of the bag from its
+resident set behind the index walk and each gather batch (`MADV_DONTNEED`: they stay in the
+page cache), and keeps no unused per-message copies. Before, on the 1-hour bag: 16.8 s wall,
+5.1 GB peak RSS (2.7 GB of it the mapped file), index 4.6 s, each JointState topic 2.1-2.3 s.
+Now the reader's share is {decode:.1f} s (phases below).
 
-What stands in the way of < 1 GB: the report itself. `report.run_from_bag` builds a `Run` of
+What stands in the way of < 1 GB: the arrays themselves. The bag's index (log time, position,
+length, channel, per-topic rows: ~0.5 GB for 14.4 M messages), three decoded JointState
+streams (0.37 GB each with their stamps and log times), and `report.run_from_bag`'s `Run` of
 eight (N, 3) float64 arrays (q, dq, q_d, dq_d, u, s, c, gain: 3.6 M x 3 x 8 B x 8 = 0.69 GB)
-from three decoded JointState streams (0.37 GB each with their stamps and log times), and the
-metrics add (N, 3) temporaries. Below 1 GB needs a report that streams over the bag in
-windows (ITAE, peaks, windowed acceleration and total variation are all running sums or
-maxima) or keeps float32 copies; report.py is outside this change. Time: within reach of the
-target only without the sys time of faulting ~2.7 GB of fresh anonymous memory, which the same
-streaming design would remove.
+built while those are alive, then the metrics' (N, 3) temporaries. Below 1 GB needs a report
+that streams over the bag in windows of messages (ITAE, peaks, windowed acceleration and total
+variation are running sums and maxima) instead of materialising a `Run`; report.py is outside
+this change.
+
+What stands in the way of <= 10 s: on this virtual machine fresh anonymous memory is
+expensive: a new process touching 1 GiB of new numpy memory takes {touch_s:.2f} s here (page
+faults, mostly system time), and itae_report touches {np.median(anon) / 1024:.1f} GiB (system
+time {sys_s:.1f} s of the runs above, user time {user_s:.1f} s). The streaming design that
+would meet the memory target would remove most of that too.
 """
     return Result(rows, details)
 

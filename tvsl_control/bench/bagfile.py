@@ -11,8 +11,6 @@ as a template and the numbers are written into copies of it with numpy.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..bag import cdr
@@ -140,4 +138,3 @@ def bag_size(directory) -> int:
 
 
 __all__ = ['write_pipeline_bag', 'bag_size', 'NAMES']
-_ = math

@@ -6,9 +6,8 @@ import io
 import os
 import platform
 import pstats
-import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Optional
 
 import numpy as np
@@ -257,4 +256,3 @@ def markdown(rows: list[Row], details: list[tuple[Figure, Result]], *, mach: dic
 __all__ = ['Context', 'Row', 'Result', 'Figure', 'REGISTRY', 'figure', 'median_p99',
            'time_calls', 'time_runs', 'profile_text', 'machine', 'markdown', 'table',
            'text_table', 'fmt']
-_ = (field, sys)

@@ -51,7 +51,6 @@ import numpy as np
 
 from .closed_form import ClosedFormArm, closed_form_arm
 from .dsmc import DsmcLaw
-from .reference import SetPoint
 
 __all__ = ['BatchResult', 'simulate_batch', 'batch_from_scenario', 'monte_carlo_inputs',
            'RECORDABLE']
