@@ -18,7 +18,9 @@ Topics (relative names, so ``__ns`` moves them):
 Modes
 -----
 Lockstep (``lockstep: true``): publish state k, wait for a command, integrate to k+1 inside the
-command callback and publish k+1 -- deterministic, and as fast as the round trip allows. If no
+command callback and publish k+1 -- deterministic, and as fast as the round trip allows. State 0
+goes out once ``joint_states`` has ``wait_for_subscribers`` matched subscribers (e.g. 2: the
+controller and a recorder), so that nobody misses the start; commands before it are ignored. If no
 command arrives within 0.2 s the pending state is published again (same stamp), so a controller
 that connects late loses nothing; a controller answers each stamp once, so re-sends are harmless.
 
@@ -86,6 +88,8 @@ class ArmSim(Node):
         self._N = int(round(dur / self._T)) if dur > 0 else None
         self._plant = self._plant_tuple(setup)
         self._command_timeout = int(values['command_timeout'])
+        self._wait_for = int(values['wait_for_subscribers']) if self._lockstep else 0
+        self._published = False  # lockstep: state 0 is out (after the subscriber handshake)
         model = setup.model
         self._n = model.n
         self._lower = np.array(model.position_lower)
@@ -230,7 +234,7 @@ class ArmSim(Node):
         u = np.array(data, dtype=float)
         self._cmd_seq += 1
         self._cmd = (self._cmd_seq, u, time.monotonic())
-        if not self._lockstep or self.done:
+        if not self._lockstep or self.done or not self._published:
             return
         if self._t_first_step is None:
             self._t_first_step = time.monotonic()
@@ -245,6 +249,9 @@ class ArmSim(Node):
         self._sent_wall = time.monotonic()
 
     def _check_resend(self) -> None:
+        if not self._published:
+            self._publish_first()
+            return
         if self.done or time.monotonic() - self._sent_wall < RESEND_AFTER:
             return
         self._resends += 1
@@ -314,11 +321,26 @@ class ArmSim(Node):
             self._end()
 
     # ------------------------------------------------------------------ lifecycle
+    def _publish_first(self) -> None:
+        """Lockstep: state 0 goes out once joint_states has `wait_for_subscribers` readers."""
+        have = self._pub.get_subscription_count()
+        if have < self._wait_for:
+            if not self._waiting_logged:
+                self._waiting_logged = True
+                self.get_logger().info(
+                    f'waiting for {self._wait_for} subscribers of joint_states (have {have}) '
+                    'before publishing the first state')
+            return
+        self._published = True
+        self._publish()
+        self._sent_wall = time.monotonic()
+
     def start(self) -> None:
-        """Publish state 0 (lockstep) or start the real-time thread."""
+        """Publish state 0 (lockstep, after the subscriber handshake) or start the real-time
+        thread."""
         if self._lockstep:
-            self._publish()
-            self._sent_wall = time.monotonic()
+            self._waiting_logged = False
+            self._publish_first()
         else:
             self._thread = threading.Thread(target=self._run_realtime, name='arm_sim_rt',
                                             daemon=True)
