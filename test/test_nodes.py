@@ -51,6 +51,7 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
+        self.subs = {}
 
     def _spin(self):
         while self.context.ok():
@@ -64,9 +65,8 @@ class Probe:
     def collect(self, msg_type, topic: str) -> list:
         """All messages on `topic`, with their receive time, in a list that fills as they come."""
         got = []
-        self.node.create_subscription(msg_type, topic,
-                                      lambda m: got.append((time.monotonic(), m)),
-                                      QoSProfile(depth=100000))
+        self.subs[topic] = self.node.create_subscription(
+            msg_type, topic, lambda m: got.append((time.monotonic(), m)), QoSProfile(depth=100000))
         return got
 
     def start(self):
@@ -149,17 +149,20 @@ def tvsl_design_cli(e0, v_max, a_max, c_f) -> list:
 
 
 def start_lockstep_pair(ros, probe, sim_args=(), ctl_args=(), params=PAPER000):
-    """arm_sim first; once the probe hears its (re-sent) state 0, the controller."""
+    """The controller first; once the probe has matched its publishers, arm_sim, which holds
+    state 0 until the controller and the probe subscribe to joint_states."""
     states = probe.collect(JointState, 'joint_states')
     refs = probe.collect(JointState, 'smc_controller/reference')
     sliding = probe.collect(JointState, 'smc_controller/sliding')
-    return states, refs, sliding, lambda: _launch(ros, probe, states, sim_args, ctl_args, params)
+    return states, refs, sliding, lambda: _launch(ros, probe, sim_args, ctl_args, params)
 
 
-def _launch(ros, probe, states, sim_args, ctl_args, params):
-    sim = ros.start(SIM, '--ros-args', '--params-file', params, *sim_args)
-    wait_until(lambda: states, 30.0, 'the first joint_states from arm_sim')
+def _launch(ros, probe, sim_args, ctl_args, params):
     ctl = ros.start(CTL, '--ros-args', '--params-file', params, *ctl_args)
+    for topic in ('smc_controller/reference', 'smc_controller/sliding'):
+        wait_until(lambda: probe.subs[topic].get_publisher_count() > 0, 30.0, f'{topic} matched')
+    sim = ros.start(SIM, '--ros-args', '--params-file', params, '-p', 'wait_for_subscribers:=2',
+                    *sim_args)
     return sim, ctl
 
 
