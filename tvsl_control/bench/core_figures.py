@@ -165,9 +165,11 @@ step), {repeat} runs each; the figure is simulated time / wall time (p99 column:
 1 % of runs, i.e. the 1st percentile of the factor). No baseline is asked for.
 
 Accuracy of one RK4 sub-step per 2 ms period: against 4 sub-steps the trajectories differ by
-at most {dq_max:.1e} rad, and the rms tracking error after 3 s is {np.array2string(rms1, precision=4)}
-vs {np.array2string(rms4, precision=4)} (rad, rad, m): the integration error is 4-5 orders below
-what the figure measures. The energy check of test_integrate.py (the SCARA swinging freely
+at most {dq_max:.1e} rad ({dq_max / rms4.max():.1%} of the rms tracking error), and the rms
+tracking error after 3 s is {np.array2string(rms1, precision=6)} vs
+{np.array2string(rms4, precision=6)} (rad, rad, m), a relative difference of at most
+{np.max(np.abs(rms1 - rms4) / rms4):.1e}: the integration error is far below what the loop
+is run for. The energy check of test_integrate.py (the SCARA swinging freely
 for 5 s, joint 3 held by a constant force, no friction) gives a relative energy drift of
 {e1:.1e} with 1 sub-step of 2 ms and {e2:.1e} with 2 of 1 ms (the default). So substeps = 1
 is accurate enough for this loop; arm_sim's default stays 4.
