@@ -174,3 +174,37 @@ def test_a_retuned_law_resumes_the_same_motion():
     x = (0.004, q0 + 2e-6, np.array([-2e-3, -2e-3]))
     np.testing.assert_allclose(new.step(*x).u, old.step(*x).u)
     assert np.all(np.isfinite(a.u))
+
+
+@pytest.mark.parametrize('inertia', [0.7, 1.1])
+def test_discrete_tvsl_margin_on_the_inertia_estimate(inertia):
+    sc = load_scenario('paper000').with_overrides(
+        controller={'law': 'tvsl_discrete', 'model_scale.inertia': inertia})
+    m = sc.simulate(duration=HORIZON).metrics()
+    assert np.all(np.abs(m.itae / _closed_form_itae() - 1) < 0.01)
+
+
+def test_discrete_tvsl_uses_the_torque_that_was_really_applied():
+    """20 % of the commands arrive late (the plant holds the previous one): told the applied
+    torque, the observer does not mistake it for a disturbance and the motion stays optimal.
+    (Without `applied` this run diverges.)"""
+    from tvsl_control.core import integrate
+    from tvsl_control.core.params import build_law, build_plant
+
+    sc = load_scenario('paper000').with_overrides(controller={'law': 'tvsl_discrete'})
+    plant = build_plant(sc.plant)
+    law = build_law(sc.controller, q_start=plant.q0)
+    T, N = plant.sample_time, int(HORIZON / plant.sample_time) + 1
+    q, dq, held = plant.q0.copy(), np.zeros(2), np.zeros(2)
+    data = plant.model.create_data()
+    law.start(0.0, q, dq)
+    e = np.empty((N, 2))
+    late = np.random.default_rng(0).random(N) < 0.2
+    for k in range(N):
+        out = law.step(k * T, q, dq, applied=held if k else None)
+        e[k] = q - out.q_d
+        if not late[k]:  # a late command: the plant keeps holding the previous torque
+            held = out.u
+        q, dq = integrate.step(plant.model, data, q, dq, held, k * T, T, plant.disturbance)
+    from tvsl_control.core.metrics import itae
+    assert np.all(np.abs(itae(np.arange(N) * T, e) / _closed_form_itae() - 1) < 0.01)

@@ -34,11 +34,19 @@ says the measured mean acceleration needed,
 
     d^_k = u_{k-1} - C^ dq_{k-1} - G^ - F^ - D^(q_{k-1}) (dq_k - dq_{k-1}) / T.
 
-This is a one-step-delay disturbance observer: for d(t) = A cos(w t) its error is about
-A w T (0.006 N m for paper 000's d_1 at T = 2 ms), and for the constant factors of paper 001
-(D^ = 0.95 D, C^ = 0.8 C, G^ = 0.9 G, F^ = 0.95 F) it is the change of the model error over one
-step, which is why the law stays on its line under those factors (see test_tvsl.py). The law
-has no switching term, so it does not chatter; `gamma`/`zeta` are not used by it.
+This is a one-step-delay disturbance observer, predicted one step ahead by linear
+extrapolation, d^_k = delta_k + (delta_k - delta_{k-1}): for d(t) = A cos(w t) the prediction
+error is about A w^2 T^2 (1e-4 N m for paper 000's d_1 at T = 2 ms, against A w T = 6e-3 without
+the extrapolation). u_{k-1} is the torque the plant really held (joint_states.effort when the
+caller passes it as `applied`: a late or lost command is then not taken for a disturbance) and
+the mean acceleration uses the real spacing of the two states.
+For the constant factors of paper 001 (D^ = 0.95 D, C^ = 0.8 C, G^ = 0.9 G, F^ = 0.95 F) the
+observer sees only the change of the model error over one step, which is why the law stays on
+its line under those factors (test_tvsl.py). Its margin is on the inertia estimate: the step onto
+the line multiplies the true acceleration by about D^/D, so an over-estimate over-corrects; on
+paper 000's example the loop stays within its promises for D^/D in about [0.65, 1.14] and
+diverges beyond (studies/robustness finds the same onset, 1.143). The law has no switching
+term, so it does not chatter; `gamma`/`zeta` are not used by it.
 """
 from __future__ import annotations
 
@@ -51,7 +59,10 @@ from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, pe
                   switching_function)
 from .reference import SetPoint
 
-FORMS = ('inertia', 'identity')  # eq. (5): V = s'Ds/2 ; eq. (6): V = s's/2
+FORMS = ('inertia', 'identity')
+
+#: beta of the observer's prediction d^ = delta_k + beta (delta_k - delta_{k-1}) (module docstring)
+OBSERVER_EXTRAPOLATION = 1.0  # eq. (5): V = s'Ds/2 ; eq. (6): V = s's/2
 
 
 class TvslLaw:
@@ -142,7 +153,7 @@ class TvslLaw:
         self._dc_final.setflags(write=False)
         self.t0 = float(t0)
         self.q_start = q.copy()
-        self._prev = None  # (u, n^, D^, dq) of the last discrete step
+        self._prev = None  # (u, n^, D^, dq, tau) of the last discrete step
         self._lumped = None  # lumped-error estimate of the last step
         return self.designs
 
@@ -167,8 +178,13 @@ class TvslLaw:
         return c, np.where(rotating, self._A, 0.0)
 
     # -- the laws --------------------------------------------------------------------------
-    def step(self, t: float, q, dq) -> ControlOutput:
-        """Torque for the state (q, dq) sampled at t [s]."""
+    def step(self, t: float, q, dq, applied=None) -> ControlOutput:
+        """Torque for the state (q, dq) sampled at t [s].
+
+        `applied` is the torque the plant actually held over the step that ended at t
+        (joint_states.effort); the discrete law's observer uses it so that a late or lost
+        command is not mistaken for a disturbance. None: the torque this law returned last.
+        """
         if self.t0 is None:
             self.start(t, q, dq)
         tau = t - self.t0
@@ -179,7 +195,7 @@ class TvslLaw:
         D, n_hat = self._dynamics(q, dq)
         # M.dot(x) rather than M @ x: the same BLAS product, half the call overhead
         if self.discrete:
-            u, gain = self._discrete(tau, q, dq, D, n_hat), np.zeros(self.n)
+            u, gain = self._discrete(tau, q, dq, D, n_hat, applied), np.zeros(self.n)
         elif self.form == 'inertia':
             C = self.model.coriolis(q, dq, self.data)
             gain = self.gamma
@@ -189,20 +205,25 @@ class TvslLaw:
             u = n_hat + D.dot(ddq_d - c * de - dc * e - gain * self._sw(s))
         u, sat = self.saturate(u)
         if self.discrete:
-            self._prev = (u, n_hat, D, dq)
+            self._prev = (u, n_hat, D, dq, tau)
         return control_output(u, s, c, gain, q_d, dq_d, sat)
 
-    def _discrete(self, tau, q, dq, D, n_hat):
+    def _discrete(self, tau, q, dq, D, n_hat, applied=None):
         T = self.T
         q_d1, dq_d1, _ = self.reference(tau + T)
         c1, _ = self.slope(tau + T)
         a = -(dq - dq_d1 + c1 * (q + T * dq - q_d1)) / (T + 0.5 * c1 * T * T)
         u = D.dot(a) + n_hat
         if self._prev is not None:
-            u_prev, n_prev, D_prev, dq_prev = self._prev
-            lumped = u_prev - n_prev - D_prev.dot((dq - dq_prev) / T)
-            # linear extrapolation to the coming step: the lag error falls from O(T) to O(T^2)
-            ahead = lumped if self._lumped is None else 2.0 * lumped - self._lumped
+            u_prev, n_prev, D_prev, dq_prev, tau_prev = self._prev
+            held = u_prev if applied is None else np.asarray(applied, dtype=float)
+            dt = tau - tau_prev
+            lumped = held - n_prev - D_prev.dot((dq - dq_prev) / dt)
+            if self._lumped is None or abs(dt - T) > 0.5 * T:
+                ahead = lumped  # no regular history (first step, or states were skipped)
+            else:
+                # extrapolate to the coming step: the lag error falls from O(T) to O(T^2)
+                ahead = lumped + OBSERVER_EXTRAPOLATION * (lumped - self._lumped)
             self._lumped = lumped
             u = u + ahead
         return u
