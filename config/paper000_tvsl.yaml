@@ -16,6 +16,7 @@ arm_sim:
     duration: 6.0
 smc_controller:
   ros__parameters:
+    use_sim_time: true  # lockstep: state_timeout counts simulated time, so a slow step never trips it
     law: tvsl
     model: planar_2dof
     sample_time: 0.002

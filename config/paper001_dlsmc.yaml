@@ -18,6 +18,7 @@ arm_sim:
     duration: 10.0
 smc_controller:
   ros__parameters:
+    use_sim_time: true  # lockstep: state_timeout counts simulated time, so a slow step never trips it
     law: dlsmc
     model: scara_3dof
     sample_time: 0.002

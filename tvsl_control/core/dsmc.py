@@ -105,8 +105,8 @@ class DsmcLaw:
         if old.t0 is not None:
             self.t0, self._dq_d_prev = old.t0, old._dq_d_prev
 
-    def step(self, t: float, q, dq) -> ControlOutput:
-        """Torque for the state (q, dq) sampled at t [s]."""
+    def step(self, t: float, q, dq, applied=None) -> ControlOutput:
+        """Torque for the state (q, dq) sampled at t [s] (`applied` is not used by DSMC)."""
         if self.t0 is None:
             self.start(t, q, dq)
         lam, h = self.lam, self.h

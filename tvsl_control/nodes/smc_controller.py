@@ -224,23 +224,16 @@ class SmcController(Node):
         self.get_logger().info(f'retuned law in use from the state at stamp {ns * 1e-9:.6f} s')
 
     def _gap(self, ns: int) -> None:
-        """States were skipped (or the stamps do not advance by sample_time).
+        """States were skipped (or the stamps do not advance by sample_time): counted, warned.
 
-        The discrete TVSL's one-step observer reads the change of velocity over the last step
-        as one period T; over a gap that estimate is wrong by the gap ratio and, fed back, can
-        grow. Its step memory is restarted instead (same motion, same lines: start() with the
-        motion's own t0 and e(0)), which costs the disturbance estimate of one step.
+        The laws take their time from the stamps; the discrete TVSL's observer divides by the
+        real spacing and skips its one-step prediction over such a gap (core/tvsl.py).
         """
         self.gaps += 1
         gap = (ns - self._last_ns) * 1e-9
-        law = self._law
-        restarted = getattr(law, 'discrete', False)
-        if restarted:
-            law.start(0.0, self._q_start, np.zeros(self._n))
-        what = '; restarted the observer of the discrete law' if restarted else ''
         self.get_logger().warn(
             f'joint_states stamp advanced by {gap:.6g} s, sample_time is {self._T:g} s '
-            f'({self.gaps} gaps so far){what}', throttle_duration_sec=WARN_EVERY)
+            f'({self.gaps} gaps so far)', throttle_duration_sec=WARN_EVERY)
 
     # ------------------------------------------------------------------ hot path
     def _on_state(self, msg: JointState) -> None:
@@ -286,8 +279,12 @@ class SmcController(Node):
             except ValueError as exc:
                 self._drop('cannot start a motion here', f': {exc}')
                 return
+        eff = msg.effort  # the torque arm_sim held over the step that ended here
+        applied = np.array([eff[i] for i in idx]) if len(eff) == m else None
+        if applied is not None and not np.isfinite(applied).all():
+            applied = None
         try:
-            out = self._law.step((ns - self._t0_ns) * 1e-9, q, dq)
+            out = self._law.step((ns - self._t0_ns) * 1e-9, q, dq, applied)
             u = out.u.tolist()
             ok = all(map(math.isfinite, u))
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
