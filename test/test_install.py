@@ -9,7 +9,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 EXECUTABLES = {'arm_sim', 'smc_controller', 'mcap_recorder', 'bag_play', 'itae_report',
-               'tvsl_design', 'tvsl_demo'}
+               'tvsl_design', 'tvsl_demo', 'tvsl_study'}
 
 
 @pytest.fixture(scope='module')
