@@ -747,8 +747,11 @@ class Bag:
         for f in files:
             if len(f.channel_ids) == 0:
                 continue
-            order = _time_order(f.log_time)
-            in_order = _is_identity(order)   # the usual case: no permuted copy needed
+            # the usual case, a time-ordered file, needs no permutation (and no 8-byte-per-
+            # message arange and identity check): the same rows as _time_order gives
+            times = f.log_time
+            in_order = len(times) < 2 or bool(np.all(times[1:] >= times[:-1]))
+            order = None if in_order else np.argsort(times, kind='stable')
             ch_sorted = f.channel_ids if in_order else f.channel_ids[order]
             for cid in np.nonzero(np.bincount(ch_sorted))[0].tolist():
                 topic, encoding, sid, meta_ch = f.channels[cid]
