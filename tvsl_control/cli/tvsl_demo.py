@@ -66,6 +66,9 @@ def main(argv=None) -> int:
     ap.add_argument('--duration', type=float, help='simulated seconds (default: the file\'s)')
     ap.add_argument('--law', help='override smc_controller law')
     ap.add_argument('--timeout', type=float, default=300.0, help='wall-clock limit [s]')
+    ap.add_argument('--wait-for-subscribers', type=int, default=2, metavar='N',
+                    help='arm_sim holds state 0 until joint_states has N subscribers (default 2: '
+                         'controller and recorder; add your own listeners)')
     args = ap.parse_args(argv)
     try:
         sc = load_scenario(args.scenario)
@@ -102,7 +105,8 @@ def main(argv=None) -> int:
                   file=sys.stderr)
             return 1
         # lockstep: arm_sim holds state 0 until the controller and the recorder listen
-        procs['sim'] = _node('arm_sim', *params, '-p', 'wait_for_subscribers:=2', *extra_sim,
+        procs['sim'] = _node('arm_sim', *params, '-p',
+                             f'wait_for_subscribers:={args.wait_for_subscribers}', *extra_sim,
                              env=env, log=log)
         try:
             rc = procs['sim'].wait(args.timeout)
@@ -122,7 +126,7 @@ def main(argv=None) -> int:
     print(f'{sc.name}: pipeline of 3 processes finished in {wall:.1f} s wall time; bag {bag}')
     from .itae_report import main as report
     return report([str(bag), '--params-file', str(sc.path), '--json', str(out / 'report.json'),
-                   '--plot', str(out / 'plots')])
+                   '--plot', str(out / 'plots'), '--overwrite'])  # out/ is this run's own
 
 
 if __name__ == '__main__':
