@@ -59,8 +59,8 @@ def test_report_of_a_bag_equals_the_run_and_eq12(run_bag, tmp_path):
     assert doc['duration'] == pytest.approx(6.0) and doc['t0'] == pytest.approx(0.0)
     assert 'ITAE' in out.stdout and 'ok ok ok' in out.stdout
     pngs = sorted(p.name for p in (tmp_path / 'plots').glob('*.png'))
-    assert pngs == ['accelerations.png', 'errors.png', 'sliding.png', 'torques.png',
-                    'velocities.png']
+    assert pngs == ['accelerations.png', 'errors.png', 'positions.png', 'sliding.png',
+                    'torques.png', 'velocities.png']
     assert all((tmp_path / 'plots' / p).stat().st_size > 10_000 for p in pngs)
 
 

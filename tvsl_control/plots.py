@@ -30,8 +30,8 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def plot_run(run, out_dir, limits=None, label: str = '') -> list[Path]:
-    """Write errors, velocities, accelerations, torques and sliding variables as PNGs.
+def plot_run(run, out_dir, limits=None, label: str = '', prismatic=()) -> list[Path]:
+    """Write positions, errors, velocities, accelerations, torques and sliding variables as PNGs.
 
     Parameters
     ----------
@@ -40,6 +40,8 @@ def plot_run(run, out_dir, limits=None, label: str = '') -> list[Path]:
         Created if missing.
     limits : tvsl_control.report.Limits, optional
         Draws +-v_max, +-a_max and, with c_f, paper 000's ideal motion (eqs. 7-10).
+    prismatic : sequence of bool, optional
+        Per joint: True for a prismatic joint (units m, N instead of rad, N m).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -58,21 +60,27 @@ def plot_run(run, out_dir, limits=None, label: str = '') -> list[Path]:
             d = dz.design_line(e0[i], limits.v_max[i], limits.a_max[i], limits.c_f[i])
             ideal.append(dz.error_on_line(t, d.A, e0[i], d.c_f))
     sfx = f' ({label})' if label else ''
+    lin = [bool(p) for p in prismatic] + [False] * (n - len(prismatic))
+    unit = lambda i, ang, ln: ln if lin[i] else ang  # noqa: E731
     paths = []
     specs = [
-        ('errors', 'Tracking error e = q - q_d' + sfx, t, e, 'e [rad]', 0, None),
-        ('velocities', 'Error velocity de' + sfx, t, de, 'de [rad/s]', 1, 'v_max'),
-        ('accelerations', f'Error acceleration dde (mean over 20 ms)' + sfx, ta, dde,
-         'dde [rad/s$^2$]', 2, 'a_max'),
-        ('torques', 'Applied torque u' + sfx, t, run.u, 'u [N m]', None, None),
-        ('sliding', 'Sliding variable s' + sfx, t, run.s, 's [rad/s]', None, None),
+        ('positions', 'Tracking: q and q_d' + sfx, t, run.q, ('q', 'rad', 'm'), None, None),
+        ('errors', 'Tracking error e = q - q_d' + sfx, t, e, ('e', 'rad', 'm'), 0, None),
+        ('velocities', 'Error velocity de' + sfx, t, de, ('de', 'rad/s', 'm/s'), 1, 'v_max'),
+        ('accelerations', 'Error acceleration dde (mean over 20 ms)' + sfx, ta, dde,
+         ('dde', 'rad/s$^2$', 'm/s$^2$'), 2, 'a_max'),
+        ('torques', 'Applied torque u' + sfx, t, run.u, ('u', 'N m', 'N'), None, None),
+        ('sliding', 'Sliding variable s' + sfx, t, run.s, ('s', 'rad/s', 'm/s'), None, None),
     ]
-    for fname, title, x, y, ylabel, ideal_k, lim_name in specs:
+    for fname, title, x, y, (sym, ang, ln), ideal_k, lim_name in specs:
         if not np.any(np.isfinite(y)):
             continue
         fig, axes = _panels(n, title)
         for i, ax in enumerate(axes):
-            ax.plot(x, y[:, i], lw=1.0, label='measured')
+            ylabel = f'{sym} [{unit(i, ang, ln)}]'
+            ax.plot(x, y[:, i], lw=1.0, label='measured' if fname != 'positions' else 'q')
+            if fname == 'positions':
+                ax.plot(t, run.q_d[:, i], 'k--', lw=1.0, label='q_d')
             if ideal is not None and ideal_k is not None and ideal[i] is not None:
                 ax.plot(t, ideal[i][ideal_k], 'k:', lw=1.2, label='paper 000 eqs. (7)-(10)')
             if limits is not None and lim_name is not None:
