@@ -13,6 +13,14 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 _domains = itertools.count()
 
+# The nodes' Fast DDS profile (tvsl_control/nodes/fastdds.xml: loopback-only transports, quick
+# participant announcements) for this process's participants too, as the nodes set it for
+# themselves; TVSL_DDS_PROFILE=none in the environment runs everything on Fast DDS's defaults.
+sys.path.insert(0, str(REPO))
+from tvsl_control.nodes import lean  # noqa: E402
+
+lean.apply_dds_profile()
+
 
 def ros_env(domain_id: int) -> dict:
     """Environment for a ROS process: loopback discovery, its own domain, the repo importable."""

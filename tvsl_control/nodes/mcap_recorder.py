@@ -29,7 +29,7 @@ from typing import Optional
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -38,11 +38,13 @@ from ..bag import definitions
 from ..bag.errors import BagError
 from ..bag.metadata import qos_profile_dict, qos_profiles_yaml
 from ..bag.writer import BagWriter
+from . import lean
 
 DEFAULT_TOPICS = ['joint_states', 'effort_controller/commands', 'smc_controller/reference',
                   'smc_controller/sliding', 'clock']
 DISCOVERY_PERIOD = 0.1
 QUEUE_DEPTH = 1000
+BATCH_WINDOW = 0.001  # s: after taking messages, let more arrive before waiting again
 
 
 def adapted_qos(infos) -> QoSProfile:
@@ -171,6 +173,7 @@ class McapRecorder(Node):
 
 
 def main(args=None) -> int:
+    lean.apply_dds_profile()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
 
@@ -179,11 +182,12 @@ def main(args=None) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     node: Optional[McapRecorder] = None
-    executor = SingleThreadedExecutor()
+    executor = None
     code = 0
     try:
         node = McapRecorder()
-        executor.add_node(node)
+        # lean: raw takes drained in batches (TVSL_EXECUTOR=default: rclpy's executor)
+        executor = lean.make_executor(node, batch_window=BATCH_WINDOW)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
         # take what is already queued, briefly, before closing the bag
@@ -202,9 +206,11 @@ def main(args=None) -> int:
     finally:
         if node is not None:
             node.finish()
-            executor.remove_node(node)
+            if executor is not None:
+                executor.remove_node(node)
             node.destroy_node()
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         rclpy.try_shutdown()
         for s, handler in previous.items():
             signal.signal(s, handler)

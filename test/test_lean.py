@@ -1,0 +1,138 @@
+"""The nodes' lean hot path (tvsl_control/nodes/lean.py): codecs against rclpy's serializer,
+the profile switch, and the lean spin loop serving subscriptions, timers and services."""
+from __future__ import annotations
+
+import random
+import time
+
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from tvsl_control.nodes import lean
+
+
+def random_joint_state(rng: random.Random) -> JointState:
+    m = JointState()
+    m.header.stamp.sec = rng.randrange(-2**31, 2**31)
+    m.header.stamp.nanosec = rng.randrange(0, 10**9)
+    m.header.frame_id = ''.join(rng.choice('abé_') for _ in range(rng.randrange(0, 6)))
+    m.name = [''.join(rng.choice('jointé_12') for _ in range(rng.randrange(0, 9)))
+              for _ in range(rng.randrange(0, 5))]
+    for field in ('position', 'velocity', 'effort'):
+        setattr(m, field, [rng.uniform(-1e3, 1e3) for _ in range(rng.randrange(0, 5))])
+    return m
+
+
+def test_codecs_match_rclpy_bit_for_bit_in_values():
+    enc, dec = lean.encoders(), lean.decoders()
+    rng = random.Random(7)
+    for i in range(1500):
+        m = random_joint_state(rng)
+        raw = enc.joint_state(m)
+        assert deserialize_message(raw, JointState) == m
+        for data in (raw, serialize_message(m)):
+            v = dec.joint_state(data)
+            assert v.header.stamp == m.header.stamp and v.header.frame_id == m.header.frame_id
+            assert v.name == list(m.name)
+            assert (v.position, v.velocity, v.effort) == (m.position, m.velocity, m.effort)
+        f = Float64MultiArray(data=[rng.uniform(-1, 1) for _ in range(rng.randrange(0, 5))])
+        f.layout.data_offset = rng.randrange(0, 4)
+        if i % 5 == 0:  # a layout: not the fast path, still exact
+            f.layout.dim = [MultiArrayDimension(label='x', size=len(f.data), stride=1)]
+        assert deserialize_message(enc.float64_array(f), Float64MultiArray) == f
+        v = dec.float64_array(serialize_message(f))
+        assert list(v.data) == list(f.data) and v.layout == f.layout
+        c = Clock()
+        c.clock.sec, c.clock.nanosec = rng.randrange(0, 2**31), rng.randrange(0, 10**9)
+        assert deserialize_message(enc.clock(c), Clock) == c
+        assert dec.clock(serialize_message(c)) == c
+
+
+def test_decoder_hands_bad_bytes_to_rclpy():
+    dec = lean.decoders()
+    good = serialize_message(random_joint_state(random.Random(1)))
+    with pytest.raises(Exception):  # what rclpy raises for a truncated message
+        dec.joint_state(good[:len(good) // 2])
+
+
+def test_profile_switch(tmp_path):
+    env = {}
+    assert lean.apply_dds_profile(env) == str(lean.PROFILE) and lean.PROFILE.is_file()
+    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(lean.PROFILE)
+    assert lean.apply_dds_profile({'TVSL_DDS_PROFILE': 'none'}) is None
+    own = {'FASTRTPS_DEFAULT_PROFILES_FILE': '/mine.xml', 'TVSL_DDS_PROFILE': 'none'}
+    assert lean.apply_dds_profile(own) == '/mine.xml'
+    path = str(tmp_path / 'p.xml')
+    assert lean.apply_dds_profile({'TVSL_DDS_PROFILE': path}) == path
+
+
+def test_executor_switch(monkeypatch):
+    monkeypatch.setenv('TVSL_EXECUTOR', 'default')
+    assert not lean.lean_enabled()
+    assert lean.state_qos().reliability == ReliabilityPolicy.RELIABLE
+    monkeypatch.setenv('TVSL_EXECUTOR', 'lean')
+    assert lean.state_qos().reliability == ReliabilityPolicy.BEST_EFFORT
+    monkeypatch.setenv('TVSL_EXECUTOR', 'fast')
+    with pytest.raises(ValueError):
+        lean.executor_kind()
+
+
+def test_lean_executor_serves_subscriptions_timers_and_services(ros):
+    ctx_a, ctx_b = rclpy.Context(), rclpy.Context()
+    for ctx in (ctx_a, ctx_b):
+        rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node('lean_under_test', context=ctx_a)
+        node.declare_parameter('gain', 1.0)
+        got, raw, ticks = [], [], []
+        node.create_subscription(JointState, 'js', got.append, QoSProfile(depth=100))
+        node.create_subscription(Float64MultiArray, 'cmd', lambda d, info: raw.append(d),
+                                 QoSProfile(depth=100), raw=True)
+        node.create_timer(0.02, lambda: ticks.append(time.monotonic()))
+        ex = lean.LeanExecutor(node, slow_period=0.05)
+        peer = rclpy.create_node('lean_peer', context=ctx_b)
+        pub_js = lean.FastPublisher(peer.create_publisher(JointState, 'js', 100),
+                                    lean.encoders().joint_state)
+        pub_cmd = peer.create_publisher(Float64MultiArray, 'cmd', 100)
+        deadline = time.monotonic() + 20.0
+        while pub_js.get_subscription_count() < 1 or pub_cmd.get_subscription_count() < 1:
+            ex.spin_once(0.01)
+            assert time.monotonic() < deadline, 'no match'
+        time.sleep(0.3)
+        sent = [random_joint_state(random.Random(i)) for i in range(20)]
+        for m in sent:
+            pub_js.publish(m)
+            pub_cmd.publish(Float64MultiArray(data=[1.0, 2.0]))
+        client = AsyncParameterClient(peer, 'lean_under_test')
+        exec_b = rclpy.executors.SingleThreadedExecutor(context=ctx_b)
+        exec_b.add_node(peer)
+        assert client.wait_for_services(timeout_sec=10.0)
+        future = client.set_parameters([Parameter('gain', value=2.5)])
+        while (len(got) < len(sent) or len(raw) < len(sent) or not future.done()
+               or len(ticks) < 5):
+            ex.spin_once(0.01)
+            exec_b.spin_once(0.0)
+            assert time.monotonic() < deadline, (len(got), len(raw), future.done(), len(ticks))
+        for v, m in zip(got, sent):  # decoded views, in order, with rclpy's field types
+            assert isinstance(v, lean.JointStateView)
+            assert v.header.stamp == m.header.stamp and v.name == list(m.name)
+            assert v.position == m.position and v.effort == m.effort
+        assert all(isinstance(r, bytes) for r in raw)
+        assert future.result().results[0].successful
+        assert node.get_parameter('gain').value == 2.5
+        assert ex.taken >= 2 * len(sent)
+        ex.shutdown()
+        exec_b.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
+    finally:
+        for ctx in (ctx_a, ctx_b):
+            ctx.try_shutdown()
