@@ -16,7 +16,10 @@
   * Writers: no heartbeat piggy-backed on every sample once the history is full (each one made
     every reliable reader answer with an ACKNACK, a wake-up of the writer's process per sample);
     a periodic heartbeat every 50 ms instead of 3 s keeps loss repair and wait_for_all_acked
-    prompt.
+    prompt. NACK suppression 10 ms instead of 0: the writer restarts that timer for every sample
+    and reliable reader, and with 0 each restart woke its event thread (a context switch per
+    sample and reader); a pending 10 ms timer absorbs the restarts. A NACK for a sample younger
+    than 10 ms is answered at the next heartbeat instead.
   The QoS of every publisher and subscription (reliability, history depth) stays what the
   nodes ask for; rmw_fastrtps publishes synchronously by default.
 -->
@@ -65,6 +68,10 @@
                 <sec>0</sec>
                 <nanosec>50000000</nanosec>
             </heartbeatPeriod>
+            <nackSupressionDuration>
+                <sec>0</sec>
+                <nanosec>10000000</nanosec>
+            </nackSupressionDuration>
         </times>
     </data_writer>
 </profiles>

@@ -21,6 +21,7 @@ still opens, missing at most the last flush_period of messages.
 """
 from __future__ import annotations
 
+import collections
 import signal
 import sys
 import threading
@@ -45,6 +46,7 @@ DEFAULT_TOPICS = ['joint_states', 'effort_controller/commands', 'smc_controller/
 DISCOVERY_PERIOD = 0.1
 QUEUE_DEPTH = 1000
 BATCH_WINDOW = 0.001  # s: after taking messages, let more arrive before waiting again
+WRITE_PERIOD = 0.005  # s: the writer thread writes what was taken this often
 
 
 def adapted_qos(infos) -> QoSProfile:
@@ -98,6 +100,17 @@ class McapRecorder(Node):
         self._failed: set[str] = set()
         self._lock = threading.Lock()
         self._finished = False
+        # Taking (the spin loop) and writing (this thread) are decoupled: a slow disk (the
+        # writer fsyncs metadata.yaml at every chunk) must not stop the takes, or the readers'
+        # histories (QUEUE_DEPTH) overflow and drop messages
+        self._queue = collections.deque()
+        self.backlog_max = 0
+        self._closing = threading.Event()
+        self._writer_error = None
+        self._now = self.get_clock().handle.get_now  # receive time (.nanoseconds), no Time
+        self._writer_thread = threading.Thread(target=self._write_loop, name='recorder-writer',
+                                               daemon=True)
+        self._writer_thread.start()
         self.get_logger().info(
             f'recording into {self.writer.directory}: {", ".join(self.resolved)}')
         self._timer = self.create_timer(DISCOVERY_PERIOD, self._discover)
@@ -142,13 +155,34 @@ class McapRecorder(Node):
             self._timer.cancel()
 
     def _on_message(self, topic: str, data: bytes, info) -> None:
-        now = self.get_clock().now().nanoseconds
+        now = self._now().nanoseconds
         publish = info.get('source_timestamp') if isinstance(info, dict) else None
-        with self._lock:
-            if self._finished:
+        if not self._closing.is_set():
+            self._queue.append((topic, data, now, publish or now))
+
+    def _write_loop(self) -> None:
+        queue, counts = self._queue, self.counts
+        while True:
+            closing = self._closing.is_set()
+            n = len(queue)
+            if n > self.backlog_max:
+                self.backlog_max = n
+            if n:
+                with self._lock:
+                    try:
+                        for _ in range(n):
+                            topic, data, now, publish = queue.popleft()
+                            self.writer.write(topic, data, now, publish_time_ns=publish)
+                            counts[topic] += 1
+                    except Exception as exc:  # noqa: BLE001 -- main() reports it, exit 1
+                        self._writer_error = exc
+                        self._closing.set()
+                        queue.clear()
+                        return
+            elif closing:
                 return
-            self.writer.write(topic, data, now, publish_time_ns=publish or now)
-            self.counts[topic] += 1
+            else:
+                time.sleep(WRITE_PERIOD)
 
     # -------------------------------------------------------------- end
 
@@ -157,6 +191,8 @@ class McapRecorder(Node):
         return sum(self.counts.values())
 
     def finish(self) -> None:
+        self._closing.set()  # the writer thread writes what was taken, then ends
+        self._writer_thread.join()
         with self._lock:
             if self._finished:
                 return
@@ -169,6 +205,7 @@ class McapRecorder(Node):
                    + (', '.join(parts) if parts else 'no topic appeared'))
         if missing:
             summary += '; never published: ' + ', '.join(missing)
+        summary += f'; largest write backlog {self.backlog_max} messages'
         self.get_logger().info(summary)
 
 
@@ -188,7 +225,7 @@ def main(args=None) -> int:
         node = McapRecorder()
         # lean: raw takes drained in batches (TVSL_EXECUTOR=default: rclpy's executor)
         executor = lean.make_executor(node, batch_window=BATCH_WINDOW)
-        while not stop.is_set() and rclpy.ok():
+        while not stop.is_set() and rclpy.ok() and node._writer_error is None:
             executor.spin_once(timeout_sec=0.1)
         # take what is already queued, briefly, before closing the bag
         last, quiet_since, deadline = -1, time.monotonic(), time.monotonic() + 0.5
@@ -206,6 +243,9 @@ def main(args=None) -> int:
     finally:
         if node is not None:
             node.finish()
+            if node._writer_error is not None:
+                print(f'mcap_recorder: error: {node._writer_error}', file=sys.stderr)
+                code = 1
             if executor is not None:
                 executor.remove_node(node)
             node.destroy_node()
