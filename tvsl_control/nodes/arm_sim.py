@@ -49,7 +49,7 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
@@ -59,6 +59,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core import integrate
 from ..core.params import PLANT_PARAMS, ParameterError, build_plant
+from . import lean
 from .parameters import NodeParameters, ShutdownSignals, startup_failure
 
 RESEND_AFTER = 0.2  # s without a command before a lockstep state is published again
@@ -123,14 +124,15 @@ class ArmSim(Node):
         qos = QoSProfile(depth=PUBLISH_DEPTH)
         self._js = JointState()
         self._js.name = list(model.joint_names)
-        self._pub = self.create_publisher(JointState, 'joint_states', qos)
+        self._pub = lean.publisher(self.create_publisher(JointState, 'joint_states', qos))
         self._clock_pub = None
         if values['publish_clock']:
             self._clock_msg = ClockMsg()
-            self._clock_pub = self.create_publisher(ClockMsg, 'clock', qos)
+            self._clock_pub = lean.publisher(self.create_publisher(ClockMsg, 'clock', qos))
         self._sub = self.create_subscription(Float64MultiArray, 'effort_controller/commands',
                                              self._on_command, QoSProfile(depth=1))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timing = lean.Timing()  # TVSL_TIMING_FILE: publish / command receipt times
         self._thread = None
         self._stop = threading.Event()
         self._resend_timer = None
@@ -176,6 +178,7 @@ class ArmSim(Node):
         js.position = self._q.tolist()
         js.velocity = self._dq.tolist()
         js.effort = self._effort
+        self._timing.published()
         self._pub.publish(js)
         if self._clock_pub is not None:
             self._clock_msg.clock = stamp
@@ -222,6 +225,7 @@ class ArmSim(Node):
 
     # ------------------------------------------------------------------ commands
     def _on_command(self, msg: Float64MultiArray) -> None:
+        self._timing.received()
         data = msg.data
         if len(data) != self._n or not all(map(math.isfinite, data)):
             self._bad_commands += 1
@@ -390,6 +394,7 @@ class ArmSim(Node):
 
 
 def main(args=None) -> int:
+    lean.apply_dds_profile()
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 -- e.g. an unreadable --params-file
@@ -401,8 +406,7 @@ def main(args=None) -> int:
             node = ArmSim()
         except ValueError as exc:  # ParameterError, ModelError, ...
             return startup_failure(rclpy.logging.get_logger('arm_sim'), 'arm_sim', exc)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        executor = lean.make_executor(node)  # TVSL_EXECUTOR=default: rclpy's own
         try:
             node.start()
             while rclpy.ok() and not node.done and not stop:
@@ -411,6 +415,7 @@ def main(args=None) -> int:
             pass
         node.stop()
         node.log_summary()
+        node._timing.save()
         if rclpy.ok() and node.done:
             node.flush()
         return node.exit_code

@@ -45,7 +45,7 @@ import sys
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
@@ -53,6 +53,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.params import CONTROLLER_PARAMS, ParameterError, build_law, controller_model
+from . import lean
 from .parameters import NodeParameters, ShutdownSignals, startup_failure
 
 WARN_EVERY = 2.0  # s between repeated warnings of one kind
@@ -115,15 +116,18 @@ class SmcController(Node):
         self._sl_msg = JointState()
         self._sl_msg.name = list(joints)
         qos = QoSProfile(depth=PUBLISH_DEPTH)  # reliable; room for a starved recorder
-        self._cmd_pub = self.create_publisher(Float64MultiArray, 'effort_controller/commands',
-                                              qos)
-        self._ref_pub = self.create_publisher(JointState, '~/reference', qos)
-        self._sl_pub = self.create_publisher(JointState, '~/sliding', qos)
+        self._cmd_pub = lean.publisher(self.create_publisher(
+            Float64MultiArray, 'effort_controller/commands', qos))
+        self._ref_pub = lean.publisher(self.create_publisher(JointState, '~/reference', qos))
+        self._sl_pub = lean.publisher(self.create_publisher(JointState, '~/sliding', qos))
         # depth 1: after a stall the newest state is answered, not a backlog whose commands would
         # arrive too late to be applied to the states they were computed for (which the discrete
-        # TVSL's observer would misread as a disturbance); the skip is handled in _gap
+        # TVSL's observer would misread as a disturbance); the skip is handled in _gap.
+        # Best effort unless TVSL_EXECUTOR=default (lean.state_qos): no per-sample
+        # acknowledgement traffic on the hot path; a lost state is re-sent by arm_sim (lockstep)
+        # or superseded by the next one (real time)
         self._sub = self.create_subscription(JointState, 'joint_states', self._on_state,
-                                             QoSProfile(depth=1))
+                                             lean.state_qos())
         self._timeout_timer = None
         self._idle = False
         self._progress = (0, 0)
@@ -342,6 +346,7 @@ class SmcController(Node):
 
 
 def main(args=None) -> int:
+    lean.apply_dds_profile()
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 -- e.g. an unreadable --params-file
@@ -354,8 +359,7 @@ def main(args=None) -> int:
         except ValueError as exc:  # ParameterError, DesignError, ModelError, ...
             return startup_failure(rclpy.logging.get_logger('smc_controller'), 'smc_controller',
                                    exc)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        executor = lean.make_executor(node)  # TVSL_EXECUTOR=default: rclpy's own
         try:
             while rclpy.ok() and not stop:
                 executor.spin_once(timeout_sec=0.05)
