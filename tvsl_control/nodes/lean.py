@@ -52,7 +52,7 @@ TIMING_ENV = 'TVSL_TIMING_FILE'
 FASTDDS_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 PROFILE = Path(__file__).with_name('fastdds.xml')
 
-SLOW_PERIOD = 0.1  # s: the longest a parameter request waits in the lean loop
+SLOW_PERIOD = 1.0  # s: rclpy's executor looks at the rest (QoS events, guards) this often
 
 _ENC = b'\x00\x01\x00\x00'  # CDR little endian, no options
 _U32 = struct.Struct('<I').unpack_from
@@ -85,6 +85,18 @@ def apply_dds_profile(env=None):
     path = choice or str(PROFILE)
     env[FASTDDS_ENV] = path
     return path
+
+
+def fine_timer_slack(ns: int = 1000) -> bool:
+    """Timer slack of the calling thread (and of threads it starts later) to `ns` (Linux;
+    default 50 us): timed waits -- arm_sim's real-time deadlines, a zero-timeout rcl_wait --
+    end when asked instead of up to 50 us later. False where prctl is not available."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(29, ctypes.c_ulong(ns), 0, 0, 0) == 0  # PR_SET_TIMERSLACK
+    except (OSError, AttributeError):
+        return False
 
 
 def freeze_heap() -> None:
@@ -422,19 +434,20 @@ def _never_group():
 class LeanExecutor:
     """``spin_once(timeout_sec)`` over the hot subscriptions and the timers of one node.
 
-    One wait set holds the hot subscriptions (a codec's type, or raw) and the node's timers; a
-    ready subscription is drained (take until empty, each message decoded and handed to its
-    callback), a ready timer is called as rclpy's executor calls it. Both are moved to a
-    callback group that rclpy's executor never runs. What is left -- services (parameters,
-    type description), QoS event handlers, guard conditions -- is run by a plain
-    SingleThreadedExecutor every `slow_period`.
+    One wait set holds the hot subscriptions (a codec's type, or raw), the node's timers and
+    its services; a ready subscription is drained (take until empty, each message decoded and
+    handed to its callback), a ready timer is called as rclpy's executor calls it. Both are
+    moved to a callback group that rclpy's executor never runs. A ready service (a parameter
+    request, say) is handed to a plain SingleThreadedExecutor, which also looks at what is
+    left -- QoS event handlers, guard conditions -- every `slow_period`. That executor's pass
+    costs ~0.5 ms of Python (it rebuilds a wait set over every entity of the node): done 10
+    times a second it alone made ~1 % of the steps of a 1 kHz loop late.
 
     Parameters
     ----------
     node : rclpy.node.Node
     slow_period : float
-        at most this long [s] between two services of the other entities (a parameter
-        request waits up to this long).
+        at most this long [s] between two looks of rclpy's executor at the other entities.
     batch_window : float
         after a wakeup that took messages, sleep this long [s] before waiting again, so that
         messages arriving close together are taken in one pass (the recorder: fewer wakeups
@@ -456,6 +469,7 @@ class LeanExecutor:
         self._group = _never_group()
         self._subs = []    # (pointer, handle, msg_type, decode, subscription, with_info)
         self._timers = []  # (pointer, handle, timer)
+        self._services = []  # handles: a ready one is served by rclpy's executor
         self._seen = None
         self._ws = None
         self._next_slow = 0.0
@@ -464,7 +478,7 @@ class LeanExecutor:
     # -------------------------------------------------------------- set-up
     def _refresh(self) -> None:
         node = self.node
-        seen = (tuple(node.subscriptions), tuple(node.timers))
+        seen = (tuple(node.subscriptions), tuple(node.timers), tuple(node.services))
         if seen == self._seen:
             return
         self._seen = seen
@@ -482,7 +496,8 @@ class LeanExecutor:
             tmr.callback_group = self._group
             timers.append((tmr.handle.pointer, tmr.handle, tmr))
         self._subs, self._timers = subs, timers
-        self._ws = self._rclpy.WaitSet(len(subs), 0, len(timers), 0, 0, 0,
+        self._services = [srv.handle for srv in seen[2]]
+        self._ws = self._rclpy.WaitSet(len(subs), 0, len(timers), 0, len(self._services), 0,
                                        self.context.handle) if subs or timers else None
 
     # -------------------------------------------------------------- the loop
@@ -500,6 +515,8 @@ class LeanExecutor:
             ws.add_subscription(entry[1])
         for entry in self._timers:
             ws.add_timer(entry[1])
+        for handle in self._services:
+            ws.add_service(handle)
         ws.wait(int(wait * 1e9))
         if not self.context.ok():
             raise ExternalShutdownException()
@@ -529,8 +546,8 @@ class LeanExecutor:
                     if ptr in ready and handle.is_timer_ready():
                         handle.call_timer()
                         tmr.callback()
-        now = time.monotonic()
-        if now >= self._next_slow:
+        if (self._services and ws.get_ready_entities('service')) or \
+                time.monotonic() >= self._next_slow:
             self._serve_slow(0.0)
             self._next_slow = time.monotonic() + self._slow_period
         if took and self._batch > 0.0:
@@ -563,6 +580,7 @@ def make_executor(node, **kwargs):
     ``spin_once(timeout_sec)``, ``remove_node`` and ``shutdown``."""
     if lean_enabled():
         ex = LeanExecutor(node, **kwargs)
+        fine_timer_slack()
         freeze_heap()
         return ex
     from rclpy.executors import SingleThreadedExecutor
@@ -602,6 +620,6 @@ def _nothing() -> None:
 
 
 __all__ = ['EXECUTOR_ENV', 'PROFILE_ENV', 'TIMING_ENV', 'PROFILE', 'executor_kind',
-           'lean_enabled', 'apply_dds_profile', 'freeze_heap', 'decoders', 'encoders',
-           'publisher', 'FastPublisher', 'LeanExecutor', 'make_executor', 'Timing', 'state_qos',
+           'lean_enabled', 'apply_dds_profile', 'freeze_heap', 'fine_timer_slack', 'decoders',
+           'encoders', 'publisher', 'FastPublisher', 'LeanExecutor', 'make_executor', 'Timing', 'state_qos',
            'JointStateView', 'Float64MultiArrayView']
