@@ -12,7 +12,7 @@ export PYTHONPATH := $(CURDIR)$(if $(PYTHONPATH),:$(PYTHONPATH))
 export MPLBACKEND := Agg
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: all venv demo test bench clean
+.PHONY: all venv demo test bench soak clean
 
 all: test
 
@@ -35,6 +35,12 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m tvsl_control.cli.bench
+
+# 10 minutes of simulated time through the three nodes (lockstep, paper 000 with a new target
+# every 5 s), memory and sockets of every node watched; not part of `make test` (README RELIABILITY).
+soak: $(STAMP)
+	$(PY) -m tvsl_control.cli.soak --duration 600 --retarget 5 --output out/soak --overwrite \
+		--json out/soak.json --max-growth 8
 
 clean:
 	rm -rf build install log out .pytest_cache

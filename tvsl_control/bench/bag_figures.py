@@ -148,8 +148,8 @@ def itae_report_figure(ctx) -> Result:
     ctx.log(f'  bag: {n_msgs} messages, {size:.0f} MB, generated in {gen:.0f} s')
     js_count = 3 * int(round(duration * 1000))
     out_json = os.path.join(ctx.tmpdir, 'report.json')
-    runs = [run_child(['-m', 'tvsl_control.cli.itae_report', bagdir, '--json', out_json])
-            for _ in range(repeat)]
+    runs = [run_child(['-m', 'tvsl_control.cli.itae_report', bagdir, '--json', out_json,
+                       '--overwrite']) for _ in range(repeat)]
     phases = json.loads(run_child(['-m', 'tvsl_control.bench.bag_figures', 'phases',
                                    bagdir])['stdout'])['marks']
     limit = 100_000 if ctx.quick else 300_000

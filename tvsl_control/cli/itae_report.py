@@ -1,16 +1,23 @@
 """itae_report: offline evaluation of a bag -- ITAE per joint (eq. 11), constraint checks, plots.
 
-    itae_report BAG [--json FILE] [--plot DIR] [--params-file SCENARIO.yaml]
+    itae_report BAG [--json FILE] [--plot DIR] [--overwrite] [--params-file SCENARIO.yaml]
                     [--v-max V1,V2] [--a-max A1,A2] [--c-f C1,C2] [--window S]
 
 t is measured from the motion start (the first state smc_controller answered). Limits for the
 verdicts come from --v-max/--a-max, or from the smc_controller section of --params-file; with
 c_f known the report also gives paper 000's closed-form ITAE (eq. 12) over the same horizon.
+
+Outputs: FILE and DIR (with its parents) are created; DIR receives the fixed names of
+``PLOT_FILES`` only (nothing named after the bag's contents). An existing FILE or plot is not
+replaced unless --overwrite: the report then writes nothing and exits 2. A bag that cannot be
+read (missing, empty, corrupt) is a one-line error and exit 2; a bag cut short by a crash is
+read up to its last complete chunk.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -20,6 +27,10 @@ from ..bag.reader import read_bag
 from ..core.metrics import ACCELERATION_WINDOW
 from ..core.scenario import ScenarioError, load_scenario
 from ..report import Limits, ReportError, format_table, report, run_from_bag
+
+#: What --plot DIR receives (plots.plot_run's names; a figure without data is skipped).
+PLOT_FILES = ('positions.png', 'errors.png', 'velocities.png', 'accelerations.png',
+              'torques.png', 'sliding.png')
 
 
 def _floats(text):
@@ -44,11 +55,44 @@ def limits_from(args, n: int) -> Limits | None:
     return Limits(full(v), full(a), None if cf is None else full(cf))
 
 
+def _existing_outputs(args) -> list:
+    # lexists: a dangling symlink counts as existing (writing would follow it elsewhere)
+    out = []
+    if args.json and args.json != '-' and os.path.lexists(args.json):
+        out.append(Path(args.json))
+    if args.plot:
+        out += [p for p in (Path(args.plot) / name for name in PLOT_FILES)
+                if os.path.lexists(p)]
+    return out
+
+
+def _write_outputs(args, doc, run, limits, existing) -> None:
+    if args.json:
+        text = json.dumps(doc, indent=2, default=float)
+        if args.json == '-':
+            print(text)
+        else:
+            path = Path(args.json)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
+            tmp.write_text(text + '\n')
+            os.replace(tmp, path)  # replaces a symlink itself, never what it points to
+    if args.plot:
+        from ..plots import plot_run
+        for p in existing:
+            if p.suffix == '.png' and (p.is_symlink() or p.is_file()):
+                p.unlink()  # --overwrite: the figure is written anew, not through a link
+        for p in plot_run(run, args.plot, limits):
+            print(f'wrote {p}')
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='itae_report', description=__doc__.split('\n')[0])
     ap.add_argument('bag', help='bag directory (metadata.yaml + .mcap) or an .mcap file')
     ap.add_argument('--json', metavar='FILE', help="write the report as JSON ('-': stdout)")
     ap.add_argument('--plot', metavar='DIR', help='write PNG figures into DIR')
+    ap.add_argument('--overwrite', action='store_true',
+                    help='replace an existing --json FILE or figures in --plot DIR')
     ap.add_argument('--params-file', metavar='YAML', help='scenario file for limits and c_f')
     ap.add_argument('--v-max', type=_floats)
     ap.add_argument('--a-max', type=_floats)
@@ -56,6 +100,12 @@ def main(argv=None) -> int:
     ap.add_argument('--window', type=float, default=ACCELERATION_WINDOW,
                     help='acceleration window [s] (default 0.02)')
     args = ap.parse_args(argv)
+    existing = _existing_outputs(args)
+    if existing and not args.overwrite:
+        print(f'itae_report: {", ".join(map(str, existing))} already '
+              f'exist{"s" if len(existing) == 1 else ""}; pass --overwrite to replace',
+              file=sys.stderr)
+        return 2
     try:
         with read_bag(args.bag) as bag:
             run = run_from_bag(bag)
@@ -65,17 +115,11 @@ def main(argv=None) -> int:
         print(f'itae_report: {args.bag}: {exc}', file=sys.stderr)
         return 2
     print(format_table(doc))
-    if args.json:
-        text = json.dumps(doc, indent=2, default=float)
-        if args.json == '-':
-            print(text)
-        else:
-            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-            Path(args.json).write_text(text + '\n')
-    if args.plot:
-        from ..plots import plot_run
-        for p in plot_run(run, args.plot, limits):
-            print(f'wrote {p}')
+    try:
+        _write_outputs(args, doc, run, limits, existing)
+    except OSError as exc:
+        print(f'itae_report: cannot write the output: {exc}', file=sys.stderr)
+        return 2
     return 0
 
 

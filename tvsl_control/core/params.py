@@ -67,14 +67,18 @@ PLANT_PARAMS = (
        'integrating to k+1 (deterministic, faster than real time)', live=False),
     _p('publish_clock', False, 'bool', '-', 'publish simulation time on clock', live=False),
     _p('wait_for_subscribers', 1, 'int', '-', 'lockstep: publish the first state once '
-       'joint_states has this many subscribers (e.g. 2: controller and recorder)', live=False,
-       low=0, high=100),
+       'joint_states has this many subscribers (e.g. 2: controller and recorder), and clock too '
+       'with publish_clock (for 1 s at most)', live=False, low=0, high=100),
     _p('duration', 0.0, 'double', 's', 'stop after this much simulated time; 0: run until '
        'shut down', live=False, low=0.0),
     _p('substeps', 4, 'int', '-', 'integrator sub-steps per sample period', live=False, low=1,
        high=1000),
     _p('command_timeout', 50, 'int', 'periods', 'no command for this many periods (real time) '
-       'applies zero torque until commands return', low=1, high=1000000),
+       'applies the timeout_action torque until commands return', low=1, high=1000000),
+    _p('timeout_action', 'zero', 'string', '-', "torque after command_timeout: 'zero' (torque "
+       "off: an arm under gravity falls) or 'hold' (C dq + G - D (2 w dq + w^2 (q - q_hold)), "
+       'w = 20 rad/s: the position where the timeout began held, critically damped, within '
+       'effort_limits)', choices=('zero', 'hold')),
 )
 
 CONTROLLER_PARAMS = (

@@ -20,7 +20,9 @@ Modes
 Lockstep (``lockstep: true``): publish state k, wait for a command, integrate to k+1 inside the
 command callback and publish k+1 -- deterministic, and as fast as the round trip allows. State 0
 goes out once ``joint_states`` has ``wait_for_subscribers`` matched subscribers (e.g. 2: the
-controller and a recorder), so that nobody misses the start; commands before it are ignored. If no
+controller and a recorder) and, with ``publish_clock``, ``clock`` as many (or after 1 s more:
+not every subscriber of joint_states takes clock), so that nobody misses the start; commands
+before it are ignored. If no
 command arrives within 0.2 s the pending state is published again (same stamp), so a controller
 that connects late loses nothing; a controller answers each stamp once, so re-sends are harmless.
 
@@ -28,7 +30,14 @@ Real time (``lockstep: false``): a thread keeps a wall-clock schedule with absol
 t_start + k T (no drifting sleeps). At each deadline it takes the latest command, integrates one
 step and publishes. Until the first command arrives the arm is held at its initial state (brakes
 on; states are still published on schedule). After that, no command for ``command_timeout``
-periods applies zero torque (logged once, and again when commands return). Achieved rate, worst
+periods applies the ``timeout_action`` torque (logged once, and again when commands return):
+``zero`` (default; torque off -- under gravity the arm falls, the planar arm swings as a
+frictionless double pendulum) or ``hold`` (C(q, dq) dq + G(q) - D(q) (2 w dq + w^2 (q - q_hold))
+with w = 20 rad/s, from the arm's own model: gravity compensated, the arm brought back to
+q_hold, where it was when the timeout began, critically damped -- the simulated equivalent of a
+drive holding position on loss of commands; still saturated at ``effort_limits``). In lockstep
+nothing is integrated without a command: the arm waits, and the pending state is re-sent, so a
+restarted controller picks up there. Achieved rate, worst
 lateness (wake-up time after the deadline), schedule resets (a stall of more than 10 periods
 restarts the schedule instead of running a burst of catch-up steps) and steps that had no fresh
 command are logged at exit.
@@ -63,9 +72,14 @@ from . import lean
 from .parameters import NodeParameters, ShutdownSignals, startup_failure
 
 RESEND_AFTER = 0.2  # s without a command before a lockstep state is published again
+CLOCK_GRACE = 1.0  # s the first lockstep state waits for clock to have wait_for_subscribers
 RESYNC_AFTER = 10  # periods of lateness after which the real-time schedule restarts
 WARN_EVERY = 2.0  # s between repeated warnings about bad commands
-PUBLISH_DEPTH = 100  # history of the reliable publishers (0.2 s at 500 Hz)
+HOLD_OMEGA = 20.0  # rad/s: timeout_action 'hold' is a critically damped position hold
+# History of the reliable publishers: the repair window of a subscriber that stalls (a recorder
+# on a busy machine). 100 lost ~2 % of the messages to a recorder under CPU contention in
+# lockstep (README, RELIABILITY); 1000 (2 s at 500 Hz) lost none, for ~3 MB.
+PUBLISH_DEPTH = 1000
 
 
 class Diverged(RuntimeError):
@@ -89,8 +103,10 @@ class ArmSim(Node):
         self._N = int(round(dur / self._T)) if dur > 0 else None
         self._plant = self._plant_tuple(setup)
         self._command_timeout = int(values['command_timeout'])
+        self._timeout_action = str(values['timeout_action'])
         self._wait_for = int(values['wait_for_subscribers']) if self._lockstep else 0
         self._published = False  # lockstep: state 0 is out (after the subscriber handshake)
+        self._clock_wait = None  # when joint_states had its subscribers, clock not yet
         model = setup.model
         self._n = model.n
         self._lower = np.array(model.position_lower)
@@ -119,6 +135,7 @@ class ArmSim(Node):
         self._resyncs = 0
         self._stale = 0
         self._timed_out = False
+        self._hold_q = None  # timeout_action 'hold': where the arm is held
 
         # reliable; a deep history lets a briefly starved subscriber (a recorder) catch up
         qos = QoSProfile(depth=PUBLISH_DEPTH)
@@ -161,6 +178,7 @@ class ArmSim(Node):
         setup = build_plant(values)
         self._plant = self._plant_tuple(setup)  # one atomic swap, read once per step
         self._command_timeout = int(values['command_timeout'])
+        self._timeout_action = str(values['timeout_action'])
         self.get_logger().info(f'parameters changed: {", ".join(changed)}')
 
     @staticmethod
@@ -207,6 +225,17 @@ class ArmSim(Node):
         self._q, self._dq = q, dq
         self._effort = u.tolist() if isinstance(u, np.ndarray) else list(u)
         self._publish()
+
+    def _safe_torque(self) -> np.ndarray:
+        """What command_timeout applies: zeros, or 'hold' = C(q, dq) dq + G(q) - D(q) (2 w dq +
+        w^2 (q - q_hold)), w = HOLD_OMEGA, from the arm's true model: the arm is brought back to
+        q_hold (where the timeout began), critically damped."""
+        if self._timeout_action != 'hold':
+            return np.zeros(self._n)
+        model, data = self._plant[0], self._plant[1]
+        q, dq, w = self._q, self._dq, HOLD_OMEGA
+        return model.nonlinear(q, dq, data) - \
+            model.inertia(q, data) @ (2.0 * w * dq + w * w * (q - self._hold_q))
 
     def _diverged(self, exc: Diverged) -> None:
         self.get_logger().error(f'simulation diverged, stopping: {exc}')
@@ -302,10 +331,13 @@ class ArmSim(Node):
                     if now - when > self._command_timeout * T:
                         if not self._timed_out:
                             self._timed_out = True
+                            self._hold_q = self._q.copy()
                             self.get_logger().warn(
                                 f'no command for {self._command_timeout} periods '
-                                f'({self._command_timeout * T:g} s): applying zero torque')
-                        u = np.zeros(self._n)
+                                f'({self._command_timeout * T:g} s): applying '
+                                + ('zero torque' if self._timeout_action == 'zero' else
+                                   'the hold torque (position held, gravity compensated)'))
+                        u = self._safe_torque()
                     elif self._timed_out:
                         self._timed_out = False
                         self.get_logger().info('commands are back: applying them again')
@@ -335,6 +367,14 @@ class ArmSim(Node):
                     f'waiting for {self._wait_for} subscribers of joint_states (have {have}) '
                     'before publishing the first state')
             return
+        # clock's subscriptions (a recorder's, a use_sim_time controller's) are matched
+        # separately, a moment later: wait for as many, or CLOCK_GRACE at most
+        if self._clock_pub is not None and \
+                self._clock_pub.get_subscription_count() < self._wait_for:
+            if self._clock_wait is None:
+                self._clock_wait = time.monotonic()
+            if time.monotonic() - self._clock_wait < CLOCK_GRACE:
+                return
         self._published = True
         self._publish()
         self._sent_wall = time.monotonic()

@@ -6,9 +6,13 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     Mapped by ``name`` into the order of the ``joints`` parameter (default: the model's joint
     names), never by index. Dropped (counted, warned at most once per 2 s): NaN/inf, position or
     velocity arrays whose length differs from ``name``, missing joints, duplicate names, and a
-    stamp older than the last answered one. A stamp equal to the last answered one (a lockstep
-    re-send) is dropped silently, but counted. The controller's time t is ``header.stamp``;
-    the first valid state starts the motion (t = 0 of the law).
+    stamp older than the last answered one (unless states were stale, see ``state_timeout``:
+    then it is a restarted plant and starts a new motion). A stamp equal to the last answered
+    one (a lockstep re-send) is dropped silently, but counted. Joints beyond ``joints``
+    (joint_state_broadcaster publishes every joint of the robot, e.g. a gripper) are ignored; a
+    missing one drops the state. Non-finite ``effort`` is not a reason to drop (the law then
+    takes its own last torque as the applied one). The controller's time t is
+    ``header.stamp``; the first valid state starts the motion (t = 0 of the law).
 ``effort_controller/commands`` (std_msgs/Float64MultiArray, published)
     One command per answered state, ``data[i]`` for ``joints[i]`` [N m | N] (the ros2_control
     JointGroupEffortController convention). Never a non-finite value: if the law returns one, the
@@ -20,6 +24,15 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     ``name`` = joints, ``position`` = sliding variable s [rad/s], ``velocity`` = slope c(t) of
     the switching line (TVSL; lambda for DSMC) [1/s], ``effort`` = switching gain (gamma_i of
     law 5 [N m], (D zeta)_i of law 6, eps_i(k) of the DSMC laws, 0 for the discrete TVSL).
+``/diagnostics`` (diagnostic_msgs/DiagnosticArray, published every 1 s of steady time)
+    One status named ``smc_controller: control loop`` (the node's name), ``hardware_id`` = the
+    nominal model. ``level``: ERROR while joint_states are stale (state_timeout), WARN if since
+    the previous message a state was dropped, a law output replaced, a stamp gap seen or a torque
+    saturated at ``effort_limits``, else OK. ``values``: ``answered``, ``duplicate stamps``,
+    ``dropped`` and ``dropped: <reason>`` per reason, ``non-finite law outputs replaced``,
+    ``stamp gaps``, ``state timeouts``, ``motions started``, ``saturated steps: <joint>`` per
+    joint (steps whose torque the controller's ``effort_limits`` clipped; a throttled warning
+    too), ``law``. The same counters are logged at exit.
 
 A state is answered only once somebody subscribes to the commands: an answer nobody can hear
 would be lost, and in lockstep the re-sent state would then be dropped as already answered.
@@ -34,7 +47,13 @@ An invalid value is refused with the rule it breaks and the running law goes on.
 
 ``state_timeout``: no joint_states for that many periods of the node's clock (ROS time: with
 ``use_sim_time`` it follows ``clock``) after a motion started -> one zero command is published
-and a warning logged, until states return. In a lockstep run on wall time a stall of the
+and a warning logged (the controller stops commanding: a ros2_control forward controller would
+otherwise hold the last torque for ever; what the arm then does is the driver's -- arm_sim's
+``timeout_action``). When states return the running motion resumes (its time is the stamps);
+if they return with a stamp older than the last answered one (a restarted simulator), that
+state starts a new motion (t = 0), as a restarted controller would. With ``use_sim_time`` the
+timeout counts simulated time, which stops with the simulator: nothing is then commanded in
+lockstep anyway (arm_sim waits for an answer). In a lockstep run on wall time a stall of the
 simulator longer than that would insert a command the simulator takes as an answer; lockstep
 runs should use ``use_sim_time: true`` or a large ``state_timeout``.
 """
@@ -45,6 +64,8 @@ import sys
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -57,7 +78,11 @@ from . import lean
 from .parameters import NodeParameters, ShutdownSignals, startup_failure
 
 WARN_EVERY = 2.0  # s between repeated warnings of one kind
-PUBLISH_DEPTH = 100  # history of the reliable publishers (0.2 s at 500 Hz)
+# History of the reliable publishers: the repair window of a subscriber that stalls (a recorder
+# on a busy machine). 100 lost ~2 % of the messages to a recorder under CPU contention in
+# lockstep (README, RELIABILITY); 1000 (2 s at 500 Hz) lost none, for ~3 MB.
+PUBLISH_DEPTH = 1000
+DIAGNOSTICS_PERIOD = 1.0  # s (steady clock) between DiagnosticArray messages on /diagnostics
 _MODEL_KEYS = ('model', 'model_scale.inertia', 'model_scale.coriolis', 'model_scale.gravity',
                'model_scale.friction', 'friction.viscous', 'friction.coulomb')
 
@@ -109,6 +134,10 @@ class SmcController(Node):
         self.unsafe = 0
         self.gaps = 0
         self._unanswered = 0
+        self.timeouts = 0
+        self.motions = 0
+        self.saturated = np.zeros(self._n, dtype=np.int64)  # steps with the joint's torque clipped
+        self._diag_last = None  # counters at the previous diagnostics message
 
         self._cmd_msg = Float64MultiArray()
         self._ref_msg = JointState()
@@ -132,6 +161,9 @@ class SmcController(Node):
         self._idle = False
         self._progress = (0, 0)
         self._make_timeout_timer(int(values['state_timeout']))
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'law {self._law_name} on {model.name}, joints {list(joints)}, T = {self._T:g} s; '
             'waiting for joint_states')
@@ -203,6 +235,7 @@ class SmcController(Node):
         self._law = law
         self._t0_ns = ns
         self._q_start = q
+        self.motions += 1
         log = self.get_logger()
         log.info(f'motion start at stamp {ns * 1e-9:.6f} s: law {self._law_name}, '
                  f'q = {q.tolist()}, dq = {dq.tolist()}')
@@ -246,10 +279,12 @@ class SmcController(Node):
         if ns <= self._last_ns:
             if ns == self._last_ns:
                 self.duplicates += 1
-            else:
+                return
+            if not self._idle:
                 self._drop('stamp older than the last answered one',
                            f' ({ns * 1e-9:.6f} s < {self._last_ns * 1e-9:.6f} s)')
-            return
+                return
+            self._plant_restarted(ns)  # stale, and now states from an earlier time: answer them
         names = msg.name
         if names != self._names_seen and not self._index(names):
             return
@@ -296,6 +331,8 @@ class SmcController(Node):
             self.get_logger().error(f'law step failed: {exc}', throttle_duration_sec=WARN_EVERY)
         if ok:
             self._safe = u
+            if out.saturated.any():
+                self._on_saturated(out.saturated)
         else:
             self.unsafe += 1
             u = self._safe
@@ -333,16 +370,75 @@ class SmcController(Node):
                 self.get_logger().info('joint_states are back: commanding again')
         elif not self._idle and now - since > self._timeout * 1e9:
             self._idle = True
-            self._cmd_msg.data = [0.0] * self._n
+            self.timeouts += 1
+            self._safe = [0.0] * self._n
+            self._cmd_msg.data = self._safe
             self._cmd_pub.publish(self._cmd_msg)
             self.get_logger().warn(f'no joint_states for {self._timeout:g} s: published zero '
                                    'torque; waiting for states')
 
+    def _plant_restarted(self, ns: int) -> None:
+        """After a state timeout, a stamp older than the last answered one: the plant (or its
+        clock) restarted. Its state starts a new motion, as a restarted controller would."""
+        self.get_logger().warn(
+            f'joint_states restarted at stamp {ns * 1e-9:.6f} s (the last answered one was '
+            f'{self._last_ns * 1e-9:.6f} s): a new motion starts from this state')
+        self._last_ns = -1
+        if self._pending is None:
+            self._pending = (self._values, self._model_cache[1], True)
+        else:
+            self._pending = (*self._pending[:2], True)
+
+    # ------------------------------------------------------------------ diagnostics
+    def _on_saturated(self, sat) -> None:
+        self.saturated += sat
+        names = [j for j, s in zip(self._joints, sat) if s]
+        self.get_logger().warn(
+            f'torque saturated at effort_limits on {", ".join(names)} (steps so far: '
+            f'{dict(zip(self._joints, self.saturated.tolist()))})',
+            throttle_duration_sec=WARN_EVERY)
+
+    def _counters(self) -> dict:
+        c = {'answered': self.answered, 'duplicate stamps': self.duplicates,
+             'dropped': sum(self.dropped.values())}
+        c.update({f'dropped: {k}': v for k, v in self.dropped.items()})
+        c.update({'non-finite law outputs replaced': self.unsafe, 'stamp gaps': self.gaps,
+                  'state timeouts': self.timeouts, 'motions started': self.motions})
+        c.update({f'saturated steps: {j}': int(v) for j, v in zip(self._joints, self.saturated)})
+        return c
+
+    def _publish_diagnostics(self) -> None:
+        """One DiagnosticStatus: OK, WARN if a state was dropped, a law output replaced, a gap
+        seen or a torque saturated since the last message, ERROR while joint_states are stale."""
+        now = self._counters()
+        last = self._diag_last or {}
+        self._diag_last = now
+        news = [k for k, v in now.items() if k not in ('answered', 'motions started')
+                and not k.startswith('dropped: ') and v > last.get(k, 0)]
+        if self._idle:
+            level, text = DiagnosticStatus.ERROR, (f'no joint_states for {self._timeout:g} s: '
+                                                   'zero torque published, waiting for states')
+        elif self._t0_ns is None:
+            level, text = DiagnosticStatus.OK, 'waiting for joint_states'
+        elif news:
+            level, text = DiagnosticStatus.WARN, 'since the last report: ' + ', '.join(news)
+        else:
+            level, text = DiagnosticStatus.OK, 'running'
+        st = DiagnosticStatus(level=level, name=f'{self.get_name()}: control loop',
+                              message=text, hardware_id=self._model_cache[1].name)
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in now.items()]
+        st.values.append(KeyValue(key='law', value=self._law_name))
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
+
     def log_summary(self) -> None:
         drops = ', '.join(f'{k}: {v}' for k, v in self.dropped.items()) or 'none'
+        sat = ', '.join(f'{j}: {int(v)}' for j, v in zip(self._joints, self.saturated))
         self.get_logger().info(
             f'answered {self.answered} states, {self.duplicates} duplicate stamps, dropped '
-            f'{drops}, {self.unsafe} non-finite law outputs replaced, {self.gaps} stamp gaps')
+            f'{drops}, {self.unsafe} non-finite law outputs replaced, {self.gaps} stamp gaps, '
+            f'{self.timeouts} state timeouts, {self.motions} motions, saturated steps {sat}')
 
 
 def main(args=None) -> int:

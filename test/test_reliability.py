@@ -1,0 +1,598 @@
+"""Faults injected into the running processes: bad input, stale streams, limits, divergence,
+restarts, kills, corrupt bags, load, and what listens on the network (README, RELIABILITY).
+
+Every process runs through the `ros` fixture (loopback, a DDS domain of its own). The test
+process is a participant too (`Probe` of test_nodes): it plays a fake plant, kills and restarts
+nodes by pid, and reads /diagnostics.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from mcap.exceptions import EndOfFile
+from mcap.reader import NonSeekingReader
+from mcap_ros2.decoder import DecoderFactory
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rosbags.rosbag2 import Reader as RosbagsReader
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from tvsl_control.bag.from_run import write_run_bag
+from tvsl_control.bag.reader import read_bag
+from tvsl_control.cli.itae_report import PLOT_FILES
+from tvsl_control.core import design
+from tvsl_control.core.params import build_law
+from tvsl_control.core.scenario import load_scenario
+
+from conftest import REPO
+from test_nodes import (PAPER000, PAPER001, Params, Probe, by_stamp, finish, joint_state,
+                        stamp_ns, wait_until)
+
+T = 0.002
+SIM = 'tvsl_control.nodes.arm_sim'
+CTL = 'tvsl_control.nodes.smc_controller'
+REC = 'tvsl_control.nodes.mcap_recorder'
+PLAY = 'tvsl_control.nodes.bag_play'
+MS = 1_000_000
+
+
+@pytest.fixture
+def probe(ros):
+    p = Probe()
+    yield p
+    p.close()
+
+
+def diag_values(msg) -> dict:
+    (st,) = [s for s in msg.status if s.name == 'smc_controller: control loop']
+    return {'level': st.level, 'message': st.message,
+            **{kv.key: kv.value for kv in st.values}}
+
+
+def newest_diag(diags) -> dict:
+    return diag_values(diags[-1][1])
+
+
+# ---------------------------------------------------------------------- bad input, stale states
+def test_controller_drops_bad_states_reports_saturation_and_stops_on_stale_states(ros, probe):
+    """A fake plant feeds the controller; bad states in between are dropped and counted, the
+    torque never leaves the controller's effort_limits, a stale stream gives one zero command,
+    the motion resumes when states return, and a restarted plant (stamps from 0 again after a
+    stale stream) starts a new motion there."""
+    sc = load_scenario(PAPER000)
+    commands = probe.collect(Float64MultiArray, 'effort_controller/commands')
+    diags = probe.collect(DiagnosticArray, '/diagnostics')
+    pub = probe.node.create_publisher(JointState, 'joint_states', QoSProfile(depth=10))
+    params = Params(probe, 'smc_controller')
+    probe.start()
+    limit = 5.0  # N m: gravity alone needs more on joint 1, so it saturates
+    ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-p', 'use_sim_time:=false',
+                    '-p', 'state_timeout:=1000000', '-p', f'effort_limits:=[{limit}]')
+    names = ('joint1', 'joint2')
+
+    def ask(msg):
+        n = len(commands)
+        deadline = time.monotonic() + 30.0
+        while len(commands) == n:
+            pub.publish(msg)
+            until = time.monotonic() + 0.2
+            while len(commands) == n and time.monotonic() < until:
+                time.sleep(0.001)
+            assert time.monotonic() < deadline, 'the controller never answered'
+        return np.array(commands[-1][1].data)
+
+    def no_answer(msg):
+        n = len(commands)
+        pub.publish(msg)
+        time.sleep(0.03)
+        assert len(commands) == n, f'a bad state was answered: {msg}'
+
+    values = {**sc.controller, 'effort_limits': [limit]}
+    law = build_law(values)
+    q = np.array(sc.plant['initial_positions'])
+    dq = np.zeros(2)
+    law.start(0.0, q, dq)
+    rng = np.random.default_rng(7)
+    saturated = np.zeros(2, dtype=int)
+    for k in range(12):
+        ns = k * 2 * MS
+        if k % 2:  # joint_state_broadcaster style: every joint of the robot, in its own order
+            msg = joint_state(ns, ('gripper', 'joint2', 'joint1'), [0.01, q[1], q[0]],
+                              [0.0, dq[1], dq[0]])
+        else:
+            msg = joint_state(ns, names, q, dq)
+        u = ask(msg)
+        want = law.step(ns * 1e-9, q, dq)
+        saturated += want.saturated
+        np.testing.assert_allclose(u, want.u, rtol=1e-12, atol=1e-12)
+        assert np.all(np.abs(u) <= limit), u
+        if k == 5:
+            nxt = ns + 1
+            bad = [
+                joint_state(nxt, names, [math.nan, 0.0], dq),
+                joint_state(nxt, names, q, [math.inf, 0.0]),
+                joint_state(nxt, names, [-math.inf, q[1]], dq),
+                joint_state(nxt, ('joint1',), q[:1], dq[:1]),            # joint2 missing
+                joint_state(nxt, ('joint1', 'joint1'), q, dq),           # duplicate names
+                joint_state(ns - 2 * MS, names, q, dq),                  # stamp backwards
+            ]
+            short = joint_state(nxt, names, q, dq)
+            short.position = [q[0]]
+            long_ = joint_state(nxt, names, q, dq)
+            long_.velocity = [0.0, 0.0, 0.0]
+            for msg in bad + [short, long_]:
+                no_answer(msg)
+        q = q + T * dq
+        dq = dq + rng.normal(0.0, 0.05, 2)
+    assert all(math.isfinite(x) for _, m in commands for x in m.data)
+
+    # stale: no state for more than state_timeout (now 25 periods = 0.05 s) -> one zero command
+    n = len(commands)
+    assert params.client.wait_for_services(timeout_sec=10.0)
+    r = params.set('state_timeout', 25)
+    assert r.successful, r.reason
+    wait_until(lambda: len(commands) > n, 5.0, 'the zero command after state_timeout')
+    assert list(commands[-1][1].data) == [0.0, 0.0]
+    wait_until(lambda: diags and newest_diag(diags)['level'] == DiagnosticStatus.ERROR, 5.0,
+               'diagnostics ERROR while stale')
+    stale = newest_diag(diags)
+    assert 'no joint_states' in stale['message'] and stale['state timeouts'] == '1'
+    time.sleep(0.2)
+    assert len(commands) == n + 1, 'one zero command, then silence'
+
+    # the states come back (a later stamp): the running motion resumes, its time the stamps
+    for k in range(40, 43):
+        ns = k * 2 * MS
+        u = ask(joint_state(ns, names, q, dq))
+        want = law.step(ns * 1e-9, q, dq)
+        saturated += want.saturated
+        np.testing.assert_allclose(u, want.u, rtol=1e-12, atol=1e-12)
+    # stale again, then the plant comes back restarted, its stamps from 0 again: that is a new
+    # motion from there (a stamp older than the last answered one is dropped otherwise)
+    n = len(commands)
+    wait_until(lambda: len(commands) > n, 5.0, 'the second zero command')
+    assert list(commands[-1][1].data) == [0.0, 0.0]
+    time.sleep(0.1)
+    q2, dq2 = q + 0.1, np.zeros(2)
+    fresh = build_law(values, q_start=q2)
+    fresh.start(0.0, q2, dq2)
+    n_diag = len(diags)
+    k = 0
+    while k < 3 or len(diags) < n_diag + 2:  # states flow until two reports came (>= 1 s)
+        u = ask(joint_state(k * 2 * MS, names, q2, dq2))
+        want = fresh.step(k * T, q2, dq2)
+        saturated += want.saturated
+        np.testing.assert_allclose(u, want.u, rtol=1e-12, atol=1e-12)
+        k += 1
+        time.sleep(0.002)
+        assert k < 5000, 'no diagnostics'
+    answered = 15 + k
+    d = newest_diag(diags)
+    print(f'diagnostics after {answered} answers:', d)
+    assert d['level'] != DiagnosticStatus.ERROR and d['motions started'] == '2'
+    assert d['state timeouts'] == '2' and int(d['answered']) >= answered - 600
+    for why in ('non-finite position or velocity', 'missing joints', 'duplicate joint names',
+                'array lengths differ from name', 'stamp older than the last answered one'):
+        assert int(d[f'dropped: {why}']) >= 1, (why, d)
+    assert int(d['dropped: non-finite position or velocity']) == 3
+    assert int(d['dropped: array lengths differ from name']) == 2
+    r = params.set('state_timeout', 1000000)  # no second timeout before the summary
+    assert r.successful, r.reason
+    out = ros.stop(ctl)
+    print(out)
+    assert ctl.returncode == 0 and 'Traceback' not in out
+    assert 2 <= out.count('no joint_states for 0.05 s: published zero torque') <= 3
+    assert out.count('joint_states restarted at stamp 0.000000 s (the last answered one was '
+                     '0.084000 s): a new motion starts from this state') == 1, out
+    assert out.count('motion start at stamp') == 2
+    assert 'torque saturated at effort_limits on joint1' in out
+    m = re.search(r'answered (\d+) states.* (\d) state timeouts, (\d) motions, saturated steps '
+                  r'joint1: (\d+), joint2: (\d+)', out)
+    assert m and int(m.group(1)) == answered and m.group(3) == '2', out
+    assert [int(m.group(i)) for i in (4, 5)] == saturated.tolist(), (m.group(0), saturated)
+
+
+# ---------------------------------------------------------------------- divergence
+def test_nonfinite_plant_state_stops_the_sim_with_a_message(ros, probe):
+    states = probe.collect(JointState, 'joint_states')
+    pub = probe.node.create_publisher(Float64MultiArray, 'effort_controller/commands',
+                                      QoSProfile(depth=10))
+    probe.start()
+    sim = ros.start(SIM, '--ros-args', '-p', 'lockstep:=true')
+    wait_until(lambda: states, 30.0, 'state 0')
+    wait_until(lambda: pub.get_subscription_count() > 0, 10.0, 'arm_sim to subscribe')
+    for _ in range(5):
+        n = len(states)
+        pub.publish(Float64MultiArray(data=[1.0, -1.0]))
+        wait_until(lambda: len(states) > n, 5.0, 'a step')
+    pub.publish(Float64MultiArray(data=[1e300, 0.0]))  # finite, but the state overflows
+    rc, out = finish(ros, sim, timeout=10.0)
+    print(out)
+    assert rc == 1 and 'Traceback' not in out
+    lines = [ln for ln in out.splitlines() if 'simulation diverged, stopping' in ln]
+    assert len(lines) == 1 and 'non-finite state at t = 0.012000 s' in lines[0], out
+    js = by_stamp(states)
+    assert sorted(js) == [k * 2 * MS for k in range(6)], 'the bad state is not published'
+    assert all(math.isfinite(x) for m in js.values() for x in (*m.position, *m.velocity))
+
+
+# ---------------------------------------------------------------------- parameters
+def test_parameter_refusals_name_the_rule(ros, probe, tmp_path):
+    params = Params(probe, 'smc_controller')
+    sim_params = Params(probe, '/plant/arm_sim')
+    probe.start()
+    ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER001, '-p', 'dsmc.band_max:=[0.05]')
+    sim = ros.start(SIM, '--ros-args', '-r', '__ns:=/plant', '-p', 'model:=scara_3dof',
+                    '-p', 'lockstep:=true', '-p', 'wait_for_subscribers:=5')
+    # start-up files that cannot run: one line naming the problem, exit 2, no traceback
+    doc = yaml.safe_load(open(PAPER001))
+    cases = []
+    for name, edit, text in (
+            ('type', lambda d: d['arm_sim']['ros__parameters'].update(sample_time='fast'),
+             "sample_time: expected double, got string 'fast'"),
+            ('length', lambda d: d['arm_sim']['ros__parameters'].update(
+                initial_positions=[0.1, 0.2]),
+             'initial_positions has 2 values, expected 1 or one per joint (3)'),
+            ('band', lambda d: d['smc_controller']['ros__parameters']['dsmc'].update(
+                band_max=[0.01]), 'is not below T_max'),
+            ('law', lambda d: d['smc_controller']['ros__parameters'].update(law='pid'),
+             'law = ')):
+        d = yaml.safe_load(yaml.safe_dump(doc))
+        edit(d)
+        path = tmp_path / f'{name}.yaml'
+        path.write_text(yaml.safe_dump(d))
+        mod = SIM if name in ('type', 'length') else CTL
+        cases.append((name, mod, path, text))
+    broken = tmp_path / 'broken.yaml'
+    broken.write_text(open(PAPER001).read().replace('lockstep: true', 'lockstep: [true'))
+    cases.append(('yaml', SIM, broken, 'parameter error'))
+
+    assert params.client.wait_for_services(timeout_sec=20.0)
+    assert sim_params.client.wait_for_services(timeout_sec=20.0)
+    # every parameter of both nodes has a descriptor with its type and a description
+    for client, node in ((params, 'smc_controller'), (sim_params, 'arm_sim')):
+        names = client._wait(client.client.list_parameters()).result.names
+        ours = [n for n in names if n != 'use_sim_time' and not n.startswith('qos_overrides')
+                and n != 'start_type_description_service']
+        descs = client._wait(client.client.describe_parameters(ours)).descriptors
+        assert len(ours) > 10
+        for n, desc in zip(ours, descs):
+            assert desc.type != 0 and desc.description, (node, n)
+        ro = {n for n, desc in zip(ours, descs) if desc.read_only}
+        assert {'model', 'sample_time'} <= ro, (node, ro)
+        if node == 'smc_controller':
+            assert {'joints', 'law'} <= ro
+    refused = [
+        # a gain change that pushes T_max of eq. (34) below T (band_max is set)
+        (params, 'dsmc.delta_a', [40.0, 40.0, 40.0], r'sample_time = 0\.002 s is not below '
+                                                     r'T_max = 0\.00123\d* s of eq\. \(34\)'),
+        (params, 'dsmc.band_max', [0.01], r'not below T_max .* eq\. \(34\)'),
+        (params, 'dsmc.h', [600.0], r'1 - h T'),
+        (params, 'dsmc.lambda', [1.0, 2.0], r'dsmc\.lambda has 2 values, expected 1 or one per '
+                                            r'joint \(3\)'),
+        (params, 'joints', ['a', 'b', 'c'], r'read-only'),
+        (params, 'state_timeout', 0, r'state_timeout|range|Min'),
+        (sim_params, 'effort_limits', [1.0, 2.0], r'effort_limits has 2 values'),
+        (sim_params, 'effort_limits', [-1.0], r'effort_limits.*>= 0'),
+        (sim_params, 'timeout_action', 'brake', r"timeout_action = 'brake' must be one of: "
+                                                r"zero, hold"),
+        (sim_params, 'model', 'planar_2dof', r'read-only'),
+        (sim_params, 'command_timeout', 2.5, r"Wrong parameter type, expected 'Type.INTEGER'"),
+    ]
+    for client, name, value, reason in refused:
+        before = client.value(name)
+        r = client.set(name, value)
+        assert not r.successful, (name, value)
+        assert re.search(reason, r.reason), (name, r.reason)
+        assert client.value(name) == before, name
+    # accepted: integers for doubles, a gain change that keeps T < T_max
+    r = params.set('dsmc.delta_a', [20, 20, 20], Parameter.Type.INTEGER_ARRAY)
+    assert r.successful, r.reason
+    assert params.value('dsmc.delta_a') == [20.0, 20.0, 20.0]
+    r = sim_params.set('effort_limits', 50, Parameter.Type.INTEGER)
+    assert r.successful, r.reason
+    assert sim_params.value('effort_limits') == [50.0]
+    r = sim_params.set('timeout_action', 'hold')
+    assert r.successful, r.reason
+
+    for proc in (ctl, sim):
+        out = ros.stop(proc)
+        assert proc.returncode == 0 and 'Traceback' not in out, out
+    procs = [(name, ros.start(mod, '--ros-args', '--params-file', str(path)), text)
+             for name, mod, path, text in cases]
+    for name, proc, text in procs:
+        rc, out = finish(ros, proc, timeout=30.0)
+        print(name, out)
+        assert rc == 2, (name, out)
+        assert 'Traceback' not in out, name
+        lines = [ln for ln in out.splitlines() if text in ln]
+        assert len(lines) == 1, (name, out)
+
+
+# ---------------------------------------------------------------------- restarts (real time)
+def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe):
+    """Real time: SIGKILL the controller mid-motion. arm_sim's command_timeout applies
+    timeout_action 'hold' (gravity compensated, velocity damped): the arm comes to rest where it
+    is instead of falling. A new controller starts a new motion from that state and reaches the
+    target."""
+    states = probe.collect(JointState, 'joint_states')
+    refs = probe.collect(JointState, 'smc_controller/reference')
+    probe.start()
+    sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'lockstep:=false',
+                    '-p', 'publish_clock:=false', '-p', 'duration:=0.0',
+                    '-p', 'command_timeout:=25', '-p', 'timeout_action:=hold')
+    ctl_args = ('--ros-args', '--params-file', PAPER000, '-p', 'use_sim_time:=false',
+                '-p', 'law:=tvsl_discrete')
+    wait_until(lambda: states, 30.0, 'joint_states')
+    ctl = ros.start(CTL, *ctl_args)
+    # the motion starts with the first command: the first state with a non-zero effort (the
+    # probe may hear the controller's own topics only a moment later)
+    wait_until(lambda: any(m.effort[0] for _, m in states[-50:]), 30.0, 'the first answer')
+    t0 = next(stamp_ns(m) for _, m in list(states) if m.effort[0])
+    wait_until(lambda: stamp_ns(states[-1][1]) > t0 + 800 * MS, 10.0, '0.8 s of motion')
+    ctl.kill()  # SIGKILL: no goodbye, no last command
+    ctl.wait(timeout=10)
+    k_kill = stamp_ns(states[-1][1])
+    dq_kill = np.abs(states[-1][1].velocity).max()
+    time.sleep(1.2)
+    k_held = stamp_ns(states[-1][1])
+    ctl2 = ros.start(CTL, *ctl_args)
+    n_refs = len(refs)
+    wait_until(lambda: len(refs) > n_refs + 10, 30.0, 'the new controller')
+    restart = stamp_ns(refs[n_refs][1])
+    wait_until(lambda: stamp_ns(states[-1][1]) > restart + 3000 * MS, 15.0, '3 s of motion')
+    out2 = ros.stop(ctl2)
+    sim_out = ros.stop(sim, signal.SIGTERM)
+    print(sim_out, out2, sep='\n')
+    assert sim.returncode == 0 and ctl2.returncode == 0
+
+    js = by_stamp(states)
+    stamps = sorted(js)
+    q = np.array([js[s].position for s in stamps])
+    dq = np.array([js[s].velocity for s in stamps])
+    u = np.array([js[s].effort for s in stamps])
+    assert np.isfinite(q).all() and np.isfinite(dq).all() and np.isfinite(u).all()
+    ts = np.array(stamps)
+    hold = (ts > k_kill + 100 * MS) & (ts <= k_held)  # after the timeout, before the restart
+    assert 'applying the hold torque' in sim_out
+    late = (ts > k_kill + 600 * MS) & (ts <= k_held)
+    drift = np.abs(q[hold] - q[ts <= k_kill][-1]).max()
+    speed = np.abs(dq[late]).max()
+    print(f'killed at {k_kill * 1e-9:.3f} s with |dq| = {dq_kill:.2f} rad/s; during the hold '
+          f'the arm moved {drift:.3f} rad at most, |dq| <= {speed:.3f} rad/s after 0.6 s, '
+          f'|u| <= {np.abs(u[hold]).max():.2f} N m')
+    assert dq_kill > 1.0, 'killed mid-motion'
+    assert drift < 0.2 and speed < 0.3  # the disturbance (0.3 / 0.4 N m) keeps it jiggling
+    assert np.abs(u[hold]).max() < 60.0  # G(q) plus the braking: no wild torque
+    # the new controller: a new motion (t = 0) from the state it first saw, to the target
+    m = re.search(r'motion start at stamp ([\d.]+) s: law tvsl_discrete, q = \[([^\]]+)\]', out2)
+    assert m, out2
+    start = int(round(float(m.group(1)) * 1e6)) * 1000
+    assert start > k_held - 300 * MS
+    np.testing.assert_allclose([float(x) for x in m.group(2).split(',')], js[start].position)
+    # ... and its error follows the line designed for that e(0) (paper 000 eqs. 7-10)
+    ctl_sc = load_scenario(PAPER000).controller
+    target = np.array(ctl_sc['target_positions'])
+    e0 = np.array(js[start].position) - target
+    t_end = (stamps[-1] - start) * 1e-9
+    lines = design.design_lines(e0, ctl_sc['tvsl.v_max'], ctl_sc['tvsl.a_max'], ctl_sc['tvsl.c_f'])
+    e_line = np.array([design.error_on_line(t_end, d.A, d.e0, d.c_f)[0] for d in lines])
+    e_end = q[-1] - target
+    print(f'new motion: e {e0} -> {e_end} rad after {t_end:.2f} s (on its line: {e_line})')
+    # real time on 2 busy cores: late commands leave joint 2 up to ~0.03 rad off its line
+    np.testing.assert_allclose(e_end, e_line, atol=0.05)
+
+
+# ---------------------------------------------------------------------- restarts (lockstep)
+def test_lockstep_pipeline_survives_killed_recorder_and_controller(ros, probe, tmp_path):
+    """Lockstep pipeline with a recorder. SIGKILL the recorder: its bag opens in rosbags, mcap's
+    stream reader and ours, holding every state from 0 on up to at most the last flush period.
+    SIGKILL the controller: arm_sim waits and re-sends; a new controller picks up the pending
+    state, so the run loses no state."""
+    bag = tmp_path / 'killed'
+    states = probe.collect(JointState, 'joint_states')
+    refs = probe.collect(JointState, 'smc_controller/reference')
+    probe.start()
+    rec = ros.start(REC, '--ros-args', '-p', f'output:={bag}')
+    ctl_args = ('--ros-args', '--params-file', PAPER000)
+    ctl = ros.start(CTL, *ctl_args)
+    for topic in ('smc_controller/reference',):
+        wait_until(lambda: probe.subs[topic].get_publisher_count() > 0, 30.0, 'controller')
+    sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'duration:=14.0',
+                    '-p', 'wait_for_subscribers:=3')
+    wait_until(lambda: states and stamp_ns(states[-1][1]) > 6000 * MS, 60.0, '6 s simulated')
+    rec.kill()
+    rec.wait(timeout=10)
+    killed_at = time.time()
+    wait_until(lambda: stamp_ns(states[-1][1]) > 8000 * MS, 30.0, '8 s simulated')
+    ctl.kill()
+    ctl.wait(timeout=10)
+    time.sleep(0.3)
+    k_kill = stamp_ns(states[-1][1])
+    time.sleep(0.5)
+    assert stamp_ns(states[-1][1]) == k_kill, 'lockstep: nothing integrated without a command'
+    ctl2 = ros.start(CTL, *ctl_args)
+    rc, sim_out = finish(ros, sim, timeout=60.0)
+    out2 = ros.stop(ctl2)
+    print(sim_out, out2, sep='\n')
+    assert rc == 0, sim_out
+    js = by_stamp(states)
+    assert sorted(js) == [k * 2 * MS for k in range(7001)], 'every state 0..N, once each'
+    assert all(math.isfinite(x) for m in js.values() for x in m.position)
+    m = re.search(r'motion start at stamp ([\d.]+) s', out2)
+    assert m and int(round(float(m.group(1)) * 1e6)) * 1000 == k_kill, (out2, k_kill)
+    assert 're-sending it' in sim_out
+
+    # the SIGKILLed recorder's bag, read by an independent reader: mcap's non-seeking reader,
+    # decoding every message with mcap_ros2 from the schema text in the file, up to the cut;
+    # and by ours. (rosbags and mcap's seeking reader need the summary at the end: rosbags
+    # refuses the file, "File end magic is invalid".)
+    counts = {}
+    with open(bag / 'killed_0.mcap', 'rb') as handle:
+        reader = NonSeekingReader(handle, decoder_factories=[DecoderFactory()])
+        try:
+            for _, channel, _, decoded in reader.iter_decoded_messages(log_time_order=False):
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+                if channel.topic == '/joint_states':
+                    assert list(decoded.name) == ['joint1', 'joint2']
+        except (EndOfFile, struct.error):
+            pass
+    with pytest.raises(Exception, match='magic'):
+        RosbagsReader(bag).open()
+    with read_bag(bag) as ours:
+        assert not ours.complete
+        ojs = ours.joint_states('/joint_states')
+        log_end = ojs.log_time_ns.max() * 1e-9
+        stamps = np.sort(ojs.stamp_ns)
+        our_total = sum(t.count for t in ours.topics.values())
+    print(f'killed recorder: {counts} on disk; last message {killed_at - log_end:.2f} s '
+          'before the kill')
+    assert counts['/joint_states'] == len(stamps) > 200
+    assert sum(counts.values()) == our_total
+    np.testing.assert_array_equal(stamps, np.arange(len(stamps)) * 2 * MS)  # a prefix from 0
+    assert killed_at - log_end < 1.0 + 0.5, 'at most the last flush period (1 s) is lost'
+
+
+# ---------------------------------------------------------------------- bags
+@pytest.fixture(scope='module')
+def run_bag(tmp_path_factory):
+    sc = load_scenario('paper000').with_overrides(controller={'law': 'tvsl_discrete'})
+    path = tmp_path_factory.mktemp('rel') / 'run'
+    write_run_bag(path, sc.simulate(duration=8.0), ['joint1', 'joint2'])
+    return path
+
+
+def _report(*args):
+    return subprocess.run([sys.executable, '-m', 'tvsl_control.cli.itae_report',
+                           *map(str, args)], capture_output=True, text=True, cwd=REPO)
+
+
+def test_corrupt_truncated_and_empty_bags(ros, run_bag, tmp_path):
+    mcap = run_bag / 'run_0.mcap'
+    data = mcap.read_bytes()
+    with read_bag(run_bag) as whole:
+        total = sum(t.count for t in whole.topics.values())
+    bags = {}
+    for name, content in (('truncated', data[:int(len(data) * 0.7)]), ('empty', b''),
+                          ('garbage', b'\x00not an mcap file' * 40),
+                          ('flipped', data[:len(data) // 3] + bytes([data[len(data) // 3] ^ 0xFF])
+                           + data[len(data) // 3 + 1:]),
+                          ('header_only', data[:8])):
+        d = tmp_path / name
+        d.mkdir()
+        (d / f'{name}_0.mcap').write_bytes(content)
+        bags[name] = d
+    (tmp_path / 'no_mcap').mkdir()
+    (tmp_path / 'no_mcap' / 'metadata.yaml').write_text((run_bag / 'metadata.yaml').read_text())
+    bags['no_mcap'] = tmp_path / 'no_mcap'
+
+    with read_bag(bags['truncated']) as cut:
+        kept = sum(t.count for t in cut.topics.values())
+        assert cut.truncated and 0 < kept < total
+    # truncated by a crash: read up to the last complete chunk, by both tools
+    rep = _report(bags['truncated'], '--json', '-')
+    assert rep.returncode == 0, rep.stderr
+    doc = json.loads(rep.stdout[rep.stdout.index('{'):])
+    assert 0 < doc['duration'] < 8.0
+    play = ros.start(PLAY, str(bags['truncated']), '--rate', '20', '--delay', '0')
+    rc, out = finish(ros, play, timeout=60.0)
+    assert rc == 0 and f'played {kept} messages' in out, out
+    # corrupt, empty or missing: one line, non-zero, no traceback
+    procs = {name: ros.start(PLAY, str(d)) for name, d in bags.items() if name != 'truncated'}
+    for name, d in bags.items():
+        if name == 'truncated':
+            continue
+        rep = _report(d)
+        assert rep.returncode == 2, (name, rep.stdout, rep.stderr)
+        assert 'Traceback' not in rep.stderr and len(rep.stderr.strip().splitlines()) == 1, \
+            (name, rep.stderr)
+        rc, out = finish(ros, procs[name], timeout=30.0)
+        lines = out.strip().splitlines()
+        assert rc == 1 and len(lines) == 1 and lines[0].startswith('bag_play: error: '), \
+            (name, out)
+        print(f'{name}: itae_report: {rep.stderr.strip()} | bag_play: {lines[0]}')
+
+
+# ---------------------------------------------------------------------- outputs
+def test_no_output_is_overwritten_or_followed(ros, run_bag, tmp_path):
+    out_json, plots = tmp_path / 'r.json', tmp_path / 'plots'
+    first = _report(run_bag, '--json', out_json, '--plot', plots)
+    assert first.returncode == 0, first.stderr
+    assert sorted(p.name for p in plots.iterdir()) == sorted(PLOT_FILES)
+    before = {p: p.stat().st_mtime_ns for p in [out_json, *plots.iterdir()]}
+    for args in (('--json', out_json), ('--plot', plots)):
+        again = _report(run_bag, *args)
+        assert again.returncode == 2 and 'pass --overwrite' in again.stderr, again.stderr
+        assert len(again.stderr.strip().splitlines()) == 1
+    assert {p: p.stat().st_mtime_ns for p in before} == before, 'nothing was touched'
+    assert _report(run_bag, '--json', out_json, '--plot', plots, '--overwrite').returncode == 0
+    # a symlink planted at an output path is never followed, even with --overwrite
+    outside = tmp_path / 'outside'
+    outside.mkdir()
+    link = tmp_path / 'link.json'
+    link.symlink_to(outside / 'victim.json')
+    refused = _report(run_bag, '--json', link)
+    assert refused.returncode == 2 and not (outside / 'victim.json').exists()
+    assert _report(run_bag, '--json', link, '--overwrite').returncode == 0
+    assert not link.is_symlink() and link.is_file() and not (outside / 'victim.json').exists()
+    # mcap_recorder refuses an existing bag
+    rec = ros.start(REC, '--ros-args', '-p', f'output:={run_bag}')
+    rc, out = finish(ros, rec, timeout=30.0)
+    assert rc == 1 and 'already exists' in out and 'Traceback' not in out, out
+    assert (run_bag / 'run_0.mcap').stat().st_size > 0
+
+
+# ---------------------------------------------------------------------- load, sockets
+def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, domain_id):
+    """60 s simulated (30 000 steps, lockstep) through the three nodes with a recorder, a new
+    target every 3 s, a busy loop competing for the CPU; tvsl_control.cli.soak samples /proc
+    every second and checks that the bag holds every message. RSS growth bound: 4 MB
+    per node from the sample 10 s (wall) after arm_sim started to the end (~10 s, ~20 000 steps
+    later). The recorder's RSS still climbs by ~3 MB over its first ~15 s (the chunk buffer grows
+    to 768 KiB, DDS and allocator pools fill) and then stays within +-0.6 MB for 10 minutes
+    (make soak); a leak of 200 bytes per step in any node would exceed the bound."""
+    report = tmp_path / 'soak.json'
+    # a busy loop competes for the 2 cores: the recorder is starved now and then, and still
+    # nothing may be lost (the publishers' history is the repair window)
+    hog = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+    try:
+        proc = ros.start('tvsl_control.cli.soak', '--duration', '60', '--retarget', '3',
+                         '--warmup', '10',
+                         '--output', str(tmp_path / 'soak'), '--json', str(report))
+        rc, out = finish(ros, proc, timeout=240.0)
+    finally:
+        hog.kill()
+        hog.wait()
+    print(out)
+    assert rc == 0, out
+    doc = json.loads(report.read_text())
+    assert doc['problems'] == [] and doc['bag']['complete']
+    assert doc['bag']['joint_states_stamps_ok']  # every state 0..30000 (a re-send twice)
+    assert doc['bag']['counts']['/effort_controller/commands'] == 30001
+    assert doc['retargets'] >= 3
+    for name, m in doc['memory'].items():
+        assert m['samples'] >= 5, name
+        assert m['growth_mb'] < 4.0, (name, m)
+        assert m['hwm_end_mb'] - m['hwm_start_mb'] < 4.0, (name, m)
+    # sockets seen during the run: UDP only; the domain's RTPS ports among them
+    rtps = range(7400 + 250 * domain_id, 7400 + 250 * (domain_id + 1))
+    for name, socks in doc['sockets'].items():
+        assert socks, name
+        assert all(s['proto'] in ('udp', 'udp6') for s in socks), (name, socks)
+        assert not any(s['state'] == '0A' for s in socks), 'a TCP listener'
+        assert any(s['port'] in rtps for s in socks), (name, socks)
+    assert doc['socket_violations'] == {'recorder': [], 'controller': [], 'sim': []}
