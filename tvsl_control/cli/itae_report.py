@@ -55,6 +55,20 @@ def limits_from(args, n: int) -> Limits | None:
     return Limits(full(v), full(a), None if cf is None else full(cf))
 
 
+def prismatic_joints(args, names) -> list[bool]:
+    """Which joints are prismatic, from the controller's model in --params-file (else none)."""
+    if not args.params_file:
+        return []
+    try:
+        from ..core.model import load_model
+        model = load_model(str(load_scenario(args.params_file).controller.get('model',
+                                                                              'planar_2dof')))
+    except ValueError:
+        return []
+    kinds = dict(zip(model.joint_names, model.joint_types))
+    return [kinds.get(nm, '') == 'prismatic' for nm in names]
+
+
 def _existing_outputs(args) -> list:
     # lexists: a dangling symlink counts as existing (writing would follow it elsewhere)
     out = []
@@ -82,7 +96,7 @@ def _write_outputs(args, doc, run, limits, existing) -> None:
         for p in existing:
             if p.suffix == '.png' and (p.is_symlink() or p.is_file()):
                 p.unlink()  # --overwrite: the figure is written anew, not through a link
-        for p in plot_run(run, args.plot, limits):
+        for p in plot_run(run, args.plot, limits, prismatic=prismatic_joints(args, run.names)):
             print(f'wrote {p}')
 
 
