@@ -823,10 +823,11 @@ Medians: lean {rtf_lean:.2f}x, default {rtf_default:.2f}x with the recorder
 
 What was changed (tvsl_control/nodes/lean.py, fastdds.xml, the three nodes' `main`):
 
-* a lean spin loop instead of rclpy's executor: one wait set over the data subscriptions and
-  the timers, built once; ready subscriptions drained with `take` until empty; parameter
-  services and QoS events served by rclpy's executor every 0.1 s only. rclpy's executor
-  rebuilt a wait set over every entity of the node (8 services, event handlers, timers) and a
+* a lean spin loop instead of rclpy's executor: one wait set over the data subscriptions, the
+  timers and the services; ready subscriptions drained with `take` until empty, timers called
+  directly; rclpy's executor runs only when a service request (a parameter change) is ready,
+  and once a second for QoS events. rclpy's executor rebuilt a wait set over every entity of
+  the node (7 parameter and type-description services, event handlers, timers) and made a
   task per callback: about 0.5 ms per call here, three or more calls per step.
 * serialized messages both ways: a `struct` layout per message shape instead of rclpy's
   conversion (a JointState: 3 us to decode instead of 17, 1 us to encode instead of 6), each
@@ -894,12 +895,16 @@ late commands come from the machine: a plain Python loop with no ROS at all, sle
 absolute 1 ms deadlines with 0.1 ms of work each (`sleep_jitter`, run right after the
 figure), woke more than 1 ms late {j[over_1ms]} times in {jsec:g} s ({jpct:.2f} % of its
 periods; p50 {j[p50]:.0f} us, p99 {j[p99]:.0f} us, max {j[max]:.0f} us late). A state's round
-trip needs five such wake-ups in a row (arm_sim's real-time thread, the controller's listener
-thread and its spin loop, arm_sim's listener and its spin loop), each of which can land on
-such a hiccup of the virtual machine, so < 0.1 % late is below what this machine's scheduler
-delivers even for one thread; at 500 Hz the same hiccups cost far fewer steps. The p99
-latency target is missed for the same reason plus the median: about 0.3 ms of the 0.5 ms go
-to the two deliveries and the callback before any hiccup.
+trip needs five wake-ups in a row (arm_sim's real-time thread, the controller's listener
+thread and its spin loop, arm_sim's listener thread and its spin loop), and it has only about
+0.6 ms to spare after its ~0.3 ms median: five threads that each miss by that much a few
+hundredths of a percent of the time give a few tenths of a percent of late commands, what the
+lean runs show on a quiet machine; any other work on the two vCPUs (the load column) adds to
+it. At 500 Hz the margin is 1.6 ms and the same hiccups cost far fewer steps. The p99 latency
+target is missed for the same reasons: about 0.3 ms of the 0.5 ms go to the two deliveries
+and the callback before any hiccup. What would be needed: the controller and arm_sim in one
+process (no deliveries between processes), or a core each, reserved (isolcpus) and polled,
+which a 2-vCPU machine shared with other work cannot give.
 """
 
 RECORDER_DETAILS = """

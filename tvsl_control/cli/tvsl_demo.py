@@ -45,6 +45,8 @@ def _wait_for_recorder(env_domain: str, topics: list[str], timeout: float) -> bo
     import rclpy
     from rclpy.node import Node
 
+    from ..nodes import lean
+    lean.apply_dds_profile()  # as the nodes: their profile, quick announcements
     rclpy.init(args=['--ros-args', '--disable-rosout-logs'])
     try:
         node = Node('tvsl_demo_probe')
