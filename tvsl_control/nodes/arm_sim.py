@@ -58,10 +58,8 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -69,7 +67,7 @@ from std_msgs.msg import Float64MultiArray
 from ..core import integrate
 from ..core.params import PLANT_PARAMS, ParameterError, build_plant
 from . import lean
-from .parameters import NodeParameters, ShutdownSignals, startup_failure
+from .parameters import NodeParameters, run_node
 
 RESEND_AFTER = 0.2  # s without a command before a lockstep state is published again
 CLOCK_GRACE = 1.0  # s the first lockstep state waits for clock to have wait_for_subscribers
@@ -405,6 +403,18 @@ class ArmSim(Node):
         except Exception:  # noqa: BLE001 -- best effort at exit
             pass
 
+    def begin(self) -> None:
+        self.start()
+
+    def finish(self) -> int:
+        """After spinning: stop, log the summary, flush a finished run; the exit code."""
+        self.stop()
+        self.log_summary()
+        self._timing.save()
+        if rclpy.ok() and self.done:
+            self.flush()
+        return self.exit_code
+
     def log_summary(self) -> None:
         if self._summary_logged:
             return
@@ -434,36 +444,7 @@ class ArmSim(Node):
 
 
 def main(args=None) -> int:
-    lean.apply_dds_profile()
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # noqa: BLE001 -- e.g. an unreadable --params-file
-        return startup_failure(None, 'arm_sim', exc)
-    stop = ShutdownSignals()
-    node = None
-    try:
-        try:
-            node = ArmSim()
-        except ValueError as exc:  # ParameterError, ModelError, ...
-            return startup_failure(rclpy.logging.get_logger('arm_sim'), 'arm_sim', exc)
-        executor = lean.make_executor(node)  # TVSL_EXECUTOR=default: rclpy's own
-        try:
-            node.start()
-            while rclpy.ok() and not node.done and not stop:
-                executor.spin_once(timeout_sec=0.05)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        node.stop()
-        node.log_summary()
-        node._timing.save()
-        if rclpy.ok() and node.done:
-            node.flush()
-        return node.exit_code
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    return run_node('arm_sim', ArmSim, args)
 
 
 if __name__ == '__main__':

@@ -314,3 +314,40 @@ class ShutdownSignals:
 
     def __bool__(self) -> bool:
         return self.received is not None
+
+
+def run_node(name: str, factory, args=None) -> int:
+    """The main() of a node: the package's DDS profile, rclpy.init, the node (a bad start-up is
+    one line and exit 2), spin until shutdown, SIGINT/SIGTERM or ``node.done``; the exit code is
+    ``node.finish()``. The node provides ``begin()``, ``done`` and ``finish()``."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    from . import lean
+
+    lean.apply_dds_profile()
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 -- e.g. an unreadable --params-file
+        return startup_failure(None, name, exc)
+    stop = ShutdownSignals()
+    node = None
+    try:
+        try:
+            node = factory()
+        except ValueError as exc:  # ParameterError, DesignError, ModelError, ...
+            return startup_failure(rclpy.logging.get_logger(name), name, exc)
+        executor = lean.make_executor(node)  # TVSL_EXECUTOR=default: rclpy's own
+        try:
+            node.begin()
+            while rclpy.ok() and not node.done and not stop:
+                executor.spin_once(timeout_sec=0.05)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        return node.finish()
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()

@@ -66,16 +66,14 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.params import CONTROLLER_PARAMS, ParameterError, build_law, controller_model
 from . import lean
-from .parameters import NodeParameters, ShutdownSignals, startup_failure
+from .parameters import NodeParameters, run_node
 
 WARN_EVERY = 2.0  # s between repeated warnings of one kind
 # History of the reliable publishers: the repair window of a subscriber that stalls (a recorder
@@ -432,6 +430,15 @@ class SmcController(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
 
+    done = False  # the controller runs until it is shut down
+
+    def begin(self) -> None:
+        pass
+
+    def finish(self) -> int:
+        self.log_summary()
+        return 0
+
     def log_summary(self) -> None:
         drops = ', '.join(f'{k}: {v}' for k, v in self.dropped.items()) or 'none'
         sat = ', '.join(f'{j}: {int(v)}' for j, v in zip(self._joints, self.saturated))
@@ -442,32 +449,7 @@ class SmcController(Node):
 
 
 def main(args=None) -> int:
-    lean.apply_dds_profile()
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # noqa: BLE001 -- e.g. an unreadable --params-file
-        return startup_failure(None, 'smc_controller', exc)
-    stop = ShutdownSignals()
-    node = None
-    try:
-        try:
-            node = SmcController()
-        except ValueError as exc:  # ParameterError, DesignError, ModelError, ...
-            return startup_failure(rclpy.logging.get_logger('smc_controller'), 'smc_controller',
-                                   exc)
-        executor = lean.make_executor(node)  # TVSL_EXECUTOR=default: rclpy's own
-        try:
-            while rclpy.ok() and not stop:
-                executor.spin_once(timeout_sec=0.05)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        node.log_summary()
-        return 0
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    return run_node('smc_controller', SmcController, args)
 
 
 if __name__ == '__main__':
