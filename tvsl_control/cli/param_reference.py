@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from ..core.params import CONTROLLER_PARAMS, PLANT_PARAMS
+from ..core.params import CONTROLLER_PARAMS, PLANT_PARAMS, RECORDER_PARAMS
 
 
 def _range(p) -> str:
@@ -34,7 +34,8 @@ def table(node: str, params) -> str:
 
 
 def reference() -> str:
-    return table('arm_sim', PLANT_PARAMS) + '\n\n' + table('smc_controller', CONTROLLER_PARAMS)
+    return '\n\n'.join((table('arm_sim', PLANT_PARAMS), table('smc_controller', CONTROLLER_PARAMS),
+                        table('mcap_recorder', RECORDER_PARAMS)))
 
 
 def main(argv=None) -> int:

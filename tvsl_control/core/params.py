@@ -133,6 +133,18 @@ CONTROLLER_PARAMS = (
 )
 
 
+RECORDER_PARAMS = (
+    _p('output', 'bag_<YYYY_MM_DD-HH_MM_SS>', 'string', '-', 'bag directory to create '
+       '(default: bag_ and the start time)', live=False),
+    _p('topics', ['joint_states', 'effort_controller/commands', 'smc_controller/reference',
+                  'smc_controller/sliding', 'clock'], 'string[]', '-',
+       'topics to record; relative names resolve in the node namespace', live=False),
+    _p('overwrite', False, 'bool', '-', 'replace an existing bag in output', live=False),
+    _p('flush_period', 1.0, 'double', 's', 'longest time a received message stays unwritten '
+       '(a chunk is closed at least this often)', live=False, low=0.0),
+)
+
+
 def defaults(table) -> dict:
     return {p.name: p.default for p in table}
 

@@ -36,13 +36,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from ..bag import definitions
+from ..core.params import RECORDER_PARAMS
 from ..bag.errors import BagError
 from ..bag.metadata import qos_profile_dict, qos_profiles_yaml
 from ..bag.writer import BagWriter
 from . import lean
 
-DEFAULT_TOPICS = ['joint_states', 'effort_controller/commands', 'smc_controller/reference',
-                  'smc_controller/sliding', 'clock']
+DEFAULT_TOPICS = next(p.default for p in RECORDER_PARAMS if p.name == 'topics')
 DISCOVERY_PERIOD = 0.1
 QUEUE_DEPTH = 1000
 BATCH_WINDOW = 0.001  # s: after taking messages, let more arrive before waiting again
@@ -64,20 +64,12 @@ class McapRecorder(Node):
 
     def __init__(self, **kwargs):
         super().__init__('mcap_recorder', **kwargs)
-        ro = dict(read_only=True)
-        self.declare_parameter(
-            'output', 'bag_' + time.strftime('%Y_%m_%d-%H_%M_%S'),
-            ParameterDescriptor(description='bag directory to create', **ro))
-        self.declare_parameter(
-            'topics', DEFAULT_TOPICS,
-            ParameterDescriptor(description='topics to record (relative: in this namespace)',
-                                **ro))
-        self.declare_parameter(
-            'overwrite', False,
-            ParameterDescriptor(description='replace an existing bag in output', **ro))
-        self.declare_parameter(
-            'flush_period', 1.0,
-            ParameterDescriptor(description='max seconds a message stays unwritten', **ro))
+        for p in RECORDER_PARAMS:  # the table the README's parameter reference is made from
+            default = p.default
+            if p.name == 'output':
+                default = 'bag_' + time.strftime('%Y_%m_%d-%H_%M_%S')
+            self.declare_parameter(p.name, default, ParameterDescriptor(
+                description=f'{p.description} [{p.unit}]', read_only=not p.live))
 
         output = str(self.get_parameter('output').value)
         topics = self.get_parameter('topics').value
