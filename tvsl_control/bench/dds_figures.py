@@ -298,9 +298,11 @@ def run_lockstep(workdir: Path, *, lean: bool, recorder: bool, duration: float =
 # ================================================================ 2. real time
 
 def run_realtime(workdir: Path, *, lean: bool, rate: float, duration: float,
-                 law: str = 'tvsl_discrete', cpus: dict | None = None) -> dict:
+                 law: str = 'tvsl', cpus: dict | None = None) -> dict:
     """arm_sim in real time at `rate` Hz and smc_controller, `duration` s: late commands and
-    the state-to-command latency measured inside arm_sim (TVSL_TIMING_FILE)."""
+    the state-to-command latency measured inside arm_sim (TVSL_TIMING_FILE). The controller's
+    state_timeout is 1000 periods: a stall of the machine must not turn the latency run into a
+    fault-handling run (zero torque, a new motion)."""
     workdir.mkdir(parents=True, exist_ok=True)
     timing = workdir / 'timing.npz'
     env = node_env(domain_id(), lean)
@@ -310,7 +312,7 @@ def run_realtime(workdir: Path, *, lean: bool, rate: float, duration: float,
     procs = {}
     try:
         procs['controller'] = _node('smc_controller', *common, '-p', f'law:={law}', '-p',
-                                    'use_sim_time:=false', env=env,
+                                    'use_sim_time:=false', '-p', 'state_timeout:=1000', env=env,
                                     log=workdir / 'controller.log', cpus=cpus.get('controller'))
         _wait_for_text(procs['controller'], ['waiting for joint_states'], 60.0,
                        'the controller did not start')
@@ -685,6 +687,7 @@ def lockstep_figure(ctx) -> Result:
         rtf_lean=rtf('lean')[0], rtf_default=rtf('default')[0], rtf2=rtf('lean 2p')[0],
         rtf2d=rtf('default 2p')[0], rtfp=rtf('lean pinned')[0],
         ratio=rtf('lean')[0] / max(rtf('default')[0], 1e-9),
+        simshare=100.0 * work['sim_us'] / max(work['controller_us'] + work['sim_us'], 1e-9),
         bound=1e6 * 0.002 / max(work['controller_us'] + work['sim_us'], 1e-9))
     return Result(rows, details)
 
@@ -703,13 +706,25 @@ def realtime_figure(ctx) -> Result:
     duration = 10.0 if ctx.quick else 60.0
     tmp = Path(ctx.tmpdir)
     runs = {k: [] for k in REALTIME_KINDS}
+    failed = []
     load0 = _load()
     for i in range(repeat):
         for kind, rate in REALTIME_KINDS:
             if kind == 'default' and i > 0:
                 continue  # the "before" once per suite run: it is far from the target
-            r = run_realtime(tmp / f'rt_{kind}_{rate:.0f}_{i}', lean=kind == 'lean', rate=rate,
-                             duration=duration)
+            for attempt in range(3):
+                try:
+                    r = run_realtime(tmp / f'rt_{kind}_{rate:.0f}_{i}_{attempt}',
+                                     lean=kind == 'lean', rate=rate, duration=duration)
+                    break
+                except RuntimeError as exc:  # arm_sim stopped (diverged): noted, run again
+                    text = str(exc).splitlines()
+                    why = next((ln for ln in text if 'ERROR' in ln or 'diverged' in ln),
+                               text[-1] if text else '')
+                    failed.append(f'{kind} {rate:.0f} Hz: {why[:300]}')
+                    ctx.log(f'  {kind} {rate:.0f} Hz: run failed, again: {failed[-1]}')
+            else:
+                raise RuntimeError(f'{kind} {rate:.0f} Hz failed three times')
             runs[(kind, rate)].append(r)
             lat = r['latency_s'] * 1e3
             ctx.log(f'  {kind:7s} {rate:.0f} Hz: {r["stale"]:.0f} late of '
@@ -748,6 +763,9 @@ def realtime_figure(ctx) -> Result:
                          f'{r["states_after_first_command"]} | {_pct(r):.3f} | '
                          f'{np.median(x):.0f} us | {np.percentile(x, 99):.0f} us | '
                          f'{x.max() / 1e3:.2f} ms | {r.get("rate", 0):.1f} Hz |')
+    if failed:
+        lines += ['', 'Runs that stopped before the end (repeated): '
+                  + '; '.join(f'`{f}`' for f in failed)]
     details = REALTIME_DETAILS.format(duration=duration, repeat=repeat, load0=load0,
                                       load1=load1, table='\n'.join(lines), j=jit,
                                       jpct=100.0 * jit['over_1ms'] / jit['n'],
@@ -870,14 +888,16 @@ critical path (state to the controller, command back) plus the recorder's five d
 and every delivered message then costs a listener-thread pass and a take in the receiver. The
 lean run spends about {per_step:.0f} us of wall time per step; more than half of it is DDS
 delivery, which neither rclpy nor this package controls. Meeting 10x would need the plant step
-and the law in compiled code (about half of the node work is the integrator) and either the
+and the law in compiled code (arm_sim's step, mostly the integrator, is {simshare:.0f} % of the
+node work) and either the
 three nodes in one process (intra-process delivery, no wake-ups) or a transport that polls
 instead of waking; on this machine the processes also share two vCPUs with whatever else runs.
 """
 
 REALTIME_DETAILS = """
 Method: arm_sim in real time (`lockstep: false`, absolute deadlines) and smc_controller
-(tvsl_discrete, paper 000's set-point, `use_sim_time: false`), two processes, {duration:g} s,
+(law (5), paper 000's set-point, `use_sim_time: false`, `state_timeout: 1000`), two
+processes, {duration:g} s,
 sample_time 1 ms and 2 ms, {repeat} run(s) of each lean rate (alternating) and one of the
 default nodes at 1 kHz. arm_sim records when it publishes each state and when each command
 arrives (monotonic clock, `TVSL_TIMING_FILE`). Latency of a state: from just before its

@@ -1,37 +1,42 @@
-"""The nodes' lean hot path: a spin loop over the few subscriptions that carry the data, CDR
-codecs for the three message types on it, the package's Fast DDS profile, and a timing probe.
+"""The nodes' lean hot path: a spin loop over the entities that carry the data, CDR codecs for
+the three message types on it, the package's Fast DDS profile, and a timing probe.
 
-Why: with rclpy's ``SingleThreadedExecutor`` every callback costs a rebuilt wait set over all of
-a node's entities (parameter services, event handlers, timers), a generator, a task and a
-future -- about 100 us in Python -- and rclpy's message conversion costs 17 us to take a
-JointState and 6 us to publish one. A lockstep step of the pipeline is three such callbacks and
-five publishes, so the middleware glue, not DDS, set the pace (BENCHMARKS.md, "lockstep through
+Why: rclpy's ``SingleThreadedExecutor`` rebuilds a wait set over every entity of a node (its 7
+parameter and type-description services, QoS event handlers, timers) and makes a task per
+callback -- about 0.5 ms of Python per call on the benchmark machine -- and rclpy's message
+conversion costs 17 us to take a JointState and 6 us to publish one. A lockstep step of the
+pipeline is three or more such calls and five publishes (BENCHMARKS.md, "Lockstep through
 DDS"). Here:
 
-* :class:`LeanExecutor` waits on a wait set of the *hot* subscriptions only (every subscription
-  whose type has a codec below, and every raw one), takes serialized messages in a loop until
-  each is drained, decodes them with the codecs and calls the subscription's own callback. The
-  hot subscriptions are moved to a callback group the rclpy executor never runs; everything
-  else (parameter services, timers, QoS event handlers) is served by a plain
-  ``SingleThreadedExecutor`` at most every ``slow_period`` (10 ms) and whenever the hot wait
-  times out. Nothing of the nodes' logic changes: the same callbacks see objects with the
-  same fields (``header.stamp`` is a real ``builtin_interfaces/Time``, arrays are
-  ``array('d')`` as rclpy gives them).
+* :class:`LeanExecutor` waits on one wait set of the data subscriptions (every subscription
+  whose type has a codec below, and every raw one), the node's timers and its services; it
+  takes serialized messages until each subscription is drained, decodes them and calls the
+  subscription's own callback, and calls ready timers directly. rclpy's executor runs only
+  when a service request is ready, and once a second for the rest (QoS events). Nothing of
+  the nodes' logic changes: the callbacks see objects with the same fields
+  (``header.stamp`` is a real ``builtin_interfaces/Time``, arrays are ``array('d')`` as rclpy
+  gives them).
 * :func:`publisher` wraps a publisher so that ``publish(msg)`` serializes JointState,
   Float64MultiArray and Clock with a precomputed ``struct`` layout and publishes the bytes.
   Every new layout (names, array lengths, frame_id) is checked once against rclpy's own
   deserializer; a layout it cannot prove, or a MultiArray with a non-empty ``layout.dim``,
   goes through ``rclpy.serialization`` as before.
+* :func:`state_qos`: smc_controller's joint_states subscription best effort (why it is safe:
+  its docstring).
 * :func:`apply_dds_profile` points Fast DDS at ``fastdds.xml`` of this package (loopback-only
-  UDP and shared memory, a 0.25 s participant announcement so a late joiner is found quickly),
-  unless the user has a profile of their own. ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST still
-  applies: rmw_fastrtps sets the discovery locators and initial peers on top of the profile.
+  UDP and shared memory, quick participant announcements, no per-sample acknowledgement
+  traffic; the reasons are in the file), unless the user has a profile of their own.
+  ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST still applies: rmw_fastrtps sets the discovery
+  locators and initial peers on top of the profile.
+* :func:`make_executor` also sets a 1 us timer slack (timed waits end on time, not up to
+  50 us late) and freezes the heap built so far out of the garbage collector's reach.
 
 Switches (environment, read at start-up):
 
-``TVSL_EXECUTOR``    ``lean`` (default) or ``default`` -- rclpy's SingleThreadedExecutor and
-                     rclpy's message conversion, exactly the nodes before this module (the
-                     benchmark's baseline).
+``TVSL_EXECUTOR``    ``lean`` (default) or ``default``: rclpy's SingleThreadedExecutor, rclpy's
+                     message conversion, a reliable joint_states subscription -- the nodes as
+                     they were before this module (the benchmark's baseline; mcap_recorder's
+                     writer thread stays).
 ``TVSL_DDS_PROFILE`` unset: this package's fastdds.xml; ``none``: Fast DDS defaults; else a
                      path. An already set ``FASTRTPS_DEFAULT_PROFILES_FILE`` always wins.
 ``TVSL_TIMING_FILE`` arm_sim writes its publish and command-receipt times (monotonic ns) to
