@@ -274,22 +274,6 @@ class Retargeter(threading.Thread):
         self.context.try_shutdown()
 
 
-def _wait_for_subscribers(topics, timeout: float) -> bool:
-    import rclpy
-    context = rclpy.Context()
-    rclpy.init(context=context, args=['--ros-args', '--disable-rosout-logs'])
-    try:
-        node = rclpy.create_node('soak_probe', context=context)
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if all(node.count_subscribers(t) >= 1 for t in topics):
-                return True
-            time.sleep(0.05)
-        return False
-    finally:
-        context.try_shutdown()
-
-
 # ---------------------------------------------------------------------- main
 def _table(doc: dict) -> str:
     rows = [f'{"node":<12}{"RSS 1 s in":>11}{"RSS start":>11}{"RSS end":>10}{"growth":>9}'
@@ -302,7 +286,7 @@ def _table(doc: dict) -> str:
 
 
 def main(argv=None) -> int:
-    from .tvsl_demo import _node, _stop
+    from .tvsl_demo import _node, _stop, wait_for_subscribers
     ap = argparse.ArgumentParser(prog='soak', description=__doc__.split('\n')[0])
     ap.add_argument('--scenario', default='paper000')
     ap.add_argument('--duration', type=float, default=600.0, help='simulated seconds')
@@ -351,8 +335,8 @@ def main(argv=None) -> int:
         procs['controller'] = _node('smc_controller', *params, env=env, log=log)
         sampler = Sampler({k: p.pid for k, p in procs.items()}, args.sample)
         sampler.start()
-        if not _wait_for_subscribers(['/smc_controller/reference', '/smc_controller/sliding'],
-                                     30.0):
+        if not wait_for_subscribers(['/smc_controller/reference', '/smc_controller/sliding'],
+                                    30.0, name='soak_probe'):
             print('soak: the recorder did not subscribe within 30 s (see nodes.log)',
                   file=sys.stderr)
             return 1

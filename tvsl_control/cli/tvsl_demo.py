@@ -40,16 +40,17 @@ def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> int:
     return proc.wait()
 
 
-def _wait_for_recorder(env_domain: str, topics: list[str], timeout: float) -> bool:
-    """Until the recorder subscribes to the controller's topics (so the run loses nothing)."""
+def wait_for_subscribers(topics: list[str], timeout: float,
+                         name: str = 'tvsl_demo_probe') -> bool:
+    """Until every topic has a subscriber (the recorder), so the run loses nothing."""
     import rclpy
-    from rclpy.node import Node
 
     from ..nodes import lean
     lean.apply_dds_profile()  # as the nodes: their profile, quick announcements
-    rclpy.init(args=['--ros-args', '--disable-rosout-logs'])
+    context = rclpy.Context()
+    rclpy.init(context=context, args=['--ros-args', '--disable-rosout-logs'])
     try:
-        node = Node('tvsl_demo_probe')
+        node = rclpy.create_node(name, context=context)
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if all(node.count_subscribers(t) >= 1 for t in topics):
@@ -57,7 +58,7 @@ def _wait_for_recorder(env_domain: str, topics: list[str], timeout: float) -> bo
             time.sleep(0.05)
         return False
     finally:
-        rclpy.try_shutdown()
+        context.try_shutdown()
 
 
 def main(argv=None) -> int:
@@ -101,8 +102,8 @@ def main(argv=None) -> int:
     try:
         procs['recorder'] = _node('mcap_recorder', '-p', f'output:={bag}', env=env, log=log)
         procs['controller'] = _node('smc_controller', *params, *extra_ctl, env=env, log=log)
-        if not _wait_for_recorder(env['ROS_DOMAIN_ID'], ['/smc_controller/reference',
-                                                         '/smc_controller/sliding'], 30.0):
+        if not wait_for_subscribers(['/smc_controller/reference', '/smc_controller/sliding'],
+                                    30.0):
             print('tvsl_demo: the recorder did not subscribe within 30 s (see nodes.log)',
                   file=sys.stderr)
             return 1
