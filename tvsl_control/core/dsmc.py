@@ -19,11 +19,13 @@ sw(s) is sgn(s), or s / (|s| + delta) with the boundary layer of eq. (47).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .design import DesignError, check_fractional_power, check_reaching_law
 from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, per_joint,
-                  reference_function, switching_function)
+                  reference_lists)
 from .reference import SetPoint
 
 LAWS = ('dlsmc', 'dtsmc')
@@ -89,16 +91,21 @@ class DsmcLaw:
         self.saturate = EffortLimit(effort_limits, n)
         self.t0 = None
         # Per-step constants, fixed here: a retune builds a new law, it never mutates this one.
-        self._lam_T = self.lam / self.T
-        self._T_n = np.full(n, self.T)   # T as an array: array op array is cheaper, same bits
-        self._sw = switching_function(self.boundary)
+        # step() does its per-joint arithmetic on Python floats: on a 3-vector a numpy call
+        # costs ~0.2-0.35 us, the same IEEE operation on floats ~0.03 us. numpy keeps what
+        # would not give the same bits in Python: the power (np.power is not libm's pow) and
+        # the matrix-vector products (BLAS). Hence the constants as lists of floats.
+        lam_T = self.lam / self.T
+        self._joints = tuple(zip(self.lam.tolist(), lam_T.tolist(), self.h.tolist(),
+                                 self.delta_a.tolist(), self.boundary.tolist()))
+        self._any_boundary = bool(np.any(self.boundary))
         self._dynamics = model_dynamics(model, self.data)
-        self._reference = reference_function(self.reference)
+        self._reference = reference_lists(self.reference)
 
     def start(self, t0: float, q, dq) -> None:
         """Begin tracking at (t0, q, dq)."""
         self.t0 = float(t0)
-        _, self._dq_d_prev, _ = self.reference(-self.T)
+        self._dq_d_prev = self._reference(-self.T)[1]
 
     def resume(self, old: 'DsmcLaw') -> None:
         """Carry on `old`'s motion (same t0, same previous reference velocity)."""
@@ -109,28 +116,53 @@ class DsmcLaw:
         """Torque for the state (q, dq) sampled at t [s] (`applied` is not used by DSMC)."""
         if self.t0 is None:
             self.start(t, q, dq)
-        lam, h = self.lam, self.h
-        q_d, dq_d, _ = self._reference(t - self.t0)
-        e_p, e_v = q - q_d, dq - dq_d
-        T_n = self._T_n
-        ff = (dq_d - self._dq_d_prev) / T_n  # dX_d(k) / T
-        # D.dot rather than D @: the same BLAS product, half the call overhead on a 3-vector
-        # |x - ff| is |-ff + x| of eqs. (51)/(52) exactly (IEEE a - b = a + (-b)), one call less
-        if self.terminal:
-            lam_T = self._lam_T
-            # both odd roots in one pass over a 2n-vector: half the numpy calls
-            powers = signed_power(np.concatenate((e_p, e_p + T_n * e_v)), self.p)
-            p_ep, p_next = powers[:self.n], powers[self.n:]
-            ahead = lam_T * p_next
-            s = e_v + lam * p_ep
-            shaping = ahead - lam_T * p_ep
-            eps = self.delta_a + self.delta_d.dot(np.abs(ahead - ff)) + h * np.abs(s)
-        else:
-            s = e_v + lam * e_p
-            shaping = lam * e_v
-            eps = self.delta_a + self.delta_d.dot(np.abs(shaping - ff)) + h * np.abs(s)
+        # float(): a numpy scalar t would make every operation below a slow numpy-scalar one
+        q_d, dq_d = self._reference(float(t) - self.t0)
         D, n_hat = self._dynamics(q, dq)
-        u = n_hat + D.dot(ff - shaping - h * s - eps * self._sw(s))
+        T = self.T
+        ql = (q if type(q) is np.ndarray else np.asarray(q, dtype=float)).tolist()
+        dql = (dq if type(dq) is np.ndarray else np.asarray(dq, dtype=float)).tolist()
+        # The expressions are those of the module docstring, evaluated in numpy's order (so the
+        # same bits): e.g. |-ff + x| of eqs. (51)/(52) as |x - ff| (IEEE a - b = a + (-b)).
+        e_p, e_v, ff = [], [], []
+        for qi, vi, qdi, vdi, vdi_prev in zip(ql, dql, q_d, dq_d, self._dq_d_prev):
+            e_p.append(qi - qdi)
+            e_v.append(vi - vdi)
+            ff.append((vdi - vdi_prev) / T)  # dX_d(k) / T
+        s, shaping, x = [], [], []
+        if self.terminal:
+            # both odd roots sign(y) |y|^p in one np.power over 2n values; sign(y) |y|^p is
+            # copysign(|y|^p, y) (|y|^p >= 0 or NaN)
+            y = e_p + [ep + T * ev for ep, ev in zip(e_p, e_v)]
+            mag = (np.array([abs(v) for v in y]) ** self.p).tolist()
+            copysign = math.copysign
+            for (lam, lam_T, _, _, _), ep, ev, f, m_ep, m_next, y_next in zip(
+                    self._joints, e_p, e_v, ff, mag, mag[self.n:], y[self.n:]):
+                p_ep = copysign(m_ep, ep)
+                ahead = lam_T * copysign(m_next, y_next)
+                s.append(ev + lam * p_ep)
+                shaping.append(ahead - lam_T * p_ep)
+                x.append(abs(ahead - f))
+        else:
+            for (lam, _, _, _, _), ep, ev, f in zip(self._joints, e_p, e_v, ff):
+                s.append(ev + lam * ep)
+                sh = lam * ev
+                shaping.append(sh)
+                x.append(abs(sh - f))
+        cross = self.delta_d.dot(np.array(x)).tolist()
+        eps, v = [], []
+        boundary = self._any_boundary
+        for (_, _, h, delta_a, b), si, sh, f, c in zip(self._joints, s, shaping, ff, cross):
+            e = delta_a + c + h * abs(si)
+            if boundary:   # s / (|s| + delta) on every joint, 0/0 = NaN as numpy gives
+                den = abs(si) + b
+                sw = si / den if den != 0.0 else math.nan
+            else:          # sgn(s), sgn(0) = 0, NaN stays NaN
+                sw = 1.0 if si > 0.0 else (-1.0 if si < 0.0 else si)
+            eps.append(e)
+            v.append(f - sh - h * si - e * sw)
+        u = n_hat + D.dot(np.array(v))
         u, sat = self.saturate(u)
         self._dq_d_prev = dq_d
-        return control_output(u, s, lam, eps, q_d, dq_d, sat)
+        return control_output(u, np.array(s), self.lam, np.array(eps), np.array(q_d),
+                              np.array(dq_d), sat)

@@ -12,6 +12,7 @@ caller owns time, so lockstep runs and replays are exact.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,26 +76,32 @@ def model_dynamics(model, data):
                           model.nonlinear(q, dq, data) + model.friction_torque(dq))
 
 
-def reference_function(reference):
-    """`reference` as a callable t -> (q_d, dq_d, ddq_d) for the laws' hot path, the same
-    numbers bit for bit.
+def reference_lists(reference):
+    """`reference` as t -> (q_d, dq_d) as lists of floats, for a law whose per-joint
+    arithmetic is scalar Python; the same numbers as ``reference(t)`` bit for bit.
 
-    For a `Sinusoid` the products of its constants (amplitude w, -amplitude w w) are taken
-    once, in the order ``Sinusoid.__call__`` multiplies them: 8 small numpy calls per step
-    instead of 12 and no dataclass attribute look-ups. Any other reference is used as it is.
+    For a `Sinusoid`, ``Sinusoid.__call__``'s operations per joint with ``math.sin`` /
+    ``math.cos`` (numpy's float64 sin and cos give the C library's bits): ~0.5 us instead of
+    ~2.4 us for its eight numpy calls on 3-vectors and two ``tolist``.
     """
     if type(reference) is not Sinusoid:
-        return reference
-    w, phase, offset, amp = (reference.frequency, reference.phase, reference.offset,
-                             reference.amplitude)
-    amp_w = amp * w
-    neg_amp_w_w = -amp * w * w
-    sin, cos = np.sin, np.cos
+        def convert(t):
+            q_d, dq_d, _ = reference(t)
+            return (np.asarray(q_d, dtype=float).tolist(),
+                    np.asarray(dq_d, dtype=float).tolist())
+        return convert
+    joints = tuple(zip(reference.frequency.tolist(), reference.phase.tolist(),
+                       reference.offset.tolist(), reference.amplitude.tolist(),
+                       (reference.amplitude * reference.frequency).tolist()))
+    sin, cos = math.sin, math.cos
 
     def evaluate(t):
-        arg = w * t + phase
-        s = sin(arg)
-        return offset + amp * s, amp_w * cos(arg), neg_amp_w_w * s
+        q_d, dq_d = [], []
+        for w, phase, offset, amp, amp_w in joints:
+            arg = w * t + phase
+            q_d.append(offset + amp * sin(arg))
+            dq_d.append(amp_w * cos(arg))
+        return q_d, dq_d
     return evaluate
 
 

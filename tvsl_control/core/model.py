@@ -212,7 +212,7 @@ class ArmModel:
     __slots__ = ('name', 'n', 'joint_names', 'joint_types', 'gravity_acceleration', 'friction',
                  'position_lower', 'position_upper', 'effort_limits', 'velocity_limits',
                  'pin_model', 'urdf_path', '_data', '_needs_sym', '_visc', '_coul', '_stat',
-                 '_eps', '__weakref__')
+                 '_eps', '_visc_l', '_coul_l', '__weakref__')
 
     def __init__(self, pin_model, *, name: str, gravity: float, friction: Friction | None = None,
                  urdf_path: str | None = None):
@@ -277,6 +277,9 @@ class ArmModel:
         s(self, '_coul', friction.coulomb)
         s(self, '_stat', None if friction.static is None else friction.static - friction.coulomb)
         s(self, '_eps', friction.stribeck_velocity)
+        # as Python floats, for the per-joint loops of the hot paths
+        s(self, '_visc_l', friction.viscous.tolist())
+        s(self, '_coul_l', friction.coulomb.tolist())
 
     def __setattr__(self, key, value):
         raise AttributeError(f'ArmModel is immutable (tried to set {key!r}); use with_friction()')
@@ -373,7 +376,15 @@ class ArmModel:
         M = pin.crba(pm, data, q)
         if self._needs_sym:
             M = np.triu(M) + np.triu(M, 1).T
-        return M, pin.nonLinearEffects(pm, data, q, dq) + self.friction_torque(dq)
+        h = pin.nonLinearEffects(pm, data, q, dq)
+        if self._stat is not None:
+            return M, h + self.friction_torque(dq)
+        # h + visc dq + sgn(dq) coul per joint on Python floats (NominalModel's reason)
+        bias = []
+        for hi, vi, visc, coul in zip(h.tolist(), dq.tolist(), self._visc_l, self._coul_l):
+            bias.append(hi + (visc * vi + (coul if vi > 0.0 else (-coul if vi < 0.0 else
+                                                                  vi * coul))))
+        return M, np.array(bias)
 
     def forward_dynamics(self, q, dq, tau, data=None) -> np.ndarray:
         """q'' solving D q'' + C q' + G + F(q') = tau, shape (n,) (pin.aba).
@@ -498,17 +509,32 @@ class NominalModel:
         if self._a != 1.0:
             M *= A
         h = pin.nonLinearEffects(pm, data, q, dq)
+        if base._stat is None:
+            # C^ dq + G^ + F^ per joint on Python floats: ~10 numpy calls on 3-vectors (~2.5 us)
+            # become one loop (~0.6 us); the same IEEE operations in the same order. A factor
+            # of 1.0 multiplies exactly, so the scale-free branches need no special case.
+            b, c, f = self._b, self._c, self._f
+            bias = []
+            if self._same:
+                for hi, vi, visc, coul in zip(h.tolist(), dq.tolist(), base._visc_l,
+                                              base._coul_l):
+                    # np.sign(v) * coul: +coul, -coul, or 0 * coul (0 or NaN)
+                    dry = coul if vi > 0.0 else (-coul if vi < 0.0 else vi * coul)
+                    bias.append(hi * b + (visc * vi + dry) * f)
+            else:
+                G = pin.computeGeneralizedGravity(pm, data, q)
+                for hi, gi, vi, visc, coul in zip(h.tolist(), G.tolist(), dq.tolist(),
+                                                  base._visc_l, base._coul_l):
+                    dry = coul if vi > 0.0 else (-coul if vi < 0.0 else vi * coul)
+                    bias.append(b * (hi - gi) + c * gi + (visc * vi + dry) * f)
+            return M, np.array(bias)
         if self._same:
             if self._b != 1.0:
                 h *= B
         else:
             G = pin.computeGeneralizedGravity(pm, data, q)
             h = B * (h - G) + C * G
-        # base.friction_torque(dq), inlined (its call layers cost as much as its arithmetic)
-        if base._stat is None:
-            F = base._visc * dq + np.sign(dq) * base._coul
-        else:
-            F = base.friction_torque(dq)
+        F = base.friction_torque(dq)
         if self._f != 1.0:
             F *= Fa
         return M, h + F
