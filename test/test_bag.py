@@ -25,7 +25,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from tvsl_control.bag import definitions
 from tvsl_control.bag.errors import BagError
-from tvsl_control.bag.reader import read_bag
+from tvsl_control.bag.reader import iter_windows, read_bag
 from tvsl_control.bag.writer import BagWriter
 
 JS, FMA, CLK = 'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray', \
@@ -97,6 +97,27 @@ def write_bag(directory: Path, messages, **kwargs) -> Path:
         writer.add_topic('/clock', CLK)
         for topic, _, t, _, data in messages:
             writer.write(topic, data, t, publish_time_ns=t - 1000)
+    return directory
+
+
+def write_lz4(directory: Path, messages, chunk_size: int) -> Path:
+    """`messages` as one .mcap of mcap's own Writer: lz4 chunks, chunk index only, no
+    metadata.yaml (as `ros2 bag record` can write with a storage preset)."""
+    from mcap.writer import CompressionType, IndexType, Writer
+    directory.mkdir()
+    with open(directory / f'{directory.name}_0.mcap', 'wb') as handle:
+        w = Writer(handle, chunk_size=chunk_size, compression=CompressionType.LZ4,
+                   index_types=IndexType.CHUNK)
+        w.start(profile='ros2', library='test')
+        schemas, channels = {}, {}
+        for topic, msgtype, t, _, data in messages:
+            if msgtype not in schemas:
+                schemas[msgtype] = w.register_schema(msgtype, 'ros2msg',
+                                                     definitions.full_text(msgtype).encode())
+            if topic not in channels:
+                channels[topic] = w.register_channel(topic, 'cdr', schemas[msgtype])
+            w.add_message(channels[topic], log_time=t, data=data, publish_time=t)
+        w.finish()
     return directory
 
 
@@ -530,23 +551,8 @@ def test_fast_reader_with_many_layouts(tmp_path):
 def test_fast_reader_reads_compressed_chunks_of_another_writer(tmp_path):
     """An MCAP written by mcap's own Writer with lz4 chunks (as `ros2 bag record` can with a
     storage preset), no metadata.yaml, no message index."""
-    from mcap.writer import CompressionType, IndexType, Writer
     messages = make_messages(120)
-    d = tmp_path / 'other'
-    d.mkdir()
-    with open(d / 'other_0.mcap', 'wb') as handle:
-        w = Writer(handle, chunk_size=2000, compression=CompressionType.LZ4,
-                   index_types=IndexType.CHUNK)
-        w.start(profile='ros2', library='test')
-        schemas, channels = {}, {}
-        for topic, msgtype, t, _, data in messages:
-            if msgtype not in schemas:
-                schemas[msgtype] = w.register_schema(msgtype, 'ros2msg',
-                                                     definitions.full_text(msgtype).encode())
-            if topic not in channels:
-                channels[topic] = w.register_channel(topic, 'cdr', schemas[msgtype])
-            w.add_message(channels[topic], log_time=t, data=data, publish_time=t)
-        w.finish()
+    d = write_lz4(tmp_path / 'other', messages, chunk_size=2000)
     with read_bag(d) as bag:
         assert bag.message_count == len(messages)
         assert [r.data for r in bag.records()] == [m[4] for m in messages]
@@ -554,3 +560,62 @@ def test_fast_reader_reads_compressed_chunks_of_another_writer(tmp_path):
         assert len(js) == sum(1 for m in messages if m[0] == '/joint_states')
         np.testing.assert_array_equal(js.position[:, 0], [m[3].position[0] for m in messages
                                                            if m[0] == '/joint_states'])
+
+
+def _windowed(directory, topic, window_messages):
+    """(stamp_ns, position, effort, windows) of `topic` read through iter_windows."""
+    parts, windows = [], 0
+    for w in iter_windows(directory, window_messages=window_messages):
+        windows += 1
+        if topic in w.topics:
+            js = w.joint_states(topic)
+            parts.append((js.stamp_ns.copy(), js.position.copy(), js.effort.copy()))
+    return (*(np.concatenate([p[i] for p in parts]) for i in range(3)), windows)
+
+
+@pytest.mark.parametrize('window_messages', [1, 37, 10**6])
+def test_windows_cover_the_bag_once_in_order(sample, window_messages):
+    """iter_windows (the streaming report's reader) gives the messages read_bag gives, each
+    once, whatever the window size; the sample has two joint layouts and empty efforts."""
+    bag, messages = sample
+    with read_bag(bag) as whole:
+        js = whole.joint_states('/joint_states')
+        stamp, position, effort = js.stamp_ns, js.position, js.effort
+    counts = {}
+    for w in iter_windows(bag, window_messages=window_messages):
+        for t, info in w.topics.items():
+            counts[t] = counts.get(t, 0) + info.count
+    assert counts == {t: sum(1 for m in messages if m[0] == t) for t in counts}
+    # windows are whole chunks, so a window's joint columns follow its own first message:
+    # compare by name
+    parts = []
+    for w in iter_windows(bag, window_messages=window_messages):
+        part = w.joint_states('/joint_states')
+        cols = [part.names.index(nm) if nm in part.names else None for nm in js.names]
+        pos = np.column_stack([part.position[:, c] if c is not None
+                               else np.full(len(part), np.nan) for c in cols])
+        parts.append((part.stamp_ns, pos))
+    np.testing.assert_array_equal(np.concatenate([p[0] for p in parts]), stamp)
+    np.testing.assert_array_equal(np.concatenate([p[1] for p in parts]), position)
+
+
+def test_windows_of_compressed_chunks_and_a_truncated_file(tmp_path):
+    """lz4 chunks of mcap's own writer (each window gets its own decompressed arena), and a
+    file cut mid-chunk: the windows end with the last complete chunk, like read_bag."""
+    messages = [m for m in make_messages(240) if m[0] == '/joint_states']  # one layout
+    d = write_lz4(tmp_path / 'lz4', messages, chunk_size=3000)
+    with read_bag(d) as whole:
+        want = whole.joint_states('/joint_states')
+    stamp, position, _, windows = _windowed(d, '/joint_states', 40)
+    assert windows > 3
+    np.testing.assert_array_equal(stamp, want.stamp_ns)
+    np.testing.assert_array_equal(position, want.position)
+    cut = tmp_path / 'cut'
+    cut.mkdir()
+    raw = (d / 'lz4_0.mcap').read_bytes()
+    (cut / 'cut_0.mcap').write_bytes(raw[:len(raw) * 2 // 3])
+    with read_bag(cut) as whole:
+        want = whole.joint_states('/joint_states').stamp_ns
+    assert 0 < len(want) < 240
+    np.testing.assert_array_equal(_windowed(cut, '/joint_states', 40)[0], want)
+

@@ -86,3 +86,143 @@ def test_report_of_a_corrupt_bag_is_one_line_and_nonzero(tmp_path, content):
 def test_report_of_a_missing_bag(tmp_path):
     out = _report(tmp_path / 'nope')
     assert out.returncode == 2 and 'Traceback' not in out.stderr
+
+
+# ------------------------------------------------------------------ the streamed report
+
+from tvsl_control import report as rp  # noqa: E402
+from tvsl_control.bag.reader import read_bag  # noqa: E402
+from tvsl_control.bag.writer import BagWriter  # noqa: E402
+from tvsl_control.core.metrics import MetricsAccumulator, evaluate  # noqa: E402
+
+
+def _same_doc(a, b, rel=1e-12):
+    assert [j['name'] for j in a['joints']] == [j['name'] for j in b['joints']]
+    assert (a['samples'], a['t0'], a['duration']) == (b['samples'], b['t0'], b['duration'])
+    for ja, jb in zip(a['joints'], b['joints']):
+        assert set(ja) == set(jb)
+        for k, v in ja.items():
+            if isinstance(v, float) and not math.isnan(v):
+                # ITAE and chattering are sums: equal up to the order of summation
+                assert jb[k] == pytest.approx(v, rel=rel, abs=1e-300), k
+            else:
+                assert jb[k] == v or (math.isnan(v) and math.isnan(jb[k])), k
+
+
+def _refuse_whole_reads(monkeypatch):
+    """From here on, a streamed report that falls back to reading the bag whole fails."""
+    def refuse(*a, **k):
+        raise AssertionError('the streamed report read the bag whole')
+    monkeypatch.setattr(rp, 'read_bag', refuse)
+
+
+def _eager(path, window=0.02):
+    with read_bag(path) as bag:
+        return rp.report(rp.run_from_bag(bag), window=window)
+
+
+@pytest.mark.parametrize('window_messages', [1, 50, 10**7])
+def test_streamed_report_equals_the_whole_run(run_bag, window_messages, monkeypatch):
+    _, path, _ = run_bag
+    want = _eager(path)
+    _refuse_whole_reads(monkeypatch)
+    got = rp.report(rp.summarize_bag(path, window_messages=window_messages))
+    _same_doc(want, got)
+
+
+def _lockstep_like_bag(path, seed=5, restart_at=None):
+    """A bag with what the join must get right at window seams: states re-sent (same stamp
+    twice), states without an answer, answers logged several messages after their state,
+    a reference repeated, an effort that is NaN in a state; small chunks. With
+    `restart_at`, a second motion whose stamps start again from 0 (two arm_sim runs)."""
+    rng = np.random.default_rng(seed)
+    names = ['a', 'b', 'c']
+    events = []                       # (log_ns, topic, data)
+    n = 900
+    answered = 0
+    for k in range(n):
+        stamp = (k if restart_at is None or k < restart_at else k - restart_at) * 2_000_000
+        log = 10_000_000_000 + k * 2_000_000
+        q, dq, u = rng.normal(size=(3, 3))
+        if k % 97 == 5:
+            u[1] = np.nan
+        state = cdr.joint_state(stamp, names, q, dq, u)
+        events.append((log, '/joint_states', state))
+        if k % 53 == 7:
+            events.append((log + 100, '/joint_states', state))    # re-sent
+        if k % 41 == 11:
+            continue                                               # never answered
+        ref = cdr.joint_state(stamp, names, rng.normal(size=3), rng.normal(size=3))
+        # logged up to 8 states late, in the order answered (one publisher, FIFO)
+        answered = max(answered + 1, log + int(rng.integers(1, 8)) * 2_000_000 + 500)
+        events.append((answered, '/smc_controller/reference', ref))
+        if k % 61 == 3:
+            answered += 10
+            events.append((answered, '/smc_controller/reference', ref))
+    events.sort(key=lambda e: e[0])
+    with BagWriter(path, chunk_size=3000) as bag:
+        bag.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+        bag.add_topic('/smc_controller/reference', 'sensor_msgs/msg/JointState')
+        for log, topic, data in events:
+            bag.write(topic, data, log)
+    return path
+
+
+@pytest.mark.parametrize('window_messages', [1, 64, 10**7])
+def test_streamed_join_at_window_seams(tmp_path, window_messages, monkeypatch):
+    path = _lockstep_like_bag(tmp_path / 'seams')
+    want = _eager(path)
+    assert want['samples'] > 800
+    _refuse_whole_reads(monkeypatch)
+    _same_doc(want, rp.report(rp.summarize_bag(path, window_messages=window_messages)))
+
+
+def test_a_bag_the_stream_cannot_join_is_read_whole(tmp_path, monkeypatch):
+    """Two motions in one bag (stamps start again): the stream gives way to the whole-bag
+    join, so the numbers are still run_from_bag's."""
+    path = _lockstep_like_bag(tmp_path / 'two', restart_at=500)
+    want = _eager(path)
+    whole = []
+    real = rp.read_bag
+    monkeypatch.setattr(rp, 'read_bag', lambda *a, **k: whole.append(1) or real(*a, **k))
+    got = rp.report(rp.summarize_bag(path, window_messages=64))
+    assert whole == [1]
+    _same_doc(want, got)
+
+
+def test_itae_report_streams_without_plot_and_gives_the_same_numbers(run_bag, tmp_path):
+    _, path, sc = run_bag
+    docs = []
+    for extra in ([], ['--plot', tmp_path / 'plots']):
+        out = tmp_path / f'r{len(docs)}.json'
+        res = _report(path, '--params-file', sc.path, '--json', out, *extra)
+        assert res.returncode == 0, res.stderr
+        docs.append(json.loads(out.read_text()))
+    _same_doc(docs[1], docs[0])
+
+
+def test_metrics_accumulator_equals_evaluate_for_any_split():
+    rng = np.random.default_rng(2)
+    m = 4000
+    t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, m))
+    q, dq, q_d, dq_d, u = rng.normal(size=(5, m, 2))
+    u[rng.integers(0, m, 20)] = np.nan
+    want = evaluate(t, q, dq, q_d, dq_d, u)
+    for cuts in ([], [1], [1, 2, 3], sorted(rng.choice(np.arange(1, m), 30, replace=False))):
+        acc = MetricsAccumulator()
+        for lo, hi in zip([0, *cuts], [*cuts, m]):
+            s = slice(lo, hi)
+            acc.add(t[s] - t[0], q[s] - q_d[s], dq[s] - dq_d[s], u[s])
+        got = acc.result()
+        assert acc.samples == m
+        for f in ('max_abs_velocity', 'max_abs_acceleration', 'final_abs_error',
+                  'largest_rise', 'max_abs_torque'):
+            np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f)
+        np.testing.assert_allclose(got.itae, want.itae, rtol=1e-13)
+        np.testing.assert_allclose(got.chattering, want.chattering, rtol=1e-13)
+        assert got.duration == want.duration
+    # the closed forms the accumulator must reduce to
+    np.testing.assert_array_equal(want.max_abs_torque, np.nanmax(np.abs(u), axis=0))
+    ts, dde = __import__('tvsl_control.core.metrics', fromlist=['x']).windowed_acceleration(
+        t - t[0], dq - dq_d)
+    np.testing.assert_array_equal(want.max_abs_acceleration, np.max(np.abs(dde), axis=0))

@@ -152,7 +152,7 @@ def _decompressor(name: str) -> Callable[[bytes, int], bytes]:
 class _McapFile:
     """Message positions, channels and schemas of one .mcap file."""
 
-    def __init__(self, path: Path, verify_crc: bool = True):
+    def __init__(self, path: Path, verify_crc: bool = True, index: bool = True):
         self.path = path
         self.schemas: dict[int, tuple[str, str, bytes]] = {}
         self.channels: dict[int, tuple[str, str, int, dict]] = {}
@@ -170,10 +170,12 @@ class _McapFile:
         buf = self._mmap
         if buf[:len(MAGIC)] != MAGIC:
             raise BagError(f'{path}: not an MCAP file (bad magic)')
-        extra = bytearray()       # decompressed chunks, addressed after the file's bytes
-        positions: list[np.ndarray] = []
-        chunks = self._walk(buf, size, verify_crc, extra, positions)
-        del chunks
+        self.size = size
+        self._extra = extra = bytearray()   # decompressed chunks, addressed after the file
+        if not index:                       # streaming: `_windows` walks it
+            self.arena = buf
+            return
+        positions = list(self._walk(verify_crc))
         if extra:
             arena = bytearray(buf)
             arena += extra
@@ -191,12 +193,15 @@ class _McapFile:
 
     # -------------------------------------------------- top level
 
-    def _walk(self, buf, size: int, verify_crc: bool, extra: bytearray,
-              positions: list) -> int:
+    def _walk(self, verify_crc: bool) -> Iterator[np.ndarray]:
+        """Message positions, chunk by chunk in file order (a chunk's once its message
+        indexes are read). Compressed chunks are decompressed into ``self._extra`` and
+        addressed from ``self.size`` on; a caller may swap in a new ``_extra`` between two
+        yields (the streaming reader does, so it holds one window's chunks at a time)."""
+        buf, size = self._mmap, self.size
         p = len(MAGIC)
         released = 0
         first = True
-        nchunks = 0
         last_chunk: Optional[dict] = None
         while True:
             if p + 9 > size:
@@ -223,9 +228,8 @@ class _McapFile:
                     first = False
                 elif op == OP_CHUNK:
                     if last_chunk is not None:
-                        positions.append(self._chunk_messages(last_chunk))
-                    last_chunk = self._chunk(buf, body, end, size, verify_crc, extra)
-                    nchunks += 1
+                        yield self._chunk_messages(last_chunk)
+                    last_chunk = self._chunk(buf, body, end, size, verify_crc, self._extra)
                 elif op == OP_MESSAGE_INDEX:
                     if last_chunk is not None:
                         channel = _u16(buf, body)[0]
@@ -239,7 +243,10 @@ class _McapFile:
                 elif op == OP_CHANNEL:
                     self._channel(buf, body, end)
                 elif op == OP_MESSAGE:
-                    positions.append(np.array([p], dtype=np.int64))
+                    if last_chunk is not None:   # its indexes are complete: keep file order
+                        yield self._chunk_messages(last_chunk)
+                        last_chunk = None
+                    yield np.array([p], dtype=np.int64)
                 elif op in (OP_DATA_END, OP_FOOTER):
                     self.complete = op == OP_DATA_END
                     break
@@ -252,8 +259,7 @@ class _McapFile:
         if first:
             raise BagError(f'{self.path}: truncated to nothing (no complete header)')
         if last_chunk is not None:
-            positions.append(self._chunk_messages(last_chunk))
-        return nchunks
+            yield self._chunk_messages(last_chunk)
 
     def _schema(self, buf, body: int, end: int) -> None:
         sid = _u16(buf, body)[0]
@@ -438,6 +444,59 @@ class _McapFile:
             except BufferError:
                 pass
         self.arena = None
+
+
+class _Window(_McapFile):
+    """The messages at positions `pos` of an open `_McapFile`, indexed like a file of their
+    own so that `Bag` decodes them with the same code. Shares the parent's schemas and
+    channels; closing it leaves the parent open."""
+
+    def __init__(self, parent: _McapFile, pos: np.ndarray, extra: Optional[bytearray]):
+        self.path = parent.path
+        self.schemas, self.channels = parent.schemas, parent.channels
+        self.complete, self.truncated, self.profile = False, False, parent.profile
+        if extra is None:               # uncompressed chunks: addresses are file offsets
+            self._mmap, self.arena = parent._mmap, parent._mmap
+        else:                           # decompressed chunks: addresses from parent.size on
+            self._mmap, self.arena = None, extra
+            pos = pos - parent.size
+        self.u8 = np.frombuffer(self.arena, dtype=np.uint8)
+        self._index_messages(pos)
+
+    def close(self) -> None:
+        self.u8 = self.arena = self._mmap = None
+
+
+def _windows(f: _McapFile, verify_crc: bool, window_messages: int) -> Iterator[_Window]:
+    """`f`'s messages as consecutive windows of whole chunks, about `window_messages` each.
+    A window holds either file-addressed or decompressed messages, never both."""
+    f._extra = bytearray()
+    parts: list[np.ndarray] = []
+    count = 0
+    kind = False
+
+    def flush():
+        window = _Window(f, np.concatenate(parts), f._extra if kind else None)
+        if kind:
+            # every chunk in the arena is in this window (the walk decompresses the next
+            # chunk only after yielding this one): the next window gets a new arena
+            f._extra = bytearray()
+        return window
+    for pos in f._walk(verify_crc):
+        if not len(pos):
+            continue
+        k = bool(pos[0] >= f.size)
+        if parts and k != kind:
+            yield flush()
+            parts, count = [], 0
+        kind = k
+        parts.append(pos)
+        count += len(pos)
+        if count >= window_messages:
+            yield flush()
+            parts, count = [], 0
+    if parts:
+        yield flush()
 
 
 # ============================================================== vectorised gathers
@@ -986,6 +1045,36 @@ def read_bag(directory: Union[str, os.PathLike], *, verify_crc: bool = True,
         bag.close()
         raise BagError(f'{root}: bag holds no messages')
     return bag
+
+
+#: Messages per window of `iter_windows`: small enough that a window's arrays stay below
+#: glibc's mmap threshold (so their memory is reused, not faulted in anew each time), large
+#: enough that numpy's per-call overhead is nothing per message.
+WINDOW_MESSAGES = 1 << 17
+
+
+def iter_windows(directory: Union[str, os.PathLike], *, verify_crc: bool = True,
+                 window_messages: int = WINDOW_MESSAGES) -> Iterator[Bag]:
+    """The bag as consecutive `Bag` windows of whole chunks (about `window_messages`
+    messages each), in file order, for reading a bag of any size in bounded memory.
+
+    Each window is a `Bag` over its messages only (its `topics` are those it holds) and is
+    closed when the next one is produced. Errors are the same as `read_bag`'s, raised when
+    the walk reaches them; a bag cut short by a crash ends with its last complete chunk.
+    """
+    path = Path(directory)
+    root, paths, meta = _resolve_files(path)
+    for p in paths:
+        f = _McapFile(p, verify_crc=verify_crc, index=False)
+        try:
+            for w in _windows(f, verify_crc, window_messages):
+                bag = Bag(root, [w], meta)
+                try:
+                    yield bag
+                finally:
+                    bag.close()
+        finally:
+            f.close()
 
 
 def iter_records(directory: Union[str, os.PathLike],

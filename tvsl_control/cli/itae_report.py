@@ -12,6 +12,10 @@ Outputs: FILE and DIR (with its parents) are created; DIR receives the fixed nam
 replaced unless --overwrite: the report then writes nothing and exits 2. A bag that cannot be
 read (missing, empty, corrupt) is a one-line error and exit 2; a bag cut short by a crash is
 read up to its last complete chunk.
+
+Without --plot the bag is streamed (read, joined and evaluated window by window), so a bag of
+hours takes about 0.2 GB; with --plot the whole run is held in memory for the figures
+(about 1.7 GB for a 1-hour 1 kHz bag).
 """
 from __future__ import annotations
 
@@ -26,7 +30,7 @@ import numpy as np
 from ..bag.reader import read_bag
 from ..core.metrics import ACCELERATION_WINDOW
 from ..core.scenario import ScenarioError, load_scenario
-from ..report import Limits, ReportError, format_table, report, run_from_bag
+from ..report import Limits, ReportError, format_table, report, run_from_bag, summarize_bag
 
 #: What --plot DIR receives (plots.plot_run's names; a figure without data is skipped).
 PLOT_FILES = ('positions.png', 'errors.png', 'velocities.png', 'accelerations.png',
@@ -121,8 +125,11 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     try:
-        with read_bag(args.bag) as bag:
-            run = run_from_bag(bag)
+        if args.plot:             # the figures need the whole run in memory
+            with read_bag(args.bag) as bag:
+                run = run_from_bag(bag)
+        else:                     # the numbers alone: streamed, memory bounded by a window
+            run = summarize_bag(args.bag, window=args.window)
         limits = limits_from(args, len(run.names))
         doc = report(run, limits, window=args.window)
     except (ReportError, ScenarioError, ValueError, OSError) as exc:

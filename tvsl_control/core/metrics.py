@@ -68,24 +68,103 @@ class MotionMetrics:
     window: float = ACCELERATION_WINDOW
 
 
+class MetricsAccumulator:
+    """`evaluate` for a motion that arrives in consecutive pieces (a bag read window by
+    window): running sums, maxima and a short carry, so memory does not grow with the run.
+
+    Pieces are fed in time order with `add`; `result` gives the same numbers `evaluate` gives
+    on the whole motion at once (`evaluate` is this with one piece): maxima and the windowed
+    acceleration bit for bit, the ITAE and the chattering sum up to the order of summation.
+    A sample whose torque is NaN (not known, e.g. the last state of a bag) is left out of
+    max |u| and the chattering.
+    """
+
+    def __init__(self, window: float = ACCELERATION_WINDOW):
+        self.window = float(window)
+        self.samples = 0
+        self._last = None         # (tau, t|e|, |e|, u) of the latest sample, (n,) arrays
+
+    def add(self, tau, e, de, u=None) -> None:
+        """Samples at times `tau` [s] from the motion start, errors e = q - q_d, de = dq -
+        dq_d and torque u, each (m, n); `tau` continues the previous piece's, increasing."""
+        tau = np.asarray(tau, dtype=float)
+        m = tau.size
+        if m == 0:
+            return
+        e = np.asarray(e, dtype=float).reshape(m, -1)
+        de = np.asarray(de, dtype=float).reshape(m, -1)
+        u = np.zeros(e.shape) if u is None else np.asarray(u, dtype=float).reshape(m, -1)
+        a = np.abs(e)
+        y = tau[:, None] * a
+        au = np.abs(u)
+        first = self._last is None
+        if first:
+            n = e.shape[1]
+            self._itae = np.zeros(n)
+            self._vmax = np.full(n, -np.inf)
+            self._amax = np.full(n, -np.inf)
+            self._umax = np.full(n, np.nan)
+            self._tv = np.zeros(n)
+            self._min = np.full(n, np.inf)
+            self._rise = np.full(n, -np.inf)
+            self._carry_t, self._carry_v = tau[:0], de[:0]
+        else:
+            lt, ly, _, lu = self._last
+            y = np.vstack((ly, y))              # the trapezoid across the seam
+            tau_i = np.concatenate(([lt], tau))
+            u_i = np.vstack((lu, u))
+        dt = np.diff(tau if first else tau_i)[:, None]
+        self._itae = self._itae + np.sum(0.5 * dt * (y[1:] + y[:-1]), axis=0)
+        self._tv = self._tv + np.nansum(np.abs(np.diff(u if first else u_i, axis=0)), axis=0)
+        self._vmax = np.maximum(self._vmax, np.max(np.abs(de), axis=0))
+        self._umax = np.fmax(self._umax, np.fmax.reduce(au, axis=0))
+        low = np.minimum.accumulate(np.vstack((self._min, a)), axis=0)[1:]
+        self._rise = np.maximum(self._rise, np.max(a - low, axis=0))
+        self._min = low[-1]
+        self._last = (tau[-1], y[-1], a[-1], u[-1])
+        self.samples += m
+        # windowed acceleration: starts whose window ends inside what is known, now
+        t = np.concatenate((self._carry_t, tau))
+        v = np.vstack((self._carry_v, de))
+        w = self.window
+        ready = (t + w < t[-1]) & (t <= t[-1] - w + 1e-12)
+        k = int(np.count_nonzero(ready))        # a prefix: t increases
+        self._accelerate(t, v, k)
+        self._carry_t, self._carry_v = t[k:], v[k:]
+
+    def _accelerate(self, t, v, k) -> None:
+        self._amax = self._peak_acceleration(t, v, k, self._amax)
+
+    def _peak_acceleration(self, t, v, k, amax):
+        if k == 0:
+            return amax
+        ts = t[:k]
+        ahead = np.column_stack([np.interp(ts + self.window, t, v[:, j])
+                                 for j in range(v.shape[1])])
+        dde = (ahead - v[:k]) / self.window
+        return np.maximum(amax, np.max(np.abs(dde), axis=0))
+
+    def result(self, t0: float = 0.0) -> MotionMetrics:
+        """The metrics of everything added so far; `t0` is the motion start's absolute time
+        [s]. The starts of the last window's length are judged as the motion's end."""
+        if self._last is None:
+            raise ValueError('no samples added')
+        t, v = self._carry_t, self._carry_v
+        amax = self._amax
+        if t.size:
+            keep = t <= t[-1] - self.window + 1e-12     # the rule of windowed_acceleration
+            amax = self._peak_acceleration(t, v, int(np.count_nonzero(keep)), amax)
+        amax = np.where(amax == -np.inf, np.nan, amax)     # no start: as evaluate gives
+        return MotionMetrics(
+            itae=self._itae, max_abs_velocity=self._vmax, max_abs_acceleration=amax,
+            final_abs_error=self._last[2], largest_rise=self._rise,
+            max_abs_torque=self._umax, chattering=self._tv, t0=float(t0),
+            duration=float(self._last[0]), window=self.window)
+
+
 def evaluate(t, q, dq, q_d, dq_d, u=None, window: float = ACCELERATION_WINDOW) -> MotionMetrics:
     """Metrics of a sampled motion; t [s] is shifted so that the first sample is t = 0."""
     t = np.asarray(t, dtype=float)
-    tau = t - t[0]
-    e = np.asarray(q, dtype=float) - q_d
-    de = np.asarray(dq, dtype=float) - dq_d
-    _, dde = windowed_acceleration(tau, de, window)
-    n = e.shape[1]
-    u = np.zeros((t.size, n)) if u is None else np.asarray(u, dtype=float)
-    return MotionMetrics(
-        itae=itae(tau, e),
-        max_abs_velocity=np.max(np.abs(de), axis=0),
-        max_abs_acceleration=np.max(np.abs(dde), axis=0) if dde.size else np.full(n, np.nan),
-        final_abs_error=np.abs(e[-1]),
-        largest_rise=largest_rise(e),
-        max_abs_torque=np.max(np.abs(u), axis=0),
-        chattering=total_variation(u),
-        t0=float(t[0]),
-        duration=float(tau[-1]),
-        window=window,
-    )
+    acc = MetricsAccumulator(window)
+    acc.add(t - t[0], np.asarray(q, dtype=float) - q_d, np.asarray(dq, dtype=float) - dq_d, u)
+    return acc.result(t0=float(t[0]))
