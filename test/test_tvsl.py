@@ -208,3 +208,70 @@ def test_discrete_tvsl_uses_the_torque_that_was_really_applied():
         q, dq = integrate.step(plant.model, data, q, dq, held, k * T, T, plant.disturbance)
     from tvsl_control.core.metrics import itae
     assert np.all(np.abs(itae(np.arange(N) * T, e) / _closed_form_itae() - 1) < 0.01)
+
+
+def _gap_run(reset: bool, T=1e-3, at=0.4, gap=27, timeout=25, after=10):
+    """1 kHz discrete TVSL; at `at` no state reaches the controller for `gap` periods (a machine
+    stall longer than smc_controller's state_timeout of `timeout` periods): the plant holds the
+    last command, then the zero one published at the timeout. Then the states come back and the
+    motion resumes; `reset`: as smc_controller does, TvslLaw.reset_observer() first."""
+    from tvsl_control.core import integrate
+    from tvsl_control.core.params import build_law, build_plant
+
+    sc = load_scenario('paper000').with_overrides(
+        plant={'sample_time': T}, controller={'law': 'tvsl_discrete', 'sample_time': T})
+    plant = build_plant(sc.plant)
+    law = build_law(sc.controller, q_start=plant.q0)
+    data = plant.model.create_data()
+    q, dq, held = plant.q0.copy(), np.zeros(2), np.zeros(2)
+    law.start(0.0, q, dq)
+    k_gap = int(round(at / T))
+    s, u = [], []
+    for k in range(k_gap + gap + 1 + after):
+        if k_gap < k <= k_gap + gap:  # no state answered
+            if k - k_gap > timeout:
+                held = np.zeros(2)
+        else:
+            if k == k_gap + gap + 1 and reset:
+                law.reset_observer()
+            out = law.step(k * T, q, dq, applied=held)
+            held = out.u
+            if k > k_gap:
+                s.append(np.abs(out.s).max())
+                u.append(np.abs(out.u).max())
+        q, dq = integrate.step(plant.model, data, q, dq, held, k * T, T, plant.disturbance)
+    return np.array(s), np.array(u)
+
+
+def test_discrete_tvsl_resumes_cleanly_after_a_state_timeout():
+    """A 27 ms stall at 1 kHz, beyond state_timeout (25 ms). With the observer's memory from
+    before the gap, the estimate across it takes the zero torque of the last step for what was
+    held over the whole gap, and the extrapolation carries that on: the states after the gap
+    are off the line by 0.04 rad/s and the torque wobbles (24, then 1 N m against ~9). Reset, the
+    first step back is answered as a motion start and the next states are on the line."""
+    s_kept, u_kept = _gap_run(reset=False)
+    s, u = _gap_run(reset=True)
+    print('after the gap, memory kept: |s|', s_kept.round(4), '|u|', u_kept.round(1))
+    print('after the gap, reset:       |s|', s.round(4), '|u|', u.round(1))
+    assert s[0] == s_kept[0]  # the gap's own excursion (zero torque for 2 ms): the same
+    assert np.all(np.isfinite(u)) and np.max(u[1:]) < 15.0  # bounded, no wobble after the kick
+    assert s[1] < 0.01 and np.all(s[2:] < 1e-3)  # back on the line from the 2nd step after
+    assert np.max(s_kept[1:3]) > 0.02  # what the memory from before the gap did instead
+
+
+def test_reset_observer_restarts_the_estimate_not_the_motion():
+    sc = load_scenario('paper000').with_overrides(controller={'law': 'tvsl_discrete'})
+    from tvsl_control.core.params import build_law
+    q0 = np.array([3.9269908169872414, 1.4959965017094252])
+    law = build_law(sc.controller, q_start=q0)
+    law.start(0.0, q0, np.zeros(2))
+    law.step(0.0, q0, np.zeros(2))
+    law.step(0.002, q0 + 1e-6, np.array([-1e-3, -1e-3]), applied=[1.0, 2.0])
+    designs, t0 = law.designs, law.t0
+    law.reset_observer()
+    assert law.designs == designs and law.t0 == t0
+    # answered like the first step of a motion: no lumped-error term
+    fresh = build_law(sc.controller, q_start=q0)
+    fresh.start(0.0, q0, np.zeros(2))
+    x = (0.5, q0 - 0.3, np.array([-1.0, -0.5]))
+    np.testing.assert_array_equal(law.step(*x, applied=[5.0, 5.0]).u, fresh.step(*x).u)

@@ -165,6 +165,19 @@ class TvslLaw:
         if self.discrete and old.discrete:
             self._prev, self._lumped = old._prev, old._lumped
 
+    def reset_observer(self) -> None:
+        """Forget the discrete law's step memory (last state, torque, lumped-error estimate).
+
+        For a stream that was interrupted (no states for longer than the caller's timeout): what
+        the plant held over the gap is not known (the last command, then zero or a driver's own
+        fallback), so an estimate across it, or an extrapolation from before it, would feed a
+        torque the plant never held back as a disturbance. The next step is then answered like
+        the first of a motion (no lumped-error term), the observer starts again from it, and
+        the motion (t0, e(0), lines) goes on. No effect on the laws as printed.
+        """
+        self._prev = None
+        self._lumped = None
+
     def slope(self, tau: float):
         """(c(tau), dc/dt(tau)) of eq. (4) at time tau [s] since the motion start."""
         # the same values as the np.where pair below; its two calls cost ~2 us a step, and

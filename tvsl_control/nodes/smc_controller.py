@@ -51,7 +51,11 @@ and a warning logged (the controller stops commanding: a ros2_control forward co
 otherwise hold the last torque for ever; what the arm then does is the driver's -- arm_sim's
 ``timeout_action``). When states return the running motion resumes (its time is the stamps);
 if they return with a stamp older than the last answered one (a restarted simulator), that
-state starts a new motion (t = 0), as a restarted controller would. With ``use_sim_time`` the
+state starts a new motion (t = 0), as a restarted controller would. Either way the discrete
+TVSL's observer starts again at the first state after the timeout (``reset_observer``): what the
+plant held over the gap is unknown, so nothing from before it is used. If no new motion can
+start from that state, it is dropped (not answered by the old motion's law) and the next
+state tries again. With ``use_sim_time`` the
 timeout counts simulated time, which stops with the simulator: nothing is then commanded in
 lockstep anyway (arm_sim waits for an answer). In a lockstep run on wall time a stall of the
 simulator longer than that would insert a command the simulator takes as an answer; lockstep
@@ -157,6 +161,7 @@ class SmcController(Node):
                                              lean.state_qos())
         self._timeout_timer = None
         self._idle = False
+        self._after_timeout = False  # the next answered state is the first after a state timeout
         self._progress = (0, 0)
         self._make_timeout_timer(int(values['state_timeout']))
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -242,21 +247,32 @@ class SmcController(Node):
                 log.info(f'design {name}: e0 = {d.e0:.9g} rad, A = {d.A:.9g} 1/s^2, '
                          f't_f = {d.t_f:.9g} s, J = {d.itae:.9g} rad s^2, branch {d.branch}')
 
-    def _swap(self, ns: int, q, dq) -> None:
+    def _swap(self, ns: int, q, dq) -> bool:
+        """Take the pending parameters into use at this state; False: do not answer it."""
         values, model, restart = self._pending
+        if restart:
+            try:
+                self._begin(ns, q, dq, values, model)
+            except ValueError as exc:
+                # no new motion from this state: the running law's t0 and memory belong to a
+                # motion that ended (a restarted plant's stamps may even lie before its t0), so
+                # it must not answer; the restart stays pending for the next state
+                self._drop('cannot start a motion here', f': {exc}')
+                return False
+            self._pending = None
+            self._values = values
+            return True
         self._pending = None
         self._values = values
         try:
-            if restart:
-                self._begin(ns, q, dq, values, model)
-                return
             law = build_law(values, model=model, q_start=self._q_start)
             law.resume(self._law)
         except ValueError as exc:  # validated already; keep the running law if it still fails
             self.get_logger().error(f'could not take the new parameters into use: {exc}')
-            return
+            return True
         self._law = law
         self.get_logger().info(f'retuned law in use from the state at stamp {ns * 1e-9:.6f} s')
+        return True
 
     def _gap(self, ns: int) -> None:
         """States were skipped (or the stamps do not advance by sample_time): counted, warned.
@@ -307,7 +323,8 @@ class SmcController(Node):
                 return
             self._cmd_matched = True
         if self._pending is not None:
-            self._swap(ns, q, dq)
+            if not self._swap(ns, q, dq):
+                return
         elif self._t0_ns is not None and abs(ns - self._last_ns - self._T_ns) * 2 > self._T_ns:
             self._gap(ns)
         if self._t0_ns is None:
@@ -316,6 +333,15 @@ class SmcController(Node):
             except ValueError as exc:
                 self._drop('cannot start a motion here', f': {exc}')
                 return
+        if self._after_timeout:
+            # the first state after a state timeout (the running motion resumes, or a new one
+            # started just now): what the plant held over the gap is unknown -- the last
+            # command, then the zero one, or a driver's own fallback -- so the discrete TVSL's
+            # observer starts again here instead of estimating across the gap
+            self._after_timeout = False
+            reset = getattr(self._law, 'reset_observer', None)
+            if reset is not None:
+                reset()
         eff = msg.effort  # the torque arm_sim held over the step that ended here
         applied = np.array([eff[i] for i in idx]) if len(eff) == m else None
         if applied is not None and not np.isfinite(applied).all():
@@ -368,6 +394,7 @@ class SmcController(Node):
                 self.get_logger().info('joint_states are back: commanding again')
         elif not self._idle and now - since > self._timeout * 1e9:
             self._idle = True
+            self._after_timeout = True
             self.timeouts += 1
             self._safe = [0.0] * self._n
             self._cmd_msg.data = self._safe
