@@ -63,29 +63,44 @@ class SwitchEvent:
 
 
 class _Dist:
-    """d(t) with a one-entry cache (RK4 asks twice for t + h/2 and for the sub-step ends).
+    """d(t) with a one-entry cache (RK4 asks twice for t + h/2, and the next step's first stage
+    time is usually this step's last: (k + 1) T == k T + T for ~70 % of k).
 
-    A :class:`Disturbance` is evaluated here with its own formula, ``A cos(w t + phi)`` (the
-    same operations, so the same numbers), without its call layers: d(t) is asked for three
-    times per RK4 step, and the layers cost as much as the arithmetic.
+    ``values(t)`` is d(t) as a list of n floats (for `_smooth_rk4`), ``dist(t)`` the array. A
+    :class:`Disturbance` is evaluated here with its own formula, ``A cos(w t + phi)``, per
+    joint on Python floats (numpy's float64 cos is the C library's: the same bits), instead of
+    four numpy calls on 3-vectors and the call layers.
     """
 
-    __slots__ = ('f', 't', 'v', '_awp')
+    __slots__ = ('f', 'n', 't', 'v', 'l', '_joints')
 
-    def __init__(self, f):
+    def __init__(self, f, n):
         self.f = f
+        self.n = n
         self.t = None
-        self.v = None
-        self._awp = ((f.amplitude, f.frequency, f.phase) if type(f) is Disturbance else None)
+        self.v = self.l = None
+        self._joints = None
+        if type(f) is Disturbance:
+            # broadcast as `u - d(t)` would, and fail the same way for a wrong size
+            self._joints = tuple(zip(*(np.broadcast_to(x, (n,)).tolist()
+                                       for x in (f.amplitude, f.frequency, f.phase))))
 
-    def __call__(self, t):
+    def values(self, t):
         if t != self.t:
-            if self._awp is not None:
-                a, w, p = self._awp
-                self.v = a * np.cos(w * t + p)
+            if self._joints is not None:
+                cos = math.cos
+                self.l = [a * cos(w * t + p) for a, w, p in self._joints]
+                self.v = None
             else:
                 self.v = np.asarray(self.f(t), dtype=float)
+                self.l = np.broadcast_to(self.v, (self.n,)).tolist()
             self.t = t
+        return self.l
+
+    def __call__(self, t):
+        lst = self.values(t)
+        if self.v is None:
+            self.v = np.array(lst)
         return self.v
 
 
@@ -138,6 +153,7 @@ class Integrator:
         self._strib = None if extra is None or not np.any(extra != 0) else extra
         self._inv_eps = 1.0 / fr.stribeck_velocity
         self._needs_sym = getattr(model, '_needs_sym', True)
+        self._dist_cache = None
 
     # ------------------------------------------------------------------ public
     def step(self, q, dq, u, t, T, disturbance=None, substeps=None):
@@ -167,13 +183,12 @@ class Integrator:
             if nsub < 1:
                 raise ValueError(f'substeps must be >= 1, got {substeps}')
         h = T / nsub
-        dist = None if disturbance is None else _Dist(disturbance)
+        dist = None if disturbance is None else self._dist_for(disturbance, data)
         q_in, dq_in = q, dq
         if not self._has_dry:
-            acc = self._smooth_acc(data, u, None, dist)
-            fac = _factors(h, n)
+            rk = _smooth_rk4(self._pm, data, u, self._visc, dist)
             for k in range(nsub):
-                q, dq = _rk4(acc, t + k * h, q, dq, h, fac)
+                q, dq = rk(t + k * h, q, dq, h)
         else:
             q, dq = self._advance_dry(data, q, dq, u, t, h, nsub, dist, events)
         if q is q_in:
@@ -182,35 +197,36 @@ class Integrator:
             dq = dq.copy()
         return q, dq
 
-    def _smooth_acc(self, data, u, s, dist):
-        """q''(t, q, v) with the dry-friction signs ``s`` frozen (None: no dry friction)."""
+    def _dist_for(self, disturbance, data):
+        """The cached d(t) of `disturbance`, kept from step to step for a `Disturbance` (a
+        function of t alone) used with the same scratch `data` (one user, one thread)."""
+        cached = self._dist_cache  # one read: the (disturbance, data, _Dist) triple stays whole
+        if cached is not None and cached[0] is disturbance and cached[1] is data:
+            return cached[2]
+        dist = _Dist(disturbance, self._n)
+        if dist._joints is not None:
+            self._dist_cache = (disturbance, data, dist)
+        return dist
+
+    def _smooth_step(self, data, u, s, dist):
+        """rk(t, q, v, h) -> (q, v) after one RK4 step with the dry-friction signs ``s`` frozen."""
         pm = self._pm
         visc = self._visc
+        ub = u - s * self._coul
+        if self._strib is None:  # the common case (eq. 49 friction)
+            return _smooth_rk4(pm, data, ub, visc, dist)
+        sse = s * self._strib
+        mse = -s * self._inv_eps
         aba = pin.aba
-        ub = u if s is None else u - s * self._coul
-        strib = None
-        if s is not None and self._strib is not None:
-            sse = s * self._strib
-            mse = -s * self._inv_eps
-            strib = (sse, mse)
-        if strib is None and dist is None:
-            if visc is None:
-                return lambda tt, qq, vv: aba(pm, data, qq, vv, ub)
-            return lambda tt, qq, vv: aba(pm, data, qq, vv, ub - visc * vv)
-        if strib is None:  # the common case (eq. 49 friction, a disturbance), without branches
-            if visc is None:
-                return lambda tt, qq, vv: aba(pm, data, qq, vv, ub - dist(tt))
-            return lambda tt, qq, vv: aba(pm, data, qq, vv, ub - visc * vv - dist(tt))
 
         def acc(tt, qq, vv):
             tau = ub if visc is None else ub - visc * vv
-            if strib is not None:
-                # the exponent is clipped at 0: the frozen-sign extension past v = 0 stays bounded
-                tau = tau - strib[0] * np.exp(np.minimum(strib[1] * vv, 0.0))
+            # the exponent is clipped at 0: the frozen-sign extension past v = 0 stays bounded
+            tau = tau - sse * np.exp(np.minimum(mse * vv, 0.0))
             if dist is not None:
                 tau = tau - dist(tt)
             return aba(pm, data, qq, vv, tau)
-        return acc
+        return lambda t, q, v, h: _rk4(acc, t, q, v, h)
 
     def _stuck_solver(self, data, u, s, S, dist):
         """(t, q, v) -> (q'', lambda_S) with the joints of mask S held at rest."""
@@ -299,25 +315,29 @@ class Integrator:
                 return s, None, None
 
     def _dynamics(self, data, u, s, S, dist, solver):
-        """(acc, lam_fn, iS) of a mode; lam_fn and iS are None when no joint is held."""
+        """(rk, lam_fn, iS) of a mode: rk(t, q, v, h) -> (q, v) one RK4 step, None when every
+        joint is held (the state does not move); lam_fn and iS are None when no joint is held."""
         if S is None:
-            return self._smooth_acc(data, u, s, dist), None, None
+            return self._smooth_step(data, u, s, dist), None, None
         solve, iS = solver
         if iS.size == self._n:
-            acc = None  # everything held: the state does not move
+            rk = None
         else:
             def acc(tt, qq, vv):
                 return solve(tt, qq, vv)[0]
 
+            def rk(t, q, v, h):
+                return _rk4(acc, t, q, v, h)
+
         def lam_fn(tt, qq, vv):
             return solve(tt, qq, vv)[1]
-        return acc, lam_fn, iS
+        return rk, lam_fn, iS
 
     def _advance_dry(self, data, q, dq, u, t, h, nsub, dist, events):
         s, S, solver = self._mode(data, t, q, dq, u, dist)
         if events is not None:
             _record(events, t, (), self._dry & (dq == 0.0), S)
-        acc, lam_fn, iS = self._dynamics(data, u, s, S, dist, solver)
+        rk, lam_fn, iS = self._dynamics(data, u, s, S, dist, solver)
         level = self._level
         tol = self.time_tol
         for k in range(nsub):
@@ -329,11 +349,7 @@ class Integrator:
                 if hh <= 0.0:
                     break
                 # --- one smooth sub-step in the current mode
-                if acc is None:
-                    q1, dq1 = q, dq
-                else:
-                    # (the remainders after an event have step lengths that do not recur)
-                    q1, dq1 = _rk4(acc, tc, q, dq, hh, _factors(hh, self._n) if nev == 0 else None)
+                q1, dq1 = (q, dq) if rk is None else rk(tc, q, dq, hh)
                 # --- did a sliding joint cross zero velocity, or a held joint break away?
                 # (tested on a list: ndarray.any() alone costs 0.6 us, more than the rest)
                 neg = s * dq1 < 0.0
@@ -347,7 +363,7 @@ class Integrator:
                     q, dq = q1, dq1
                     break
                 nev += 1
-                theta, q1, dq1 = _locate(acc, lam_fn, tc, q, dq, hh, s,
+                theta, q1, dq1 = _locate(rk, lam_fn, tc, q, dq, hh, s,
                                          _EMPTY if cross is None else cross,
                                          None if brk is None else (iS[brk], brk, level),
                                          tol, q1, dq1)
@@ -364,7 +380,7 @@ class Integrator:
                 if events is not None:
                     _record(events, tc, crossed,
                             np.zeros(self._n, bool) if S_old is None else S_old, S)
-                acc, lam_fn, iS = self._dynamics(data, u, s, S, dist, solver)
+                rk, lam_fn, iS = self._dynamics(data, u, s, S, dist, solver)
         return q, dq
 
 
@@ -381,47 +397,69 @@ def _record(events, t, crossed, was_held, S_new):
             events.append(SwitchEvent(float(t), int(j), 'breakaway'))
 
 
-_FACTOR_CACHE: dict = {}
-_FACTOR_CACHE_SIZE = 256
-
-
-def _factors(h, n):
-    """(h/2, h, h/6, 2) as float arrays of shape (n,), cached per (h, n), for `_rk4`.
-
-    A float * array product costs 0.34 us on a 3-vector, an array * array one 0.21 us, and the
-    product is the same number; RK4 has ten of them. Step lengths repeat (T / substeps, and
-    (t + h) - t takes a few values per binade of t), so a small cache almost always hits.
-    """
-    key = (h, n)
-    f = _FACTOR_CACHE.get(key)
-    if f is None:
-        if len(_FACTOR_CACHE) >= _FACTOR_CACHE_SIZE:
-            _FACTOR_CACHE.clear()
-        f = tuple(np.full(n, x) for x in (0.5 * h, h, h / 6.0, 2.0))
-        for a in f:
-            a.setflags(write=False)
-        _FACTOR_CACHE[key] = f
-    return f
-
-
-def _rk4(acc, t, q, v, h, factors=None):
-    """One classical RK4 step of q' = v, v' = acc(t, q, v).
-
-    `factors`: (h/2, h, h/6, 2.0) as floats or as arrays from `_factors` (faster, same numbers).
-    """
+def _rk4(acc, t, q, v, h):
+    """One classical RK4 step of q' = v, v' = acc(t, q, v)."""
     h2 = 0.5 * h
-    H2, H, H6, TWO = (h2, h, h / 6.0, 2.0) if factors is None else factors
     k1 = acc(t, q, v)
-    v2 = v + H2 * k1
-    k2 = acc(t + h2, q + H2 * v, v2)
-    v3 = v + H2 * k2
-    k3 = acc(t + h2, q + H2 * v2, v3)
-    v4 = v + H * k3
-    k4 = acc(t + h, q + H * v3, v4)
-    return q + H6 * (v + TWO * (v2 + v3) + v4), v + H6 * (k1 + TWO * (k2 + k3) + k4)
+    v2 = v + h2 * k1
+    k2 = acc(t + h2, q + h2 * v, v2)
+    v3 = v + h2 * k2
+    k3 = acc(t + h2, q + h2 * v2, v3)
+    v4 = v + h * k3
+    k4 = acc(t + h, q + h * v3, v4)
+    h6 = h / 6.0
+    return q + h6 * (v + 2.0 * (v2 + v3) + v4), v + h6 * (k1 + 2.0 * (k2 + k3) + k4)
 
 
-def _locate(acc, lam_fn, t0, q0, v0, h, s, cross, brk, tol, q1, v1):
+def _smooth_rk4(pm, data, ub, visc, dist):
+    """rk(t, q, v, h) -> (q, v): `_rk4` of q'' = ABA(q, v, ub - visc v - d(t)), the smooth
+    mode (dry-friction signs frozen into ``ub``, no Stribeck term; ``visc``, ``dist`` may be
+    None), with its vector arithmetic on Python floats per joint.
+
+    The same operations in the same order as `_rk4` with that acceleration, so the same bits;
+    only ABA's arguments become arrays. On 3-vectors a numpy operation costs ~0.25 us and RK4
+    has 36 of them (stage torques included); the float version of the step is ~15 % cheaper.
+    """
+    aba, arr = pin.aba, np.array
+    ubl = ub.tolist()
+    viscl = None if visc is None else visc.tolist()
+    if viscl is None and dist is None:
+        def tau(vl, tt):
+            return ub
+    elif viscl is None:
+        def tau(vl, tt):
+            return arr([a - d for a, d in zip(ubl, dist.values(tt))])
+    elif dist is None:
+        def tau(vl, tt):
+            return arr([a - c * b for a, c, b in zip(ubl, viscl, vl)])
+    else:
+        def tau(vl, tt):
+            return arr([a - c * b - d for a, c, b, d in zip(ubl, viscl, vl, dist.values(tt))])
+
+    def rk(t, q, v, h):
+        h2 = 0.5 * h
+        th2 = t + h2
+        ql, vl = q.tolist(), v.tolist()
+        k1 = aba(pm, data, q, v, tau(vl, t)).tolist()
+        v2 = [b + h2 * k for b, k in zip(vl, k1)]
+        k2 = aba(pm, data, arr([a + h2 * b for a, b in zip(ql, vl)]), arr(v2),
+                 tau(v2, th2)).tolist()
+        v3 = [b + h2 * k for b, k in zip(vl, k2)]
+        k3 = aba(pm, data, arr([a + h2 * b for a, b in zip(ql, v2)]), arr(v3),
+                 tau(v3, th2)).tolist()
+        v4 = [b + h * k for b, k in zip(vl, k3)]
+        k4 = aba(pm, data, arr([a + h * b for a, b in zip(ql, v3)]), arr(v4),
+                 tau(v4, t + h)).tolist()
+        h6 = h / 6.0
+        q1, v1 = [], []
+        for a, b, b2, b3, b4, c1, c2, c3, c4 in zip(ql, vl, v2, v3, v4, k1, k2, k3, k4):
+            q1.append(a + h6 * (b + 2.0 * (b2 + b3) + b4))
+            v1.append(b + h6 * (c1 + 2.0 * (c2 + c3) + c4))
+        return arr(q1), arr(v1)
+    return rk
+
+
+def _locate(rk, lam_fn, t0, q0, v0, h, s, cross, brk, tol, q1, v1):
     """Earliest theta in (0, 1] at which an event function changes sign.
 
     Event functions: ``s_j v_j`` for the joints in ``cross`` and ``level_j - |lambda_j|`` for the
@@ -430,7 +468,7 @@ def _locate(acc, lam_fn, t0, q0, v0, h, s, cross, brk, tol, q1, v1):
     theta and the state at it, on the crossed side (event function <= 0).
     """
     def stepper(hx):
-        return (q0, v0) if acc is None else _rk4(acc, t0, q0, v0, hx)
+        return (q0, v0) if rk is None else rk(t0, q0, v0, hx)
 
     def g(theta, qq, vv):
         vals = []
