@@ -174,14 +174,18 @@ def test_lockstep_paper000_matches_the_in_process_run(ros, probe):
     probe.start()
     sim, ctl = launch()
     rc, sim_out = finish(ros, sim)
-    time.sleep(0.2)
+    N = int(round(duration / T))
+    # arm_sim ends once the last state is answered; the probe hears that answer's reference a
+    # moment later (a fixed 0.2 s raced a loaded machine)
+    if rc == 0:
+        wait_until(lambda: refs and stamp_ns(refs[-1][1]) >= N * 2_000_000, 30.0,
+                   'the reference of the last state')
     ctl_out = ros.stop(ctl)
     print(sim_out, ctl_out, sep='\n')
     assert rc == 0, sim_out
     summary = summary_numbers(sim_out)
     print(f'lockstep paper 000, T = 2 ms: {summary["line"]}')
 
-    N = int(round(duration / T))
     js, rf = by_stamp(states), by_stamp(refs)
     assert sorted(js) == [k * 2_000_000 for k in range(N + 1)], 'every state 0..N, once each'
     # One reference per state. The probe may match the controller's publishers a moment after

@@ -348,7 +348,8 @@ def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe
     ctl.wait(timeout=10)
     k_kill = stamp_ns(states[-1][1])
     dq_kill = np.abs(states[-1][1].velocity).max()
-    time.sleep(1.2)
+    # 1.2 s of simulated time held (not of wall time: a loaded machine slows the simulation)
+    wait_until(lambda: stamp_ns(states[-1][1]) >= k_kill + 1200 * MS, 30.0, '1.2 s held')
     k_held = stamp_ns(states[-1][1])
     ctl2 = ros.start(CTL, *ctl_args)
     n_refs = len(refs)
@@ -421,9 +422,18 @@ def test_lockstep_pipeline_survives_killed_recorder_and_controller(ros, probe, t
     wait_until(lambda: stamp_ns(states[-1][1]) > 8000 * MS, 30.0, '8 s simulated')
     ctl.kill()
     ctl.wait(timeout=10)
-    time.sleep(0.3)
-    k_kill = stamp_ns(states[-1][1])
-    time.sleep(0.5)
+    # arm_sim re-sends its pending state every 0.2 s without a command: two copies of a stamp
+    # mark where it waits (a fixed sleep raced a probe that was behind on a loaded machine);
+    # then two more re-sends, 0.4 s, without a newer state
+    n_kill = len(states)
+
+    def resent(times):
+        seen = [stamp_ns(m) for _, m in list(states)[n_kill - 1:]]
+        return seen.count(max(seen)) >= times
+
+    wait_until(lambda: resent(2), 30.0, 'arm_sim re-sending the pending state')
+    k_kill = max(stamp_ns(m) for _, m in list(states)[n_kill - 1:])
+    wait_until(lambda: resent(4), 30.0, 'two more re-sends')
     assert stamp_ns(states[-1][1]) == k_kill, 'lockstep: nothing integrated without a command'
     ctl2 = ros.start(CTL, *ctl_args)
     rc, sim_out = finish(ros, sim, timeout=60.0)
@@ -464,7 +474,10 @@ def test_lockstep_pipeline_survives_killed_recorder_and_controller(ros, probe, t
     assert counts['/joint_states'] == len(stamps) > 200
     assert sum(counts.values()) == our_total
     np.testing.assert_array_equal(stamps, np.arange(len(stamps)) * 2 * MS)  # a prefix from 0
-    assert killed_at - log_end < 1.0 + 0.5, 'at most the last flush period (1 s) is lost'
+    # at most the last flush period (1 s) is lost, plus the lag of a starved writer thread: 0.06-
+    # 0.81 s measured with two busy loops on the 2 cores, so 1 s of slack (a wall-clock bound:
+    # the recorder stamps its log times on receipt)
+    assert killed_at - log_end < 1.0 + 1.0, 'at most about the last flush period (1 s) is lost'
 
 
 # ---------------------------------------------------------------------- bags
