@@ -154,6 +154,9 @@ class Integrator:
         self._inv_eps = 1.0 / fr.stribeck_velocity
         self._needs_sym = getattr(model, '_needs_sym', True)
         self._dist_cache = None
+        # as Python floats, for the smooth-mode RK4 (`_smooth_rk4`)
+        self._visc_l = None if self._visc is None else self._visc.tolist()
+        self._coul_l = self._coul.tolist()
 
     # ------------------------------------------------------------------ public
     def step(self, q, dq, u, t, T, disturbance=None, substeps=None):
@@ -186,7 +189,7 @@ class Integrator:
         dist = None if disturbance is None else self._dist_for(disturbance, data)
         q_in, dq_in = q, dq
         if not self._has_dry:
-            rk = _smooth_rk4(self._pm, data, u, self._visc, dist)
+            rk = _smooth_rk4(self._pm, data, u.tolist(), self._visc_l, dist)
             for k in range(nsub):
                 q, dq = rk(t + k * h, q, dq, h)
         else:
@@ -212,9 +215,10 @@ class Integrator:
         """rk(t, q, v, h) -> (q, v) after one RK4 step with the dry-friction signs ``s`` frozen."""
         pm = self._pm
         visc = self._visc
+        if self._strib is None:  # the common case (eq. 49 friction): u - s coul on floats
+            ubl = [a - b * c for a, b, c in zip(u.tolist(), s.tolist(), self._coul_l)]
+            return _smooth_rk4(pm, data, ubl, self._visc_l, dist)
         ub = u - s * self._coul
-        if self._strib is None:  # the common case (eq. 49 friction)
-            return _smooth_rk4(pm, data, ub, visc, dist)
         sse = s * self._strib
         mse = -s * self._inv_eps
         aba = pin.aba
@@ -411,19 +415,22 @@ def _rk4(acc, t, q, v, h):
     return q + h6 * (v + 2.0 * (v2 + v3) + v4), v + h6 * (k1 + 2.0 * (k2 + k3) + k4)
 
 
-def _smooth_rk4(pm, data, ub, visc, dist):
+def _smooth_rk4(pm, data, ubl, viscl, dist):
     """rk(t, q, v, h) -> (q, v): `_rk4` of q'' = ABA(q, v, ub - visc v - d(t)), the smooth
-    mode (dry-friction signs frozen into ``ub``, no Stribeck term; ``visc``, ``dist`` may be
-    None), with its vector arithmetic on Python floats per joint.
+    mode (dry-friction signs frozen into ``ub``, no Stribeck term; ``viscl``, ``dist`` may be
+    None), with its vector arithmetic on Python floats per joint (``ubl``, ``viscl``: lists).
 
     The same operations in the same order as `_rk4` with that acceleration, so the same bits;
     only ABA's arguments become arrays. On 3-vectors a numpy operation costs ~0.25 us and RK4
     has 36 of them (stage torques included); the float version of the step is ~15 % cheaper.
+    The first stage is kept for the last (t, q, v): `_locate` steps again and again from the
+    same state with other lengths.
     """
     aba, arr = pin.aba, np.array
-    ubl = ub.tolist()
-    viscl = None if visc is None else visc.tolist()
+    first = [None] * 6   # t, q, v (the arrays) -> ql, vl, k1
     if viscl is None and dist is None:
+        ub = arr(ubl)
+
         def tau(vl, tt):
             return ub
     elif viscl is None:
@@ -439,8 +446,12 @@ def _smooth_rk4(pm, data, ub, visc, dist):
     def rk(t, q, v, h):
         h2 = 0.5 * h
         th2 = t + h2
-        ql, vl = q.tolist(), v.tolist()
-        k1 = aba(pm, data, q, v, tau(vl, t)).tolist()
+        if first[1] is q and first[2] is v and first[0] == t:  # (never written in place here)
+            ql, vl, k1 = first[3], first[4], first[5]
+        else:
+            ql, vl = q.tolist(), v.tolist()
+            k1 = aba(pm, data, q, v, tau(vl, t)).tolist()
+            first[:] = t, q, v, ql, vl, k1
         v2 = [b + h2 * k for b, k in zip(vl, k1)]
         k2 = aba(pm, data, arr([a + h2 * b for a, b in zip(ql, vl)]), arr(v2),
                  tau(v2, th2)).tolist()
@@ -470,9 +481,17 @@ def _locate(rk, lam_fn, t0, q0, v0, h, s, cross, brk, tol, q1, v1):
     def stepper(hx):
         return (q0, v0) if rk is None else rk(t0, q0, v0, hx)
 
+    # one crossing joint is the rule: its s_j v_j on floats (4 numpy calls less per evaluation)
+    single = cross.size == 1
+    if single:
+        j_c = int(cross[0])
+        s_c = float(s[j_c])
+
     def g(theta, qq, vv):
         vals = []
-        if cross.size:
+        if single:
+            vals.append(s_c * float(vv[j_c]))
+        elif cross.size:
             vals.append(np.min(s[cross] * vv[cross]))
         if brk is not None:
             _, kk, level = brk
