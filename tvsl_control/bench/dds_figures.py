@@ -892,6 +892,11 @@ and the law in compiled code (arm_sim's step, mostly the integrator, is {simshar
 node work) and either the
 three nodes in one process (intra-process delivery, no wake-ups) or a transport that polls
 instead of waking; on this machine the processes also share two vCPUs with whatever else runs.
+Polling in the lean loop was tried and not kept (zero-timeout waits with `sched_yield` for up
+to 1 ms before a blocking wait, which saves the main thread's wake-up after the DDS listener
+thread's; 3 interleaved runs each on 2026-12-12 with other work loading the machine): two
+processes 4.4-4.9x without, 2.8-7.9x with; three processes 1.7-3.9x without, 1.4-2.1x with.
+The polling nodes take the vCPUs that the recorder and the DDS listener threads need.
 """
 
 REALTIME_DETAILS = """
