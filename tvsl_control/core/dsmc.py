@@ -124,35 +124,44 @@ class DsmcLaw:
         dql = (dq if type(dq) is np.ndarray else np.asarray(dq, dtype=float)).tolist()
         # The expressions are those of the module docstring, evaluated in numpy's order (so the
         # same bits): e.g. |-ff + x| of eqs. (51)/(52) as |x - ff| (IEEE a - b = a + (-b)).
-        e_p, e_v, ff = [], [], []
-        for qi, vi, qdi, vdi, vdi_prev in zip(ql, dql, q_d, dq_d, self._dq_d_prev):
-            e_p.append(qi - qdi)
-            e_v.append(vi - vdi)
-            ff.append((vdi - vdi_prev) / T)  # dX_d(k) / T
-        s, shaping, x = [], [], []
+        e_v, ff, s, shaping, x = [], [], [], [], []
+        joints = self._joints
         if self.terminal:
-            # both odd roots sign(y) |y|^p in one np.power over 2n values; sign(y) |y|^p is
-            # copysign(|y|^p, y) (|y|^p >= 0 or NaN)
-            y = e_p + [ep + T * ev for ep, ev in zip(e_p, e_v)]
-            mag = (np.array([abs(v) for v in y]) ** self.p).tolist()
+            e_p, y, size = [], [], []
+            for qi, vi, qdi, vdi, vdi_prev in zip(ql, dql, q_d, dq_d, self._dq_d_prev):
+                ep = qi - qdi
+                ev = vi - vdi
+                e_p.append(ep)
+                e_v.append(ev)
+                ff.append((vdi - vdi_prev) / T)  # dX_d(k) / T
+                y.append(ep + T * ev)
+                size.append(abs(ep))
+            size += [abs(v) for v in y]
+            # both odd roots sign(x) |x|^p in one np.power over 2n values (np.power's bits, not
+            # libm's pow); sign(x) |x|^p is copysign(|x|^p, x) as |x|^p is >= 0 or NaN
+            mag = (np.array(size) ** self.p).tolist()
             copysign = math.copysign
-            for (lam, lam_T, _, _, _), ep, ev, f, m_ep, m_next, y_next in zip(
-                    self._joints, e_p, e_v, ff, mag, mag[self.n:], y[self.n:]):
+            for (lam, lam_T, _, _, _), ep, ev, f, m_ep, m_y, yi in zip(
+                    joints, e_p, e_v, ff, mag, mag[self.n:], y):
                 p_ep = copysign(m_ep, ep)
-                ahead = lam_T * copysign(m_next, y_next)
+                ahead = lam_T * copysign(m_y, yi)
                 s.append(ev + lam * p_ep)
                 shaping.append(ahead - lam_T * p_ep)
                 x.append(abs(ahead - f))
         else:
-            for (lam, _, _, _, _), ep, ev, f in zip(self._joints, e_p, e_v, ff):
-                s.append(ev + lam * ep)
+            for (lam, _, _, _, _), qi, vi, qdi, vdi, vdi_prev in zip(
+                    joints, ql, dql, q_d, dq_d, self._dq_d_prev):
+                ev = vi - vdi
+                f = (vdi - vdi_prev) / T  # dX_d(k) / T
+                s.append(ev + lam * (qi - qdi))
                 sh = lam * ev
                 shaping.append(sh)
                 x.append(abs(sh - f))
+                ff.append(f)
         cross = self.delta_d.dot(np.array(x)).tolist()
         eps, v = [], []
         boundary = self._any_boundary
-        for (_, _, h, delta_a, b), si, sh, f, c in zip(self._joints, s, shaping, ff, cross):
+        for (_, _, h, delta_a, b), si, sh, f, c in zip(joints, s, shaping, ff, cross):
             e = delta_a + c + h * abs(si)
             if boundary:   # s / (|s| + delta) on every joint, 0/0 = NaN as numpy gives
                 den = abs(si) + b
