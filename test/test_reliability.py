@@ -324,6 +324,36 @@ def test_parameter_refusals_name_the_rule(ros, probe, tmp_path):
 
 
 # ---------------------------------------------------------------------- restarts (real time)
+def test_a_stall_of_arm_sim_is_not_a_silent_controller(ros, probe):
+    """Real time: arm_sim itself stopped (SIGSTOP) for 0.3 s, 6 times its command_timeout of
+    25 periods. No state went out meanwhile, so nothing was left unanswered: when it goes on,
+    the controller's commands are applied, not timeout_action's zero torque."""
+    states = probe.collect(JointState, 'joint_states')
+    probe.start()
+    sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'lockstep:=false',
+                    '-p', 'publish_clock:=false', '-p', 'duration:=0.0',
+                    '-p', 'command_timeout:=25')
+    ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-p', 'use_sim_time:=false')
+    wait_until(lambda: any(m.effort[0] for _, m in states[-50:]), 30.0, 'the first answer')
+    t0 = next(stamp_ns(m) for _, m in list(states) if m.effort[0])
+    wait_until(lambda: stamp_ns(states[-1][1]) > t0 + 200 * MS, 10.0, '0.2 s of motion')
+    os.kill(sim.pid, signal.SIGSTOP)
+    time.sleep(0.3)
+    os.kill(sim.pid, signal.SIGCONT)
+    k_cont = stamp_ns(states[-1][1])
+    wait_until(lambda: stamp_ns(states[-1][1]) > k_cont + 300 * MS, 10.0, '0.3 s more')
+    out = ros.stop(sim, signal.SIGTERM)    # first: then the controller is never missed
+    ctl_out = ros.stop(ctl)
+    print(out, ctl_out, sep='\n')
+    assert sim.returncode == 0, out
+    worst = float(re.search(r'worst ([\d.]+) ms', out).group(1))
+    assert worst > 250.0, 'arm_sim was stopped for 0.3 s'
+    assert 'no command for' not in out, out
+    # and the torques after the stall are the controller's (law (5) never answers exactly 0)
+    after = [m.effort for s, m in by_stamp(states).items() if s > k_cont + 50 * MS]
+    assert after and all(e[0] != 0.0 and e[1] != 0.0 for e in after)
+
+
 def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe):
     """Real time: SIGKILL the controller mid-motion. arm_sim's command_timeout applies
     timeout_action 'hold' (gravity compensated, velocity damped): the arm comes to rest where it

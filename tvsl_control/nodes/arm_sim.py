@@ -30,7 +30,8 @@ Real time (``lockstep: false``): a thread keeps a wall-clock schedule with absol
 t_start + k T (no drifting sleeps). At each deadline it takes the latest command, integrates one
 step and publishes. Until the first command arrives the arm is held at its initial state (brakes
 on; states are still published on schedule). After that, no command for ``command_timeout``
-periods applies the ``timeout_action`` torque (logged once, and again when commands return):
+periods (states published without an answer; a stall of arm_sim itself does not count) applies
+the ``timeout_action`` torque (logged once, and again when commands return):
 ``zero`` (default; torque off -- under gravity the arm falls, the planar arm swings as a
 frictionless double pendulum) or ``hold`` (C(q, dq) dq + G(q) - D(q) (2 w dq + w^2 (q - q_hold))
 with w = 20 rad/s, from the arm's own model: gravity compensated, the arm brought back to
@@ -115,7 +116,7 @@ class ArmSim(Node):
         self._q = np.array(setup.q0, dtype=float)
         self._dq = np.array(setup.dq0, dtype=float)
         self._effort = [0.0] * self._n
-        self._cmd = None  # (seq, u, monotonic time) of the last good command
+        self._cmd = None  # (seq, u, states published when it came) of the last good command
         self._cmd_seq = 0
         self._bad_commands = 0
         self._resends = 0
@@ -264,7 +265,7 @@ class ArmSim(Node):
             return
         u = np.array(data, dtype=float)
         self._cmd_seq += 1
-        self._cmd = (self._cmd_seq, u, time.monotonic())
+        self._cmd = (self._cmd_seq, u, self._k)   # k: the states published until it came
         if not self._lockstep or self.done or not self._published:
             return
         if self._t_first_step is None:
@@ -325,8 +326,10 @@ class ArmSim(Node):
                     self._k += 1
                     self._publish()
                 else:
-                    seq, u, when = cmd
-                    if now - when > self._command_timeout * T:
+                    # counted in states published, not wall time: a stall of arm_sim's own
+                    # (no states went out) is no silence of the controller's
+                    seq, u, k_cmd = cmd
+                    if self._k - k_cmd > self._command_timeout:
                         if not self._timed_out:
                             self._timed_out = True
                             self._hold_q = self._q.copy()
