@@ -12,6 +12,7 @@ from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
+from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_typestore
@@ -61,8 +62,17 @@ def publish_at_rate(pubs_and_makers, count: int, rate: float = RATE) -> None:
         delay = start + i / rate - time.monotonic()
         if delay > 0:
             time.sleep(delay)
+        if i == 0:
+            first = time.monotonic()
         for pub, make in pubs_and_makers:
             pub.publish(make(i))
+    return time.monotonic() - first      # the publishing span [s], as this process kept it
+
+
+def all_acked(pub, timeout: float = 20.0) -> None:
+    """Every message of reliable `pub` is in the recorder's reader (no fixed sleep): the
+    recorder takes what is queued before it closes the bag on SIGINT/SIGTERM."""
+    assert pub.wait_for_all_acked(Duration(seconds=timeout)), 'the recorder did not ack'
 
 
 def start_recorder(ros, tmp_path, *extra):
@@ -98,9 +108,11 @@ def test_sigint_finishes_a_complete_bag(ros, node, tmp_path):
     wait_for_subscriber(reliable)
     wait_for_subscriber(best_effort)
     count = int(RATE * DURATION)
-    publish_at_rate([(reliable, joint_state),
-                     (best_effort, lambda i: Float64MultiArray(data=[float(i), 1.0]))], count)
-    time.sleep(0.3)
+    pub_span = publish_at_rate(
+        [(reliable, joint_state),
+         (best_effort, lambda i: Float64MultiArray(data=[float(i), 1.0]))], count)
+    all_acked(reliable)
+    time.sleep(0.05)   # best effort has no ack: a moment for its last messages (>= 90 % asked)
     out = ros.stop(proc, signal.SIGINT)
     assert proc.returncode == 0, out
     assert f'/joint_states {count} [sensor_msgs/msg/JointState]' in out, out
@@ -123,9 +135,11 @@ def test_sigint_finishes_a_complete_bag(ros, node, tmp_path):
         assert (cmd.data[1:, 0] > cmd.data[:-1, 0]).all()
         js = ours.joint_states()
         assert js.position[:, 0].tolist() == [float(i) for i in range(count)]
-        # log time is receive time: it follows the publishing schedule
+        # log time is receive time: it follows the publishing (not a bag time base of its
+        # own); the first and the last message can each be delayed on a loaded machine, so
+        # the spans agree to a delivery delay, bounded generously
         span = js.log_time[-1] - js.log_time[0]
-        assert 0.8 * (count - 1) / RATE < span < 2.0 * (count - 1) / RATE
+        assert abs(span - pub_span) < 0.2 * pub_span + 0.3, (span, pub_span)
 
 
 def test_sigterm_finishes_a_complete_bag_in_a_namespace(ros, node, tmp_path):
@@ -135,7 +149,7 @@ def test_sigterm_finishes_a_complete_bag_in_a_namespace(ros, node, tmp_path):
     wait_for_subscriber(pub)
     count = int(RATE * DURATION)
     publish_at_rate([(pub, joint_state)], count)
-    time.sleep(0.3)
+    all_acked(pub)
     out = ros.stop(proc, signal.SIGTERM)
     assert proc.returncode == 0, out
     assert f'wrote {count} messages' in out, out
