@@ -101,6 +101,8 @@ def law_step(ctx) -> Result:
                     for k in range(len(r.t)):
                         lw.step(r.t[k], r.q[k], r.dq[k])
             prof = profile_text(steps, top=10)
+            parts = _dtsmc_parts(lw, r)
+    b = BEFORE_LAW_STEP
     details = f"""
 Method: `law.step(t, q, dq)` of a law built by `build_law` from `config/{SCENARIO}.yaml`
 (paper 001's model errors D^ = 0.95 D, C^ = 0.8 C, G^ = 0.9 G, F^ = 0.95 F; the TVSL laws drive
@@ -109,26 +111,75 @@ with `perf_counter_ns` over the 1001 states of a 2 s closed-loop run of the same
 passes. Baseline: the same law object with a controller model whose D, C, G come from
 `core/closed_form.py` (numpy) instead of Pinocchio.
 
-What was changed (same numbers bit for bit; 11 closed-loop scenario variants compared before
-and after): one fused Pinocchio call for D^ and C^ dq + G^ + F^ (`inertia_and_bias`), the TVSL
-slope constant after t_f instead of two `np.where`, `np.any(boundary)` and `np.clip` decided
-or replaced once per law, the sinusoid's constant products taken once, `ndarray.dot` instead
-of `@`, one signed-power call for both DTSMC roots, the output built without the frozen
-dataclass's per-field `__setattr__`. Before (same machine, same method): dlsmc 19.2, dtsmc
-26.3, tvsl 17.7, tvsl_discrete 19.8 us median.
+What was changed, same numbers bit for bit (24 closed-loop scenario variants of papers 000 and
+001 -- sub-steps, boundary layers, effort limits, delta_D, model scales, TVSL laws on the SCARA --
+and the laws and models on random states, NaN and zero velocities included, compared before
+and after). First: one fused Pinocchio call for D^ and C^ dq + G^ + F^ (`inertia_and_bias`),
+the TVSL slope constant after t_f, no per-step `np.any` / `np.clip` / `np.where`, the output
+built without the frozen dataclass's `__setattr__` (before that: dlsmc 19.2, dtsmc 26.3, tvsl
+17.7, tvsl_discrete 19.8 us). Then, for this target: the DSMC step does its per-joint
+arithmetic on Python floats (a numpy call on a 3-vector costs ~0.25 us, the same IEEE
+operation on floats ~0.03 us) in numpy's order of operations, and keeps numpy only where
+Python would not give the same bits: the odd roots (`np.power` is not libm's `pow`: they
+differ in the last bit for ~5 % of arguments), the two matrix-vector products (BLAS sums in
+another order than a Python loop) and Pinocchio; the sinusoid reference per joint with
+`math.sin` / `math.cos` (numpy's float64 sin and cos are the C library's: no difference in 3e5
+arguments); C^ dq + G^ + F^ of `inertia_and_bias` per joint on floats (all laws use it; ~1.3 us
+less). Before these (same machine, same method, runs alternating with runs of the new code,
+under other work at a load average of about 1-4): dlsmc {b['dlsmc']}, dtsmc {b['dtsmc']}, tvsl
+{b['tvsl']}, tvsl_discrete {b['tvsl_discrete']} us median, against dlsmc 9.5-10.5, dtsmc 13.1-13.5,
+tvsl 11.4-11.5, tvsl_discrete 14.1-15.1 us in the same session (the previous full `make bench`
+had the old code at 13.4, 18.0, 11.1 and 14.1 us).
 
-What stands in the way of DTSMC <= 15 us: a step is ~55 numpy calls on 3-vectors at ~0.2 us
-each (~0.35 us with a Python float operand) plus three Pinocchio calls (~1.1 us); the terminal
-law needs ~12 calls more than DLSMC (two odd roots, the shaping term). Going lower means
-leaving numpy for the per-joint arithmetic (a compiled kernel, or scalar code per joint),
-which would no longer give the same bits as the batch and node code paths. Profile of 4004
-DTSMC steps (cProfile, tottime):
+Where a DTSMC step's time goes now (medians of single calls on the same states):
+{parts['step']:.1f} us in all, of which `inertia_and_bias` {parts['dyn']:.1f} us (Pinocchio's crba,
+nonLinearEffects and computeGeneralizedGravity {parts['pin']:.1f} us of it: C^ and G^ have
+different factors, so G is needed apart), the reference {parts['ref']:.1f} us, the numpy side of the step (the power over 2n values, the
+delta_D and D^ products, the saturation check, the four output arrays) {parts['numpy']:.1f} us;
+the rest, ~{parts['step'] - parts['dyn'] - parts['ref'] - parts['numpy']:.1f} us, is the per-joint
+Python arithmetic and the call. Profile
+of 4004 DTSMC steps (cProfile, tottime; cProfile inflates the Python-level share):
 
 ```
 {prof}
 ```
 """
     return Result(rows, details)
+
+
+# Medians [us] of the law step before the per-joint float arithmetic, measured with this
+# figure's method on the same machine, in runs alternating with the after runs.
+BEFORE_LAW_STEP = {'dlsmc': 13.6, 'dtsmc': 18.4, 'tvsl': 12.2, 'tvsl_discrete': 14.7}
+
+
+def _dtsmc_parts(law, r) -> dict:
+    """Medians [us] of single calls: the DTSMC step and what it is made of, on run r's states."""
+    import pinocchio as pin
+    model, data = law.model, law.data
+    pm = model.base.pin_model
+    ks = range(100, len(r.t))
+    out = {}
+
+    def med(fn):
+        it = iter(ks)
+
+        def one():
+            fn(next(it))
+        return float(np.median(time_calls(one, samples=len(ks), warmup=0))) * 1e6
+    out['step'] = med(lambda k: law.step(r.t[k], r.q[k], r.dq[k]))
+    out['dyn'] = med(lambda k: model.inertia_and_bias(r.q[k], r.dq[k], data))
+    out['pin'] = (med(lambda k: pin.crba(pm, data, r.q[k]))
+                  + med(lambda k: pin.nonLinearEffects(pm, data, r.q[k], r.dq[k]))
+                  + med(lambda k: pin.computeGeneralizedGravity(pm, data, r.q[k])))
+    out['ref'] = med(lambda k: law._reference(float(r.t[k])))
+    # the numpy side of the step, as the step calls it (3-vectors, the 2n-vector of the roots)
+    lst, lst2, vec = r.q[0].tolist(), np.abs(r.q[0]).tolist() * 2, r.q[0]
+    D = model.inertia(r.q[0], data)
+    dd, p = law.delta_d, law.p
+    out['numpy'] = med(lambda k: ((np.array(lst2) ** p).tolist(), dd.dot(np.array(lst)).tolist(),
+                                  vec + D.dot(np.array(lst)), law.saturate(vec),
+                                  np.array(lst), np.array(lst), np.array(lst), np.array(lst)))
+    return out
 
 
 def _sim_once(sc, substeps):
@@ -150,48 +201,172 @@ def closed_loop(ctx) -> Result:
                         + (' (arm_sim default)' if sub == 4 else ''),
                         float(np.median(rt)), float(np.percentile(rt, 1)), 'x', '-', None, None,
                         '>= 50x real time', float(np.median(rt)) >= 50.0, samples=repeat))
-    r1, r4 = _sim_once(sc, 1), _sim_once(sc, 4)
-    late = r1.t >= 3.0
-    rms1 = np.sqrt(np.mean((r1.q - r1.q_d)[late] ** 2, axis=0))
-    rms4 = np.sqrt(np.mean((r4.q - r4.q_d)[late] ** 2, axis=0))
-    dq_max = float(np.max(np.abs(r1.q - r4.q)))
-    e1, e2 = _energy_drift(1), _energy_drift(2)
-    events = _count_events(sc, r1)
+    walls[2] = time_runs(lambda: _sim_once(sc, 2), 3)  # for the text: no row, no target
+    r1 = _sim_once(sc, 1)
+    e1, e2, e4 = _energy_drift(1), _energy_drift(2), _energy_drift(4)
+    st = _substep_study()
+    bd = _breakdown(sc, r1)
     prof = profile_text(lambda: _sim_once(sc, 1), top=10)
-    per_step = float(np.median(walls[1])) / 5000 * 1e6
+    per = {k: float(np.median(w)) / 5000 * 1e6 for k, w in walls.items()}
+    b = BEFORE_CLOSED_LOOP
+    p0, dl, dt = st['paper000'], st['paper001_dlsmc'], st['paper001_dtsmc']
     details = f"""
 Method: `load_scenario('{SCENARIO}').simulate(10 s)` (5001 samples: law step, record, plant
 step), {repeat} runs each; the figure is simulated time / wall time (p99 column: the slowest
 1 % of runs, i.e. the 1st percentile of the factor). No baseline is asked for.
 
-Accuracy of one RK4 sub-step per 2 ms period: against 4 sub-steps the trajectories differ by
-at most {dq_max:.1e} rad ({dq_max / rms4.max():.1%} of the rms tracking error), and the rms
-tracking error after 3 s is {np.array2string(rms1, precision=6)} vs
-{np.array2string(rms4, precision=6)} (rad, rad, m), a relative difference of at most
-{np.max(np.abs(rms1 - rms4) / rms4):.1e}: the integration error is far below what the loop
-is run for. The energy check of test_integrate.py (the SCARA swinging freely
-for 5 s, joint 3 held by a constant force, no friction) gives a relative energy drift of
-{e1:.1e} with 1 sub-step of 2 ms and {e2:.1e} with 2 of 1 ms (the default). So substeps = 1
-is accurate enough for this loop; arm_sim's default stays 4.
+What was changed for speed, same numbers bit for bit (the 24 scenario variants of the law-step
+figure, and 78 integrator runs -- Stribeck and partial or heavy dry friction, no viscous term,
+stuck joints, callable and broadcast disturbances, 1, 2 and 4 sub-steps -- whose states and
+friction events are identical before and after). First: RK4 multipliers as cached arrays, a
+branch-free stage torque, the disturbance without its call layers, cheaper mode and crossing
+tests (before that: 0.58 s per run at 4 sub-steps, 17x; 0.244 s at 1, 41x). Then, for this
+target: the law step (previous figure); the smooth-mode RK4 step (dry-friction signs frozen,
+eq. 49 friction, and the frictionless arm) with its vector arithmetic and stage torques on
+Python floats per joint in `_rk4`'s order, only ABA's three arguments made arrays (RK4 had 36
+numpy operations on 3-vectors at ~0.25 us); the disturbance per joint with `math.cos`, cached
+from one step to the next ((k + 1) T == k T + T for ~70 % of k); while a friction event is
+located, the RK4 step's first stage kept (Illinois steps again and again from the same
+state). Before these (same machine, same method, runs alternating with runs of the new code,
+under other work): {b[1]}x at 1 sub-step, {b[4]}x at 4, against 51.6-52.1x and 21.5-23.1x in the
+same session (the previous full `make bench` had the old code at 45.8x and 20.9x).
 
-What was changed for speed (same numbers bit for bit): the law step (previous figure), and in
-the plant step the RK4 multipliers as cached arrays (a float * array product costs 0.34 us, an
-array * array one 0.21 us, ten per RK4), a branch-free stage torque, the disturbance evaluated
-without its call layers, and cheaper mode and crossing tests. Before: 0.58 s per run at 4
-sub-steps (17x), 0.244 s at 1 (41x).
-
-What stands in the way of 50x at 4 sub-steps, and keeps 1 sub-step near the line: {per_step:.0f} us
-per period at 1 sub-step is ~14 us of law, ~18 us of RK4 (4 ABA calls, 24 vector operations,
-three disturbance evaluations), ~4 us on average for the friction events ({events} mode
-changes in 10 s, each located to 1e-12 s by ~9 extra RK4 evaluations) and ~3 us of
-recording. All of it is numpy's per-call overhead on 3-vectors; the cure for many runs is the
-batch simulator below (~2 us per run and period). Profile of one run (cProfile, tottime):
+Where the time goes at 1 sub-step, {per[1]:.0f} us per period (median run): the law
+{bd['law']:.1f} us (`DsmcLaw.step`, mean over the run's states), the plant step
+{bd['plant']:.1f} us on average: {bd['smooth']:.1f} us when no friction event happens, plus
+{bd['events']:.1f} us per period for the {bd['event_steps']} steps with one ({bd['n_events']} mode
+changes in 10 s, each located to 1e-12 s by Illinois iterations of one RK4 step each: an
+event step takes {bd['event_us']:.0f} us, ~{bd['event_us'] / bd['smooth']:.0f} smooth steps); the remaining {per[1] - bd['law'] - bd['plant']:.1f} us
+are the loop and the recording of the nine outputs. At 4 sub-steps ({per[4]:.0f} us per period)
+the plant's four RK4 steps alone take ~{bd['smooth4']:.0f} us: 50x (40 us per period) is out of
+reach there without compiled code (of a smooth plant step's {bd['smooth']:.0f} us at 1 sub-step, its
+four ABA calls are {4 * bd['aba']:.1f} us; the rest is Python and numpy around them), and at 1 sub-step
+the margin is small. For many runs the cure is the batch
+simulator below (~2 us per run and period). Profile of one run at 1 sub-step (cProfile,
+tottime; cProfile inflates the Python-level share):
 
 ```
 {prof}
 ```
+
+The default `substeps` (PLANT_PARAMS, arm_sim; `Scenario.simulate` falls back to the same 4)
+stays 4. Against 16 sub-steps:
+
+| run | sub-steps | median \\|q - q_16\\| after 3 s / rms error (worst joint) | rms error after 3 s, relative change (worst joint) | friction events |
+|---|---|---|---|---|
+{_study_rows(st)}
+
+Paper 000's arm (no friction): the ITAE of law (5) and of the discrete TVSL at 1 sub-step is
+within {p0['itae_1_4']:.0e} (relative) of 4 sub-steps, {p0['ratio_1']} vs {p0['ratio_4']} of eq. (12)
+(tvsl, tvsl_discrete; joints 1, 2), and q differs by at most {p0['dq_1_4']:.1e} rad (1 vs 4). The
+energy check of test_integrate.py (the SCARA swinging freely for 5 s, no friction) drifts by
+{e1:.1e} (relative) at 1 sub-step, {e2:.1e} at 2 and {e4:.1e} at 4. For paper 000 and DLSMC one
+sub-step would do. DTSMC decides it: its torques reach kN m in the first steps and its
+chattering drives a velocity reversal every few periods; at 1 sub-step the state differs from
+the converged one by a median {dt[1]['dev']:.0%} of DTSMC's rms tracking error on the worst
+joint (at 2: {dt[2]['dev']:.1%}, at 4: {dt[4]['dev']:.1e}), and the rms error itself moves by
+{dt[1]['rms']:.1%} ({dt[4]['rms']:.1%} at 4): the integration error would no longer be negligible
+against what paper 001's DTSMC figures measure. 2 sub-steps would keep DTSMC's rms error
+within {dt[2]['rms']:.1%} (median deviation {dt[2]['dev']:.1%}) at half of arm_sim's plant cost, but
+run at {10.0 / np.median(walls[2]):.0f}x here, short of the target too. A
+change of the default must change `Scenario.simulate`'s fallback (a literal 4 in
+core/scenario.py) with it, or the lockstep == in-process comparison of test_nodes.py fails
+(paper 000: {p0['dq_1_4']:.1e} rad between 1 and 4 sub-steps, against its 1e-9).
 """
     return Result(rows, details)
+
+
+# Real-time factors of the closed loop before the per-joint float arithmetic (law and smooth
+# RK4), measured with this figure's method on the same machine, alternating with the after runs.
+BEFORE_CLOSED_LOOP = {1: 41.2, 4: 18.7}
+
+
+def _substep_study() -> dict:
+    """Accuracy of 1, 2 and 4 RK4 sub-steps: paper 000's ITAE, paper 001 against 16 sub-steps."""
+    from ..core import design as dz
+    out = {}
+    sc0 = load_scenario('paper000')
+    itae, dq_max, ratio = [], [], {1: [], 4: []}
+    for law in ('tvsl', 'tvsl_discrete'):
+        sc = sc0.with_overrides(controller={'law': law})
+        r = {k: sc.simulate(6.0, substeps=k) for k in (1, 4)}
+        e0 = r[4].q[0] - r[4].q_d[0]
+        c_f = np.broadcast_to(np.asarray(sc.controller['tvsl.c_f'], dtype=float), e0.shape)
+        cf = np.array([dz.itae(d.A, d.e0, d.c_f, horizon=6.0)
+                       for d in dz.design_lines(e0, sc.controller['tvsl.v_max'][0],
+                                                sc.controller['tvsl.a_max'][0], c_f)])
+        m = {k: r[k].metrics().itae for k in r}
+        itae.append(np.max(np.abs(m[1] / m[4] - 1)))
+        dq_max.append(np.max(np.abs(r[1].q - r[4].q)))
+        for k in (1, 4):
+            ratio[k].append('[' + ', '.join(f'{x:.4f}' for x in m[k] / cf) + ']')
+    out['paper000'] = {'itae_1_4': float(max(itae)), 'dq_1_4': float(max(dq_max)),
+                       'ratio_1': ' and '.join(ratio[1]), 'ratio_4': ' and '.join(ratio[4])}
+    for name in ('paper001_dlsmc', 'paper001_dtsmc'):
+        sc = load_scenario(name)
+        r = {k: sc.simulate(10.0, substeps=k) for k in (1, 2, 4, 16)}
+        late = r[16].t >= 3.0
+        rms = {k: np.sqrt(np.mean((x.q - x.q_d)[late] ** 2, axis=0)) for k, x in r.items()}
+        res = {}
+        for k in (1, 2, 4):
+            dev = np.median(np.abs(r[k].q - r[16].q)[late], axis=0) / rms[16]
+            res[k] = {'dev': float(dev.max()), 'rms': float(np.max(np.abs(rms[k] / rms[16] - 1))),
+                      'events': _count_events(sc, r[k], k)}
+        res[16] = {'events': _count_events(sc, r[16], 16)}
+        out[name] = res
+    return out
+
+
+def _study_rows(st) -> str:
+    lines = []
+    for name in ('paper001_dlsmc', 'paper001_dtsmc'):
+        for k in (1, 2, 4):
+            x = st[name][k]
+            lines.append(f"| {name} | {k} | {x['dev']:.1e} | {x['rms']:.1e} | {x['events']} |")
+        lines.append(f"| {name} | 16 | - | - | {st[name][16]['events']} |")
+    return '\n'.join(lines)
+
+
+def _breakdown(sc, r) -> dict:
+    """Per-period costs [us] of run r at 1 sub-step: law, plant (with and without friction
+    events) -- each part timed alone over the run's own states and torques."""
+    import time
+    from ..core.integrate import Integrator
+    setup = build_plant(sc.plant)
+    law = build_law(sc.controller, q_start=setup.q0)
+    law.start(0.0, r.q[0], r.dq[0])
+    clock = time.perf_counter_ns
+    t0 = clock()
+    for k in range(len(r.t)):
+        law.step(r.t[k], r.q[k], r.dq[k])
+    law_us = (clock() - t0) / len(r.t) * 1e-3
+    integ = Integrator(setup.model)
+    smooth, smooth4, ev_ns, ev_steps, n_ev = [], [], 0, 0, 0
+    for k in range(len(r.t) - 1):
+        a = clock()
+        integ.step(r.q[k], r.dq[k], r.u[k], r.t[k], T, setup.disturbance, 1)
+        d = clock() - a
+        if integ.last_events:
+            ev_ns += d
+            ev_steps += 1
+            n_ev += len(integ.last_events)
+        else:
+            smooth.append(d)
+            if len(smooth4) < 500:
+                a = clock()
+                integ.step(r.q[k], r.dq[k], r.u[k], r.t[k], T, setup.disturbance, 4)
+                smooth4.append(clock() - a)
+    import pinocchio as pin
+    pm, data, tau = setup.model.pin_model, integ.data, r.u[1]
+    it = iter(range(len(r.t)))
+    aba = np.median(time_calls(lambda: pin.aba(pm, data, r.q[next(it)], r.dq[0], tau),
+                               samples=len(r.t), warmup=0)) * 1e6
+    steps = len(r.t) - 1
+    return {'law': law_us, 'aba': float(aba), 'smooth': float(np.mean(smooth)) * 1e-3,
+            'smooth4': float(np.median(smooth4)) * 1e-3,
+            'events': ev_ns / steps * 1e-3, 'event_steps': ev_steps, 'n_events': n_ev,
+            'event_us': ev_ns / max(ev_steps, 1) * 1e-3,
+            'plant': (sum(smooth) + ev_ns) / steps * 1e-3}
 
 
 def _energy_drift(substeps: int) -> float:
@@ -212,14 +387,14 @@ def _energy_drift(substeps: int) -> float:
     return worst / abs(E0)
 
 
-def _count_events(sc, r) -> int:
+def _count_events(sc, r, substeps: int = 1) -> int:
     """Friction mode changes the plant integrator locates along a recorded run."""
     from ..core.integrate import Integrator
     setup = build_plant(sc.plant)
     integ = Integrator(setup.model)
     n = 0
     for k in range(len(r.t) - 1):
-        integ.step(r.q[k], r.dq[k], r.u[k], r.t[k], T, setup.disturbance, 1)
+        integ.step(r.q[k], r.dq[k], r.u[k], r.t[k], T, setup.disturbance, substeps)
         n += len(integ.last_events)
     return n
 
@@ -281,3 +456,131 @@ substeps = 1 for both (see the closed-loop figure for its accuracy).
 {chr(10).join('- ' + n for n in notes)}
 """
     return Result(rows, details)
+
+
+# ============================================================== BENCHMARKS.md, in place
+
+# Rows of BENCHMARKS.md's "Changes made for speed" table for these figures, keyed by their
+# "after" cell (cli/bench.py writes the table on a full `make bench`; `update` below rewrites
+# these rows in place).
+CHANGE_ROWS = {
+    'law step rows': (
+        '| law step: one fused Pinocchio call for D^ and C^ dq + G^ + F^; TVSL slope constant '
+        'after t_f; no per-step `np.any` / `np.clip` / `np.where`; output built without the '
+        "frozen dataclass's `__setattr__`; then the DSMC step's per-joint arithmetic, the "
+        "sinusoid reference and the model's C^ dq + G^ + F^ on Python floats (numpy kept for "
+        'the odd roots, the BLAS products and Pinocchio). Same numbers bit for bit (24 '
+        'closed-loop scenario variants, random-state law and model checks). '
+        '| core/law.py, dsmc.py, tvsl.py, model.py '
+        '| dlsmc 19.2, dtsmc 26.3, tvsl 17.7, tvsl_discrete 19.8 us; before the float '
+        'arithmetic: dlsmc {dlsmc}, dtsmc {dtsmc}, tvsl {tvsl}, tvsl_discrete {tvsl_discrete} us '
+        '| law step rows |'),
+    'closed loop rows': (
+        '| plant step: RK4 multipliers as cached arrays, branch-free stage torque, disturbance '
+        'without call layers, cheaper mode and crossing tests; the sim loop without per-step '
+        'look-ups; then the smooth-mode RK4 step and the disturbance on Python floats per joint '
+        "(only ABA's arguments as arrays), d(t) cached from step to step, the first RK4 stage "
+        'kept while a friction event is located. Bit for bit (states and friction events). '
+        '| core/integrate.py, sim.py, dsmc.py '
+        '| 0.58 s per 10 s run at 4 sub-steps (17x), 0.244 s at 1 (41x); before the float '
+        'arithmetic: {sub1}x at 1, {sub4}x at 4 | closed loop rows |'),
+}
+
+UPDATABLE = ('law_step', 'closed_loop')
+
+
+def splice(text: str, rows: list, details: list, *, note: str) -> str:
+    """BENCHMARKS.md with these figures' rows, sections and changes rows replaced where they
+    stand; everything else as it was."""
+    from .harness import table
+    lines = text.splitlines()
+    by_figure = {}
+    for r in rows:
+        by_figure.setdefault(r.figure, []).append(r)
+    out, done = [], set()
+    for ln in lines:
+        cells = ln.split('|')
+        fig = cells[1].strip() if ln.startswith('|') and len(cells) > 2 else None
+        if fig in by_figure:
+            if fig not in done:  # the figure's new rows where its first old row stood
+                out += table(by_figure[fig]).splitlines()[2:]
+                done.add(fig)
+            continue
+        after = cells[-2].strip() if ln.startswith('|') and len(cells) > 2 else None
+        if after in CHANGE_ROWS:
+            fmt = {**{k: v for k, v in BEFORE_LAW_STEP.items()},
+                   'sub1': BEFORE_CLOSED_LOOP[1], 'sub4': BEFORE_CLOSED_LOOP[4]}
+            out.append(CHANGE_ROWS[after].format(**fmt))
+            continue
+        out.append(ln)
+    missing = set(by_figure) - done
+    if missing:
+        raise ValueError(f'no rows of {sorted(missing)} in the figures table to replace')
+    sections = {f'## {fig.title}': res for fig, res in details}
+    final, skip = [], False
+    for ln in out:
+        if ln.startswith('## '):
+            skip = False
+            if ln in sections:
+                final += [ln, '', note, '', sections.pop(ln).details.strip(), '']
+                skip = True
+                continue
+        if not skip:
+            final.append(ln)
+    if sections:
+        raise ValueError(f'no sections {sorted(sections)} in BENCHMARKS.md to replace')
+    return '\n'.join(final).rstrip('\n') + '\n'
+
+
+def update(path, names, quick: bool) -> int:
+    """Run these figures (the harness's way) and splice them into `path`."""
+    import tempfile
+    import time
+    from pathlib import Path
+    from . import harness
+    from .harness import Context, REGISTRY, git_commit, text_table
+    figs = [f for f in REGISTRY if f.name in names]
+    rows, details = [], []
+    t0 = time.perf_counter()
+    mach = harness.machine()
+    with tempfile.TemporaryDirectory(prefix='tvsl-core-') as tmp:
+        for f in figs:
+            print(f'\n== {f.name}: {f.title}', flush=True)
+            t = time.perf_counter()
+            res = f.fn(Context(quick=quick, tmpdir=tmp))
+            rows += res.rows
+            details.append((f, res))
+            print(text_table(res.rows))
+            print(f'   ({time.perf_counter() - t:.0f} s)', flush=True)
+    note = (f'*This section and its rows were regenerated by `python -m '
+            f'tvsl_control.bench.core_figures update{" --quick" if quick else ""}` on '
+            f'{time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())} at commit {git_commit()} '
+            f'({time.perf_counter() - t0:.0f} s for both; the machine as above, load average '
+            f'at start {mach["load average at start"]}); `make bench` runs it with the rest.*')
+    p = Path(path)
+    p.write_text(splice(p.read_text(), rows, details, note=note))
+    print(f'\nupdated {p}')
+    return 0
+
+
+def _main(argv=None) -> int:
+    import argparse
+    from pathlib import Path
+    ap = argparse.ArgumentParser(prog='core_figures')
+    sub = ap.add_subparsers(dest='mode', required=True)
+    u = sub.add_parser('update', help='run law_step and closed_loop, splice them into '
+                       'BENCHMARKS.md in place')
+    u.add_argument('--only', default=','.join(UPDATABLE),
+                   help=f'comma-separated, of {", ".join(UPDATABLE)}')
+    u.add_argument('--quick', action='store_true')
+    u.add_argument('--output', default=str(Path(__file__).resolve().parents[2] / 'BENCHMARKS.md'))
+    args = ap.parse_args(argv)
+    names = [n.strip() for n in args.only.split(',') if n.strip()]
+    if not set(names) <= set(UPDATABLE):
+        ap.error(f'--only: {sorted(set(names) - set(UPDATABLE))} cannot be updated here')
+    return update(args.output, names, args.quick)
+
+
+if __name__ == '__main__':
+    import sys
+    sys.exit(_main())
