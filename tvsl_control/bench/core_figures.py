@@ -125,10 +125,10 @@ differ in the last bit for ~5 % of arguments), the two matrix-vector products (B
 another order than a Python loop) and Pinocchio; the sinusoid reference per joint with
 `math.sin` / `math.cos` (numpy's float64 sin and cos are the C library's: no difference in 3e5
 arguments); C^ dq + G^ + F^ of `inertia_and_bias` per joint on floats (all laws use it; ~1.3 us
-less). Before these (same machine, same method, runs alternating with runs of the new code,
-under other work at a load average of about 1-4): dlsmc {b['dlsmc']}, dtsmc {b['dtsmc']}, tvsl
-{b['tvsl']}, tvsl_discrete {b['tvsl_discrete']} us median, against dlsmc 9.5-10.5, dtsmc 13.1-13.5,
-tvsl 11.4-11.5, tvsl_discrete 14.1-15.1 us in the same session (the previous full `make bench`
+less). Before these (same machine, this figure run twice on the old code alternating with
+three runs on the new, load average below 1): dlsmc {b['dlsmc']}, dtsmc {b['dtsmc']}, tvsl
+{b['tvsl']}, tvsl_discrete {b['tvsl_discrete']} us median, against dlsmc 8.9-9.1, dtsmc 12.0-12.4,
+tvsl 9.9-10.0, tvsl_discrete 12.9-13.1 us in the same session (the previous full `make bench`
 had the old code at 13.4, 18.0, 11.1 and 14.1 us).
 
 Where a DTSMC step's time goes now (medians of single calls on the same states):
@@ -149,7 +149,7 @@ of 4004 DTSMC steps (cProfile, tottime; cProfile inflates the Python-level share
 
 # Medians [us] of the law step before the per-joint float arithmetic, measured with this
 # figure's method on the same machine, in runs alternating with the after runs.
-BEFORE_LAW_STEP = {'dlsmc': 13.6, 'dtsmc': 18.4, 'tvsl': 12.2, 'tvsl_discrete': 14.7}
+BEFORE_LAW_STEP = {'dlsmc': 13.5, 'dtsmc': 18.7, 'tvsl': 11.1, 'tvsl_discrete': 14.2}
 
 
 def _dtsmc_parts(law, r) -> dict:
@@ -227,9 +227,10 @@ Python floats per joint in `_rk4`'s order, only ABA's three arguments made array
 numpy operations on 3-vectors at ~0.25 us); the disturbance per joint with `math.cos`, cached
 from one step to the next ((k + 1) T == k T + T for ~70 % of k); while a friction event is
 located, the RK4 step's first stage kept (Illinois steps again and again from the same
-state). Before these (same machine, same method, runs alternating with runs of the new code,
-under other work): {b[1]}x at 1 sub-step, {b[4]}x at 4, against 51.6-52.1x and 21.5-23.1x in the
-same session (the previous full `make bench` had the old code at 45.8x and 20.9x).
+state). Before these (same machine, this figure run twice on the old code alternating with
+three runs on the new, load average below 1): {b[1]}x at 1 sub-step, {b[4]}x at 4, against
+53.1-54.7x and 23.7-24.1x in the same session (the previous full `make bench` had the old
+code at 45.8x and 20.9x).
 
 Where the time goes at 1 sub-step, {per[1]:.0f} us per period (median run): the law
 {bd['law']:.1f} us (`DsmcLaw.step`, mean over the run's states), the plant step
@@ -278,7 +279,7 @@ core/scenario.py) with it, or the lockstep == in-process comparison of test_node
 
 # Real-time factors of the closed loop before the per-joint float arithmetic (law and smooth
 # RK4), measured with this figure's method on the same machine, alternating with the after runs.
-BEFORE_CLOSED_LOOP = {1: 41.2, 4: 18.7}
+BEFORE_CLOSED_LOOP = {1: 44.1, 4: 20.2}
 
 
 def _substep_study() -> dict:
