@@ -232,17 +232,16 @@ three runs on the new, load average below 1): {b[1]}x at 1 sub-step, {b[4]}x at 
 53.1-54.7x and 23.7-24.1x in the same session (the previous full `make bench` had the old
 code at 45.8x and 20.9x).
 
-Where the time goes at 1 sub-step, {per[1]:.0f} us per period (median run): the law
-{bd['law']:.1f} us (`DsmcLaw.step`, mean over the run's states), the plant step
-{bd['plant']:.1f} us on average: {bd['smooth']:.1f} us when no friction event happens, plus
-{bd['events']:.1f} us per period for the {bd['event_steps']} steps with one ({bd['n_events']} mode
-changes in 10 s, each located to 1e-12 s by Illinois iterations of one RK4 step each: an
-event step takes {bd['event_us']:.0f} us, ~{bd['event_us'] / bd['smooth']:.0f} smooth steps); the remaining {per[1] - bd['law'] - bd['plant']:.1f} us
-are the loop and the recording of the nine outputs. At 4 sub-steps ({per[4]:.0f} us per period)
-the plant's four RK4 steps alone take ~{bd['smooth4']:.0f} us: 50x (40 us per period) is out of
-reach there without compiled code (of a smooth plant step's {bd['smooth']:.0f} us at 1 sub-step, its
-four ABA calls are {4 * bd['aba']:.1f} us; the rest is Python and numpy around them), and at 1 sub-step
-the margin is small. For many runs the cure is the batch
+Where the time goes at 1 sub-step, {per[1]:.0f} us per period (median run). `simulate`'s
+loop timed part by part ({bd['total']:.0f} us per period with the clocks), means per period: the law {bd['law']:.1f} us (`DsmcLaw.step`), the
+recording of its nine outputs {bd['record']:.1f} us, the plant step {bd['plant']:.1f} us:
+{bd['smooth']:.1f} us when no friction event happens, plus {bd['events']:.1f} us per period for the
+{bd['event_steps']} steps with one ({bd['n_events']} mode changes in 10 s, each located to 1e-12 s by
+Illinois iterations of one RK4 step each: an event step takes {bd['event_us']:.0f} us, ~{bd['event_us'] / bd['smooth']:.0f}
+smooth steps). At 4 sub-steps ({per[4]:.0f} us per period) the plant's four RK4 steps alone take
+~{bd['smooth4']:.0f} us: 50x (40 us per period) is out of reach there without compiled code (of a
+smooth plant step's {bd['smooth']:.0f} us at 1 sub-step, its four ABA calls are {4 * bd['aba']:.1f} us; the
+rest is Python and numpy around them), and at 1 sub-step {_margin(rows[0].median)}. For many runs the cure is the batch
 simulator below (~2 us per run and period). Profile of one run at 1 sub-step (cProfile,
 tottime; cProfile inflates the Python-level share):
 
@@ -258,14 +257,15 @@ stays 4. Against 16 sub-steps:
 {_study_rows(st)}
 
 Paper 000's arm (no friction): the ITAE of law (5) and of the discrete TVSL at 1 sub-step is
-within {p0['itae_1_4']:.0e} (relative) of 4 sub-steps, {p0['ratio_1']} vs {p0['ratio_4']} of eq. (12)
-(tvsl, tvsl_discrete; joints 1, 2), and q differs by at most {p0['dq_1_4']:.1e} rad (1 vs 4). The
+within {p0['itae_1_4']:.0e} (relative) of 4 sub-steps; ITAE / eq. (12) is {p0['ratio_1']} (tvsl,
+tvsl_discrete; joints 1, 2) at 1 sub-step and {p0['ratio_4']} at 4, and q differs by at most
+{p0['dq_1_4']:.1e} rad between the two. The
 energy check of test_integrate.py (the SCARA swinging freely for 5 s, no friction) drifts by
 {e1:.1e} (relative) at 1 sub-step, {e2:.1e} at 2 and {e4:.1e} at 4. For paper 000 and DLSMC one
 sub-step would do. DTSMC decides it: its torques reach kN m in the first steps and its
 chattering drives a velocity reversal every few periods; at 1 sub-step the state differs from
-the converged one by a median {dt[1]['dev']:.0%} of DTSMC's rms tracking error on the worst
-joint (at 2: {dt[2]['dev']:.1%}, at 4: {dt[4]['dev']:.1e}), and the rms error itself moves by
+the converged one by a median {dt[1]['dev']:.1%} of DTSMC's rms tracking error on the worst
+joint (at 2: {dt[2]['dev']:.1%}, at 4: {dt[4]['dev']:.2%}), and the rms error itself moves by
 {dt[1]['rms']:.1%} ({dt[4]['rms']:.1%} at 4): the integration error would no longer be negligible
 against what paper 001's DTSMC figures measure. 2 sub-steps would keep DTSMC's rms error
 within {dt[2]['rms']:.1%} (median deviation {dt[2]['dev']:.1%}) at half of arm_sim's plant cost, but
@@ -280,6 +280,13 @@ core/scenario.py) with it, or the lockstep == in-process comparison of test_node
 # Real-time factors of the closed loop before the per-joint float arithmetic (law and smooth
 # RK4), measured with this figure's method on the same machine, alternating with the after runs.
 BEFORE_CLOSED_LOOP = {1: 44.1, 4: 20.2}
+
+
+def _margin(factor: float) -> str:
+    m = factor / 50.0 - 1.0
+    if m >= 0:
+        return f'the margin is {m:.0%} (it shrinks when other work shares the two cores)'
+    return f'this run fell {-m:.0%} short (other work shares the two cores; quiet runs: 53-55x)'
 
 
 def _substep_study() -> dict:
@@ -329,42 +336,54 @@ def _study_rows(st) -> str:
 
 
 def _breakdown(sc, r) -> dict:
-    """Per-period costs [us] of run r at 1 sub-step: law, plant (with and without friction
-    events) -- each part timed alone over the run's own states and torques."""
+    """Per-period costs [us] at 1 sub-step: `sim.simulate`'s loop over run r's length with a
+    clock around the law step, the recording and the plant step (events counted)."""
     import time
+    import pinocchio as pin
     from ..core.integrate import Integrator
     setup = build_plant(sc.plant)
     law = build_law(sc.controller, q_start=setup.q0)
-    law.start(0.0, r.q[0], r.dq[0])
-    clock = time.perf_counter_ns
-    t0 = clock()
-    for k in range(len(r.t)):
-        law.step(r.t[k], r.q[k], r.dq[k])
-    law_us = (clock() - t0) / len(r.t) * 1e-3
+    n, N = setup.model.n, len(r.t)
+    rec = [np.empty((N, n)) for _ in range(8)] + [np.zeros((N, n), dtype=bool)]
     integ = Integrator(setup.model)
-    smooth, smooth4, ev_ns, ev_steps, n_ev = [], [], 0, 0, 0
-    for k in range(len(r.t) - 1):
-        a = clock()
-        integ.step(r.q[k], r.dq[k], r.u[k], r.t[k], T, setup.disturbance, 1)
-        d = clock() - a
-        if integ.last_events:
-            ev_ns += d
-            ev_steps += 1
-            n_ev += len(integ.last_events)
-        else:
-            smooth.append(d)
-            if len(smooth4) < 500:
-                a = clock()
-                integ.step(r.q[k], r.dq[k], r.u[k], r.t[k], T, setup.disturbance, 4)
-                smooth4.append(clock() - a)
-    import pinocchio as pin
-    pm, data, tau = setup.model.pin_model, integ.data, r.u[1]
-    it = iter(range(len(r.t)))
-    aba = np.median(time_calls(lambda: pin.aba(pm, data, r.q[next(it)], r.dq[0], tau),
-                               samples=len(r.t), warmup=0)) * 1e6
-    steps = len(r.t) - 1
-    return {'law': law_us, 'aba': float(aba), 'smooth': float(np.mean(smooth)) * 1e-3,
-            'smooth4': float(np.median(smooth4)) * 1e-3,
+    advance, data, dist = integ._advance, integ.data, setup.disturbance
+    q, dq = np.array(setup.q0, dtype=float), np.array(setup.dq0, dtype=float)
+    clock = time.perf_counter_ns
+    law_ns = rec_ns = ev_ns = ev_steps = n_ev = 0
+    smooth = []
+    law.start(0.0, q, dq)
+    start = clock()
+    for k in range(N):
+        t = k * T
+        c0 = clock()
+        o = law.step(t, q, dq)
+        c1 = clock()
+        for a, x in zip(rec, (q, dq, o.u, o.s, o.c, o.gain, o.q_d, o.dq_d, o.saturated)):
+            a[k] = x
+        c2 = clock()
+        law_ns += c1 - c0
+        rec_ns += c2 - c1
+        if k + 1 < N:
+            events = []
+            q, dq = advance(data, q, dq, o.u, t, T, dist, 1, events)
+            d = clock() - c2
+            if events:
+                ev_ns, ev_steps, n_ev = ev_ns + d, ev_steps + 1, n_ev + len(events)
+            else:
+                smooth.append(d)
+    total = (clock() - start) / N * 1e-3
+    smooth4 = []
+    for k in range(0, N - 1, 10):
+        c0 = clock()
+        advance(data, rec[0][k], rec[1][k], rec[2][k], k * T, T, dist, 4, None)
+        smooth4.append(clock() - c0)
+    pm, tau = setup.model.pin_model, rec[2][1]
+    it = iter(range(N))
+    aba = np.median(time_calls(lambda: pin.aba(pm, data, rec[0][next(it)], rec[1][0], tau),
+                               samples=N, warmup=0)) * 1e6
+    steps = N - 1
+    return {'total': total, 'law': law_ns / N * 1e-3, 'record': rec_ns / N * 1e-3, 'aba': float(aba),
+            'smooth': float(np.mean(smooth)) * 1e-3, 'smooth4': float(np.median(smooth4)) * 1e-3,
             'events': ev_ns / steps * 1e-3, 'event_steps': ev_steps, 'n_events': n_ev,
             'event_us': ev_ns / max(ev_steps, 1) * 1e-3,
             'plant': (sum(smooth) + ev_ns) / steps * 1e-3}
