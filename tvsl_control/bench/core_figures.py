@@ -351,8 +351,17 @@ def _breakdown(sc, r) -> dict:
     integ = Integrator(setup.model)
     advance, data, dist = integ._advance, integ.data, setup.disturbance
     q, dq = np.array(setup.q0, dtype=float), np.array(setup.dq0, dtype=float)
+    # the steps with a friction event, found beforehand (the timed loop passes no event list:
+    # recording events costs a few us a step); its run is the same as r, bit for bit
+    n_ev, event_steps = 0, set()
+    for k in range(N - 1):
+        integ.step(r.q[k], r.dq[k], r.u[k], r.t[k], T, dist, 1)
+        if integ.last_events:
+            n_ev += len(integ.last_events)
+            event_steps.add(k)
+    Q, DQ, U, S, C, G, QD, DQD, SAT = rec
     clock = time.perf_counter_ns
-    law_ns = rec_ns = ev_ns = ev_steps = n_ev = 0
+    law_ns = rec_ns = ev_ns = 0
     smooth = []
     law.start(0.0, q, dq)
     start = clock()
@@ -361,17 +370,17 @@ def _breakdown(sc, r) -> dict:
         c0 = clock()
         o = law.step(t, q, dq)
         c1 = clock()
-        for a, x in zip(rec, (q, dq, o.u, o.s, o.c, o.gain, o.q_d, o.dq_d, o.saturated)):
-            a[k] = x
+        Q[k], DQ[k] = q, dq
+        U[k], S[k], C[k], G[k] = o.u, o.s, o.c, o.gain
+        QD[k], DQD[k], SAT[k] = o.q_d, o.dq_d, o.saturated
         c2 = clock()
         law_ns += c1 - c0
         rec_ns += c2 - c1
         if k + 1 < N:
-            events = []
-            q, dq = advance(data, q, dq, o.u, t, T, dist, 1, events)
+            q, dq = advance(data, q, dq, o.u, t, T, dist, 1, None)
             d = clock() - c2
-            if events:
-                ev_ns, ev_steps, n_ev = ev_ns + d, ev_steps + 1, n_ev + len(events)
+            if k in event_steps:
+                ev_ns += d
             else:
                 smooth.append(d)
     total = (clock() - start) / N * 1e-3
@@ -384,7 +393,7 @@ def _breakdown(sc, r) -> dict:
     it = iter(range(N))
     aba = np.median(time_calls(lambda: pin.aba(pm, data, rec[0][next(it)], rec[1][0], tau),
                                samples=N, warmup=0)) * 1e6
-    steps = N - 1
+    steps, ev_steps = N - 1, len(event_steps)
     return {'total': total, 'law': law_ns / N * 1e-3, 'record': rec_ns / N * 1e-3, 'aba': float(aba),
             'smooth': float(np.mean(smooth)) * 1e-3, 'smooth4': float(np.median(smooth4)) * 1e-3,
             'events': ev_ns / steps * 1e-3, 'event_steps': ev_steps, 'n_events': n_ev,
