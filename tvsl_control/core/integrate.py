@@ -422,26 +422,28 @@ def _smooth_rk4(pm, data, ubl, viscl, dist):
 
     The same operations in the same order as `_rk4` with that acceleration, so the same bits;
     only ABA's arguments become arrays. On 3-vectors a numpy operation costs ~0.25 us and RK4
-    has 36 of them (stage torques included); the float version of the step is ~15 % cheaper.
+    has 36 of them (stage torques included); one loop per stage costs less than that.
     The first stage is kept for the last (t, q, v): `_locate` steps again and again from the
     same state with other lengths.
     """
     aba, arr = pin.aba, np.array
+    zeros = [0.0] * len(ubl)
+    # no disturbance is d = 0 exactly (x - 0.0 is x, -0.0 and NaN included); no viscous term
+    # keeps its own expression (0 * v is not 0 for an infinite v)
+    dvals = dist.values if dist is not None else (lambda tt: zeros)
+    visc = zeros if viscl is None else viscl
+    has_visc = viscl is not None
     first = [None] * 6   # t, q, v (the arrays) -> ql, vl, k1
-    if viscl is None and dist is None:
-        ub = arr(ubl)
 
-        def tau(vl, tt):
-            return ub
-    elif viscl is None:
-        def tau(vl, tt):
-            return arr([a - d for a, d in zip(ubl, dist.values(tt))])
-    elif dist is None:
-        def tau(vl, tt):
-            return arr([a - c * b for a, c, b in zip(ubl, viscl, vl)])
-    else:
-        def tau(vl, tt):
-            return arr([a - c * b - d for a, c, b, d in zip(ubl, viscl, vl, dist.values(tt))])
+    def stage(c, ql, vq, vl, kp, dl):
+        """ABA's arguments q + c vq, v + c kp and ub - visc (v + c kp) - d, as lists."""
+        qs, vs, ts = [], [], []
+        for a, bq, b, k, u, f, d in zip(ql, vq, vl, kp, ubl, visc, dl):
+            w = b + c * k
+            qs.append(a + c * bq)
+            vs.append(w)
+            ts.append(u - f * w - d if has_visc else u - d)
+        return qs, vs, ts
 
     def rk(t, q, v, h):
         h2 = 0.5 * h
@@ -450,17 +452,17 @@ def _smooth_rk4(pm, data, ubl, viscl, dist):
             ql, vl, k1 = first[3], first[4], first[5]
         else:
             ql, vl = q.tolist(), v.tolist()
-            k1 = aba(pm, data, q, v, tau(vl, t)).tolist()
+            dl = dvals(t)
+            tau = ([u - f * b - d for u, f, b, d in zip(ubl, visc, vl, dl)] if has_visc else
+                   [u - d for u, d in zip(ubl, dl)])
+            k1 = aba(pm, data, q, v, arr(tau)).tolist()
             first[:] = t, q, v, ql, vl, k1
-        v2 = [b + h2 * k for b, k in zip(vl, k1)]
-        k2 = aba(pm, data, arr([a + h2 * b for a, b in zip(ql, vl)]), arr(v2),
-                 tau(v2, th2)).tolist()
-        v3 = [b + h2 * k for b, k in zip(vl, k2)]
-        k3 = aba(pm, data, arr([a + h2 * b for a, b in zip(ql, v2)]), arr(v3),
-                 tau(v3, th2)).tolist()
-        v4 = [b + h * k for b, k in zip(vl, k3)]
-        k4 = aba(pm, data, arr([a + h * b for a, b in zip(ql, v3)]), arr(v4),
-                 tau(v4, t + h)).tolist()
+        q2, v2, tau = stage(h2, ql, vl, vl, k1, dvals(th2))
+        k2 = aba(pm, data, arr(q2), arr(v2), arr(tau)).tolist()
+        q3, v3, tau = stage(h2, ql, v2, vl, k2, dvals(th2))
+        k3 = aba(pm, data, arr(q3), arr(v3), arr(tau)).tolist()
+        q4, v4, tau = stage(h, ql, v3, vl, k3, dvals(t + h))
+        k4 = aba(pm, data, arr(q4), arr(v4), arr(tau)).tolist()
         h6 = h / 6.0
         q1, v1 = [], []
         for a, b, b2, b3, b4, c1, c2, c3, c4 in zip(ql, vl, v2, v3, v4, k1, k2, k3, k4):
