@@ -154,6 +154,7 @@ class Integrator:
         self._inv_eps = 1.0 / fr.stribeck_velocity
         self._needs_sym = getattr(model, '_needs_sym', True)
         self._dist_cache = None
+        self._rk_cache = None
         # as Python floats, for the smooth-mode RK4 (`_smooth_rk4`)
         self._visc_l = None if self._visc is None else self._visc.tolist()
         self._coul_l = self._coul.tolist()
@@ -189,7 +190,7 @@ class Integrator:
         dist = None if disturbance is None else self._dist_for(disturbance, data)
         q_in, dq_in = q, dq
         if not self._has_dry:
-            rk = _smooth_rk4(self._pm, data, u.tolist(), self._visc_l, dist)
+            rk = self._smooth_rk(data, dist, u.tolist())
             for k in range(nsub):
                 q, dq = rk(t + k * h, q, dq, h)
         else:
@@ -211,13 +212,23 @@ class Integrator:
             self._dist_cache = (disturbance, data, dist)
         return dist
 
+    def _smooth_rk(self, data, dist, ubl):
+        """`_smooth_rk4`'s stepper for (data, dist), built once and kept (its closures cost
+        ~1 us a step to make), with the held torque ``ubl`` set for this mode."""
+        cached = self._rk_cache  # one read, as in _dist_for
+        if cached is None or cached[0] is not data or cached[1] is not dist:
+            cached = (data, dist) + _smooth_rk4(self._pm, data, self._visc_l, dist)
+            self._rk_cache = cached
+        cached[3](ubl)
+        return cached[2]
+
     def _smooth_step(self, data, u, s, dist):
         """rk(t, q, v, h) -> (q, v) after one RK4 step with the dry-friction signs ``s`` frozen."""
         pm = self._pm
         visc = self._visc
         if self._strib is None:  # the common case (eq. 49 friction): u - s coul on floats
-            ubl = [a - b * c for a, b, c in zip(u.tolist(), s.tolist(), self._coul_l)]
-            return _smooth_rk4(pm, data, ubl, self._visc_l, dist)
+            return self._smooth_rk(data, dist, [a - b * c for a, b, c in
+                                                zip(u.tolist(), s.tolist(), self._coul_l)])
         ub = u - s * self._coul
         sse = s * self._strib
         mse = -s * self._inv_eps
@@ -342,6 +353,7 @@ class Integrator:
         if events is not None:
             _record(events, t, (), self._dry & (dq == 0.0), S)
         rk, lam_fn, iS = self._dynamics(data, u, s, S, dist, solver)
+        sl = s.tolist()
         level = self._level
         tol = self.time_tol
         for k in range(nsub):
@@ -355,9 +367,9 @@ class Integrator:
                 # --- one smooth sub-step in the current mode
                 q1, dq1 = (q, dq) if rk is None else rk(tc, q, dq, hh)
                 # --- did a sliding joint cross zero velocity, or a held joint break away?
-                # (tested on a list: ndarray.any() alone costs 0.6 us, more than the rest)
-                neg = s * dq1 < 0.0
-                cross = np.flatnonzero(neg) if True in neg.tolist() else None
+                # (s dq1 < 0 on floats: two numpy calls and ndarray.any() cost 0.8 us)
+                neg = [a * b < 0.0 for a, b in zip(sl, dq1.tolist())]
+                cross = np.flatnonzero(neg) if True in neg else None
                 brk = None
                 if lam_fn is not None:
                     over = np.abs(lam_fn(tc + hh, q1, dq1)) > level[iS]
@@ -385,6 +397,7 @@ class Integrator:
                     _record(events, tc, crossed,
                             np.zeros(self._n, bool) if S_old is None else S_old, S)
                 rk, lam_fn, iS = self._dynamics(data, u, s, S, dist, solver)
+                sl = s.tolist()
         return q, dq
 
 
@@ -415,10 +428,11 @@ def _rk4(acc, t, q, v, h):
     return q + h6 * (v + 2.0 * (v2 + v3) + v4), v + h6 * (k1 + 2.0 * (k2 + k3) + k4)
 
 
-def _smooth_rk4(pm, data, ubl, viscl, dist):
-    """rk(t, q, v, h) -> (q, v): `_rk4` of q'' = ABA(q, v, ub - visc v - d(t)), the smooth
-    mode (dry-friction signs frozen into ``ub``, no Stribeck term; ``viscl``, ``dist`` may be
-    None), with its vector arithmetic on Python floats per joint (``ubl``, ``viscl``: lists).
+def _smooth_rk4(pm, data, viscl, dist):
+    """(rk, set_ub): rk(t, q, v, h) -> (q, v) is `_rk4` of q'' = ABA(q, v, ub - visc v - d(t)),
+    the smooth mode (dry-friction signs frozen into ``ub``, no Stribeck term; ``viscl``,
+    ``dist`` may be None), with its vector arithmetic on Python floats per joint; set_ub(ubl)
+    sets ub (``ubl``, ``viscl``: lists).
 
     The same operations in the same order as `_rk4` with that acceleration, so the same bits;
     only ABA's arguments become arrays. On 3-vectors a numpy operation costs ~0.25 us and RK4
@@ -427,15 +441,20 @@ def _smooth_rk4(pm, data, ubl, viscl, dist):
     same state with other lengths.
     """
     aba, arr = pin.aba, np.array
-    zeros = [0.0] * len(ubl)
+    zeros = [0.0] * pm.nv
     # no disturbance is d = 0 exactly (x - 0.0 is x, -0.0 and NaN included); no viscous term
     # keeps its own expression (0 * v is not 0 for an infinite v)
     dvals = dist.values if dist is not None else (lambda tt: zeros)
     visc = zeros if viscl is None else viscl
     has_visc = viscl is not None
     first = [None] * 6   # t, q, v (the arrays) -> ql, vl, k1
+    held = [zeros]       # ub
 
-    def stage(c, ql, vq, vl, kp, dl):
+    def set_ub(ubl):
+        held[0] = ubl
+        first[1] = None  # the kept first stage was for another torque
+
+    def stage(c, ql, vq, vl, kp, dl, ubl):
         """ABA's arguments q + c vq, v + c kp and ub - visc (v + c kp) - d, as lists."""
         qs, vs, ts = [], [], []
         for a, bq, b, k, u, f, d in zip(ql, vq, vl, kp, ubl, visc, dl):
@@ -448,6 +467,7 @@ def _smooth_rk4(pm, data, ubl, viscl, dist):
     def rk(t, q, v, h):
         h2 = 0.5 * h
         th2 = t + h2
+        ubl = held[0]
         if first[1] is q and first[2] is v and first[0] == t:  # (never written in place here)
             ql, vl, k1 = first[3], first[4], first[5]
         else:
@@ -457,11 +477,11 @@ def _smooth_rk4(pm, data, ubl, viscl, dist):
                    [u - d for u, d in zip(ubl, dl)])
             k1 = aba(pm, data, q, v, arr(tau)).tolist()
             first[:] = t, q, v, ql, vl, k1
-        q2, v2, tau = stage(h2, ql, vl, vl, k1, dvals(th2))
+        q2, v2, tau = stage(h2, ql, vl, vl, k1, dvals(th2), ubl)
         k2 = aba(pm, data, arr(q2), arr(v2), arr(tau)).tolist()
-        q3, v3, tau = stage(h2, ql, v2, vl, k2, dvals(th2))
+        q3, v3, tau = stage(h2, ql, v2, vl, k2, dvals(th2), ubl)
         k3 = aba(pm, data, arr(q3), arr(v3), arr(tau)).tolist()
-        q4, v4, tau = stage(h, ql, v3, vl, k3, dvals(t + h))
+        q4, v4, tau = stage(h, ql, v3, vl, k3, dvals(t + h), ubl)
         k4 = aba(pm, data, arr(q4), arr(v4), arr(tau)).tolist()
         h6 = h / 6.0
         q1, v1 = [], []
@@ -469,7 +489,7 @@ def _smooth_rk4(pm, data, ubl, viscl, dist):
             q1.append(a + h6 * (b + 2.0 * (b2 + b3) + b4))
             v1.append(b + h6 * (c1 + 2.0 * (c2 + c3) + c4))
         return arr(q1), arr(v1)
-    return rk
+    return rk, set_ub
 
 
 def _locate(rk, lam_fn, t0, q0, v0, h, s, cross, brk, tol, q1, v1):
