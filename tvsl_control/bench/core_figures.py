@@ -125,11 +125,12 @@ differ in the last bit for ~5 % of arguments), the two matrix-vector products (B
 another order than a Python loop) and Pinocchio; the sinusoid reference per joint with
 `math.sin` / `math.cos` (numpy's float64 sin and cos are the C library's: no difference in 3e5
 arguments); C^ dq + G^ + F^ of `inertia_and_bias` per joint on floats (all laws use it; ~1.3 us
-less). Before these (same machine, this figure run twice on the old code alternating with
-three runs on the new, load average below 1): dlsmc {b['dlsmc']}, dtsmc {b['dtsmc']}, tvsl
-{b['tvsl']}, tvsl_discrete {b['tvsl_discrete']} us median, against dlsmc 8.9-9.1, dtsmc 12.0-12.4,
-tvsl 9.9-10.0, tvsl_discrete 12.9-13.1 us in the same session (the previous full `make bench`
-had the old code at 13.4, 18.0, 11.1 and 14.1 us).
+less). Before these (same machine, this figure run three times on the old code alternating
+with three runs on the new, load average about 1): dlsmc {b['dlsmc']}, dtsmc {b['dtsmc']}, tvsl
+{b['tvsl']}, tvsl_discrete {b['tvsl_discrete']} us (median of the three), against dlsmc 9.7-10.2,
+dtsmc 13.1-13.5, tvsl 10.7-11.2, tvsl_discrete 13.7-14.7 us in the same session; on a quieter
+moment the new code gave 8.9-9.5, 12.0-12.6, 9.9-10.4 and 12.9-13.8 us, and the previous full
+`make bench` had the old code at 13.4, 18.0, 11.1 and 14.1 us.
 
 Where a DTSMC step's time goes now (medians of single calls on the same states):
 {parts['step']:.1f} us in all, of which `inertia_and_bias` {parts['dyn']:.1f} us (Pinocchio's crba,
@@ -149,7 +150,7 @@ of 4004 DTSMC steps (cProfile, tottime; cProfile inflates the Python-level share
 
 # Medians [us] of the law step before the per-joint float arithmetic, measured with this
 # figure's method on the same machine, in runs alternating with the after runs.
-BEFORE_LAW_STEP = {'dlsmc': 13.5, 'dtsmc': 18.7, 'tvsl': 11.1, 'tvsl_discrete': 14.2}
+BEFORE_LAW_STEP = {'dlsmc': 14.7, 'dtsmc': 20.6, 'tvsl': 12.8, 'tvsl_discrete': 16.1}
 
 
 def _dtsmc_parts(law, r) -> dict:
@@ -223,14 +224,15 @@ branch-free stage torque, the disturbance without its call layers, cheaper mode 
 tests (before that: 0.58 s per run at 4 sub-steps, 17x; 0.244 s at 1, 41x). Then, for this
 target: the law step (previous figure); the smooth-mode RK4 step (dry-friction signs frozen,
 eq. 49 friction, and the frictionless arm) with its vector arithmetic and stage torques on
-Python floats per joint in `_rk4`'s order, only ABA's three arguments made arrays (RK4 had 36
-numpy operations on 3-vectors at ~0.25 us); the disturbance per joint with `math.cos`, cached
-from one step to the next ((k + 1) T == k T + T for ~70 % of k); while a friction event is
-located, the RK4 step's first stage kept (Illinois steps again and again from the same
-state). Before these (same machine, this figure run twice on the old code alternating with
-three runs on the new, load average below 1): {b[1]}x at 1 sub-step, {b[4]}x at 4, against
-53.1-54.7x and 23.7-24.1x in the same session (the previous full `make bench` had the old
-code at 45.8x and 20.9x).
+Python floats per joint in `_rk4`'s order, one loop per stage, only ABA's three arguments made
+arrays (RK4 had 36 numpy operations on 3-vectors at ~0.25 us), the stepper built once per run
+and kept; the disturbance per joint with `math.cos`, cached from one step to the next
+((k + 1) T == k T + T for ~70 % of k); while a friction event is located, the RK4 step's first
+stage kept (Illinois steps again and again from the same state); the zero-crossing test on
+floats. Before these (same machine, this figure run three times on the old code alternating
+with three runs on the new, load average about 1): {b[1]}x at 1 sub-step, {b[4]}x at 4 (medians),
+against 51.0-56.2x and 23.2-23.4x in the same session (the previous full `make bench` had the
+old code at 45.8x and 20.9x).
 
 Where the time goes at 1 sub-step, {per[1]:.0f} us per period (median run). `simulate`'s
 loop timed part by part ({bd['total']:.0f} us per period with the clocks), means per period: the law {bd['law']:.1f} us (`DsmcLaw.step`), the
@@ -279,14 +281,14 @@ core/scenario.py) with it, or the lockstep == in-process comparison of test_node
 
 # Real-time factors of the closed loop before the per-joint float arithmetic (law and smooth
 # RK4), measured with this figure's method on the same machine, alternating with the after runs.
-BEFORE_CLOSED_LOOP = {1: 44.1, 4: 20.2}
+BEFORE_CLOSED_LOOP = {1: 39.1, 4: 18.0}
 
 
 def _margin(factor: float) -> str:
     m = factor / 50.0 - 1.0
-    # the spread of this figure over seven full runs of the final code on this machine, other
-    # agents' work coming and going (load average 0.5-1.6)
-    spread = 'seven full runs of this figure on this code ranged from 47.7x to 54.7x'
+    # the spread of this figure over five full runs of the final code on this machine, other
+    # agents' work coming and going (load average 0.7-1.0)
+    spread = 'five full runs of this figure on this code ranged from 50.5x to 56.2x'
     if m >= 0:
         return f'the margin is {m:.0%}, within the run-to-run spread ({spread})'
     return f'this run fell {-m:.0%} short ({spread}: the target sits inside the spread)'
@@ -511,8 +513,9 @@ CHANGE_ROWS = {
         '| plant step: RK4 multipliers as cached arrays, branch-free stage torque, disturbance '
         'without call layers, cheaper mode and crossing tests; the sim loop without per-step '
         'look-ups; then the smooth-mode RK4 step and the disturbance on Python floats per joint '
-        "(only ABA's arguments as arrays), d(t) cached from step to step, the first RK4 stage "
-        'kept while a friction event is located. Bit for bit (states and friction events). '
+        "(one loop per stage, only ABA's arguments as arrays, the stepper kept), d(t) cached "
+        'from step to step, the first RK4 stage kept while a friction event is located. Bit '
+        'for bit (states and friction events). '
         '| core/integrate.py, sim.py, dsmc.py '
         '| 0.58 s per 10 s run at 4 sub-steps (17x), 0.244 s at 1 (41x); before the float '
         'arithmetic: {sub1}x at 1, {sub4}x at 4 | closed loop rows |'),
