@@ -325,33 +325,35 @@ def test_parameter_refusals_name_the_rule(ros, probe, tmp_path):
 
 # ---------------------------------------------------------------------- restarts (real time)
 def test_a_stall_of_arm_sim_is_not_a_silent_controller(ros, probe):
-    """Real time: arm_sim itself stopped (SIGSTOP) for 0.3 s, 6 times its command_timeout of
-    25 periods. No state went out meanwhile, so nothing was left unanswered: when it goes on,
-    the controller's commands are applied, not timeout_action's zero torque."""
+    """Real time: arm_sim itself stopped (SIGSTOP) for 0.6 s, 3 times its command_timeout of
+    100 periods (0.2 s: a controller starved that long by a loaded machine is unlikely). No
+    state went out meanwhile, so nothing was left unanswered: when it goes on, the
+    controller's commands are applied, not timeout_action's zero torque."""
     states = probe.collect(JointState, 'joint_states')
     probe.start()
     sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'lockstep:=false',
                     '-p', 'publish_clock:=false', '-p', 'duration:=0.0',
-                    '-p', 'command_timeout:=25')
+                    '-p', 'command_timeout:=100')
     ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-p', 'use_sim_time:=false')
     wait_until(lambda: any(m.effort[0] for _, m in states[-50:]), 30.0, 'the first answer')
     t0 = next(stamp_ns(m) for _, m in list(states) if m.effort[0])
     wait_until(lambda: stamp_ns(states[-1][1]) > t0 + 200 * MS, 10.0, '0.2 s of motion')
     os.kill(sim.pid, signal.SIGSTOP)
-    time.sleep(0.3)
+    time.sleep(0.6)
     os.kill(sim.pid, signal.SIGCONT)
     k_cont = stamp_ns(states[-1][1])
-    wait_until(lambda: stamp_ns(states[-1][1]) > k_cont + 300 * MS, 10.0, '0.3 s more')
+    wait_until(lambda: stamp_ns(states[-1][1]) > k_cont + 500 * MS, 10.0, '0.5 s more')
     out = ros.stop(sim, signal.SIGTERM)    # first: then the controller is never missed
     ctl_out = ros.stop(ctl)
     print(out, ctl_out, sep='\n')
     assert sim.returncode == 0, out
     worst = float(re.search(r'worst ([\d.]+) ms', out).group(1))
-    assert worst > 250.0, 'arm_sim was stopped for 0.3 s'
+    assert worst > 500.0, 'arm_sim was stopped for 0.6 s'
     assert 'no command for' not in out, out
-    # and the torques after the stall are the controller's (law (5) never answers exactly 0)
-    after = [m.effort for s, m in by_stamp(states).items() if s > k_cont + 50 * MS]
-    assert after and all(e[0] != 0.0 and e[1] != 0.0 for e in after)
+    # and the last 0.1 s of torques are the controller's (law (5) never answers exactly 0; the
+    # first states after the stall may carry the zero the controller's own state_timeout sent)
+    after = [m.effort for s, m in by_stamp(states).items() if s > k_cont + 200 * MS]
+    assert len(after) >= 50 and all(e[0] != 0.0 and e[1] != 0.0 for e in after[-50:])
 
 
 def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe):
@@ -601,20 +603,21 @@ def test_no_output_is_overwritten_or_followed(ros, run_bag, tmp_path):
 
 # ---------------------------------------------------------------------- load, sockets
 def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, domain_id):
-    """60 s simulated (30 000 steps, lockstep) through the three nodes with a recorder, a new
+    """90 s simulated (45 000 steps, lockstep) through the three nodes with a recorder, a new
     target every 3 s, a busy loop competing for the CPU; tvsl_control.cli.soak samples /proc
     every second and checks that the bag holds every message. RSS growth bound: 4 MB
-    per node from the sample 10 s (wall) after arm_sim started to the end (~10 s, ~20 000 steps
-    later). The recorder's RSS still climbs by ~3 MB over its first ~15 s (the chunk buffer grows
-    to 768 KiB, DDS and allocator pools fill) and then stays within +-0.6 MB for 10 minutes
-    (make soak); a leak of 200 bytes per step in any node would exceed the bound."""
+    per node from the sample 15 s (wall) after arm_sim started to the end (~25 000 steps
+    later or more). The recorder's RSS climbs by ~3 MB over its first ~15 s (the chunk buffer
+    grows to 768 KiB, DDS and allocator pools fill; with a warm-up of 10 s it once measured
+    4.2 MB under load) and then stays within +-0.6 MB for 10 minutes (make soak); a leak of
+    160 bytes per step in any node would exceed the bound."""
     report = tmp_path / 'soak.json'
     # a busy loop competes for the 2 cores: the recorder is starved now and then, and still
     # nothing may be lost (the publishers' history is the repair window)
     hog = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
     try:
-        proc = ros.start('tvsl_control.cli.soak', '--duration', '60', '--retarget', '3',
-                         '--warmup', '10',
+        proc = ros.start('tvsl_control.cli.soak', '--duration', '90', '--retarget', '3',
+                         '--warmup', '15',
                          '--output', str(tmp_path / 'soak'), '--json', str(report))
         rc, out = finish(ros, proc, timeout=240.0)
     finally:
@@ -624,8 +627,8 @@ def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, dom
     assert rc == 0, out
     doc = json.loads(report.read_text())
     assert doc['problems'] == [] and doc['bag']['complete']
-    assert doc['bag']['joint_states_stamps_ok']  # every state 0..30000 (a re-send twice)
-    assert doc['bag']['counts']['/effort_controller/commands'] == 30001
+    assert doc['bag']['joint_states_stamps_ok']  # every state 0..45000 (a re-send twice)
+    assert doc['bag']['counts']['/effort_controller/commands'] == 45001
     assert doc['retargets'] >= 3
     for name, m in doc['memory'].items():
         assert m['samples'] >= 5, name
