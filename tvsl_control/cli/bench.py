@@ -23,16 +23,35 @@ from ..bench import harness
 
 # What was changed for speed, with the numbers before (measured with this suite's methods on
 # the same machine before the change; the numbers after are the figures above).
-CHANGES = """
-## Changes made for speed
+def changes() -> str:
+    """The 'Changes made for speed' section: the core rows from core_figures (their before
+    figures live there), the others here."""
+    from ..bench import core_figures as cf
+    fmt = {**cf.BEFORE_LAW_STEP, 'sub1': cf.BEFORE_CLOSED_LOOP[1],
+           'sub4': cf.BEFORE_CLOSED_LOOP[4]}
+    rows = [cf.CHANGE_ROWS['law step rows'].format(**fmt),
+            cf.CHANGE_ROWS['closed loop rows'].format(**fmt), *OTHER_CHANGES]
+    return ('\n## Changes made for speed\n\n| change | files | before | after |\n'
+            '|---|---|---|---|\n' + '\n'.join(rows) + '\n')
 
-| change | files | before | after |
-|---|---|---|---|
-| law step: one fused Pinocchio call for D^ and C^ dq + G^ + F^; TVSL slope constant after t_f; no per-step `np.any` / `np.clip` / `np.where`; sinusoid constants and model factors precomputed (as arrays); `ndarray.dot`; one signed-power call for both DTSMC roots; output built without the frozen dataclass's `__setattr__`. Same numbers bit for bit (11 closed-loop scenario variants compared). | core/law.py, dsmc.py, tvsl.py, model.py | dlsmc 19.2, dtsmc 26.3, tvsl 17.7, tvsl_discrete 19.8 us | law step rows |
-| plant step: RK4 multipliers as cached arrays, branch-free stage torque, disturbance without call layers, cheaper mode and crossing tests; the sim loop without per-step look-ups. Bit for bit. | core/integrate.py, sim.py | 0.58 s per 10 s run at 4 sub-steps (17x), 0.244 s at 1 (41x) | closed loop rows |
-| a different design for many runs: the vectorised batch simulator (closed-form dynamics over a batch axis, the hybrid stick/slip rule vectorised, friction events as sub-batches) | core/batch.py (new), closed_form.py (C dq + G written out) | 1000 runs: the single-run loop, ~220 s (DLSMC) | batch rows |
-| bag reader: one gather pass per batch for the layout check and all fields, one for the record headers; mapped pages dropped from the resident set behind the reader (`MADV_DONTNEED`); no unused per-message copy | bag/reader.py | 1-hour bag: 16.8 s, 5.1 GB peak RSS; each JointState topic 2.1-2.3 s | itae_report rows |
-"""
+
+OTHER_CHANGES = (
+    '| a different design for many runs: the vectorised batch simulator (closed-form dynamics '
+    'over a batch axis, the hybrid stick/slip rule vectorised, friction events as '
+    'sub-batches) | core/batch.py (new), closed_form.py (C dq + G written out) | 1000 runs: '
+    'the single-run loop, ~220 s (DLSMC) | batch rows |',
+    '| bag reader: one gather pass per batch for the layout check and all fields, one for the '
+    'record headers; mapped pages dropped from the resident set behind the reader '
+    '(`MADV_DONTNEED`); no unused per-message copy | bag/reader.py | 1-hour bag: 16.8 s, '
+    '5.1 GB peak RSS; each JointState topic 2.1-2.3 s | 13.4 s, 2.7 GB (the next row\'s '
+    'before) |',
+    '| a different design for the report: streamed over the bag in windows of whole chunks '
+    '(`iter_windows`), states and reference joined as they become final, the metrics as '
+    'running sums and maxima (`MetricsAccumulator`; `evaluate` is it with one piece); '
+    '`--plot` keeps the whole run | bag/reader.py, report.py, core/metrics.py, '
+    'cli/itae_report.py | 1-hour bag: 13.4 s, 2.7 GB peak RSS (the whole-bag path, measured '
+    'again beside it) | itae_report rows |',
+)
 
 
 def _load() -> list:
@@ -97,7 +116,7 @@ def main(argv=None) -> int:
     print('\n' + harness.table(rows))
     if output:
         text = harness.markdown(rows, details, mach=mach, argv=argv, elapsed=elapsed,
-                                quick=args.quick, extra=CHANGES if not args.only else '')
+                                quick=args.quick, extra=changes() if not args.only else '')
         Path(output).write_text(text + '\n')
         print(f'\nwrote {output}')
     if failed:
