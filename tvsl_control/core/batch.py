@@ -51,6 +51,7 @@ import numpy as np
 
 from .closed_form import ClosedFormArm, closed_form_arm
 from .dsmc import DsmcLaw
+from .integrate import _rk4  # the single run's RK4 (h a float or (B, 1)): one order of operations
 
 __all__ = ['BatchResult', 'simulate_batch', 'batch_from_scenario', 'monte_carlo_inputs',
            'RECORDABLE']
@@ -219,20 +220,6 @@ class _Plant:
         mask = held[..., :, None] | held[..., None, :]
         ddq = _solve_spd(np.where(mask, self.eye, D), np.where(held, 0.0, b), self.zero)
         return ddq, np.where(held, b - _matvec(D, ddq), 0.0)
-
-
-def _rk4(f, t, q, v, h):
-    """Classical RK4 of q' = v, v' = f(t, q, v); h a float or (B, 1) (the single run's order)."""
-    h2 = 0.5 * h
-    k1 = f(t, q, v)
-    v2 = v + h2 * k1
-    k2 = f(t + h2, q + h2 * v, v2)
-    v3 = v + h2 * k2
-    k3 = f(t + h2, q + h2 * v2, v3)
-    v4 = v + h * k3
-    k4 = f(t + h, q + h * v3, v4)
-    h6 = h / 6.0
-    return q + h6 * (v + 2.0 * (v2 + v3) + v4), v + h6 * (k1 + 2.0 * (k2 + k3) + k4)
 
 
 class _Mode:
