@@ -15,7 +15,7 @@ read up to its last complete chunk.
 
 Without --plot the bag is streamed (read, joined and evaluated window by window), so a bag of
 hours takes about 0.2 GB; with --plot the whole run is held in memory for the figures
-(about 1.7 GB for a 1-hour 1 kHz bag).
+(about 2.5 GB for a 1-hour 1 kHz bag).
 """
 from __future__ import annotations
 
