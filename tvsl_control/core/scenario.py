@@ -11,7 +11,7 @@ from pathlib import Path
 
 import yaml
 
-from .params import build_law, build_plant
+from .params import PLANT_PARAMS, build_law, build_plant, defaults
 from .sim import SimResult, simulate
 
 SCENARIOS = {
@@ -67,7 +67,9 @@ class Scenario:
         setup = build_plant(self.plant)
         law = build_law(self.controller, q_start=setup.q0)
         dur = float(self.plant.get('duration') or 10.0) if duration is None else duration
-        sub = int(self.plant.get('substeps', 4)) if substeps is None else substeps
+        if substeps is None:      # arm_sim's default, from the same table: runs stay equal
+            substeps = self.plant.get('substeps', defaults(PLANT_PARAMS)['substeps'])
+        sub = int(substeps)
         return simulate(setup.model, law, sample_time=setup.sample_time, duration=dur,
                         q0=setup.q0, dq0=setup.dq0, disturbance=setup.disturbance, substeps=sub,
                         effort_limits=setup.effort_limits)
