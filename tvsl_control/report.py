@@ -146,6 +146,7 @@ class _StreamJoin:
         self.last_log: dict = {}
         self.final = None                 # stamps below this are joined and emitted
         self.held = None                  # the latest row, waiting for its torque
+        self.prev_u = None                # the torque of the row before it
         self.acc = MetricsAccumulator(window)
         self.first = None                 # (stamp_ns, e0) of the first row
         self.col = None
@@ -230,7 +231,7 @@ class _StreamJoin:
         if self.held is None:
             raise _NotStreamable
         # the last state has no successor: its torque is the row before's (run_from_bag)
-        u = getattr(self, 'prev_u', np.full((1, len(self.col)), np.nan))
+        u = self.prev_u if self.prev_u is not None else np.full((1, len(self.col)), np.nan)
         self._add(self.held, u=u, upto=1)
         return Summary(tuple(self.joints['ref']), self.acc.result(),
                        self.first[1], self.acc.samples, self.first[0] * 1e-9)
