@@ -226,3 +226,24 @@ def test_metrics_accumulator_equals_evaluate_for_any_split():
     ts, dde = __import__('tvsl_control.core.metrics', fromlist=['x']).windowed_acceleration(
         t - t[0], dq - dq_d)
     np.testing.assert_array_equal(want.max_abs_acceleration, np.max(np.abs(dde), axis=0))
+
+
+def test_a_name_that_becomes_ambiguous_is_refused_as_whole(tmp_path):
+    """'joint_states' means /arm1/joint_states until /arm2/joint_states appears: the whole-bag
+    join refuses the name, so the streamed one must too (not report the windows before)."""
+    names = ['a']
+    with BagWriter(tmp_path / 'two_arms', chunk_size=2000) as bag:
+        for topic in ('/arm1/joint_states', '/arm2/joint_states', '/smc_controller/reference'):
+            bag.add_topic(topic, 'sensor_msgs/msg/JointState')
+        for k in range(200):
+            stamp, log = k * 2_000_000, 10**10 + k * 2_000_000
+            bag.write('/arm1/joint_states', cdr.joint_state(stamp, names, [k], [0.0], [1.0]), log)
+            if k >= 100:
+                bag.write('/arm2/joint_states',
+                          cdr.joint_state(stamp, names, [-5.0], [0.0], [2.0]), log + 1)
+            bag.write('/smc_controller/reference', cdr.joint_state(stamp, names, [0.0], [0.0]),
+                      log + 2)
+    with pytest.raises(rp.ReportError, match="no topic 'joint_states'"):
+        _eager(tmp_path / 'two_arms')
+    with pytest.raises(rp.ReportError, match="no topic 'joint_states'"):
+        rp.summarize_bag(tmp_path / 'two_arms', window_messages=64)

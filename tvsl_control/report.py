@@ -126,6 +126,12 @@ class _NotStreamable(Exception):
     """The bag breaks an assumption of the streaming join; `run_from_bag` decides instead."""
 
 
+def _matches(bag, name: str) -> list:
+    """The topics of `bag` that `Bag.topic(name)` could mean (exact, '/'+name, suffix)."""
+    bare = name.lstrip('/')
+    return [t for t in bag.topics if t in (name, '/' + bare) or t.endswith('/' + bare)]
+
+
 class _StreamJoin:
     """`run_from_bag`'s join (states and reference by header stamp, the torque of a row from
     the next answered state) over a bag read window by window, feeding the rows to a
@@ -156,6 +162,8 @@ class _StreamJoin:
             try:
                 topic = bag.topic(name)
             except BagError:
+                if _matches(bag, name):   # ambiguous here: run_from_bag decides (and says so)
+                    raise _NotStreamable from None
                 continue                  # not in this window
             if self.topics.setdefault(key, topic) != topic:
                 raise _NotStreamable

@@ -176,6 +176,7 @@ class _McapFile:
             self.arena = buf
             return
         positions = list(self._walk(verify_crc))
+        self._extra = None                  # copied into the arena below, or never used
         if extra:
             arena = bytearray(buf)
             arena += extra
