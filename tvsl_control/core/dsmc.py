@@ -138,13 +138,14 @@ class DsmcLaw:
                 size.append(abs(ep))
             size += [abs(v) for v in y]
             # both odd roots sign(x) |x|^p in one np.power over 2n values (np.power's bits, not
-            # libm's pow); sign(x) |x|^p is copysign(|x|^p, x) as |x|^p is >= 0 or NaN
+            # libm's pow); sign(x) |x|^p is copysign(|x|^p, x) as |x|^p is >= 0 or NaN, except
+            # that np.sign(-0.0) is +0.0: a zero power (x = +-0 only, as p < 1) is +0.0
             mag = (np.array(size) ** self.p).tolist()
             copysign = math.copysign
             for (lam, lam_T, _, _, _), ep, ev, f, m_ep, m_y, yi in zip(
                     joints, e_p, e_v, ff, mag, mag[self.n:], y):
-                p_ep = copysign(m_ep, ep)
-                ahead = lam_T * copysign(m_y, yi)
+                p_ep = copysign(m_ep, ep) if m_ep != 0.0 else 0.0
+                ahead = lam_T * (copysign(m_y, yi) if m_y != 0.0 else 0.0)
                 s.append(ev + lam * p_ep)
                 shaping.append(ahead - lam_T * p_ep)
                 x.append(abs(ahead - f))
@@ -166,8 +167,8 @@ class DsmcLaw:
             if boundary:   # s / (|s| + delta) on every joint, 0/0 = NaN as numpy gives
                 den = abs(si) + b
                 sw = si / den if den != 0.0 else math.nan
-            else:          # sgn(s), sgn(0) = 0, NaN stays NaN
-                sw = 1.0 if si > 0.0 else (-1.0 if si < 0.0 else si)
+            else:          # sgn(s) as np.sign: sgn(+-0) = +0.0, NaN stays NaN
+                sw = 1.0 if si > 0.0 else (-1.0 if si < 0.0 else (0.0 if si == 0.0 else si))
             eps.append(e)
             v.append(f - sh - h * si - e * sw)
         u = n_hat + D.dot(np.array(v))

@@ -47,6 +47,11 @@ _BUILTIN_DEFAULTS = {
 }
 
 
+
+def _sign0(v: float) -> float:
+    """np.sign of a float that is neither > 0 nor < 0: +0.0 for +-0.0, NaN for NaN."""
+    return 0.0 if v == 0.0 else v
+
 class ModelError(ValueError):
     """A model cannot be built or used: unknown builtin, bad URDF path or content, bad sizes."""
 
@@ -383,7 +388,7 @@ class ArmModel:
         bias = []
         for hi, vi, visc, coul in zip(h.tolist(), dq.tolist(), self._visc_l, self._coul_l):
             bias.append(hi + (visc * vi + (coul if vi > 0.0 else (-coul if vi < 0.0 else
-                                                                  vi * coul))))
+                                                                  _sign0(vi) * coul))))
         return M, np.array(bias)
 
     def forward_dynamics(self, q, dq, tau, data=None) -> np.ndarray:
@@ -518,14 +523,14 @@ class NominalModel:
             if self._same:
                 for hi, vi, visc, coul in zip(h.tolist(), dq.tolist(), base._visc_l,
                                               base._coul_l):
-                    # np.sign(v) * coul: +coul, -coul, or 0 * coul (0 or NaN)
-                    dry = coul if vi > 0.0 else (-coul if vi < 0.0 else vi * coul)
+                    # np.sign(v) * coul: +coul, -coul, or sign(+-0 or NaN) * coul
+                    dry = coul if vi > 0.0 else (-coul if vi < 0.0 else _sign0(vi) * coul)
                     bias.append(hi * b + (visc * vi + dry) * f)
             else:
                 G = pin.computeGeneralizedGravity(pm, data, q)
                 for hi, gi, vi, visc, coul in zip(h.tolist(), G.tolist(), dq.tolist(),
                                                   base._visc_l, base._coul_l):
-                    dry = coul if vi > 0.0 else (-coul if vi < 0.0 else vi * coul)
+                    dry = coul if vi > 0.0 else (-coul if vi < 0.0 else _sign0(vi) * coul)
                     bias.append(b * (hi - gi) + c * gi + (visc * vi + dry) * f)
             return M, np.array(bias)
         if self._same:
