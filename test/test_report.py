@@ -93,6 +93,7 @@ def test_report_of_a_missing_bag(tmp_path):
 from tvsl_control import report as rp  # noqa: E402
 from tvsl_control.bag.reader import read_bag  # noqa: E402
 from tvsl_control.bag.writer import BagWriter  # noqa: E402
+from tvsl_control.core import metrics as M  # noqa: E402
 from tvsl_control.core.metrics import MetricsAccumulator, evaluate  # noqa: E402
 
 
@@ -221,11 +222,16 @@ def test_metrics_accumulator_equals_evaluate_for_any_split():
         np.testing.assert_allclose(got.itae, want.itae, rtol=1e-13)
         np.testing.assert_allclose(got.chattering, want.chattering, rtol=1e-13)
         assert got.duration == want.duration
-    # the closed forms the accumulator must reduce to
+    # evaluate is the accumulator with one piece: hold it to the separate whole-array forms
+    tau, e, de = t - t[0], q - q_d, dq - dq_d
     np.testing.assert_array_equal(want.max_abs_torque, np.nanmax(np.abs(u), axis=0))
-    ts, dde = __import__('tvsl_control.core.metrics', fromlist=['x']).windowed_acceleration(
-        t - t[0], dq - dq_d)
+    _, dde = M.windowed_acceleration(tau, de)
     np.testing.assert_array_equal(want.max_abs_acceleration, np.max(np.abs(dde), axis=0))
+    np.testing.assert_array_equal(want.itae, M.itae(tau, e))
+    np.testing.assert_array_equal(want.largest_rise, M.largest_rise(e))
+    np.testing.assert_array_equal(want.chattering, np.nansum(np.abs(np.diff(u, axis=0)), axis=0))
+    np.testing.assert_array_equal(want.max_abs_velocity, np.max(np.abs(de), axis=0))
+    np.testing.assert_array_equal(want.final_abs_error, np.abs(e[-1]))
 
 
 def test_a_name_that_becomes_ambiguous_is_refused_as_whole(tmp_path):

@@ -42,11 +42,6 @@ def largest_rise(e: np.ndarray) -> np.ndarray:
     return np.max(a - np.minimum.accumulate(a, axis=0), axis=0)
 
 
-def total_variation(u: np.ndarray) -> np.ndarray:
-    """Sum of |u(k+1) - u(k)| per joint: the chattering index [N m]."""
-    return np.sum(np.abs(np.diff(np.asarray(u, dtype=float), axis=0)), axis=0)
-
-
 @dataclass(frozen=True)
 class MotionMetrics:
     """Per-joint figures of one motion (arrays of shape (n,)).
