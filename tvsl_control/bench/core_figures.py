@@ -569,16 +569,10 @@ def splice(text: str, rows: list, details: list, *, note: str) -> str:
 
 def update(path, names, quick: bool) -> int:
     """Run these figures (the harness's way) and splice them into `path`."""
-    from pathlib import Path
-
-    from .harness import regenerated_note, run_figures
-    rows, details, seconds, mach = run_figures(names, quick, 'tvsl-core-')
-    note = regenerated_note('This section and its rows were',
-                            'tvsl_control.bench.core_figures update', quick, seconds, mach)
-    p = Path(path)
-    p.write_text(splice(p.read_text(), rows, details, note=note))
-    print(f'\nupdated {p}')
-    return 0
+    from .harness import update_benchmarks
+    return update_benchmarks(path, names, quick, splice=splice,
+                             what='This section and its rows were',
+                             command='tvsl_control.bench.core_figures update')
 
 
 def _main(argv=None) -> int:

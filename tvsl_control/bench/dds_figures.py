@@ -987,13 +987,10 @@ def splice(text: str, rows: list, details: list, *, note: str) -> str:
 
 def update(path: Path, quick: bool) -> int:
     """Run this module's figures (the harness's way) and splice them into `path`."""
-    from .harness import regenerated_note, run_figures
-    rows, details, seconds, mach = run_figures(DDS_FIGURES, quick, 'tvsl-dds-')
-    note = regenerated_note('These DDS sections and their rows were',
-                            'tvsl_control.bench.dds_figures update', quick, seconds, mach)
-    path.write_text(splice(path.read_text(), rows, details, note=note))
-    print(f'\nupdated {path}')
-    return 0
+    from .harness import update_benchmarks
+    return update_benchmarks(path, DDS_FIGURES, quick, splice=splice,
+                             what='These DDS sections and their rows were',
+                             command='tvsl_control.bench.dds_figures update')
 
 
 # ================================================================ CLI

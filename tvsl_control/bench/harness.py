@@ -285,3 +285,15 @@ def regenerated_note(what: str, command: str, quick: bool, seconds: float, mach:
             f'{time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())} at commit {git_commit()} '
             f'({seconds:.0f} s; the machine as above, load average at start '
             f'{mach["load average at start"]}); `make bench` runs them with the rest.*')
+
+
+def update_benchmarks(path, names, quick: bool, *, splice, what: str, command: str) -> int:
+    """Run the figures `names` and `splice(text, rows, details, note=...)` them into the
+    BENCHMARKS.md at `path` in place (the 'update' commands of the figure modules)."""
+    from pathlib import Path
+    rows, details, seconds, mach = run_figures(names, quick, 'tvsl-update-')
+    note = regenerated_note(what, command, quick, seconds, mach)
+    p = Path(path)
+    p.write_text(splice(p.read_text(), rows, details, note=note))
+    print(f'\nupdated {p}')
+    return 0

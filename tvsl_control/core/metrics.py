@@ -124,11 +124,8 @@ class MetricsAccumulator:
         w = self.window
         ready = (t + w < t[-1]) & (t <= t[-1] - w + 1e-12)
         k = int(np.count_nonzero(ready))        # a prefix: t increases
-        self._accelerate(t, v, k)
-        self._carry_t, self._carry_v = t[k:], v[k:]
-
-    def _accelerate(self, t, v, k) -> None:
         self._amax = self._peak_acceleration(t, v, k, self._amax)
+        self._carry_t, self._carry_v = t[k:], v[k:]
 
     def _peak_acceleration(self, t, v, k, amax):
         if k == 0:
