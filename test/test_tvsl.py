@@ -14,7 +14,7 @@ from tvsl_control.core import design as dz
 from tvsl_control.core.disturbance import Disturbance
 from tvsl_control.core.model import ModelScale, load_model
 from tvsl_control.core.scenario import load_scenario
-from tvsl_control.core.tvsl import TvslLaw
+from tvsl_control.core.tvsl import TvslLaw, auto_gains
 
 E0 = np.array([math.pi, math.pi / 3])
 CF = np.array([1.0, 2.0])
@@ -88,8 +88,14 @@ def test_no_reaching_phase_the_motion_starts_on_the_line():
     r = sc.with_overrides(controller={'law': 'tvsl_discrete'}).simulate(duration=0.5)
     assert np.all(r.s[0] == 0.0)
     # step 1 pays for the disturbance not yet estimated: |s| ~ T |D^-1 d(0)| ~ 1e-2 rad/s
-    assert np.max(np.abs(r.s[1])) < 0.02
-    assert np.max(np.abs(r.s[2:])) < 1e-4  # then on the line, far below |de| ~ 1 rad/s
+    s1 = np.max(np.abs(r.s[1]))
+    assert 1e-3 < s1 < 0.02
+    # then steered back at the rate asked, s(k+1) = rho s(k) (rho = 0.65 at d = 0), while the
+    # observer learns d(t): within 10 % of rho^k plus the observer's floor
+    rho = math.exp(-auto_gains(0, 2e-3)[0] * 2e-3)
+    k = np.arange(1, 16)
+    assert np.all(np.max(np.abs(r.s[1:16]), axis=1) <= 1.1 * s1 * rho ** (k - 1) + 5e-5)
+    assert np.max(np.abs(r.s[16:])) < 1e-4  # from 30 ms on, on the line (|de| ~ 1 rad/s)
 
 
 def test_boundary_layer_replaces_the_sign():
@@ -248,14 +254,17 @@ def test_discrete_tvsl_resumes_cleanly_after_a_state_timeout():
     before the gap, the estimate across it takes the zero torque of the last step for what was
     held over the whole gap, and the extrapolation carries that on: the states after the gap
     are off the line by 0.04 rad/s and the torque wobbles (24, then 1 N m against ~9). Reset, the
-    first step back is answered as a motion start and the next states are on the line."""
+    first step back is answered as a motion start and s returns to the line at the steering rate."""
     s_kept, u_kept = _gap_run(reset=False)
     s, u = _gap_run(reset=True)
     print('after the gap, memory kept: |s|', s_kept.round(4), '|u|', u_kept.round(1))
     print('after the gap, reset:       |s|', s.round(4), '|u|', u.round(1))
     assert s[0] == s_kept[0]  # the gap's own excursion (zero torque for 2 ms): the same
     assert np.all(np.isfinite(u)) and np.max(u[1:]) < 15.0  # bounded, no wobble after the kick
-    assert s[1] < 0.01 and np.all(s[2:] < 1e-3)  # back on the line from the 2nd step after
+    # back onto the line at the rate asked, s(k+1) = rho s(k), not worse than 10 % above it
+    rho = math.exp(-auto_gains(0, 1e-3)[0] * 1e-3)
+    k = np.arange(1, s.size)
+    assert np.all(s[1:] <= 1.1 * s[0] * rho ** k + 1e-4)
     assert np.max(s_kept[1:3]) > 0.02  # what the memory from before the gap did instead
 
 

@@ -1,6 +1,6 @@
 """tvsl_study: the studies of tvsl_control.studies -- PNG figures, CSV and JSON of the numbers.
 
-    tvsl_study {sampling,fixed-line,landscape,robustness,chattering,all}
+    tvsl_study {sampling,fixed-line,landscape,robustness,chattering,delay,all}
                [--out DIR] [--samples N] [--workers N] [--scheduler ADDRESS] [--overwrite]
 
 Each study writes DIR/NAME.json (settings, findings, rows), DIR/NAME.csv (one row per run and
@@ -60,6 +60,13 @@ def _headline(name: str, result: dict) -> str:
             out.append(f"{law}: 10x less chattering from delta = {c['delta']:g} rad/s "
                        f"(error x {' / '.join(f'{x:.2g}' for x in c['error_vs_sign'])})"
                        if c else f'{law}: no delta cuts chattering 10x')
+        return '; '.join(out)
+    if name == 'delay':
+        out = []
+        for law in result['settings']['laws']:
+            rng = [f"d={d}: {'/'.join(f'{k:g}' for k in v['kappa_stable']) if v['kappa_stable'] else 'none'}"
+                   for d, v in f[law].items()]
+            out.append(f"{law} stable D^/D {', '.join(rng)}")
         return '; '.join(out)
     return ''
 

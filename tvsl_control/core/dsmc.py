@@ -102,10 +102,11 @@ class DsmcLaw:
         self._dynamics = model_dynamics(model, self.data)
         self._reference = reference_lists(self.reference)
 
-    def start(self, t0: float, q, dq) -> None:
-        """Begin tracking at (t0, q, dq)."""
+    def start(self, t0: float, q, dq, first_step: float = 0.0) -> None:
+        """Begin tracking at (t0, q, dq); the first step comes at t0 + `first_step` [s] (a
+        delay-compensated law answers the state d periods ahead: core/delay.py)."""
         self.t0 = float(t0)
-        self._dq_d_prev = self._reference(-self.T)[1]
+        self._dq_d_prev = self._reference(float(first_step) - self.T)[1]
 
     def resume(self, old: 'DsmcLaw') -> None:
         """Carry on `old`'s motion (same t0, same previous reference velocity)."""

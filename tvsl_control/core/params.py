@@ -20,6 +20,7 @@ from .dsmc import DsmcLaw
 from .law import per_joint
 from .model import Friction, ModelScale, load_model
 from .reference import SetPoint, Sinusoid
+from .delay import DelayCompensated, check_delay
 from .tvsl import FORMS, TvslLaw
 
 LAW_NAMES = ('tvsl', 'tvsl_discrete', 'dlsmc', 'dtsmc')
@@ -128,6 +129,21 @@ CONTROLLER_PARAMS = (
        'if set, T must stay below T_max of eq. (34); empty: not checked', low=0.0),
     _p('effort_limits', [], 'double[]', 'N m | N', "the controller's own torque limits; empty: "
        'none', low=0.0),
+    _p('command_delay', 0, 'int', 'periods', 'd: the command answering state k takes effect '
+       'at t_k + d T (1 behind a ros2_control robot: read -> update -> write); every law '
+       'answers the state it predicts for that time (core/delay.py)', live=False, low=0,
+       high=1000),
+    _p('tvsl.steer_rate', 0.0, 'double', '1/s', "tvsl_discrete: s is steered back to the moving "
+       "line as s(k+1) = exp(-steer_rate T) s(k); larger = faster, less robust to the inertia "
+       'estimate and the delay; 0: chosen for command_delay (core/tvsl.py AUTO_GAINS: 215 at '
+       'd = 0, 112 at d >= 1 for T = 2 ms)', low=0.0),
+    _p('tvsl.observer_bandwidth', 0.0, 'double', 'rad/s', 'tvsl_discrete: low-pass bandwidth '
+       'of the lumped-error observer (core/observer.py); larger = quicker to reject d(t), less '
+       'robust to the inertia estimate and the delay; .inf: no filter; 0: chosen for '
+       'command_delay (no filter at d = 0, 112 at d >= 1 for T = 2 ms)', low=0.0),
+    _p('tvsl.observer_window', 0, 'int', 'periods', "tvsl_discrete: samples of the observer's "
+       'least-squares line (core/observer.py); longer = more robust, slower; 0: chosen for '
+       'command_delay (6 at d = 0, 2 at d >= 1)', low=0, high=100000),
     _p('state_timeout', 25, 'int', 'periods', 'no joint_states for this many periods: stop '
        'commanding (publish zero torque) until states return', low=1, high=1000000),
 )
@@ -253,15 +269,22 @@ def build_law(params: dict, model=None, q_start=None):
     lim = None if lim.size == 0 else lim
     ref = build_reference(p, n, q_start)
     try:
+        delay = check_delay(p['command_delay'])
         if law in ('tvsl', 'tvsl_discrete'):
             if not isinstance(ref, SetPoint):
                 raise ParameterError("tvsl laws drive a set-point: reference.type must be "
                                      "'setpoint'")
-            return TvslLaw(model, ref, v_max=_arr(p, 'tvsl.v_max'), a_max=_arr(p, 'tvsl.a_max'),
-                           c_f=_arr(p, 'tvsl.c_f'), gamma=_arr(p, 'tvsl.gamma'),
-                           zeta=_arr(p, 'tvsl.zeta'), form=p['tvsl.form'],
-                           boundary=_arr(p, 'tvsl.boundary'),
-                           discrete=(law == 'tvsl_discrete'), sample_time=T, effort_limits=lim)
+            discrete = law == 'tvsl_discrete'
+            law_obj = TvslLaw(model, ref, v_max=_arr(p, 'tvsl.v_max'),
+                              a_max=_arr(p, 'tvsl.a_max'), c_f=_arr(p, 'tvsl.c_f'),
+                              gamma=_arr(p, 'tvsl.gamma'), zeta=_arr(p, 'tvsl.zeta'),
+                              form=p['tvsl.form'], boundary=_arr(p, 'tvsl.boundary'),
+                              discrete=discrete, sample_time=T, effort_limits=lim,
+                              command_delay=delay if discrete else 0,
+                              steer_rate=float(p['tvsl.steer_rate']) or None,
+                              observer_bandwidth=float(p['tvsl.observer_bandwidth']) or None,
+                              observer_window=int(p['tvsl.observer_window']) or None)
+            return law_obj if discrete or not delay else DelayCompensated(law_obj, delay)
         dd = _arr(p, 'dsmc.delta_d')
         law_obj = DsmcLaw(model, ref, sample_time=T, lam=_arr(p, 'dsmc.lambda'),
                           h=_arr(p, 'dsmc.h'), delta_a=_arr(p, 'dsmc.delta_a'),
@@ -269,7 +292,7 @@ def build_law(params: dict, model=None, q_start=None):
                           boundary=_arr(p, 'dsmc.boundary'), terminal=(law == 'dtsmc'),
                           effort_limits=lim)
         _check_sample_time_bound(p, law_obj, ref)
-        return law_obj
+        return DelayCompensated(law_obj, delay) if delay else law_obj
     except DesignError as exc:
         raise ParameterError(str(exc)) from None
 

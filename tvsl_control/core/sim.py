@@ -2,9 +2,17 @@
 
 This is the same sampled loop as arm_sim + smc_controller in lockstep, without DDS: state k is
 sampled at t_k = k T, the law answers with u_k, the plant integrates u_k over [t_k, t_k + T].
+
+With ``command_delay`` d the answer u_k is held over [t_k+d, t_k+d+1] instead (arm_sim's
+``command_delay``); until the first answer takes effect the arm is held where it is (brakes).
+d may also be one delay per answer (an array): answer j then takes effect at step j + d_j, the
+newest answer that has arrived is held, and a step at which none is new holds the last one.
+The law is told, as arm_sim's ``joint_states.effort`` tells the controller, the torque held over
+the step that ended at each state.
 """
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,7 +49,7 @@ class SimResult:
 
 def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
              disturbance: Disturbance | None = None, substeps: int | None = None,
-             effort_limits=None) -> SimResult:
+             effort_limits=None, command_delay=0) -> SimResult:
     """Run `law` against `plant` from (q0, dq0) for `duration` seconds.
 
     Parameters
@@ -62,6 +70,9 @@ def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
         Integrator sub-steps per period (integrate.step's default when None).
     effort_limits : array_like, optional
         The plant clips the held torque to +-limit (as arm_sim does); `u` records what was applied.
+    command_delay : int or array_like of int
+        d [periods]: answer k is held over [t_k+d, t_k+d+1]; or one delay per answer (length N).
+        `u` records the torque held over each step (zeros while braked).
     """
     T = float(sample_time)
     N = int(round(duration / T)) + 1
@@ -78,16 +89,42 @@ def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
     Q, DQ, U, S, C, GAIN, QD, DQD = (out[k] for k in ('q', 'dq', 'u', 's', 'c', 'gain', 'q_d',
                                                        'dq_d'))
     advance = integrate.Integrator(plant, data)._advance
+    delays = np.broadcast_to(np.asarray(command_delay, dtype=int), (N,))
+    if np.any(delays < 0):
+        raise ValueError(f'command_delay must be >= 0, got {int(delays.min())}')
     law.start(0.0, q, dq)
-    for k in range(N):
-        t = k * T
-        o = law.step(t, q, dq)
-        u = o.u if lim is None else np.clip(o.u, -lim, lim)
-        Q[k], DQ[k] = q, dq
-        U[k], S[k], C[k], GAIN[k] = u, o.s, o.c, o.gain
-        QD[k], DQD[k], sat[k] = o.q_d, o.dq_d, o.saturated
-        if k + 1 < N:
-            q, dq = advance(data, q, dq, u, t, T, disturbance, substeps, None)
+    if not delays.any():  # the ideal loop: answer k held over [t_k, t_k+1]
+        applied = None
+        for k in range(N):
+            t = k * T
+            o = law.step(t, q, dq, applied)
+            u = o.u if lim is None else np.clip(o.u, -lim, lim)
+            Q[k], DQ[k] = q, dq
+            U[k], S[k], C[k], GAIN[k] = u, o.s, o.c, o.gain
+            QD[k], DQD[k], sat[k] = o.q_d, o.dq_d, o.saturated
+            if k + 1 < N:
+                q, dq = advance(data, q, dq, u, t, T, disturbance, substeps, None)
+            applied = u
+    else:
+        arrivals = []        # (step it takes effect, answer index, torque)
+        held, held_j = None, -1
+        applied = np.zeros(n)
+        for k in range(N):
+            t = k * T
+            o = law.step(t, q, dq, applied)
+            Q[k], DQ[k] = q, dq
+            S[k], C[k], GAIN[k] = o.s, o.c, o.gain
+            QD[k], DQD[k], sat[k] = o.q_d, o.dq_d, o.saturated
+            heapq.heappush(arrivals, (k + int(delays[k]), k, o.u))
+            while arrivals and arrivals[0][0] <= k:
+                _, j, u_j = heapq.heappop(arrivals)
+                if j > held_j:
+                    held_j = j
+                    held = u_j if lim is None else np.clip(u_j, -lim, lim)
+            U[k] = 0.0 if held is None else held
+            if k + 1 < N and held is not None:
+                q, dq = advance(data, q, dq, held, t, T, disturbance, substeps, None)
+            applied = U[k].copy()
     ddq = np.empty((N, n))
     ddq[:-1] = np.diff(out['dq'], axis=0) / T
     ddq[-1] = ddq[-2] if N > 1 else 0.0

@@ -16,37 +16,40 @@ Under sampling with a zero-order hold these laws only approach the paper's promi
 
 Discrete-time law (``discrete=True``, `law: tvsl_discrete`)
 -------------------------------------------------------
-Keeps the promises at the sample time T by steering the *next* sample onto the moving line.
+Keeps the promises at the sample time T by steering the *next* sample towards the moving line.
 With the torque held over [t_k, t_k + T] the joint acceleration a_k is nearly constant, so
 
     e(k+1)  = e_k + T de_k + T^2 a_k / 2 - (q_d(k+1) - q_d(k) - T dq_d(k))   (exact for a constant a)
     de(k+1) = de_k + T a_k - (dq_d(k+1) - dq_d(k))
 
-Setting s(k+1) = de(k+1) + c(k+1) e(k+1) = 0, with c(k+1) = c(t_k + T) of eq. (4), gives per joint
+Asking s(k+1) = de(k+1) + c(k+1) e(k+1) = rho s_k, with c(k+1) = c(t_k + T) of eq. (4) and
+rho = exp(-steer_rate T) (0: deadbeat), gives per joint
 
-    a_k = -[dq_k - dq_d(k+1) + c(k+1) (q_k + T dq_k - q_d(k+1))] / (T + c(k+1) T^2 / 2)
+    a_k = -[dq_k - dq_d(k+1) + c(k+1) (q_k + T dq_k - q_d(k+1)) - rho s_k] / (T + c(k+1) T^2 / 2)
 
-and the torque u_k = D^ a_k + C^ dq_k + G^ + F^ + d^_k. On the line the sampled error obeys
+and the torque u_k = D^ a_k + C^ dq_k + G^ + F^ + w^_k. On the line the sampled error obeys
 de = -c e, which is eq. (7)/(9) sampled, so the ITAE and the peaks of eqs. (12), (8), (19) hold
-to O(T). The lumped error d^_k -- the disturbance d(t) *and* the model error (D - D^) a + (n - n^)
--- is estimated from the last step: the torque that was applied minus what the nominal model
-says the measured mean acceleration needed,
+to O(T). w^ is the lumped error -- the disturbance d(t) *and* the model error (D - D^) a +
+(n - n^) -- estimated from the measured steps and predicted to the step the command is held over
+(observer.py). u_{k-1} is the torque the plant really held (joint_states.effort when the caller
+passes it as `applied`: a late or lost command is then not taken for a disturbance), else what
+this law's own record of its commands says; a step over which nothing of this law was held (the
+brakes before the first command took effect) is not used.
 
-    d^_k = u_{k-1} - C^ dq_{k-1} - G^ - F^ - D^(q_{k-1}) (dq_k - dq_{k-1}) / T.
+Command delay. With ``command_delay`` d the command of t_k is held over [t_k+d, t_k+d+1]. The law
+then predicts the state at t_k + d T from the measured one on its nominal model with w^ and the
+d commands in flight (delay.py) and answers that state: the lines start at t0 + d T (before that
+the arm cannot follow them) and s, c are those of the predicted time.
 
-This is a one-step-delay disturbance observer, predicted one step ahead by linear
-extrapolation, d^_k = delta_k + (delta_k - delta_{k-1}): for d(t) = A cos(w t) the prediction
-error is about A w^2 T^2 (1e-4 N m for paper 000's d_1 at T = 2 ms, against A w T = 6e-3 without
-the extrapolation). u_{k-1} is the torque the plant really held (joint_states.effort when the
-caller passes it as `applied`: a late or lost command is then not taken for a disturbance) and
-the mean acceleration uses the real spacing of the two states.
-For the constant factors of paper 001 (D^ = 0.95 D, C^ = 0.8 C, G^ = 0.9 G, F^ = 0.95 F) the
-observer sees only the change of the model error over one step, which is why the law stays on
-its line under those factors (test_tvsl.py). Its margin is on the inertia estimate: the step onto
-the line multiplies the true acceleration by about D^/D, so an over-estimate over-corrects; on
-paper 000's example the loop stays within its promises for D^/D in about [0.65, 1.14] and
-diverges beyond (studies/robustness finds the same onset, 1.143). The law has no switching
-term, so it does not chatter; `gamma`/`zeta` are not used by it.
+Robustness. Deadbeat steering with the unfiltered one-step observer is exact on the nominal model
+but its loop through the model error has a small stability region: D^/D < 1.14 with no delay
+and none at all with a delay (stability.py derives the region; the figures match the closed
+loop). steer_rate and the observer's bandwidth and window trade that region against the speed at
+which s returns to the line and d(t) is rejected; left at 0 they are chosen for the declared
+delay (`AUTO_GAINS`). Measured on paper 000's example (T = 2 ms, 6 s, test_delay.py and README):
+within 2 % of eq. (12), |de| <= v_max, |dde| <= 1.05 a_max and |e| never rising by more than
+1e-4 rad for d <= 2 and D^/D in [0.8, 1.25]; no divergence for D^/D in [0.5, 2]. The law has no
+switching term, so it does not chatter; `gamma`/`zeta` are not used by it.
 """
 from __future__ import annotations
 
@@ -54,15 +57,31 @@ import math
 
 import numpy as np
 
+from .delay import InFlight, Predictor, check_delay
 from .design import DesignError, LineDesign, design_line
 from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, per_joint,
                   switching_function)
+from .observer import LumpedObserver
 from .reference import SetPoint
 
 FORMS = ('inertia', 'identity')
 
-#: beta of the observer's prediction d^ = delta_k + beta (delta_k - delta_{k-1}) (module docstring)
-OBSERVER_EXTRAPOLATION = 1.0  # eq. (5): V = s'Ds/2 ; eq. (6): V = s's/2
+#: The discrete law's gains when its parameters are left to it, by the declared delay d:
+#: (rho, beta, m, H) = (exp(-steer_rate T), 1 - exp(-observer_bandwidth T), the observer's
+#: window [samples] and horizon [steps], observer.py). Chosen with the error model of
+#: stability.py (each row's region covers D^/D in [0.5, 2] with spectral radius <= 0.97) and
+#: checked on the nonlinear closed loop (test_delay.py, tvsl_study delay): at d = 0 no filter and
+#: a 6-sample line (s within 1e-5 rad/s of the line under paper 000's d(t)); with a delay a
+#: filter and a slower steering, which the acceleration peaks at the lines' corners need.
+AUTO_GAINS = {0: (0.65, 1.0, 6, 1.0)}
+AUTO_GAINS_DELAYED = (0.8, 0.2, 2, 0.5)  # every d >= 1
+
+
+def auto_gains(delay: int, sample_time: float) -> tuple[float, float, int, float]:
+    """(steer_rate [1/s], observer_bandwidth [rad/s], window, horizon) of `AUTO_GAINS`."""
+    rho, beta, window, horizon = AUTO_GAINS.get(int(delay), AUTO_GAINS_DELAYED)
+    bandwidth = math.inf if beta == 1.0 else -math.log1p(-beta) / sample_time
+    return -math.log(rho) / sample_time, bandwidth, window, horizon
 
 
 class TvslLaw:
@@ -96,7 +115,9 @@ class TvslLaw:
 
     def __init__(self, model, target, *, v_max, a_max, c_f, gamma=0.0, zeta=0.0,
                  form: str = 'inertia', boundary=0.0, discrete: bool = False,
-                 sample_time: float | None = None, effort_limits=None):
+                 sample_time: float | None = None, effort_limits=None, command_delay: int = 0,
+                 steer_rate: float | None = None, observer_bandwidth: float | None = None,
+                 observer_window: int | None = None, observer_horizon: float | None = None):
         n = model.n
         self.model = model
         self.data = model.create_data()
@@ -117,6 +138,26 @@ class TvslLaw:
         if self.discrete and not (sample_time and sample_time > 0.0 and math.isfinite(sample_time)):
             raise DesignError(f'sample_time = {sample_time!r} must be > 0 for the discrete TVSL')
         self.T = sample_time
+        self.delay = check_delay(command_delay)
+        if self.delay and not self.discrete:
+            raise DesignError('command_delay of a law as printed is compensated by '
+                              'delay.DelayCompensated around it, not by TvslLaw itself')
+        auto = auto_gains(self.delay, self.T) if self.discrete else (math.inf, math.inf, 2, 1.0)
+        steer_rate = auto[0] if steer_rate is None else steer_rate
+        observer_bandwidth = auto[1] if observer_bandwidth is None else observer_bandwidth
+        observer_window = auto[2] if observer_window is None else observer_window
+        if not steer_rate > 0.0:
+            raise DesignError(f'tvsl.steer_rate = {steer_rate!r} must be > 0 (inf: deadbeat)')
+        if not observer_bandwidth > 0.0:
+            raise DesignError(f'tvsl.observer_bandwidth = {observer_bandwidth!r} must be > 0 '
+                              '(inf: no filter)')
+        if observer_window != int(observer_window) or observer_window < 1:
+            raise DesignError(f'tvsl.observer_window = {observer_window!r} must be a whole '
+                              'number of samples >= 1')
+        self.steer_rate = float(steer_rate)
+        self.observer_bandwidth = float(observer_bandwidth)
+        self.observer_window = int(observer_window)
+        self._observer_horizon = auto[3] if observer_horizon is None else float(observer_horizon)
         self.saturate = EffortLimit(effort_limits, n)
         self.n = n
         self.t0 = None
@@ -124,11 +165,27 @@ class TvslLaw:
         # Per-step constants, fixed here: a retune builds a new law, it never mutates this one.
         self._sw = switching_function(self.boundary)
         self._dynamics = model_dynamics(model, self.data)
+        if self.discrete:
+            # s(k+1) = rho s(k) on the line's own sample: rho = exp(-steer_rate T), 0 = deadbeat
+            self._rho = math.exp(-self.steer_rate * self.T)
+            self.observer = LumpedObserver(self.T, self.observer_bandwidth,
+                                           self.observer_window, self._observer_horizon)
+            self.in_flight = InFlight(self.delay)
+            # the model the law steers with and its observer measures against (delay.py)
+            self._predictor = Predictor(model, self.data, self.T, substeps=0)
+            self._holding = None  # what this law's record says is held over the current step
 
     # -- the lines -------------------------------------------------------------------------
     def start(self, t0: float, q, dq) -> tuple[LineDesign, ...]:
-        """Begin a motion at (t0, q, dq): designs each line from e_i(0) = q_i - q_di (section 3)."""
+        """Begin a motion at (t0, q, dq): designs each line from e_i(0) = q_i - q_di (section 3).
+
+        With ``command_delay`` d the first command takes effect at t0 + d T: the lines start
+        there, from the state predicted for that time (the commands still in flight held)."""
         q = np.asarray(q, dtype=float)
+        if self.discrete and self.delay:
+            q, dq = self._predictor.predict(q, np.asarray(dq, dtype=float),
+                                            self.in_flight.commands(), self.observer.estimate())
+            t0 = t0 + self.delay * self.T
         q_d, _, _ = self.reference(0.0)
         designs = []
         for i, e0 in enumerate(q - q_d):
@@ -153,17 +210,29 @@ class TvslLaw:
         self._dc_final.setflags(write=False)
         self.t0 = float(t0)
         self.q_start = q.copy()
-        self._prev = None  # (u, n^, D^, dq, tau) of the last discrete step
-        self._lumped = None  # lumped-error estimate of the last step
         return self.designs
 
     def resume(self, old: 'TvslLaw') -> None:
         """Carry on `old`'s motion (same t0, same e(0), same step memory) with this law's gains."""
         if old.t0 is None:
             return
+        delay, self.delay = self.delay, 0  # the lines as they are: no second prediction
         self.start(old.t0, old.q_start, np.zeros(self.n))
+        self.delay = delay
         if self.discrete and old.discrete:
-            self._prev, self._lumped = old._prev, old._lumped
+            self.observer.copy_from(old.observer)
+            if old.delay == self.delay:
+                self.in_flight, self._holding = old.in_flight, old._holding
+
+    def continue_loop(self, old, shift: float) -> None:
+        """A new motion of the same loop: keep `old`'s record of the commands in flight and its
+        observer (the plant still holds what was sent); `shift` [s] is the new motion's clock
+        origin on the old one's. No effect on the laws as printed."""
+        if not (self.discrete and getattr(old, 'discrete', False)):
+            return
+        self.observer.copy_from(old.observer, shift)
+        if old.delay == self.delay:
+            self.in_flight, self._holding = old.in_flight, old._holding
 
     def reset_observer(self) -> None:
         """Forget the discrete law's step memory (last state, torque, lumped-error estimate).
@@ -175,8 +244,10 @@ class TvslLaw:
         the first of a motion (no lumped-error term), the observer starts again from it, and
         the motion (t0, e(0), lines) goes on. No effect on the laws as printed.
         """
-        self._prev = None
-        self._lumped = None
+        if self.discrete:
+            self.observer.reset()
+            self.in_flight.clear()
+            self._holding = None
 
     def slope(self, tau: float):
         """(c(tau), dc/dt(tau)) of eq. (4) at time tau [s] since the motion start."""
@@ -196,10 +267,13 @@ class TvslLaw:
 
         `applied` is the torque the plant actually held over the step that ended at t
         (joint_states.effort); the discrete law's observer uses it so that a late or lost
-        command is not mistaken for a disturbance. None: the torque this law returned last.
+        command is not mistaken for a disturbance. None: what this law's own record of its
+        commands says was held.
         """
         if self.t0 is None:
             self.start(t, q, dq)
+        if self.discrete:
+            return self._discrete(t, q, dq, applied)
         tau = t - self.t0
         q_d, dq_d, ddq_d = self.reference(tau)
         e, de = q - q_d, dq - dq_d
@@ -207,9 +281,7 @@ class TvslLaw:
         s = de + c * e
         D, n_hat = self._dynamics(q, dq)
         # M.dot(x) rather than M @ x: the same BLAS product, half the call overhead
-        if self.discrete:
-            u, gain = self._discrete(tau, q, dq, D, n_hat, applied), np.zeros(self.n)
-        elif self.form == 'inertia':
+        if self.form == 'inertia':
             C = self.model.coriolis(q, dq, self.data)
             gain = self.gamma
             u = n_hat + D.dot(ddq_d - c * de - dc * e) - C.dot(s) - gain * self._sw(s)
@@ -217,26 +289,35 @@ class TvslLaw:
             gain = self.zeta
             u = n_hat + D.dot(ddq_d - c * de - dc * e - gain * self._sw(s))
         u, sat = self.saturate(u)
-        if self.discrete:
-            self._prev = (u, n_hat, D, dq, tau)
         return control_output(u, s, c, gain, q_d, dq_d, sat)
 
-    def _discrete(self, tau, q, dq, D, n_hat, applied=None):
+    def _discrete(self, t, q, dq, applied):
         T = self.T
+        D, n_hat = self._dynamics(q, dq)
+        if applied is not None and self._holding is not None:
+            held = np.asarray(applied, dtype=float)
+        else:  # nothing of ours held (braked, after a gap): the observer skips the step
+            held = self._holding
+        w = self.observer.update(t, dq, D, n_hat, held)
+        if self.delay:
+            commands = self.in_flight.commands()
+            q, dq = self._predictor.predict(q, dq, commands, w)
+            D, n_hat = self._dynamics(q, dq)
+        tau = t + self.delay * T - self.t0  # the time the new command takes effect
+        q_d, dq_d, _ = self.reference(tau)
+        c, _ = self.slope(tau)
+        s = (dq - dq_d) + c * (q - q_d)
         q_d1, dq_d1, _ = self.reference(tau + T)
         c1, _ = self.slope(tau + T)
-        a = -(dq - dq_d1 + c1 * (q + T * dq - q_d1)) / (T + 0.5 * c1 * T * T)
+        rho = self._rho
+        a = -(dq - dq_d1 + c1 * (q + T * dq - q_d1) - rho * s) / (T + 0.5 * c1 * T * T)
         u = D.dot(a) + n_hat
-        if self._prev is not None:
-            u_prev, n_prev, D_prev, dq_prev, tau_prev = self._prev
-            held = u_prev if applied is None else np.asarray(applied, dtype=float)
-            dt = tau - tau_prev
-            lumped = held - n_prev - D_prev.dot((dq - dq_prev) / dt)
-            if self._lumped is None or abs(dt - T) > 0.5 * T:
-                ahead = lumped  # no regular history (first step, or states were skipped)
-            else:
-                # extrapolate to the coming step: the lag error falls from O(T) to O(T^2)
-                ahead = lumped + OBSERVER_EXTRAPOLATION * (lumped - self._lumped)
-            self._lumped = lumped
-            u = u + ahead
-        return u
+        if w is not None:
+            u = u + w
+        u, sat = self.saturate(u)
+        if self.delay:
+            self._holding = commands[0]
+            self.in_flight.sent(u)
+        else:
+            self._holding = u
+        return control_output(u, s, c, np.zeros(self.n), q_d, dq_d, sat)

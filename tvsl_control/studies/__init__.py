@@ -8,12 +8,13 @@ fixed_line     paper 000: the TVSL vs a fixed line of the same final slope and l
 landscape      paper 000: J(A) of eq. (12), the limits, A_opt and closed-loop points on it
 robustness     Monte Carlo over D^, C^, G^, F^, disturbance amplitude and friction, per law
 chattering     paper 001 eq. (47): sign vs boundary-layer width, chattering vs error
+delay          every law: command delay x inertia estimate, where each keeps its promises
 =============  ===========================================================================
 
 Each module has ``run(samples=None, workers=None, scheduler=None) -> dict`` and
 ``plot(result, out_dir)``; `runner.run_many` spreads the runs over local processes or a Dask
 cluster; `common.write_outputs` writes NAME.json, NAME.csv and the PNGs. Command line:
-``tvsl_study {sampling,fixed-line,landscape,robustness,chattering,all}``.
+``tvsl_study {sampling,fixed-line,landscape,robustness,chattering,delay,all}``.
 """
 from importlib import import_module
 
@@ -24,6 +25,7 @@ STUDIES = {
     'landscape': 'landscape',
     'robustness': 'robustness',
     'chattering': 'chattering',
+    'delay': 'delay',
 }
 
 

@@ -1,0 +1,308 @@
+"""Commands that take effect late (issue: the loop as a real robot closes it).
+
+The delayed plant against an explicit reference, the prediction against the plant it predicts,
+the derived stability region against the nonlinear closed loop, and the discrete TVSL's targets
+on paper 000's example (the README's delay table).
+"""
+import math
+
+import numpy as np
+import pytest
+
+from tvsl_control.core import integrate
+from tvsl_control.core import design as dz
+from tvsl_control.core.delay import DelayCompensated, InFlight, Predictor
+from tvsl_control.core.law import control_output
+from tvsl_control.core.model import ModelScale, load_model
+from tvsl_control.core.params import ParameterError, build_law, build_plant
+from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.sim import simulate
+from tvsl_control.core.stability import spectral_radius, stable_range
+from tvsl_control.core.tvsl import TvslLaw
+from tvsl_control.studies import delay as study
+from tvsl_control.studies.runner import run_many
+
+T = 2e-3
+
+
+class _Scripted:
+    """A 'law' answering state k with a torque that depends only on k: what the plant does with
+    the answers is then checkable against a loop written out by hand."""
+
+    def __init__(self, n):
+        self.n = n
+        self.seen = []
+
+    def start(self, t0, q, dq):
+        pass
+
+    def step(self, t, q, dq, applied=None):
+        k = int(round(t / T))
+        self.seen.append(None if applied is None else np.array(applied))
+        u = np.array([0.5 * math.sin(0.01 * k + i) + 0.1 * i for i in range(self.n)])
+        z = np.zeros(self.n)
+        return control_output(u, z, z, z, z, z, np.zeros(self.n, dtype=bool))
+
+
+def _answer(k, n):
+    return np.array([0.5 * math.sin(0.01 * k + i) + 0.1 * i for i in range(n)])
+
+
+@pytest.mark.parametrize('d', [0, 1, 2, 5])
+def test_delayed_plant_holds_answer_k_over_step_k_plus_d(d):
+    arm = load_model('planar_2dof')
+    data = arm.create_data()
+    N = 60
+    law = _Scripted(2)
+    r = simulate(arm, law, sample_time=T, duration=(N - 1) * T, q0=[0.3, -0.2],
+                 command_delay=d, substeps=2)
+    q, dq = np.array([0.3, -0.2]), np.zeros(2)
+    for k in range(N - 1):
+        np.testing.assert_array_equal(r.q[k], q)
+        if k < d:  # nothing of the controller's held yet: the brakes hold the arm
+            np.testing.assert_array_equal(r.u[k], 0.0)
+            continue
+        u = _answer(k - d, 2)
+        np.testing.assert_array_equal(r.u[k], u)
+        q, dq = integrate.step(arm, data, q, dq, u, k * T, T, None, 2)
+    np.testing.assert_array_equal(r.q[N - 1], q)
+    # the controller is told what was held over the step that ended at each state
+    for k in range(1, N):
+        np.testing.assert_array_equal(law.seen[k], r.u[k - 1])
+
+
+def test_late_and_early_answers_the_newest_arrived_is_held():
+    """Per-answer delays: answer j takes effect at step j + d_j; the newest answer that has
+    arrived is held, an older one arriving later is ignored."""
+    arm = load_model('planar_2dof')
+    delays = np.array([1, 3, 1, 1, 2, 0, 1, 1, 1, 1])
+    law = _Scripted(2)
+    r = simulate(arm, law, sample_time=T, duration=9 * T, q0=[0.0, 0.0], command_delay=delays)
+    held = []
+    for k in range(10):
+        arrived = [j for j in range(k + 1) if j + delays[j] <= k]
+        held.append(max(arrived) if arrived else None)
+    for k, j in enumerate(held):
+        np.testing.assert_array_equal(r.u[k], 0.0 if j is None else _answer(j, 2))
+    assert held == [None, 0, 0, 2, 3, 5, 5, 6, 7, 8]  # answer 4 arrives after 5: ignored
+
+
+def test_in_flight_keeps_the_last_d_commands():
+    f = InFlight(2)
+    assert f.commands() == (None, None)
+    f.sent(1)
+    f.sent(2)
+    f.sent(3)
+    assert f.commands() == (2, 3)
+    f.clear()
+    assert f.commands() == (None, None)
+    assert InFlight(0).commands() == ()
+    with pytest.raises(ValueError, match='whole number of periods >= 0'):
+        InFlight(-1)
+
+
+def test_prediction_is_exact_on_the_nominal_model_without_disturbance():
+    """The predictor is the plant's RK4 on the nominal model: with the same sub-steps and the
+    true model as the nominal one (no friction, no d(t)) it lands where the plant does, to the
+    rounding of solve(D, .) against Pinocchio's ABA (1e-12 over a few periods)."""
+    arm = load_model('planar_2dof')
+    data = arm.create_data()
+    rng = np.random.default_rng(4)
+    pred = Predictor(arm, arm.create_data(), T, substeps=4)
+    for _ in range(20):
+        q, dq = rng.uniform(-2, 2, 2), rng.uniform(-1, 1, 2)
+        cmds = [rng.uniform(-5, 5, 2) for _ in range(3)]
+        qp, dqp = pred.predict(q, dq, cmds)
+        for k, u in enumerate(cmds):
+            q, dq = integrate.step(arm, data, q, dq, u, k * T, T, None, 4)
+        np.testing.assert_allclose(qp, q, atol=1e-12)
+        np.testing.assert_allclose(dqp, dq, atol=1e-12)
+    # a slot with nothing held (braked) leaves the state where it is
+    q0 = np.array([0.1, 0.2])
+    qb, dqb = pred.predict(q0, np.zeros(2), [None])
+    np.testing.assert_array_equal(qb, q0)
+
+
+@pytest.mark.parametrize('law_name', ['tvsl', 'tvsl_discrete'])
+def test_delayed_loop_on_the_nominal_model_is_the_ideal_loop_shifted(law_name):
+    """Exact model, no disturbance: with the prediction a loop whose commands arrive d = 2
+    periods late is the ideal loop (d = 0) shifted by d T. The lines start where the first
+    command takes effect, the law answers the predicted state (which is the true one, to the
+    predictor's rounding: it integrates with the plant's 4 sub-steps here), so the arm follows
+    the same path 4 ms later."""
+    sc = load_scenario('paper000')
+    setup = build_plant({**sc.plant, 'disturbance.amplitude': [0.0, 0.0]})
+    d = 2
+    runs = {}
+    # the same gains at both delays (left to the law they are chosen per delay)
+    gains = {'tvsl.steer_rate': 150.0, 'tvsl.observer_bandwidth': 150.0,
+             'tvsl.observer_window': 3}
+    for delay in (0, d):
+        if law_name == 'tvsl_discrete':
+            law = TvslLaw(setup.model, sc.controller['target_positions'], v_max=2, a_max=4,
+                          c_f=[1, 2], discrete=True, sample_time=T, command_delay=delay,
+                          steer_rate=150.0, observer_bandwidth=150.0, observer_window=3,
+                          observer_horizon=1.0)
+        else:
+            law = build_law({**sc.controller, **gains, 'law': law_name,
+                             'command_delay': delay}, q_start=setup.q0)
+        if delay:
+            if law_name == 'tvsl':
+                law._predictor.substeps = 4
+        runs[delay] = simulate(setup.model, law, sample_time=T, duration=1.0, q0=setup.q0,
+                               substeps=4, command_delay=delay)
+    ideal, late = runs[0], runs[d]
+    np.testing.assert_array_equal(late.q[:d + 1], ideal.q[:1].repeat(d + 1, axis=0))
+    # law (5): RK4 prediction with the plant's sub-steps, exact to rounding. The discrete law
+    # predicts with the constant-acceleration model it steers with (delay.py), whose position
+    # is off by ~T^3 jerk / 6 a period (jerk up to ~200 rad/s^3 at the lines' corners: ~3e-7
+    # rad): the path stays within 1e-5 rad (3e-6 of e(0)) of the ideal one
+    tol = 1e-9 if law_name == 'tvsl' else 1e-5
+    np.testing.assert_allclose(late.q[d:], ideal.q[:-d], rtol=0, atol=tol)
+
+
+def test_deadbeat_tvsl_without_prediction_breaks_down_one_period_late():
+    """What the issue measured: the deadbeat law of before (no filter, one-step extrapolation),
+    commands one period late, exact model. Without the prediction it is driven at the edge of
+    its (empty, stability.py) region: the torque swings at the sample rate, 20x what the same
+    motion needs; declaring the delay (the prediction) the same law stays smooth."""
+    sc = load_scenario('paper000')
+    setup = build_plant(sc.plant)
+    peaks = {}
+    for declared in (0, 1):
+        law = TvslLaw(setup.model, sc.controller['target_positions'], v_max=2, a_max=4,
+                      c_f=[1, 2], discrete=True, sample_time=T, command_delay=declared,
+                      steer_rate=math.inf, observer_bandwidth=math.inf, observer_window=2,
+                      observer_horizon=1.0)
+        with np.errstate(all='ignore'):
+            r = simulate(setup.model, law, sample_time=T, duration=3.0, q0=setup.q0,
+                         disturbance=setup.disturbance, command_delay=1)
+        peaks[declared] = np.max(np.abs(r.u))
+    assert peaks[1] < 12.0         # the motion needs ~10.8 N m at its start
+    assert peaks[0] > 10 * peaks[1]
+    # declared, the deadbeat law is stable only for D^/D in [0.92, 1.11] (stability.py)
+    lo, hi = stable_range(1, 0.0, 1.0, 2, 1.0, kappas=np.arange(0.5, 1.5, 0.001))
+    assert 0.9 < lo < 0.95 and 1.08 < hi < 1.13
+
+
+def test_stability_region_closed_forms():
+    """d = 0, deadbeat, unfiltered one-sample observer: z^2 - (2 - 2 kappa) z + (1 - kappa),
+    stable for kappa < 4/3 by Jury; with the one-step extrapolation the onset is 1.14."""
+    for kappa in (0.3, 0.9, 1.2, 1.5):
+        z = np.roots([1.0, -(2.0 - 2.0 * kappa), 1.0 - kappa])
+        assert spectral_radius(0, kappa, 0.0, 1.0, 1) == pytest.approx(np.max(np.abs(z)),
+                                                                         abs=1e-12)
+    lo, hi = stable_range(0, 0.0, 1.0, 1, kappas=np.arange(0.1, 2.0, 0.001))
+    assert hi == pytest.approx(4.0 / 3.0, abs=2e-3)
+    lo2, hi2 = stable_range(0, 0.0, 1.0, 2, 1.0, kappas=np.arange(0.9, 1.3, 0.001))
+    assert hi2 == pytest.approx(1.143, abs=2e-3)  # studies/robustness: onset at 1.143
+
+
+def _paper000_run(d, kappa, duration=6.0, **gains):
+    """max |e - e_design| over the last second (None: diverged)."""
+    sc = load_scenario('paper000')
+    setup = build_plant(sc.plant)
+    law = TvslLaw(setup.model.scaled(ModelScale(inertia=kappa)),
+                  sc.controller['target_positions'], v_max=2, a_max=4, c_f=[1, 2],
+                  discrete=True, sample_time=T, command_delay=d, **gains)
+    with np.errstate(all='ignore'):
+        try:
+            r = simulate(setup.model, law, sample_time=T, duration=duration, q0=setup.q0,
+                         disturbance=setup.disturbance, command_delay=d)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+            return None
+    e = r.q - r.q_d
+    if not np.all(np.isfinite(e)) or np.max(np.abs(e)) > 10.0:
+        return None
+    late = r.t >= duration - 1.0
+    tau = r.t[late] - d * T  # the lines start where the first command takes effect
+    design = np.column_stack([dz.error_on_line(tau, x.A, x.e0, x.c_f)[0] for x in law.designs])
+    return np.max(np.abs(e[late] - design))
+
+
+@pytest.mark.parametrize('d,kappa,stable', [
+    (0, 1.30, True), (0, 1.40, False),   # deadbeat, one-sample observer: onset 4/3
+])
+def test_derived_region_predicts_the_closed_loop_deadbeat(d, kappa, stable):
+    gains = dict(steer_rate=math.inf, observer_bandwidth=math.inf, observer_window=1,
+                 observer_horizon=1.0)
+    assert (spectral_radius(d, kappa, 0.0, 1.0, 1) < 1.0) == stable
+    tail = _paper000_run(d, kappa, duration=3.0, **gains)
+    assert (tail is not None and tail < 0.05) == stable, tail
+
+
+@pytest.mark.parametrize('d,kappa,stable', [(1, 2.6, True), (1, 3.3, False)])
+def test_derived_region_predicts_the_closed_loop_defaults(d, kappa, stable):
+    """The default gains at d = 1: the region ends at D^/D = 2.97 (stability.stable_range)."""
+    law = TvslLaw(load_model('planar_2dof'), [0, 0], v_max=2, a_max=4, c_f=1, discrete=True,
+                  sample_time=T, command_delay=d)
+    from tvsl_control.core.stability import law_gains
+    rho, beta, m, H = law_gains(law)
+    assert (spectral_radius(d, kappa, rho, beta, m, H) < 1.0) == stable
+    tail = _paper000_run(d, kappa, duration=3.0)
+    assert (tail is not None and tail < 0.05) == stable, tail
+
+
+def _targets(rows):
+    return {(r['delay'], r['kappa']): r for r in rows}
+
+
+@pytest.fixture(scope='module')
+def target_runs():
+    """The discrete TVSL's target grid of the README's delay table, both cores."""
+    tasks = [dict(law='tvsl_discrete', delay=d, kappa=k) for d in (0, 1, 2)
+             for k in (0.5, 0.8, 1.0, 1.25, 2.0)]
+    return _targets(run_many(study.run_one, tasks))
+
+
+@pytest.mark.parametrize('d', [0, 1, 2])
+def test_discrete_tvsl_targets_with_delay_and_inertia_error(target_runs, d):
+    """Declared delay d in {0, 1, 2} and D^/D in [0.8, 1.25]: ITAE within 2 % of eq. (12),
+    |de| <= 1.01 v_max, |dde| <= 1.05 a_max (20 ms windows from 30 ms on), |e| never rising by
+    more than 1e-4 rad; D^/D in [0.5, 2]: no divergence, ITAE within 5 %, |dde| <= 1.3 a_max."""
+    for kappa in (0.8, 1.0, 1.25):
+        assert study.meets(target_runs[(d, kappa)], study.TIGHT), (d, kappa)
+    for kappa in (0.5, 2.0):
+        assert study.meets(target_runs[(d, kappa)], study.WIDE), (d, kappa)
+
+
+def test_discrete_tvsl_survives_a_jittering_delay():
+    """The real delay one period longer or shorter than declared on 10 % of the steps: never
+    diverges, ITAE within 5 % of eq. (12)."""
+    seeds = (11, 12, 13)
+    tasks = [dict(law='tvsl_discrete', delay=d, kappa=k, jitter=0.1, seed=seeds[d])
+             for d in (0, 1, 2) for k in (0.8, 1.25)]
+    for r in run_many(study.run_one, tasks):
+        assert not r['diverged'], r
+        assert np.all(np.abs(r['itae_ratio'] - 1.0) <= 0.05), r
+
+
+def test_paper001_laws_with_the_prediction_beat_them_without():
+    """DLSMC and DTSMC one period late: declaring the delay (the prediction) keeps the rms
+    error after 3 s at or below what the same law reaches when it ignores the delay."""
+    tasks = [dict(law=law, delay=1, kappa=1.0, declared=dec) for law in ('dlsmc', 'dtsmc')
+             for dec in (0, 1)]
+    r = run_many(study.run_one, tasks)
+    for without, with_ in ((r[0], r[1]), (r[2], r[3])):
+        assert not with_['diverged']
+        if not without['diverged']:
+            assert np.all(with_['rms_error_steady'] <= without['rms_error_steady'] * 1.05)
+
+
+def test_command_delay_parameter_is_checked():
+    sc = load_scenario('paper000')
+    with pytest.raises(ParameterError, match='command_delay'):
+        build_law({**sc.controller, 'command_delay': -1})
+    with pytest.raises(ParameterError, match='steer_rate'):
+        build_law({**sc.controller, 'law': 'tvsl_discrete', 'tvsl.steer_rate': -1.0})
+    law = build_law({**sc.controller, 'command_delay': 1})
+    assert isinstance(law, DelayCompensated) and law.delay == 1
+    disc = build_law({**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 2})
+    assert isinstance(disc, TvslLaw) and disc.delay == 2
+
+
+def test_eq12_of_the_designed_lines_is_what_the_target_rows_compare_with(target_runs):
+    r = target_runs[(0, 1.0)]
+    designs = dz.design_lines([math.pi, math.pi / 3], [2, 2], [4, 4], [1, 2])
+    J = np.array([dz.itae(x.A, x.e0, x.c_f, horizon=6.0) for x in designs])
+    np.testing.assert_allclose(r['itae'] / r['itae_ratio'], J, rtol=1e-12)

@@ -1,0 +1,213 @@
+r"""Commands that take effect late: the record of commands in flight, and the state they lead to.
+
+A controller on the far side of a topic from a ros2_control robot sees its answer to the state
+sampled at t_k held over [t_k+d, t_k+d+1]: d = 1 from the controller manager's read -> update ->
+write cycle alone, more when the network is late. ``command_delay`` (d, whole periods) is the
+delay a law compensates: at t_k it knows the state x_k and the d commands it sent before that
+the plant has not applied yet, answers to the states k-d .. k-1 (held over [t_k, t_k+1] ..
+[t_k+d-1, t_k+d]). From those it predicts the state at t_k + d T, when its new command takes
+effect, on its nominal model (D^ ddq + C^ dq + G^ + F^ + w^ = u, with the lumped-error estimate
+w^ where the law has one), and answers that predicted state.
+
+Two models of a period, each consistent with the law that uses it:
+
+- ``rk4`` (the laws as printed, the DSMC laws): `substeps` RK4 steps of the nominal dynamics,
+  the plant's own integrator (integrate.py) without its friction events. On the nominal model
+  without disturbance the prediction is exact to the integration error, so a delayed loop then
+  behaves as the undelayed one shifted by d T;
+- ``mean_acceleration`` (the discrete TVSL): the constant acceleration a = D^(q)^-1 (u - n^ - w^)
+  over the period, dq += T a, q += T dq + T^2 a / 2 -- the model the law steers with and its
+  observer measures w^ against (observer.py: w^ is the torque the nominal model's *mean*
+  acceleration over a step leaves unexplained, the integration's own O(T jerk) included). With
+  that w^ the predicted velocity is exact for a constant lumped error; RK4 with it would count
+  the discretisation part twice.
+
+Model error and disturbance enter as a prediction error; the discrete TVSL corrects that through
+its observer (tvsl.py), the laws as printed and the DSMC laws through their switching term.
+
+A slot whose command is ``None`` (the motion's first d steps: nothing of this controller is
+held yet, arm_sim holds the arm on its brakes; or after a state timeout) is predicted as the
+state held where it is.
+"""
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from .design import DesignError
+from .law import control_output, model_dynamics
+
+
+def check_delay(delay) -> int:
+    """``command_delay`` as an int >= 0 (DesignError naming the rule otherwise)."""
+    try:
+        d = int(delay)
+    except (TypeError, ValueError):
+        raise DesignError(f'command_delay = {delay!r} must be a whole number of periods') \
+            from None
+    if d != delay or d < 0:
+        raise DesignError(f'command_delay = {delay!r} must be a whole number of periods >= 0')
+    return d
+
+
+class InFlight:
+    """The last `delay` commands sent, oldest first: ``held()`` is the one the plant holds now.
+
+    Parameters
+    ----------
+    delay : int
+        d [periods].
+    """
+
+    __slots__ = ('delay', '_q')
+
+    def __init__(self, delay: int):
+        self.delay = check_delay(delay)
+        self._q = deque([None] * self.delay, maxlen=self.delay) if self.delay else None
+
+    def clear(self) -> None:
+        """Forget what was sent (after a gap: what the plant held is not known)."""
+        if self.delay:
+            self._q.extend([None] * self.delay)
+
+    def commands(self) -> tuple:
+        """The commands to be held over [t_k, t_k+1] .. [t_k+d-1, t_k+d] (None: nothing)."""
+        return tuple(self._q) if self.delay else ()
+
+    def sent(self, u) -> None:
+        """Record the command just sent (it takes effect d periods from now)."""
+        if self.delay:
+            self._q.append(u)
+
+
+class Predictor:
+    """x(t_k) -> x(t_k + d T) on a nominal model, the in-flight commands held period by period.
+
+    Parameters
+    ----------
+    model : NominalModel or ArmModel
+        The controller's model.
+    data : pinocchio.Data
+        Scratch data for `model` (the law's own).
+    sample_time : float
+        T [s].
+    substeps : int
+        RK4 steps per period; 0: the ``mean_acceleration`` model (module docstring).
+    """
+
+    def __init__(self, model, data, sample_time: float, substeps: int = 1):
+        self._dyn = model_dynamics(model, data)
+        self.T = float(sample_time)
+        self.substeps = int(substeps)
+        if self.substeps < 0:
+            raise DesignError(f'prediction substeps = {substeps!r} must be >= 0')
+
+    def _acc(self, q, dq, u, lumped):
+        D, bias = self._dyn(q, dq)
+        rhs = u - bias if lumped is None else u - bias - lumped
+        return np.linalg.solve(D, rhs)
+
+    def period(self, q, dq, u, lumped=None):
+        """(q, dq) one period on, `u` held [N m] (None: held where it is)."""
+        if u is None:
+            return q, dq
+        acc = self._acc
+        if self.substeps == 0:
+            T = self.T
+            a = acc(q, dq, u, lumped)
+            return q + T * dq + (0.5 * T * T) * a, dq + T * a
+        h = self.T / self.substeps
+        for _ in range(self.substeps):
+            k1v = acc(q, dq, u, lumped)
+            k2q = dq + 0.5 * h * k1v
+            k2v = acc(q + 0.5 * h * dq, k2q, u, lumped)
+            k3q = dq + 0.5 * h * k2v
+            k3v = acc(q + 0.5 * h * k2q, k3q, u, lumped)
+            k4q = dq + h * k3v
+            k4v = acc(q + h * k3q, k4q, u, lumped)
+            q = q + (h / 6.0) * (dq + 2.0 * k2q + 2.0 * k3q + k4q)
+            dq = dq + (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+        return q, dq
+
+    def predict(self, q, dq, commands, lumped=None):
+        """(q, dq) after the `commands` (oldest first), one period each."""
+        for u in commands:
+            q, dq = self.period(q, dq, u, lumped)
+        return q, dq
+
+
+class DelayCompensated:
+    """Any law (``start``, ``step``) answering the state predicted where its command takes effect.
+
+    Used for the laws without a lumped-error observer: law (5)/(6) as printed and the DSMC laws
+    (the discrete TVSL predicts inside, with its observer: tvsl.py). The wrapped law sees time
+    t + d T and the predicted state; the output's q_d, dq_d are the reference at the measured
+    time t (what is tracked at the state answered), its s, c, gain the law's at t + d T.
+
+    A TVSL law's lines start where its first command takes effect, t0 + d T: before that the
+    arm cannot follow them. A tracking law keeps the reference's time base t0.
+
+    Parameters
+    ----------
+    law : TvslLaw or DsmcLaw
+    delay : int
+        d [periods].
+    substeps : int
+        RK4 steps per period of the prediction.
+    """
+
+    def __init__(self, law, delay: int, substeps: int = 1):
+        self.law = law
+        self.delay = check_delay(delay)
+        self.T = law.T
+        self.n = law.n
+        self.model = law.model
+        self.reference = law.reference
+        self.in_flight = InFlight(self.delay)
+        self._predictor = Predictor(law.model, law.data, self.T, substeps)
+        self._lines = hasattr(law, 'designs')  # a TVSL law: its lines start at t0 + d T
+        self.t0 = None
+
+    def __getattr__(self, name):  # designs, saturate, ...: the wrapped law's
+        return getattr(self.__dict__['law'], name)
+
+    def start(self, t0: float, q, dq):
+        """Begin a motion at the measured state (q, dq) of time t0 [s]."""
+        self.t0 = float(t0)
+        ahead = self.delay * self.T
+        q1, dq1 = self._predictor.predict(np.asarray(q, dtype=float),
+                                          np.asarray(dq, dtype=float), self.in_flight.commands())
+        if self._lines:
+            return self.law.start(self.t0 + ahead, q1, dq1)
+        return self.law.start(self.t0, q1, dq1, first_step=ahead)
+
+    def resume(self, old: 'DelayCompensated') -> None:
+        """Carry on `old`'s motion and its commands in flight with this law's gains."""
+        self.t0 = old.t0
+        self.in_flight = old.in_flight
+        self.law.resume(old.law)
+
+    def continue_loop(self, old, shift: float) -> None:
+        """A new motion of the same loop: the commands `old` sent are still in flight."""
+        if isinstance(old, DelayCompensated) and old.delay == self.delay:
+            self.in_flight = old.in_flight
+
+    def reset_observer(self) -> None:
+        """After a gap: what was held is unknown, predict as if nothing were."""
+        self.in_flight.clear()
+        reset = getattr(self.law, 'reset_observer', None)
+        if reset is not None:
+            reset()
+
+    def step(self, t: float, q, dq, applied=None):
+        """The wrapped law's answer to the state predicted at t + d T (`applied` unused)."""
+        if self.t0 is None:
+            self.start(t, q, dq)
+        q1, dq1 = self._predictor.predict(np.asarray(q, dtype=float),
+                                          np.asarray(dq, dtype=float), self.in_flight.commands())
+        o = self.law.step(t + self.delay * self.T, q1, dq1)
+        self.in_flight.sent(o.u)
+        q_d, dq_d, _ = self.reference(t - self.t0)
+        return control_output(o.u, o.s, o.c, o.gain, np.asarray(q_d, dtype=float),
+                              np.asarray(dq_d, dtype=float), o.saturated)

@@ -1,0 +1,119 @@
+r"""The lumped-error observer of the discrete-time laws (tvsl.py, fixed_line.py).
+
+The arm obeys D q'' + n(q, dq) + d(t) = u; the controller knows D^, n^ = C^ dq + G^ + F^. Over
+the step [t_{k-1}, t_k] the torque u_{k-1} was held; the nominal model says it needed
+n^_{k-1} + D^_{k-1} (dq_k - dq_{k-1}) / dt, so the rest,
+
+    w_k = u_{k-1} - n^(x_{k-1}) - D^(q_{k-1}) (dq_k - dq_{k-1}) / dt,
+
+is the lumped error of that step: the disturbance and the model error (D - D^) q'' + n - n^
+together, as a torque. It is known one step late, and the command it corrects acts later
+still (d more periods with a command delay). The estimate is therefore filtered and predicted:
+
+1. a first-order low-pass of bandwidth w_o, f_k = f_{k-1} + beta (w_k - f_{k-1}),
+   beta = 1 - exp(-w_o T) (w_o = inf: beta = 1, no filter);
+2. the least-squares straight line through the last m filtered samples f_k .. f_{k-m+1},
+   evaluated H steps after f_k,
+
+       w^ = sum_j h_j f_{k-j},   h_j = 1/m + (H - x_bar) (x_j - x_bar) / sum_i (x_i - x_bar)^2,
+       x_j = -j,  x_bar = -(m - 1)/2,
+
+   exact for a disturbance that changes linearly. m = 1 is the last sample as it is; m = 2,
+   H = 1 the one-step extrapolation f_k + (f_k - f_{k-1}).
+
+Both are robustness knobs: the model-error loop (D - D^) q'' of a discrete law closes through
+this estimate and goes unstable at the sampling rate's Nyquist frequency first (stability.py);
+the filter's gain there is beta / (2 - beta), the line's falls as 1/m (a window's bandwidth is
+about 2.8 / (m T) rad/s, the -3 dB point of an m-sample average). Either slows the rejection of
+d(t); the line keeps the lag zero for a ramp.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def line_taps(window: int, horizon: float) -> np.ndarray:
+    """h_0 .. h_{m-1} of the module docstring (h_0 weights the newest sample)."""
+    m = int(window)
+    if m < 1:
+        raise ValueError(f'observer window = {window!r} must be >= 1 sample')
+    if m == 1:
+        return np.ones(1)
+    x = -np.arange(m, dtype=float)
+    xb = x.mean()
+    return 1.0 / m + (float(horizon) - xb) * (x - xb) / np.sum((x - xb) ** 2)
+
+
+class LumpedObserver:
+    """w^ of the module docstring for one controller; ``update`` once per step.
+
+    Parameters
+    ----------
+    sample_time : float
+        T [s].
+    bandwidth : float
+        w_o [rad/s] of the low-pass; inf: none.
+    window : int
+        m: samples in the least-squares line (>= 1).
+    horizon : float
+        H: steps ahead of the newest sample the line is evaluated at.
+    """
+
+    __slots__ = ('T', 'bandwidth', 'beta', 'window', 'horizon', '_taps', '_prev', '_w')
+
+    def __init__(self, sample_time: float, bandwidth: float = math.inf, window: int = 2,
+                 horizon: float = 1.0):
+        self.T = float(sample_time)
+        self.bandwidth = float(bandwidth)
+        self.beta = 1.0 if math.isinf(self.bandwidth) else -math.expm1(-self.bandwidth * self.T)
+        self.window = int(window)
+        self.horizon = float(horizon)
+        # taps for every history length up to the window (a motion's first steps)
+        self._taps = [line_taps(k, horizon) for k in range(1, self.window + 1)]
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (a gap in the states: what was held over it is not known)."""
+        self._prev = None  # (n^, D^, dq, t) at the previous state
+        self._w = []       # the last filtered samples f_k, newest first
+
+    def copy_from(self, other: 'LumpedObserver', shift: float = 0.0) -> None:
+        """Carry on `other`'s memory (a retune keeps the samples it has); `shift` [s] is
+        subtracted from its last state's time (the new motion's clock starts later)."""
+        prev = other._prev
+        self._prev = None if prev is None else prev[:3] + (prev[3] - shift,)
+        self._w = list(other._w[:self.window])
+
+    def update(self, t: float, dq, D, n_hat, held) -> np.ndarray | None:
+        """Take the state at t [s] (dq, D^(q), n^(q, dq)) and the torque held over the step that
+        ended there (None: not this controller's, e.g. braked: the step is skipped); returns
+        the estimate for the step the coming command is held over [N m], or None while there
+        is no sample."""
+        prev = self._prev
+        self._prev = (n_hat, D, dq, t)
+        if prev is not None and held is not None:
+            n_prev, D_prev, dq_prev, t_prev = prev
+            dt = t - t_prev
+            if not dt > 0.0:  # not a step forward (a clock that jumped back): no sample
+                self._w = []
+                return None
+            w = held - n_prev - D_prev.dot((dq - dq_prev) / dt)
+            if abs(dt - self.T) > 0.5 * self.T:  # states were skipped: no regular history
+                self._w = []
+            if self._w and self.beta != 1.0:
+                f = self._w[0]
+                w = f + self.beta * (w - f)
+            self._w.insert(0, w)
+            del self._w[self.window:]
+        return self.estimate()
+
+    def estimate(self) -> np.ndarray | None:
+        """The current estimate [N m] from the samples there are (None: none yet)."""
+        w = self._w
+        if not w:
+            return None
+        if len(w) == 1:
+            return w[0]
+        return self._taps[len(w) - 1].dot(np.array(w))

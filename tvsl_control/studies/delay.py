@@ -1,0 +1,254 @@
+"""Command delay and inertia error: where each law keeps its promises and where it stops working.
+
+The loop as a ros2_control robot closes it: the answer to the state of t_k is held over
+[t_k+d, t_k+d+1] (core/sim.py ``command_delay``), and the controller declares the same d
+(``command_delay``: it predicts the state its command meets, core/delay.py). The inertia
+estimate is off by kappa = D^/D (``model_scale.inertia``). Per law:
+
+- ``tvsl``, ``tvsl_discrete``: paper 000's example (6 s). ITAE over eq. (12) of the designed
+  lines (integrated to the run's horizon), max |de| / v_max, max |dde| / a_max through 20 ms
+  windows and the largest rise of |e|, both from 30 ms after the motion start (before that no law
+  can know d(t) or the inertia);
+- ``dlsmc``, ``dtsmc``: paper 001's SCARA scenarios (10 s, their own model errors D^ = 0.95 kappa
+  D ...): the rms error after 3 s, and ITAE and peak acceleration over the same law's ideal run
+  (d = 0, kappa = 1).
+
+A run diverges when the state leaves the model's domain or turns non-finite. ``prediction``
+rows repeat paper 001's laws at kappa = 1 without the prediction (the controller declares d = 0
+while the plant delays), so what the prediction buys is measured. ``jitter`` rows: the real
+delay one period longer or shorter than declared on 10 % of the steps, at random (seeded).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..core import design as dz
+from ..core.metrics import ACCELERATION_WINDOW, itae, largest_rise, windowed_acceleration
+from ..core.params import build_law, build_plant
+from ..core.sim import simulate
+from .common import STEADY_STATE_FROM, rms, scenario
+from .runner import run_many, sample_seeds
+
+NAME = 'delay'
+FIGURES = ('delay.png',)
+LAWS = ('tvsl', 'tvsl_discrete', 'dlsmc', 'dtsmc')
+SCENARIO = {'tvsl': 'paper000', 'tvsl_discrete': 'paper000', 'dlsmc': 'paper001_dlsmc',
+            'dtsmc': 'paper001_dtsmc'}
+DURATION = {'paper000': 6.0, 'paper001_dlsmc': 10.0, 'paper001_dtsmc': 10.0}  # [s]
+DELAYS = (0, 1, 2, 3)
+KAPPAS = (0.4, 0.5, 0.65, 0.8, 1.0, 1.25, 1.6, 2.0, 2.5)
+DEFAULT_SAMPLES = len(KAPPAS)
+SETTLE = 0.03  # [s] peaks and rises are judged from here on (module docstring)
+JITTER = 0.1   # share of steps whose real delay is one period off
+SEED = 20261
+#: the targets of the README's table (paper 000, tvsl_discrete)
+TIGHT = {'kappa': (0.8, 1.25), 'itae': 0.02, 'velocity': 1.01, 'acceleration': 1.05,
+         'rise': 1e-4}
+WIDE = {'kappa': (0.5, 2.0), 'itae': 0.05, 'acceleration': 1.3}
+
+
+def kappas(samples: int | None) -> np.ndarray:
+    """The D^/D grid: KAPPAS, or `samples` values log-spaced over the same range with 1."""
+    if samples is None or samples == len(KAPPAS):
+        return np.array(KAPPAS)
+    g = np.geomspace(KAPPAS[0], KAPPAS[-1], max(int(samples), 2))
+    return np.unique(np.concatenate([np.round(g, 4), [1.0]]))
+
+
+def delays_with_jitter(n_steps: int, delay: int, share: float, seed: int) -> np.ndarray:
+    """Per-answer delays: `delay`, one period more or less on `share` of the steps (>= 0)."""
+    rng = np.random.default_rng(int(seed))
+    off = rng.random(n_steps) < share
+    sign = np.where(rng.random(n_steps) < 0.5, -1, 1)
+    return np.maximum(delay + np.where(off, sign, 0), 0)
+
+
+def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
+            jitter: float = 0.0, seed: int = 0, duration: float | None = None) -> dict:
+    """One closed loop; the figures of the module docstring (no series: small and picklable)."""
+    name = SCENARIO[law]
+    base = scenario(name)
+    dur = DURATION[name] if duration is None else float(duration)
+    scale = float(base.controller.get('model_scale.inertia', 1.0)) * float(kappa)
+    sc = base.with_overrides(controller={'law': law, 'model_scale.inertia': scale,
+                                         'command_delay': delay if declared is None
+                                         else int(declared)})
+    setup = build_plant(sc.plant)
+    T = setup.sample_time
+    N = int(round(dur / T)) + 1
+    plant_delay = delays_with_jitter(N, delay, jitter, seed) if jitter else delay
+    out = {'law': law, 'delay': int(delay), 'kappa': float(kappa),
+           'declared': int(delay if declared is None else declared), 'jitter': float(jitter)}
+    try:
+        law_obj = build_law(sc.controller, q_start=setup.q0)
+        with np.errstate(all='ignore'):
+            r = simulate(setup.model, law_obj, sample_time=T, duration=dur, q0=setup.q0,
+                         dq0=setup.dq0, disturbance=setup.disturbance,
+                         substeps=int(sc.plant.get('substeps', 4)),
+                         effort_limits=setup.effort_limits, command_delay=plant_delay)
+        ok = bool(np.all(np.isfinite(r.q)) and np.all(np.isfinite(r.dq)))
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError, RuntimeError):
+        ok = False
+    out['diverged'] = not ok
+    if not ok:
+        return out
+    e, de = r.q - r.q_d, r.dq - r.dq_d
+    late = r.t >= SETTLE - 1e-12
+    ts, acc = windowed_acceleration(r.t, r.dq, ACCELERATION_WINDOW)
+    out['itae'] = itae(r.t, e)
+    out['max_abs_acceleration'] = np.max(np.abs(acc[ts >= SETTLE - 1e-12]), axis=0)
+    out['max_abs_torque'] = np.max(np.abs(r.u), axis=0)
+    if law.startswith('tvsl'):
+        c = sc.controller
+        n = e.shape[1]
+        v_max = np.broadcast_to(np.asarray(c['tvsl.v_max'], float), n)
+        a_max = np.broadcast_to(np.asarray(c['tvsl.a_max'], float), n)
+        designs = law_obj.designs
+        J = np.array([dz.itae(x.A, x.e0, x.c_f, horizon=r.t[-1]) for x in designs])
+        out['itae_ratio'] = out['itae'] / J
+        out['velocity_ratio'] = np.max(np.abs(de), axis=0) / v_max
+        out['acceleration_ratio'] = out['max_abs_acceleration'] / a_max
+        out['largest_rise'] = largest_rise(e[late])
+    else:
+        steady = r.t >= STEADY_STATE_FROM - 1e-12
+        out['rms_error_steady'] = rms(e[steady])
+    return out
+
+
+def _tasks(ks) -> list[dict]:
+    tasks = [dict(law=law, delay=d, kappa=float(k)) for law in LAWS for d in DELAYS for k in ks]
+    # paper 001's laws without the prediction, and every law under a jittering delay
+    tasks += [dict(law=law, delay=d, kappa=1.0, declared=0) for law in ('dlsmc', 'dtsmc')
+              for d in (1, 2)]
+    seeds = sample_seeds(SEED, 3)
+    tasks += [dict(law='tvsl_discrete', delay=d, kappa=k, jitter=JITTER, seed=seeds[d])
+              for d in (0, 1, 2) for k in (0.8, 1.0, 1.25)]
+    return tasks
+
+
+def meets(row: dict, target: dict) -> bool:
+    """Does a tvsl run meet `target` (TIGHT or WIDE)?"""
+    if row['diverged']:
+        return False
+    ok = np.all(np.abs(row['itae_ratio'] - 1.0) <= target['itae']) and \
+        np.all(row['acceleration_ratio'] <= target['acceleration'])
+    if 'velocity' in target:
+        ok = ok and np.all(row['velocity_ratio'] <= target['velocity'])
+    if 'rise' in target:
+        ok = ok and np.all(row['largest_rise'] <= target['rise'])
+    return bool(ok)
+
+
+def _findings(runs: list[dict]) -> dict:
+    f = {}
+    main = [r for r in runs if not r['jitter'] and r['declared'] == r['delay']]
+    for law in LAWS:
+        mine = [r for r in main if r['law'] == law]
+        per_delay = {}
+        for d in DELAYS:
+            rows = sorted((r for r in mine if r['delay'] == d), key=lambda r: r['kappa'])
+            stable = [r['kappa'] for r in rows if not r['diverged']]
+            entry = {'kappa_stable': [min(stable), max(stable)] if stable else None,
+                     'diverged_at': [r['kappa'] for r in rows if r['diverged']]}
+            if law.startswith('tvsl'):
+                for tname, target in (('tight', TIGHT), ('wide', WIDE)):
+                    lo, hi = target['kappa']
+                    inside = [r for r in rows if lo - 1e-9 <= r['kappa'] <= hi + 1e-9]
+                    entry[f'{tname}_met'] = all(meets(r, target) for r in inside)
+                    good = [r for r in inside if not r['diverged']]
+                    entry[f'{tname}_worst'] = {
+                        'itae_percent': max((float(np.max(np.abs(r['itae_ratio'] - 1))) * 100
+                                             for r in good), default=None),
+                        'acceleration_ratio': max((float(np.max(r['acceleration_ratio']))
+                                                   for r in good), default=None),
+                        'velocity_ratio': max((float(np.max(r['velocity_ratio']))
+                                               for r in good), default=None),
+                        'largest_rise': max((float(np.max(r['largest_rise'])) for r in good),
+                                            default=None),
+                        'diverged': len(inside) - len(good)}
+            else:
+                one = next((r for r in rows if r['kappa'] == 1.0), None)
+                entry['rms_error_steady_at_kappa_1'] = None if one is None or one['diverged'] \
+                    else one['rms_error_steady']
+            per_delay[str(d)] = entry
+        f[law] = per_delay
+    f['without_prediction'] = {
+        law: {str(r['delay']): (None if r['diverged'] else r['rms_error_steady'])
+              for r in runs if r['law'] == law and r['declared'] == 0 and r['delay'] > 0}
+        for law in ('dlsmc', 'dtsmc')}
+    jit = [r for r in runs if r['jitter']]
+    f['jitter'] = {'runs': len(jit), 'diverged': sum(r['diverged'] for r in jit),
+                   'worst_itae_percent': max((float(np.max(np.abs(r['itae_ratio'] - 1))) * 100
+                                              for r in jit if not r['diverged']), default=None)}
+    return f
+
+
+def run(samples: int | None = None, workers=None, scheduler=None) -> dict:
+    """The map over (law, delay, D^/D) plus the prediction and jitter rows; the study result."""
+    ks = kappas(samples)
+    runs = run_many(run_one, _tasks(ks), workers=workers, scheduler=scheduler)
+    rows = []
+    for r in runs:
+        n = len(r['itae']) if 'itae' in r else 0
+        base = {k: r[k] for k in ('law', 'delay', 'declared', 'kappa', 'jitter', 'diverged')}
+        if not n:
+            rows.append(dict(base))
+            continue
+        for j in range(n):
+            row = dict(base, joint=j + 1)
+            for k in ('itae', 'itae_ratio', 'velocity_ratio', 'acceleration_ratio',
+                      'largest_rise', 'max_abs_acceleration', 'max_abs_torque',
+                      'rms_error_steady'):
+                if k in r:
+                    row[k] = float(r[k][j])
+            rows.append(row)
+    return {'study': NAME,
+            'settings': {'laws': list(LAWS), 'delays': list(DELAYS), 'kappas': ks.tolist(),
+                         'scenarios': SCENARIO, 'durations': DURATION, 'settle': SETTLE,
+                         'jitter': JITTER, 'seed': SEED, 'tight': TIGHT, 'wide': WIDE},
+            'findings': _findings(runs), 'rows': rows, 'series': {'runs': runs}}
+
+
+def plot(result: dict, out_dir):
+    """delay.png: one heat map per law over (command_delay, D^/D) -- the worst joint's ITAE over
+    eq. (12) (TVSL) or over the law's ideal run (DSMC), diverged runs crossed out."""
+    from pathlib import Path
+
+    from ..plots import _save, plt
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    st, runs = result['settings'], result['series']['runs']
+    ks, ds = st['kappas'], st['delays']
+    fig, axes = plt.subplots(1, len(st['laws']), figsize=(4.0 * len(st['laws']), 3.9),
+                             squeeze=False)
+    fig.suptitle('Command delay d (controller predicts d) x inertia estimate D^/D, T = 2 ms: '
+                 'ITAE ratio of the worst joint (x: diverged)', fontsize=10)
+    for ax, law in zip(axes[0], st['laws']):
+        mine = {(r['delay'], r['kappa']): r for r in runs if r['law'] == law
+                and not r['jitter'] and r['declared'] == r['delay']}
+        ideal = mine.get((0, 1.0))
+        grid = np.full((len(ds), len(ks)), np.nan)
+        for i, d in enumerate(ds):
+            for j, k in enumerate(ks):
+                r = mine.get((d, k))
+                if r is None or r['diverged']:
+                    continue
+                grid[i, j] = np.max(r['itae_ratio']) if 'itae_ratio' in r else \
+                    np.max(np.asarray(r['itae']) / np.asarray(ideal['itae']))
+        shown = np.log10(np.clip(grid, 1e-3, None))
+        im = ax.imshow(shown, origin='lower', aspect='auto', cmap='viridis', vmin=0.0, vmax=1.0)
+        for i, d in enumerate(ds):
+            for j, k in enumerate(ks):
+                v = grid[i, j]
+                ax.text(j, i, 'x' if not np.isfinite(v) else f'{v:.3g}', ha='center',
+                        va='center', fontsize=6.5, color='w' if np.isfinite(v) and v < 3 else 'k')
+        ax.set_xticks(range(len(ks)), [f'{k:g}' for k in ks], fontsize=7)
+        ax.set_yticks(range(len(ds)), [str(d) for d in ds])
+        ax.set_xlabel('D^/D')
+        ax.set_ylabel('command_delay [periods]')
+        ax.set_title(f"{law} ({'vs eq. 12' if law.startswith('tvsl') else 'vs its d = 0, D^ = D run'})",
+                     fontsize=9)
+    fig.colorbar(im, ax=axes[0].tolist(), label='log10 ITAE ratio', shrink=0.85)
+    return [_save(fig, out / 'delay.png')]
