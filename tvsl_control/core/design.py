@@ -33,6 +33,7 @@ BRANCHES = {
     'v1': 'velocity peak before t_f, eq. (14)',
     'v2': 'velocity never binding, A -> infinity (section 3.1)',
     'v3': 'velocity peak at t_f, eq. (16)',
+    'torque': 'torque limit: rates of eqs. (14)-(23) scaled by a common factor (torque_design)',
 }
 
 

@@ -115,6 +115,9 @@ CONTROLLER_PARAMS = (
        choices=FORMS),
     _p('tvsl.boundary', [0.0], 'double[]', 'rad/s', 'boundary layer delta_i (eq. 47); 0 = sign',
        low=0.0),
+    _p('tvsl.torque_feasible', True, 'bool', '-', 'scale the rotation rates down so that the '
+       "designed motion's torque (RNEA along eqs. 7-10, nominal model) stays within "
+       'effort_limits (branch torque); no effect without effort limits'),
     _p('dsmc.lambda', [3.0], 'double[]', '1/s', 'surface slope lambda_i (eqs. 7, 38)', low=0.0),
     _p('dsmc.h', [2.0], 'double[]', '1/s', 'reaching rate h_i (eq. 15), 1 - h T > 0', low=0.0),
     _p('dsmc.p', 0.6, 'double', '-', 'terminal power p1/p2, odd integers (eq. 38)', low=0.0,
@@ -261,7 +264,8 @@ def build_law(params: dict, model=None, q_start=None):
                            c_f=_arr(p, 'tvsl.c_f'), gamma=_arr(p, 'tvsl.gamma'),
                            zeta=_arr(p, 'tvsl.zeta'), form=p['tvsl.form'],
                            boundary=_arr(p, 'tvsl.boundary'),
-                           discrete=(law == 'tvsl_discrete'), sample_time=T, effort_limits=lim)
+                           discrete=(law == 'tvsl_discrete'), sample_time=T, effort_limits=lim,
+                           torque_feasible=bool(p['tvsl.torque_feasible']))
         dd = _arr(p, 'dsmc.delta_d')
         law_obj = DsmcLaw(model, ref, sample_time=T, lam=_arr(p, 'dsmc.lambda'),
                           h=_arr(p, 'dsmc.h'), delta_a=_arr(p, 'dsmc.delta_a'),

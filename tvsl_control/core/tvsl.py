@@ -58,6 +58,7 @@ from .design import DesignError, LineDesign, design_line
 from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, per_joint,
                   switching_function)
 from .reference import SetPoint
+from .torque_design import torque_limited
 
 FORMS = ('inertia', 'identity')
 
@@ -92,11 +93,17 @@ class TvslLaw:
         T [s], needed by the discrete law.
     effort_limits : array_like, optional
         |u_i| limit [N m]; saturation is reported in the output.
+    torque_feasible : bool
+        With finite `effort_limits`: scale the rates down so that the designed motion's torque
+        stays within them (core/torque_design.py). If no rate can (the static torque along
+        the path breaks a limit), the lines of section 3 are kept and `torque_infeasible`
+        says why.
     """
 
     def __init__(self, model, target, *, v_max, a_max, c_f, gamma=0.0, zeta=0.0,
                  form: str = 'inertia', boundary=0.0, discrete: bool = False,
-                 sample_time: float | None = None, effort_limits=None):
+                 sample_time: float | None = None, effort_limits=None,
+                 torque_feasible: bool = False):
         n = model.n
         self.model = model
         self.data = model.create_data()
@@ -118,6 +125,8 @@ class TvslLaw:
             raise DesignError(f'sample_time = {sample_time!r} must be > 0 for the discrete TVSL')
         self.T = sample_time
         self.saturate = EffortLimit(effort_limits, n)
+        self.torque_feasible = bool(torque_feasible) and self.saturate.active
+        self.torque_infeasible: str | None = None
         self.n = n
         self.t0 = None
         self.designs: tuple[LineDesign, ...] = ()
@@ -140,6 +149,12 @@ class TvslLaw:
                 designs.append(design_line(e0, self.v_max[i], self.a_max[i], self.c_f[i]))
             except DesignError as exc:
                 raise DesignError(f'joint {i + 1}: {exc}') from None
+        self.torque_infeasible = None
+        if self.torque_feasible:
+            try:
+                designs = torque_limited(self.model, designs, q_d, self.saturate.limits, q).lines
+            except DesignError as exc:  # no rate meets the limits: the paper's lines, saturating
+                self.torque_infeasible = str(exc)
         self.designs = tuple(designs)
         # A = inf lines never rotate (t_f = 0); keep the product A t finite for np.where
         self._A = np.array([d.A if math.isfinite(d.A) else 0.0 for d in designs])

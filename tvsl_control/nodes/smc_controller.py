@@ -244,8 +244,16 @@ class SmcController(Node):
                  f'q = {q.tolist()}, dq = {dq.tolist()}')
         if self._law_name.startswith('tvsl'):
             for name, d in zip(self._joints, designs):
+                peak = getattr(d, 'peak_torque', None)  # TorqueLineDesign (tvsl.torque_feasible)
+                torque = '' if peak is None else (f', peak torque {peak:.6g} of limit '
+                                                  f'{d.effort_limit:g} N m')
                 log.info(f'design {name}: e0 = {d.e0:.9g} rad, A = {d.A:.9g} 1/s^2, '
-                         f't_f = {d.t_f:.9g} s, J = {d.itae:.9g} rad s^2, branch {d.branch}')
+                         f't_f = {d.t_f:.9g} s, J = {d.itae:.9g} rad s^2, branch {d.branch}'
+                         f'{torque}')
+            if getattr(law, 'torque_infeasible', None):
+                log.warn(f'tvsl.torque_feasible: no rotation rates keep this motion within '
+                         f'effort_limits ({law.torque_infeasible}); the lines of section 3 are '
+                         'used and the torque saturates')
 
     def _swap(self, ns: int, q, dq) -> bool:
         """Take the pending parameters into use at this state; False: do not answer it."""
