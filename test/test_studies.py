@@ -180,6 +180,22 @@ def test_landscape_closed_loop_points_lie_on_eq12(tmp_path):
     for r in disc:
         assert r['ratio'] == pytest.approx(1.0, abs=0.01), r
     assert res['findings']['tvsl_discrete']['limits_met_iff_feasible']
+    # torque boundary: both joints at the common multiple k_tau of A_opt, where the designed
+    # motion's peak torque (closed form, RNEA) meets a limit; the closed loop agrees: the
+    # discrete law's measured torque stays within the limits below k_tau (0.1, 1 x A_opt) and
+    # exceeds the binding joint's beyond it (10 x A_opt)
+    tb = res['findings']['torque_boundary']
+    k_tau, b = tb['multiple'], tb['binding_joint'] - 1
+    assert 1.0 < k_tau < 10.0
+    for j, (L, cv) in enumerate(zip(lim, res['series']['curves'])):
+        assert L['A_tau'] == pytest.approx(k_tau * L['A_opt'], rel=1e-12)
+        inside = np.asarray(cv['A_torque']) <= L['A_tau']
+        assert np.all(np.asarray(cv['peak_torque'])[inside] <= L['effort_limit'] * (1 + 1e-9))
+    cb = res['series']['curves'][b]
+    over = np.asarray(cb['peak_torque'])[np.asarray(cb['A_torque']) > lim[b]['A_tau']]
+    assert over[0] > lim[b]['effort_limit']
+    for r in disc:
+        assert (r['torque_ratio'] < 1.0) == (r['A_multiple'] < k_tau) or r['joint'] != b + 1, r
     write_outputs(landscape, res, tmp_path)
     _written(landscape, tmp_path)
 

@@ -396,6 +396,7 @@ def plot_landscape_study(result: dict, out_dir) -> list[Path]:
                              gridspec_kw={'height_ratios': (3, 1.3)})
     fig.suptitle('Paper 000: ITAE landscape J(A) of eq. (12), constraint boundaries and '
                  'closed-loop points (T = 2 ms)', fontsize=12)
+    twins = []
     for j in range(n):
         ax, axr = axes[0, j], axes[1, j]
         cv, L = curves[j], lim[j]
@@ -411,6 +412,8 @@ def plot_landscape_study(result: dict, out_dir) -> list[Path]:
         ax.axvspan(L['A_a'], x_hi, color='tab:blue', alpha=0.10, lw=0,
                    label='|dde| > a_max (A |e(0)|, sec. 3.2)')
         ax.axvline(L['A_a'], color='tab:blue', lw=1.0, ls='-.', label='A_a: acceleration boundary')
+        if 'A_tau' in L:  # torque boundary (core/torque_design.py), on a twin axis
+            twins.append(_torque_boundary(ax, L, cv, x_hi))
         j_opt = dz.itae(L['A_opt'], L['e0'], L['c_f'], horizon=H)
         ax.loglog([L['A_opt']], [j_opt], marker='*', ms=16, color='gold', mec='k', ls='none',
                   zorder=5, label='A_opt of eqs. (14)-(23)')
@@ -444,8 +447,25 @@ def plot_landscape_study(result: dict, out_dir) -> list[Path]:
         _finish(axr, xlabel='line rotation rate A [1/s$^2$]',
                 ylabel='closed loop / eq. (12) - 1 [%]' if j == 0 else None, legend=False)
         axr.set_xlim(A[0], A[-1])
-    k = _figure_legend(fig, [axes[0, 0], axes[1, 0]], groups=('J(A)', 'TVSL'))
+    k = _figure_legend(fig, [axes[0, 0], axes[1, 0], *twins[:1]], groups=('J(A)', 'TVSL'))
     return [_save_with_legend(fig, out / 'landscape.png', k)]
+
+
+def _torque_boundary(ax, L, cv, x_hi):
+    """Peak torque of the designed motion (right axis), the limit and A_tau on a landscape panel."""
+    if L['A_tau'] < x_hi:
+        ax.axvspan(L['A_tau'], x_hi, color='tab:purple', alpha=0.10, lw=0,
+                   label='|u| > effort limit on a joint (RNEA along eqs. 7-10)')
+        ax.axvline(L['A_tau'], color='tab:purple', lw=1.0, ls='-.',
+                   label='A_tau: torque boundary (common multiple of A_opt)')
+    axt = ax.twinx()
+    axt.loglog(cv['A_torque'], cv['peak_torque'], color='tab:purple', lw=1.0, ls=':',
+               label='peak |u| of the designed motion (right axis)')
+    axt.axhline(L['effort_limit'], color='tab:purple', lw=0.8, ls='--',
+                label='effort limit (right axis)')
+    axt.set_ylabel('peak |u| [N m]', color='tab:purple', fontsize=8)
+    axt.tick_params(axis='y', labelcolor='tab:purple', labelsize=7)
+    return axt
 
 
 SCENARIO_LABEL = {'paper001_dlsmc': 'SCARA', 'paper001_dtsmc': 'SCARA', 'paper000': 'planar'}

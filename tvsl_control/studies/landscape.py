@@ -10,6 +10,13 @@ joints at the same multiple of their A_opt) under the discrete TVSL law and unde
 printed. A prescribed A is obtained through the public parameters: with v_max huge and
 a_max = A |e(0)| the design of section 3 returns exactly A (its acceleration branch, eq. 19);
 the limits of the example are only used to judge the runs (max |de| / v_max, max |dde| / a_max).
+
+Torque boundary (core/torque_design.py): the peak torque of the designed motion (RNEA along
+eqs. 7-10 with the controller's model) for both joints at the same multiple k of A_opt, and
+A_tau = k_tau A_opt, the largest multiple whose torque stays within `EFFORT_LIMITS` -- the
+torque-feasible design's rule (one common factor). Paper 000 has no torque limit and the
+planar URDF's 50 N m binds only beyond 20 A_opt, so the study draws the boundary for limits
+that bind inside the drawn range; each run also records its measured max |u| / limit.
 """
 from __future__ import annotations
 
@@ -18,6 +25,8 @@ import math
 import numpy as np
 
 from ..core import design as dz
+from ..core import torque_design as td
+from ..core.params import controller_model
 from .common import scenario
 from .runner import run_many
 
@@ -28,6 +37,9 @@ DEFAULT_SAMPLES = 9         # A values per joint (multiples of A_opt, log-spaced
 MULTIPLE_RANGE = (0.1, 10.0)
 DURATION = 10.0             # [s] the horizon H
 HUGE_V = 1e9                # [rad/s] "no velocity limit" for the prescribed-rate runs
+EFFORT_LIMITS = (20.0, 5.0)  # [N m] torque limits of the boundary (module docstring)
+CURVE_MULTIPLES = (0.05, 20.0)  # range of the closed-form curves, multiples of A_opt
+TORQUE_CURVE_SAMPLES = 60   # multiples on the peak-torque curve (smooth in k)
 
 
 def limits(e0, v_max, a_max, c_f) -> list[dict]:
@@ -42,6 +54,21 @@ def limits(e0, v_max, a_max, c_f) -> list[dict]:
                     'itae_opt': d.itae, 'e0': float(e0[i]), 'c_f': float(c_f[i]),
                     'v_max': float(v_max[i]), 'a_max': float(a_max[i])})
     return out
+
+
+def torque_boundary(lim: list[dict], q_d, effort_limits=EFFORT_LIMITS) -> dict:
+    """k_tau (largest common multiple of A_opt within `effort_limits`), its binding joint, and
+    the peak torque per joint on a grid of multiples; adds 'A_tau' and 'effort_limit' to `lim`."""
+    model = controller_model(_example()[0].controller)
+    lines = [dz.design_line(L['e0'], L['v_max'], L['a_max'], L['c_f']) for L in lim]
+    k_tau, binding = td.largest_scale(model, lines, q_d, effort_limits,
+                                      upper=CURVE_MULTIPLES[1])
+    for L, d, e in zip(lim, lines, effort_limits):
+        L.update(A_tau=k_tau * d.A, effort_limit=float(e))
+    ks = np.geomspace(*CURVE_MULTIPLES, TORQUE_CURVE_SAMPLES)
+    peaks = np.array([td.peak_torques(model, td._scaled(lines, k), q_d)[0] for k in ks])
+    return {'multiple': k_tau, 'binding_joint': None if binding is None else binding + 1,
+            'multiples': ks, 'peak_torque': peaks}
 
 
 def _example():
@@ -63,6 +90,7 @@ def run_one(law: str, A, duration: float = DURATION) -> dict:
     m = r.metrics()
     J = np.array([dz.itae(A[i], e0[i], c_f[i], horizon=duration) for i in range(e0.size)])
     return {'law': law, 'A': A, 'itae': m.itae, 'itae_eq12': J,
+            'torque_ratio': np.abs(r.u).max(axis=0) / np.asarray(EFFORT_LIMITS),
             'velocity_ratio': m.max_abs_velocity / v_max,
             'acceleration_ratio': m.max_abs_acceleration / a_max,
             'largest_rise': m.largest_rise}
@@ -93,8 +121,12 @@ def run(samples: int | None = None, workers=None, scheduler=None, duration: floa
                          'feasible_by_design': bool(r['A'][j] <= a_opt[j] * (1 + 1e-9)),
                          'velocity_ratio': r['velocity_ratio'][j],
                          'acceleration_ratio': r['acceleration_ratio'][j],
+                         'torque_ratio': r['torque_ratio'][j],
                          'largest_rise': r['largest_rise'][j]})
-    findings = {'limits': lim}
+    q_d = np.asarray(scenario('paper000').controller['target_positions'], dtype=float)
+    torque = torque_boundary(lim, q_d)
+    findings = {'limits': lim, 'torque_boundary': {k: torque[k] for k in
+                                                   ('multiple', 'binding_joint')}}
     for law in laws:
         mine = [x for x in rows if x['law'] == law]
         dev = [abs(x['ratio'] - 1.0) for x in mine]
@@ -111,12 +143,14 @@ def run(samples: int | None = None, workers=None, scheduler=None, duration: floa
     # dense closed-form curves for the figure
     curves = []
     for i in range(n):
-        A = np.geomspace(a_opt[i] * 0.05, a_opt[i] * 20.0, 300)
+        A = np.geomspace(a_opt[i] * CURVE_MULTIPLES[0], a_opt[i] * CURVE_MULTIPLES[1], 300)
         curves.append({'A': A,
                        'J_H': np.array([dz.itae(a, e0[i], c_f[i], horizon=duration) for a in A]),
                        'J_inf': np.array([dz.itae(a, e0[i], c_f[i]) for a in A]),
                        'peak_velocity': np.array([dz.peak_velocity(a, e0[i], c_f[i]) for a in A]),
-                       'peak_acceleration': A * abs(e0[i])})
+                       'peak_acceleration': A * abs(e0[i]),
+                       'A_torque': torque['multiples'] * a_opt[i],
+                       'peak_torque': torque['peak_torque'][:, i]})
     return {'study': NAME,
             'settings': {'scenario': 'paper000', 'laws': list(laws), 'duration': duration,
                          'A_multiples': mult},
