@@ -108,8 +108,8 @@ def test_peak_torque_is_the_maximum_over_a_much_finer_sampling():
     assert np.all(grid_peak <= peak * (1 + 1e-12)) and np.all(grid_peak >= peak * (1 - 1e-4))
 
 
-@pytest.mark.parametrize('limits', [LIMITS, [150, 150, 150, 28, 28, 0.8], [40, 150, 150, 28, 28, 28]],
-                         ids=['urdf', 'wrist3_interior_peak', 'shoulder_pan'])
+@pytest.mark.parametrize('limits', [LIMITS, [150, 150, 150, 28, 28, 0.8],
+                                    [40, 150, 150, 28, 28, 28]], ids=['urdf', 'wrist3_interior_peak', 'shoulder_pan'])
 def test_feasible_rate_is_the_largest_that_meets_the_limit(limits):
     limits = np.asarray(limits, dtype=float)
     paper = _lines()
@@ -130,7 +130,7 @@ def test_feasible_rate_is_the_largest_that_meets_the_limit(limits):
     assert peak[b] == pytest.approx(limits[b], rel=1e-8)
     # a slightly larger common factor breaks the binding joint's limit
     for f in (1 + 1e-6, 1 + 1e-5):
-        over, _ = td.peak_torques(UR5, td._scaled(paper, m.scale * f), Q_D)
+        over, _ = td.peak_torques(UR5, td.scaled_lines(paper, m.scale * f), Q_D)
         assert over[b] > limits[b], (f, over[b], limits[b])
     print(f'limits {limits.tolist()}: scale {m.scale:.9g}, binding joint {b + 1} at '
           f't = {m.lines[b].peak_time:.4g} s')

@@ -47,7 +47,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import minimize_scalar
 
-from .design import DesignError, LineDesign, design_line, error_on_line, itae
+from .design import DesignError, LineDesign, design_line, error_on_line, itae, peak_velocity
 
 TORQUE_BRANCH = 'torque'
 ANGLE_STEP = 0.01          # [rad] largest joint travel between samples (grid rule b)
@@ -220,10 +220,14 @@ def _segments(lines) -> list[np.ndarray]:
     h = min(scales) / STEPS_PER_TIME_SCALE
     breaks = sorted({0.0, t_end, *(t for t in corners if t < t_end)})
     segs = []
-    q_at = designed_motion(breaks, lines, np.zeros(len(lines)))[0]  # e at the breaks
+    e_at = designed_motion(breaks, lines, np.zeros(len(lines)))[0]  # e at the breaks
     for k, (a, b) in enumerate(zip(breaks[:-1], breaks[1:])):
-        travel = float(np.max(np.abs(q_at[k + 1] - q_at[k])))  # e is monotone (eqs. 7, 9)
-        m = max(MIN_SEGMENT_SAMPLES, math.ceil((b - a) / h), math.ceil(travel / ANGLE_STEP))
+        # a bound on |de| over [a, b]: the peak of eqs. (8)/(10) while the line rotates, then
+        # c_f |e(a)| (|e| falls on the fixed line)
+        speed = max(peak_velocity(d.A, d.e0, d.c_f) if a < d.c_f / d.A else d.c_f * abs(e_at[k, i])
+                    for i, d in enumerate(lines) if not _held(d))
+        m = max(MIN_SEGMENT_SAMPLES, math.ceil((b - a) / h),
+                math.ceil(speed * (b - a) / ANGLE_STEP))
         t = np.linspace(a, b, m + 1)
         if b in corners:
             t[-1] = np.nextafter(b, -math.inf)  # left-hand limit at t_f: ddq before the jump
@@ -295,7 +299,8 @@ def _static_peaks(model, lines, q_d):
 # The design
 # ----------------------------------------------------------------------------------------------
 
-def _scaled(lines, lam):
+def scaled_lines(lines, lam: float) -> tuple:
+    """`lines` with every moving joint's rate multiplied by lam (t_f and J of eq. 12 follow)."""
     out = []
     for d in lines:
         if _held(d) or lam == 1.0:
@@ -321,7 +326,7 @@ def largest_scale(model, lines, q_d, effort_limits, upper: float = 1.0):
     limited = np.isfinite(lim)
 
     def ratio(lam, refine):
-        p, _ = peak_torques(model, _scaled(lines, lam), q_d, refine=refine)
+        p, _ = peak_torques(model, scaled_lines(lines, lam), q_d, refine=refine)
         r = np.where(limited, p / np.where(limited, lim, 1.0), 0.0)
         return float(r.max()) - 1.0, int(np.argmax(r))
 
@@ -388,7 +393,7 @@ def torque_limited(model, lines, q_d, effort_limits, q0=None) -> MotionDesign:
     lam, binding = 1.0, None
     if moving and np.any(np.isfinite(lim)):
         lam, binding = largest_scale(model, lines, q_d, lim)
-    scaled = _scaled(lines, lam)
+    scaled = scaled_lines(lines, lam)
     if any(not math.isfinite(d.A) for d in moving) and not np.any(np.isfinite(lim)):
         # a line at c_f from t = 0 (branch v2) steps the velocity: an impulse of torque
         peak, when = np.full(n, math.inf), np.zeros(n)

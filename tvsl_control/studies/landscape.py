@@ -66,7 +66,7 @@ def torque_boundary(lim: list[dict], q_d, effort_limits=EFFORT_LIMITS) -> dict:
     for L, d, e in zip(lim, lines, effort_limits):
         L.update(A_tau=k_tau * d.A, effort_limit=float(e))
     ks = np.geomspace(*CURVE_MULTIPLES, TORQUE_CURVE_SAMPLES)
-    peaks = np.array([td.peak_torques(model, td._scaled(lines, k), q_d)[0] for k in ks])
+    peaks = np.array([td.peak_torques(model, td.scaled_lines(lines, k), q_d)[0] for k in ks])
     return {'multiple': k_tau, 'binding_joint': None if binding is None else binding + 1,
             'multiples': ks, 'peak_torque': peaks}
 
