@@ -109,7 +109,8 @@ def test_peak_torque_is_the_maximum_over_a_much_finer_sampling():
 
 
 @pytest.mark.parametrize('limits', [LIMITS, [150, 150, 150, 28, 28, 0.8],
-                                    [40, 150, 150, 28, 28, 28]], ids=['urdf', 'wrist3_interior_peak', 'shoulder_pan'])
+                                    [40, 150, 150, 28, 28, 28]],
+                         ids=['urdf', 'wrist3_interior_peak', 'shoulder_pan'])
 def test_feasible_rate_is_the_largest_that_meets_the_limit(limits):
     limits = np.asarray(limits, dtype=float)
     paper = _lines()
