@@ -116,6 +116,9 @@ CONTROLLER_PARAMS = (
        choices=FORMS),
     _p('tvsl.boundary', [0.0], 'double[]', 'rad/s', 'boundary layer delta_i (eq. 47); 0 = sign',
        low=0.0),
+    _p('tvsl.torque_feasible', True, 'bool', '-', 'scale the rotation rates down so that the '
+       "designed motion's torque (RNEA along eqs. 7-10, nominal model) stays within "
+       'effort_limits (branch torque); no effect without effort limits'),
     _p('dsmc.lambda', [3.0], 'double[]', '1/s', 'surface slope lambda_i (eqs. 7, 38)', low=0.0),
     _p('dsmc.h', [2.0], 'double[]', '1/s', 'reaching rate h_i (eq. 15), 1 - h T > 0', low=0.0),
     _p('dsmc.p', 0.6, 'double', '-', 'terminal power p1/p2, odd integers (eq. 38)', low=0.0,
@@ -283,7 +286,8 @@ def build_law(params: dict, model=None, q_start=None):
                               command_delay=delay if discrete else 0,
                               steer_rate=float(p['tvsl.steer_rate']) or None,
                               observer_bandwidth=float(p['tvsl.observer_bandwidth']) or None,
-                              observer_window=int(p['tvsl.observer_window']) or None)
+                              observer_window=int(p['tvsl.observer_window']) or None,
+                              torque_feasible=bool(p['tvsl.torque_feasible']))
             return law_obj if discrete or not delay else DelayCompensated(law_obj, delay)
         dd = _arr(p, 'dsmc.delta_d')
         law_obj = DsmcLaw(model, ref, sample_time=T, lam=_arr(p, 'dsmc.lambda'),
