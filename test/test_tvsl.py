@@ -284,3 +284,44 @@ def test_reset_observer_restarts_the_estimate_not_the_motion():
     fresh.start(0.0, q0, np.zeros(2))
     x = (0.5, q0 - 0.3, np.array([-1.0, -0.5]))
     np.testing.assert_array_equal(law.step(*x, applied=[5.0, 5.0]).u, fresh.step(*x).u)
+
+
+@pytest.mark.parametrize('dq0', [[-0.2, -0.1], [-0.5, -0.3], [-0.9, -0.9]])
+def test_new_target_while_moving_joins_the_designed_motion_through_the_state(dq0):
+    """A motion started while the arm moves towards its target (0 < -de/e < c_f): the lines
+    are those of the section-3 motion that passes through the state (core/moving_start.py), so
+    s(0) = 0 exactly, |de| <= v_max and |dde| <= a_max hold from the start, and e decays along
+    that motion (eq. 7/9 of the virtual start) with no rise."""
+    from tvsl_control.core import integrate
+    from tvsl_control.core.metrics import largest_rise, windowed_acceleration
+    from tvsl_control.core.params import build_plant
+    from tvsl_control.core.sim import simulate
+    sc = load_scenario('paper000')
+    setup = build_plant(sc.plant)
+    q_d = np.array(sc.controller['target_positions'])
+    e0 = np.array([1.0, 0.5])
+    law = TvslLaw(setup.model, q_d, v_max=2, a_max=4, c_f=[1, 2], discrete=True,
+                  sample_time=2e-3)
+    r = simulate(setup.model, law, sample_time=2e-3, duration=4.0, q0=q_d + e0, dq0=dq0,
+                 disturbance=setup.disturbance)
+    assert np.all(law._shift > 0)  # both joints joined their motions at t_s > 0
+    np.testing.assert_allclose(r.s[0], 0.0, atol=1e-12)
+    for d, t_s, e, de in zip(law.designs, law._shift, e0, dq0):
+        # the state is on the virtual motion at t_s: e = e0' exp(-A t_s^2/2), de = -A t_s e
+        assert d.e0 * math.exp(-d.A * t_s ** 2 / 2) == pytest.approx(e, rel=1e-12)
+        assert -d.A * t_s * e == pytest.approx(de, rel=1e-9)
+    ts, acc = windowed_acceleration(r.t, r.dq)
+    assert np.all(np.max(np.abs(r.dq), axis=0) <= 2.0)
+    # from 30 ms on, as for every start (before that the observer has not learnt d(t))
+    assert np.all(np.max(np.abs(acc[ts >= 0.03]), axis=0) <= 4.0 * 1.01)
+    assert np.all(largest_rise(r.q - r.q_d) <= 1e-5)
+
+
+def test_a_state_moving_away_starts_from_rest_design_and_steers_back():
+    """Moving away from the target no motion of section 3 passes through the state: the line
+    starts as paper 000's at e (t_s = 0) and the discrete law steers s back at its rate."""
+    from tvsl_control.core.moving_start import design_through
+    d, t_s = design_through(1.0, 0.4, 2.0, 4.0, 1.0)
+    assert t_s == 0.0 and d == dz.design_line(1.0, 2.0, 4.0, 1.0)
+    d, t_s = design_through(1.0, -1.5, 2.0, 4.0, 1.0)  # faster than the final line c_f e
+    assert t_s == 0.0

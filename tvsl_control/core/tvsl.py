@@ -58,7 +58,8 @@ import math
 import numpy as np
 
 from .delay import InFlight, Predictor, check_delay
-from .design import DesignError, LineDesign, design_line
+from .design import DesignError, LineDesign
+from .moving_start import design_through
 from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, per_joint,
                   switching_function)
 from .observer import LumpedObserver
@@ -195,27 +196,33 @@ class TvslLaw:
             q, dq = self._predictor.predict(q, np.asarray(dq, dtype=float),
                                             self.in_flight.commands(), self.observer.estimate())
             t0 = t0 + self.delay * self.T
-        q_d, _, _ = self.reference(0.0)
-        designs = []
+        q_d, dq_d, _ = self.reference(0.0)
+        de = np.zeros(self.n) if dq is None else np.asarray(dq, dtype=float) - dq_d
+        designs, shift = [], np.zeros(self.n)
         for i, e0 in enumerate(q - q_d):
             if abs(e0) < 1e-12:  # the trivial case of eq. (2): hold on the final line
                 designs.append(LineDesign(math.inf, 0.0, 0.0, 'none', float(e0),
                                           self.v_max[i], self.a_max[i], self.c_f[i]))
                 continue
             try:
-                designs.append(design_line(e0, self.v_max[i], self.a_max[i], self.c_f[i]))
+                # at rest: paper 000's line; moving: the designed motion through this state
+                d, shift[i] = design_through(e0, de[i], self.v_max[i], self.a_max[i],
+                                             self.c_f[i])
             except DesignError as exc:
                 raise DesignError(f'joint {i + 1}: {exc}') from None
+            designs.append(d)
         self.torque_infeasible = None
-        if self.torque_feasible:
-            try:
+        if self.torque_feasible and not np.any(shift):  # (a motion joined while moving keeps
+            try:                                         # the section-3 rates: moving_start.py)
                 designs = torque_limited(self.model, designs, q_d, self.saturate.limits, q).lines
             except DesignError as exc:  # no rate meets the limits: the paper's lines, saturating
                 self.torque_infeasible = str(exc)
         self.designs = tuple(designs)
         # A = inf lines never rotate (t_f = 0); keep the product A t finite for np.where
         self._A = np.array([d.A if math.isfinite(d.A) else 0.0 for d in designs])
-        self._t_f = np.array([d.t_f for d in designs])
+        # a line joined at t_s of its motion stops rotating t_f - t_s after the start
+        self._shift = shift if np.any(shift) else None
+        self._t_f = np.array([d.t_f for d in designs]) - shift
         # slope(): every line rotating before min t_f, every line final from max t_f on
         self._t_f_min = float(self._t_f.min()) if self.n else 0.0
         self._t_f_max = float(self._t_f.max()) if self.n else 0.0
@@ -270,6 +277,10 @@ class TvslLaw:
         # after max t_f (most of a motion) the answer is a constant (read-only arrays)
         if tau >= self._t_f_max:
             return self._c_final, self._dc_final
+        if self._shift is not None:  # lines joined while moving: c_i = A_i (tau + t_s,i)
+            rotating = tau < self._t_f
+            return (np.where(rotating, self._A * (tau + self._shift), self.c_f),
+                    np.where(rotating, self._A, 0.0))
         if tau < self._t_f_min:
             return self._A * tau, self._A.copy()
         rotating = tau < self._t_f
