@@ -17,9 +17,9 @@ _domains = itertools.count()
 # participant announcements) for this process's participants too, as the nodes set it for
 # themselves; TVSL_DDS_PROFILE=none in the environment runs everything on Fast DDS's defaults.
 sys.path.insert(0, str(REPO))
-from tvsl_control.nodes import lean  # noqa: E402
+from tvsl_control.nodes.dds import apply_dds_profile  # noqa: E402
 
-lean.apply_dds_profile()
+apply_dds_profile()
 
 
 def ros_env(domain_id: int) -> dict:

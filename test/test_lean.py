@@ -1,5 +1,6 @@
-"""The nodes' lean hot path (tvsl_control/nodes/lean.py): codecs against rclpy's serializer,
-the profile switch, and the lean spin loop serving subscriptions, timers and services."""
+"""The nodes' lean hot path: the rclpy-bound codecs (tvsl_control/nodes/codecs.py) against
+rclpy's serializer, the profile switch (nodes/dds.py), and the lean spin loop
+(nodes/executor.py) serving subscriptions, timers and services."""
 from __future__ import annotations
 
 import random
@@ -16,7 +17,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from tvsl_control.nodes import lean
+from tvsl_control.nodes import codecs, dds, executor
 
 
 def random_joint_state(rng: random.Random) -> JointState:
@@ -32,7 +33,7 @@ def random_joint_state(rng: random.Random) -> JointState:
 
 
 def test_codecs_match_rclpy_bit_for_bit_in_values():
-    enc, dec = lean.encoders(), lean.decoders()
+    enc, dec = codecs.encoders(), codecs.decoders()
     rng = random.Random(7)
     for i in range(1500):
         m = random_joint_state(rng)
@@ -57,7 +58,7 @@ def test_codecs_match_rclpy_bit_for_bit_in_values():
 
 
 def test_decoder_hands_bad_bytes_to_rclpy():
-    dec = lean.decoders()
+    dec = codecs.decoders()
     good = serialize_message(random_joint_state(random.Random(1)))
     with pytest.raises(Exception):  # what rclpy raises for a truncated message
         dec.joint_state(good[:len(good) // 2])
@@ -65,24 +66,24 @@ def test_decoder_hands_bad_bytes_to_rclpy():
 
 def test_profile_switch(tmp_path):
     env = {}
-    assert lean.apply_dds_profile(env) == str(lean.PROFILE) and lean.PROFILE.is_file()
-    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(lean.PROFILE)
-    assert lean.apply_dds_profile({'TVSL_DDS_PROFILE': 'none'}) is None
+    assert dds.apply_dds_profile(env) == str(dds.PROFILE) and dds.PROFILE.is_file()
+    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(dds.PROFILE)
+    assert dds.apply_dds_profile({'TVSL_DDS_PROFILE': 'none'}) is None
     own = {'FASTRTPS_DEFAULT_PROFILES_FILE': '/mine.xml', 'TVSL_DDS_PROFILE': 'none'}
-    assert lean.apply_dds_profile(own) == '/mine.xml'
+    assert dds.apply_dds_profile(own) == '/mine.xml'
     path = str(tmp_path / 'p.xml')
-    assert lean.apply_dds_profile({'TVSL_DDS_PROFILE': path}) == path
+    assert dds.apply_dds_profile({'TVSL_DDS_PROFILE': path}) == path
 
 
 def test_executor_switch(monkeypatch):
     monkeypatch.setenv('TVSL_EXECUTOR', 'default')
-    assert not lean.lean_enabled()
-    assert lean.state_qos().reliability == ReliabilityPolicy.RELIABLE
+    assert not executor.lean_enabled()
+    assert executor.state_qos().reliability == ReliabilityPolicy.RELIABLE
     monkeypatch.setenv('TVSL_EXECUTOR', 'lean')
-    assert lean.state_qos().reliability == ReliabilityPolicy.BEST_EFFORT
+    assert executor.state_qos().reliability == ReliabilityPolicy.BEST_EFFORT
     monkeypatch.setenv('TVSL_EXECUTOR', 'fast')
     with pytest.raises(ValueError):
-        lean.executor_kind()
+        executor.executor_kind()
 
 
 def test_lean_executor_serves_subscriptions_timers_and_services(ros):
@@ -97,10 +98,10 @@ def test_lean_executor_serves_subscriptions_timers_and_services(ros):
         node.create_subscription(Float64MultiArray, 'cmd', lambda d, info: raw.append(d),
                                  QoSProfile(depth=100), raw=True)
         node.create_timer(0.02, lambda: ticks.append(time.monotonic()))
-        ex = lean.LeanExecutor(node, slow_period=0.05)
+        ex = executor.LeanExecutor(node, slow_period=0.05)
         peer = rclpy.create_node('lean_peer', context=ctx_b)
-        pub_js = lean.FastPublisher(peer.create_publisher(JointState, 'js', 100),
-                                    lean.encoders().joint_state)
+        pub_js = codecs.FastPublisher(peer.create_publisher(JointState, 'js', 100),
+                                    codecs.encoders().joint_state)
         pub_cmd = peer.create_publisher(Float64MultiArray, 'cmd', 100)
         deadline = time.monotonic() + 20.0
         while pub_js.get_subscription_count() < 1 or pub_cmd.get_subscription_count() < 1:
@@ -122,7 +123,7 @@ def test_lean_executor_serves_subscriptions_timers_and_services(ros):
             exec_b.spin_once(0.0)
             assert time.monotonic() < deadline, (len(got), len(raw), future.done(), len(ticks))
         for v, m in zip(got, sent):  # decoded views, in order, with rclpy's field types
-            assert isinstance(v, lean.JointStateView)
+            assert isinstance(v, codecs.JointStateView)
             assert v.header.stamp == m.header.stamp and v.name == list(m.name)
             assert v.position == m.position and v.effort == m.effort
         assert all(isinstance(r, bytes) for r in raw)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import cdr
+from ..wire import float64_multi_array, joint_state
 from .writer import BagWriter
 
 STATES = '/joint_states'
@@ -31,14 +31,14 @@ def write_run_bag(directory, result, names, *, overwrite: bool = False,
                                  (SLIDING, 'sensor_msgs/msg/JointState')):
             bag.add_topic(topic, type_name)
         zero = np.zeros(len(names))
+        js, fma = joint_state.encode, float64_multi_array.encode
         for k in range(result.t.size):
             stamp = int(round(result.t[k] * 1e9))
             log = start_ns + stamp
             applied = result.u[k - 1] if k else zero
-            bag.write(STATES, cdr.joint_state(stamp, names, result.q[k], result.dq[k], applied), log)
-            bag.write(REFERENCE, cdr.joint_state(stamp, names, result.q_d[k], result.dq_d[k]), log)
-            bag.write(SLIDING, cdr.joint_state(stamp, names, result.s[k], result.c[k],
-                                               result.gain[k]), log)
-            bag.write(COMMANDS, cdr.float64_multi_array(result.u[k]), log + 1000)
+            bag.write(STATES, js(stamp, names, result.q[k], result.dq[k], applied), log)
+            bag.write(REFERENCE, js(stamp, names, result.q_d[k], result.dq_d[k]), log)
+            bag.write(SLIDING, js(stamp, names, result.s[k], result.c[k], result.gain[k]), log)
+            bag.write(COMMANDS, fma(result.u[k]), log + 1000)
             count += 4
     return count

@@ -12,7 +12,8 @@ share their CDR layout (same joint names, same array lengths), so one message is
 template, every message with the same length is compared with it on the bytes that define
 the layout (string lengths and contents, sequence counts; never padding), and the numeric
 fields of all matching messages are gathered with numpy at fixed offsets. Messages that do
-not match start a new template.
+not match start a new template (tvsl_control.wire owns each type's layout and this column
+decoder; this module finds the messages and assembles the columns of a topic).
 
 Accessors:
   * sensor_msgs/msg/JointState      -> JointStates(stamp, log_time, names, position, velocity,
@@ -35,6 +36,9 @@ from typing import Any, Callable, Iterable, Iterator, NamedTuple, Optional, Unio
 
 import numpy as np
 
+from ..wire import clock as _clock, float64_multi_array as _fma, joint_state as _js
+from ..wire.cdr import BATCH as _BATCH, DecodeError, block as _block, column as _column, \
+    gather as _gather
 from . import metadata as _metadata
 from .errors import BagError
 
@@ -43,12 +47,10 @@ OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 
 OP_MESSAGE_INDEX, OP_DATA_END = 7, 15
 _KNOWN_OPS = set(range(1, 16))
 
-JOINT_STATE = 'sensor_msgs/msg/JointState'
-FLOAT64_MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
-CLOCK = 'rosgraph_msgs/msg/Clock'
+JOINT_STATE = _js.TYPE
+FLOAT64_MULTI_ARRAY = _fma.TYPE
+CLOCK = _clock.TYPE
 
-_MAX_TEMPLATES = 64
-_BATCH = 1 << 16
 _RELEASE_BYTES = 64 << 20     # drop mapped file pages from this process every so many bytes
 _PAGE = mmap.PAGESIZE
 
@@ -500,251 +502,15 @@ def _windows(f: _McapFile, verify_crc: bool, window_messages: int) -> Iterator[_
         yield flush()
 
 
-# ============================================================== vectorised gathers
+# ============================================================== CDR columns
 
-def _rows(u8: np.ndarray, width: int) -> np.ndarray:
-    """Read-only (len - width + 1, width) view whose row p is bytes p .. p+width-1."""
-    return np.lib.stride_tricks.as_strided(u8, shape=(len(u8) - width + 1, width),
-                                           strides=(1, 1), writeable=False)
-
-
-def _gather(u8: np.ndarray, pos: np.ndarray, dtype: str, n: Optional[int] = None) -> np.ndarray:
-    """Values of `dtype` at byte positions `pos` of `u8`: shape (M,), or (M, n) with n."""
-    dt = np.dtype(dtype)
-    count = 1 if n is None else n
-    pos = np.asarray(pos, dtype=np.int64)
-    if count == 0 or len(pos) == 0:
-        shape = (len(pos),) if n is None else (len(pos), count)
-        return np.zeros(shape, dtype=dt.newbyteorder('='))
-    raw = _rows(u8, dt.itemsize * count)[pos]        # (M, itemsize*count), C-contiguous
-    out = raw.view(dt)
-    out = out[:, 0] if n is None else out
-    if not dt.isnative:
-        out = out.astype(dt.newbyteorder('='))
-    return out
-
-
-def _block(u8: np.ndarray, pos: np.ndarray, width: int) -> np.ndarray:
-    """(M, width) uint8: the bytes pos .. pos+width-1 of each position (one gather pass)."""
-    return _rows(u8, width)[np.asarray(pos, dtype=np.int64)]
-
-
-def _column(block: np.ndarray, off: int, dtype: str, n: Optional[int] = None) -> np.ndarray:
-    """Values of `dtype` at byte offset `off` of each row of `block`: (M,), or (M, n)."""
-    dt = np.dtype(dtype)
-    count = 1 if n is None else n
-    out = np.ascontiguousarray(block[:, off:off + dt.itemsize * count]).view(dt)
-    out = out[:, 0] if n is None else out
-    if not dt.isnative:
-        out = out.astype(dt.newbyteorder('='))
-    return out
-
-
-def _match_and_gather(u8: np.ndarray, pos: np.ndarray, data: bytes, layout: '_Layout',
-                      release: Optional[Callable] = None) -> tuple[np.ndarray, dict]:
-    """(ok, values): which messages at `pos` have the template's bytes at every offset of
-    ``layout.check`` (compared as masked 64-bit words where the bounds allow), and the layout's
-    fields of every message (rows with ok False hold garbage).
-
-    One gather pass per batch over the bytes that the layout checks or reads, instead of one
-    pass for the check and one per field: each pass costs ~35 ns per message, the copy of the
-    extra bytes almost nothing. Batches of _BATCH messages keep the scratch block small;
-    `release(positions, width)` is called after each (to drop the pages read).
-    """
-    check = layout.check
-    width = max(max(check) + 1, max((off + np.dtype(dt).itemsize * (1 if n is None else n)
-                                     for off, dt, n in layout.fields.values()), default=0))
-    wide = (width + 7) // 8 * 8
-    if len(pos) and int(pos.max()) + wide <= len(u8) and len(data) >= wide:
-        width = wide
-    mask = np.zeros(width, dtype=np.uint8)
-    mask[list(check)] = 0xFF
-    tmpl = np.frombuffer(data, dtype=np.uint8, count=min(width, len(data)))
-    tmpl = np.pad(tmpl, (0, width - len(tmpl))) & mask
-    word = np.uint64 if width % 8 == 0 else np.uint8
-    mask_w, tmpl_w = mask.view(word), tmpl.view(word)
-    M = len(pos)
-    ok = np.empty(M, dtype=bool)
-    values = {}
-    for name, (off, dtype, n) in layout.fields.items():
-        dt = np.dtype(dtype).newbyteorder('=')
-        values[name] = np.empty((M,) if n is None else (M, n), dtype=dt)
-    rows = _rows(u8, width)
-    for b in range(0, M, _BATCH):
-        block = rows[pos[b:b + _BATCH]]
-        ok[b:b + _BATCH] = ~np.any((block.view(word) & mask_w) != tmpl_w, axis=1)
-        for name, (off, dtype, n) in layout.fields.items():
-            if n != 0:
-                values[name][b:b + _BATCH] = _column(block, off, dtype, n)
-        if release is not None:
-            release(pos[b:b + _BATCH], width)
-    return ok, values
-
-
-# ============================================================== CDR layouts
-
-class _Layout(NamedTuple):
-    check: tuple          # byte offsets (into data) that define the layout
-    fields: dict          # name -> (offset, dtype, n): n None = scalar, else n-vector
-    meta: dict            # decoded strings etc.
-
-
-class _Cdr:
-    def __init__(self, data: bytes):
-        if len(data) < 4:
-            raise ValueError('CDR data shorter than its header')
-        self.data = data
-        self.little = bool(data[1] & 1)
-        self.e = '<' if self.little else '>'
-        self.p = 4
-        self.check: list[int] = [0, 1]
-
-    def align(self, n: int) -> None:
-        self.p += (-(self.p - 4)) % n
-
-    def u32(self, check: bool = True) -> int:
-        self.align(4)
-        if self.p + 4 > len(self.data):
-            raise ValueError('CDR data too short')
-        v = struct.unpack_from(self.e + 'I', self.data, self.p)[0]
-        if check:
-            self.check.extend(range(self.p, self.p + 4))
-        self.p += 4
-        return v
-
-    def string(self) -> str:
-        n = self.u32()
-        if n == 0 or self.p + n > len(self.data) or self.data[self.p + n - 1] != 0:
-            raise ValueError('bad CDR string')
-        s = self.data[self.p:self.p + n - 1].decode('utf-8')
-        self.check.extend(range(self.p, self.p + n - 1))
-        self.p += n
-        return s
-
-    def scalar(self, code: str) -> int:
-        size = struct.calcsize(code)
-        self.align(size)
-        if self.p + size > len(self.data):
-            raise ValueError('CDR data too short')
-        off = self.p
-        self.p += size
-        return off
-
-    def f64_seq(self) -> tuple[int, int]:
-        n = self.u32()
-        if n:
-            self.align(8)
-        off = self.p
-        self.p += 8 * n
-        if self.p > len(self.data):
-            raise ValueError('CDR sequence past data end')
-        return off, n
-
-
-def _layout_joint_state(data: bytes) -> _Layout:
-    c = _Cdr(data)
-    sec = c.scalar('i')
-    nsec = c.scalar('I')
-    frame_id = c.string()
-    names = tuple(c.string() for _ in range(c.u32()))
-    fields = {'sec': (sec, c.e + 'i4', None), 'nsec': (nsec, c.e + 'u4', None)}
-    for name in ('position', 'velocity', 'effort'):
-        off, n = c.f64_seq()
-        fields[name] = (off, c.e + 'f8', n)
-    return _Layout(tuple(c.check), fields, {'names': names, 'frame_id': frame_id})
-
-
-def _layout_float64_multi_array(data: bytes) -> _Layout:
-    c = _Cdr(data)
-    dims = []
-    for _ in range(c.u32()):
-        label = c.string()
-        dims.append((label, c.u32(), c.u32()))
-    data_offset = c.u32()
-    off, n = c.f64_seq()
-    return _Layout(tuple(c.check), {'data': (off, c.e + 'f8', n)},
-                   {'dims': tuple(dims), 'data_offset': data_offset})
-
-
-def _layout_clock(data: bytes) -> _Layout:
-    c = _Cdr(data)
-    sec = c.scalar('i')
-    nsec = c.scalar('I')
-    return _Layout(tuple(c.check),
-                   {'sec': (sec, c.e + 'i4', None), 'nsec': (nsec, c.e + 'u4', None)}, {})
-
-
-_LAYOUTS = {
-    JOINT_STATE: _layout_joint_state,
-    FLOAT64_MULTI_ARRAY: _layout_float64_multi_array,
-    CLOCK: _layout_clock,
-}
-
-
-class _Group(NamedTuple):
-    rows: np.ndarray      # indices into the stream (sorted-by-time order)
-    layout: _Layout
-    values: dict          # field -> array
-
-
-def _parse(f: _McapFile, i: int, parse: Callable[[bytes], _Layout], topic: str):
-    data = f.data(i)
+def _decode_stream(f: _McapFile, idx: np.ndarray, decode_column: Callable, topic: str) -> list:
+    """Groups of equal CDR layout among messages `idx` of file `f`, with their field values
+    (`decode_column`: one of tvsl_control.wire's, which owns each type's layout)."""
     try:
-        return data, parse(data)
-    except (ValueError, UnicodeDecodeError, struct.error) as exc:
+        return decode_column(f.u8, f.data_pos[idx], f.data_len[idx], f.release_span)
+    except DecodeError as exc:
         raise BagError(f'{f.path}: a message on {topic} does not decode ({exc})') from None
-
-
-def _values(u8: np.ndarray, at: np.ndarray, layout: _Layout) -> dict:
-    values = {}
-    for name, (off, dtype, n) in layout.fields.items():
-        if n is None:
-            values[name] = _gather(u8, at + off, dtype)
-        elif n:
-            values[name] = _gather(u8, at + off, dtype, n)
-        else:
-            values[name] = np.zeros((len(at), 0))
-    return values
-
-
-def _decode_stream(f: _McapFile, idx: np.ndarray, parse: Callable[[bytes], _Layout],
-                   topic: str) -> list[_Group]:
-    """Groups of equal CDR layout among messages `idx` of file `f`, with their field values.
-
-    Up to _MAX_TEMPLATES layouts are found by comparing every message with a template
-    (vectorised); a stream with more distinct layouts than that (say, a counter in frame_id)
-    has the rest bucketed by a per-message parse, still linear in the number of messages."""
-    u8 = f.u8
-    pos = f.data_pos[idx]
-    lens = f.data_len[idx]
-    remaining = np.arange(len(idx))
-    groups: list[_Group] = []
-    while len(remaining) and len(groups) < _MAX_TEMPLATES:
-        first = int(remaining[0])
-        data, layout = _parse(f, int(idx[first]), parse, topic)
-        cand = remaining[lens[remaining] == lens[first]]
-        ok, values = _match_and_gather(u8, pos[cand], data, layout, f.release_span)
-        if ok.all():
-            rows = cand
-        else:
-            rows = cand[ok]
-            values = {k: v[ok] for k, v in values.items()}
-        groups.append(_Group(rows, layout, values))
-        if len(rows) == len(remaining):
-            remaining = remaining[:0]
-            break
-        mask = np.ones(len(remaining), dtype=bool)
-        mask[np.searchsorted(remaining, rows)] = False
-        remaining = remaining[mask]
-    buckets: dict = {}
-    for r in remaining.tolist():
-        data, layout = _parse(f, int(idx[r]), parse, topic)
-        key = (len(data), layout.check, bytes(data[c] for c in layout.check))
-        buckets.setdefault(key, (layout, []))[1].append(r)
-    for layout, rows in buckets.values():
-        rows = np.array(rows, dtype=np.int64)
-        groups.append(_Group(rows, layout, _values(u8, pos[rows], layout)))
-    return groups
 
 
 # ============================================================== the bag
@@ -888,13 +654,13 @@ class Bag:
         parts = [f.log_time[idx] for f, idx in self._streams[topic]]
         return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
-    def _groups(self, topic: str, parse) -> tuple[list, np.ndarray, int]:
+    def _groups(self, topic: str, decode_column) -> tuple[list, np.ndarray, int]:
         """Groups over all files with rows offset into one concatenated stream, the
         permutation that sorts that stream by log time, and its length."""
         groups = []
         base = 0
         for f, idx in self._streams[topic]:
-            for g in _decode_stream(f, idx, parse, topic):
+            for g in _decode_stream(f, idx, decode_column, topic):
                 groups.append(g._replace(rows=g.rows + base))
             base += len(idx)
         return groups, _time_order(self._log_times(topic)), base
@@ -905,7 +671,7 @@ class Bag:
         topic = self._typed(topic, JOINT_STATE)
         key = ('js', topic)
         if key not in self._cache:
-            groups, order, n = self._groups(topic, _layout_joint_state)
+            groups, order, n = self._groups(topic, _js.decode_column)
             rank = np.empty(n, np.int64)
             rank[order] = np.arange(n)
             names: list[str] = []
@@ -955,7 +721,7 @@ class Bag:
         topic = self._typed(topic, FLOAT64_MULTI_ARRAY)
         key = ('fma', topic)
         if key not in self._cache:
-            groups, order, n = self._groups(topic, _layout_float64_multi_array)
+            groups, order, n = self._groups(topic, _fma.decode_column)
             width = max((g.values['data'].shape[1] for g in groups), default=0)
             data = np.full((n, width), np.nan)
             for g in groups:
@@ -970,7 +736,7 @@ class Bag:
         topic = self._typed(topic, CLOCK)
         key = ('clock', topic)
         if key not in self._cache:
-            groups, order, n = self._groups(topic, _layout_clock)
+            groups, order, n = self._groups(topic, _clock.decode_column)
             time_ns = np.zeros(n, np.int64)
             for g in groups:
                 time_ns[g.rows] = (g.values['sec'].astype(np.int64) * 1_000_000_000

@@ -4,16 +4,16 @@ Four topics, as ``mcap_recorder`` records the node pipeline: ``/joint_states``,
 ``/smc_controller/reference``, ``/smc_controller/sliding`` (sensor_msgs/JointState, 3 joints)
 and ``/effort_controller/commands`` (std_msgs/Float64MultiArray), one of each per period.
 The values are smooth synthetic signals (a tracked sinusoid with a small error); the bytes
-are exactly what :mod:`tvsl_control.bag.cdr` encodes (checked on a sample of messages), the
+are exactly what :mod:`tvsl_control.wire` encodes (checked on a sample of messages), the
 container is :class:`tvsl_control.bag.writer.BagWriter`'s. Encoding message by message
-through cdr.py would take longer than the benchmark itself, so each stream is encoded once
+through tvsl_control.wire would take longer than the benchmark itself, so each stream is encoded once
 as a template and the numbers are written into copies of it with numpy.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ..bag import cdr
+from ..wire import float64_multi_array, joint_state
 from ..bag.from_run import COMMANDS, REFERENCE, SLIDING, STATES
 from ..bag.writer import BagWriter
 
@@ -39,7 +39,7 @@ class _JointStateStream:
         self.arrays = arrays
         marks = [[1.25 + 10 * a, 2.25 + 10 * a, 3.25 + 10 * a] for a in range(arrays)]
         pads = marks + [[]] * (3 - arrays)
-        self.template = cdr.joint_state(0, NAMES, *pads)
+        self.template = joint_state.encode(0, NAMES, *pads)
         self.offsets = _offsets(self.template, marks)
 
     def encode(self, stamp_ns: np.ndarray, values: list[np.ndarray]) -> np.ndarray:
@@ -55,7 +55,7 @@ class _JointStateStream:
 
 class _CommandStream:
     def __init__(self):
-        self.template = cdr.float64_multi_array([1.25, 2.25, 3.25])
+        self.template = float64_multi_array.encode([1.25, 2.25, 3.25])
         self.offset = _offsets(self.template, [[1.25, 2.25, 3.25]])[0]
 
     def encode(self, u: np.ndarray) -> np.ndarray:
@@ -83,7 +83,7 @@ def write_pipeline_bag(directory, *, duration: float = 3600.0, rate: float = 100
                        check: int = 50) -> int:
     """Write the bag (see the module docstring); returns the number of messages.
 
-    `check` messages of each stream are re-encoded with cdr.py and compared byte for byte.
+    `check` messages of each stream are re-encoded with tvsl_control.wire and compared byte for byte.
     """
     T = 1.0 / rate
     N = int(round(duration * rate))
@@ -113,13 +113,13 @@ def write_pipeline_bag(directory, *, duration: float = 3600.0, rate: float = 100
                     COMMANDS: cmd.encode(u)}
             for j in sample.intersection(range(int(k[0]), int(k[-1]) + 1)):
                 i = j - int(k[0])
-                want = {STATES: cdr.joint_state(stamp[i], NAMES, q[i], dq[i], applied[i]),
-                        REFERENCE: cdr.joint_state(stamp[i], NAMES, q_d[i], dq_d[i]),
-                        SLIDING: cdr.joint_state(stamp[i], NAMES, s[i], lam[i], gain[i]),
-                        COMMANDS: cdr.float64_multi_array(u[i])}
+                want = {STATES: joint_state.encode(stamp[i], NAMES, q[i], dq[i], applied[i]),
+                        REFERENCE: joint_state.encode(stamp[i], NAMES, q_d[i], dq_d[i]),
+                        SLIDING: joint_state.encode(stamp[i], NAMES, s[i], lam[i], gain[i]),
+                        COMMANDS: float64_multi_array.encode(u[i])}
                 for topic, raw in want.items():
                     if rows[topic][i].tobytes() != raw:
-                        raise AssertionError(f'template encoding differs from cdr.py on {topic}')
+                        raise AssertionError(f'template encoding differs from tvsl_control.wire on {topic}')
             states, refs, slid, cmds = (rows[STATES], rows[REFERENCE], rows[SLIDING],
                                         rows[COMMANDS])
             for i in range(len(k)):

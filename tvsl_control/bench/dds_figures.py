@@ -3,7 +3,7 @@
 Every run starts its own processes (``python -m tvsl_control.nodes.*``) with
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own, and measures what the
 nodes themselves report (arm_sim's summary line and its TVSL_TIMING_FILE, the recorder's
-counts and its bag). "Lean" is the nodes as shipped (tvsl_control/nodes/lean.py: the lean
+counts and its bag). "Lean" is the nodes as shipped (tvsl_control/nodes/executor.py and codecs.py: the lean
 spin loop, the CDR codecs, the package's Fast DDS profile); "default" is the same nodes with
 ``TVSL_EXECUTOR=default TVSL_DDS_PROFILE=none``: rclpy's SingleThreadedExecutor and message
 conversion and Fast DDS's defaults, i.e. the nodes before that change. Lean and default runs
@@ -388,15 +388,16 @@ def run_recorder(workdir: Path, *, lean: bool, rate: float, count: int) -> dict:
 
 def _publish(rate: float, count: int, wait_log: str | None) -> int:
     """The 5 kHz source: JointState i with position[0] = i on an absolute schedule."""
-    from tvsl_control.nodes import lean
-    lean.apply_dds_profile()
+    from tvsl_control.nodes import codecs, dds
+    dds.apply_dds_profile()
     import rclpy
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
     rclpy.init()
     node = rclpy.create_node('bench_source')
     # the depth of arm_sim's publishers; a reader that falls 100 messages behind loses some
-    pub = lean.publisher(node.create_publisher(JointState, 'joint_states', QoSProfile(depth=100)))
+    pub = codecs.publisher(node.create_publisher(JointState, 'joint_states',
+                                                 QoSProfile(depth=100)))
     deadline = time.monotonic() + 60.0
     while pub.get_subscription_count() < 1 or (
             wait_log and 'subscribed to /joint_states' not in Path(wait_log).read_text()):
@@ -481,7 +482,7 @@ def sleep_jitter(duration: float = 20.0, period: float = 1e-3) -> dict:
     """A plain Python loop (no ROS) sleeping to absolute deadlines every `period` with ~0.1 ms
     of work each, timer slack 1 us as the lean nodes have it: how late it wakes [us] -- the
     floor under any real-time figure on this machine."""
-    from tvsl_control.nodes.lean import fine_timer_slack
+    from tvsl_control.nodes.executor import fine_timer_slack
     fine_timer_slack()
     n = int(duration / period)
     late = np.empty(n)
@@ -504,8 +505,8 @@ def _node_work(steps: int = 3000) -> dict:
     """Worker: arm_sim and smc_controller of paper 000 in this process, no peers: one lockstep
     step = decode a state, smc_controller._on_state, decode its command, arm_sim._on_command
     (integrate, publish); the node work of a step without DDS delivery [us per step]."""
-    from tvsl_control.nodes import lean
-    lean.apply_dds_profile()
+    from tvsl_control.nodes import codecs, dds
+    dds.apply_dds_profile()
     import rclpy
     rclpy.init(args=['--ros-args', '--params-file', str(PAPER000)])
     from tvsl_control.nodes.arm_sim import ArmSim
@@ -513,7 +514,7 @@ def _node_work(steps: int = 3000) -> dict:
     ctl, sim = SmcController(), ArmSim()
     ctl._cmd_matched = True  # nobody subscribes here: answer anyway
     sim._published = True
-    dec, enc = lean.decoders(), lean.encoders()
+    dec, enc = codecs.decoders(), codecs.encoders()
     last = {}
 
     class Tap:
@@ -549,8 +550,8 @@ def _publish_cost(role: str, n: int = 3000) -> dict:
     """Worker: how long `publish` of a JointState takes in this process (FastPublisher, raw
     bytes), with no reader and with one reader in another process (role 'reader' is that
     reader: a LeanExecutor taking everything)."""
-    from tvsl_control.nodes import lean
-    lean.apply_dds_profile()
+    from tvsl_control.nodes import codecs, dds, executor
+    dds.apply_dds_profile()
     import rclpy
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
@@ -558,7 +559,7 @@ def _publish_cost(role: str, n: int = 3000) -> dict:
     node = rclpy.create_node(f'pubcost_{role}')
     if role == 'reader':
         node.create_subscription(JointState, 'pubcost', lambda m: None, QoSProfile(depth=1))
-        ex = lean.make_executor(node)
+        ex = executor.make_executor(node)
         end = time.monotonic() + 60.0
         try:
             while time.monotonic() < end and rclpy.ok():
@@ -566,9 +567,10 @@ def _publish_cost(role: str, n: int = 3000) -> dict:
         except Exception:  # noqa: BLE001 -- stopped by SIGINT/shutdown
             pass
         return {}
-    alone_pub = lean.publisher(node.create_publisher(JointState, 'pubcost_alone',
-                                                     QoSProfile(depth=100)))
-    pub = lean.publisher(node.create_publisher(JointState, 'pubcost', QoSProfile(depth=100)))
+    alone_pub = codecs.publisher(node.create_publisher(JointState, 'pubcost_alone',
+                                                       QoSProfile(depth=100)))
+    pub = codecs.publisher(node.create_publisher(JointState, 'pubcost',
+                                                 QoSProfile(depth=100)))
     msg = JointState()
     msg.name = ['joint1', 'joint2']
     msg.position, msg.velocity, msg.effort = [1.0, 2.0], [0.0, 0.0], [0.0, 0.0]
@@ -839,7 +841,7 @@ Medians: lean {rtf_lean:.2f}x, default {rtf_default:.2f}x with the recorder
 ({ratio:.1f} times the default); lean pinned {rtfp:.2f}x; two processes lean {rtf2:.2f}x, default
 {rtf2d:.2f}x.
 
-What was changed (tvsl_control/nodes/lean.py, fastdds.xml, the three nodes' `main`):
+What was changed (tvsl_control/nodes/executor.py and codecs.py, fastdds.xml, the three nodes' `main`):
 
 * a lean spin loop instead of rclpy's executor: one wait set over the data subscriptions, the
   timers and the services; ready subscriptions drained with `take` until empty, timers called

@@ -45,8 +45,8 @@ def wait_for_subscribers(topics: list[str], timeout: float,
     """Until every topic has a subscriber (the recorder), so the run loses nothing."""
     import rclpy
 
-    from ..nodes import lean
-    lean.apply_dds_profile()  # as the nodes: their profile, quick announcements
+    from ..nodes.dds import apply_dds_profile
+    apply_dds_profile()  # as the nodes: their profile, quick announcements
     context = rclpy.Context()
     rclpy.init(context=context, args=['--ros-args', '--disable-rosout-logs'])
     try:

@@ -67,7 +67,8 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core import integrate
 from ..core.params import PLANT_PARAMS, ParameterError, build_plant
-from . import lean
+from . import codecs
+from .timing import Timing
 from .parameters import NodeParameters, run_node
 
 RESEND_AFTER = 0.2  # s without a command before a lockstep state is published again
@@ -140,15 +141,15 @@ class ArmSim(Node):
         qos = QoSProfile(depth=PUBLISH_DEPTH)
         self._js = JointState()
         self._js.name = list(model.joint_names)
-        self._pub = lean.publisher(self.create_publisher(JointState, 'joint_states', qos))
+        self._pub = codecs.publisher(self.create_publisher(JointState, 'joint_states', qos))
         self._clock_pub = None
         if values['publish_clock']:
             self._clock_msg = ClockMsg()
-            self._clock_pub = lean.publisher(self.create_publisher(ClockMsg, 'clock', qos))
+            self._clock_pub = codecs.publisher(self.create_publisher(ClockMsg, 'clock', qos))
         self._sub = self.create_subscription(Float64MultiArray, 'effort_controller/commands',
                                              self._on_command, QoSProfile(depth=1))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._timing = lean.Timing()  # TVSL_TIMING_FILE: publish / command receipt times
+        self._timing = Timing()  # TVSL_TIMING_FILE: publish / command receipt times
         self._thread = None
         self._stop = threading.Event()
         self._resend_timer = None

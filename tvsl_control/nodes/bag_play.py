@@ -37,7 +37,7 @@ from ..bag import definitions
 from ..bag.errors import BagError
 from ..bag.metadata import parse_qos_profiles
 from ..bag.reader import CLOCK, Bag, read_bag
-from . import lean
+from .dds import apply_dds_profile
 
 QUEUE_DEPTH = 1000
 CLOCK_TOPIC = '/clock'
@@ -197,7 +197,7 @@ def main(argv=None) -> int:
     except (BagError, OSError) as exc:
         print(f'bag_play: error: {exc}', file=sys.stderr)
         return 1
-    lean.apply_dds_profile()  # the package's Fast DDS profile, as every node
+    apply_dds_profile()  # the package's Fast DDS profile, as every node
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
 

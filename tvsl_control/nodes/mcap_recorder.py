@@ -40,7 +40,8 @@ from ..core.params import RECORDER_PARAMS
 from ..bag.errors import BagError
 from ..bag.metadata import qos_profile_dict, qos_profiles_yaml
 from ..bag.writer import BagWriter
-from . import lean
+from .dds import apply_dds_profile
+from .executor import make_executor
 
 DEFAULT_TOPICS = next(p.default for p in RECORDER_PARAMS if p.name == 'topics')
 DISCOVERY_PERIOD = 0.1
@@ -202,7 +203,7 @@ class McapRecorder(Node):
 
 
 def main(args=None) -> int:
-    lean.apply_dds_profile()
+    apply_dds_profile()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
 
@@ -216,7 +217,7 @@ def main(args=None) -> int:
     try:
         node = McapRecorder()
         # lean: raw takes drained in batches (TVSL_EXECUTOR=default: rclpy's executor)
-        executor = lean.make_executor(node, batch_window=BATCH_WINDOW)
+        executor = make_executor(node, batch_window=BATCH_WINDOW)
         while not stop.is_set() and rclpy.ok() and node._writer_error is None:
             executor.spin_once(timeout_sec=0.1)
         # take what is already queued, briefly, before closing the bag

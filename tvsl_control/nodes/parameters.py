@@ -324,9 +324,10 @@ def run_node(name: str, factory, args=None) -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from . import lean
+    from .dds import apply_dds_profile
+    from .executor import make_executor
 
-    lean.apply_dds_profile()
+    apply_dds_profile()
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 -- e.g. an unreadable --params-file
@@ -338,7 +339,7 @@ def run_node(name: str, factory, args=None) -> int:
             node = factory()
         except ValueError as exc:  # ParameterError, DesignError, ModelError, ...
             return startup_failure(rclpy.logging.get_logger(name), name, exc)
-        executor = lean.make_executor(node)  # TVSL_EXECUTOR=default: rclpy's own
+        executor = make_executor(node)  # TVSL_EXECUTOR=default: rclpy's own
         try:
             node.begin()
             while rclpy.ok() and not node.done and not stop:

@@ -76,7 +76,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.params import CONTROLLER_PARAMS, ParameterError, build_law, controller_model
-from . import lean
+from . import codecs, executor
 from .parameters import NodeParameters, run_node
 
 WARN_EVERY = 2.0  # s between repeated warnings of one kind
@@ -147,18 +147,18 @@ class SmcController(Node):
         self._sl_msg = JointState()
         self._sl_msg.name = list(joints)
         qos = QoSProfile(depth=PUBLISH_DEPTH)  # reliable; room for a starved recorder
-        self._cmd_pub = lean.publisher(self.create_publisher(
+        self._cmd_pub = codecs.publisher(self.create_publisher(
             Float64MultiArray, 'effort_controller/commands', qos))
-        self._ref_pub = lean.publisher(self.create_publisher(JointState, '~/reference', qos))
-        self._sl_pub = lean.publisher(self.create_publisher(JointState, '~/sliding', qos))
+        self._ref_pub = codecs.publisher(self.create_publisher(JointState, '~/reference', qos))
+        self._sl_pub = codecs.publisher(self.create_publisher(JointState, '~/sliding', qos))
         # depth 1: after a stall the newest state is answered, not a backlog whose commands would
         # arrive too late to be applied to the states they were computed for (which the discrete
         # TVSL's observer would misread as a disturbance); the skip is handled in _gap.
-        # Best effort unless TVSL_EXECUTOR=default (lean.state_qos): no per-sample
+        # Best effort unless TVSL_EXECUTOR=default (executor.state_qos): no per-sample
         # acknowledgement traffic on the hot path; a lost state is re-sent by arm_sim (lockstep)
         # or superseded by the next one (real time)
         self._sub = self.create_subscription(JointState, 'joint_states', self._on_state,
-                                             lean.state_qos())
+                                             executor.state_qos())
         self._timeout_timer = None
         self._idle = False
         self._after_timeout = False  # the next answered state is the first after a state timeout
