@@ -7,6 +7,9 @@ STAMP := $(VENV)/.installed
 
 # DDS discovery never leaves this machine; each invocation gets a domain of its own.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+# ... and the nodes' transports too: the package's loopback-only Fast DDS profile (the
+# users' default is `system`: README, "DDS: one host or several").
+export TVSL_DDS_PROFILE ?= loopback
 export ROS_DOMAIN_ID ?= $(shell echo $$(( ($$$$ % 90) + 5 )))
 export PYTHONPATH := $(CURDIR)$(if $(PYTHONPATH),:$(PYTHONPATH))
 export MPLBACKEND := Agg

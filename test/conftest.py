@@ -13,12 +13,15 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 _domains = itertools.count()
 
-# The nodes' Fast DDS profile (tvsl_control/nodes/fastdds.xml: loopback-only transports, quick
-# participant announcements) for this process's participants too, as the nodes set it for
-# themselves; TVSL_DDS_PROFILE=none in the environment runs everything on Fast DDS's defaults.
+# The tests run loopback-only: TVSL_DDS_PROFILE=loopback (tvsl_control/nodes/fastdds.xml:
+# shared memory and UDP on 127.0.0.1, quick participant announcements) for this process's
+# participants and, through the environment, for every node a test starts (the users' default
+# is `system`, nodes/dds.py); TVSL_DDS_PROFILE=system in the environment runs everything on
+# Fast DDS's defaults instead (still LOCALHOST discovery).
 sys.path.insert(0, str(REPO))
 from tvsl_control.nodes.dds import apply_dds_profile  # noqa: E402
 
+os.environ.setdefault('TVSL_DDS_PROFILE', 'loopback')
 apply_dds_profile()
 
 

@@ -1,6 +1,6 @@
 """The nodes' lean hot path: the rclpy-bound codecs (tvsl_control/nodes/codecs.py) against
-rclpy's serializer, the profile switch (nodes/dds.py), and the lean spin loop
-(nodes/executor.py) serving subscriptions, timers and services."""
+rclpy's serializer, and the lean spin loop (nodes/executor.py) serving subscriptions, timers
+and services."""
 from __future__ import annotations
 
 import random
@@ -17,7 +17,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from tvsl_control.nodes import codecs, dds, executor
+from tvsl_control.nodes import codecs, executor
 
 
 def random_joint_state(rng: random.Random) -> JointState:
@@ -62,17 +62,6 @@ def test_decoder_hands_bad_bytes_to_rclpy():
     good = serialize_message(random_joint_state(random.Random(1)))
     with pytest.raises(Exception):  # what rclpy raises for a truncated message
         dec.joint_state(good[:len(good) // 2])
-
-
-def test_profile_switch(tmp_path):
-    env = {}
-    assert dds.apply_dds_profile(env) == str(dds.PROFILE) and dds.PROFILE.is_file()
-    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(dds.PROFILE)
-    assert dds.apply_dds_profile({'TVSL_DDS_PROFILE': 'none'}) is None
-    own = {'FASTRTPS_DEFAULT_PROFILES_FILE': '/mine.xml', 'TVSL_DDS_PROFILE': 'none'}
-    assert dds.apply_dds_profile(own) == '/mine.xml'
-    path = str(tmp_path / 'p.xml')
-    assert dds.apply_dds_profile({'TVSL_DDS_PROFILE': path}) == path
 
 
 def test_executor_switch(monkeypatch):

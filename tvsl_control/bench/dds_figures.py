@@ -3,9 +3,10 @@
 Every run starts its own processes (``python -m tvsl_control.nodes.*``) with
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own, and measures what the
 nodes themselves report (arm_sim's summary line and its TVSL_TIMING_FILE, the recorder's
-counts and its bag). "Lean" is the nodes as shipped (tvsl_control/nodes/executor.py and codecs.py: the lean
-spin loop, the CDR codecs, the package's Fast DDS profile); "default" is the same nodes with
-``TVSL_EXECUTOR=default TVSL_DDS_PROFILE=none``: rclpy's SingleThreadedExecutor and message
+counts and its bag). "Lean" is the nodes as shipped with TVSL_DDS_PROFILE=loopback
+(tvsl_control/nodes/executor.py and codecs.py: the lean spin loop, the CDR codecs; the
+package's Fast DDS profile); "default" is the same nodes with
+``TVSL_EXECUTOR=default TVSL_DDS_PROFILE=system``: rclpy's SingleThreadedExecutor and message
 conversion and Fast DDS's defaults, i.e. the nodes before that change. Lean and default runs
 alternate, so both see the same machine.
 
@@ -60,9 +61,10 @@ def node_env(domain: int, lean: bool = True, **extra) -> dict:
     env['ROS_DOMAIN_ID'] = str(domain)
     env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
     env['PYTHONUNBUFFERED'] = '1'
+    # lean: the nodes as measured, with the loopback profile; default: Fast DDS defaults
+    env['TVSL_DDS_PROFILE'] = 'loopback' if lean else 'system'
     if not lean:
         env['TVSL_EXECUTOR'] = 'default'
-        env['TVSL_DDS_PROFILE'] = 'none'
     env.update({k: str(v) for k, v in extra.items()})
     return env
 
@@ -829,7 +831,7 @@ three processes: mcap_recorder (all five topics), smc_controller, and arm_sim wi
 `wait_for_subscribers: 2`, started once the recorder has subscribed to the controller's
 topics. The figure is arm_sim's own real-time factor (simulated time over the wall time from
 its first step to the last answer). {repeat} runs of each kind, the kinds alternating: lean
-(the nodes as shipped), default (`TVSL_EXECUTOR=default TVSL_DDS_PROFILE=none`: rclpy's
+(the nodes as shipped), default (`TVSL_EXECUTOR=default TVSL_DDS_PROFILE=system`: rclpy's
 SingleThreadedExecutor and message conversion, Fast DDS defaults -- the nodes before this
 change), lean with arm_sim and smc_controller pinned to CPU 0 and the recorder to CPU 1
 (`os.sched_setaffinity`, what `taskset` does), and the first two without the recorder. Load
@@ -841,7 +843,8 @@ Medians: lean {rtf_lean:.2f}x, default {rtf_default:.2f}x with the recorder
 ({ratio:.1f} times the default); lean pinned {rtfp:.2f}x; two processes lean {rtf2:.2f}x, default
 {rtf2d:.2f}x.
 
-What was changed (tvsl_control/nodes/executor.py and codecs.py, fastdds.xml, the three nodes' `main`):
+What was changed (tvsl_control/nodes/executor.py and codecs.py, fastdds.xml, the nodes'
+`main`):
 
 * a lean spin loop instead of rclpy's executor: one wait set over the data subscriptions, the
   timers and the services; ready subscriptions drained with `take` until empty, timers called

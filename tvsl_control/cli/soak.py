@@ -320,7 +320,9 @@ def main(argv=None) -> int:
     env = dict(os.environ)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 80))
-    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
+    env.setdefault('TVSL_DDS_PROFILE', 'loopback')  # one host: loopback-only
+    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID',
+                                           'TVSL_DDS_PROFILE')})
     domain = int(env['ROS_DOMAIN_ID'])
     T = float(sc.plant.get('sample_time', 0.002))
     steps = int(round(args.duration / T))

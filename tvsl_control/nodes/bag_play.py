@@ -37,7 +37,7 @@ from ..bag import definitions
 from ..bag.errors import BagError
 from ..bag.metadata import parse_qos_profiles
 from ..bag.reader import CLOCK, Bag, read_bag
-from .dds import apply_dds_profile
+from .dds import load_profile
 
 QUEUE_DEPTH = 1000
 CLOCK_TOPIC = '/clock'
@@ -197,7 +197,7 @@ def main(argv=None) -> int:
     except (BagError, OSError) as exc:
         print(f'bag_play: error: {exc}', file=sys.stderr)
         return 1
-    apply_dds_profile()  # the package's Fast DDS profile, as every node
+    dds_line = load_profile('bag_play')  # TVSL_DDS_PROFILE (nodes/dds.py), as every node
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
 
@@ -206,6 +206,7 @@ def main(argv=None) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     node = rclpy.create_node('bag_play')
+    node.get_logger().info(dds_line)
     code = 0
     try:
         player = Player(node, bag, args, stop)

@@ -1,8 +1,9 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS profile of tvsl_control's nodes. tvsl_control/nodes/lean.py points
-  FASTRTPS_DEFAULT_PROFILES_FILE here before rclpy.init, unless the user set their own profile
-  or TVSL_DDS_PROFILE=none (Fast DDS defaults).
+  The loopback Fast DDS profile of tvsl_control's nodes. With TVSL_DDS_PROFILE=loopback (the
+  tests, the demo, the soak, the benchmarks) tvsl_control/nodes/dds.py points
+  FASTRTPS_DEFAULT_PROFILES_FILE here before rclpy.init; the users' default (system) leaves
+  Fast DDS to its defaults or their own profile.
 
   * Transports: shared memory, and UDPv4 on the loopback interface only. The builtin transports
     would also receive on every other interface (sockets bound to 0.0.0.0). Discovery still

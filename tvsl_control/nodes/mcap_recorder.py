@@ -40,7 +40,7 @@ from ..core.params import RECORDER_PARAMS
 from ..bag.errors import BagError
 from ..bag.metadata import qos_profile_dict, qos_profiles_yaml
 from ..bag.writer import BagWriter
-from .dds import apply_dds_profile
+from .dds import load_profile
 from .executor import make_executor
 
 DEFAULT_TOPICS = next(p.default for p in RECORDER_PARAMS if p.name == 'topics')
@@ -203,7 +203,7 @@ class McapRecorder(Node):
 
 
 def main(args=None) -> int:
-    apply_dds_profile()
+    dds_line = load_profile('mcap_recorder')  # TVSL_DDS_PROFILE (nodes/dds.py)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
 
@@ -216,6 +216,7 @@ def main(args=None) -> int:
     code = 0
     try:
         node = McapRecorder()
+        node.get_logger().info(dds_line)
         # lean: raw takes drained in batches (TVSL_EXECUTOR=default: rclpy's executor)
         executor = make_executor(node, batch_window=BATCH_WINDOW)
         while not stop.is_set() and rclpy.ok() and node._writer_error is None:

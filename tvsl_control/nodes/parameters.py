@@ -324,10 +324,10 @@ def run_node(name: str, factory, args=None) -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from .dds import apply_dds_profile
+    from .dds import load_profile
     from .executor import make_executor
 
-    apply_dds_profile()
+    dds_line = load_profile(name)  # TVSL_DDS_PROFILE (nodes/dds.py)
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 -- e.g. an unreadable --params-file
@@ -339,6 +339,7 @@ def run_node(name: str, factory, args=None) -> int:
             node = factory()
         except ValueError as exc:  # ParameterError, DesignError, ModelError, ...
             return startup_failure(rclpy.logging.get_logger(name), name, exc)
+        node.get_logger().info(dds_line)
         executor = make_executor(node)  # TVSL_EXECUTOR=default: rclpy's own
         try:
             node.begin()

@@ -1,0 +1,133 @@
+"""TVSL_DDS_PROFILE (tvsl_control/nodes/dds.py): the choice, and the profile a node process
+really loads, seen from outside -- the log line it prints and the UDP sockets its Fast DDS
+participant binds (read from /proc). Every process here runs with
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: binding a socket to 0.0.0.0 sends nothing anywhere."""
+from __future__ import annotations
+
+import select
+import time
+from pathlib import Path
+
+import pytest
+
+from tvsl_control.cli.soak import sockets
+from tvsl_control.nodes import dds
+
+REPO = Path(__file__).resolve().parents[1]
+PAPER000 = REPO / 'config' / 'paper000_tvsl.yaml'
+
+
+def test_choice_and_what_it_sets(tmp_path):
+    env = {}
+    assert dds.choice(env) == 'system' == dds.DEFAULT  # the users' default
+    assert dds.apply_dds_profile(env) is None and dds.FASTDDS_ENV not in env  # Fast DDS defaults
+    own = {dds.FASTDDS_ENV: '/mine.xml'}
+    assert dds.apply_dds_profile(own) == '/mine.xml' and own[dds.FASTDDS_ENV] == '/mine.xml'
+    for word in ('system', 'none', ' System '):  # 'none': the old name
+        env = {dds.PROFILE_ENV: word, dds.FASTDDS_ENV: '/mine.xml'}
+        assert dds.apply_dds_profile(env) == '/mine.xml'
+    env = {dds.PROFILE_ENV: 'loopback', dds.FASTDDS_ENV: '/mine.xml'}  # explicit: it wins
+    assert dds.apply_dds_profile(env) == str(dds.PROFILE) == env[dds.FASTDDS_ENV]
+    assert dds.PROFILE.is_file() and '127.0.0.1' in dds.PROFILE.read_text()
+    path = tmp_path / 'p.xml'
+    path.write_text('<profiles/>')
+    env = {dds.PROFILE_ENV: str(path)}
+    assert dds.apply_dds_profile(env) == str(path) == env[dds.FASTDDS_ENV]
+    with pytest.raises(dds.DdsProfileError, match='loopback, system or the path'):
+        dds.apply_dds_profile({dds.PROFILE_ENV: str(tmp_path / 'missing.xml')})
+    assert 'loopback only' in dds.describe({dds.PROFILE_ENV: 'loopback',
+                                            dds.FASTDDS_ENV: str(dds.PROFILE)})
+
+
+def wait_for_line(proc, needle: str, timeout: float = 60.0) -> str:
+    """Output of `proc` up to the first line holding `needle`."""
+    seen = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stdout], [], [], 0.5)
+        if ready:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            seen.append(line)
+            if needle in line:
+                return ''.join(seen)
+    raise AssertionError(f'no {needle!r} from the node:\n' + ''.join(seen))
+
+
+def rtps_sockets(pid: int, domain: int) -> set[tuple[str, int]]:
+    """The sockets on the domain's RTPS ports (7400 + 250 * domain and the 250 after it:
+    discovery and user traffic of its participants)."""
+    base = 7400 + 250 * domain
+    return {(s['ip'], s['port']) for s in sockets(pid)
+            if s['proto'] == 'udp' and base <= s['port'] < base + 250}
+
+
+def node_bindings(ros, domain_id, env_changes: dict) -> tuple[str, set]:
+    """Start arm_sim with `env_changes` (None: remove), return its DDS log line and the
+    addresses of its RTPS sockets."""
+    env = dict(ros.env)
+    for key, value in env_changes.items():
+        if value is None:
+            env.pop(key, None)
+        else:
+            env[key] = value
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    proc = ros.start('tvsl_control.nodes.arm_sim', '--ros-args', '--params-file',
+                     str(PAPER000), env=env)
+    try:
+        log = wait_for_line(proc, 'DDS: ')
+        line = next(x for x in log.splitlines() if 'DDS: ' in x)
+        socks = rtps_sockets(proc.pid, domain_id)
+    finally:
+        ros.stop(proc)
+    assert socks, 'the participant bound no socket on its domain ports'
+    return line, {a for a, _ in socks}
+
+
+def test_loopback_profile_binds_127_0_0_1_only(ros, domain_id):
+    line, addresses = node_bindings(ros, domain_id, {'TVSL_DDS_PROFILE': 'loopback',
+                                                     'FASTRTPS_DEFAULT_PROFILES_FILE': None})
+    assert 'TVSL_DDS_PROFILE=loopback' in line and str(dds.PROFILE) in line
+    assert addresses == {'127.0.0.1'}  # a peer on another host can never reach it
+
+
+def test_system_default_binds_every_interface(ros, domain_id):
+    """The users' default: Fast DDS's own transports, which listen on every interface (a
+    controller_manager on another host is reachable once discovery allows it)."""
+    line, addresses = node_bindings(ros, domain_id, {'TVSL_DDS_PROFILE': None,
+                                                     'FASTRTPS_DEFAULT_PROFILES_FILE': None})
+    assert 'TVSL_DDS_PROFILE=system' in line and 'Fast DDS defaults' in line
+    assert '0.0.0.0' in addresses and '127.0.0.1' not in addresses
+
+
+def test_system_keeps_the_users_own_profile(ros, domain_id, tmp_path):
+    """`system` hands Fast DDS the user's FASTRTPS_DEFAULT_PROFILES_FILE untouched: a profile
+    of the test's own (UDP on 127.0.0.1 only, no shared memory): the node names it, and its
+    sockets are not those of Fast DDS's defaults."""
+    own = tmp_path / 'users_profile.xml'
+    own.write_text("""<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors><transport_descriptor>
+    <transport_id>users_udp</transport_id><type>UDPv4</type>
+    <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+  </transport_descriptor></transport_descriptors>
+  <participant profile_name="users" is_default_profile="true"><rtps>
+    <userTransports><transport_id>users_udp</transport_id></userTransports>
+    <useBuiltinTransports>false</useBuiltinTransports>
+  </rtps></participant>
+</profiles>
+""")
+    line, addresses = node_bindings(ros, domain_id, {'TVSL_DDS_PROFILE': 'system',
+                                                     'FASTRTPS_DEFAULT_PROFILES_FILE': str(own)})
+    assert f'profile {own}' in line and 'TVSL_DDS_PROFILE=system' in line
+    assert addresses == {'127.0.0.1'}
+
+
+def test_bad_choice_is_one_line_and_exit_2(ros, tmp_path):
+    env = dict(ros.env, TVSL_DDS_PROFILE=str(tmp_path / 'nope.xml'))
+    for module in ('tvsl_control.nodes.arm_sim', 'tvsl_control.nodes.mcap_recorder'):
+        proc = ros.start(module, env=env)
+        out, _ = proc.communicate(timeout=60)
+        assert proc.returncode == 2, out
+        assert out.strip().count('\n') == 0 and 'TVSL_DDS_PROFILE=' in out, out
