@@ -15,16 +15,27 @@ export PYTHONPATH := $(CURDIR)$(if $(PYTHONPATH),:$(PYTHONPATH))
 export MPLBACKEND := Agg
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: all venv demo test bench soak clean
+.PHONY: all venv demo test bench soak clean FORCE
 
 all: test
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt constraints.txt
+# The package itself goes into the venv too (editable: .venv/bin/arm_sim, itae_report, ... run
+# this checkout's code from any directory; README "Without a ROS install"). PYTHONPATH above
+# names the same directory, so the two never disagree; a venv copied from another checkout
+# (the stamp holds the checkout it was installed for) is re-pointed here.
+ifneq ($(shell cat $(STAMP) 2>/dev/null),$(CURDIR))
+$(STAMP): FORCE
+endif
+FORCE:
+
+$(STAMP): requirements.txt constraints.txt setup.py setup.cfg
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt -c constraints.txt
-	touch $@
+	$(PY) -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation \
+		--use-pep517 -e .
+	echo $(CURDIR) > $@
 
 # Paper 000's example through the three real nodes (lockstep), once with law (5) as printed and
 # once with the discrete-time TVSL, then the in-process table of both.

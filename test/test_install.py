@@ -62,3 +62,43 @@ def test_installed_executable_runs_from_the_install_tree(install_tree):
     probe = subprocess.run([sys.executable, '-c', 'import tvsl_control; print(tvsl_control.__file__)'],
                            env=env, cwd='/', capture_output=True, text=True)
     assert str(site) in probe.stdout
+
+
+# ---------------------------------------------------------------- without a ROS install: the venv
+VENV_BIN = REPO / '.venv' / 'bin'
+
+
+def _venv_env() -> dict:
+    """The environment of a user's shell: no PYTHONPATH naming the checkout."""
+    return {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
+
+
+def test_venv_imports_this_checkout_from_anywhere(tmp_path):
+    """The editable install `make venv` makes points at this checkout (not a copy elsewhere),
+    so .venv/bin/<executable> and PYTHONPATH=$(CURDIR) in the Makefile name the same code."""
+    out = subprocess.run([str(VENV_BIN / 'python'), '-c',
+                          'import tvsl_control; print(tvsl_control.__file__)'],
+                         cwd=tmp_path, env=_venv_env(), capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert Path(out.stdout.strip()) == REPO / 'tvsl_control' / '__init__.py', (
+        f'{out.stdout.strip()}: the venv does not run this checkout (make venv reinstalls it)')
+
+
+@pytest.mark.parametrize('exe', sorted(EXECUTABLES))
+def test_venv_executable_answers_help(exe, tmp_path):
+    """Each console script of setup.py is in .venv/bin and answers --help (exit 0, usage) run
+    from another directory; a node's help lists every parameter of its table, before any
+    rclpy.init (no DDS participant is made: the help is printed and the process exits)."""
+    from tvsl_control.core.params import CONTROLLER_PARAMS, PLANT_PARAMS, RECORDER_PARAMS
+    path = VENV_BIN / exe
+    assert path.is_file() and os.access(path, os.X_OK), \
+        f'{path} missing: `make venv` installs the package into the venv (pip install -e .)'
+    out = subprocess.run([str(path), '--help'], cwd=tmp_path, env=_venv_env(),
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert out.stdout.startswith(f'usage: {exe}'), out.stdout[:300]
+    table = {'arm_sim': PLANT_PARAMS, 'smc_controller': CONTROLLER_PARAMS,
+             'mcap_recorder': RECORDER_PARAMS}.get(exe, ())
+    for p in table:
+        assert f'\n  {p.name} ({p.kind}' in out.stdout, p.name
+    assert 'DDS: ' not in out.stdout + out.stderr  # no profile loaded, no node made

@@ -11,7 +11,8 @@ import sys
 from ..core.params import CONTROLLER_PARAMS, PLANT_PARAMS, RECORDER_PARAMS
 
 
-def _range(p) -> str:
+def range_text(p) -> str:
+    """The range column of a parameter: its choices, or its bounds."""
     if p.choices:
         return ' \\| '.join(f'`{c}`' for c in p.choices)
     if p.low is None and p.high is None:
@@ -28,7 +29,7 @@ def table(node: str, params) -> str:
     for p in params:
         default = repr(p.default) if not isinstance(p.default, str) else f"'{p.default}'"
         cell = lambda text: str(text).replace('|', '\\|')
-        rows.append(f'| `{p.name}` | {p.kind} | {cell(p.unit)} | {_range(p)} | `{default}` | '
+        rows.append(f'| `{p.name}` | {p.kind} | {cell(p.unit)} | {range_text(p)} | `{default}` | '
                     f'{"yes" if p.live else "no (read-only)"} | {cell(p.description)} |')
     return '\n'.join(rows)
 

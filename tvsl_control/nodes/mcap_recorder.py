@@ -41,6 +41,7 @@ from ..bag.errors import BagError
 from ..bag.metadata import qos_profile_dict, qos_profiles_yaml
 from ..bag.writer import BagWriter
 from .dds import load_profile
+from .usage import exit_on_help
 from .executor import make_executor
 
 DEFAULT_TOPICS = next(p.default for p in RECORDER_PARAMS if p.name == 'topics')
@@ -203,6 +204,7 @@ class McapRecorder(Node):
 
 
 def main(args=None) -> int:
+    exit_on_help('mcap_recorder', RECORDER_PARAMS, __doc__, sys.argv if args is None else args)
     dds_line = load_profile('mcap_recorder')  # TVSL_DDS_PROFILE (nodes/dds.py)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()

@@ -316,6 +316,14 @@ class ShutdownSignals:
         return self.received is not None
 
 
+def _help(name: str, factory, args) -> None:
+    from ..core.params import CONTROLLER_PARAMS, PLANT_PARAMS
+    from .usage import exit_on_help
+    tables = {'arm_sim': PLANT_PARAMS, 'smc_controller': CONTROLLER_PARAMS}
+    exit_on_help(name, tables.get(name, ()), sys.modules[factory.__module__].__doc__ or '',
+                 sys.argv if args is None else args)
+
+
 def run_node(name: str, factory, args=None) -> int:
     """The main() of a node: the package's DDS profile, rclpy.init, the node (a bad start-up is
     one line and exit 2), spin until shutdown, SIGINT/SIGTERM or ``node.done``; the exit code is
@@ -327,6 +335,7 @@ def run_node(name: str, factory, args=None) -> int:
     from .dds import load_profile
     from .executor import make_executor
 
+    _help(name, factory, args)  # --help: before rclpy and DDS, exit 0
     dds_line = load_profile(name)  # TVSL_DDS_PROFILE (nodes/dds.py)
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
