@@ -15,11 +15,7 @@ def range_text(p) -> str:
     """The range column of a parameter: its choices, or its bounds."""
     if p.choices:
         return ' \\| '.join(f'`{c}`' for c in p.choices)
-    if p.low is None and p.high is None:
-        return ''
-    lo = '' if p.low is None else f'{p.low:g}'
-    hi = '' if p.high is None else f'{p.high:g}'
-    return f'[{lo}, {hi}]' if hi else f'>= {lo}'
+    return p.bounds_text()
 
 
 def table(node: str, params) -> str:

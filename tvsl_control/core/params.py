@@ -42,6 +42,39 @@ class Param:
     low: float | None = None
     high: float | None = None
     choices: tuple = field(default=())
+    low_open: bool = False    # True: low itself is refused (x > low), else x >= low
+    high_open: bool = False   # True: x < high, else x <= high
+
+    def bounds_text(self) -> str:
+        """The rule of low / high: '>= 0', '> 0', '[1e-05, 1]', '(0, 1)'; '' if none."""
+        if self.low is None and self.high is None:
+            return ''
+        if self.high is None:
+            return f"{'>' if self.low_open else '>='} {self.low:g}"
+        if self.low is None:
+            return f"{'<' if self.high_open else '<='} {self.high:g}"
+        return (f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}"
+                f"{')' if self.high_open else ']'}")
+
+    def check(self, value) -> None:
+        """ParameterError naming the rule if `value` (every element of an array) breaks
+        low / high; non-numeric values are left to the builders' own errors."""
+        if self.low is None and self.high is None:
+            return
+        try:
+            vals = np.asarray(value, dtype=float).ravel()
+        except (TypeError, ValueError):
+            return
+        lo_ok = True if self.low is None else (vals > self.low if self.low_open
+                                                else vals >= self.low)
+        hi_ok = True if self.high is None else (vals < self.high if self.high_open
+                                                 else vals <= self.high)
+        if not np.all(lo_ok & hi_ok):
+            shown = value.tolist() if isinstance(value, np.ndarray) else value
+            every = ' (every element)' if np.ndim(value) else ''
+            rule = self.bounds_text()
+            rule = rule if rule[0] in '<>' else f'in {rule}'
+            raise ParameterError(f'{self.name} = {shown!r} must be {rule}{every}')
 
 
 def _p(*args, **kw) -> Param:
@@ -62,7 +95,7 @@ PLANT_PARAMS = (
        'scara_3dof, none for planar_2dof)', low=0.0),
     _p('friction.coulomb', [], 'double[]', 'N m', "F^d; empty: the model's own", low=0.0),
     _p('effort_limits', [], 'double[]', 'N m | N', 'commands saturate at +-limit; empty: none',
-       low=0.0),
+       low=0.0, low_open=True),
     _p('lockstep', False, 'bool', '-', 'after publishing state k, wait for its command before '
        'integrating to k+1 (deterministic, faster than real time)', live=False),
     _p('publish_clock', False, 'bool', '-', 'publish simulation time on clock', live=False),
@@ -106,28 +139,34 @@ CONTROLLER_PARAMS = (
     _p('reference.amplitude', [0.0], 'double[]', 'rad | m', 'sinusoid amplitude'),
     _p('reference.frequency', [0.0], 'double[]', 'rad/s', 'sinusoid frequency'),
     _p('reference.phase', [0.0], 'double[]', 'rad', 'sinusoid phase'),
-    _p('tvsl.v_max', [2.0], 'double[]', 'rad/s', 'velocity limit v_i max (eq. 13)', low=0.0),
-    _p('tvsl.a_max', [4.0], 'double[]', 'rad/s^2', 'acceleration limit a_i max (eq. 18)', low=0.0),
-    _p('tvsl.c_f', [1.0], 'double[]', '1/s', 'final slope c_fi of the line (eq. 4)', low=0.0),
+    _p('tvsl.v_max', [2.0], 'double[]', 'rad/s', 'velocity limit v_i max (eq. 13)', low=0.0,
+       low_open=True),
+    _p('tvsl.a_max', [4.0], 'double[]', 'rad/s^2', 'acceleration limit a_i max (eq. 18)', low=0.0,
+       low_open=True),
+    _p('tvsl.c_f', [1.0], 'double[]', '1/s', 'final slope c_fi of the line (eq. 4)', low=0.0,
+       low_open=True),
     _p('tvsl.gamma', [0.0], 'double[]', 'N m', 'switching gain of law (5), >= d_i max', low=0.0),
     _p('tvsl.zeta', [0.0], 'double[]', 'rad/s^2', 'switching gain of law (6)', low=0.0),
     _p('tvsl.form', 'inertia', 'string', '-', "'inertia' = law (5), 'identity' = law (6)",
        choices=FORMS),
     _p('tvsl.boundary', [0.0], 'double[]', 'rad/s', 'boundary layer delta_i (eq. 47); 0 = sign',
        low=0.0),
-    _p('dsmc.lambda', [3.0], 'double[]', '1/s', 'surface slope lambda_i (eqs. 7, 38)', low=0.0),
-    _p('dsmc.h', [2.0], 'double[]', '1/s', 'reaching rate h_i (eq. 15), 1 - h T > 0', low=0.0),
+    _p('dsmc.lambda', [3.0], 'double[]', '1/s', 'surface slope lambda_i (eqs. 7, 38)', low=0.0,
+       low_open=True),
+    _p('dsmc.h', [2.0], 'double[]', '1/s', 'reaching rate h_i (eq. 15), 1 - h T > 0', low=0.0,
+       low_open=True),
     _p('dsmc.p', 0.6, 'double', '-', 'terminal power p1/p2, odd integers (eq. 38)', low=0.0,
-       high=1.0),
+       high=1.0, low_open=True, high_open=True),
     _p('dsmc.delta_a', [5.0], 'double[]', 'rad/s^2', 'delta_A of eq. (31) per joint', low=0.0),
     _p('dsmc.delta_d', [], 'double[]', '-', 'delta_D of eq. (31), n*n row-major; empty: identity',
        low=0.0),
     _p('dsmc.boundary', [0.0], 'double[]', 'rad/s', 'boundary layer delta_i (eq. 47); 0 = sign',
        low=0.0),
     _p('dsmc.band_max', [], 'double[]', 'rad/s', 'required bound Delta_i max on |s_i| (Remark 4); '
-       'if set, T must stay below T_max of eq. (34); empty: not checked', low=0.0),
+       'if set, T must stay below T_max of eq. (34); empty: not checked', low=0.0,
+       low_open=True),
     _p('effort_limits', [], 'double[]', 'N m | N', "the controller's own torque limits; empty: "
-       'none', low=0.0),
+       'none', low=0.0, low_open=True),
     _p('state_timeout', 25, 'int', 'periods', 'no joint_states for this many periods: stop '
        'commanding (publish zero torque) until states return', low=1, high=1000000),
 )
@@ -147,6 +186,14 @@ RECORDER_PARAMS = (
 
 def defaults(table) -> dict:
     return {p.name: p.default for p in table}
+
+
+def check_bounds(table, params: dict) -> None:
+    """Every value of `params` within its table entry's low / high (ParameterError), so that
+    the builders refuse exactly what the descriptors and the parameter reference state."""
+    for p in table:
+        if p.name in params:
+            p.check(params[p.name])
 
 
 def _arr(params: dict, name: str) -> np.ndarray:
@@ -187,6 +234,7 @@ class PlantSetup:
 def build_plant(params: dict) -> PlantSetup:
     """arm_sim's objects from its parameters (`PLANT_PARAMS` names); raises ParameterError."""
     p = {**defaults(PLANT_PARAMS), **params}
+    check_bounds(PLANT_PARAMS, p)
     model = _friction(p, _model(p['model']))
     n = model.n
 
@@ -243,6 +291,7 @@ def build_law(params: dict, model=None, q_start=None):
         Naming the parameter and the rule it breaks (the law's DesignError is wrapped).
     """
     p = {**defaults(CONTROLLER_PARAMS), **params}
+    check_bounds(CONTROLLER_PARAMS, p)
     law = p['law']
     if law not in LAW_NAMES:
         raise ParameterError(f'law = {law!r} must be one of {LAW_NAMES}')

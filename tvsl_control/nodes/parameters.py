@@ -72,11 +72,18 @@ def descriptor(p: Param) -> ParameterDescriptor:
     if p.low is None and p.high is None:
         return d
     if p.kind in ('double', 'double[]'):
+        # ROS ranges include both ends: an open end is the next double inside it (x >= that
+        # double is exactly x > the bound), and the rule is spelled out in the text
         lo = -math.inf if p.low is None else float(p.low)
         hi = math.inf if p.high is None else float(p.high)
+        lo = math.nextafter(lo, math.inf) if p.low_open else lo
+        hi = math.nextafter(hi, -math.inf) if p.high_open else hi
         d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-        if p.kind == 'double[]':
-            d.additional_constraints = f'every element in [{lo:g}, {hi:g}]'
+        rule = p.bounds_text()
+        d.additional_constraints = ('every element ' if p.kind == 'double[]' else '') + (
+            rule if rule[0] in '<>' else f'in {rule}')
+        if p.low_open or p.high_open:
+            d.description += f'; {d.additional_constraints}'
     elif p.kind == 'int':
         lo = -_INT64 if p.low is None else int(p.low)
         hi = _INT64 if p.high is None else int(p.high)
@@ -141,13 +148,7 @@ def coerce(p: Param, param: Parameter):
 
 def check_rules(p: Param, value) -> None:
     """The table's own rules: low / high (element-wise for arrays) and choices."""
-    vals = value if isinstance(value, list) else [value]
-    if p.low is not None and any(not (x >= p.low) for x in vals):
-        raise ParameterError(f'{p.name} = {value!r} must be >= {p.low:g}'
-                             + (' (every element)' if isinstance(value, list) else ''))
-    if p.high is not None and any(not (x <= p.high) for x in vals):
-        raise ParameterError(f'{p.name} = {value!r} must be <= {p.high:g}'
-                             + (' (every element)' if isinstance(value, list) else ''))
+    p.check(value)
     if p.choices and value not in p.choices:
         raise ParameterError(f"{p.name} = {value!r} must be one of: {', '.join(p.choices)}")
 
