@@ -4,7 +4,10 @@ participant binds (read from /proc). Every process here runs with
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: binding a socket to 0.0.0.0 sends nothing anywhere."""
 from __future__ import annotations
 
+import os
 import select
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -131,3 +134,89 @@ def test_bad_choice_is_one_line_and_exit_2(ros, tmp_path):
         out, _ = proc.communicate(timeout=60)
         assert proc.returncode == 2, out
         assert out.strip().count('\n') == 0 and 'TVSL_DDS_PROFILE=' in out, out
+
+
+# ------------------------------------------------- two "hosts": network namespaces of the test's own
+class TwoHosts:
+    """Two network namespaces joined by a veth pair (10.213.<k>.1 and .2/24), each with only
+    `lo` and its end of the pair up and a multicast route onto the pair: what two machines on
+    one subnet see. Nothing in them can reach this machine's own interfaces."""
+
+    def __init__(self, tag: str, subnet: int):
+        self.ns = (f'tvsl{tag}a', f'tvsl{tag}b')
+        self.subnet = subnet
+
+    def ip(self, *args: str) -> None:
+        out = subprocess.run(['ip', *args], capture_output=True, text=True, timeout=30)
+        assert out.returncode == 0, f'ip {" ".join(args)}: {out.stderr.strip()}'
+
+    def __enter__(self):
+        a, b = self.ns
+        self.ip('netns', 'add', a)
+        try:
+            self.ip('netns', 'add', b)
+            self.ip('link', 'add', 'veth0', 'netns', a, 'type', 'veth', 'peer', 'name', 'veth0',
+                    'netns', b)
+            for k, ns in enumerate(self.ns, start=1):
+                self.ip('-n', ns, 'addr', 'add', f'10.213.{self.subnet}.{k}/24', 'dev', 'veth0')
+                self.ip('-n', ns, 'link', 'set', 'lo', 'up')
+                self.ip('-n', ns, 'link', 'set', 'veth0', 'up')
+                self.ip('-n', ns, 'route', 'add', '224.0.0.0/4', 'dev', 'veth0')
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for ns in self.ns:  # deleting a namespace removes its end of the pair, and the pair
+            subprocess.run(['ip', 'netns', 'del', ns], capture_output=True, timeout=30)
+
+
+def in_namespace(ros, ns: str, module: str, *args: str, env: dict):
+    """`python -m tvsl_control.nodes.MODULE ARGS` inside namespace `ns`, reaped by `ros`."""
+    proc = subprocess.Popen(['ip', 'netns', 'exec', ns, sys.executable, '-m',
+                             'tvsl_control.nodes.' + module, *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ros.procs.append(proc)
+    return proc
+
+
+def two_host_run(ros, profile: str, timeout: float) -> tuple[str, str, bool]:
+    """arm_sim (lockstep, 0.2 s of paper 000) on host A, smc_controller on host B, both with
+    TVSL_DDS_PROFILE=`profile` and Jazzy's default discovery range (SUBNET) inside the
+    namespaces; (arm_sim's output, the controller's, whether arm_sim finished)."""
+    env = dict(ros.env, TVSL_DDS_PROFILE=profile, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
+    env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
+    tag = f'{os.getpid() % 10000}{profile[0]}'
+    with TwoHosts(tag, os.getpid() % 200 + (1 if profile == 'system' else 0)) as hosts:
+        ctl = in_namespace(ros, hosts.ns[1], 'smc_controller', '--ros-args', '--params-file',
+                           str(PAPER000), env=env)
+        sim = in_namespace(ros, hosts.ns[0], 'arm_sim', '--ros-args', '--params-file',
+                           str(PAPER000), '-p', 'duration:=0.2', env=env)
+        try:
+            out, _ = sim.communicate(timeout=timeout)
+            finished = sim.returncode == 0 and 'finished: 100 steps' in out
+        except subprocess.TimeoutExpired:
+            finished = False
+            out = ros.stop(sim)
+        ctl_out = ros.stop(ctl)
+    return out, ctl_out, finished
+
+
+def test_system_profile_reaches_a_controller_on_another_host(ros):
+    """The users' default across two hosts: arm_sim finds smc_controller over the subnet and
+    runs its 100 lockstep steps on the controller's commands."""
+    out, ctl_out, finished = two_host_run(ros, 'system', timeout=120.0)
+    assert finished, out + ctl_out
+    assert 'TVSL_DDS_PROFILE=system' in out and 'TVSL_DDS_PROFILE=system' in ctl_out
+
+
+def test_loopback_profile_never_finds_the_other_host(ros):
+    """The same two hosts with the loopback profile: arm_sim never gets a command (its state
+    re-sends go unanswered) in 25 s -- the multi-host failure the README warns about. 25 s
+    is ten times what the system run above needs here, and loopback discovery on one host
+    takes well under a second (test_nodes)."""
+    out, ctl_out, finished = two_host_run(ros, 'loopback', timeout=25.0)
+    assert not finished, out
+    assert 'TVSL_DDS_PROFILE=loopback' in out + ctl_out
+    assert 'finished' not in out
