@@ -45,8 +45,8 @@ def wait_for_subscribers(topics: list[str], timeout: float,
     """Until every topic has a subscriber (the recorder), so the run loses nothing."""
     import rclpy
 
-    from ..nodes import lean
-    lean.apply_dds_profile()  # as the nodes: their profile, quick announcements
+    from ..nodes.dds import apply_dds_profile
+    apply_dds_profile()  # as the nodes: their profile, quick announcements
     context = rclpy.Context()
     rclpy.init(context=context, args=['--ros-args', '--disable-rosout-logs'])
     try:
@@ -89,7 +89,9 @@ def main(argv=None) -> int:
     env = dict(os.environ)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 80))
-    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
+    env.setdefault('TVSL_DDS_PROFILE', 'loopback')  # the demo is one host: loopback-only
+    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID',
+                                           'TVSL_DDS_PROFILE')})
     params = ['--params-file', str(sc.path)]
     extra_sim, extra_ctl = [], []
     if args.duration:

@@ -40,7 +40,9 @@ from ..core.params import RECORDER_PARAMS
 from ..bag.errors import BagError
 from ..bag.metadata import qos_profile_dict, qos_profiles_yaml
 from ..bag.writer import BagWriter
-from . import lean
+from .dds import load_profile
+from .usage import exit_on_help
+from .executor import make_executor
 
 DEFAULT_TOPICS = next(p.default for p in RECORDER_PARAMS if p.name == 'topics')
 DISCOVERY_PERIOD = 0.1
@@ -202,7 +204,8 @@ class McapRecorder(Node):
 
 
 def main(args=None) -> int:
-    lean.apply_dds_profile()
+    exit_on_help('mcap_recorder', RECORDER_PARAMS, __doc__, sys.argv if args is None else args)
+    dds_line = load_profile('mcap_recorder')  # TVSL_DDS_PROFILE (nodes/dds.py)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
 
@@ -215,8 +218,9 @@ def main(args=None) -> int:
     code = 0
     try:
         node = McapRecorder()
+        node.get_logger().info(dds_line)
         # lean: raw takes drained in batches (TVSL_EXECUTOR=default: rclpy's executor)
-        executor = lean.make_executor(node, batch_window=BATCH_WINDOW)
+        executor = make_executor(node, batch_window=BATCH_WINDOW)
         while not stop.is_set() and rclpy.ok() and node._writer_error is None:
             executor.spin_once(timeout_sec=0.1)
         # take what is already queued, briefly, before closing the bag

@@ -72,11 +72,18 @@ def descriptor(p: Param) -> ParameterDescriptor:
     if p.low is None and p.high is None:
         return d
     if p.kind in ('double', 'double[]'):
+        # ROS ranges include both ends: an open end is the next double inside it (x >= that
+        # double is exactly x > the bound), and the rule is spelled out in the text
         lo = -math.inf if p.low is None else float(p.low)
         hi = math.inf if p.high is None else float(p.high)
+        lo = math.nextafter(lo, math.inf) if p.low_open else lo
+        hi = math.nextafter(hi, -math.inf) if p.high_open else hi
         d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-        if p.kind == 'double[]':
-            d.additional_constraints = f'every element in [{lo:g}, {hi:g}]'
+        rule = p.bounds_text()
+        d.additional_constraints = ('every element ' if p.kind == 'double[]' else '') + (
+            rule if rule[0] in '<>' else f'in {rule}')
+        if p.low_open or p.high_open:
+            d.description += f'; {d.additional_constraints}'
     elif p.kind == 'int':
         lo = -_INT64 if p.low is None else int(p.low)
         hi = _INT64 if p.high is None else int(p.high)
@@ -141,13 +148,7 @@ def coerce(p: Param, param: Parameter):
 
 def check_rules(p: Param, value) -> None:
     """The table's own rules: low / high (element-wise for arrays) and choices."""
-    vals = value if isinstance(value, list) else [value]
-    if p.low is not None and any(not (x >= p.low) for x in vals):
-        raise ParameterError(f'{p.name} = {value!r} must be >= {p.low:g}'
-                             + (' (every element)' if isinstance(value, list) else ''))
-    if p.high is not None and any(not (x <= p.high) for x in vals):
-        raise ParameterError(f'{p.name} = {value!r} must be <= {p.high:g}'
-                             + (' (every element)' if isinstance(value, list) else ''))
+    p.check(value)
     if p.choices and value not in p.choices:
         raise ParameterError(f"{p.name} = {value!r} must be one of: {', '.join(p.choices)}")
 
@@ -316,6 +317,14 @@ class ShutdownSignals:
         return self.received is not None
 
 
+def _help(name: str, factory, args) -> None:
+    from ..core.params import CONTROLLER_PARAMS, PLANT_PARAMS
+    from .usage import exit_on_help
+    tables = {'arm_sim': PLANT_PARAMS, 'smc_controller': CONTROLLER_PARAMS}
+    exit_on_help(name, tables.get(name, ()), sys.modules[factory.__module__].__doc__ or '',
+                 sys.argv if args is None else args)
+
+
 def run_node(name: str, factory, args=None) -> int:
     """The main() of a node: the package's DDS profile, rclpy.init, the node (a bad start-up is
     one line and exit 2), spin until shutdown, SIGINT/SIGTERM or ``node.done``; the exit code is
@@ -324,9 +333,11 @@ def run_node(name: str, factory, args=None) -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from . import lean
+    from .dds import load_profile
+    from .executor import make_executor
 
-    lean.apply_dds_profile()
+    _help(name, factory, args)  # --help: before rclpy and DDS, exit 0
+    dds_line = load_profile(name)  # TVSL_DDS_PROFILE (nodes/dds.py)
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 -- e.g. an unreadable --params-file
@@ -338,7 +349,8 @@ def run_node(name: str, factory, args=None) -> int:
             node = factory()
         except ValueError as exc:  # ParameterError, DesignError, ModelError, ...
             return startup_failure(rclpy.logging.get_logger(name), name, exc)
-        executor = lean.make_executor(node)  # TVSL_EXECUTOR=default: rclpy's own
+        node.get_logger().info(dds_line)
+        executor = make_executor(node)  # TVSL_EXECUTOR=default: rclpy's own
         try:
             node.begin()
             while rclpy.ok() and not node.done and not stop:
