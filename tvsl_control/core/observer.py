@@ -70,8 +70,7 @@ class LumpedObserver:
         self.beta = 1.0 if math.isinf(self.bandwidth) else -math.expm1(-self.bandwidth * self.T)
         self.window = int(window)
         self.horizon = float(horizon)
-        # taps for every history length up to the window (a motion's first steps)
-        self._taps = [line_taps(k, horizon) for k in range(1, self.window + 1)]
+        self._taps = {}  # history length -> taps (a motion's first steps use shorter lines)
         self.reset()
 
     def reset(self) -> None:
@@ -114,6 +113,10 @@ class LumpedObserver:
         w = self._w
         if not w:
             return None
-        if len(w) == 1:
+        m = len(w)
+        if m == 1:
             return w[0]
-        return self._taps[len(w) - 1].dot(np.array(w))
+        taps = self._taps.get(m)
+        if taps is None:
+            taps = self._taps[m] = line_taps(m, self.horizon)
+        return taps.dot(np.array(w))

@@ -185,7 +185,7 @@ CONTROLLER_PARAMS = (
        'command_delay (no filter at d = 0, 112 at d >= 1 for T = 2 ms)', low=0.0),
     _p('tvsl.observer_window', 0, 'int', 'periods', "tvsl_discrete: samples of the observer's "
        'least-squares line (core/observer.py); longer = more robust, slower; 0: chosen for '
-       'command_delay (6 at d = 0, 2 at d >= 1)', low=0, high=100000),
+       'command_delay (6 at d = 0, 2 at d >= 1)', low=0, high=10000),
     _p('state_timeout', 25, 'int', 'periods', 'no joint_states for this many periods: stop '
        'commanding (publish zero torque) until states return', low=1, high=1000000),
 )
