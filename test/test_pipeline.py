@@ -18,6 +18,8 @@ from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 
 from conftest import REPO
+from tvsl_control.core import design as dz
+from tvsl_control.core.scenario import load_scenario
 from test_nodes import Probe, stamp_ns
 
 DURATION = 3.0  # simulated seconds of paper 000's example
@@ -75,9 +77,18 @@ def test_demo_bag_is_what_was_received_and_its_report_matches_eq12(demo_run, tmp
         for x, y in zip(a[2:], b[2:]):
             np.testing.assert_array_equal(x, y)
     doc = json.loads((out / 'report.json').read_text())
-    for j, A in zip(doc['joints'], (1.1072, 3.8197)):
+    # eq. (12) from the design module (not the report's own column), for e(0) of the recorded
+    # first state: the README's "within 0.01 %" of the discrete TVSL (in-process over 3 s:
+    # +6.3e-6 / -8.1e-5; the lockstep nodes compute the same run)
+    sc = load_scenario('paper000')
+    c = sc.controller
+    e0 = recorded[0][2] - np.asarray(c['target_positions'])
+    lines = dz.design_lines(e0, c['tvsl.v_max'], c['tvsl.a_max'], c['tvsl.c_f'])
+    for j, A, d in zip(doc['joints'], (1.1072, 3.8197), lines):
         assert round(j['A'], 4) == A
-        assert j['itae'] == pytest.approx(j['itae_closed_form'], rel=0.01)
+        assert j['itae'] == pytest.approx(dz.itae(d.A, d.e0, d.c_f, horizon=doc['duration']),
+                                          rel=1e-4)
+        assert doc['duration'] == pytest.approx(DURATION, abs=1e-9)
         assert j['velocity_ok'] and j['acceleration_ok']
     assert sorted(p.name for p in (out / 'plots').glob('*.png'))
     assert 'ITAE' in text

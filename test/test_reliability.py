@@ -652,6 +652,8 @@ def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, dom
     for name, socks in doc['sockets'].items():
         assert socks, name
         assert all(s['proto'] in ('udp', 'udp6') for s in socks), (name, socks)
-        assert not any(s['state'] == '0A' for s in socks), 'a TCP listener'
         assert any(s['port'] in rtps for s in socks), (name, socks)
+        # the six of the README: four on 127.0.0.1, Fast DDS's send sockets on 0.0.0.0 and eth0
+        on = [s['ip'] for s in socks]
+        assert len(socks) == 6 and on.count('127.0.0.1') == 4 and on.count('0.0.0.0') == 1, socks
     assert doc['socket_violations'] == {'recorder': [], 'controller': [], 'sim': []}

@@ -54,7 +54,15 @@ def test_report_of_a_bag_equals_the_run_and_eq12(run_bag, tmp_path):
         assert j['max_abs_acceleration'] == pytest.approx(m.max_abs_acceleration[i], rel=1e-12)
         assert j['final_abs_error'] == pytest.approx(m.final_abs_error[i], rel=1e-12)
         assert j['velocity_ok'] and j['acceleration_ok'] and j['monotone']
-        assert j['itae'] == pytest.approx(j['itae_closed_form'], rel=0.01)
+    # eq. (12) from the design module, not the report's own closed-form column: the README's
+    # "ITAE within 0.01 % of eq. (12)" for the discrete TVSL at 2 ms (measured -9.8e-5 on
+    # joint 2, +9.7e-6 on joint 1)
+    c = sc.controller
+    lines = dz.design_lines(r.q[0] - r.q_d[0], c['tvsl.v_max'], c['tvsl.a_max'], c['tvsl.c_f'])
+    for j, d in zip(doc['joints'], lines):
+        assert j['itae'] == pytest.approx(dz.itae(d.A, d.e0, d.c_f, horizon=6.0), rel=1e-4)
+        assert j['itae_closed_form'] == pytest.approx(dz.itae(d.A, d.e0, d.c_f, horizon=6.0),
+                                                      rel=1e-12)
     assert [round(j['A'], 4) for j in doc['joints']] == [1.1072, 3.8197]
     assert doc['duration'] == pytest.approx(6.0) and doc['t0'] == pytest.approx(0.0)
     assert 'ITAE' in out.stdout and 'ok ok ok' in out.stdout

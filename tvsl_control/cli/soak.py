@@ -19,9 +19,10 @@ period before arm_sim exited, not one taken while it shuts down), and checks:
 
 * the bag is complete: every state 0..N once on joint_states, as many commands, references,
   sliding variables and clock messages, and a finished MCAP (summary present);
-* every socket of the nodes is Fast DDS's: UDP only, on a port of the domain's RTPS range
-  (7400 + 250 d .. + 249), Fast DDS's unique-flow range (7000-7399) or an ephemeral port of
-  its senders; no TCP socket at all, no raw socket;
+* every socket of the nodes is Fast DDS's: UDP only, on 127.0.0.1 on a port of the domain's
+  RTPS range (7400 + 250 d .. + 249), Fast DDS's unique-flow range (7000-7399) or an ephemeral
+  port of its senders, but for its send sockets on 0.0.0.0 and the interface addresses
+  (`socket_violations` names them); no TCP socket at all, no raw socket, no multicast address;
 * with --max-growth MB, RSS growth from start to end of every node is below MB.
 
 Exit status 0 if all hold, 1 otherwise; --json FILE writes every number and sample.
@@ -111,18 +112,66 @@ def ephemeral_ports() -> tuple[int, int]:
         return 32768, 60999
 
 
-def socket_violations(socks, domain_id: int) -> list[str]:
-    """Sockets that are not Fast DDS's UDP (see the module docstring)."""
+def interface_addresses() -> set[str]:
+    """IPv4 addresses of this machine's network interfaces other than loopback (eth0's here)."""
+    import fcntl
+    import socket
+    import struct
+    out = set()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        for _, name in socket.if_nameindex():
+            try:   # SIOCGIFADDR: the interface's IPv4 address (no traffic)
+                raw = fcntl.ioctl(probe.fileno(), 0x8915, struct.pack('256s', name[:15].encode()))
+            except OSError:
+                continue       # no IPv4 address
+            ip = socket.inet_ntoa(raw[20:24])
+            if not ip.startswith('127.'):
+                out.add(ip)
+    return out
+
+
+def socket_violations(socks, domain_id: int, interfaces: set[str] | None = None) -> list[str]:
+    """Sockets of one process that break the loopback rule, one line each; [] if none.
+
+    Allowed: UDP on 127.0.0.1 (or ::1) on a port of the domain's RTPS range (7400 + 250 d ..
+    + 249), Fast DDS's unique-flow range (7000-7399) or an ephemeral port; and, named exception,
+    the send sockets of the UDPv4 transport that rmw_fastrtps adds under
+    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (no interface whitelist, so Fast DDS 2.14 opens
+    its output channel on 0.0.0.0 and, for multicast sends, on every other interface's
+    address): in a process that is a participant on loopback (it holds a 127.0.0.1 socket in
+    the RTPS range), at most one UDP socket on an ephemeral port bound to 0.0.0.0 and at most
+    one per address of `interfaces` (default: this machine's, see `interface_addresses`).
+    Everything else is a violation: TCP or raw sockets in any state, an RTPS or flow port (or
+    any port but an ephemeral one) on 0.0.0.0 or an interface address, a multicast address
+    (224.0.0.0/4, ff00::/8: a multicast listener), ``::``.
+    """
+    import ipaddress
     rtps = range(7400 + 250 * domain_id, 7400 + 250 * (domain_id + 1))
     flows = range(7000, 7400)
     lo, hi = ephemeral_ports()
+    interfaces = interface_addresses() if interfaces is None else set(interfaces)
+    participant = any(s['proto'] == 'udp' and s['ip'] == '127.0.0.1' and s['port'] in rtps
+                      for s in socks)
+    senders: dict[str, int] = {}
     bad = []
     for s in socks:
         what = f'{s["proto"]} {s["ip"]}:{s["port"]}'
+        ip = ipaddress.ip_address(s['ip'])
+        ephemeral = lo <= s['port'] <= hi
         if not s['proto'].startswith('udp'):
             bad.append(f'{what} (state {s["state"]}): not UDP')
-        elif not (s['port'] in rtps or s['port'] in flows or lo <= s['port'] <= hi):
-            bad.append(f'{what}: port outside the DDS ranges of domain {domain_id}')
+        elif ip.is_multicast:
+            bad.append(f'{what}: a multicast listener')
+        elif ip.is_loopback:
+            if not (s['port'] in rtps or s['port'] in flows or ephemeral):
+                bad.append(f'{what}: port outside the DDS ranges of domain {domain_id}')
+        elif (s['ip'] == '0.0.0.0' or s['ip'] in interfaces) and ephemeral and participant:
+            senders[s['ip']] = senders.get(s['ip'], 0) + 1
+            if senders[s['ip']] > 1:
+                bad.append(f'{what}: a second socket on {s["ip"]} (Fast DDS sends from one)')
+        else:
+            bad.append(f'{what}: not on loopback (only a DDS participant\'s send sockets on '
+                       'ephemeral ports may be)')
     return bad
 
 
