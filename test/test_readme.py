@@ -1,7 +1,12 @@
-"""The README's promises: the two commands first, the parameter reference equal to the tables."""
+"""The README's promises: the two commands first, the parameter reference equal to the tables,
+and every generated numeric section (python -m tvsl_control.cli.readme_tables) equal to what the
+code gives now."""
 import re
 from pathlib import Path
 
+import pytest
+
+from tvsl_control.cli import readme_tables
 from tvsl_control.cli.param_reference import reference
 
 README = Path(__file__).resolve().parents[1] / 'README.md'
@@ -18,3 +23,31 @@ def test_parameter_reference_is_generated_from_the_descriptors():
     m = re.search(r'<!-- param-reference:begin -->\n(.*)\n<!-- param-reference:end -->', text, re.S)
     assert m, 'README lacks the parameter reference markers'
     assert m.group(1) == reference(), 'regenerate: python -m tvsl_control.cli.param_reference'
+
+
+# The numeric sections (reproduction tables, findings): each equal to what the code prints now,
+# to the last printed digit. One run of each scenario serves every section (cached).
+@pytest.mark.parametrize('name', [n for n in readme_tables.SECTIONS if n != 'param-reference'])
+def test_numeric_sections_are_what_the_code_gives(name):
+    body = readme_tables.section(README.read_text(), name)
+    assert body is not None, f'README lacks the markers of section {name}'
+    assert body == readme_tables.SECTIONS[name](), \
+        'regenerate: python -m tvsl_control.cli.readme_tables --write'
+
+
+def test_readme_tables_check_names_a_drifted_section(tmp_path):
+    """--check exits 1 naming the section whose text differs (here a table digit changed)."""
+    text = README.read_text()
+    body = readme_tables.section(text, 'param-reference')
+    broken = tmp_path / 'README.md'
+    broken.write_text(readme_tables.splice(text, 'param-reference', body.replace('0.002', '0.003', 1)))
+    assert readme_tables.section(broken.read_text(), 'param-reference') != body
+    saved = dict(readme_tables.SECTIONS)
+    try:   # only the cheap section: the check itself is what is tested
+        readme_tables.SECTIONS.clear()
+        readme_tables.SECTIONS['param-reference'] = reference
+        assert readme_tables.main(['--check', '--readme', str(broken)]) == 1
+        assert readme_tables.main(['--check', '--readme', str(README)]) == 0
+    finally:
+        readme_tables.SECTIONS.clear()
+        readme_tables.SECTIONS.update(saved)

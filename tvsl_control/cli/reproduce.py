@@ -84,7 +84,7 @@ def format_paper001(rows: list[dict]) -> str:
         out.append(f'{r["law"]:<6}{r["T"]:>7.3f}  {f3(r["rms_error_late"], ".2e"):<30}'
                    f'{f3(r["max_abs_s_late"], ".2e"):<27}{f3(r["band_eq17"], ".2e"):<27}'
                    f'{f3(r["max_abs_torque"], ".1f"):<24}')
-    return '\n'.join(out)
+    return '\n'.join(line.rstrip() for line in out)
 
 
 def main(argv=None) -> int:

@@ -145,10 +145,10 @@ def _slope(T, y, lo, hi):
 
 
 def run(samples: int | None = None, workers=None, scheduler=None, band_req: float = BAND_REQ,
-        refine: int = REFINE, duration: float = DURATION, laws=LAWS) -> dict:
-    """The sweep (coarse grid of `samples` T values per law, then `refine` T values inside each
-    law's loss bracket); returns the study result (see `common`)."""
-    grid = t_grid(samples or DEFAULT_SAMPLES)
+        refine: int = REFINE, duration: float = DURATION, laws=LAWS, grid=None) -> dict:
+    """The sweep (coarse grid of `samples` T values per law, or the T values `grid` [s], then
+    `refine` T values inside each law's loss bracket); returns the study result (see `common`)."""
+    grid = t_grid(samples or DEFAULT_SAMPLES) if grid is None else np.unique(np.asarray(grid))
     tasks = [dict(law=law, T=float(T), duration=duration, band_req=band_req)
              for law in laws for T in grid]
     coarse = run_many(run_one, tasks, workers=workers, scheduler=scheduler)

@@ -1,0 +1,254 @@
+"""The README's generated sections: every number they print comes from the code here.
+
+    python -m tvsl_control.cli.readme_tables           # print every section
+    python -m tvsl_control.cli.readme_tables --write   # rewrite them in README.md in place
+    python -m tvsl_control.cli.readme_tables --check   # exit 1 naming the sections that drifted
+
+A section is the text between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` in README.md;
+`SECTIONS` maps each NAME to the function that writes it (the parameter reference of
+`param_reference` among them). test/test_readme.py holds the README to this output, so after a
+change of a law or a default one ``--write`` refreshes every table and sentence, and the test
+then keeps them. The runs are paper 000's example and paper 001's section 5 in-process
+(`reproduce`), the fixed-line study's paper example (`studies.fixed_line`) and the sampling
+study on the part of its grid that its figures depend on (`SAMPLING_BRACKETS`).
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import param_reference, reproduce
+
+README = Path(__file__).resolve().parents[2] / 'README.md'
+MODEL_ERRORS = {'model_scale.inertia': 0.95, 'model_scale.coriolis': 0.8,
+                'model_scale.gravity': 0.9}    # paper 001's D^, C^, G^ (the README's sentence)
+
+
+# ---------------------------------------------------------------------- the runs, once each
+@functools.lru_cache(maxsize=None)
+def paper000(law: str, T: float = 0.002, **scale) -> tuple:
+    """`reproduce.paper000_rows` (per joint), cached: several sections print from one run."""
+    if not scale:
+        return tuple(reproduce.paper000_rows(law, T))
+    from ..core import design as dz
+    from ..core.scenario import load_scenario
+    sc = load_scenario('paper000').with_overrides(controller={'law': law, **scale})
+    r = sc.simulate(duration=reproduce.HORIZON)
+    m, c = r.metrics(), sc.controller
+    lines = dz.design_lines(r.q[0] - r.q_d[0], c['tvsl.v_max'], c['tvsl.a_max'], c['tvsl.c_f'])
+    return tuple({'itae_ratio': float(m.itae[i] / dz.itae(d.A, d.e0, d.c_f,
+                                                         horizon=reproduce.HORIZON))}
+                 for i, d in enumerate(lines))
+
+
+@functools.lru_cache(maxsize=None)
+def paper001() -> tuple:
+    return tuple(reproduce.paper001_rows())
+
+
+@functools.lru_cache(maxsize=None)
+def fixed_line_example() -> dict:
+    """The fixed-line study at paper 000's e(0) (scale 1), each law once."""
+    from ..studies import fixed_line
+    return {law: fixed_line.run_one(law) for law in fixed_line.LAWS}
+
+
+#: The sampling study's coarse T grid (24 points, `sampling.t_grid`) cut to the points its
+#: README figures depend on: paper 001's 2, 4 and 40 ms, the brackets of the eq. (34) and
+#: measured-band crossings (9.2-16.3 ms) and of the first loss (61.7-109 ms, then refined as
+#: the full study refines). On the full grid (`tvsl_study sampling`, 2 min here) the same
+#: figures come out: held 68.6 / 79.6 ms, lost 70.1 / 81.3 ms, T_max 14.57 / 10.99 ms,
+#: max|s| = 0.1 at 15.65 / 9.33 ms (DLSMC / DTSMC). `sampling_findings` refuses a result whose
+#: crossings or loss fall on the ends of these brackets (the cut would then hide a point).
+SAMPLING_BRACKETS = ((0.009, 0.017), (0.06, 0.11))
+
+
+@functools.lru_cache(maxsize=None)
+def sampling_study() -> dict:
+    from ..studies import sampling
+    grid = [T for T in sampling.t_grid(sampling.DEFAULT_SAMPLES)
+            if any(abs(T - p) < 1e-12 for p in sampling.PAPER_T)
+            or any(lo <= T <= hi for lo, hi in SAMPLING_BRACKETS)]
+    return sampling.run(grid=grid, workers=2)
+
+
+# ---------------------------------------------------------------------- the sections
+def _span(values, fmt: str) -> str:
+    """'lo-hi' of `values` formatted with `fmt`, one number if both print the same."""
+    lo, hi = format(float(np.min(values)), fmt), format(float(np.max(values)), fmt)
+    return lo if lo == hi else f'{lo}-{hi}'
+
+
+def _pct(x: float, digits: int = 2) -> str:
+    return f'{100.0 * x:.{digits}g}'
+
+
+def reproduce_paper000() -> str:
+    rows = paper000('tvsl') + paper000('tvsl_discrete')
+    return '```\n' + reproduce.format_paper000(list(rows)) + '\n```'
+
+
+def paper000_findings() -> str:
+    """The paragraph on law (5) as printed against the discrete law, its numbers from the runs."""
+    j2 = [paper000('tvsl', T)[1] for T in (0.002, 0.0005, 0.0001)]
+    disc = paper000('tvsl_discrete')
+    errs = paper000('tvsl_discrete', **MODEL_ERRORS)
+    dev = max(abs(r['itae_ratio'] - 1) for r in disc)
+    dev_err = max(abs(r['itae_ratio'] - 1) for r in errs)
+    v_ok = all(r['velocity_ratio'] <= 1 for r in disc)
+    a_ok = all(r['acceleration_ratio'] <= 1 for r in disc)
+    rise = max(r['largest_rise'] for r in disc)
+    return (
+        'Law (5) as printed is a\n'
+        'continuous-time law: sampled at 2 ms with the torque held, joint 2\'s ITAE is '
+        f'{_pct(j2[0]["itae_ratio"] - 1, 1)} % above eq. (12),\n'
+        f'its 20 ms-mean acceleration {_pct(j2[0]["acceleration_ratio"] - 1)} % above a_max and '
+        f'|e| rises by {j2[0]["largest_rise"] * 1e3:.0f} mrad in the chattering.\n'
+        '`--sweep` shows the excess vanish with T (joint 2: ITAE '
+        f'{100 * (j2[1]["itae_ratio"] - 1):+.1f} % / {100 * (j2[2]["itae_ratio"] - 1):+.1f} %, '
+        f'acceleration {100 * (j2[1]["acceleration_ratio"] - 1):+.1f} % /\n'
+        f'{100 * (j2[2]["acceleration_ratio"] - 1):+.1f} % at T = 0.5 / 0.1 ms). '
+        'The discrete-time law `tvsl_discrete` keeps the promises at 2 ms:\n'
+        f'ITAE within {_pct(dev)} % of eq. (12), '
+        f'|de| {"<=" if v_ok else "above"} v_max, |dde| {"<=" if a_ok else "above"} a_max, '
+        f'|e| never rising by more than {rise:.1e}\n'
+        f'rad; it stays within {_pct(dev_err)} % under paper 001\'s model errors '
+        '(D^ = 0.95 D, C^ = 0.8 C, G^ = 0.9 G).')
+
+
+def reproduce_paper001() -> str:
+    return '```\n' + reproduce.format_paper001(list(paper001())) + '\n```'
+
+
+def paper001_findings() -> str:
+    rows = paper001()
+    at = {(r['law'], r['T']): r for r in rows}
+    lo, dl, dt = 0.002, at['dlsmc', 0.002], at['dtsmc', 0.002]
+    better = np.array(dl['rms_error_late']) / np.array(dt['rms_error_late'])
+    band = [s / b for r in rows for s, b in zip(r['max_abs_s_late'], r['band_eq17'])]
+    growth = {law: np.array(at[law, 0.04]['rms_error_late']) /
+              np.array(at[law, 0.004]['rms_error_late']) for law in ('dlsmc', 'dtsmc')}
+    g = {law: f'{_span(v, ".0f")}x' for law, v in growth.items()}
+    return (
+        f'- The paper\'s claim holds: DTSMC tracks {_span(better, ".0f")}x '
+        'better than DLSMC after the transient\n'
+        f'  (rms error {dt["rms_error_late"][0]:.1e} vs {dl["rms_error_late"][0]:.1e} rad on '
+        f'joint 1 at T = {lo * 1e3:g} ms), with much larger torques in the first\n'
+        f'  steps ({dt["max_abs_torque"][0] / 1e3:.1f} kN m vs {dl["max_abs_torque"][0]:.0f} '
+        'N m on joint 1) and more chattering, as the paper says.\n'
+        f'- |s| stays within {_span(band, ".1f")}x the band of eq. (17) '
+        '(the band\'s derivation ignores the model errors).\n'
+        f'- From T = 0.004 to 0.04 s the rms tracking error grows {g["dlsmc"]} (DLSMC) and '
+        f'{g["dtsmc"]} (DTSMC) (Figs. 7-8).')
+
+
+def fixed_line_findings() -> str:
+    runs = fixed_line_example()
+    ref = runs['tvsl_discrete']['itae']
+    worse = 100.0 * (runs['fixed_constant_rate']['itae'] / ref - 1)
+    t_off = runs['fixed_constant_rate']['time_off_line']
+    sat = 100.0 * (1 - runs['fixed_saturated']['itae'] / ref)
+    return (
+        '- **fixed-line** (paper 000\'s claim): against a time-invariant line s = de + c_f e '
+        'with the same\n'
+        '  limits and a conventional reaching law, the TVSL is '
+        f'{" % / ".join(f"{x:.1f}" for x in worse)} % better in ITAE and has no\n'
+        '  reaching phase (the fixed line reaches its line only after '
+        f'{" s / ".join(f"{x:.2f}" for x in t_off)} s). A fixed line with\n'
+        '  the fastest reaching the limits allow (full acceleration, cruise at v_max, then '
+        f'slide) is {_span(sat, ".0f")} %\n'
+        '  better than the TVSL: the TVSL is optimal among lines that rotate at a constant '
+        'rate, not\n'
+        '  among all motions under those limits.')
+
+
+def sampling_findings() -> str:
+    res = sampling_study()
+    f = res['findings']
+    (c_lo, c_hi), (l_lo, l_hi) = SAMPLING_BRACKETS
+    for law, x in f.items():
+        inside = [c_lo < x['t_max_eq34'] < c_hi, c_lo < x['t_measured_band_req'] < c_hi,
+                  x['T_held'] is not None and l_lo < x['T_held'],
+                  x['T_lost'] is not None and x['T_lost'] < l_hi]
+        if not all(inside):
+            raise ValueError(f'sampling {law}: a finding at the end of the cut grid '
+                             f'{SAMPLING_BRACKETS}: widen SAMPLING_BRACKETS')
+    band = [v for x in f.values() for p in x['at_paper_T'].values() for v in p['s_over_band17']]
+    held = all(not np.any(np.asarray(p['rho']) >= 1) for x in f.values()
+               for p in x['at_paper_T'].values())
+    ms = lambda v, fmt='.0f': format(1e3 * v, fmt)
+    dl, dt = f['dlsmc'], f['dtsmc']
+    tau = min(min(x['euler_viscous_limit_per_joint']) for x in f.values())
+    return (
+        '- **sampling** (paper 001 Figs. 7-8): max|s| stays at '
+        f'{_span([round(b, 2) for b in band], ".2g")}x the band of eq. (17) at\n'
+        f'  T = 2, 4 and 40 ms; {"neither law loses" if held else "a law loses"} its '
+        'quasi-sliding mode in the paper\'s range (criterion: the part\n'
+        '  of s(k+1) that Gao\'s law (15) does not predict reaches T eps in rms after t = 3 s). '
+        f'DLSMC loses\n  it from {ms(dl["T_lost"])} ms, DTSMC from {ms(dt["T_lost"])} ms, close '
+        f'to the friction time constant 2 D22 / F_v = {ms(tau)} ms.\n'
+        '  Eq. (34) with a required band of '
+        f'{res["settings"]["band_req"]:g} rad/s gives T_max = {ms(dl["t_max_eq34"], ".1f")} ms '
+        f'(DLSMC), {ms(dt["t_max_eq34"], ".1f")} ms (DTSMC);\n'
+        f'  the measured max|s| reaches {res["settings"]["band_req"]:g} rad/s at '
+        f'{ms(dl["t_measured_band_req"], ".1f")} and {ms(dt["t_measured_band_req"], ".1f")} ms.')
+
+
+SECTIONS = {
+    'param-reference': param_reference.reference,
+    'reproduce-paper000': reproduce_paper000,
+    'paper000-findings': paper000_findings,
+    'reproduce-paper001': reproduce_paper001,
+    'paper001-findings': paper001_findings,
+    'sampling-findings': sampling_findings,
+    'fixed-line-findings': fixed_line_findings,
+}
+
+
+# ---------------------------------------------------------------------- README in and out
+def section(text: str, name: str) -> str | None:
+    """The body of section `name` in `text` (without the marker lines), None if absent."""
+    m = re.search(rf'<!-- {name}:begin -->\n(.*?)\n<!-- {name}:end -->', text, re.S)
+    return m.group(1) if m else None
+
+
+def splice(text: str, name: str, body: str) -> str:
+    """`text` with section `name`'s body replaced by `body`; ValueError if it has no markers."""
+    if section(text, name) is None:
+        raise ValueError(f'README lacks the markers of section {name!r}')
+    return re.sub(rf'(<!-- {name}:begin -->\n).*?(\n<!-- {name}:end -->)',
+                  lambda m: m.group(1) + body + m.group(2), text, count=1, flags=re.S)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='readme_tables', description=__doc__.split('\n')[0])
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument('--write', action='store_true', help='rewrite the sections in README.md')
+    mode.add_argument('--check', action='store_true', help='exit 1 if a section drifted')
+    ap.add_argument('--readme', type=Path, default=README)
+    args = ap.parse_args(argv)
+    bodies = {name: make() for name, make in SECTIONS.items()}
+    if not (args.write or args.check):
+        for name, body in bodies.items():
+            print(f'<!-- {name}:begin -->\n{body}\n<!-- {name}:end -->\n')
+        return 0
+    text = args.readme.read_text()
+    if args.check:
+        stale = [n for n, b in bodies.items() if section(text, n) != b]
+        for n in stale:
+            print(f'{args.readme}: section {n} differs from the code', file=sys.stderr)
+        return 1 if stale else 0
+    for name, body in bodies.items():
+        text = splice(text, name, body)
+    args.readme.write_text(text)
+    print(f'{args.readme}: {len(bodies)} sections written')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
