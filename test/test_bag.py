@@ -585,7 +585,10 @@ def test_windows_cover_the_bag_once_in_order(sample, window_messages):
     for w in iter_windows(bag, window_messages=window_messages):
         for t, info in w.topics.items():
             counts[t] = counts.get(t, 0) + info.count
-    assert counts == {t: sum(1 for m in messages if m[0] == t) for t in counts}
+    want = {}     # from what was written, so a topic the windows miss is missed here too
+    for m in messages:
+        want[m[0]] = want.get(m[0], 0) + 1
+    assert len(want) >= 3 and counts == want
     # windows are whole chunks, so a window's joint columns follow its own first message:
     # compare by name
     parts = []

@@ -59,7 +59,8 @@ def test_codecs_match_rclpy_bit_for_bit_in_values():
 def test_decoder_hands_bad_bytes_to_rclpy():
     dec = lean.decoders()
     good = serialize_message(random_joint_state(random.Random(1)))
-    with pytest.raises(Exception):  # what rclpy raises for a truncated message
+    # rclpy's own error for a truncated message (RMWError, a RuntimeError), not any exception
+    with pytest.raises(RuntimeError, match='failed to deserialize ROS message'):
         dec.joint_state(good[:len(good) // 2])
 
 

@@ -488,6 +488,20 @@ def test_live_parameters(ros, probe):
 
 
 # ---------------------------------------------------------------------- 4. joint order
+def publish_until_answered(pub, commands, msg, timeout: float = 30.0) -> int:
+    """Publish `msg` every 0.2 s (as arm_sim re-sends a pending state) until `commands` grows;
+    the index of the first new command."""
+    n = len(commands)
+    deadline = time.monotonic() + timeout
+    while len(commands) == n:
+        pub.publish(msg)
+        until = time.monotonic() + 0.2
+        while len(commands) == n and time.monotonic() < until:
+            time.sleep(0.001)
+        assert time.monotonic() < deadline, 'the controller never answered'
+    return n
+
+
 def joint_state(ns: int, names, q, dq) -> JointState:
     m = JointState()
     m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
@@ -508,20 +522,11 @@ def test_joint_order_by_name_and_bad_states(ros, probe):
     names = ('joint1', 'joint2', 'joint3')
     rev = tuple(reversed(names))
 
-    def ask(ns, q, dq, order=rev, resend=True):
+    def ask(ns, q, dq, order=rev):
         """Publish a state (reversed names) and wait for its answer, re-sending like arm_sim."""
-        n = len(commands)
         q, dq = np.asarray(q), np.asarray(dq)
         perm = [names.index(j) for j in order]
-        msg = joint_state(ns, order, q[perm], dq[perm])
-        deadline = time.monotonic() + 30.0
-        while len(commands) == n:
-            pub.publish(msg)
-            wait = time.monotonic() + 0.2
-            while len(commands) == n and time.monotonic() < wait:
-                time.sleep(0.001)
-            assert resend or len(commands) > n, 'no answer'
-            assert time.monotonic() < deadline, 'the controller never answered'
+        publish_until_answered(pub, commands, joint_state(ns, order, q[perm], dq[perm]))
         return np.array(commands[-1][1].data)
 
     def no_answer(msg):
@@ -604,8 +609,8 @@ def test_bad_commands_are_dropped_and_divergence_stops_the_sim(ros, probe):
     print(out)
     assert rc == 1, out
     assert 'dropped a command with 2 values, expected 3' in out
-    assert '3 bad commands dropped' in out
-    assert 'position outside the limits' in out and 'Traceback' not in out
+    assert re.search(r'(?<!\d)3 bad commands dropped', out), out
+    assert 'position outside the limits of scara_3dof' in out and 'Traceback' not in out
     js = by_stamp(states)
     assert all(math.isfinite(x) for m in js.values() for x in m.position)
     assert max(m.position[2] for m in js.values()) <= 1.0
@@ -623,12 +628,13 @@ def test_real_time_command_timeout_applies_zero_torque(ros, probe):
     wait_until(lambda: states, 30.0, 'joint_states')
     wait_until(lambda: pub.get_subscription_count() > 0, 10.0, 'arm_sim to subscribe')
     held = len(states)
-    time.sleep(0.1)
+    wait_until(lambda: len(states) >= held + 50, 30.0, '50 states before any command')
     # brakes on until the first command: the arm has not moved
     assert all(tuple(m.position) == (0.0, 0.0) for _, m in states[held:])
     cmd = [10.0, 3.0]
     pub.publish(Float64MultiArray(data=cmd))
-    time.sleep(0.3)  # 150 periods without a command: zero torque after 25
+    n = len(states)  # 150 periods without a command: zero torque after 25
+    wait_until(lambda: len(states) >= n + 150, 30.0, '150 periods without a command')
     for _ in range(50):
         pub.publish(Float64MultiArray(data=cmd))
         time.sleep(0.002)

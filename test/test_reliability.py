@@ -40,7 +40,7 @@ from tvsl_control.core.scenario import load_scenario
 
 from conftest import REPO
 from test_nodes import (PAPER000, PAPER001, Params, Probe, by_stamp, finish, joint_state,
-                        stamp_ns, wait_until)
+                        publish_until_answered, stamp_ns, wait_until)
 
 T = 0.002
 SIM = 'tvsl_control.nodes.arm_sim'
@@ -91,14 +91,7 @@ def test_controller_drops_bad_states_reports_saturation_and_stops_on_stale_state
         plant) can pause longer than that on a loaded machine: the controller then publishes
         its zero command, which is not the answer (`want`, the law's, is not zero); the
         answer to the state follows it."""
-        n = len(commands)
-        deadline = time.monotonic() + 30.0
-        while len(commands) == n:
-            pub.publish(msg)
-            until = time.monotonic() + 0.2
-            while len(commands) == n and time.monotonic() < until:
-                time.sleep(0.001)
-            assert time.monotonic() < deadline, 'the controller never answered'
+        n = publish_until_answered(pub, commands, msg)
         u = np.array(commands[n][1].data)
         if want is not None and not u.any() and np.any(want):
             spurious.append(stamp_ns(msg))
@@ -203,6 +196,7 @@ def test_controller_drops_bad_states_reports_saturation_and_stops_on_stale_state
         assert int(d[f'dropped: {why}']) >= 1, (why, d)
     assert int(d['dropped: non-finite position or velocity']) == 3
     assert int(d['dropped: array lengths differ from name']) == 2
+    assert int(d['saturated steps: joint1']) >= 1, d      # the README's diagnostics key
     r = params.set('state_timeout', 1000000)  # no second timeout before the summary
     assert r.successful, r.reason
     out = ros.stop(ctl)
@@ -216,6 +210,9 @@ def test_controller_drops_bad_states_reports_saturation_and_stops_on_stale_state
     m = re.search(r'answered (\d+) states.* (\d) state timeouts, (\d) motions, saturated steps '
                   r'joint1: (\d+), joint2: (\d+)', out)
     assert m and int(m.group(1)) == answered and m.group(3) == '2', out
+    # every zero command ask() skipped came from a state timeout the controller counted (one
+    # zero per timeout), beyond the two this test forced: not any all-zero answer
+    assert int(m.group(2)) >= 2 + len(spurious), (m.group(0), spurious)
     assert [int(m.group(i)) for i in (4, 5)] == saturated.tolist(), (m.group(0), saturated)
 
 
@@ -256,7 +253,7 @@ def test_parameter_refusals_name_the_rule(ros, probe, tmp_path):
     cases = []
     for name, edit, text in (
             ('type', lambda d: d['arm_sim']['ros__parameters'].update(sample_time='fast'),
-             "sample_time: expected double, got string 'fast'"),
+             "parameter error: sample_time: expected double, got string 'fast'"),
             ('length', lambda d: d['arm_sim']['ros__parameters'].update(
                 initial_positions=[0.1, 0.2]),
              'initial_positions has 2 values, expected 1 or one per joint (3)'),
@@ -273,6 +270,8 @@ def test_parameter_refusals_name_the_rule(ros, probe, tmp_path):
     broken = tmp_path / 'broken.yaml'
     broken.write_text(open(PAPER001).read().replace('lockstep: true', 'lockstep: [true'))
     cases.append(('yaml', SIM, broken, 'parameter error'))
+    # README: rcl logs its own line for broken YAML before ours
+    rcl_says = {'yaml': 'Failed to parse global arguments'}
 
     assert params.client.wait_for_services(timeout_sec=20.0)
     assert sim_params.client.wait_for_services(timeout_sec=20.0)
@@ -328,12 +327,16 @@ def test_parameter_refusals_name_the_rule(ros, probe, tmp_path):
     procs = [(name, ros.start(mod, '--ros-args', '--params-file', str(path)), text)
              for name, mod, path, text in cases]
     for name, proc, text in procs:
-        rc, out = finish(ros, proc, timeout=30.0)
+        # generous: the cases start at once, and on a loaded 2-core machine (load 17 seen)
+        # their imports alone took longer than 30 s
+        rc, out = finish(ros, proc, timeout=180.0)
         print(name, out)
         assert rc == 2, (name, out)
         assert 'Traceback' not in out, name
         lines = [ln for ln in out.splitlines() if text in ln]
         assert len(lines) == 1, (name, out)
+        if name in rcl_says:
+            assert rcl_says[name] in out, (name, out)
 
 
 # ---------------------------------------------------------------------- restarts (real time)
@@ -388,7 +391,8 @@ def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe
     # probe may hear the controller's own topics only a moment later)
     wait_until(lambda: any(m.effort[0] for _, m in states[-50:]), 30.0, 'the first answer')
     t0 = next(stamp_ns(m) for _, m in list(states) if m.effort[0])
-    wait_until(lambda: stamp_ns(states[-1][1]) > t0 + 800 * MS, 10.0, '0.8 s of motion')
+    # generous: 0.8 s of real-time motion took more than 10 s of waiting at load 17
+    wait_until(lambda: stamp_ns(states[-1][1]) > t0 + 800 * MS, 60.0, '0.8 s of motion')
     ctl.kill()  # SIGKILL: no goodbye, no last command
     ctl.wait(timeout=10)
     k_kill = stamp_ns(states[-1][1])
@@ -422,8 +426,20 @@ def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe
           f'the arm moved {drift:.3f} rad at most, |dq| <= {speed:.3f} rad/s after 0.6 s, '
           f'|u| <= {np.abs(u[hold]).max():.2f} N m')
     assert dq_kill > 1.0, 'killed mid-motion'
-    assert drift < 0.2 and speed < 0.3  # the disturbance (0.3 / 0.4 N m) keeps it jiggling
-    assert np.abs(u[hold]).max() < 60.0  # G(q) plus the braking: no wild torque
+    # drift: the last command held for the timeout (25 states, one more for the kill between
+    # two periods) at about the kill speed, then the critically damped hold (w = 20 rad/s)
+    # stops a speed v0 within v0 / (w e); +0.02 rad for the disturbance. Measured 0.12-0.13
+    # against a bound of ~0.16 at dq_kill = 1.97 rad/s.
+    w = 20.0
+    drift_bound = dq_kill * (26 * T + 1.0 / (w * math.e)) + 0.02
+    assert drift < drift_bound, (drift, drift_bound)
+    assert speed < 0.3   # measured 0.15: the disturbance (0.3 / 0.4 N m) keeps it jiggling
+    # the hold torque C dq + G - D (2 w dq + w^2 (q - q_hold)): the planar arm's max |G| is
+    # 10.8 N m and max eig D 0.72 kg m^2 over all q, so braking from v_max = 2 rad/s needs up
+    # to 10.8 + 0.72 * 2 w * 2 = 68 N m; 60 holds it below that (measured <= 11 N m from 0.1 s
+    # after the kill, when most of the braking is done). Not tighter: how much braking falls
+    # after 0.1 s depends on when the timeout began, i.e. on the controller's last answer
+    assert np.abs(u[hold]).max() < 60.0
     # the new controller: a new motion (t = 0) from the state it first saw, to the target
     m = re.search(r'motion start at stamp ([\d.]+) s: law tvsl_discrete, q = \[([^\]]+)\]', out2)
     assert m, out2
@@ -569,7 +585,12 @@ def test_corrupt_truncated_and_empty_bags(ros, run_bag, tmp_path):
     play = ros.start(PLAY, str(bags['truncated']), '--rate', '20', '--delay', '0')
     rc, out = finish(ros, play, timeout=60.0)
     assert rc == 0 and f'played {kept} messages' in out, out
-    # corrupt, empty or missing: one line, non-zero, no traceback
+    # corrupt, empty or missing: one line, non-zero, no traceback, the README's words
+    said = {'empty': 'empty or truncated to nothing (0 bytes)',
+            'header_only': 'empty or truncated to nothing (8 bytes)',
+            'garbage': 'not an MCAP file (bad magic)',
+            'flipped': 'corrupt chunk at byte 59 (CRC mismatch)',
+            'no_mcap': 'no .mcap file in the bag directory'}
     procs = {name: ros.start(PLAY, str(d)) for name, d in bags.items() if name != 'truncated'}
     for name, d in bags.items():
         if name == 'truncated':
@@ -583,6 +604,7 @@ def test_corrupt_truncated_and_empty_bags(ros, run_bag, tmp_path):
         assert rc == 1 and len(lines) == 1 and lines[0].startswith('bag_play: error: '), \
             (name, out)
         print(f'{name}: itae_report: {rep.stderr.strip()} | bag_play: {lines[0]}')
+        assert said[name] in rep.stderr and said[name] in lines[0], (name, rep.stderr, lines)
 
 
 # ---------------------------------------------------------------------- outputs

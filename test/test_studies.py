@@ -256,8 +256,8 @@ def _listening(proc):
 
 
 def test_dask_local_cluster_on_loopback_gives_the_local_numbers():
-    psutil = pytest.importorskip('psutil')
-    distributed = pytest.importorskip('distributed')
+    import distributed   # pinned (requirements.txt, psutil with it): missing is a failure
+    import psutil
     local = chattering.run(samples=2, workers=1, duration=1.0)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   host='127.0.0.1', dashboard_address='127.0.0.1:0',

@@ -120,11 +120,14 @@ def test_printed_law5_approaches_the_paper_as_T_shrinks():
 
 
 def test_discrete_tvsl_keeps_the_promises_at_2ms():
+    # the promises as the README states them: ITAE within 0.01 % of eq. (12), |de| <= v_max,
+    # |dde| <= a_max, no rise of |e| above 1e-6 rad (measured: 9.8e-5, -1e-4, -7.7e-4, 4.1e-7);
+    # the measured figures themselves are the README's generated table (test_readme)
     itae, vel, acc, rise = _excess('tvsl_discrete', 2e-3)
-    assert np.all(np.abs(itae) < 0.01)
-    assert np.all(vel <= 0.01)
-    assert np.all(acc <= 0.02)
-    assert np.all(rise <= 1e-5)
+    assert np.all(np.abs(itae) < 1e-4)
+    assert np.all(vel <= 0.0)
+    assert np.all(acc <= 0.0)
+    assert np.all(rise <= 1e-6)
 
 
 def test_discrete_tvsl_is_robust_to_paper001_model_errors():
@@ -168,12 +171,25 @@ def test_a_retuned_law_resumes_the_same_motion():
     old.start(0.0, q0, np.zeros(2))
     a = old.step(0.0, q0, np.zeros(2))
     old.step(0.002, q0 + 1e-6, np.array([-1e-3, -1e-3]))
-    new = build_law({**sc.controller, 'tvsl.gamma': [1.0, 1.0]}, q_start=q0)
+    new = build_law({**sc.controller, 'model_scale.inertia': 0.9}, q_start=q0)
     new.resume(old)
     assert new.t0 == old.t0 and [d.A for d in new.designs] == [d.A for d in old.designs]
     x = (0.004, q0 + 2e-6, np.array([-2e-3, -2e-3]))
-    np.testing.assert_allclose(new.step(*x).u, old.step(*x).u)
+    # the new gain is used at once (tvsl.gamma, which this law ignores, would prove nothing)
+    assert np.max(np.abs(new.step(*x).u - old.step(*x).u)) > 1e-3
     assert np.all(np.isfinite(a.u))
+    # law (5), which uses gamma: the same motion (t0, line) and u differs by exactly
+    # -(gamma_new - gamma_old) sgn(s) (its switching term), nothing else
+    sc5 = sc.with_overrides(controller={'law': 'tvsl'})
+    old5 = build_law(sc5.controller, q_start=q0)
+    old5.start(0.0, q0, np.zeros(2))
+    old5.step(0.0, q0, np.zeros(2))
+    new5 = build_law({**sc5.controller, 'tvsl.gamma': [1.0, 1.0]}, q_start=q0)
+    new5.resume(old5)
+    a5, b5 = old5.step(*x), new5.step(*x)
+    np.testing.assert_allclose(b5.s, a5.s, rtol=0, atol=0)
+    np.testing.assert_allclose(b5.u - a5.u, -(1.0 - np.array([0.3, 0.4])) * np.sign(a5.s),
+                               rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize('inertia', [0.7, 1.1])
