@@ -215,8 +215,8 @@ QUOTED = {
     'empty or truncated to nothing (0 bytes)':
         'test_reliability.py::test_corrupt_truncated_and_empty_bags',
     'not an MCAP file (bad magic)': 'test_reliability.py::test_corrupt_truncated_and_empty_bags',
-    'corrupt chunk at byte 59 (CRC mismatch)':
-        'test_reliability.py::test_corrupt_truncated_and_empty_bags',
+    'corrupt chunk at byte': 'test_reliability.py::test_corrupt_truncated_and_empty_bags',
+    '(CRC mismatch)': 'test_reliability.py::test_corrupt_truncated_and_empty_bags',
     'no .mcap file in the bag directory':
         'test_reliability.py::test_corrupt_truncated_and_empty_bags',
     'no joint_states for 0.05 s: published zero torque':

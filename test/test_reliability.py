@@ -398,7 +398,7 @@ def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe
     k_kill = stamp_ns(states[-1][1])
     dq_kill = np.abs(states[-1][1].velocity).max()
     # 1.2 s of simulated time held (not of wall time: a loaded machine slows the simulation)
-    wait_until(lambda: stamp_ns(states[-1][1]) >= k_kill + 1200 * MS, 30.0, '1.2 s held')
+    wait_until(lambda: stamp_ns(states[-1][1]) >= k_kill + 1200 * MS, 120.0, '1.2 s held')
     k_held = stamp_ns(states[-1][1])
     ctl2 = ros.start(CTL, *ctl_args)
     n_refs = len(refs)
@@ -561,10 +561,16 @@ def test_corrupt_truncated_and_empty_bags(ros, run_bag, tmp_path):
     with read_bag(run_bag) as whole:
         total = sum(t.count for t in whole.topics.values())
     bags = {}
+    # a byte flipped in the middle of the first chunk (CRC-covered), wherever that chunk lies:
+    # a byte at a fixed fraction of the file may fall outside every chunk (seen: accepted)
+    from mcap.reader import make_reader
+    with open(mcap, 'rb') as handle:
+        first = min(make_reader(handle).get_summary().chunk_indexes,
+                    key=lambda c: c.chunk_start_offset)
+    at = first.chunk_start_offset + first.chunk_length // 2
     for name, content in (('truncated', data[:int(len(data) * 0.7)]), ('empty', b''),
                           ('garbage', b'\x00not an mcap file' * 40),
-                          ('flipped', data[:len(data) // 3] + bytes([data[len(data) // 3] ^ 0xFF])
-                           + data[len(data) // 3 + 1:]),
+                          ('flipped', data[:at] + bytes([data[at] ^ 0xFF]) + data[at + 1:]),
                           ('header_only', data[:8])):
         d = tmp_path / name
         d.mkdir()
@@ -589,7 +595,7 @@ def test_corrupt_truncated_and_empty_bags(ros, run_bag, tmp_path):
     said = {'empty': 'empty or truncated to nothing (0 bytes)',
             'header_only': 'empty or truncated to nothing (8 bytes)',
             'garbage': 'not an MCAP file (bad magic)',
-            'flipped': 'corrupt chunk at byte 59 (CRC mismatch)',
+            'flipped': rf'corrupt chunk at byte {first.chunk_start_offset} \(CRC mismatch\)',
             'no_mcap': 'no .mcap file in the bag directory'}
     procs = {name: ros.start(PLAY, str(d)) for name, d in bags.items() if name != 'truncated'}
     for name, d in bags.items():
@@ -604,7 +610,8 @@ def test_corrupt_truncated_and_empty_bags(ros, run_bag, tmp_path):
         assert rc == 1 and len(lines) == 1 and lines[0].startswith('bag_play: error: '), \
             (name, out)
         print(f'{name}: itae_report: {rep.stderr.strip()} | bag_play: {lines[0]}')
-        assert said[name] in rep.stderr and said[name] in lines[0], (name, rep.stderr, lines)
+        want = said[name] if name == 'flipped' else re.escape(said[name])
+        assert re.search(want, rep.stderr) and re.search(want, lines[0]), (name, rep.stderr, lines)
 
 
 # ---------------------------------------------------------------------- outputs
@@ -654,7 +661,7 @@ def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, dom
         proc = ros.start('tvsl_control.cli.soak', '--duration', '90', '--retarget', '3',
                          '--warmup', '15',
                          '--output', str(tmp_path / 'soak'), '--json', str(report))
-        rc, out = finish(ros, proc, timeout=240.0)
+        rc, out = finish(ros, proc, timeout=900.0)  # generous: 240 s ran out at load 20
     finally:
         hog.kill()
         hog.wait()
