@@ -404,6 +404,7 @@ def gains_after(sliding, since: float) -> list:
 def test_live_parameters(ros, probe):
     states, refs, sliding, launch = start_lockstep_pair(
         ros, probe, sim_args=('-p', 'duration:=0.0'), ctl_args=('-p', 'state_timeout:=1000000'))
+    motions = probe.collect(JointState, 'smc_controller/motion')
     params = Params(probe, 'smc_controller')
     probe.start()
     sim, ctl = launch()
@@ -485,6 +486,17 @@ def test_live_parameters(ros, probe):
     assert seq == sorted(seq, key=[(0.3, 0.4), (1.0, 2.0), (0.5, 1.0)].index), 'no going back'
     first_last = min(k for k, g in gain.items() if g == (0.5, 1.0))
     assert first_last == swaps[2]
+    # ~/motion: one message per motion start, at the stamp of its t = 0 state, e(0) = q - q_d
+    ref_at, state_at = by_stamp(refs), by_stamp(states)
+    starts = [min(ref_at), min(k for k, m in ref_at.items() if tuple(m.position) == (0.5, 0.2))]
+    assert [stamp_ns(m) for _, m in motions] == starts
+    for (_, m), k in zip(motions, starts):
+        assert list(m.name) == ['joint1', 'joint2']
+        # exact: the controller subtracts the same doubles the two topics carry
+        assert list(m.position) == (np.array(state_at[k].position)
+                                    - np.array(ref_at[k].position)).tolist()
+        assert list(m.velocity) == (np.array(state_at[k].velocity)
+                                    - np.array(ref_at[k].velocity)).tolist()
 
 
 # ---------------------------------------------------------------------- 4. joint order

@@ -102,8 +102,8 @@ def main(argv=None) -> int:
     try:
         procs['recorder'] = _node('mcap_recorder', '-p', f'output:={bag}', env=env, log=log)
         procs['controller'] = _node('smc_controller', *params, *extra_ctl, env=env, log=log)
-        if not wait_for_subscribers(['/smc_controller/reference', '/smc_controller/sliding'],
-                                    30.0):
+        if not wait_for_subscribers(['/smc_controller/reference', '/smc_controller/sliding',
+                                     '/smc_controller/motion'], 30.0):
             print('tvsl_demo: the recorder did not subscribe within 30 s (see nodes.log)',
                   file=sys.stderr)
             return 1

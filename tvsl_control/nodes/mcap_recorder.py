@@ -6,7 +6,8 @@ Parameters (read-only, set at start):
   output        bag directory to create (default ``bag_<YYYY_MM_DD-HH_MM_SS>``)
   topics        topic names; relative names resolve in the node's namespace (default: what the
                 demo publishes: joint_states, effort_controller/commands,
-                smc_controller/reference, smc_controller/sliding, clock)
+                smc_controller/reference, smc_controller/sliding, smc_controller/motion,
+                clock)
   overwrite     replace an existing bag in `output` (default false: refuse)
   flush_period  the longest time [s] a received message stays in memory before it is in the
                 file (a chunk is closed at least this often; default 1.0)

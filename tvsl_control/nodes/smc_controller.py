@@ -24,6 +24,11 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     ``name`` = joints, ``position`` = sliding variable s [rad/s], ``velocity`` = slope c(t) of
     the switching line (TVSL; lambda for DSMC) [1/s], ``effort`` = switching gain (gamma_i of
     law 5 [N m], (D zeta)_i of law 6, eps_i(k) of the DSMC laws, 0 for the discrete TVSL).
+``~/motion`` (sensor_msgs/JointState, published once per motion start, reliable)
+    ``header.stamp`` = stamp of the state that is the motion's t = 0 (also a restarted plant's
+    first answered state), ``name`` = joints, ``position`` = e(0) = q(0) - q_d(0) [rad | m],
+    ``velocity`` = de(0) = dq(0) - dq_d(0) [rad/s | m/s]. Published with the first answer of the
+    motion, before its ``~/reference``; ``itae_report`` takes each as a motion boundary.
 ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, published every 1 s of steady time)
     One status named ``smc_controller: control loop`` (the node's name), ``hardware_id`` = the
     nominal model. ``level``: ERROR while joint_states are stale (state_timeout), WARN if since
@@ -151,6 +156,9 @@ class SmcController(Node):
             Float64MultiArray, 'effort_controller/commands', qos))
         self._ref_pub = lean.publisher(self.create_publisher(JointState, '~/reference', qos))
         self._sl_pub = lean.publisher(self.create_publisher(JointState, '~/sliding', qos))
+        # a few messages per run: the plain rclpy publisher (no hot-path codec needed)
+        self._motion_pub = self.create_publisher(JointState, '~/motion', QoSProfile(depth=100))
+        self._announce = False  # the motion start is still to be published
         # depth 1: after a stall the newest state is answered, not a backlog whose commands would
         # arrive too late to be applied to the states they were computed for (which the discrete
         # TVSL's observer would misread as a disturbance); the skip is handled in _gap.
@@ -238,6 +246,7 @@ class SmcController(Node):
         self._law = law
         self._t0_ns = ns
         self._q_start = q
+        self._announce = True
         self.motions += 1
         log = self.get_logger()
         log.info(f'motion start at stamp {ns * 1e-9:.6f} s: law {self._law_name}, '
@@ -370,6 +379,8 @@ class SmcController(Node):
         self._last_q, self._last_dq = q, dq
         self.answered += 1
         if ok:
+            if self._announce:
+                self._publish_motion(q, dq, out)
             ref, sl = self._ref_msg, self._sl_msg
             ref.header.stamp = st
             ref.position = out.q_d.tolist()
@@ -380,6 +391,16 @@ class SmcController(Node):
             sl.velocity = out.c.tolist()
             sl.effort = out.gain.tolist()
             self._sl_pub.publish(sl)
+
+    def _publish_motion(self, q, dq, out) -> None:
+        """The motion start on ``~/motion`` (see the module docstring), at its t = 0 stamp."""
+        self._announce = False
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self._t0_ns, 1_000_000_000)
+        msg.name = list(self._joints)
+        msg.position = (q - out.q_d).tolist()
+        msg.velocity = (dq - out.dq_d).tolist()
+        self._motion_pub.publish(msg)
 
     # ------------------------------------------------------------------ state timeout
     def _check_timeout(self) -> None:
