@@ -91,7 +91,6 @@ def test_report_of_a_missing_bag(tmp_path):
 # ------------------------------------------------------------------ the streamed report
 
 from tvsl_control import report as rp  # noqa: E402
-from tvsl_control.bag.reader import read_bag  # noqa: E402
 from tvsl_control.bag.writer import BagWriter  # noqa: E402
 from tvsl_control.core import metrics as M  # noqa: E402
 from tvsl_control.core.metrics import MetricsAccumulator, evaluate  # noqa: E402
@@ -110,38 +109,44 @@ def _same_doc(a, b, rel=1e-12):
                 assert jb[k] == v or (math.isnan(v) and math.isnan(jb[k])), k
 
 
-def _refuse_whole_reads(monkeypatch):
-    """From here on, a streamed report that falls back to reading the bag whole fails."""
-    def refuse(*a, **k):
-        raise AssertionError('the streamed report read the bag whole')
-    monkeypatch.setattr(rp, 'read_bag', refuse)
-
-
-def _eager(path, window=0.02):
-    with read_bag(path) as bag:
-        return rp.report(rp.run_from_bag(bag), window=window)
+def _run_doc(r, names, window=0.02):
+    """The report of a simulated run as the join defines its rows, computed from the run's
+    arrays (not through the join): row k's torque is r.u[k] (the effort of state k+1), the
+    last row's the one before it (it has no successor)."""
+    u = r.u.copy()
+    u[-1] = u[-2]
+    run = rp.Run(tuple(names), r.t - r.t[0], r.q, r.dq, r.q_d, r.dq_d, u, r.s, r.c, r.gain,
+                 float(r.t[0]))
+    return rp.report(run, window=window)
 
 
 @pytest.mark.parametrize('window_messages', [1, 50, 10**7])
-def test_streamed_report_equals_the_whole_run(run_bag, window_messages, monkeypatch):
-    _, path, _ = run_bag
-    want = _eager(path)
-    _refuse_whole_reads(monkeypatch)
-    got = rp.report(rp.summarize_bag(path, window_messages=window_messages))
-    _same_doc(want, got)
+def test_streamed_report_equals_the_run(run_bag, window_messages):
+    r, path, _ = run_bag
+    got = rp.summarize_bag(path, window_messages=window_messages)
+    assert len(got) == 1 and got[0].cause == 'first'
+    _same_doc(_run_doc(r, ['joint1', 'joint2']), rp.report(got[0]))
 
 
-def _lockstep_like_bag(path, seed=5, restart_at=None):
+def _lockstep_like_bag(path, seed=5, restart_at=None, target_at=None):
     """A bag with what the join must get right at window seams: states re-sent (same stamp
     twice), states without an answer, answers logged several messages after their state,
-    a reference repeated, an effort that is NaN in a state; small chunks. With
-    `restart_at`, a second motion whose stamps start again from 0 (two arm_sim runs)."""
+    a reference repeated, an effort that is NaN in a state; small chunks; a motion message
+    at each motion start. With `restart_at`, stamps start again from 0 there (a restarted
+    plant); with `target_at`, a motion message at that state (a new target set live).
+
+    Returns the path and the expected motions, computed here from what was written (not by
+    the join): [(start stamp, e0, metrics)]."""
     rng = np.random.default_rng(seed)
     names = ['a', 'b', 'c']
     events = []                       # (log_ns, topic, data)
     n = 900
     answered = 0
+    epochs = [[]]                     # per epoch: [(stamp, q, dq, effort, q_d, dq_d)]
+    starts = []                       # (epoch, stamp) of each motion start
     for k in range(n):
+        if k == restart_at:
+            epochs.append([])
         stamp = (k if restart_at is None or k < restart_at else k - restart_at) * 2_000_000
         log = 10_000_000_000 + k * 2_000_000
         q, dq, u = rng.normal(size=(3, 3))
@@ -151,55 +156,83 @@ def _lockstep_like_bag(path, seed=5, restart_at=None):
         events.append((log, '/joint_states', state))
         if k % 53 == 7:
             events.append((log + 100, '/joint_states', state))    # re-sent
-        if k % 41 == 11:
+        if k % 41 == 11 and k not in (restart_at, target_at):
             continue                                               # never answered
-        ref = cdr.joint_state(stamp, names, rng.normal(size=3), rng.normal(size=3))
+        q_d, dq_d = rng.normal(size=(2, 3))
+        ref = cdr.joint_state(stamp, names, q_d, dq_d)
+        epochs[-1].append((stamp, q, dq, u, q_d, dq_d))
         # logged up to 8 states late, in the order answered (one publisher, FIFO)
         answered = max(answered + 1, log + int(rng.integers(1, 8)) * 2_000_000 + 500)
+        if k in (0, restart_at, target_at):
+            starts.append((len(epochs) - 1, stamp))
+            events.append((answered - 1, '/smc_controller/motion',
+                           cdr.joint_state(stamp, names, q - q_d, dq - dq_d)))
         events.append((answered, '/smc_controller/reference', ref))
         if k % 61 == 3:
             answered += 10
             events.append((answered, '/smc_controller/reference', ref))
     events.sort(key=lambda e: e[0])
     with BagWriter(path, chunk_size=3000) as bag:
-        bag.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
-        bag.add_topic('/smc_controller/reference', 'sensor_msgs/msg/JointState')
+        for topic in ('/joint_states', '/smc_controller/reference', '/smc_controller/motion'):
+            bag.add_topic(topic, 'sensor_msgs/msg/JointState')
         for log, topic, data in events:
             bag.write(topic, data, log)
-    return path
+    want = []
+    for i, (ep, start) in enumerate(starts):
+        nxt = starts[i + 1] if i + 1 < len(starts) else None
+        rows = [r for r in epochs[ep] if r[0] >= start
+                and (nxt is None or nxt[0] != ep or r[0] < nxt[1])]
+        st = np.array([r[0] for r in rows])
+        q, dq, eff, q_d, dq_d = (np.array([r[j] for r in rows]) for j in range(1, 6))
+        u = np.vstack((eff[1:], eff[-1:]))  # the next row's effort; the last: the row before's
+        t = st * 1e-9 - start * 1e-9
+        want.append((start, q[0] - q_d[0], evaluate(t, q, dq, q_d, dq_d, u)))
+    return path, want
+
+
+def _check_motions(got, want):
+    assert len(got) == len(want)
+    for g, (start, e0, m) in zip(got, want):
+        assert g.t0 == start * 1e-9
+        np.testing.assert_array_equal(g.e0, e0)
+        for f in ('max_abs_velocity', 'max_abs_acceleration', 'final_abs_error',
+                  'largest_rise', 'max_abs_torque'):
+            np.testing.assert_array_equal(getattr(g.metrics, f), getattr(m, f), err_msg=f)
+        # sums: equal up to their order of summation (windows split them)
+        np.testing.assert_allclose(g.metrics.itae, m.itae, rtol=1e-12)
+        np.testing.assert_allclose(g.metrics.chattering, m.chattering, rtol=1e-12)
+        assert g.metrics.duration == m.duration
 
 
 @pytest.mark.parametrize('window_messages', [1, 64, 10**7])
-def test_streamed_join_at_window_seams(tmp_path, window_messages, monkeypatch):
-    path = _lockstep_like_bag(tmp_path / 'seams')
-    want = _eager(path)
-    assert want['samples'] > 800
-    _refuse_whole_reads(monkeypatch)
-    _same_doc(want, rp.report(rp.summarize_bag(path, window_messages=window_messages)))
+@pytest.mark.parametrize('case', [{}, {'restart_at': 500}, {'target_at': 300},
+                                  {'restart_at': 600, 'target_at': 250}])
+def test_join_at_window_seams_and_motion_starts(tmp_path, window_messages, case):
+    path, want = _lockstep_like_bag(tmp_path / 'seams', **case)
+    got = rp.summarize_bag(path, window_messages=window_messages)
+    _check_motions(got, want)
+    assert [g.cause for g in got][0] == 'first'
+    if 'restart_at' in case:
+        assert 'restart' in [g.cause for g in got]
+    if 'target_at' in case:
+        assert 'motion topic' in [g.cause for g in got]
 
 
-def test_a_bag_the_stream_cannot_join_is_read_whole(tmp_path, monkeypatch):
-    """Two motions in one bag (stamps start again): the stream gives way to the whole-bag
-    join, so the numbers are still run_from_bag's."""
-    path = _lockstep_like_bag(tmp_path / 'two', restart_at=500)
-    want = _eager(path)
-    whole = []
-    real = rp.read_bag
-    monkeypatch.setattr(rp, 'read_bag', lambda *a, **k: whole.append(1) or real(*a, **k))
-    got = rp.report(rp.summarize_bag(path, window_messages=64))
-    assert whole == [1]
-    _same_doc(want, got)
-
-
-def test_itae_report_streams_without_plot_and_gives_the_same_numbers(run_bag, tmp_path):
-    _, path, sc = run_bag
-    docs = []
-    for extra in ([], ['--plot', tmp_path / 'plots']):
-        out = tmp_path / f'r{len(docs)}.json'
-        res = _report(path, '--params-file', sc.path, '--json', out, *extra)
-        assert res.returncode == 0, res.stderr
-        docs.append(json.loads(out.read_text()))
-    _same_doc(docs[1], docs[0])
+def test_itae_report_json_per_motion_and_motion_option(tmp_path):
+    path, want = _lockstep_like_bag(tmp_path / 'three', restart_at=600, target_at=250)
+    res = _report(path, '--json', tmp_path / 'all.json')
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.count('motion ') >= 3 and 'motion 3 of 3' in res.stdout
+    doc = json.loads((tmp_path / 'all.json').read_text())
+    assert [m['start'] for m in doc['motions']] == [w[0] * 1e-9 for w in want]
+    assert [m['motion'] for m in doc['motions']] == [1, 2, 3]
+    res = _report(path, '--motion', '2', '--json', tmp_path / 'two.json')
+    assert res.returncode == 0, res.stderr
+    two = json.loads((tmp_path / 'two.json').read_text())
+    assert 'motions' not in two and two == doc['motions'][1]
+    assert two['t0'] == two['start'] and two['joints'][0]['itae'] == want[1][2].itae[0]
+    res = _report(path, '--motion', '4')
+    assert res.returncode == 2 and 'holds 3 motions' in res.stderr
 
 
 def test_metrics_accumulator_equals_evaluate_for_any_split():
@@ -234,9 +267,9 @@ def test_metrics_accumulator_equals_evaluate_for_any_split():
     np.testing.assert_array_equal(want.final_abs_error, np.abs(e[-1]))
 
 
-def test_a_name_that_becomes_ambiguous_is_refused_as_whole(tmp_path):
-    """'joint_states' means /arm1/joint_states until /arm2/joint_states appears: the whole-bag
-    join refuses the name, so the streamed one must too (not report the windows before)."""
+def test_a_name_that_becomes_ambiguous_is_refused(tmp_path):
+    """'joint_states' means /arm1/joint_states until /arm2/joint_states appears: the join
+    refuses the name with a clear error (not a report on the windows before)."""
     names = ['a']
     with BagWriter(tmp_path / 'two_arms', chunk_size=2000) as bag:
         for topic in ('/arm1/joint_states', '/arm2/joint_states', '/smc_controller/reference'):
@@ -249,7 +282,58 @@ def test_a_name_that_becomes_ambiguous_is_refused_as_whole(tmp_path):
                           cdr.joint_state(stamp, names, [-5.0], [0.0], [2.0]), log + 1)
             bag.write('/smc_controller/reference', cdr.joint_state(stamp, names, [0.0], [0.0]),
                       log + 2)
-    with pytest.raises(rp.ReportError, match="no topic 'joint_states'"):
-        _eager(tmp_path / 'two_arms')
-    with pytest.raises(rp.ReportError, match="no topic 'joint_states'"):
-        rp.summarize_bag(tmp_path / 'two_arms', window_messages=64)
+    for wm in (64, 10**7):
+        with pytest.raises(rp.ReportError, match="no topic 'joint_states': ambiguous"):
+            rp.summarize_bag(tmp_path / 'two_arms', window_messages=wm)
+
+
+def _motion_specs(rate=1000):
+    """Three motions (two targets live, then a restarted plant) of 1.5 s each at `rate`."""
+    from tvsl_control.bench.bagfile import MotionSpec
+    n = int(1.5 * rate)
+    T_ns = 1_000_000_000 // rate
+    return [MotionSpec(0, n, (0.5, -0.3, 0.05), (0.0, 0.0, 0.0)),
+            MotionSpec(n * T_ns, n, (-0.4, 0.2, -0.02), (0.3, -0.1, 0.1)),
+            MotionSpec(0, n, (0.25, 0.25, 0.01), (-0.2, 0.4, 0.0))]
+
+
+@pytest.mark.parametrize('motion_topic', [True, False])
+def test_each_motion_equals_that_motion_recorded_alone(tmp_path, motion_topic):
+    """A bag of three motions (new target live, restart) reports what each bag of one motion
+    reports: ITAE to 1e-9 relative (sums split differently), peaks bit for bit. Without the
+    motion topic the boundaries come from the reference jump and the stamps going back."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from tvsl_control.bench.bagfile import write_motions_bag
+    specs = _motion_specs()
+    write_motions_bag(tmp_path / 'all', specs, motion_topic=motion_topic)
+    got = rp.summarize_bag(tmp_path / 'all', window_messages=500)
+    assert [g.cause for g in got] == ['first', 'motion topic' if motion_topic
+                                      else 'new reference', 'restart']
+    if motion_topic:  # the motion messages, read by a reader we did not write
+        with open(next((tmp_path / 'all').glob('*.mcap')), 'rb') as fh:
+            msgs = [(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, list(m.position))
+                    for _, ch, _, m in make_reader(fh, decoder_factories=[DecoderFactory()])
+                    .iter_decoded_messages(topics=['/smc_controller/motion'])]
+        assert [s for s, _ in msgs] == [int(g.t0 * 1e9) for g in got]
+        np.testing.assert_allclose([p for _, p in msgs], [g.e0 for g in got], rtol=0, atol=0)
+    for i, spec in enumerate(specs):
+        write_motions_bag(tmp_path / f'm{i}', [spec], motion_topic=motion_topic)
+        alone, = rp.summarize_bag(tmp_path / f'm{i}')
+        g = got[i]
+        assert (g.t0, g.samples) == (alone.t0, alone.samples) and g.samples == spec.samples
+        np.testing.assert_array_equal(g.e0, alone.e0)
+        for f in ('max_abs_velocity', 'max_abs_acceleration', 'final_abs_error',
+                  'largest_rise', 'max_abs_torque'):
+            np.testing.assert_array_equal(getattr(g.metrics, f), getattr(alone.metrics, f), f)
+        np.testing.assert_allclose(g.metrics.itae, alone.metrics.itae, rtol=1e-9)
+        assert g.metrics.duration == alone.metrics.duration
+
+
+def test_a_smooth_reference_is_one_motion(tmp_path):
+    """No motion topic and a sinusoid reference (paper 001's tracking): no false boundary."""
+    from tvsl_control.bench.bagfile import write_pipeline_bag
+    write_pipeline_bag(tmp_path / 'sine', duration=20.0, check=5)
+    got = rp.summarize_bag(tmp_path / 'sine', window_messages=1000)
+    assert len(got) == 1 and got[0].samples == 20000

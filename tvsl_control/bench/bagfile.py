@@ -11,6 +11,8 @@ as a template and the numbers are written into copies of it with numpy.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..bag import cdr
@@ -137,4 +139,83 @@ def bag_size(directory) -> int:
     return sum(p.stat().st_size for p in Path(directory).glob('*.mcap'))
 
 
-__all__ = ['write_pipeline_bag', 'bag_size', 'NAMES']
+
+
+# ---------------------------------------------------------------- bags of several motions
+
+MOTION = '/smc_controller/motion'
+
+
+@dataclass(frozen=True)
+class MotionSpec:
+    """One set-point motion of `write_motions_bag`: `samples` states at 1/rate from stamp
+    `start_ns` (a restart begins again at a lower stamp), from e(0) = `e0` to `target`."""
+
+    start_ns: int
+    samples: int
+    e0: tuple
+    target: tuple
+
+
+def _motion_signals(k: np.ndarray, T: float, spec: MotionSpec):
+    """Signals of a set-point motion at its samples k (0 = t = 0): q_d constant, e decaying
+    with a small ripple (so the peaks are not at t = 0 alone), torque from e and de."""
+    t = (k * T)[:, None]
+    e0 = np.asarray(spec.e0, float)
+    e = e0 * np.exp(-2.0 * t) * (1.0 + 0.02 * np.sin(9.0 * t))
+    de = e0 * np.exp(-2.0 * t) * (-2.0 * (1.0 + 0.02 * np.sin(9.0 * t)) + 0.18 * np.cos(9.0 * t))
+    q_d = np.broadcast_to(np.asarray(spec.target, float), e.shape)
+    u = -20.0 * e - 3.0 * de + 0.5 * np.sin(40.0 * t)
+    return q_d + e, de, q_d, np.zeros_like(e), u
+
+
+def write_motions_bag(directory, motions, *, rate: float = 1000.0, motion_topic: bool = True,
+                      log_start_ns: int = 1_000_000_000) -> int:
+    """A pipeline bag (the four topics of `write_pipeline_bag`, 3 joints) holding `motions`
+    one after the other, and, with `motion_topic`, one /smc_controller/motion message per
+    motion start as smc_controller publishes it (logged just before its reference). Log
+    times advance by 1/rate per state across all motions (a restart goes back in stamps
+    only). Returns the number of messages."""
+    T = 1.0 / rate
+    T_ns = int(round(T * 1e9))
+    js, ref, cmd = _JointStateStream(3), _JointStateStream(2), _CommandStream()
+    count = 0
+    log0 = log_start_ns
+    with BagWriter(directory, overwrite=True) as bag:
+        bag.add_topic(STATES, 'sensor_msgs/msg/JointState')
+        bag.add_topic(COMMANDS, 'std_msgs/msg/Float64MultiArray')
+        bag.add_topic(REFERENCE, 'sensor_msgs/msg/JointState')
+        bag.add_topic(SLIDING, 'sensor_msgs/msg/JointState')
+        if motion_topic:
+            bag.add_topic(MOTION, 'sensor_msgs/msg/JointState')
+        write = bag.write
+        for spec in motions:
+            prev_u = np.zeros(3)
+            for b0 in range(0, spec.samples, _BLOCK):
+                k = np.arange(b0, min(spec.samples, b0 + _BLOCK))
+                q, dq, q_d, dq_d, u = _motion_signals(k, T, spec)
+                stamp = spec.start_ns + k * T_ns
+                applied = np.vstack([prev_u[None], u[:-1]])
+                prev_u = u[-1]
+                s = dq - dq_d + 3.0 * (q - q_d)
+                lam = np.broadcast_to([3.0, 3.0, 3.0], s.shape)
+                rows = (js.encode(stamp, [q, dq, applied]), ref.encode(stamp, [q_d, dq_d]),
+                        js.encode(stamp, [s, lam, 5.0 + np.abs(s)]), cmd.encode(u))
+                if b0 == 0 and motion_topic:
+                    e0 = q[0] - q_d[0]
+                    write(MOTION, cdr.joint_state(int(stamp[0]), NAMES, e0, dq[0] - dq_d[0]),
+                          log0)
+                states, refs, slid, cmds = rows
+                for i in range(len(k)):
+                    log = log0 + int(k[i]) * T_ns
+                    write(STATES, states[i].tobytes(), log)
+                    write(REFERENCE, refs[i].tobytes(), log)
+                    write(SLIDING, slid[i].tobytes(), log)
+                    write(COMMANDS, cmds[i].tobytes(), log + 1000)
+                count += 4 * len(k)
+            count += int(motion_topic)
+            log0 += spec.samples * T_ns
+    return count
+
+
+__all__ = ['write_pipeline_bag', 'write_motions_bag', 'MotionSpec', 'bag_size', 'NAMES']

@@ -1,9 +1,18 @@
 """itae_report: offline evaluation of a bag -- ITAE per joint (eq. 11), constraint checks, plots.
 
-    itae_report BAG [--json FILE] [--plot DIR] [--overwrite] [--params-file SCENARIO.yaml]
-                    [--v-max V1,V2] [--a-max A1,A2] [--c-f C1,C2] [--window S]
+    itae_report BAG [--json FILE] [--plot DIR] [--motion N] [--overwrite]
+                    [--params-file SCENARIO.yaml] [--v-max V1,V2] [--a-max A1,A2] [--c-f C1,C2]
+                    [--window S]
 
-t is measured from the motion start (the first state smc_controller answered). Limits for the
+Motions are the unit of the report: a motion starts at the first answered state, at each
+``smc_controller/motion`` message (the controller's motion starts: a new target set live, a
+restarted plant), where stamps go back (a restarted plant), and, in a bag without the motion
+topic, where the reference jumps (a new target); see tvsl_control.join. One row block per
+motion (start stamp, e(0), the design, ITAE vs eq. (12), peaks, verdicts); --motion N (1-based)
+reports that motion alone. --json holds the single-motion document for one motion (or with
+--motion), else ``{"motions": [{...the single-motion keys..., "start": ...}, ...]}``.
+
+t is measured from each motion's start. Limits for the
 verdicts come from --v-max/--a-max, or from the smc_controller section of --params-file; with
 c_f known the report also gives paper 000's closed-form ITAE (eq. 12) over the same horizon.
 
@@ -13,9 +22,9 @@ replaced unless --overwrite: the report then writes nothing and exits 2. A bag t
 read (missing, empty, corrupt) is a one-line error and exit 2; a bag cut short by a crash is
 read up to its last complete chunk.
 
-Without --plot the bag is streamed (read, joined and evaluated window by window), so a bag of
-hours takes about 0.2 GB; with --plot the whole run is held in memory for the figures
-(about 2.5 GB for a 1-hour 1 kHz bag).
+The bag is streamed (read, joined and evaluated window by window): memory holds one reader
+window, the rows not yet final (about 2 s of log time) and a few numbers per motion, whatever
+the bag's length.
 """
 from __future__ import annotations
 
@@ -27,10 +36,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bag.reader import read_bag
 from ..core.metrics import ACCELERATION_WINDOW
 from ..core.scenario import ScenarioError, load_scenario
-from ..report import Limits, ReportError, format_table, report, run_from_bag, summarize_bag
+from ..report import (Limits, ReportError, format_motions, report_motions, runs_from_bag,
+                      summarize_bag)
 
 #: What --plot DIR receives (plots.plot_run's names; a figure without data is skipped).
 PLOT_FILES = ('positions.png', 'errors.png', 'velocities.png', 'accelerations.png',
@@ -117,6 +126,8 @@ def main(argv=None) -> int:
     ap.add_argument('--c-f', type=_floats)
     ap.add_argument('--window', type=float, default=ACCELERATION_WINDOW,
                     help='acceleration window [s] (default 0.02)')
+    ap.add_argument('--motion', type=int, metavar='N',
+                    help='report (and plot) only the N-th motion of the bag (1-based)')
     args = ap.parse_args(argv)
     existing = _existing_outputs(args)
     if existing and not args.overwrite:
@@ -125,17 +136,23 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     try:
-        if args.plot:             # the figures need the whole run in memory
-            with read_bag(args.bag) as bag:
-                run = run_from_bag(bag)
-        else:                     # the numbers alone: streamed, memory bounded by a window
-            run = summarize_bag(args.bag, window=args.window)
-        limits = limits_from(args, len(run.names))
-        doc = report(run, limits, window=args.window)
+        motions = summarize_bag(args.bag, window=args.window)
+        if args.motion is not None:
+            if not 1 <= args.motion <= len(motions):
+                raise ReportError(f'--motion {args.motion}: the bag holds {len(motions)} '
+                                  f'motion{"s" if len(motions) != 1 else ""} (1 to '
+                                  f'{len(motions)})')
+            motions = [motions[args.motion - 1]]
+        limits = limits_from(args, len(motions[0].names))
+        doc = report_motions(motions, limits)
+        run = None
+        if args.plot:
+            runs = runs_from_bag(args.bag)
+            run = runs[(args.motion or 1) - 1]
     except (ReportError, ScenarioError, ValueError, OSError) as exc:
         print(f'itae_report: {args.bag}: {exc}', file=sys.stderr)
         return 2
-    print(format_table(doc))
+    print(format_motions(doc))
     try:
         _write_outputs(args, doc, run, limits, existing)
     except OSError as exc:
