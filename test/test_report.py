@@ -337,3 +337,46 @@ def test_a_smooth_reference_is_one_motion(tmp_path):
     write_pipeline_bag(tmp_path / 'sine', duration=20.0, check=5)
     got = rp.summarize_bag(tmp_path / 'sine', window_messages=1000)
     assert len(got) == 1 and got[0].samples == 20000
+
+
+def test_plot_envelope_is_the_min_and_max_of_each_column(tmp_path):
+    """--plot's bounded figures: per bin of the time axis, the envelope holds exactly the
+    minimum and maximum of the samples in it (computed here with a mask per bin), for pieces
+    fed in any split; the windowed acceleration's too (against metrics.windowed_acceleration)."""
+    from tvsl_control.envelope import Envelopes
+    from tvsl_control.join import MotionStart, Rows
+    rng = np.random.default_rng(3)
+    m, n, cols = 20000, 2, 50
+    stamp = np.arange(m, dtype=np.int64) * 1_000_000 + 5_000_000_000
+    q, dq, q_d, dq_d, u, s = rng.normal(size=(6, m, n))
+    t = stamp * 1e-9 - stamp[0] * 1e-9
+    env = Envelopes([0], [t[-1]], [m], columns=cols)
+    env.start(MotionStart(0, int(stamp[0]), 'first'), ('a', 'b'))
+    for lo, hi in zip([0, 7, 3000, 3001], [7, 3000, 3001, m]):
+        sl = slice(lo, hi)
+        env.add(Rows(stamp[sl], q[sl], dq[sl], q_d[sl], dq_d[sl], u[sl], s[sl], s[sl], s[sl]))
+    env.end()
+    out = env.arrays()
+    w = t[-1] / cols
+    ta, dde = M.windowed_acceleration(t, dq - dq_d)
+    for key, (x, y) in out.items():
+        xs, ys = {'q': (t, q), 'e': (t, q - q_d), 'de': (t, dq - dq_d), 'u': (t, u),
+                  's': (t, s), 'q_d': (t, q_d), 'dde': (ta, dde)}[key]
+        b = np.minimum((xs / w).astype(int), cols - 1)
+        assert len(x) == 2 * cols
+        for k in range(cols):
+            np.testing.assert_array_equal(y[2 * k], ys[b == k].min(axis=0), err_msg=key)
+            np.testing.assert_array_equal(y[2 * k + 1], ys[b == k].max(axis=0), err_msg=key)
+
+
+def test_plot_of_a_bag_of_several_motions(tmp_path):
+    from tvsl_control.bench.bagfile import write_motions_bag
+    write_motions_bag(tmp_path / 'all', _motion_specs())
+    res = _report(tmp_path / 'all', '--plot', tmp_path / 'p')
+    assert res.returncode == 0, res.stderr
+    assert len(list((tmp_path / 'p').glob('*.png'))) == 6
+    res = _report(tmp_path / 'all', '--plot', tmp_path / 'p2', '--motion', '3', '--c-f', '1',
+                  '--v-max', '2', '--a-max', '4')
+    assert res.returncode == 0, res.stderr
+    assert 'motion 3 of 3' in res.stdout and 'design' in res.stdout
+    assert len(list((tmp_path / 'p2').glob('*.png'))) == 6

@@ -43,36 +43,47 @@ def plot_run(run, out_dir, limits=None, label: str = '', prismatic=()) -> list[P
     prismatic : sequence of bool, optional
         Per joint: True for a prismatic joint (units m, N instead of rad, N m).
     """
+    ta, dde = run.windowed_acceleration()
+    t = run.t
+    series = {'q': (t, run.q), 'q_d': (t, run.q_d), 'e': (t, run.q - run.q_d),
+              'de': (t, run.dq - run.dq_d), 'dde': (ta, dde), 'u': (t, run.u), 's': (t, run.s)}
+    return plot_series(series, run.names, out_dir, limits, label, prismatic,
+                       e0=run.q[0] - run.q_d[0])
+
+
+def plot_series(series: dict, names, out_dir, limits=None, label: str = '', prismatic=(),
+                e0=None, starts=()) -> list[Path]:
+    """`plot_run`'s figures from {series: (x [s], y (m, n))} (q, q_d, e, de, dde, u, s): a
+    run's arrays or the bounded envelopes of tvsl_control.envelope. `e0` (one motion) draws
+    paper 000's ideal motion with `limits.c_f`; `starts` [s] marks motion starts."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    n = len(run.names)
-    t = run.t
-    e, de = run.q - run.q_d, run.dq - run.dq_d
-    ta, dde = run.windowed_acceleration()
-    e0 = e[0]
+    n = len(names)
     ideal = None
-    if limits is not None and limits.c_f is not None:
+    if limits is not None and limits.c_f is not None and e0 is not None:
+        t = np.unique(series['e'][0])
         ideal = []
         for i in range(n):
             if abs(e0[i]) < 1e-12:
                 ideal.append(None)
                 continue
             d = dz.design_line(e0[i], limits.v_max[i], limits.a_max[i], limits.c_f[i])
-            ideal.append(dz.error_on_line(t, d.A, e0[i], d.c_f))
+            ideal.append((t, dz.error_on_line(t, d.A, e0[i], d.c_f)))
     sfx = f' ({label})' if label else ''
     lin = [bool(p) for p in prismatic] + [False] * (n - len(prismatic))
     unit = lambda i, ang, ln: ln if lin[i] else ang  # noqa: E731
     paths = []
     specs = [
-        ('positions', 'Tracking: q and q_d' + sfx, t, run.q, ('q', 'rad', 'm'), None, None),
-        ('errors', 'Tracking error e = q - q_d' + sfx, t, e, ('e', 'rad', 'm'), 0, None),
-        ('velocities', 'Error velocity de' + sfx, t, de, ('de', 'rad/s', 'm/s'), 1, 'v_max'),
-        ('accelerations', 'Error acceleration dde (mean over 20 ms)' + sfx, ta, dde,
+        ('positions', 'Tracking: q and q_d' + sfx, 'q', ('q', 'rad', 'm'), None, None),
+        ('errors', 'Tracking error e = q - q_d' + sfx, 'e', ('e', 'rad', 'm'), 0, None),
+        ('velocities', 'Error velocity de' + sfx, 'de', ('de', 'rad/s', 'm/s'), 1, 'v_max'),
+        ('accelerations', 'Error acceleration dde (mean over 20 ms)' + sfx, 'dde',
          ('dde', 'rad/s$^2$', 'm/s$^2$'), 2, 'a_max'),
-        ('torques', 'Applied torque u' + sfx, t, run.u, ('u', 'N m', 'N'), None, None),
-        ('sliding', 'Sliding variable s' + sfx, t, run.s, ('s', 'rad/s', 'm/s'), None, None),
+        ('torques', 'Applied torque u' + sfx, 'u', ('u', 'N m', 'N'), None, None),
+        ('sliding', 'Sliding variable s' + sfx, 's', ('s', 'rad/s', 'm/s'), None, None),
     ]
-    for fname, title, x, y, (sym, ang, ln), ideal_k, lim_name in specs:
+    for fname, title, key, (sym, ang, ln), ideal_k, lim_name in specs:
+        x, y = series[key]
         if not np.any(np.isfinite(y)):
             continue
         fig, axes = _panels(n, title)
@@ -80,19 +91,25 @@ def plot_run(run, out_dir, limits=None, label: str = '', prismatic=()) -> list[P
             ylabel = f'{sym} [{unit(i, ang, ln)}]'
             ax.plot(x, y[:, i], lw=1.0, label='measured' if fname != 'positions' else 'q')
             if fname == 'positions':
-                ax.plot(t, run.q_d[:, i], 'k--', lw=1.0, label='q_d')
+                xd, yd = series['q_d']
+                ax.plot(xd, yd[:, i], 'k--', lw=1.0, label='q_d')
             if ideal is not None and ideal_k is not None and ideal[i] is not None:
-                ax.plot(t, ideal[i][ideal_k], 'k:', lw=1.2, label='paper 000 eqs. (7)-(10)')
+                ax.plot(ideal[i][0], ideal[i][1][ideal_k], 'k:', lw=1.2,
+                        label='paper 000 eqs. (7)-(10)')
             if limits is not None and lim_name is not None:
                 lim = float(getattr(limits, lim_name)[i])
                 if np.isfinite(lim):
                     for sgn in (1, -1):
                         ax.axhline(sgn * lim, color='r', ls='--', lw=0.8,
                                    label=lim_name if sgn > 0 else None)
-            ax.set_ylabel(f'{run.names[i]}\n{ylabel}')
+            for k, x0 in enumerate(starts):
+                ax.axvline(x0, color='0.5', ls=':', lw=0.8,
+                           label='motion start' if k == 0 else None)
+            ax.set_ylabel(f'{names[i]}\n{ylabel}')
             ax.grid(True, alpha=0.3)
             ax.legend(loc='upper right', fontsize=7)
-        axes[-1].set_xlabel('t [s] since the motion start')
+        axes[-1].set_xlabel('t [s] since the motion start' if not starts else
+                            't [s] since the first motion start (motions end to end)')
         paths.append(_save(fig, out / f'{fname}.png'))
     return paths
 

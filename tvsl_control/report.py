@@ -225,13 +225,14 @@ _CAUSE = {'first': 'the first answered state', 'motion topic': 'smc_controller/m
           'new reference': 'the reference jumped: a new target'}
 
 
-def format_motions(doc: dict) -> str:
+def format_motions(doc: dict, total: int | None = None) -> str:
     """`format_table` per motion of `report_motions`' document, each headed by its start,
-    e(0) and, where c_f is known, the design (A, t_f, branch) of each joint."""
+    e(0) and, where c_f is known, the design (A, t_f, branch) of each joint; `total`: the
+    bag's motion count (default: the document's)."""
     docs = doc['motions'] if 'motions' in doc else [doc]
     out = []
     for d in docs:
-        head = (f'motion {d["motion"]} of {len(docs)}: start at stamp {d["start"]:.6f} s '
+        head = (f'motion {d["motion"]} of {total or len(docs)}: start at stamp {d["start"]:.6f} s '
                 f'({_CAUSE.get(d["cause"], d["cause"])}), e(0) = '
                 + ', '.join(f'{j["e0"]:.6g}' for j in d['joints']))
         design = [f'{j["name"]}: A = {j["A"]:.6g} 1/s^2, t_f = {j["t_f"]:.6g} s ({j["branch"]})'

@@ -7,6 +7,7 @@ and the peak RSS is the child's alone (os.wait4). Worker modes of this module::
     python -m tvsl_control.bench.bag_figures phases BAG       # whole-bag path, phases, JSON
     python -m tvsl_control.bench.bag_figures streamed BAG     # streamed report, profile, JSON
     python -m tvsl_control.bench.bag_figures mcap BAG LIMIT   # baseline decode, JSON
+    python -m tvsl_control.bench.bag_figures update [--quick] # the 21-motion figure, spliced
 """
 from __future__ import annotations
 
@@ -70,25 +71,19 @@ def _rss_mb() -> tuple[float, float]:
 
 
 def _phases(bag_path: str) -> dict:
-    """The whole-bag path (what `itae_report --plot` does before drawing), phase by phase."""
+    """The whole bag in memory (every motion as whole arrays, as `itae_report --plot` held it
+    before the envelopes), phase by phase."""
     marks = []
     t0 = time.perf_counter()
 
     def mark(name):
         marks.append((name, time.perf_counter() - t0, *_rss_mb()))
-    from ..bag.reader import read_bag
-    from ..report import report, run_from_bag
+    from ..report import report, runs_from_bag
     mark('import')
-    bag = read_bag(bag_path)
-    mark('index (read_bag)')
-    for topic in JOINT_STATE_TOPICS:
-        bag.joint_states(topic)
-        mark(f'decode {topic}')
-    run = run_from_bag(bag)
-    mark('run_from_bag')
-    bag.close()
-    mark('close')
-    report(run)
+    runs = runs_from_bag(bag_path)
+    mark('runs_from_bag (join, whole arrays)')
+    for run in runs:
+        report(run)
     mark('report')
     return {'marks': marks}
 
@@ -203,7 +198,7 @@ def itae_report_figure(ctx) -> Result:
             bp99, '<= 10 s' + ('' if scale == 1 else ' (for 1 h)'),
             med <= 10.0 if scale == 1 else None, samples=repeat),
         Row('itae_report', f'peak RSS of that process ({label})', *median_p99(rss), 'MB',
-            'before: the whole bag in memory (read_bag, run_from_bag, report)',
+            'the whole bag in memory (runs_from_bag, report)',
             *median_p99(whole_rss), '< 1 GB' + ('' if scale == 1 else ' (for 1 h)'),
             float(np.median(rss)) < 1024 if scale == 1 else None, samples=repeat),
         Row('itae_report', f'before: the whole bag in memory, child process ({label})',
@@ -231,8 +226,8 @@ FILE` {repeat} times as a child process: wall time from the parent, peak RSS fro
 peak RssAnon sampled every 10 ms from /proc (median of the runs: {np.median(anon):.0f} MB). RSS
 counts the pages of the memory-mapped bag that were touched (file-backed, reclaimable page
 cache); RssAnon is the process's own memory. Before (same run, alternating with the streamed
-runs): the previous design, the whole bag indexed and decoded and a `Run` built
-(`bag_figures phases`, which is still what `itae_report --plot` does before drawing).
+runs): the whole bag held in memory, every motion as whole arrays (`report.runs_from_bag`,
+`bag_figures phases`; what `itae_report --plot` did before its envelopes).
 
 Baseline: mcap-ros2-support's decoder (`make_reader(...).iter_decoded_messages`) message by
 message, building the same per-topic arrays (stamp, log time, position, velocity, effort) as
@@ -242,14 +237,14 @@ report, so it is a lower bound of what an itae_report on that decoder would take
 
 The design change: without `--plot`, `itae_report` streams (`report.summarize_bag`). The bag
 is walked in windows of whole chunks of about 131 k messages (`reader.iter_windows`, each a
-`Bag` over its messages, decoded by the same vectorised code); `_StreamJoin` joins states and
-reference by stamp as `run_from_bag` does and emits the rows whose stamp both topics have
-passed (each topic's stamps must not decrease; a bag that breaks this, say two runs in one,
-is read whole instead, same numbers); `core.metrics.MetricsAccumulator` keeps the ITAE,
-maxima, the running minimum of |e| and a 20 ms carry for the windowed acceleration. `evaluate`
-is the accumulator with one piece, so both paths share the code: test_report.py holds the
-streamed report to the whole-bag one (1e-12, sums; maxima bit for bit) for windows of 1 chunk
-to the whole bag, on a bag with re-sent states, unanswered states, late and repeated answers.
+`Bag` over its messages, decoded by the same vectorised code); the one join
+(`tvsl_control.join`) joins states and reference by stamp and emits the rows whose stamp both
+topics have passed, motion by motion (stamps going back start a new epoch: a restart);
+`core.metrics.MetricsAccumulator` keeps the ITAE, maxima, the running minimum of |e| and a
+20 ms carry for the windowed acceleration. test_report.py holds the join to expectations
+computed from what its test bags hold (1e-12, sums; maxima bit for bit) for windows of 1
+chunk to the whole bag, on a bag with re-sent states, unanswered states, late and repeated
+answers, a new target and a restart.
 The sliding topic is not decoded (the report's numbers do not use it). Memory no longer grows
 with the bag, and the small window arrays are reused by the allocator instead of being
 faulted in anew (a new process touching 1 GiB of fresh numpy memory takes {touch_s:.2f} s on
@@ -275,5 +270,179 @@ copies. Before those, on the 1-hour bag: 16.8 s wall, 5.1 GB peak RSS.
     return Result(rows, details)
 
 
+# ---------------------------------------------------------------- several motions in one bag
+
+#: The multi-motion bag: 21 motions, the 12th after a restart (stamps from 0 again).
+MOTIONS = 21
+RESTART_AT = 11
+
+
+def motion_specs(duration: float, rate: float = 1000.0) -> list:
+    """21 set-point motions filling `duration` [s]: a new target for each (set live: stamps
+    go on), the 12th after a restarted plant (stamps from 0)."""
+    from .bagfile import MotionSpec
+    rng = np.random.default_rng(15)
+    T_ns = int(round(1e9 / rate))
+    per = int(round(duration * rate)) // MOTIONS
+    specs, start = [], 0
+    for i in range(MOTIONS):
+        if i == RESTART_AT:
+            start = 0
+        e0 = tuple(rng.uniform(-0.6, 0.6, 3).round(6))
+        target = tuple(rng.uniform(-1.0, 1.0, 3).round(6))
+        specs.append(MotionSpec(start, per, e0, target))
+        start += per * T_ns
+    return specs
+
+
+_PEAKS = ('max_abs_velocity', 'max_abs_acceleration', 'final_abs_error', 'largest_rise',
+          'max_abs_torque')
+
+
+def _compare_alone(multi_bag: str, specs, tmpdir: str) -> dict:
+    """Each motion of the multi-motion bag against that motion recorded alone (a bag of its
+    own, same stamps and values): the largest relative ITAE difference, the peaks that
+    differ bit for bit, and the row count."""
+    import shutil
+
+    from ..report import summarize_bag
+    from .bagfile import write_motions_bag
+    got = summarize_bag(multi_bag)
+    worst, differ, other = 0.0, 0, 0
+    for i, spec in enumerate(specs):
+        d = os.path.join(tmpdir, f'alone_{i}')
+        write_motions_bag(d, [spec])
+        alone, = summarize_bag(d)
+        shutil.rmtree(d)
+        if i >= len(got):
+            continue
+        g = got[i]
+        a, b = alone.metrics.itae, g.metrics.itae
+        worst = max(worst, float(np.max(np.abs(a - b) / np.abs(a))))
+        differ += sum(int(np.sum(getattr(g.metrics, f) != getattr(alone.metrics, f)))
+                      for f in _PEAKS)
+        other += int((g.t0, g.samples, g.metrics.duration) != (alone.t0, alone.samples,
+                                                              alone.metrics.duration)
+                     or not np.array_equal(g.e0, alone.e0))
+    return {'rows': len(got), 'causes': [g.cause for g in got], 'itae_rel': worst,
+            'peaks_differ': differ, 'peaks': len(got) * 3 * len(_PEAKS), 'other_differ': other}
+
+
+@figure('itae_report_motions', title='`itae_report` on a 1-hour bag of 21 motions', order=61,
+        quick_note='quick mode: a 6-minute bag')
+def itae_report_motions_figure(ctx) -> Result:
+    from .bagfile import MotionSpec, write_motions_bag
+    duration = 360.0 if ctx.quick else 3600.0
+    repeat = 3
+    specs = motion_specs(duration)
+    multi = os.path.join(ctx.tmpdir, 'motions_bag')
+    single = os.path.join(ctx.tmpdir, 'single_bag')
+    t0 = time.perf_counter()
+    n_multi = write_motions_bag(multi, specs)
+    n_single = write_motions_bag(single, [MotionSpec(0, sum(sp.samples for sp in specs),
+                                                     specs[0].e0, specs[0].target)])
+    gen = time.perf_counter() - t0
+    ctx.log(f'  bags: {n_multi} and {n_single} messages, {bag_size(multi) / 1e6:.0f} MB each, '
+            f'generated in {gen:.0f} s')
+    out_json = os.path.join(ctx.tmpdir, 'report.json')
+    cli = ['-m', 'tvsl_control.cli.itae_report']
+    runs, singles, plots = [], [], []
+    for i in range(repeat):        # alternating, so that load drifts hit both alike
+        runs.append(run_child([*cli, multi, '--json', out_json, '--overwrite']))
+        singles.append(run_child([*cli, single, '--json', out_json, '--overwrite']))
+        if i < 2:
+            plots.append(run_child([*cli, multi, '--json', out_json, '--overwrite', '--plot',
+                                    os.path.join(ctx.tmpdir, 'plots')]))
+    rows_printed = sum(ln.startswith('motion ') for ln in runs[0]['stdout'].splitlines())
+    doc = json.loads(open(out_json).read())
+    check = _compare_alone(multi, specs, ctx.tmpdir)
+    wall, swall = np.array([r['wall'] for r in runs]), np.array([r['wall'] for r in singles])
+    rss, srss = np.array([r['maxrss_mb'] for r in runs]), np.array([r['maxrss_mb']
+                                                                     for r in singles])
+    pwall, prss = np.array([r['wall'] for r in plots]), np.array([r['maxrss_mb'] for r in plots])
+    cpu = np.array([r['user'] + r['sys'] for r in runs])
+    scpu = np.array([r['user'] + r['sys'] for r in singles])
+    label = f'{duration / 3600:g} h' if duration >= 3600 else f'{duration / 60:g} min'
+    full = not ctx.quick
+    med, p99 = median_p99(wall)
+    smed, sp99 = median_p99(swall)
+    ratio = med / smed
+    rows = [
+        Row('itae_report motions', f'whole CLI, {label} bag of 21 motions (20 new targets, '
+            '1 restart), child process', med, p99, 's',
+            f'the same CLI on a single-motion {label} bag', smed, sp99,
+            '<= 1.2x the single-motion bag', ratio <= 1.2, samples=repeat,
+            note=f'ratio {ratio:.2f}'),
+        Row('itae_report motions', 'CPU time (user + system) of that process', *median_p99(cpu),
+            's', 'the single-motion bag', *median_p99(scpu), '-', None, samples=repeat),
+        Row('itae_report motions', f'peak RSS of that process ({label}, 21 motions)',
+            *median_p99(rss), 'MB', 'the single-motion bag', *median_p99(srss), '< 512 MB',
+            float(np.max(rss)) < 512, samples=repeat),
+        Row('itae_report motions', f'--plot on the 21-motion bag: peak RSS ({label})',
+            *median_p99(prss), 'MB', 'without --plot (row above)', *median_p99(rss),
+            '< 512 MB', float(np.max(prss)) < 512, samples=len(plots)),
+        Row('itae_report motions', '--plot on the 21-motion bag: wall time', *median_p99(pwall),
+            's', 'without --plot', med, p99, '-', None, samples=len(plots)),
+        Row('itae_report motions', 'motion rows reported (JSON motions)',
+            float(len(doc.get('motions', [doc]))), float(len(doc.get('motions', [doc]))),
+            'rows', '-', None, None, '21', len(doc.get('motions', [doc])) == 21, samples=1),
+        Row('itae_report motions', 'each motion vs that motion recorded alone: largest '
+            'relative ITAE difference', check['itae_rel'], check['itae_rel'], '', '-', None,
+            None, '<= 1e-9', check['itae_rel'] <= 1e-9 and check['other_differ'] == 0,
+            samples=1),
+        Row('itae_report motions', f'the same: peaks differing bit for bit (of '
+            f'{check["peaks"]})', float(check['peaks_differ']), float(check['peaks_differ']),
+            '', '-', None, None, '0', check['peaks_differ'] == 0, samples=1),
+    ]
+    if not full:
+        for r in rows:
+            r.target += ' (for 1 h)' if r.target not in ('-', '21', '0', '<= 1e-9') else ''
+    causes = check['causes']
+    details = f"""
+Method: the benchmark writes two bags of the same length ({label} at 1 kHz, the four pipeline
+topics with 3 joints and `/smc_controller/motion`; BagWriter and cdr.py, {gen:.0f} s for both,
+not timed): one of 21 set-point motions of {specs[0].samples} states each -- a new target for
+every motion (stamps go on, as a `target_positions` set live gives) and a restarted plant
+before motion {RESTART_AT + 1} (stamps from 0 again) -- and one single motion of the same
+{sum(sp.samples for sp in specs)} states ({n_multi / 1e6:.1f} M and {n_single / 1e6:.1f} M
+messages). `python -m tvsl_control.cli.itae_report BAG --json FILE` runs {repeat} times on
+each, alternating, as a child process (wall time from the parent, peak RSS from `os.wait4`),
+and twice with `--plot DIR` on the 21-motion bag. The report printed {rows_printed} motion row
+blocks; the causes found: {', '.join(f'{c} x{causes.count(c)}' for c in dict.fromkeys(causes))}.
+
+Equality: each motion of the 21-motion bag is compared with a bag holding that motion alone
+(the same stamps and values, written and reported in this process one after another): ITAE
+to a relative {check['itae_rel']:.2g} (sums: the windows split them differently), the five
+peaks per joint bit for bit ({check['peaks_differ']} of {check['peaks']} differ), start, e(0),
+sample count and duration equal in {len(specs) - check['other_differ']} of {len(specs)}
+motions. test_report.py holds the same on a short bag (with and without the motion topic).
+
+Memory: the join holds one reader window (~131 k messages), the rows not yet final (2 s of
+log time, `join.LAG_NS`) and one accumulator, plus a few numbers per motion; `--plot` makes a
+second pass into min/max envelopes of 1000 columns per series (`tvsl_control.envelope`), so
+neither grows with the bag. RSS counts the touched pages of the memory-mapped bag too
+(file-backed, reclaimable). Before: `itae_report` read a bag with stamps going back whole
+(7.3 GB peak for a 1-hour-class bag, issue 15) and reported it as one motion; `--plot` held
+the whole run (~2.5 GB per hour at 1 kHz).
+"""
+    return Result(rows, details)
+
+
+# ---------------------------------------------------------------- BENCHMARKS.md, in place
+
+def update(path, quick: bool) -> int:
+    """Run the 21-motion figure (the harness's way) and splice it into `path`: its rows at
+    the end of the figures table, its section before "Changes made for speed"."""
+    from .dds_figures import splice
+    from .harness import update_benchmarks
+    return update_benchmarks(path, ['itae_report_motions'], quick, splice=splice,
+                             what='This section and its rows were',
+                             command='tvsl_control.bench.bag_figures update')
+
+
 if __name__ == '__main__':
+    if sys.argv[1:2] == ['update']:
+        from pathlib import Path
+        out = Path(__file__).resolve().parents[2] / 'BENCHMARKS.md'
+        sys.exit(update(out, '--quick' in sys.argv))
     sys.exit(_main(sys.argv[1:]))

@@ -38,10 +38,14 @@ import numpy as np
 
 from ..core.metrics import ACCELERATION_WINDOW
 from ..core.scenario import ScenarioError, load_scenario
-from ..report import (Limits, ReportError, format_motions, report_motions, runs_from_bag,
-                      summarize_bag)
+from ..envelope import Envelopes
+from ..join import SLIDING, join_bag
+from ..report import Limits, ReportError, format_motions, report_motions, summarize_bag
 
-#: What --plot DIR receives (plots.plot_run's names; a figure without data is skipped).
+#: What --plot DIR receives (plots.plot_series' names; a figure without data is skipped). The
+#: figures are drawn from a min/max envelope per pixel column (tvsl_control.envelope): a
+#: second streamed pass over the bag, in memory that does not grow with it. Several motions
+#: (no --motion) are drawn end to end, their starts marked.
 PLOT_FILES = ('positions.png', 'errors.png', 'velocities.png', 'accelerations.png',
               'torques.png', 'sliding.png')
 
@@ -105,11 +109,15 @@ def _write_outputs(args, doc, run, limits, existing) -> None:
             tmp.write_text(text + '\n')
             os.replace(tmp, path)  # replaces a symlink itself, never what it points to
     if args.plot:
-        from ..plots import plot_run
+        from ..plots import plot_series
         for p in existing:
             if p.suffix == '.png' and (p.is_symlink() or p.is_file()):
                 p.unlink()  # --overwrite: the figure is written anew, not through a link
-        for p in plot_run(run, args.plot, limits, prismatic=prismatic_joints(args, run.names)):
+        one = len(run.motions) == 1
+        starts = [] if one else [run.offsets[m.index] for m in run.motions]
+        for p in plot_series(run.arrays(), run.names, args.plot, limits,
+                             prismatic=prismatic_joints(args, run.names),
+                             e0=run.motions[0].e0 if one else None, starts=starts):
             print(f'wrote {p}')
 
 
@@ -137,6 +145,7 @@ def main(argv=None) -> int:
         return 2
     try:
         motions = summarize_bag(args.bag, window=args.window)
+        total = len(motions)
         if args.motion is not None:
             if not 1 <= args.motion <= len(motions):
                 raise ReportError(f'--motion {args.motion}: the bag holds {len(motions)} '
@@ -146,13 +155,16 @@ def main(argv=None) -> int:
         limits = limits_from(args, len(motions[0].names))
         doc = report_motions(motions, limits)
         run = None
-        if args.plot:
-            runs = runs_from_bag(args.bag)
-            run = runs[(args.motion or 1) - 1]
+        if args.plot:             # a second pass: envelopes on the time axis now known
+            picked = [m.index for m in motions]
+            run = join_bag(args.bag, Envelopes(
+                picked, [m.metrics.duration for m in motions], [m.samples for m in motions],
+                window=args.window), sliding=SLIDING)
+            run.motions = motions
     except (ReportError, ScenarioError, ValueError, OSError) as exc:
         print(f'itae_report: {args.bag}: {exc}', file=sys.stderr)
         return 2
-    print(format_motions(doc))
+    print(format_motions(doc, total))
     try:
         _write_outputs(args, doc, run, limits, existing)
     except OSError as exc:

@@ -74,8 +74,9 @@ class MetricsAccumulator:
     max |u| and the chattering.
     """
 
-    def __init__(self, window: float = ACCELERATION_WINDOW):
+    def __init__(self, window: float = ACCELERATION_WINDOW, on_acceleration=None):
         self.window = float(window)
+        self.on_acceleration = on_acceleration   # called with (start times, dde) as known
         self.samples = 0
         self._last = None         # (tau, t|e|, |e|, u) of the latest sample, (n,) arrays
 
@@ -134,6 +135,8 @@ class MetricsAccumulator:
         ahead = np.column_stack([np.interp(ts + self.window, t, v[:, j])
                                  for j in range(v.shape[1])])
         dde = (ahead - v[:k]) / self.window
+        if self.on_acceleration is not None:
+            self.on_acceleration(ts, dde)
         return np.maximum(amax, np.max(np.abs(dde), axis=0))
 
     def result(self, t0: float = 0.0) -> MotionMetrics:
