@@ -230,7 +230,9 @@ def test_itae_report_json_per_motion_and_motion_option(tmp_path):
     assert res.returncode == 0, res.stderr
     two = json.loads((tmp_path / 'two.json').read_text())
     assert 'motions' not in two and two == doc['motions'][1]
-    assert two['t0'] == two['start'] and two['joints'][0]['itae'] == want[1][2].itae[0]
+    assert two['t0'] == two['start'] == want[1][0] * 1e-9
+    # a sum: equal to the expectation up to its order of summation
+    assert two['joints'][0]['itae'] == pytest.approx(want[1][2].itae[0], rel=1e-12)
     res = _report(path, '--motion', '4')
     assert res.returncode == 2 and 'holds 3 motions' in res.stderr
 
