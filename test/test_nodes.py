@@ -264,7 +264,10 @@ def test_real_time_discrete_tvsl_keeps_eq12(ros, probe):
     # command is held, as a late one is.
     sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'lockstep:=false',
                     '-p', 'publish_clock:=false', '-p', 'duration:=0.0',
-                    '-p', f'sample_time:={period}', '-p', 'command_timeout:=1000000')
+                    '-p', f'sample_time:={period}', '-p', 'command_timeout:=1000000',
+                    # the ideal loop this test is about (each answer held over its own period);
+                    # test_command_delay covers 'arrival' and 'next_period'
+                    '-p', 'command_timing:=sample')
     ctl = None
     try:
         wait_until(lambda: states, 30.0, 'joint_states in real time')
@@ -619,7 +622,8 @@ def test_real_time_command_timeout_applies_zero_torque(ros, probe):
                                       QoSProfile(depth=10))
     probe.start()
     sim = ros.start(SIM, '--ros-args', '-p', 'lockstep:=false', '-p', 'command_timeout:=25',
-                    '-p', 'initial_positions:=[0.0, 0.0]')
+                    '-p', 'initial_positions:=[0.0, 0.0]',
+                    '-p', 'command_timing:=sample')  # whole-step efforts: the runs below
     wait_until(lambda: states, 30.0, 'joint_states')
     wait_until(lambda: pub.get_subscription_count() > 0, 10.0, 'arm_sim to subscribe')
     held = len(states)

@@ -379,7 +379,9 @@ def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe
     probe.start()
     sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'lockstep:=false',
                     '-p', 'publish_clock:=false', '-p', 'duration:=0.0',
-                    '-p', 'command_timeout:=25', '-p', 'timeout_action:=hold')
+                    '-p', 'command_timeout:=25', '-p', 'timeout_action:=hold',
+                    # today's ideal timing: the discrete TVSL as built does not take a delay
+                    '-p', 'command_timing:=sample')
     ctl_args = ('--ros-args', '--params-file', PAPER000, '-p', 'use_sim_time:=false',
                 '-p', 'law:=tvsl_discrete')
     wait_until(lambda: states, 30.0, 'joint_states')

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .command_timing import TIMINGS
 from .design import DesignError, sample_time_bound
 from .disturbance import Disturbance
 from .dsmc import DsmcLaw
@@ -79,6 +80,14 @@ PLANT_PARAMS = (
        "off: an arm under gravity falls) or 'hold' (C dq + G - D (2 w dq + w^2 (q - q_hold)), "
        'w = 20 rad/s: the position where the timeout began held, critically damped, within '
        'effort_limits)', choices=('zero', 'hold')),
+    _p('command_delay', 0, 'int', 'periods', 'd: the command answering state k is held over '
+       '[t_k+d, t_k+d+1] (lockstep; real time: d periods on top of command_timing); brakes '
+       'until the first command takes effect', live=False, low=0, high=10000),
+    _p('command_timing', 'arrival', 'string', '-', "real time: when a command takes effect: "
+       "'arrival' (when it arrives, the step integrated in pieces; after the period: from the "
+       "next one's start), 'next_period' (at the next period boundary, as ros2_control's "
+       "read-update-write), 'sample' (held over the whole period it arrived in: the ideal "
+       'loop)', live=False, choices=TIMINGS),
 )
 
 CONTROLLER_PARAMS = (

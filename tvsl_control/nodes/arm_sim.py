@@ -58,6 +58,7 @@ import time
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -65,9 +66,10 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core import integrate
+from ..core.command_timing import integrate_pieces
 from ..core.params import PLANT_PARAMS, ParameterError, build_plant
 from . import lean
+from .command_timing import PlantTiming
 from .parameters import NodeParameters, run_node
 
 RESEND_AFTER = 0.2  # s without a command before a lockstep state is published again
@@ -79,6 +81,7 @@ HOLD_OMEGA = 20.0  # rad/s: timeout_action 'hold' is a critically damped positio
 # on a busy machine). 100 lost ~2 % of the messages to a recorder under CPU contention in
 # lockstep (README, RELIABILITY); 1000 (2 s at 500 Hz) lost none, for ~3 MB.
 PUBLISH_DEPTH = 1000
+DIAGNOSTICS_PERIOD = 1.0  # s (steady clock) between DiagnosticArray messages on /diagnostics
 
 
 class Diverged(RuntimeError):
@@ -149,6 +152,13 @@ class ArmSim(Node):
                                              self._on_command, QoSProfile(depth=1))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._timing = lean.Timing()  # TVSL_TIMING_FILE: publish / command receipt times
+        # command_delay, command_timing: when each command takes effect, the measured delay
+        self._ct = PlantTiming(self._T, int(values['command_delay']),
+                               str(values['command_timing']), self._lockstep,
+                               record=self._timing.path is not None)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics,
+                                             clock=self._steady)
         self._thread = None
         self._stop = threading.Event()
         self._resend_timer = None
@@ -157,6 +167,7 @@ class ArmSim(Node):
         self.get_logger().info(
             f'{model.name}: {self._n} joints {list(model.joint_names)}, T = {self._T:g} s, '
             f'{"lockstep" if self._lockstep else "real time"}, '
+            f'command_delay {self._ct.delay}, command_timing {self._ct.timing}, '
             f'duration {"unlimited" if self._N is None else f"{self._N * self._T:g} s"}, '
             f'q(0) = {self._q.tolist()}')
 
@@ -196,20 +207,20 @@ class ArmSim(Node):
         js.velocity = self._dq.tolist()
         js.effort = self._effort
         self._timing.published()
+        self._ct.published(self._k)
         self._pub.publish(js)
         if self._clock_pub is not None:
             self._clock_msg.clock = stamp
             self._clock_pub.publish(self._clock_msg)
 
-    def _advance(self, u) -> None:
-        """Integrate state k -> k+1 with `u` held, then publish k+1; Diverged on a bad state."""
+    def _advance(self, pieces) -> None:
+        """Integrate state k -> k+1 over `pieces` (core.command_timing: the torques held, or
+        brakes), then publish k+1; Diverged on a bad state."""
         model, data, dist, lim = self._plant
-        if lim is not None:
-            u = np.clip(u, -lim, lim)
         t = self._k * self._T
         try:
-            q, dq = integrate.step(model, data, self._q, self._dq, u, t, self._T, dist,
-                                   self._substeps)
+            q, dq, u = integrate_pieces(model, data, self._q, self._dq, pieces, t, self._T,
+                                        dist, self._substeps, lim)
         except Exception as exc:  # noqa: BLE001 -- whatever the integrator raises stops the run
             raise Diverged(f'integration failed at t = {t:.6f} s: {type(exc).__name__}: {exc}') \
                 from None
@@ -222,7 +233,7 @@ class ArmSim(Node):
                            f'{self._lower.tolist()}, upper {self._upper.tolist()}')
         self._k += 1
         self._q, self._dq = q, dq
-        self._effort = u.tolist() if isinstance(u, np.ndarray) else list(u)
+        self._effort = u.tolist()
         self._publish()
 
     def _safe_torque(self) -> np.ndarray:
@@ -266,15 +277,19 @@ class ArmSim(Node):
         u = np.array(data, dtype=float)
         self._cmd_seq += 1
         self._cmd = (self._cmd_seq, u, self._k)   # k: the states published until it came
-        if not self._lockstep or self.done or not self._published:
+        if not self._lockstep:
+            self._ct.received(u)
+            return
+        if self.done or not self._published:
             return
         if self._t_first_step is None:
             self._t_first_step = time.monotonic()
         if self._N is not None and self._k >= self._N:
             self._finish()  # the last state has been answered
             return
+        self._ct.answer(self._k, u)  # held over [t_k+d, t_k+d+1]
         try:
-            self._advance(u)
+            self._advance(self._ct.take(self._k))
         except Diverged as exc:
             self._diverged(exc)
             return
@@ -303,7 +318,6 @@ class ArmSim(Node):
         self._rt_start = start
         self._publish()
         j = 0  # deadline index since `start`
-        last_seq = 0
         try:
             while not self._stop.is_set():
                 j += 1
@@ -322,10 +336,10 @@ class ArmSim(Node):
                 if self._stop.is_set():
                     break
                 cmd = self._cmd
-                if cmd is None:  # brakes on until the first command
-                    self._k += 1
-                    self._publish()
-                else:
+                fresh = self._ct.collect(self._k)
+                # brakes on until the first command takes effect (command_timing, _delay)
+                pieces = self._ct.take(self._k)
+                if cmd is not None:
                     # counted in states published, not wall time: a stall of arm_sim's own
                     # (no states went out) is no silence of the controller's
                     seq, u, k_cmd = cmd
@@ -338,14 +352,13 @@ class ArmSim(Node):
                                 f'({self._command_timeout * T:g} s): applying '
                                 + ('zero torque' if self._timeout_action == 'zero' else
                                    'the hold torque (position held, gravity compensated)'))
-                        u = self._safe_torque()
+                        pieces = self._ct.whole(self._safe_torque())
                     elif self._timed_out:
                         self._timed_out = False
                         self.get_logger().info('commands are back: applying them again')
-                    if seq == last_seq:
+                    if not fresh:
                         self._stale += 1
-                    last_seq = seq
-                    self._advance(u)
+                self._advance(pieces)
                 self._rt_steps += 1
                 if self._N is not None and self._k >= self._N:
                     self._finish()
@@ -413,7 +426,7 @@ class ArmSim(Node):
         """After spinning: stop, log the summary, flush a finished run; the exit code."""
         self.stop()
         self.log_summary()
-        self._timing.save()
+        self._timing.save(**self._ct.arrays())
         if rclpy.ok() and self.done:
             self.flush()
         return self.exit_code
@@ -443,7 +456,14 @@ class ArmSim(Node):
                      f'schedule resets, {self._stale} steps without a fresh command')
         if self._bad_commands:
             text += f', {self._bad_commands} bad commands dropped'
+        text += self._ct.summary()
         self.get_logger().info(text)
+
+    def _publish_diagnostics(self) -> None:
+        """One DiagnosticStatus '<node>: command timing' (nodes.command_timing.PlantTiming)."""
+        msg = DiagnosticArray(status=[self._ct.status(self.get_name(), self._plant[0].name)])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
 
 
 def main(args=None) -> int:
