@@ -27,7 +27,7 @@ and is held until the next one takes effect (zero-order hold). Where it takes ef
 The measured delay of a command is (instant it takes effect) - t_j, where j is the newest
 state published before the command arrived (a command carries no stamp: it is taken as the
 answer to the newest state the controller could have seen). A step "missed its period" when no
-command arrived within T after its state was published.
+command arrived within T after its state was published and before the next state was.
 """
 from __future__ import annotations
 

@@ -8,8 +8,9 @@ The rules (``command_delay``, ``command_timing``, the measured delay) are those 
 * lockstep: :meth:`PlantTiming.answer` schedules the answer to state k for t_{k+d};
 * real time: :meth:`PlantTiming.collect` (the stepping thread, at the deadline of step k)
   drains the inbox and schedules every command by its offset from the instant state k was
-  published; a command that arrived after that instant and less than T after it makes step k
-  "on time", else the step missed its period (counted from the first command on);
+  published; step k missed its period unless a command arrived less than T after its state
+  was published and before state k+1 was (steps counted from the state the first command
+  answered on; step k is counted at step k+1, the last step of a run is not);
 * :meth:`PlantTiming.take` gives the pieces of step k and records the delays of the commands
   that took effect;
 * :meth:`PlantTiming.status` is the ``/diagnostics`` status, :meth:`PlantTiming.summary` the
@@ -59,7 +60,8 @@ class PlantTiming:
         self.schedule = CommandSchedule(self.T, self.delay)
         self.stats = DelayStats(self.T, self.delay)
         self._inbox: deque = deque()  # (arrival [s, steady], u): callback -> stepping thread
-        self._started = False  # a command has been received: steps are counted from then
+        self._first = None  # the state the first command answered: steps counted from it
+        self._on_time_prev, self._prev_start = False, math.nan  # step k-1, its state's instant
         self._published = (0, math.nan)  # (k, instant [s]) of the newest published state
         self._last_report = self.stats.snapshot()
         self._record = record
@@ -83,30 +85,37 @@ class PlantTiming:
     # -------------------------------------------------------------- scheduling
     def answer(self, k: int, u) -> None:
         """Lockstep: `u` answers state k (taken in effect at t_{k+d})."""
-        self._started = True
+        if self._first is None:
+            self._first = k
         self.stats.step(True)
         self._keep((time.monotonic(), u), k + self.delay, 0.0)
         self.schedule.add(k, 0.0, u)
 
     def collect(self, k: int) -> bool:
         """Real time, step k about to be integrated: schedule what arrived; True if a command
-        arrived during it (a fresh one)."""
-        kp, start = self._published
+        arrived during it (a fresh one). Step k-1 is counted now: a command for it may arrive
+        after it was integrated and before state k went out."""
+        _, start = self._published
         T = self.T
-        on_time = fresh = False
+        on_prev, on_now, fresh = self._on_time_prev, False, False
         while self._inbox:
             arrival, u = self._inbox.popleft()
             fresh = True
-            self._started = True
             offset = arrival - start
-            # a command received before state k went out answers k - 1 (module docstring)
-            answered = k if offset >= 0.0 else k - 1
+            if offset >= 0.0:
+                answered = k
+                on_now = on_now or offset < T
+            else:  # received while state k was computed: the newest published was k - 1
+                answered = k - 1
+                on_prev = on_prev or arrival - self._prev_start < T
+            if self._first is None:
+                self._first = answered
             m, tau = effect_instant(self.timing, k, offset, T)
-            on_time = on_time or 0.0 <= offset < T
             self._keep((arrival, u), m + self.delay, tau)
             self.schedule.add(m, tau, u, (m - answered) * T + tau)
-        if self._started:
-            self.stats.step(on_time)
+        if self._first is not None and k - 1 >= self._first:
+            self.stats.step(on_prev)
+        self._on_time_prev, self._prev_start = on_now, start
         return fresh
 
     def take(self, k: int):
@@ -160,7 +169,7 @@ class PlantTiming:
         win = self.stats.figures(since=self._last_report)
         self._last_report = now
         run = self.stats.figures()
-        if not self._started:
+        if self._first is None:
             level, text = DiagnosticStatus.OK, 'waiting for the first command'
         elif win.missed:
             level, text = DiagnosticStatus.WARN, (f'since the last report {win.missed} of '
