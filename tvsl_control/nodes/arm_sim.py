@@ -6,14 +6,22 @@ Topics (relative names, so ``__ns`` moves them):
     ``header.stamp`` = simulation time of the state (t = 0 at start, k T after k steps);
     ``name`` = the model's joint names; ``position`` [rad | m]; ``velocity`` [rad/s | m/s];
     ``effort`` = torque [N m | N] applied over the step that ended at this state (after
-    ``effort_limits``), zeros for the first state.
+    ``effort_limits``; its time-weighted mean when a command took effect within the step;
+    0 while braked), zeros for the first state.
 ``effort_controller/commands`` (std_msgs/Float64MultiArray, subscribed)
     ``data[i]`` for joint i (the ros2_control JointGroupEffortController convention). The last
-    good command is held over the step (zero-order hold) and saturated at ``effort_limits``. A
+    good command is held (zero-order hold, from the instant it takes effect: Command timing
+    below) and saturated at ``effort_limits``. A
     command of the wrong length or with NaN/inf is dropped, counted and warned about (at most
     once per 2 s); the last good command stays.
 ``clock`` (rosgraph_msgs/Clock, published when ``publish_clock``)
     the simulation time of each published state.
+``/diagnostics`` (diagnostic_msgs/DiagnosticArray, published every 1 s of steady time)
+    One status ``arm_sim: command timing`` (the node's name), ``hardware_id`` = the model.
+    ``level`` WARN if since the previous message a step missed its period, else OK. ``values``:
+    ``command_timing``, ``command_delay``, the measured delay ``delay median [ms]``, ``delay p99
+    [ms]``, ``commands applied``, ``steps``, ``missed steps`` since the previous message, the
+    same over the run (``run: ...``), ``commands in flight``.
 
 Modes
 -----
@@ -27,9 +35,9 @@ command arrives within 0.2 s the pending state is published again (same stamp), 
 that connects late loses nothing; a controller answers each stamp once, so re-sends are harmless.
 
 Real time (``lockstep: false``): a thread keeps a wall-clock schedule with absolute deadlines
-t_start + k T (no drifting sleeps). At each deadline it takes the latest command, integrates one
-step and publishes. Until the first command arrives the arm is held at its initial state (brakes
-on; states are still published on schedule). After that, no command for ``command_timeout``
+t_start + k T (no drifting sleeps). At each deadline it takes the commands that arrived,
+integrates one step and publishes. Until the first command takes effect the arm is held at its
+initial state (brakes on; states are still published on schedule). After that, no command for ``command_timeout``
 periods (states published without an answer; a stall of arm_sim itself does not count) applies
 the ``timeout_action`` torque (logged once, and again when commands return):
 ``zero`` (default; torque off -- under gravity the arm falls, the planar arm swings as a
@@ -42,6 +50,31 @@ restarted controller picks up there. Achieved rate, worst
 lateness (wake-up time after the deadline), schedule resets (a stall of more than 10 periods
 restarts the schedule instead of running a burst of catch-up steps) and steps that had no fresh
 command are logged at exit.
+
+Command timing
+--------------
+``command_delay`` = d [periods] and ``command_timing`` say when a command takes effect (the
+rules: :mod:`tvsl_control.core.command_timing`; this node's side: :mod:`.command_timing`).
+Lockstep: the answer to state k is held over [t_k+d, t_k+d+1]; arm_sim still waits for it
+before integrating [t_k, t_k+1] (deterministic), then applies the answer to state k-d; steps
+k < d are braked (the state does not move, effort 0). Real time, physics on the wall clock:
+t_k is the instant (steady clock) state k was published, and a command that arrives after
+it takes effect at
+
+* ``arrival`` (default): t_k + (its arrival - that instant): the step is integrated in pieces,
+  the old torque until then, the new one after; a command that arrives once the period is
+  over (arm_sim late to publish the next state) from the start of the next one;
+* ``next_period``: t_{k+1}, the next period boundary (ros2_control's read-update-write: the
+  answer to state k is held over [t_k+1, t_k+2] at best);
+* ``sample``: t_k, the whole period (the ideal loop: as if the simulation waited for it);
+
+and ``command_delay`` adds d whole periods to that instant (t_m + tau -> t_{m+d} + tau). Of
+commands taking effect at the same instant the newest wins. The measured delay of a command
+is the instant it took effect minus t_j, j the newest state published before it arrived (a
+command carries no stamp; smc_controller answers the newest state it has); a step missed its
+period when no command arrived within T of its state's publication and before the next one.
+Exit summary and ``/diagnostics``: median, p99 (resolution T / 1000) and missed steps.
+``TVSL_TIMING_FILE`` also gets, per command, its arrival and where it took effect.
 
 ``duration`` > 0 stops the run after that much simulated time (lockstep: once the last state has
 been answered) and exits 0 with a one-line summary (steps, sim time, wall time, real-time factor).
