@@ -190,7 +190,8 @@ class DelayStats:
         self.base = int(delay) * self.T
         self.width = self.T / self.BINS_PER_PERIOD
         self._nbins = self.BINS_PER_PERIOD * self.PERIODS
-        self._counts = np.zeros(self._nbins + 1, dtype=np.int64)
+        # a list: += 1 on it is ~20x cheaper than on a numpy element (once per step)
+        self._counts = [0] * (self._nbins + 1)
         self._steps = 0
         self._missed = 0
         self._lock = threading.Lock()
@@ -199,11 +200,12 @@ class DelayStats:
         """Delays [s] of commands that took effect."""
         if not delays:
             return
+        base, width, top, counts = self.base, self.width, self._nbins, self._counts
         with self._lock:
             for x in delays:
                 # + 1e-6 of a bin: d T + T / 1000 * i computed in floats lands in bin i
-                i = int((x - self.base) / self.width + 1e-6)
-                self._counts[min(max(i, 0), self._nbins)] += 1
+                i = int((x - base) / width + 1e-6)
+                counts[min(max(i, 0), top)] += 1
 
     def step(self, on_time: bool) -> None:
         """One step counted; `on_time`: its command arrived within T of its state."""
@@ -214,7 +216,7 @@ class DelayStats:
 
     def snapshot(self):
         with self._lock:
-            return self._counts.copy(), self._steps, self._missed
+            return np.array(self._counts, dtype=np.int64), self._steps, self._missed
 
     def figures(self, since=None) -> DelayFigures:
         """Over the whole run, or since an earlier :meth:`snapshot`."""

@@ -88,7 +88,8 @@ class PlantTiming:
         if self._first is None:
             self._first = k
         self.stats.step(True)
-        self._keep((time.monotonic(), u), k + self.delay, 0.0)
+        if self._record:
+            self._keep((time.monotonic(), u), k + self.delay, 0.0)
         self.schedule.add(k, 0.0, u)
 
     def collect(self, k: int) -> bool:
