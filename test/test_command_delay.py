@@ -329,6 +329,11 @@ class Run:
         assert abs(s['median'] - med) <= DELAY_RESOLUTION
         return med
 
+    def delays(self) -> np.ndarray:
+        """The measured delay [s] of every command that took effect (the record's rule)."""
+        applied = (self.step >= 0) & (self.step < self.N)
+        return ((self.step - self.answered) * T + self.offset)[applied]
+
     def statuses(self) -> list:
         out = []
         for _, msg in list(self.diags):
@@ -379,6 +384,9 @@ def test_real_time_next_period_holds_each_answer_from_the_next_period(ros, probe
     assert started and exact > 0
     med = run.check_figures()
     assert abs(med - (1 + delay) * T) < 1e-9, 'the measured delay is 1 + d periods'
+    # 1 + d periods, 2 + d for a command that arrived while the next state was computed
+    d = run.delays()
+    assert np.all((np.abs(d - (1 + delay) * T) < 1e-12) | (np.abs(d - (2 + delay) * T) < 1e-12))
     assert run.summary['p99'] <= (2 + delay) * T + DELAY_RESOLUTION
     statuses = run.statuses()
     if skip_every:
@@ -416,8 +424,11 @@ def test_real_time_arrival_takes_effect_when_the_command_arrives(ros, probe, tmp
     b = run.js.get((k + 1) * T_NS)
     if b is not None and not np.any(run.step[applied[1:2]] == k):
         np.testing.assert_allclose(b.effort, run.data[i] * (T - tau) / T, rtol=1e-12)
-    med = run.check_figures()
-    assert 0.0 < med < T
+    run.check_figures()
+    # in effect at most T after the newest state published before it arrived (T: it came
+    # while the next state was computed)
+    d = run.delays()
+    assert np.all((d >= 0.0) & (d <= T + 1e-12)), d
     statuses = run.statuses()
     print(statuses[-1])
 
@@ -436,8 +447,11 @@ def test_real_time_sample_holds_the_newest_answer_over_the_whole_period(ros, pro
             own += j == k
     print(f'{own} of {run.N} steps held the answer to their own state')
     assert own > 0
-    med = run.check_figures()
-    assert med == 0.0
+    run.check_figures()
+    # held from the start of the period it arrived in: a delay of 0, or T when it arrived
+    # while the next state was computed
+    d = run.delays()
+    assert np.all((np.abs(d) < 1e-12) | (np.abs(d - T) < 1e-12)), d
     run.statuses()
 
 
