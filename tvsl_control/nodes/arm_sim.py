@@ -37,9 +37,9 @@ that connects late loses nothing; a controller answers each stamp once, so re-se
 Real time (``lockstep: false``): a thread keeps a wall-clock schedule with absolute deadlines
 t_start + k T (no drifting sleeps). At each deadline it takes the commands that arrived,
 integrates one step and publishes. Until the first command takes effect the arm is held at its
-initial state (brakes on; states are still published on schedule). After that, no command for ``command_timeout``
-periods (states published without an answer; a stall of arm_sim itself does not count) applies
-the ``timeout_action`` torque (logged once, and again when commands return):
+initial state (brakes on; states are still published on schedule). After that, no command for
+``command_timeout`` periods (states published without an answer; a stall of arm_sim itself
+does not count) applies the ``timeout_action`` torque (logged once, and again when commands return):
 ``zero`` (default; torque off -- under gravity the arm falls, the planar arm swings as a
 frictionless double pendulum) or ``hold`` (C(q, dq) dq + G(q) - D(q) (2 w dq + w^2 (q - q_hold))
 with w = 20 rad/s, from the arm's own model: gravity compensated, the arm brought back to
