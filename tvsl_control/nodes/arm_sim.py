@@ -6,14 +6,22 @@ Topics (relative names, so ``__ns`` moves them):
     ``header.stamp`` = simulation time of the state (t = 0 at start, k T after k steps);
     ``name`` = the model's joint names; ``position`` [rad | m]; ``velocity`` [rad/s | m/s];
     ``effort`` = torque [N m | N] applied over the step that ended at this state (after
-    ``effort_limits``), zeros for the first state.
+    ``effort_limits``; its time-weighted mean when a command took effect within the step;
+    0 while braked), zeros for the first state.
 ``effort_controller/commands`` (std_msgs/Float64MultiArray, subscribed)
     ``data[i]`` for joint i (the ros2_control JointGroupEffortController convention). The last
-    good command is held over the step (zero-order hold) and saturated at ``effort_limits``. A
+    good command is held (zero-order hold, from the instant it takes effect: Command timing
+    below) and saturated at ``effort_limits``. A
     command of the wrong length or with NaN/inf is dropped, counted and warned about (at most
     once per 2 s); the last good command stays.
 ``clock`` (rosgraph_msgs/Clock, published when ``publish_clock``)
     the simulation time of each published state.
+``/diagnostics`` (diagnostic_msgs/DiagnosticArray, published every 1 s of steady time)
+    One status ``arm_sim: command timing`` (the node's name), ``hardware_id`` = the model.
+    ``level`` WARN if since the previous message a step missed its period, else OK. ``values``:
+    ``command_timing``, ``command_delay``, the measured delay ``delay median [ms]``, ``delay p99
+    [ms]``, ``commands applied``, ``steps``, ``missed steps`` since the previous message, the
+    same over the run (``run: ...``), ``commands in flight``.
 
 Modes
 -----
@@ -27,11 +35,11 @@ command arrives within 0.2 s the pending state is published again (same stamp), 
 that connects late loses nothing; a controller answers each stamp once, so re-sends are harmless.
 
 Real time (``lockstep: false``): a thread keeps a wall-clock schedule with absolute deadlines
-t_start + k T (no drifting sleeps). At each deadline it takes the latest command, integrates one
-step and publishes. Until the first command arrives the arm is held at its initial state (brakes
-on; states are still published on schedule). After that, no command for ``command_timeout``
-periods (states published without an answer; a stall of arm_sim itself does not count) applies
-the ``timeout_action`` torque (logged once, and again when commands return):
+t_start + k T (no drifting sleeps). At each deadline it takes the commands that arrived,
+integrates one step and publishes. Until the first command takes effect the arm is held at its
+initial state (brakes on; states are still published on schedule). After that, no command for
+``command_timeout`` periods (states published without an answer; a stall of arm_sim itself
+does not count) applies the ``timeout_action`` torque (logged once, and again when commands return):
 ``zero`` (default; torque off -- under gravity the arm falls, the planar arm swings as a
 frictionless double pendulum) or ``hold`` (C(q, dq) dq + G(q) - D(q) (2 w dq + w^2 (q - q_hold))
 with w = 20 rad/s, from the arm's own model: gravity compensated, the arm brought back to
@@ -42,6 +50,31 @@ restarted controller picks up there. Achieved rate, worst
 lateness (wake-up time after the deadline), schedule resets (a stall of more than 10 periods
 restarts the schedule instead of running a burst of catch-up steps) and steps that had no fresh
 command are logged at exit.
+
+Command timing
+--------------
+``command_delay`` = d [periods] and ``command_timing`` say when a command takes effect (the
+rules: :mod:`tvsl_control.core.command_timing`; this node's side: :mod:`.command_timing`).
+Lockstep: the answer to state k is held over [t_k+d, t_k+d+1]; arm_sim still waits for it
+before integrating [t_k, t_k+1] (deterministic), then applies the answer to state k-d; steps
+k < d are braked (the state does not move, effort 0). Real time, physics on the wall clock:
+t_k is the instant (steady clock) state k was published, and a command that arrives after
+it takes effect at
+
+* ``arrival`` (default): t_k + (its arrival - that instant): the step is integrated in pieces,
+  the old torque until then, the new one after; a command that arrives once the period is
+  over (arm_sim late to publish the next state) from the start of the next one;
+* ``next_period``: t_{k+1}, the next period boundary (ros2_control's read-update-write: the
+  answer to state k is held over [t_k+1, t_k+2] at best);
+* ``sample``: t_k, the whole period (the ideal loop: as if the simulation waited for it);
+
+and ``command_delay`` adds d whole periods to that instant (t_m + tau -> t_{m+d} + tau). Of
+commands taking effect at the same instant the newest wins. The measured delay of a command
+is the instant it took effect minus t_j, j the newest state published before it arrived (a
+command carries no stamp; smc_controller answers the newest state it has); a step missed its
+period when no command arrived within T of its state's publication and before the next one.
+Exit summary and ``/diagnostics``: median, p99 (resolution T / 1000) and missed steps.
+``TVSL_TIMING_FILE`` also gets, per command, its arrival and where it took effect.
 
 ``duration`` > 0 stops the run after that much simulated time (lockstep: once the last state has
 been answered) and exits 0 with a one-line summary (steps, sim time, wall time, real-time factor).
@@ -58,6 +91,7 @@ import time
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -65,9 +99,10 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core import integrate
+from ..core.command_timing import integrate_pieces
 from ..core.params import PLANT_PARAMS, ParameterError, build_plant
 from . import codecs
+from .command_timing import PlantTiming
 from .timing import Timing
 from .parameters import NodeParameters, run_node
 
@@ -80,6 +115,7 @@ HOLD_OMEGA = 20.0  # rad/s: timeout_action 'hold' is a critically damped positio
 # on a busy machine). 100 lost ~2 % of the messages to a recorder under CPU contention in
 # lockstep (README, RELIABILITY); 1000 (2 s at 500 Hz) lost none, for ~3 MB.
 PUBLISH_DEPTH = 1000
+DIAGNOSTICS_PERIOD = 1.0  # s (steady clock) between DiagnosticArray messages on /diagnostics
 
 
 class Diverged(RuntimeError):
@@ -150,6 +186,13 @@ class ArmSim(Node):
                                              self._on_command, QoSProfile(depth=1))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._timing = Timing()  # TVSL_TIMING_FILE: publish / command receipt times
+        # command_delay, command_timing: when each command takes effect, the measured delay
+        self._ct = PlantTiming(self._T, int(values['command_delay']),
+                               str(values['command_timing']), self._lockstep,
+                               record=self._timing.path is not None)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics,
+                                             clock=self._steady)
         self._thread = None
         self._stop = threading.Event()
         self._resend_timer = None
@@ -158,6 +201,7 @@ class ArmSim(Node):
         self.get_logger().info(
             f'{model.name}: {self._n} joints {list(model.joint_names)}, T = {self._T:g} s, '
             f'{"lockstep" if self._lockstep else "real time"}, '
+            f'command_delay {self._ct.delay}, command_timing {self._ct.timing}, '
             f'duration {"unlimited" if self._N is None else f"{self._N * self._T:g} s"}, '
             f'q(0) = {self._q.tolist()}')
 
@@ -197,20 +241,20 @@ class ArmSim(Node):
         js.velocity = self._dq.tolist()
         js.effort = self._effort
         self._timing.published()
+        self._ct.published(self._k)
         self._pub.publish(js)
         if self._clock_pub is not None:
             self._clock_msg.clock = stamp
             self._clock_pub.publish(self._clock_msg)
 
-    def _advance(self, u) -> None:
-        """Integrate state k -> k+1 with `u` held, then publish k+1; Diverged on a bad state."""
+    def _advance(self, pieces) -> None:
+        """Integrate state k -> k+1 over `pieces` (core.command_timing: the torques held, or
+        brakes), then publish k+1; Diverged on a bad state."""
         model, data, dist, lim = self._plant
-        if lim is not None:
-            u = np.clip(u, -lim, lim)
         t = self._k * self._T
         try:
-            q, dq = integrate.step(model, data, self._q, self._dq, u, t, self._T, dist,
-                                   self._substeps)
+            q, dq, u = integrate_pieces(model, data, self._q, self._dq, pieces, t, self._T,
+                                        dist, self._substeps, lim)
         except Exception as exc:  # noqa: BLE001 -- whatever the integrator raises stops the run
             raise Diverged(f'integration failed at t = {t:.6f} s: {type(exc).__name__}: {exc}') \
                 from None
@@ -223,7 +267,7 @@ class ArmSim(Node):
                            f'{self._lower.tolist()}, upper {self._upper.tolist()}')
         self._k += 1
         self._q, self._dq = q, dq
-        self._effort = u.tolist() if isinstance(u, np.ndarray) else list(u)
+        self._effort = u.tolist()
         self._publish()
 
     def _safe_torque(self) -> np.ndarray:
@@ -267,15 +311,19 @@ class ArmSim(Node):
         u = np.array(data, dtype=float)
         self._cmd_seq += 1
         self._cmd = (self._cmd_seq, u, self._k)   # k: the states published until it came
-        if not self._lockstep or self.done or not self._published:
+        if not self._lockstep:
+            self._ct.received(u)
+            return
+        if self.done or not self._published:
             return
         if self._t_first_step is None:
             self._t_first_step = time.monotonic()
         if self._N is not None and self._k >= self._N:
             self._finish()  # the last state has been answered
             return
+        self._ct.answer(self._k, u)  # held over [t_k+d, t_k+d+1]
         try:
-            self._advance(u)
+            self._advance(self._ct.take(self._k))
         except Diverged as exc:
             self._diverged(exc)
             return
@@ -304,7 +352,6 @@ class ArmSim(Node):
         self._rt_start = start
         self._publish()
         j = 0  # deadline index since `start`
-        last_seq = 0
         try:
             while not self._stop.is_set():
                 j += 1
@@ -323,10 +370,10 @@ class ArmSim(Node):
                 if self._stop.is_set():
                     break
                 cmd = self._cmd
-                if cmd is None:  # brakes on until the first command
-                    self._k += 1
-                    self._publish()
-                else:
+                fresh = self._ct.collect(self._k)
+                # brakes on until the first command takes effect (command_timing, _delay)
+                pieces = self._ct.take(self._k)
+                if cmd is not None:
                     # counted in states published, not wall time: a stall of arm_sim's own
                     # (no states went out) is no silence of the controller's
                     seq, u, k_cmd = cmd
@@ -339,14 +386,13 @@ class ArmSim(Node):
                                 f'({self._command_timeout * T:g} s): applying '
                                 + ('zero torque' if self._timeout_action == 'zero' else
                                    'the hold torque (position held, gravity compensated)'))
-                        u = self._safe_torque()
+                        pieces = self._ct.whole(self._safe_torque())
                     elif self._timed_out:
                         self._timed_out = False
                         self.get_logger().info('commands are back: applying them again')
-                    if seq == last_seq:
+                    if not fresh:
                         self._stale += 1
-                    last_seq = seq
-                    self._advance(u)
+                self._advance(pieces)
                 self._rt_steps += 1
                 if self._N is not None and self._k >= self._N:
                     self._finish()
@@ -414,7 +460,7 @@ class ArmSim(Node):
         """After spinning: stop, log the summary, flush a finished run; the exit code."""
         self.stop()
         self.log_summary()
-        self._timing.save()
+        self._timing.save(**self._ct.arrays())
         if rclpy.ok() and self.done:
             self.flush()
         return self.exit_code
@@ -444,7 +490,14 @@ class ArmSim(Node):
                      f'schedule resets, {self._stale} steps without a fresh command')
         if self._bad_commands:
             text += f', {self._bad_commands} bad commands dropped'
+        text += self._ct.summary()
         self.get_logger().info(text)
+
+    def _publish_diagnostics(self) -> None:
+        """One DiagnosticStatus '<node>: command timing' (nodes.command_timing.PlantTiming)."""
+        msg = DiagnosticArray(status=[self._ct.status(self.get_name(), self._plant[0].name)])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
 
 
 def main(args=None) -> int:
