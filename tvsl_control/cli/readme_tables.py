@@ -77,6 +77,18 @@ def sampling_study() -> dict:
     return sampling.run(grid=grid, workers=2)
 
 
+#: The discrete TVSL's delay x inertia-error grid of the README's table (studies/delay.py).
+DELAY_GRID = tuple((d, k) for d in (0, 1, 2) for k in (0.5, 0.8, 1.0, 1.25, 2.0))
+
+
+@functools.lru_cache(maxsize=None)
+def delay_targets_runs() -> dict:
+    from ..studies import delay
+    from ..studies.runner import run_many
+    tasks = [dict(law='tvsl_discrete', delay=d, kappa=k) for d, k in DELAY_GRID]
+    return {(r['delay'], r['kappa']): r for r in run_many(delay.run_one, tasks, workers=2)}
+
+
 # ---------------------------------------------------------------------- the sections
 def _span(values, fmt: str) -> str:
     """'lo-hi' of `values` formatted with `fmt`, one number if both print the same."""
@@ -199,6 +211,57 @@ def sampling_findings() -> str:
         f'{ms(dl["t_measured_band_req"], ".1f")} and {ms(dt["t_measured_band_req"], ".1f")} ms.')
 
 
+def delay_targets() -> str:
+    """The discrete TVSL under command delay d (declared = real) and D^/D: paper 000, T = 2 ms."""
+    from ..studies import delay
+    runs = delay_targets_runs()
+    out = ['| d [periods] | D^/D | ITAE vs eq. (12) [%] | max \\|de\\| / v_max | '
+           'max \\|dde\\| / a_max | largest rise of \\|e\\| [rad] | target |',
+           '|---|---|---|---|---|---|---|']
+    for d, k in DELAY_GRID:
+        r = runs[(d, k)]
+        if r['diverged']:
+            out.append(f'| {d} | {k:g} | diverged | | | | no |')
+            continue
+        tight = delay.TIGHT['kappa'][0] <= k <= delay.TIGHT['kappa'][1]
+        target = delay.TIGHT if tight else delay.WIDE
+        ok = 'met' if delay.meets(r, target) else 'MISSED'
+        itae = ' / '.join(f'{100 * (x - 1):+.2f}' for x in r['itae_ratio'])
+        vel = ' / '.join(f'{x:.3f}' for x in r['velocity_ratio'])
+        acc = ' / '.join(f'{x:.3f}' for x in r['acceleration_ratio'])
+        rise = ' / '.join(f'{x:.1e}' for x in r['largest_rise'])
+        out.append(f"| {d} | {k:g} | {itae} | {vel} | {acc} | {rise} | "
+                   f"{'tight' if tight else 'wide'}: {ok} |")
+    return '\n'.join(out)
+
+
+@functools.lru_cache(maxsize=None)
+def dsmc_prediction_runs() -> dict:
+    from ..studies import delay
+    from ..studies.runner import run_many
+    tasks = [dict(law=law, delay=d, kappa=1.0, declared=dec) for law in ('dlsmc', 'dtsmc')
+             for d, dec in ((0, 0), (1, 0), (1, 1), (2, 0), (2, 2))]
+    return {(r['law'], r['delay'], r['declared']): r
+            for r in run_many(delay.run_one, tasks, workers=2)}
+
+
+def delay_findings() -> str:
+    """Paper 001's laws one and two periods late, without and with the prediction."""
+    runs = dsmc_prediction_runs()
+
+    def rms(law, d, dec):
+        r = runs[(law, d, dec)]
+        return 'diverged' if r['diverged'] else \
+            '[' + ', '.join(f'{x:.1e}' for x in r['rms_error_steady']) + ']'
+    rows = ['| law | d = 0 | d = 1, not declared | d = 1, predicted | d = 2, not declared | '
+            'd = 2, predicted |', '|---|---|---|---|---|---|']
+    for law in ('dlsmc', 'dtsmc'):
+        rows.append(f"| {law} | {rms(law, 0, 0)} | {rms(law, 1, 0)} | {rms(law, 1, 1)} | "
+                    f"{rms(law, 2, 0)} | {rms(law, 2, 2)} |")
+    return ('Paper 001\'s laws on its SCARA scenarios (its model errors, T = 2 ms), rms error '
+            'after 3 s [rad, rad, m]:\n\n' + '\n'.join(rows))
+
+
 SECTIONS = {
     'param-reference': param_reference.reference,
     'reproduce-paper000': reproduce_paper000,
@@ -207,6 +270,8 @@ SECTIONS = {
     'paper001-findings': paper001_findings,
     'sampling-findings': sampling_findings,
     'fixed-line-findings': fixed_line_findings,
+    'delay-targets': delay_targets,
+    'delay-findings': delay_findings,
 }
 
 
