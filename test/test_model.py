@@ -296,7 +296,8 @@ def test_builtin_metadata():
     assert s.joint_types == ('revolute', 'revolute', 'prismatic')
     np.testing.assert_array_equal(s.position_lower, [-1000, -1000, -1])
     np.testing.assert_array_equal(s.position_upper, [1000, 1000, 1])
-    assert np.all(np.isfinite(s.effort_limits)) and np.all(s.effort_limits > 0)
+    # the papers' arms have no torque limit (effort="0" in their URDFs: none)
+    assert np.all(np.isinf(s.effort_limits)) and np.all(np.isinf(p.effort_limits))
     np.testing.assert_allclose(s.pin_model.gravity.linear, [0, 0, -9.8])
     assert set(BUILTIN_MODELS) == {'planar_2dof', 'scara_3dof'}
 
@@ -324,11 +325,11 @@ def test_load_model_errors(tmp_path):
     bad.write_text('<robot name="x"><link name="a"></robot')
     with pytest.raises(ModelError, match='bad.urdf'):
         load_model(str(bad))
-    cont = tmp_path / 'cont.urdf'
-    cont.write_text(open(builtin_urdf_path('planar_2dof')).read()
-                    .replace('type="revolute"', 'type="continuous"', 1))
-    with pytest.raises(ModelError, match='continuous'):
-        load_model(str(cont))
+    floating = tmp_path / 'floating.urdf'  # continuous joints load (test_urdf_arms); floating not
+    floating.write_text(open(builtin_urdf_path('planar_2dof')).read()
+                        .replace('type="revolute"', 'type="floating"', 1))
+    with pytest.raises(ModelError, match='only revolute, continuous and prismatic'):
+        load_model(str(floating))
     with pytest.raises(ModelError, match='gravity'):
         ArmModel.from_urdf(builtin_urdf_path('planar_2dof'), gravity=float('nan'))
     with pytest.raises(ModelError, match='unknown builtin'):

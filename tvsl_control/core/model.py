@@ -35,6 +35,8 @@ from importlib import resources
 import numpy as np
 import pinocchio as pin
 
+from .urdf_arm import ERD_PREFIX, UrdfArmError, angle_model, example_robot_data_path
+
 __all__ = ['ModelError', 'Friction', 'ModelScale', 'ArmModel', 'NominalModel',
            'BUILTIN_MODELS', 'builtin_urdf_path', 'load_model']
 
@@ -185,7 +187,7 @@ def _limits(values, sign):
 
 
 class ArmModel:
-    """An immutable arm: a Pinocchio model (revolute and prismatic joints only), gravity, friction.
+    """An immutable arm: a Pinocchio model (revolute, continuous, prismatic joints), gravity, friction.
 
     Build with :meth:`from_urdf` or :func:`load_model`. The dynamics methods (``inertia``,
     ``coriolis``, ``gravity``, ``nonlinear``, ``forward_dynamics``, energies) take ``q``, ``dq``
@@ -196,7 +198,7 @@ class ArmModel:
     ----------
     name : str
     n : int
-        Degrees of freedom (nq = nv).
+        Degrees of freedom (nv; positions are angles, so nq = nv here).
     joint_names : tuple of str
     joint_types : tuple of str
         'revolute' or 'prismatic' per joint.
@@ -212,11 +214,14 @@ class ArmModel:
     pin_model : pinocchio.Model
         Do not modify it; the ArmModel and its derived models share it.
     urdf_path : str or None
+    continuous : ndarray of bool, shape (n,)
+        True for a URDF ``continuous`` joint: Pinocchio's unbounded revolute joint, carried here
+        as its angle (an unlimited revolute joint, :func:`~tvsl_control.core.urdf_arm.angle_model`).
     """
 
     __slots__ = ('name', 'n', 'joint_names', 'joint_types', 'gravity_acceleration', 'friction',
                  'position_lower', 'position_upper', 'effort_limits', 'velocity_limits',
-                 'pin_model', 'urdf_path', '_data', '_needs_sym', '_visc', '_coul', '_stat',
+                 'pin_model', 'urdf_path', 'continuous', '_data', '_needs_sym', '_visc', '_coul', '_stat',
                  '_eps', '_visc_l', '_coul_l', '__weakref__')
 
     def __init__(self, pin_model, *, name: str, gravity: float, friction: Friction | None = None,
@@ -224,11 +229,10 @@ class ArmModel:
         g = float(gravity)
         if not (math.isfinite(g) and g >= 0):
             raise ModelError(f'gravity must be finite and >= 0, got {gravity}')
-        if pin_model.nq != pin_model.nv:
-            raise ModelError(
-                f'model {name!r} has nq = {pin_model.nq} != nv = {pin_model.nv}: only revolute '
-                'and prismatic joints are supported (a URDF "continuous" or floating joint is not; '
-                'use "revolute" with wide limits)')
+        try:  # continuous joints as unlimited revolute angles (core/urdf_arm.py)
+            pin_model, continuous = angle_model(pin_model)
+        except UrdfArmError as exc:
+            raise ModelError(f'model {name!r}: {exc}') from None
         n = pin_model.nv
         if n == 0:
             raise ModelError(f'model {name!r} has no moving joints')
@@ -273,6 +277,8 @@ class ArmModel:
         s(self, 'velocity_limits', _limits(vel, +1))
         s(self, 'pin_model', pin_model)
         s(self, 'urdf_path', urdf_path)
+        s(self, 'continuous', np.array(continuous, dtype=bool))
+        self.continuous.setflags(write=False)
         s(self, '_data', pin_model.createData())
         # Pinocchio's Python crba fills the lower triangle too; check once, symmetrise if not.
         probe = np.linspace(0.3, 1.1, n)
@@ -563,7 +569,9 @@ def load_model(spec: str) -> ArmModel:
     ----------
     spec : str
         'planar_2dof' (g = 9.81, no friction), 'scara_3dof' (g = 9.8, eq. 49 friction: viscous
-        12, Coulomb 0.2 on every joint), or a path to a URDF file (g = 9.81, no friction).
+        12, Coulomb 0.2 on every joint), a path to a URDF file (g = 9.81, no friction), or
+        'example-robot-data/<path under robots/>' (a URDF of the installed example-robot-data
+        package, e.g. 'example-robot-data/panda_description/urdf/panda.urdf').
 
     Raises
     ------
@@ -578,6 +586,11 @@ def load_model(spec: str) -> ArmModel:
         n = pm.nv
         return ArmModel(pm, name=spec, gravity=g, urdf_path=path,
                         friction=Friction(np.full(n, visc), np.full(n, coul)))
+    if spec.startswith(ERD_PREFIX):
+        try:
+            return ArmModel.from_urdf(example_robot_data_path(spec[len(ERD_PREFIX):]))
+        except UrdfArmError as exc:
+            raise ModelError(f'model {spec!r}: {exc}') from None
     looks_like_path = os.sep in spec or spec.endswith('.urdf') or os.path.exists(spec)
     if not looks_like_path:
         raise ModelError(f'unknown model {spec!r}: not a builtin ({", ".join(BUILTIN_MODELS)}) '

@@ -18,7 +18,8 @@ from .design import DesignError, sample_time_bound
 from .disturbance import Disturbance
 from .dsmc import DsmcLaw
 from .law import per_joint
-from .model import Friction, ModelScale, load_model
+from .model import Friction, ModelError, ModelScale, load_model
+from .reduced import JointView, joint_limits, resolve_joints
 from .reference import SetPoint, Sinusoid
 from .tvsl import FORMS, TvslLaw
 
@@ -61,8 +62,8 @@ PLANT_PARAMS = (
     _p('friction.viscous', [], 'double[]', 'N m s/rad', "F^v; empty: the model's own (eq. 49 for "
        'scara_3dof, none for planar_2dof)', low=0.0),
     _p('friction.coulomb', [], 'double[]', 'N m', "F^d; empty: the model's own", low=0.0),
-    _p('effort_limits', [], 'double[]', 'N m | N', 'commands saturate at +-limit; empty: none',
-       low=0.0),
+    _p('effort_limits', [], 'double[]', 'N m | N', "torques saturate at +-limit (per model "
+       "joint); empty: the URDF's <limit effort> (none where it is absent or 0)", low=0.0),
     _p('lockstep', False, 'bool', '-', 'after publishing state k, wait for its command before '
        'integrating to k+1 (deterministic, faster than real time)', live=False),
     _p('publish_clock', False, 'bool', '-', 'publish simulation time on clock', live=False),
@@ -79,6 +80,10 @@ PLANT_PARAMS = (
        "off: an arm under gravity falls) or 'hold' (C dq + G - D (2 w dq + w^2 (q - q_hold)), "
        'w = 20 rad/s: the position where the timeout began held, critically damped, within '
        'effort_limits)', choices=('zero', 'hold')),
+    _p('joints', [], 'string[]', '-', "the joints that take commands, in the order of the "
+       "command's data; the model's others are held where they start (a stiff critically damped "
+       "hold, w = 50 rad/s, as a gripper's own controller would); empty: all, the model's order",
+       live=False),
 )
 
 CONTROLLER_PARAMS = (
@@ -93,8 +98,9 @@ CONTROLLER_PARAMS = (
     _p('friction.viscous', [], 'double[]', 'N m s/rad', "nominal F^v; empty: the model's own",
        low=0.0),
     _p('friction.coulomb', [], 'double[]', 'N m', "nominal F^d; empty: the model's own", low=0.0),
-    _p('joints', [], 'string[]', '-', "joint names, in the order of the command's data; empty: "
-       "the model's", live=False),
+    _p('joints', [], 'string[]', '-', "joint names, in the order of the command's data and of "
+       "every per-joint value; a subset of the model's: the others are locked where measured; "
+       "empty: all, the model's order", live=False),
     _p('sample_time', 0.002, 'double', 's', 'T the laws are designed for (must match arm_sim)',
        live=False, low=1e-5, high=1.0),
     _p('target_positions', [], 'double[]', 'rad | m', 'q_d of a set-point motion; setting it '
@@ -106,7 +112,8 @@ CONTROLLER_PARAMS = (
     _p('reference.amplitude', [0.0], 'double[]', 'rad | m', 'sinusoid amplitude'),
     _p('reference.frequency', [0.0], 'double[]', 'rad/s', 'sinusoid frequency'),
     _p('reference.phase', [0.0], 'double[]', 'rad', 'sinusoid phase'),
-    _p('tvsl.v_max', [2.0], 'double[]', 'rad/s', 'velocity limit v_i max (eq. 13)', low=0.0),
+    _p('tvsl.v_max', [2.0], 'double[]', 'rad/s', "velocity limit v_i max (eq. 13); empty: the "
+       "URDF's <limit velocity>", low=0.0),
     _p('tvsl.a_max', [4.0], 'double[]', 'rad/s^2', 'acceleration limit a_i max (eq. 18)', low=0.0),
     _p('tvsl.c_f', [1.0], 'double[]', '1/s', 'final slope c_fi of the line (eq. 4)', low=0.0),
     _p('tvsl.gamma', [0.0], 'double[]', 'N m', 'switching gain of law (5), >= d_i max', low=0.0),
@@ -126,8 +133,8 @@ CONTROLLER_PARAMS = (
        low=0.0),
     _p('dsmc.band_max', [], 'double[]', 'rad/s', 'required bound Delta_i max on |s_i| (Remark 4); '
        'if set, T must stay below T_max of eq. (34); empty: not checked', low=0.0),
-    _p('effort_limits', [], 'double[]', 'N m | N', "the controller's own torque limits; empty: "
-       'none', low=0.0),
+    _p('effort_limits', [], 'double[]', 'N m | N', "the controller's torque limits (saturated and "
+       "counted); empty: the URDF's <limit effort> (none where it is absent or 0)", low=0.0),
     _p('state_timeout', 25, 'int', 'periods', 'no joint_states for this many periods: stop '
        'commanding (publish zero torque) until states return', low=1, high=1000000),
 )
@@ -174,7 +181,9 @@ def _friction(params: dict, model):
 
 @dataclass(frozen=True)
 class PlantSetup:
-    """What arm_sim integrates: the true model, T, initial state, disturbance, limits."""
+    """What arm_sim integrates: the true model, T, initial state, disturbance, limits, and
+    ``commanded``: the model indices of its ``joints`` (command data[i] drives joint
+    commanded[i]; the others are held)."""
 
     model: object
     sample_time: float
@@ -182,6 +191,7 @@ class PlantSetup:
     dq0: np.ndarray
     disturbance: Disturbance
     effort_limits: np.ndarray
+    commanded: tuple = ()
 
 
 def build_plant(params: dict) -> PlantSetup:
@@ -200,10 +210,16 @@ def build_plant(params: dict) -> PlantSetup:
     amp = vec('disturbance.amplitude', 0.0)
     dist = Disturbance(amp, vec('disturbance.frequency', 0.0), vec('disturbance.phase', 0.0))
     lim = vec('effort_limits', np.inf)
+    if _arr(p, 'effort_limits').size == 0:
+        lim = np.array(model.effort_limits)  # the URDF's, inf where it gives none
     if np.any(lim <= 0.0):
         raise ParameterError(f'effort_limits = {lim.tolist()} must be > 0')
+    try:
+        commanded = resolve_joints(p['joints'], model)
+    except ModelError as exc:
+        raise ParameterError(str(exc)) from None
     return PlantSetup(model, T, vec('initial_positions', 0.0), vec('initial_velocities', 0.0),
-                      dist, lim)
+                      dist, lim, commanded)
 
 
 def controller_model(params: dict):
@@ -212,7 +228,13 @@ def controller_model(params: dict):
     model = _friction(p, _model(p['model']))
     scale = ModelScale(*(float(p[f'model_scale.{k}'])
                          for k in ('inertia', 'coriolis', 'gravity', 'friction')))
-    return model.scaled(scale)
+    try:
+        idx = resolve_joints(p['joints'], model)
+    except ModelError as exc:
+        raise ParameterError(str(exc)) from None
+    if idx == tuple(range(model.n)):
+        return model.scaled(scale)
+    return JointView(model, scale, p['joints'])  # another order or a subset (core/reduced.py)
 
 
 def build_reference(params: dict, n: int, q_start=None):
@@ -249,15 +271,19 @@ def build_law(params: dict, model=None, q_start=None):
     model = controller_model(p) if model is None else model
     n = model.n
     T = float(p['sample_time'])
+    urdf = joint_limits(model)
     lim = _arr(p, 'effort_limits')
-    lim = None if lim.size == 0 else lim
+    if lim.size == 0:  # the URDF's
+        lim = urdf.effort if np.any(np.isfinite(urdf.effort)) else None
     ref = build_reference(p, n, q_start)
+    if _arr(p, 'target_positions').size:  # (a hold where the arm is measured is not checked)
+        _check_position_limits(ref, urdf, model.joint_names)
     try:
         if law in ('tvsl', 'tvsl_discrete'):
             if not isinstance(ref, SetPoint):
                 raise ParameterError("tvsl laws drive a set-point: reference.type must be "
                                      "'setpoint'")
-            return TvslLaw(model, ref, v_max=_arr(p, 'tvsl.v_max'), a_max=_arr(p, 'tvsl.a_max'),
+            return TvslLaw(model, ref, v_max=_v_max(p, urdf, model.joint_names), a_max=_arr(p, 'tvsl.a_max'),
                            c_f=_arr(p, 'tvsl.c_f'), gamma=_arr(p, 'tvsl.gamma'),
                            zeta=_arr(p, 'tvsl.zeta'), form=p['tvsl.form'],
                            boundary=_arr(p, 'tvsl.boundary'),
@@ -272,6 +298,30 @@ def build_law(params: dict, model=None, q_start=None):
         return law_obj
     except DesignError as exc:
         raise ParameterError(str(exc)) from None
+
+
+def _v_max(p: dict, urdf, names) -> np.ndarray:
+    """tvsl.v_max, or the URDF's velocity limits when it is empty."""
+    v = _arr(p, 'tvsl.v_max')
+    if v.size:
+        return v
+    missing = [nm for nm, x in zip(names, urdf.velocity) if not math.isfinite(x)]
+    if missing:
+        raise ParameterError(f'tvsl.v_max is empty (the URDF velocity limits) but the URDF gives '
+                             f'none for {missing}: set tvsl.v_max')
+    return urdf.velocity
+
+
+def _check_position_limits(ref, urdf, names) -> None:
+    """A set-point outside the URDF's position limits is refused, naming the limit."""
+    if not isinstance(ref, SetPoint):
+        return
+    for i, (nm, x, lo, hi) in enumerate(zip(names, ref.position.tolist(), urdf.lower.tolist(),
+                                            urdf.upper.tolist())):
+        if x < lo or x > hi:
+            side = f'lower limit {lo:g}' if x < lo else f'upper limit {hi:g}'
+            raise ParameterError(f'target_positions[{i}] = {x:g} for {nm} is outside its URDF '
+                                 f'position limits [{lo:g}, {hi:g}]: it breaks the {side}')
 
 
 def _check_sample_time_bound(p: dict, law: DsmcLaw, ref) -> None:

@@ -8,8 +8,14 @@ Topics (relative names, so ``__ns`` moves them):
     ``effort`` = torque [N m | N] applied over the step that ended at this state (after
     ``effort_limits``), zeros for the first state.
 ``effort_controller/commands`` (std_msgs/Float64MultiArray, subscribed)
-    ``data[i]`` for joint i (the ros2_control JointGroupEffortController convention). The last
-    good command is held over the step (zero-order hold) and saturated at ``effort_limits``. A
+    ``data[i]`` for the joint ``joints[i]`` (the ros2_control JointGroupEffortController
+    convention; empty ``joints``: the model's joints in its order). The joints of the URDF that
+    are not in ``joints`` (a gripper) are held where they start by a critically damped hold
+    from the arm's own model, w = 50 rad/s (``core.reduced.hold_torque``), as a gripper's own
+    controller would. The last
+    good command is held over the step (zero-order hold) and saturated at ``effort_limits``
+    (empty: the URDF's ``<limit effort>``). A continuous joint's position is its angle,
+    unwrapped (it accumulates over turns, as the integral of its velocity). A
     command of the wrong length or with NaN/inf is dropped, counted and warned about (at most
     once per 2 s); the last good command stays.
 ``clock`` (rosgraph_msgs/Clock, published when ``publish_clock``)
@@ -67,6 +73,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core import integrate
 from ..core.params import PLANT_PARAMS, ParameterError, build_plant
+from ..core.reduced import hold_torque
 from . import lean
 from .parameters import NodeParameters, run_node
 
@@ -75,6 +82,9 @@ CLOCK_GRACE = 1.0  # s the first lockstep state waits for clock to have wait_for
 RESYNC_AFTER = 10  # periods of lateness after which the real-time schedule restarts
 WARN_EVERY = 2.0  # s between repeated warnings about bad commands
 HOLD_OMEGA = 20.0  # rad/s: timeout_action 'hold' is a critically damped position hold
+# rad/s: the joints not in `joints` (a gripper) are held stiffly where they start, as a
+# gripper's own controller would; at T = 2 ms w T = 0.1, well inside the sampled hold's stability
+GRIPPER_HOLD_OMEGA = 50.0
 # History of the reliable publishers: the repair window of a subscriber that stalls (a recorder
 # on a busy machine). 100 lost ~2 % of the messages to a recorder under CPU contention in
 # lockstep (README, RELIABILITY); 1000 (2 s at 500 Hz) lost none, for ~3 MB.
@@ -110,6 +120,13 @@ class ArmSim(Node):
         self._n = model.n
         self._lower = np.array(model.position_lower)
         self._upper = np.array(model.position_upper)
+        # `joints`: command data[i] drives model joint _cmd_idx[i]; the others are held at q(0)
+        self._cmd_idx = np.array(setup.commanded, dtype=int)
+        self._n_cmd = self._cmd_idx.size
+        self._held = np.array([i for i in range(self._n) if i not in setup.commanded], dtype=int)
+        self._mapped = self._held.size > 0 or not np.array_equal(self._cmd_idx,
+                                                                  np.arange(self._n))
+        self._q_held = np.array(setup.q0, dtype=float)
 
         # state
         self._k = 0
@@ -204,6 +221,11 @@ class ArmSim(Node):
     def _advance(self, u) -> None:
         """Integrate state k -> k+1 with `u` held, then publish k+1; Diverged on a bad state."""
         model, data, dist, lim = self._plant
+        if self._mapped:  # data[i] of joints[i] into the model's order, the others held
+            full = hold_torque(model, data, self._q, self._dq, self._q_held, GRIPPER_HOLD_OMEGA,
+                               self._held)
+            full[self._cmd_idx] = u
+            u = full
         if lim is not None:
             u = np.clip(u, -lim, lim)
         t = self._k * self._T
@@ -230,11 +252,10 @@ class ArmSim(Node):
         w^2 (q - q_hold)), w = HOLD_OMEGA, from the arm's true model: the arm is brought back to
         q_hold (where the timeout began), critically damped."""
         if self._timeout_action != 'hold':
-            return np.zeros(self._n)
+            return np.zeros(self._n_cmd)
         model, data = self._plant[0], self._plant[1]
-        q, dq, w = self._q, self._dq, HOLD_OMEGA
-        return model.nonlinear(q, dq, data) - \
-            model.inertia(q, data) @ (2.0 * w * dq + w * w * (q - self._hold_q))
+        u = hold_torque(model, data, self._q, self._dq, self._hold_q, HOLD_OMEGA)
+        return u[self._cmd_idx] if self._mapped else u
 
     def _diverged(self, exc: Diverged) -> None:
         self.get_logger().error(f'simulation diverged, stopping: {exc}')
@@ -255,9 +276,9 @@ class ArmSim(Node):
     def _on_command(self, msg: Float64MultiArray) -> None:
         self._timing.received()
         data = msg.data
-        if len(data) != self._n or not all(map(math.isfinite, data)):
+        if len(data) != self._n_cmd or not all(map(math.isfinite, data)):
             self._bad_commands += 1
-            why = (f'{len(data)} values, expected {self._n}' if len(data) != self._n
+            why = (f'{len(data)} values, expected {self._n_cmd}' if len(data) != self._n_cmd
                    else 'non-finite values')
             self.get_logger().warn(
                 f'dropped a command with {why} ({self._bad_commands} so far); holding the last '

@@ -129,6 +129,8 @@ def coerce(p: Param, param: Parameter):
     elif kind == 'bool':
         if t == Type.BOOL:
             out = bool(v)
+    if out is None and t == Type.NOT_SET and kind in ('double[]', 'string[]'):
+        out = []  # `[]` in a params file or `-p name:=[]`: rcl gives it no type
     if out is None:
         shown = list(v) if isinstance(v, (list, tuple, array.array)) else v
         raise ParameterError(f'{p.name}: expected {kind}, got {t.name.lower()} {shown!r}')

@@ -76,6 +76,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.params import CONTROLLER_PARAMS, ParameterError, build_law, controller_model
+from ..core.reduced import JointView, continuous_mask
+from ..core.urdf_arm import wrap_near
 from . import lean
 from .parameters import NodeParameters, run_node
 
@@ -112,6 +114,12 @@ class SmcController(Node):
             raise ParameterError(f'joints = {list(joints)} has duplicate names')
         self._joints = joints
         self._n = model.n
+        # URDF arms (core/reduced.py): the joints not in `joints` are locked where measured;
+        # continuous joints' errors are taken the short way round
+        self._view = model if isinstance(model, JointView) else None
+        self._lidx = None
+        mask = continuous_mask(model)
+        self._wrap = mask if mask.any() else None
         self._T = float(values['sample_time'])
         self._T_ns = int(round(self._T * 1e9))
         self._values = values
@@ -193,6 +201,9 @@ class SmcController(Node):
 
     def _apply(self, values: dict, changed: tuple) -> None:
         model = self._nominal(values)
+        if self._view is not None and model is not self._view:  # a new model: keep the locks
+            model.lock(self._view.locked_positions)
+            self._view = model
         self._model_cache = (_model_key(values), model)
         restart = 'target_positions' in changed or (
             self._pending is not None and self._pending[2])
@@ -228,12 +239,30 @@ class SmcController(Node):
             self._drop('missing joints', f' {missing} (got {list(names)})')
             return False
         self._idx = [pos[j] for j in self._joints]
+        if self._view is not None:  # a locked joint missing from the state stays where it was
+            self._lidx = [(k, pos[j]) for k, j in enumerate(self._view.locked_names) if j in pos]
         self._names_seen = list(names)
         return True
+
+    def _lock(self, pos) -> None:
+        """Lock the joints outside `joints` at their measured positions (a subset of the model)."""
+        if self._lidx:
+            q_locked = self._view.locked_positions
+            for k, i in self._lidx:
+                q_locked[k] = pos[i]
+            if np.isfinite(q_locked).all() and self._view.lock(q_locked):
+                self.get_logger().debug(f'locked joints rebuilt at {q_locked.tolist()}')
+
+    def _near_target(self, law, tau: float, q):
+        """q with each continuous joint moved by whole turns to within pi of q_d(tau)."""
+        if self._wrap is None:
+            return q
+        return wrap_near(q, law.reference(tau)[0], self._wrap)
 
     def _begin(self, ns: int, q, dq, values: dict, model) -> None:
         """A new motion at this state (t = 0 of the law)."""
         law = build_law(values, model=model, q_start=q)
+        q = self._near_target(law, 0.0, q)
         designs = law.start(0.0, q, dq)
         self._law = law
         self._t0_ns = ns
@@ -314,6 +343,8 @@ class SmcController(Node):
         if not (np.isfinite(q).all() and np.isfinite(dq).all()):
             self._drop('non-finite position or velocity')
             return
+        if self._view is not None:
+            self._lock(pos)
         if not self._cmd_matched:
             if self._cmd_pub.get_subscription_count() == 0:
                 self._unanswered += 1
@@ -347,7 +378,8 @@ class SmcController(Node):
         if applied is not None and not np.isfinite(applied).all():
             applied = None
         try:
-            out = self._law.step((ns - self._t0_ns) * 1e-9, q, dq, applied)
+            tau = (ns - self._t0_ns) * 1e-9
+            out = self._law.step(tau, self._near_target(self._law, tau, q), dq, applied)
             u = out.u.tolist()
             ok = all(map(math.isfinite, u))
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:

@@ -9,8 +9,9 @@
     G1 = g [(m1 + m2) l1 cos q1 + m2 l2 cos(q1 + q2)],  G2 = g m2 l2 cos(q1 + q2).
   The joints are "revolute" with wide limits rather than "continuous", so that
   Pinocchio gives nq = nv = 2 (a continuous joint is a unit complex number, nq = 2).
-  Effort limits: 50 N m per joint; the largest gravity torque is
-  g ((m1 + m2) l1 + m2 l2) = 10.8 N m.
+  Effort limits: none (effort="0"): the paper's arm has no torque limit, and an
+  empty effort_limits means the URDF's <limit effort>. The largest gravity torque
+  is g ((m1 + m2) l1 + m2 l2) = 10.8 N m.
 -->
 <robot name="planar_2dof">
   <link name="base_link"/>
@@ -20,7 +21,7 @@
     <child link="link1"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1000" upper="1000" effort="50" velocity="100"/>
+    <limit lower="-1000" upper="1000" effort="0" velocity="100"/>
   </joint>
 
   <link name="link1">
@@ -36,7 +37,7 @@
     <child link="link2"/>
     <origin xyz="0.4 0 0" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1000" upper="1000" effort="50" velocity="100"/>
+    <limit lower="-1000" upper="1000" effort="0" velocity="100"/>
   </joint>
 
   <link name="link2">

@@ -12,6 +12,8 @@
     G3 = -m3 g. (l3 = 0.6 m of the paper does not enter the dynamics; it bounds the stroke.)
   g = 9.8 m/s^2 is set by the loader (tvsl_control.core.model.load_model), not here.
   Revolute joints are "revolute" with wide limits (nq = nv), q3 in [-1, 1] m.
+  Effort limits: none (effort="0"): the paper's arm has no torque limit (DTSMC
+  asks for 3.6e3 N m at its start), and an empty effort_limits means the URDF's.
 -->
 <robot name="scara_3dof">
   <link name="base_link"/>
@@ -21,7 +23,7 @@
     <child link="link1"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1000" upper="1000" effort="200" velocity="100"/>
+    <limit lower="-1000" upper="1000" effort="0" velocity="100"/>
   </joint>
 
   <link name="link1">
@@ -38,7 +40,7 @@
     <child link="link2"/>
     <origin xyz="1.0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1000" upper="1000" effort="200" velocity="100"/>
+    <limit lower="-1000" upper="1000" effort="0" velocity="100"/>
   </joint>
 
   <link name="link2">
@@ -55,7 +57,7 @@
     <child link="link3"/>
     <origin xyz="0.8 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 -1"/>
-    <limit lower="-1.0" upper="1.0" effort="100" velocity="10"/>
+    <limit lower="-1.0" upper="1.0" effort="0" velocity="10"/>
   </joint>
 
   <link name="link3">

@@ -1,0 +1,258 @@
+"""Real arms from example-robot-data (issue 12): URDFs nobody here wrote, through the package.
+
+* D, C, G of the package's model equal Pinocchio's own on the raw URDF at random states, with
+  continuous joints compared in the tangent space (the raw model at
+  ``pin.integrate(raw, neutral, q)``, core/urdf_arm.py), and through the controller's
+  `JointView` (another order, a subset with the others locked) equal the raw model's rows.
+* URDF limits by default (effort, velocity), a target outside the position limits refused.
+* Four arms through both nodes in lockstep (UR5; Panda with its two fingers held by arm_sim and
+  locked by the controller; Kinova with three continuous joints, one starting a turn away;
+  Z1 with its gripper held): the discrete TVSL keeps eq. (12) within 2 % per joint and the
+  torque within the URDF's limits on every step.
+"""
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import yaml
+from std_msgs.msg import Float64MultiArray
+
+from tvsl_control.core import design, metrics
+from tvsl_control.core.model import ModelScale, load_model
+from tvsl_control.core.params import ParameterError, build_law, build_plant, controller_model
+from tvsl_control.core.reduced import LOCK_TOLERANCE, JointView
+from tvsl_control.core.urdf_arm import configuration, example_robot_data_path, wrap_near
+
+from test_nodes import (Params, Probe, by_stamp, designs_logged, finish, stamp_ns,
+                        start_lockstep_pair, wait_until)
+
+ERD = 'example-robot-data/'
+URDFS = {
+    'ur5': 'ur_description/urdf/ur5_robot.urdf',
+    'panda': 'panda_description/urdf/panda.urdf',
+    'kinova': 'kinova_description/robots/kinova.urdf',
+    'z1': 'z1_description/urdf/z1.urdf',
+    'so101': 'so_arm_description/urdf/so101.urdf',
+    'xarm7': 'xarm_description/urdf/xarm7.urdf',
+}
+T = 0.002
+
+
+def raw_and_model(name):
+    path = example_robot_data_path(URDFS[name])
+    raw = pin.buildModelFromUrdf(path)
+    return raw, load_model(ERD + URDFS[name])
+
+
+def random_state(model, rng):
+    lo = np.where(np.isfinite(model.position_lower), model.position_lower, -math.pi)
+    hi = np.where(np.isfinite(model.position_upper), model.position_upper, math.pi)
+    return rng.uniform(lo, hi), rng.uniform(-2.0, 2.0, model.n)
+
+
+def raw_dynamics(raw, data, q, dq):
+    """D, C, G of the raw URDF model at the angles q (Pinocchio's own calls)."""
+    qc = configuration(raw, q)
+    M = pin.crba(raw, data, qc)
+    M = np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
+    return (M, pin.computeCoriolisMatrix(raw, data, qc, dq),
+            pin.computeGeneralizedGravity(raw, data, qc))
+
+
+# ------------------------------------------------------------------ dynamics against Pinocchio
+@pytest.mark.parametrize('name', sorted(URDFS))
+def test_dynamics_equal_pinocchio_on_the_raw_urdf(name):
+    raw, model = raw_and_model(name)
+    assert model.n == raw.nv and model.joint_names == tuple(raw.names[1:])
+    if name == 'kinova':
+        assert raw.nq == 9 and model.continuous.tolist() == [True, False, False, True, False, True]
+        assert np.all(np.isinf(model.position_lower[model.continuous]))
+    else:
+        assert not model.continuous.any()
+    np.testing.assert_array_equal(model.effort_limits, raw.effortLimit)
+    np.testing.assert_array_equal(model.velocity_limits, raw.velocityLimit)
+    rng = np.random.default_rng(12)
+    data = raw.createData()
+    for _ in range(20):
+        q, dq = random_state(model, rng)
+        if name == 'kinova':
+            q[model.continuous] += rng.integers(-3, 4, 3) * 2 * math.pi  # any turn
+        D, C, G = raw_dynamics(raw, data, q, dq)
+        # the same Pinocchio algorithms on models whose joints agree to the last bit for
+        # bounded joints; a continuous joint's (cos, sin) from pin.integrate vs the revolute
+        # joint's own cos/sin of the angle: rounding of one ulp, relative 1e-12 is generous
+        np.testing.assert_allclose(model.inertia(q), D, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(model.coriolis(q, dq), C, rtol=1e-12, atol=1e-11)
+        np.testing.assert_allclose(model.gravity(q), G, rtol=1e-12, atol=1e-11)
+
+
+def test_view_in_another_order_with_locked_fingers_equals_the_raw_rows():
+    raw, model = raw_and_model('panda')
+    joints = [f'panda_joint{i}' for i in (7, 3, 1, 2, 6, 5, 4)]
+    view = controller_model({'model': ERD + URDFS['panda'], 'joints': joints})
+    assert isinstance(view, JointView) and view.joint_names == tuple(joints)
+    assert view.locked_names == ('panda_finger_joint1', 'panda_finger_joint2')
+    idx = [model.joint_names.index(j) for j in joints]
+    np.testing.assert_array_equal(view.effort_limits, model.effort_limits[idx])
+    rng = np.random.default_rng(3)
+    data = raw.createData()
+    for _ in range(10):
+        q, dq = random_state(model, rng)
+        dq[7:] = 0.0  # locked joints do not move
+        view.lock(q[7:])
+        D, C, G = raw_dynamics(raw, data, q, dq)
+        ix = np.ix_(idx, idx)
+        M, b = view.inertia_and_bias(q[idx], dq[idx])
+        np.testing.assert_allclose(M, D[ix], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(view.coriolis(q[idx], dq[idx]), C[ix], rtol=1e-12, atol=1e-11)
+        np.testing.assert_allclose(view.gravity(q[idx]), G[idx], rtol=1e-12, atol=1e-11)
+        np.testing.assert_allclose(b, (C @ dq + G)[idx], rtol=1e-12, atol=1e-10)
+
+
+def test_locked_joints_rebuild_only_beyond_the_tolerance():
+    view = JointView(load_model(ERD + URDFS['z1']), ModelScale(), [f'joint{i}' for i in range(1, 7)])
+    assert view.locked_names == ('jointGripper',)
+    builds = view.builds
+    assert view.lock([-0.5]) and view.builds == builds + 1
+    assert not view.lock([-0.5 + 0.9 * LOCK_TOLERANCE]), 'within the tolerance: kept'
+    assert view.lock([-0.5 + 1.1 * LOCK_TOLERANCE])
+    np.testing.assert_allclose(view.locked_positions, [-0.5 + 1.1 * LOCK_TOLERANCE])
+    with pytest.raises(ValueError, match=r"\['gripper'\] not joints of z1"):
+        JointView(view.full, ModelScale(), ['joint1', 'gripper'])
+    with pytest.raises(ParameterError, match='duplicate'):
+        build_plant({'model': ERD + URDFS['z1'], 'joints': ['joint1', 'joint1']})
+
+
+def test_continuous_error_is_taken_the_short_way_round():
+    mask = np.array([True, False])
+    # 0.2 + 4 pi against 3.0: two turns off, and 0.2 - 3.0 = -2.8 is already the short way
+    q = wrap_near([0.2 + 4 * math.pi, 0.2 + 4 * math.pi], [3.0, 3.0], mask)
+    assert q[0] == pytest.approx(0.2, abs=1e-12) and q[1] == 0.2 + 4 * math.pi
+    # 0.2 against 6.0: the short way is +2 pi - 5.8 = 0.483 rad, not -5.8
+    assert wrap_near([0.2], [6.0], np.array([True]))[0] - 6.0 == pytest.approx(0.2 + 2 * math.pi
+                                                                                - 6.0)
+    # the boundary: [-pi, pi)
+    assert wrap_near([math.pi], [0.0], np.array([True]))[0] == pytest.approx(-math.pi)
+
+
+def test_urdf_limits_by_default():
+    spec = ERD + URDFS['panda']
+    plant = build_plant({'model': spec, 'joints': [f'panda_joint{i}' for i in range(1, 8)]})
+    np.testing.assert_array_equal(plant.effort_limits, [87, 87, 87, 87, 12, 12, 12, 100, 100])
+    assert plant.commanded == tuple(range(7))
+    ctl = {'model': spec, 'law': 'tvsl_discrete', 'joints': [f'panda_joint{i}' for i in range(1, 8)],
+           'tvsl.v_max': [], 'target_positions': [0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]}
+    law = build_law(ctl, q_start=np.zeros(7))
+    np.testing.assert_array_equal(law.v_max, [2.175] * 4 + [2.61] * 3)
+    np.testing.assert_array_equal(law.saturate.limits, [87, 87, 87, 87, 12, 12, 12])
+    law.start(0.0, np.array([0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 1.0]), np.zeros(7))
+    out = law.step(0.0, np.array([0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 1.0]), np.full(7, 50.0))
+    assert out.saturated.any() and np.all(np.abs(out.u) <= law.saturate.limits)
+    with pytest.raises(ParameterError, match=r'target_positions\[3\] = -3.5 for panda_joint4 is '
+                                             r'outside its URDF position limits \[-3.0718, '
+                                             r'-0.0698\]: it breaks the lower limit -3.0718'):
+        build_law({**ctl, 'target_positions': [0.0, 0.0, 0.0, -3.5, 0.0, 1.5, 0.0]})
+    with pytest.raises(ParameterError, match='upper limit'):
+        build_law({**ctl, 'target_positions': [0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 3.0]})
+    # a continuous joint has no position limit: any angle is a target
+    build_law({'model': ERD + URDFS['kinova'], 'target_positions': [9.0, 2, 1.5, -9, 2, 9]})
+
+
+# ------------------------------------------------------------------ four arms through the nodes
+# (model, controlled joints or [] for all, q(0) of every URDF joint, target of the controlled)
+ARMS = {
+    'ur5': ([], [0.0, -1.2, 1.0, -1.0, 0.5, 0.0], [0.3, -0.9, 0.7, -1.3, 0.8, 0.3]),
+    'panda': ([f'panda_joint{i}' for i in range(1, 8)],
+              [0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.7, 0.02, 0.02],
+              [0.3, -0.2, 0.3, -1.7, 0.3, 1.8, 1.0]),
+    # joint 1 starts a turn away: 0.2 + 2 pi; the short way to 0.5 is +0.3 rad, not -5.98
+    'kinova': ([], [0.2 + 2 * math.pi, 2.0, 1.5, 0.0, 2.0, 0.0], [0.5, 2.3, 1.8, 0.3, 2.3, -0.3]),
+    'z1': ([f'joint{i}' for i in range(1, 7)], [0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -0.5],
+           [0.3, 1.3, -1.3, 0.3, 0.3, 0.3]),
+}
+
+
+@pytest.mark.parametrize('name', sorted(ARMS))
+def test_arm_through_the_nodes_keeps_eq12_within_its_limits(ros, tmp_path, name):
+    joints, q0, target = ARMS[name]
+    spec = ERD + URDFS[name]
+    duration = 1.2  # t_f = 0.9 s: the lines rotate, then 0.3 s on the final slope
+    common = {'model': spec, 'sample_time': T}
+    # a_max = 1 rad/s^2 and c_f = 3 1/s with v_max from the URDF: the peak torques are 1-28 % of
+    # the URDF's limits (in-process), so they do not bind (binding torque: the design's job)
+    ctl = {**common, 'use_sim_time': True, 'law': 'tvsl_discrete', 'target_positions': target,
+           'tvsl': {'v_max': [], 'a_max': [1.0], 'c_f': [3.0]}}
+    sim = {**common, 'initial_positions': q0, 'lockstep': True, 'publish_clock': True,
+           'duration': duration}
+    if joints:
+        ctl['joints'], sim['joints'] = list(joints), list(joints)  # no YAML alias: rcl refuses
+    params = tmp_path / f'{name}.yaml'
+    params.write_text(yaml.safe_dump({'arm_sim': {'ros__parameters': sim},
+                                      'smc_controller': {'ros__parameters': ctl}}))
+    probe = Probe()
+    try:
+        commands = probe.collect(Float64MultiArray, 'effort_controller/commands')
+        states, refs, _, launch = start_lockstep_pair(ros, probe, params=str(params))
+        client = Params(probe, 'smc_controller')
+        probe.start()
+        sim_proc, ctl_proc = launch()
+        rc, sim_out = finish(ros, sim_proc)
+        N = int(round(duration / T))
+        if rc == 0:
+            wait_until(lambda: refs and stamp_ns(refs[-1][1]) >= N * 2_000_000, 30.0,
+                       'the reference of the last state')
+            # a target outside the URDF's position limits is refused through the service
+            if name == 'panda':
+                bad = list(target)
+                bad[3] = -3.5
+                r = client.set('target_positions', bad)
+                assert not r.successful and 'panda_joint4 is outside its URDF position limits' \
+                    in r.reason and 'lower limit -3.0718' in r.reason, r.reason
+                assert client.value('target_positions') == target
+        ctl_out = ros.stop(ctl_proc)
+    finally:
+        probe.close()
+    print(sim_out, ctl_out, sep='\n')
+    assert rc == 0, sim_out
+    model = load_model(spec)
+    ctl_names = joints or list(model.joint_names)
+    idx = [model.joint_names.index(j) for j in ctl_names]
+    js = by_stamp(states)
+    stamps = sorted(js)
+    assert stamps == [k * 2_000_000 for k in range(N + 1)]
+    assert list(js[0].name) == list(model.joint_names), 'arm_sim publishes the whole URDF'
+    t = np.array(stamps) * 1e-9
+    q_all = np.array([js[s].position for s in stamps])
+    q = wrap_near(q_all[:, idx], np.broadcast_to(target, (len(t), len(idx))),
+                  np.broadcast_to(model.continuous[idx], (len(t), len(idx))))
+    logged = designs_logged(ctl_out)
+    assert list(logged) == ctl_names, ctl_out
+    want = np.array([design.itae(logged[j]['A'], logged[j]['e0'], 3.0, t[-1]) for j in ctl_names])
+    got = metrics.evaluate(t, q, np.zeros_like(q), np.broadcast_to(target, q.shape),
+                           np.zeros_like(q)).itae
+    ratio = np.asarray(got) / want
+    print(f'{name}: ITAE / eq. (12) per joint {np.round(ratio, 5).tolist()}')
+    np.testing.assert_allclose(ratio, 1.0, atol=0.02)  # the issue's 2 % per joint
+    np.testing.assert_allclose([logged[j]['e0'] for j in ctl_names], q[0] - target, atol=1e-12)
+    # torque: every command within the URDF's limits (so arm_sim never clipped one), and the
+    # controller counted no saturated step
+    u = np.array([m.data for _, m in commands])
+    assert len(u) >= N
+    lim = model.effort_limits[idx]
+    peak = np.abs(u).max(axis=0)
+    print(f'{name}: peak torque / URDF limit {np.round(peak / lim, 3).tolist()}')
+    assert np.all(peak < lim)
+    m = re.search(r'saturated steps (.*)$', ctl_out, re.M)
+    assert m and set(re.findall(r': (\d+)', m.group(1))) == {'0'}, ctl_out
+    held = [i for i in range(model.n) if i not in idx]
+    if held:
+        # the gripper stays where it started: arm_sim's hold (w = 50 rad/s) deflects it by about
+        # |D_ha ddq_a| / (D_hh w^2); with |ddq_a| <= a_max = 1 rad/s^2 and coupling ratios of a
+        # few, that is ~1e-3 (measured: Panda 0.37 mm, Z1 1.4 mrad); 5e-3 bounds it with margin
+        drift = np.abs(q_all[:, held] - np.asarray(q0)[held]).max()
+        print(f'{name}: held joints drifted at most {drift:.3g}')
+        assert drift < 5e-3

@@ -1,0 +1,166 @@
+"""URDF arms nobody here wrote: continuous joints as angles, example-robot-data's files, wrapping.
+
+Continuous joints
+-----------------
+Pinocchio loads a URDF ``continuous`` joint as an unbounded revolute joint (``JointModelRUBX``,
+``RUBY``, ``RUBZ`` or ``RevoluteUnboundedUnaligned``) whose configuration is the pair
+``(cos theta, sin theta)``: nq = 2, nv = 1. The laws and the plant here work on nv-sized
+angles, as ros2_control does (``joint_states.position`` of a continuous joint is its angle). So
+:func:`angle_model` rebuilds such a model with each unbounded joint replaced by the bounded
+revolute joint about the same axis (``RX``/``RY``/``RZ``/``RevoluteUnaligned``), with no position
+limit, the same placement, inertia, effort and velocity limits. Its dynamics at an angle theta
+are those of the raw model at ``pin.integrate(raw, pin.neutral(raw), theta)`` -- the rotation
+matrix of the joint depends on theta only through (cos theta, sin theta) -- and
+``test/test_urdf_arms.py`` checks D, C, G against the raw URDF model at that configuration
+(:func:`configuration`). The plant therefore integrates the angle itself (unwrapped: arm_sim
+publishes the angle as it accumulates, e.g. 7.0 rad after more than one turn), and the
+controller takes the error of a continuous joint the short way round (:func:`wrap_near`).
+
+Mimic joints
+------------
+Pinocchio 4.1 builds a mimic joint only with ``buildModelFromUrdf(..., mimic=True)``, and then
+its ABA (what the plant integrates with) refuses the model ("This algorithm does not support
+Joint Mimic type"). So a mimic joint is loaded as an independent joint (Pinocchio's default):
+Panda's ``panda_finger_joint2`` is a joint of its own. Left out of ``joints`` it is held where it
+is by arm_sim's gripper hold and locked by the controller, as its leader is, so the two fingers
+stay together as a gripper's controller keeps them.
+
+example-robot-data
+------------------
+:func:`example_robot_data_path` finds a file of the installed ``example-robot-data`` package
+from the package's own record of its files (``importlib.metadata``), wherever pip put it; a
+model spec ``example-robot-data/<path under robots/>`` (e.g.
+``example-robot-data/panda_description/urdf/panda.urdf``) names one in a parameter file that
+works on any machine.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pinocchio as pin
+
+__all__ = ['ERD_PREFIX', 'example_robot_data_path', 'angle_model', 'configuration',
+           'wrap_near']
+
+ERD_PREFIX = 'example-robot-data/'
+_ERD_ROBOTS = 'share/example-robot-data/robots/'
+
+# unbounded revolute (nq = 2) -> the bounded one about the same axis (nq = 1)
+_BOUNDED = {'JointModelRUBX': pin.JointModelRX, 'JointModelRUBY': pin.JointModelRY,
+            'JointModelRUBZ': pin.JointModelRZ}
+
+
+class UrdfArmError(ValueError):
+    """A URDF arm that cannot be used: missing package file, a joint type not supported."""
+
+
+def example_robot_data_path(relative: str) -> str:
+    """The file ``robots/<relative>`` of the installed example-robot-data package.
+
+    Parameters
+    ----------
+    relative : str
+        Path under the package's ``robots/`` directory, e.g. ``ur_description/urdf/ur5_robot.urdf``.
+
+    Raises
+    ------
+    UrdfArmError
+        The package is not installed or has no such file.
+    """
+    import importlib.metadata as md
+    try:
+        dist = md.distribution('example-robot-data')
+    except md.PackageNotFoundError:
+        raise UrdfArmError('example-robot-data is not installed (pip install '
+                           'example-robot-data; pinned in requirements.txt)') from None
+    want = _ERD_ROBOTS + relative.strip('/')
+    for f in dist.files or ():
+        if str(f).replace(os.sep, '/').endswith(want):
+            path = os.fspath(dist.locate_file(f))
+            if os.path.isfile(path):
+                return path
+    raise UrdfArmError(f'example-robot-data has no file robots/{relative}')
+
+
+def _bounded(jm, q_neutral):
+    short = jm.shortname()
+    if short in _BOUNDED:
+        return _BOUNDED[short]()
+    if short == 'JointModelRevoluteUnboundedUnaligned':
+        # the Python binding shows no axis: it is the angular part of the motion subspace S
+        d = jm.createData()
+        jm.calc(d, q_neutral)
+        return pin.JointModelRevoluteUnaligned(np.array(d.S, dtype=float).reshape(-1)[3:6])
+    return None
+
+
+def angle_model(pm: 'pin.Model') -> tuple['pin.Model', tuple[bool, ...]]:
+    """The model with every continuous joint as an unlimited revolute one (module docstring).
+
+    Returns
+    -------
+    model : pinocchio.Model
+        ``pm`` itself when it has no unbounded joint, else a new model with nq = nv.
+    continuous : tuple of bool
+        Per joint (in the model's order): True where the URDF joint is continuous.
+
+    Raises
+    ------
+    UrdfArmError
+        A joint with nq != nv that is not an unbounded revolute one (floating, spherical, mimic).
+    """
+    flags = []
+    q0 = pin.neutral(pm)
+    for j in range(1, pm.njoints):
+        jm = pm.joints[j]
+        if jm.nq == jm.nv:
+            flags.append(False)
+        elif _bounded(jm, q0) is not None:
+            flags.append(True)
+        else:
+            raise UrdfArmError(f'joint {pm.names[j]!r} is {jm.shortname()} (nq = {jm.nq}, '
+                               f'nv = {jm.nv}): only revolute, continuous and prismatic '
+                               'joints are supported')
+    if not any(flags):
+        return pm, tuple(flags)
+    out = pin.Model()
+    out.name = pm.name
+    for j, cont in zip(range(1, pm.njoints), flags):
+        jm = pm.joints[j]
+        iq, nq, iv, nv = pm.idx_qs[j], pm.nqs[j], pm.idx_vs[j], pm.nvs[j]
+        eff = np.array(pm.effortLimit[iv:iv + nv])
+        vel = np.array(pm.velocityLimit[iv:iv + nv])
+        if cont:
+            new = _bounded(jm, q0)
+            lo, hi = np.full(1, -math.inf), np.full(1, math.inf)
+        else:
+            new = jm
+            lo = np.array(pm.lowerPositionLimit[iq:iq + nq])
+            hi = np.array(pm.upperPositionLimit[iq:iq + nq])
+        jid = out.addJoint(int(pm.parents[j]), new, pm.jointPlacements[j], pm.names[j], eff, vel,
+                           lo, hi)
+        out.appendBodyToJoint(jid, pm.inertias[j], pin.SE3.Identity())
+    out.armature = np.array(pm.armature)
+    out.gravity = pm.gravity
+    return out, tuple(flags)
+
+
+def configuration(raw: 'pin.Model', q) -> np.ndarray:
+    """The raw (URDF) model's configuration for the angles ``q`` (nv-sized) of its angle model:
+    ``pin.integrate(raw, pin.neutral(raw), q)`` -- (cos, sin) for a continuous joint, the value
+    itself for revolute and prismatic ones (their neutral is 0)."""
+    return pin.integrate(raw, pin.neutral(raw), np.asarray(q, dtype=float))
+
+
+def wrap_near(q, centre, mask) -> np.ndarray:
+    """``q`` with its masked entries moved by whole turns into [centre - pi, centre + pi).
+
+    The law then sees ``e = q - q_d`` of a continuous joint wrapped to [-pi, pi) (``centre`` =
+    q_d): the short way round. Unmasked entries are returned unchanged (the same floats).
+    """
+    q = np.array(q, dtype=float)
+    c = np.asarray(centre, dtype=float)[mask]
+    q[mask] = c + (np.mod(q[mask] - c + math.pi, 2.0 * math.pi) - math.pi)
+    return q
