@@ -256,3 +256,17 @@ def test_arm_through_the_nodes_keeps_eq12_within_its_limits(ros, tmp_path, name)
         drift = np.abs(q_all[:, held] - np.asarray(q0)[held]).max()
         print(f'{name}: held joints drifted at most {drift:.3g}')
         assert drift < 5e-3
+
+
+def test_panda_scenario_is_found_by_name_and_builds():
+    """config/panda_tvsl.yaml (tvsl_demo panda): both sections build, the URDF limits apply,
+    and every controlled joint has a designed line."""
+    from tvsl_control.core.scenario import load_scenario
+    sc = load_scenario('panda')
+    plant = build_plant(sc.plant)
+    assert plant.model.n == 9 and plant.commanded == tuple(range(7))
+    law = build_law(sc.controller, q_start=plant.q0[:7])
+    designs = law.start(0.0, plant.q0[:7], np.zeros(7))
+    np.testing.assert_array_equal(law.v_max, plant.model.velocity_limits[:7])
+    np.testing.assert_array_equal(law.saturate.limits, plant.model.effort_limits[:7])
+    assert all(d.branch != 'none' for d in designs)

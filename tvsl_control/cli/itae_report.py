@@ -50,6 +50,10 @@ def limits_from(args, n: int) -> Limits | None:
         ctl = load_scenario(args.params_file).controller
         if str(ctl.get('law', 'tvsl')).startswith('tvsl'):
             v, a, cf = ctl.get('tvsl.v_max'), ctl.get('tvsl.a_max'), ctl.get('tvsl.c_f')
+            if v is not None and len(v) == 0:  # empty: the URDF's velocity limits, as the law
+                from ..core.params import controller_model
+                from ..core.reduced import joint_limits
+                v = joint_limits(controller_model(ctl)).velocity.tolist()
     v = args.v_max or v
     a = args.a_max or a
     cf = args.c_f or cf

@@ -2,7 +2,7 @@
 
     tvsl_demo SCENARIO [--output DIR] [--overwrite] [--duration S] [--law LAW]
 
-SCENARIO is paper000 | paper001_dlsmc | paper001_dtsmc or a parameter file. The demo starts
+SCENARIO is paper000 | paper001_dlsmc | paper001_dtsmc | panda or a parameter file. The demo starts
 mcap_recorder, smc_controller and arm_sim as separate processes on this machine's loopback
 (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), waits for arm_sim to finish its `duration`, stops
 the others with SIGINT, and runs itae_report on the bag (table, JSON, plots under DIR).

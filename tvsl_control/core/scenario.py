@@ -18,6 +18,7 @@ SCENARIOS = {
     'paper000': 'paper000_tvsl.yaml',
     'paper001_dlsmc': 'paper001_dlsmc.yaml',
     'paper001_dtsmc': 'paper001_dtsmc.yaml',
+    'panda': 'panda_tvsl.yaml',  # a real 7-joint arm from example-robot-data (issue 12)
 }
 
 
