@@ -23,6 +23,7 @@ class ClosedFormNominal:
 
     def __init__(self, nominal):
         base = nominal.base
+        self.base = base  # its limits (build_law reads the URDF's through it)
         self.n, self.name = base.n, base.name
         self.joint_names, self.joint_types = base.joint_names, base.joint_types
         self.effort_limits = base.effort_limits
@@ -102,6 +103,8 @@ def law_step(ctx) -> Result:
                         lw.step(r.t[k], r.q[k], r.dq[k])
             prof = profile_text(steps, top=10)
             parts = _dtsmc_parts(lw, r)
+    arm_rows, arm_text = _seven_joint_rows(passes)
+    rows += arm_rows
     b = BEFORE_LAW_STEP
     details = f"""
 Method: `law.step(t, q, dq)` of a law built by `build_law` from `config/{SCENARIO}.yaml`
@@ -132,6 +135,8 @@ dtsmc 13.1-13.5, tvsl 10.7-11.2, tvsl_discrete 13.7-14.7 us in the same session;
 moment the new code gave 8.9-9.5, 12.0-12.6, 9.9-10.4 and 12.9-13.8 us, and the previous full
 `make bench` had the old code at 13.4, 18.0, 11.1 and 14.1 us.
 
+{arm_text}
+
 Where a DTSMC step's time goes now (medians of single calls on the same states):
 {parts['step']:.1f} us in all, of which `inertia_and_bias` {parts['dyn']:.1f} us (Pinocchio's crba,
 nonLinearEffects and computeGeneralizedGravity {parts['pin']:.1f} us of it: C^ and G^ have
@@ -146,6 +151,68 @@ of 4004 DTSMC steps (cProfile, tottime; cProfile inflates the Python-level share
 ```
 """
     return Result(rows, details)
+
+
+# 7-joint arms of example-robot-data: (name, model spec, controller joints, q(0), target)
+SEVEN_JOINT_ARMS = (
+    ('Panda', 'panda', None, None, None),  # config/panda_tvsl.yaml: fingers locked (JointView)
+    ('xArm7', 'example-robot-data/xarm_description/urdf/xarm7.urdf', [],
+     [0.0] * 7, [0.3, 0.3, 0.3, 0.5, 0.3, 0.5, 0.3]),
+)
+
+
+def _seven_joint_rows(passes: int):
+    """Law-step rows for tvsl / tvsl_discrete on 7-joint URDF arms, and the method text."""
+    from ..core.reduced import JointView
+    from ..core.sim import simulate
+    rows = []
+    for label, spec, joints, q0, target in SEVEN_JOINT_ARMS:
+        if spec == 'panda':
+            sc = load_scenario('panda')
+            ctl = sc.controller
+            q0 = np.array(sc.plant['initial_positions'], dtype=float)
+        else:
+            ctl = {'model': spec, 'joints': joints, 'target_positions': target,
+                   'tvsl.v_max': [], 'tvsl.a_max': [1.5], 'tvsl.c_f': [2.0], 'sample_time': T}
+            q0 = np.array(q0, dtype=float)
+        for law in ('tvsl', 'tvsl_discrete'):
+            values = {**ctl, 'law': law}
+            model = controller_model(values)
+            view = model if isinstance(model, JointView) else None
+            n = model.n
+            if view is not None:  # the plant: the arm with the fingers rigidly where they start
+                view.lock(q0[n:])
+                plant = view.base
+            else:
+                plant = model.base
+            lw = build_law(values, model=model, q_start=q0[:n])
+            r = simulate(plant, lw, sample_time=T, duration=2.0, q0=q0[:n], substeps=1)
+            samples = []
+            for _ in range(passes):
+                lw = build_law(values, model=model, q_start=q0[:n])
+                lw.start(0.0, r.q[0], r.dq[0])
+                it = iter(range(len(r.t)))
+                locked = q0[n:]
+
+                def one():
+                    k = next(it)
+                    if view is not None:
+                        view.lock(locked)  # what smc_controller does per state
+                    lw.step(r.t[k], r.q[k], r.dq[k])
+                samples.append(time_calls(one, samples=len(r.t), warmup=0))
+            ours = np.concatenate(samples)
+            med, p99 = median_p99(ours * 1e6)
+            what = (f'{law}, {label} 7 of 9 joints (fingers locked)' if view is not None
+                    else f'{law}, {label} (7 joints)')
+            rows.append(Row('law step', what, med, p99, 'us', '-', None, None, '-', None,
+                            samples=len(ours)))
+    text = ("The 7-joint rows (issue 12): the same method on example-robot-data's Panda as "
+            '`config/panda_tvsl.yaml` runs it (7 arm joints through `JointView`, the two fingers '
+            'locked: the per-state `lock` check is timed with the step, as smc_controller calls '
+            "it) and on xArm7 (7 joints, the plain nominal model), over the 1001 states of a 2 s "
+            'closed loop of the same law against the same arm (fingers rigid), no model error. '
+            'No target of their own: the 3-DOF target is beside them.')
+    return rows, text
 
 
 # Medians [us] of the law step before the per-joint float arithmetic, measured with this

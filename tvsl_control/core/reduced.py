@@ -164,10 +164,14 @@ class JointView:
         """Lock the joints not in ``joints`` at ``q_locked`` (the model's order of the locked
         joints, :attr:`locked_names`); rebuilds the reduced model if any moved by more than
         :data:`LOCK_TOLERANCE` since the last build. True if it was rebuilt."""
+        if self._locked_at is not None:
+            # per joint on floats: a gripper has one or two, numpy's max(abs()) costs ~3 us
+            for x, y in zip(q_locked, self._locked_list):
+                if not abs(x - y) <= LOCK_TOLERANCE:
+                    break
+            else:
+                return False
         q_locked = np.asarray(q_locked, dtype=float)
-        if self._locked_at is not None and (
-                q_locked.size == 0 or np.max(np.abs(q_locked - self._locked_at)) <= LOCK_TOLERANCE):
-            return False
         base = self.full
         if self._locked_idx.size == 0:
             arm = base
@@ -181,6 +185,7 @@ class JointView:
         self._nominal = NominalModel(arm, self.scale)
         self._data = arm.create_data()
         self._locked_at = q_locked.copy()
+        self._locked_list = q_locked.tolist()
         self.builds += 1
         return True
 
@@ -197,21 +202,33 @@ class JointView:
         return np.asarray(x, dtype=float)[self._inv]
 
     def inertia(self, q, data=None) -> np.ndarray:
+        if not self.permuted:
+            return self._nominal.inertia(q, self._data)
         return self._nominal.inertia(self._m(q), self._data)[self._ix]
 
     def coriolis(self, q, dq, data=None) -> np.ndarray:
+        if not self.permuted:
+            return self._nominal.coriolis(q, dq, self._data)
         return self._nominal.coriolis(self._m(q), self._m(dq), self._data)[self._ix]
 
     def gravity(self, q, data=None) -> np.ndarray:
+        if not self.permuted:
+            return self._nominal.gravity(q, self._data)
         return self._nominal.gravity(self._m(q), self._data)[self._p]
 
     def nonlinear(self, q, dq, data=None) -> np.ndarray:
+        if not self.permuted:
+            return self._nominal.nonlinear(q, dq, self._data)
         return self._nominal.nonlinear(self._m(q), self._m(dq), self._data)[self._p]
 
     def friction_torque(self, dq) -> np.ndarray:
+        if not self.permuted:
+            return self._nominal.friction_torque(dq)
         return self._nominal.friction_torque(self._m(dq))[self._p]
 
     def inertia_and_bias(self, q, dq, data=None):
+        if not self.permuted:  # a subset in the model's order: no copies on the hot path
+            return self._nominal.inertia_and_bias(q, dq, self._data)
         M, b = self._nominal.inertia_and_bias(self._m(q), self._m(dq), self._data)
         return M[self._ix], b[self._p]
 

@@ -8,9 +8,11 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     velocity arrays whose length differs from ``name``, missing joints, duplicate names, and a
     stamp older than the last answered one (unless states were stale, see ``state_timeout``:
     then it is a restarted plant and starts a new motion). A stamp equal to the last answered
-    one (a lockstep re-send) is dropped silently, but counted. Joints beyond ``joints``
-    (joint_state_broadcaster publishes every joint of the robot, e.g. a gripper) are ignored; a
-    missing one drops the state. Non-finite ``effort`` is not a reason to drop (the law then
+    one (a lockstep re-send) is dropped silently, but counted. Joints of the model beyond
+    ``joints`` (joint_state_broadcaster publishes every joint of the robot, e.g. a gripper) are
+    locked where measured (core/reduced.py: the reduced model, rebuilt past 1e-3 rad | m);
+    other names are ignored; a missing joint of ``joints`` drops the state. A continuous
+    joint's position may come wrapped or unwrapped: its error is taken the short way round. Non-finite ``effort`` is not a reason to drop (the law then
     takes its own last torque as the applied one). The controller's time t is
     ``header.stamp``; the first valid state starts the motion (t = 0 of the law).
 ``effort_controller/commands`` (std_msgs/Float64MultiArray, published)
