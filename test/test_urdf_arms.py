@@ -270,3 +270,9 @@ def test_panda_scenario_is_found_by_name_and_builds():
     np.testing.assert_array_equal(law.v_max, plant.model.velocity_limits[:7])
     np.testing.assert_array_equal(law.saturate.limits, plant.model.effort_limits[:7])
     assert all(d.branch != 'none' for d in designs)
+
+
+def test_in_process_simulation_of_a_subset_is_refused_clearly():
+    from tvsl_control.core.scenario import ScenarioError, load_scenario
+    with pytest.raises(ScenarioError, match='run it through the nodes'):
+        load_scenario('panda').simulate(0.1)
