@@ -176,6 +176,11 @@ class ArmSim(Node):
             f'{"lockstep" if self._lockstep else "real time"}, '
             f'duration {"unlimited" if self._N is None else f"{self._N * self._T:g} s"}, '
             f'q(0) = {self._q.tolist()}')
+        if self._mapped:
+            names = model.joint_names
+            self.get_logger().info(
+                f'commands for {[names[i] for i in self._cmd_idx]}; held where they start '
+                f'(w = {GRIPPER_HOLD_OMEGA:g} rad/s): {[names[i] for i in self._held]}')
 
     # ------------------------------------------------------------------ parameters
     def _validate(self, values: dict, changed: tuple):
