@@ -9,9 +9,14 @@ Topics (relative names, so ``__ns`` moves them):
     ``effort_limits``; its time-weighted mean when a command took effect within the step;
     0 while braked), zeros for the first state.
 ``effort_controller/commands`` (std_msgs/Float64MultiArray, subscribed)
-    ``data[i]`` for joint i (the ros2_control JointGroupEffortController convention). The last
-    good command is held (zero-order hold, from the instant it takes effect: Command timing
-    below) and saturated at ``effort_limits``. A
+    ``data[i]`` for the joint ``joints[i]`` (the ros2_control JointGroupEffortController
+    convention; empty ``joints``: the model's joints in its order). The joints of the URDF that
+    are not in ``joints`` (a gripper) are held where they start by a critically damped hold
+    from the arm's own model, w = 50 rad/s (``core.reduced.hold_torque``), as a gripper's own
+    controller would. The last good command is held (zero-order hold, from the instant it takes
+    effect: Command timing below) and saturated at ``effort_limits`` (empty: the URDF's
+    ``<limit effort>``). A continuous joint's position is its angle, unwrapped (it accumulates
+    over turns, as the integral of its velocity). A
     command of the wrong length or with NaN/inf is dropped, counted and warned about (at most
     once per 2 s); the last good command stays.
 ``clock`` (rosgraph_msgs/Clock, published when ``publish_clock``)
@@ -99,8 +104,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core.command_timing import integrate_pieces
+from ..core.command_timing import Piece, integrate_pieces
 from ..core.params import PLANT_PARAMS, ParameterError, build_plant
+from ..core.reduced import hold_torque
 from . import codecs
 from .command_timing import PlantTiming
 from .timing import Timing
@@ -111,6 +117,9 @@ CLOCK_GRACE = 1.0  # s the first lockstep state waits for clock to have wait_for
 RESYNC_AFTER = 10  # periods of lateness after which the real-time schedule restarts
 WARN_EVERY = 2.0  # s between repeated warnings about bad commands
 HOLD_OMEGA = 20.0  # rad/s: timeout_action 'hold' is a critically damped position hold
+# rad/s: the joints not in `joints` (a gripper) are held stiffly where they start, as a
+# gripper's own controller would; at T = 2 ms w T = 0.1, well inside the sampled hold's stability
+GRIPPER_HOLD_OMEGA = 50.0
 # History of the reliable publishers: the repair window of a subscriber that stalls (a recorder
 # on a busy machine). 100 lost ~2 % of the messages to a recorder under CPU contention in
 # lockstep (README, RELIABILITY); 1000 (2 s at 500 Hz) lost none, for ~3 MB.
@@ -147,6 +156,13 @@ class ArmSim(Node):
         self._n = model.n
         self._lower = np.array(model.position_lower)
         self._upper = np.array(model.position_upper)
+        # `joints`: command data[i] drives model joint _cmd_idx[i]; the others are held at q(0)
+        self._cmd_idx = np.array(setup.commanded, dtype=int)
+        self._n_cmd = self._cmd_idx.size
+        self._held = np.array([i for i in range(self._n) if i not in setup.commanded], dtype=int)
+        self._mapped = self._held.size > 0 or not np.array_equal(self._cmd_idx,
+                                                                  np.arange(self._n))
+        self._q_held = np.array(setup.q0, dtype=float)
 
         # state
         self._k = 0
@@ -204,6 +220,11 @@ class ArmSim(Node):
             f'command_delay {self._ct.delay}, command_timing {self._ct.timing}, '
             f'duration {"unlimited" if self._N is None else f"{self._N * self._T:g} s"}, '
             f'q(0) = {self._q.tolist()}')
+        if self._mapped:
+            names = model.joint_names
+            self.get_logger().info(
+                f'commands for {[names[i] for i in self._cmd_idx]}; held where they start '
+                f'(w = {GRIPPER_HOLD_OMEGA:g} rad/s): {[names[i] for i in self._held]}')
 
     # ------------------------------------------------------------------ parameters
     def _validate(self, values: dict, changed: tuple):
@@ -251,6 +272,12 @@ class ArmSim(Node):
         """Integrate state k -> k+1 over `pieces` (core.command_timing: the torques held, or
         brakes), then publish k+1; Diverged on a bad state."""
         model, data, dist, lim = self._plant
+        if self._mapped:  # data[i] of joints[i] into the model's order, the others held
+            hold = hold_torque(model, data, self._q, self._dq, self._q_held, GRIPPER_HOLD_OMEGA,
+                               self._held)
+            pieces = tuple(p if p.u is None else Piece(p.start, p.length,
+                                                       self._placed(hold, p.u))
+                           for p in pieces)
         t = self._k * self._T
         try:
             q, dq, u = integrate_pieces(model, data, self._q, self._dq, pieces, t, self._T,
@@ -270,16 +297,22 @@ class ArmSim(Node):
         self._effort = u.tolist()
         self._publish()
 
+    def _placed(self, hold, u):
+        """The model-order torque: `u` (data[i] of joints[i]) on the commanded joints, `hold`
+        on the others."""
+        full = np.array(hold, dtype=float)
+        full[self._cmd_idx] = u
+        return full
+
     def _safe_torque(self) -> np.ndarray:
         """What command_timeout applies: zeros, or 'hold' = C(q, dq) dq + G(q) - D(q) (2 w dq +
         w^2 (q - q_hold)), w = HOLD_OMEGA, from the arm's true model: the arm is brought back to
         q_hold (where the timeout began), critically damped."""
         if self._timeout_action != 'hold':
-            return np.zeros(self._n)
+            return np.zeros(self._n_cmd)
         model, data = self._plant[0], self._plant[1]
-        q, dq, w = self._q, self._dq, HOLD_OMEGA
-        return model.nonlinear(q, dq, data) - \
-            model.inertia(q, data) @ (2.0 * w * dq + w * w * (q - self._hold_q))
+        u = hold_torque(model, data, self._q, self._dq, self._hold_q, HOLD_OMEGA)
+        return u[self._cmd_idx] if self._mapped else u
 
     def _diverged(self, exc: Diverged) -> None:
         self.get_logger().error(f'simulation diverged, stopping: {exc}')
@@ -300,9 +333,9 @@ class ArmSim(Node):
     def _on_command(self, msg: Float64MultiArray) -> None:
         self._timing.received()
         data = msg.data
-        if len(data) != self._n or not all(map(math.isfinite, data)):
+        if len(data) != self._n_cmd or not all(map(math.isfinite, data)):
             self._bad_commands += 1
-            why = (f'{len(data)} values, expected {self._n}' if len(data) != self._n
+            why = (f'{len(data)} values, expected {self._n_cmd}' if len(data) != self._n_cmd
                    else 'non-finite values')
             self.get_logger().warn(
                 f'dropped a command with {why} ({self._bad_commands} so far); holding the last '
