@@ -80,8 +80,10 @@ def test_controller_drops_bad_states_reports_saturation_and_stops_on_stale_state
     params = Params(probe, 'smc_controller')
     probe.start()
     limit = 5.0  # N m: gravity alone needs more on joint 1, so it saturates
+    # stop_action zero: this test is about the zero command (the hold torque: test_lifecycle)
     ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-p', 'use_sim_time:=false',
-                    '-p', 'state_timeout:=1000000', '-p', f'effort_limits:=[{limit}]')
+                    '-p', 'state_timeout:=1000000', '-p', f'effort_limits:=[{limit}]',
+                    '-p', 'stop_action:=zero')
     names = ('joint1', 'joint2')
 
     spurious = []
@@ -641,7 +643,8 @@ def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, dom
     doc = json.loads(report.read_text())
     assert doc['problems'] == [] and doc['bag']['complete']
     assert doc['bag']['joint_states_stamps_ok']  # every state 0..45000 (a re-send twice)
-    assert doc['bag']['counts']['/effort_controller/commands'] == 45001
+    # one answer per state, and the stop command the controller published at its SIGINT
+    assert doc['bag']['counts']['/effort_controller/commands'] == 45002
     assert doc['retargets'] >= 3
     for name, m in doc['memory'].items():
         assert m['samples'] >= 5, name

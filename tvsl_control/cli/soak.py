@@ -213,6 +213,8 @@ def check_bag(path: Path, steps: int, resends: int = 0) -> dict:
     for topic in ('/joint_states', '/effort_controller/commands', '/smc_controller/reference',
                   '/smc_controller/sliding', '/clock'):
         want = steps + 1 + (resends if topic in ('/joint_states', '/clock') else 0)
+        if topic == '/effort_controller/commands':
+            want += 1  # the controller's stop command at its SIGINT (stopped before the recorder)
         if counts.get(topic) != want:
             out['problems'].append(f'{topic}: {counts.get(topic)} messages, expected {want}')
     return out

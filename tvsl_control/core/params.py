@@ -16,6 +16,7 @@ import numpy as np
 
 from .design import DesignError, sample_time_bound
 from .disturbance import Disturbance
+from .hold import STOP_ACTIONS
 from .dsmc import DsmcLaw
 from .law import per_joint
 from .model import Friction, ModelScale, load_model
@@ -129,7 +130,17 @@ CONTROLLER_PARAMS = (
     _p('effort_limits', [], 'double[]', 'N m | N', "the controller's own torque limits; empty: "
        'none', low=0.0),
     _p('state_timeout', 25, 'int', 'periods', 'no joint_states for this many periods: stop '
-       'commanding (publish zero torque) until states return', low=1, high=1000000),
+       'commanding (publish the stop_action command) until states return', low=1, high=1000000),
+    _p('autostart', True, 'bool', '-', 'configure and activate at start-up (false: wait for '
+       '~/change_state, as a ros2_control set-up brings controllers up)', live=False),
+    _p('stop_action', 'hold', 'string', '-', "command published on deactivate, shutdown "
+       "(SIGINT, SIGTERM, an exception) and state timeout: 'zero' (torque off) or 'hold' "
+       "(G^(q) of the nominal model at the last measured q, within effort_limits)",
+       choices=STOP_ACTIONS),
+    _p('applied_effort', 'state', 'string', '-', "what the law takes as the applied torque: "
+       "'state' (joint_states.effort is the torque held over the step, as arm_sim publishes) "
+       "or 'commands' (the law's own record of what it sent: for a robot whose effort is "
+       "measured)", choices=('state', 'commands')),
 )
 
 
@@ -137,7 +148,7 @@ RECORDER_PARAMS = (
     _p('output', 'bag_<YYYY_MM_DD-HH_MM_SS>', 'string', '-', 'bag directory to create '
        '(default: bag_ and the start time)', live=False),
     _p('topics', ['joint_states', 'effort_controller/commands', 'smc_controller/reference',
-                  'smc_controller/sliding', 'clock'], 'string[]', '-',
+                  'smc_controller/sliding', '/clock'], 'string[]', '-',
        'topics to record; relative names resolve in the node namespace', live=False),
     _p('overwrite', False, 'bool', '-', 'replace an existing bag in output', live=False),
     _p('flush_period', 1.0, 'double', 's', 'longest time a received message stays unwritten '

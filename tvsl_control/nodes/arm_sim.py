@@ -12,8 +12,9 @@ Topics (relative names, so ``__ns`` moves them):
     good command is held over the step (zero-order hold) and saturated at ``effort_limits``. A
     command of the wrong length or with NaN/inf is dropped, counted and warned about (at most
     once per 2 s); the last good command stays.
-``clock`` (rosgraph_msgs/Clock, published when ``publish_clock``)
-    the simulation time of each published state.
+``/clock`` (rosgraph_msgs/Clock, published when ``publish_clock``)
+    the simulation time of each published state. Absolute: ROS nodes with ``use_sim_time``
+    subscribe ``/clock`` whatever their namespace, so a namespaced arm_sim still drives them.
 
 Modes
 -----
@@ -144,7 +145,7 @@ class ArmSim(Node):
         self._clock_pub = None
         if values['publish_clock']:
             self._clock_msg = ClockMsg()
-            self._clock_pub = lean.publisher(self.create_publisher(ClockMsg, 'clock', qos))
+            self._clock_pub = lean.publisher(self.create_publisher(ClockMsg, '/clock', qos))
         self._sub = self.create_subscription(Float64MultiArray, 'effort_controller/commands',
                                              self._on_command, QoSProfile(depth=1))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)

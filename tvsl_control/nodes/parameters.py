@@ -35,6 +35,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.parameter import Parameter
 
 from ..core.params import Param, ParameterError
+from .params_files import wildcard_only_names
 
 Type = Parameter.Type
 
@@ -187,10 +188,14 @@ class NodeParameters:
         return dict(self._values)
 
     # ------------------------------------------------------------------ start-up
-    def startup_values(self, overrides: dict) -> dict:
-        """Table defaults merged with start-up overrides ``{name: Parameter}``; ParameterError."""
+    def startup_values(self, overrides: dict, others=frozenset()) -> dict:
+        """Table defaults merged with start-up overrides ``{name: Parameter}``; ParameterError.
+
+        `others`: names that came only from a wildcard (``/**``) section of a params file --
+        another node's parameters, not typos of ours (nodes/params_files.py): skipped.
+        """
         for name in overrides:
-            if name not in self.by_name and not is_foreign(name):
+            if name not in self.by_name and not is_foreign(name) and name not in others:
                 raise ParameterError(unknown_message(name, self.by_name))
         values = {}
         for p in self.table:
@@ -211,7 +216,8 @@ class NodeParameters:
         # rclpy keeps the --ros-args overrides for this node (params files, -p) here; it has no
         # public accessor in Jazzy.
         overrides = dict(getattr(self.node, '_parameter_overrides', {}) or {})
-        values = self.startup_values(overrides)
+        values = self.startup_values(
+            overrides, wildcard_only_names(self.node.get_fully_qualified_name()))
         node = self.node
         # Declared by type, then set with the (coerced) values before the callbacks exist: an
         # empty array cannot be declared as a typed default (rclpy infers BYTE_ARRAY from []).

@@ -69,14 +69,18 @@ import sys
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
+from rclpy.clock import Clock, ClockType, JumpThreshold
+from rclpy.duration import Duration
+from rclpy.lifecycle import LifecycleNode
 from rclpy.qos import QoSProfile
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from ..core.hold import stop_command
 from ..core.params import CONTROLLER_PARAMS, ParameterError, build_law, controller_model
-from . import lean
+from . import lean, lifecycle
+from .qos_profiles import command_qos
 from .parameters import NodeParameters, run_node
 
 WARN_EVERY = 2.0  # s between repeated warnings of one kind
@@ -93,30 +97,26 @@ def _model_key(values: dict) -> tuple:
     return tuple(tuple(v) if isinstance(v, list) else v for v in (values[k] for k in _MODEL_KEYS))
 
 
-class SmcController(Node):
+class SmcController(LifecycleNode):
     """The sliding-mode controller node (see the module docstring)."""
 
     def __init__(self, **kwargs):
         super().__init__('smc_controller', **kwargs)
+        self.transition_error = None
         self.params = NodeParameters(self, CONTROLLER_PARAMS, validate=self._validate,
                                      apply=self._apply)
         values = self.params.declare()
+        self._values = values
         self._model_cache = (None, None)
-        model = self._nominal(values)
-        self._model_cache = (_model_key(values), model)
-        joints = tuple(values['joints']) or tuple(model.joint_names)
-        if len(joints) != model.n:
-            raise ParameterError(f'joints has {len(joints)} names, the model {model.name} has '
-                                 f'{model.n} joints')
-        if len(set(joints)) != len(joints):
-            raise ParameterError(f'joints = {list(joints)} has duplicate names')
-        self._joints = joints
-        self._n = model.n
+        self._configured = False
+        self._active = False
+        self._commanding = False  # a command other than the stop command was the last one sent
+        self._law = None
+        self._law_name = values['law']
+        self._joints = tuple(values['joints'])
+        self._n = len(self._joints)
         self._T = float(values['sample_time'])
         self._T_ns = int(round(self._T * 1e9))
-        self._values = values
-        self._law = build_law(values, model=model)  # start-up check; rebuilt at motion start
-        self._law_name = values['law']
 
         # motion state
         self._t0_ns = None
@@ -125,7 +125,7 @@ class SmcController(Node):
         self._last_q = None
         self._last_dq = None
         self._pending = None  # (values, model, restart) of an accepted parameter change
-        self._safe = [0.0] * self._n
+        self._safe = []
         self._names_seen = None
         self._idx = None
         self._cmd_matched = False
@@ -138,17 +138,18 @@ class SmcController(Node):
         self._unanswered = 0
         self.timeouts = 0
         self.motions = 0
-        self.saturated = np.zeros(self._n, dtype=np.int64)  # steps with the joint's torque clipped
+        self.stops = 0
+        self.saturated = np.zeros(0, dtype=np.int64)  # steps with the joint's torque clipped
         self._diag_last = None  # counters at the previous diagnostics message
 
         self._cmd_msg = Float64MultiArray()
         self._ref_msg = JointState()
-        self._ref_msg.name = list(joints)
         self._sl_msg = JointState()
-        self._sl_msg.name = list(joints)
         qos = QoSProfile(depth=PUBLISH_DEPTH)  # reliable; room for a starved recorder
+        # commands: keep-last 1 (command_qos), overridable through qos_overrides.*
         self._cmd_pub = lean.publisher(self.create_publisher(
-            Float64MultiArray, 'effort_controller/commands', qos))
+            Float64MultiArray, 'effort_controller/commands', command_qos(),
+            qos_overriding_options=QoSOverridingOptions.with_default_policies()))
         self._ref_pub = lean.publisher(self.create_publisher(JointState, '~/reference', qos))
         self._sl_pub = lean.publisher(self.create_publisher(JointState, '~/sliding', qos))
         # depth 1: after a stall the newest state is answered, not a backlog whose commands would
@@ -157,19 +158,134 @@ class SmcController(Node):
         # Best effort unless TVSL_EXECUTOR=default (lean.state_qos): no per-sample
         # acknowledgement traffic on the hot path; a lost state is re-sent by arm_sim (lockstep)
         # or superseded by the next one (real time)
-        self._sub = self.create_subscription(JointState, 'joint_states', self._on_state,
-                                             lean.state_qos())
+        self._sub = self.create_subscription(
+            JointState, 'joint_states', self._on_state, lean.state_qos(),
+            qos_overriding_options=QoSOverridingOptions.with_default_policies())
         self._timeout_timer = None
         self._idle = False
         self._after_timeout = False  # the next answered state is the first after a state timeout
         self._progress = (0, 0)
         self._make_timeout_timer(int(values['state_timeout']))
+        # with use_sim_time a clock that jumps back is a restarted plant (see _on_clock_jump)
+        self._clock_went_back = False
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
+                          on_clock_change=False),
+            post_callback=self._on_clock_jump)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        if values['autostart']:
+            lifecycle.autostart(self)
+        else:
+            self.get_logger().info('autostart is false: unconfigured; waiting for '
+                                   '~/change_state (configure, then activate)')
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state):
+        return lifecycle.transition(self, 'configure', self._configure)
+
+    def on_activate(self, state):
+        return lifecycle.transition(self, 'activate', self._activate)
+
+    def on_deactivate(self, state):
+        return lifecycle.transition(self, 'deactivate', lambda: self._deactivate('deactivate'))
+
+    def on_cleanup(self, state):
+        return lifecycle.transition(self, 'cleanup', self._cleanup)
+
+    def on_shutdown(self, state):
+        return lifecycle.transition(self, 'shutdown', lambda: self._deactivate('shutdown'))
+
+    def on_error(self, state):
+        return lifecycle.transition(self, 'error processing',
+                                    lambda: self._deactivate('error'))
+
+    def _configure(self) -> None:
+        """Load the nominal model and check that the law builds (a bad one fails configure)."""
+        values = self.params.values
+        model = self._nominal(values)
+        joints = tuple(values['joints']) or tuple(model.joint_names)
+        if len(joints) != model.n:
+            raise ParameterError(f'joints has {len(joints)} names, the model {model.name} has '
+                                 f'{model.n} joints')
+        if len(set(joints)) != len(joints):
+            raise ParameterError(f'joints = {list(joints)} has duplicate names')
+        law = build_law(values, model=model)  # start-up check; rebuilt at motion start
+        self._model_cache = (_model_key(values), model)
+        self._values = values
+        self._joints = joints
+        self._n = model.n
+        self._law = law
+        self._safe = [0.0] * self._n
+        if len(self.saturated) != self._n:
+            self.saturated = np.zeros(self._n, dtype=np.int64)
+        self._ref_msg.name = list(joints)
+        self._sl_msg.name = list(joints)
+        self._names_seen = None
+        self._configured = True
         self.get_logger().info(
-            f'law {self._law_name} on {model.name}, joints {list(joints)}, T = {self._T:g} s; '
-            'waiting for joint_states')
+            f'configured: law {self._law_name} on {model.name}, joints {list(joints)}, '
+            f'T = {self._T:g} s, stop_action {values["stop_action"]}')
+
+    def _activate(self) -> None:
+        """Start answering: the next state starts a new motion (t = 0)."""
+        if self._pending is not None:  # parameters changed while inactive
+            self._values, model = self._pending[:2]
+            self._model_cache = (_model_key(self._values), model)
+            self._pending = None
+        self._t0_ns = None
+        self._last_ns = -1
+        self._idle = False
+        self._after_timeout = False
+        self._progress = (self.answered, self.get_clock().now().nanoseconds)
+        self._active = True
+        self.get_logger().info('active: the motion starts at the next joint_states')
+
+    def _deactivate(self, why: str) -> None:
+        """Stop answering; the stop command is the last one sent."""
+        was = self._active
+        self._active = False
+        if self._configured:
+            self._publish_stop(why, wait=True)
+        if was:
+            self.get_logger().info(f'{why}: inactive, not answering joint_states')
+
+    def _cleanup(self) -> None:
+        self._configured = False
+        self._law = None
+        self._model_cache = (None, None)
+
+    def _publish_stop(self, why: str, *, wait: bool) -> bool:
+        """Publish the stop_action command if the last command sent was not one; True if sent.
+        `wait`: until the subscribers acknowledged it (at most lifecycle.STOP_FLUSH)."""
+        if not self._commanding:
+            return False
+        stop = stop_command(self._values['stop_action'], self._model_cache[1], self._last_q,
+                            self._values['effort_limits'])
+        self._commanding = False
+        self._safe = stop.u.tolist()
+        self._cmd_msg.data = self._safe
+        if wait:
+            acked = lifecycle.publish_acknowledged(self._cmd_pub, self._cmd_msg)
+        else:
+            self._cmd_pub.publish(self._cmd_msg)
+            acked = None
+        self.stops += 1
+        what = ('zero torque' if stop.action == 'zero' or stop.q_held is None else
+                f'the hold torque {self._safe} (G^ at q = {stop.q_held.tolist()})')
+        self.get_logger().warn(f'{why}: published {what}'
+                               + ('' if acked is not False else ' (not acknowledged in time)'))
+        return True
+
+    def destroy_node(self):
+        # every way out of main() (a signal, the end of the spin, an exception in a callback)
+        # passes here while the context is still valid: the stop command goes out first
+        try:
+            if self._configured:
+                self._publish_stop('shutdown', wait=True)
+        finally:
+            super().destroy_node()
 
     # ------------------------------------------------------------------ parameters
     def _nominal(self, values: dict):
@@ -288,13 +404,15 @@ class SmcController(Node):
 
     # ------------------------------------------------------------------ hot path
     def _on_state(self, msg: JointState) -> None:
+        if not self._active:
+            return  # unconfigured or inactive: not answering (lifecycle)
         st = msg.header.stamp
         ns = st.sec * 1_000_000_000 + st.nanosec
         if ns <= self._last_ns:
             if ns == self._last_ns:
                 self.duplicates += 1
                 return
-            if not self._idle:
+            if not (self._idle or self._clock_went_back):
                 self._drop('stamp older than the last answered one',
                            f' ({ns * 1e-9:.6f} s < {self._last_ns * 1e-9:.6f} s)')
                 return
@@ -343,7 +461,8 @@ class SmcController(Node):
             if reset is not None:
                 reset()
         eff = msg.effort  # the torque arm_sim held over the step that ended here
-        applied = np.array([eff[i] for i in idx]) if len(eff) == m else None
+        applied = np.array([eff[i] for i in idx]) \
+            if len(eff) == m and self._values['applied_effort'] == 'state' else None
         if applied is not None and not np.isfinite(applied).all():
             applied = None
         try:
@@ -366,6 +485,7 @@ class SmcController(Node):
                 throttle_duration_sec=WARN_EVERY)
         self._cmd_msg.data = u
         self._cmd_pub.publish(self._cmd_msg)
+        self._commanding = True
         self._last_ns = ns
         self._last_q, self._last_dq = q, dq
         self.answered += 1
@@ -383,7 +503,7 @@ class SmcController(Node):
 
     # ------------------------------------------------------------------ state timeout
     def _check_timeout(self) -> None:
-        if self._t0_ns is None:
+        if self._t0_ns is None or not self._active:
             return
         now = self.get_clock().now().nanoseconds
         count, since = self._progress
@@ -396,11 +516,16 @@ class SmcController(Node):
             self._idle = True
             self._after_timeout = True
             self.timeouts += 1
-            self._safe = [0.0] * self._n
-            self._cmd_msg.data = self._safe
-            self._cmd_pub.publish(self._cmd_msg)
-            self.get_logger().warn(f'no joint_states for {self._timeout:g} s: published zero '
-                                   'torque; waiting for states')
+            # no waiting for acknowledgement here: the executor keeps serving
+            self._publish_stop(f'no joint_states for {self._timeout:g} s', wait=False)
+            self.get_logger().warn('waiting for joint_states')
+
+    def _on_clock_jump(self, jump) -> None:
+        """ROS time went back (use_sim_time and a restarted simulator or bag replay): the next
+        state older than the last answered one starts a new motion instead of being dropped --
+        the state timeout, counted in this clock, would never fire to allow it."""
+        if jump.delta.nanoseconds < 0 and self._t0_ns is not None:
+            self._clock_went_back = True
 
     def _plant_restarted(self, ns: int) -> None:
         """After a state timeout, a stamp older than the last answered one: the plant (or its
@@ -409,6 +534,8 @@ class SmcController(Node):
             f'joint_states restarted at stamp {ns * 1e-9:.6f} s (the last answered one was '
             f'{self._last_ns * 1e-9:.6f} s): a new motion starts from this state')
         self._last_ns = -1
+        self._clock_went_back = False
+        self._after_timeout = True  # what was held across the restart is unknown
         if self._pending is None:
             self._pending = (self._values, self._model_cache[1], True)
         else:
@@ -428,7 +555,8 @@ class SmcController(Node):
              'dropped': sum(self.dropped.values())}
         c.update({f'dropped: {k}': v for k, v in self.dropped.items()})
         c.update({'non-finite law outputs replaced': self.unsafe, 'stamp gaps': self.gaps,
-                  'state timeouts': self.timeouts, 'motions started': self.motions})
+                  'state timeouts': self.timeouts, 'motions started': self.motions,
+                  'stop commands': self.stops})
         c.update({f'saturated steps: {j}': int(v) for j, v in zip(self._joints, self.saturated)})
         return c
 
@@ -442,7 +570,9 @@ class SmcController(Node):
                 and not k.startswith('dropped: ') and v > last.get(k, 0)]
         if self._idle:
             level, text = DiagnosticStatus.ERROR, (f'no joint_states for {self._timeout:g} s: '
-                                                   'zero torque published, waiting for states')
+                                                   'stop command published, waiting for states')
+        elif not self._active:
+            level, text = DiagnosticStatus.OK, f'lifecycle state {lifecycle.state_label(self)}'
         elif self._t0_ns is None:
             level, text = DiagnosticStatus.OK, 'waiting for joint_states'
         elif news:
@@ -450,7 +580,8 @@ class SmcController(Node):
         else:
             level, text = DiagnosticStatus.OK, 'running'
         st = DiagnosticStatus(level=level, name=f'{self.get_name()}: control loop',
-                              message=text, hardware_id=self._model_cache[1].name)
+                              message=text, hardware_id=getattr(self._model_cache[1], 'name',
+                                                                 self._values['model']))
         st.values = [KeyValue(key=k, value=str(v)) for k, v in now.items()]
         st.values.append(KeyValue(key='law', value=self._law_name))
         msg = DiagnosticArray(status=[st])

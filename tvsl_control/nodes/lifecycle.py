@@ -1,0 +1,68 @@
+"""Managed (lifecycle) node plumbing for smc_controller: transitions that log their errors,
+start-up activation, and a publish that waits for its acknowledgement.
+
+rclpy's LifecycleNode (rclpy.lifecycle, Jazzy 7.1.6) serves the standard services
+``~/change_state``, ``~/get_state``, ``~/get_available_states``, ``~/get_available_transitions``
+and ``~/get_transition_graph`` (what ``ros2 lifecycle set|get|list`` call). They are ordinary
+services of the node, so the lean executor (nodes/lean.py) waits on them with its other
+services and hands a ready one to rclpy's executor, as it does for the parameter services.
+rclpy turns an exception in a transition callback into ERROR without a word; :func:`transition`
+logs it and answers FAILURE (the node stays where it was), which is what a refused configure
+(a bad model, an invalid parameter) should do.
+"""
+from __future__ import annotations
+
+from rclpy.lifecycle import TransitionCallbackReturn
+
+STOP_FLUSH = 0.5  # s: how long a stop command waits for its subscribers' acknowledgement
+
+
+class TransitionError(RuntimeError):
+    """A start-up transition (autostart) failed; the cause is chained."""
+
+
+def transition(node, name: str, action) -> TransitionCallbackReturn:
+    """Run `action()` as the lifecycle transition `name`: SUCCESS, or FAILURE with the error
+    logged (and kept in ``node.transition_error`` for :func:`autostart`)."""
+    try:
+        action()
+    except Exception as exc:  # noqa: BLE001 -- a transition answers, it does not kill the node
+        node.transition_error = exc
+        if not getattr(node, '_autostarting', False):  # autostart: main() logs it, one line
+            node.get_logger().error(f'{name} failed: {exc}')
+        return TransitionCallbackReturn.FAILURE
+    node.transition_error = None
+    return TransitionCallbackReturn.SUCCESS
+
+
+def autostart(node) -> None:
+    """configure then activate, as ``autostart: true`` asks; re-raises a failed step's error
+    (a ValueError -- a bad parameter, model or design -- makes the node's main exit 2)."""
+    node._autostarting = True
+    try:
+        for step, trigger in (('configure', node.trigger_configure),
+                              ('activate', node.trigger_activate)):
+            node.transition_error = None
+            if trigger() != TransitionCallbackReturn.SUCCESS:
+                exc = node.transition_error
+                if isinstance(exc, ValueError):
+                    raise exc
+                raise TransitionError(f'autostart: {step} failed: {exc}') from exc
+    finally:
+        node._autostarting = False
+
+
+def state_label(node) -> str:
+    """The node's lifecycle state ('unconfigured', 'inactive', 'active', 'finalized', ...)."""
+    return node._state_machine.current_state[1]
+
+
+def publish_acknowledged(pub, msg, timeout: float = STOP_FLUSH) -> bool:
+    """Publish `msg` and wait up to `timeout` [s] until every reliable subscriber acknowledged
+    it (a best-effort writer returns at once). True if acknowledged."""
+    from rclpy.duration import Duration
+    pub.publish(msg)
+    try:
+        return bool(pub.wait_for_all_acked(Duration(nanoseconds=int(timeout * 1e9))))
+    except Exception:  # noqa: BLE001 -- the context may be going away; the message is out
+        return False
