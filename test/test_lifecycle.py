@@ -61,8 +61,10 @@ class Plant:
 
     def ask(self, q, dq=(0.0, 0.0), timeout=30.0) -> np.ndarray:
         """Publish the next state (re-sent every 0.2 s, as arm_sim does) until it is answered."""
+        return self.ask_msg(self.state(q, dq), timeout)
+
+    def ask_msg(self, msg, timeout=30.0) -> np.ndarray:
         n = len(self.commands)
-        msg = self.state(q, dq)
         deadline = time.monotonic() + timeout
         while len(self.commands) == n:
             self.pub.publish(msg)
@@ -256,3 +258,39 @@ def test_autostart_false_with_a_bad_model_fails_configure_and_stays(ros, probe):
 
 if __name__ == '__main__':
     sys.exit(pytest.main([__file__, '-q']))
+
+
+@pytest.mark.parametrize('mode', ['state', 'commands'])
+def test_applied_effort_state_or_the_laws_own_record(ros, probe, mode):
+    """tvsl_discrete's observer takes the applied torque: joint_states.effort ('state', as
+    arm_sim publishes the torque it held) or the law's own last command ('commands', for a
+    robot whose effort is measured: here a measured torque 2 N m off what was sent)."""
+    sc = load_scenario(PAPER000)
+    plant = Plant(probe)
+    probe.start()
+    ctl = start_controller(ros, '-p', 'law:=tvsl_discrete', '-p', f'applied_effort:={mode}')
+    law = build_law({**sc.controller, 'law': 'tvsl_discrete'})
+    other = build_law({**sc.controller, 'law': 'tvsl_discrete'})  # the other mode, in step
+    q = np.array([3.9269908169872414, 1.4959965017094252])
+    dq = np.zeros(2)
+    u_prev = None
+    apart = 0.0
+    for k in range(12):
+        measured = None if u_prev is None else u_prev + 2.0
+        msg = plant.state(q, dq)
+        if measured is not None:
+            msg.effort = [float(x) for x in measured]
+        if k == 0:
+            law.start(0.0, q, dq)
+            other.start(0.0, q, dq)
+        mine, theirs = (measured, None) if mode == 'state' else (None, measured)
+        want = law.step(k * 2e-3, q, dq, mine).u
+        apart = max(apart, np.abs(other.step(k * 2e-3, q, dq, theirs).u - want).max())
+        u = plant.ask_msg(msg)
+        np.testing.assert_allclose(u, want, rtol=1e-12, atol=1e-12)
+        u_prev = u
+        q = q + 2e-3 * dq
+        dq = dq + 2e-3 * np.array([-1.0, 0.5])
+    assert apart > 1e-3, 'the two modes must differ here, or the test shows nothing'
+    out = ros.stop(ctl)
+    assert ctl.returncode == 0, out

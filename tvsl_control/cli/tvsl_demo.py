@@ -6,12 +6,17 @@ SCENARIO is paper000 | paper001_dlsmc | paper001_dtsmc or a parameter file. The 
 mcap_recorder, smc_controller and arm_sim as separate processes on this machine's loopback
 (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), waits for arm_sim to finish its `duration`, stops
 the others with SIGINT, and runs itae_report on the bag (table, JSON, plots under DIR).
+
+DIR may hold other files: the demo writes only ``bag/``, ``nodes.log``, ``report.json`` and
+``plots/<itae_report's figures>``. An existing one of those is refused unless ``--overwrite``,
+which replaces those (the bag's files through mcap_recorder's own ``overwrite``, the figures
+through itae_report's) and nothing else -- ``--output . --overwrite`` leaves a checkout alone.
+If a node exits before arm_sim finished, the demo names that node and its exit code.
 """
 from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -40,9 +45,29 @@ def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> int:
     return proc.wait()
 
 
+NODE_NAMES = {'recorder': 'mcap_recorder', 'controller': 'smc_controller', 'sim': 'arm_sim'}
+
+
+def first_exit(procs: dict, but=()):
+    """(node name, exit code) of the first started process that has already exited, or None."""
+    for key, proc in procs.items():
+        if key not in but and proc.poll() is not None:
+            return NODE_NAMES.get(key, key), proc.returncode
+    return None
+
+
+def own_outputs(out: Path) -> list[Path]:
+    """The demo's files under `out` that exist (what --overwrite may replace)."""
+    from .itae_report import PLOT_FILES
+    mine = [out / 'bag', out / 'nodes.log', out / 'report.json']
+    mine += [out / 'plots' / name for name in PLOT_FILES]
+    return [p for p in mine if p.exists() or p.is_symlink()]
+
+
 def wait_for_subscribers(topics: list[str], timeout: float,
-                         name: str = 'tvsl_demo_probe') -> bool:
-    """Until every topic has a subscriber (the recorder), so the run loses nothing."""
+                         name: str = 'tvsl_demo_probe', give_up=None) -> bool:
+    """Until every topic has a subscriber (the recorder), so the run loses nothing; False
+    on timeout or as soon as `give_up()` is true (a node exited)."""
     import rclpy
 
     from ..nodes import lean
@@ -55,6 +80,8 @@ def wait_for_subscribers(topics: list[str], timeout: float,
         while time.monotonic() < deadline:
             if all(node.count_subscribers(t) >= 1 for t in topics):
                 return True
+            if give_up is not None and give_up():
+                return False
             time.sleep(0.05)
         return False
     finally:
@@ -80,12 +107,15 @@ def main(argv=None) -> int:
         return 2
     out = Path(args.output)
     bag = out / 'bag'
-    if out.exists():
-        if not args.overwrite:
-            print(f'tvsl_demo: {out} exists; pass --overwrite to replace it', file=sys.stderr)
-            return 2
-        shutil.rmtree(out)
-    out.mkdir(parents=True)
+    existing = own_outputs(out)
+    if existing and not args.overwrite:
+        print(f'tvsl_demo: {", ".join(map(str, existing))} exist(s); pass --overwrite to '
+              'replace the demo\'s own outputs', file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    for p in existing:
+        if p.is_file() and p.parent == out:  # nodes.log, report.json: rewritten below anyway
+            p.unlink()
     env = dict(os.environ)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 80))
@@ -100,22 +130,35 @@ def main(argv=None) -> int:
     procs = {}
     t_start = time.monotonic()
     try:
-        procs['recorder'] = _node('mcap_recorder', '-p', f'output:={bag}', env=env, log=log)
+        procs['recorder'] = _node('mcap_recorder', '-p', f'output:={bag}',
+                                  '-p', f'overwrite:={str(bool(args.overwrite)).lower()}',
+                                  env=env, log=log)
         procs['controller'] = _node('smc_controller', *params, *extra_ctl, env=env, log=log)
         if not wait_for_subscribers(['/smc_controller/reference', '/smc_controller/sliding'],
-                                    30.0):
-            print('tvsl_demo: the recorder did not subscribe within 30 s (see nodes.log)',
+                                    30.0, give_up=lambda: first_exit(procs)):
+            gone = first_exit(procs)
+            print(f'tvsl_demo: {gone[0]} exited with {gone[1]} at start-up (see '
+                  f'{out / "nodes.log"})' if gone else
+                  'tvsl_demo: the recorder did not subscribe within 30 s (see nodes.log)',
                   file=sys.stderr)
             return 1
         # lockstep: arm_sim holds state 0 until the controller and the recorder listen
         procs['sim'] = _node('arm_sim', *params, '-p',
                              f'wait_for_subscribers:={args.wait_for_subscribers}', *extra_sim,
                              env=env, log=log)
-        try:
-            rc = procs['sim'].wait(args.timeout)
-        except subprocess.TimeoutExpired:
-            print(f'tvsl_demo: arm_sim did not finish within {args.timeout:g} s', file=sys.stderr)
-            return 1
+        deadline = time.monotonic() + args.timeout
+        while procs['sim'].poll() is None:
+            gone = first_exit(procs, but=('sim',))
+            if gone:
+                print(f'tvsl_demo: {gone[0]} exited with {gone[1]} before arm_sim finished '
+                      f'(see {out / "nodes.log"})', file=sys.stderr)
+                return 1
+            if time.monotonic() > deadline:
+                print(f'tvsl_demo: arm_sim did not finish within {args.timeout:g} s',
+                      file=sys.stderr)
+                return 1
+            time.sleep(0.05)
+        rc = procs['sim'].returncode
         wall = time.monotonic() - t_start
         if rc != 0:
             print(f'tvsl_demo: arm_sim exited with {rc} (see {out / "nodes.log"})', file=sys.stderr)

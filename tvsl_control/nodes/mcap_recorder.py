@@ -29,20 +29,21 @@ import time
 from typing import Optional
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from ..bag import definitions
-from ..core.params import RECORDER_PARAMS
+from ..core.params import RECORDER_PARAMS, ParameterError
 from ..bag.errors import BagError
 from ..bag.metadata import qos_profile_dict, qos_profiles_yaml
 from ..bag.writer import BagWriter
 from . import lean
+from .parameters import NodeParameters, startup_failure
 
 DEFAULT_TOPICS = next(p.default for p in RECORDER_PARAMS if p.name == 'topics')
+OUTPUT_DEFAULT = next(p.default for p in RECORDER_PARAMS if p.name == 'output')  # a time stamp
 DISCOVERY_PERIOD = 0.1
 QUEUE_DEPTH = 1000
 BATCH_WINDOW = 0.001  # s: after taking messages, let more arrive before waiting again
@@ -64,27 +65,25 @@ class McapRecorder(Node):
 
     def __init__(self, **kwargs):
         super().__init__('mcap_recorder', **kwargs)
-        for p in RECORDER_PARAMS:  # the table the README's parameter reference is made from
-            default = p.default
-            if p.name == 'output':
-                default = 'bag_' + time.strftime('%Y_%m_%d-%H_%M_%S')
-            self.declare_parameter(p.name, default, ParameterDescriptor(
-                description=f'{p.description} [{p.unit}]', read_only=not p.live))
-
-        output = str(self.get_parameter('output').value)
-        topics = self.get_parameter('topics').value
+        # declared from the table as the other nodes (types, ranges, read-only; a typo or a
+        # value of the wrong type is a one-line ParameterError, `flush_period:=1` is 1.0 s)
+        values = NodeParameters(self, RECORDER_PARAMS).declare()
+        output = str(values['output'])
+        if output == OUTPUT_DEFAULT:
+            output = 'bag_' + time.strftime('%Y_%m_%d-%H_%M_%S')
+        topics = values['topics']
         if not output:
             raise BagError('parameter output must name a bag directory')
         if not topics or not all(isinstance(t, str) and t for t in topics):
             raise BagError('parameter topics must be a non-empty list of topic names')
-        flush = float(self.get_parameter('flush_period').value)
+        flush = float(values['flush_period'])
 
         self.resolved: list[str] = []
         for name in topics:
             full = self.resolve_topic_name(name)
             if full not in self.resolved:
                 self.resolved.append(full)
-        self.writer = BagWriter(output, overwrite=bool(self.get_parameter('overwrite').value),
+        self.writer = BagWriter(output, overwrite=bool(values['overwrite']),
                                 flush_period_s=flush)
         self.counts: dict[str, int] = {}
         self.types: dict[str, str] = {}
@@ -227,6 +226,8 @@ def main(args=None) -> int:
                 last, quiet_since = node.message_count, time.monotonic()
             elif time.monotonic() - quiet_since > 0.1:
                 break
+    except ParameterError as exc:
+        code = startup_failure(None, 'mcap_recorder', exc)
     except BagError as exc:
         print(f'mcap_recorder: error: {exc}', file=sys.stderr)
         code = 1
