@@ -49,17 +49,19 @@ def probe(ros):
 class Plant:
     """The test's fake plant: states on joint_states, the controller's commands collected."""
 
-    def __init__(self, probe):
+    def __init__(self, probe, names=NAMES):
         self.commands = probe.collect(Float64MultiArray, 'effort_controller/commands')
         self.pub = probe.node.create_publisher(JointState, 'joint_states', QoSProfile(depth=10))
+        self.names = tuple(names)
         self.k = 0
 
-    def state(self, q, dq=(0.0, 0.0)):
-        msg = joint_state(self.k * 2 * MS, NAMES, q, dq)
+    def state(self, q, dq=None):
+        dq = np.zeros(len(self.names)) if dq is None else dq
+        msg = joint_state(self.k * 2 * MS, self.names, q, dq)
         self.k += 1
         return msg
 
-    def ask(self, q, dq=(0.0, 0.0), timeout=30.0) -> np.ndarray:
+    def ask(self, q, dq=None, timeout=30.0) -> np.ndarray:
         """Publish the next state (re-sent every 0.2 s, as arm_sim does) until it is answered."""
         return self.ask_msg(self.state(q, dq), timeout)
 

@@ -58,3 +58,21 @@ def test_wildcard_only_names_reads_sections_and_namespaces(tmp_path):
     assert wildcard_only_names('/robot1/arm_sim', argv) == {'a', 'g.x', 'b'}
     assert wildcard_only_names('/arm_sim', argv) == {'a', 'g.x', 'own', 'b'}
     assert wildcard_only_names('/arm_sim', ['arm_sim', '--params-file', str(f)]) == set()
+
+
+def test_live_gain_of_another_law_is_refused_with_the_reason(ros, probe):
+    """README: `ros2 param set /smc_controller dsmc.h "[600.0]"` under paper 000's file (law
+    tvsl). The DSMC gains cannot take effect under a TVSL law (law is read-only), so the set is
+    refused, naming why; the value stays."""
+    params = Params(probe, 'smc_controller')
+    probe.start()
+    ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000)
+    assert params.client.wait_for_services(timeout_sec=20.0)
+    for name, value in (('dsmc.h', [600.0]), ('dsmc.h', [2.5])):  # invalid or valid alike
+        r = params.set(name, value)
+        assert not r.successful and "dsmc.h: not used by law 'tvsl'" in r.reason, r.reason
+        assert 'dsmc.* parameters apply to dlsmc, dtsmc' in r.reason
+        assert params.value('dsmc.h') == [2.0]
+    r = params.set('tvsl.gamma', [0.5, 0.5])  # the running law's own gain: accepted
+    assert r.successful, r.reason
+    ros.stop(ctl)

@@ -24,6 +24,8 @@ from .reference import SetPoint, Sinusoid
 from .tvsl import FORMS, TvslLaw
 
 LAW_NAMES = ('tvsl', 'tvsl_discrete', 'dlsmc', 'dtsmc')
+#: Parameter groups that only some laws read (prefix -> those laws).
+LAW_GROUPS = {'tvsl.': ('tvsl', 'tvsl_discrete'), 'dsmc.': ('dlsmc', 'dtsmc')}
 
 
 class ParameterError(ValueError):
@@ -154,6 +156,21 @@ RECORDER_PARAMS = (
     _p('flush_period', 1.0, 'double', 's', 'longest time a received message stays unwritten '
        '(a chunk is closed at least this often)', live=False, low=0.0),
 )
+
+
+def check_used_by_law(law: str, names) -> None:
+    """ParameterError if a live change names a parameter `law` does not read.
+
+    ``law`` is read-only, so a ``dsmc.*`` value set on a TVSL controller (or ``tvsl.*`` on a
+    DSMC one) could never take effect: accepting it would report a retune that did not
+    happen. Start-up files are not checked this way (one file may serve several laws).
+    """
+    unused = [nm for nm in names for pre, laws in LAW_GROUPS.items()
+              if nm.startswith(pre) and law not in laws]
+    if unused:
+        pre = unused[0].split('.')[0] + '.'
+        raise ParameterError(f'{", ".join(unused)}: not used by law {law!r} (law is read-only; '
+                             f'{pre}* parameters apply to {", ".join(LAW_GROUPS[pre])})')
 
 
 def defaults(table) -> dict:

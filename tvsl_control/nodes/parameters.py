@@ -102,6 +102,8 @@ def coerce(p: Param, param: Parameter):
     t, v = param.type_, param.value
     kind = p.kind
     out = None
+    if t == Type.NOT_SET and kind.endswith('[]'):
+        return []  # `name: []` in a params file: rcl cannot type an empty YAML list
     if kind == 'double':
         if t in (Type.DOUBLE, Type.INTEGER):
             out = float(v)

@@ -78,7 +78,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.hold import stop_command
-from ..core.params import CONTROLLER_PARAMS, ParameterError, build_law, controller_model
+from ..core.params import (CONTROLLER_PARAMS, ParameterError, build_law, check_used_by_law,
+                           controller_model)
 from . import lean, lifecycle
 from .qos_profiles import command_qos
 from .parameters import NodeParameters, run_node
@@ -296,6 +297,7 @@ class SmcController(LifecycleNode):
 
     def _validate(self, values: dict, changed: tuple) -> None:
         """Build (and trial-start) a candidate law; raises ValueError. No side effects."""
+        check_used_by_law(self._law_name, changed)
         model = self._nominal(values)
         restart = 'target_positions' in changed
         started = self._t0_ns is not None
