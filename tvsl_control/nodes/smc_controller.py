@@ -36,6 +36,20 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
 
 A state is answered only once somebody subscribes to the commands: an answer nobody can hear
 would be lost, and in lockstep the re-sent state would then be dropped as already answered.
+The commands are keep-last 1, reliable (nodes/qos_profiles.py); ``qos_overrides`` apply to them
+and to ``joint_states``.
+
+Lifecycle (rclpy.lifecycle; ``~/change_state``, ``~/get_state``; nodes/lifecycle.py):
+configure loads the nominal model and checks the law (a failure is logged, the node stays
+unconfigured), activate answers from the next state (a new motion, t = 0 there), deactivate and
+shutdown publish the stop command and stop answering, cleanup drops the model. ``autostart``
+(default true) configures and activates at start-up; a failure there is a start-up error (exit
+2). The stop command (``stop_action``, core/hold.py: ``zero`` or ``hold`` = G^(q) at the last
+measured q within effort_limits) is also published on a state timeout and on every way out of
+the process that can be caught (SIGINT, SIGTERM, an exception: ``destroy_node``), and waited
+for (acknowledged, at most 0.5 s) before the node goes away; it is sent only if the last
+command was not already one. ``applied_effort``: ``state`` hands joint_states.effort to the law
+as the torque held over the step, ``commands`` hands it None (the law's own record).
 
 At a motion start the TVSL design of section 3 of paper 000 is logged per joint (e(0), A, t_f,
 J of eq. 12 and the branch), matching ``tvsl_design``.
@@ -46,10 +60,11 @@ at the next state: the law is rebuilt from the merged parameters and resumes the
 An invalid value is refused with the rule it breaks and the running law goes on.
 
 ``state_timeout``: no joint_states for that many periods of the node's clock (ROS time: with
-``use_sim_time`` it follows ``clock``) after a motion started -> one zero command is published
-and a warning logged (the controller stops commanding: a ros2_control forward controller would
-otherwise hold the last torque for ever; what the arm then does is the driver's -- arm_sim's
-``timeout_action``). When states return the running motion resumes (its time is the stamps);
+``use_sim_time`` it follows ``clock``) after a motion started -> one stop command (``stop_action``) is
+published and a warning logged (the controller stops commanding: a ros2_control forward
+controller would otherwise hold the last torque for ever; what the arm then does is the
+driver's -- arm_sim's ``timeout_action``). With ``use_sim_time`` a ``/clock`` that jumps back
+(``_on_clock_jump``) lets the next older state start a new motion as a timeout would. When states return the running motion resumes (its time is the stamps);
 if they return with a stamp older than the last answered one (a restarted simulator), that
 state starts a new motion (t = 0), as a restarted controller would. Either way the discrete
 TVSL's observer starts again at the first state after the timeout (``reset_observer``): what the
