@@ -296,3 +296,19 @@ def test_applied_effort_state_or_the_laws_own_record(ros, probe, mode):
     assert apart > 1e-3, 'the two modes must differ here, or the test shows nothing'
     out = ros.stop(ctl)
     assert ctl.returncode == 0, out
+
+
+def test_stop_action_set_live_is_the_next_stop(ros, probe):
+    """`ros2 param set /smc_controller stop_action zero`, then Ctrl-C before any other state:
+    the stop is the one just set (not the one of the running law's parameters)."""
+    plant = Plant(probe)
+    params = Params(probe, 'smc_controller')
+    probe.start()
+    ctl = start_controller(ros)
+    drive(plant)
+    assert params.client.wait_for_services(timeout_sec=20.0)
+    r = params.set('stop_action', 'brake')
+    assert not r.successful and 'must be one of: zero, hold' in r.reason, r.reason
+    assert params.set('stop_action', 'zero').successful
+    ros.stop(ctl, sig=signal.SIGINT)
+    assert list(plant.commands[-1][1].data) == [0.0, 0.0]

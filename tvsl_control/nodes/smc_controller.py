@@ -277,8 +277,9 @@ class SmcController(LifecycleNode):
         `wait`: until the subscribers acknowledged it (at most lifecycle.STOP_FLUSH)."""
         if not self._commanding:
             return False
-        stop = stop_command(self._values['stop_action'], self._model_cache[1], self._last_q,
-                            self._values['effort_limits'])
+        accepted = self.params.values  # a stop_action just set counts, even before a state
+        stop = stop_command(accepted['stop_action'], self._model_cache[1], self._last_q,
+                            accepted['effort_limits'])
         self._commanding = False
         self._safe = stop.u.tolist()
         self._cmd_msg.data = self._safe
