@@ -17,6 +17,7 @@ import numpy as np
 from .command_timing import TIMINGS
 from .design import DesignError, sample_time_bound
 from .disturbance import Disturbance
+from .hold import STOP_ACTIONS
 from .dsmc import DsmcLaw
 from .law import per_joint
 from .model import Friction, ModelError, ModelScale, load_model
@@ -26,6 +27,8 @@ from .delay import DelayCompensated, check_delay
 from .tvsl import FORMS, TvslLaw
 
 LAW_NAMES = ('tvsl', 'tvsl_discrete', 'dlsmc', 'dtsmc')
+#: Parameter groups that only some laws read (prefix -> those laws).
+LAW_GROUPS = {'tvsl.': ('tvsl', 'tvsl_discrete'), 'dsmc.': ('dlsmc', 'dtsmc')}
 
 
 class ParameterError(ValueError):
@@ -204,7 +207,17 @@ CONTROLLER_PARAMS = (
        'least-squares line (core/observer.py); longer = more robust, slower; 0: chosen for '
        'command_delay (6 at d = 0, 2 at d >= 1)', low=0, high=10000),
     _p('state_timeout', 25, 'int', 'periods', 'no joint_states for this many periods: stop '
-       'commanding (publish zero torque) until states return', low=1, high=1000000),
+       'commanding (publish the stop_action command) until states return', low=1, high=1000000),
+    _p('autostart', True, 'bool', '-', 'configure and activate at start-up (false: wait for '
+       '~/change_state, as a ros2_control set-up brings controllers up)', live=False),
+    _p('stop_action', 'hold', 'string', '-', "command published on deactivate, shutdown "
+       "(SIGINT, SIGTERM, an exception) and state timeout: 'zero' (torque off) or 'hold' "
+       "(G^(q) of the nominal model at the last measured q, within effort_limits)",
+       choices=STOP_ACTIONS),
+    _p('applied_effort', 'state', 'string', '-', "what the law takes as the applied torque: "
+       "'state' (joint_states.effort is the torque held over the step, as arm_sim publishes) "
+       "or 'commands' (the law's own record of what it sent: for a robot whose effort is "
+       "measured)", choices=('state', 'commands')),
 )
 
 
@@ -212,12 +225,27 @@ RECORDER_PARAMS = (
     _p('output', 'bag_<YYYY_MM_DD-HH_MM_SS>', 'string', '-', 'bag directory to create '
        '(default: bag_ and the start time)', live=False),
     _p('topics', ['joint_states', 'effort_controller/commands', 'smc_controller/reference',
-                  'smc_controller/sliding', 'smc_controller/motion', 'clock'], 'string[]', '-',
+                  'smc_controller/sliding', 'smc_controller/motion', '/clock'], 'string[]', '-',
        'topics to record; relative names resolve in the node namespace', live=False),
     _p('overwrite', False, 'bool', '-', 'replace an existing bag in output', live=False),
     _p('flush_period', 1.0, 'double', 's', 'longest time a received message stays unwritten '
        '(a chunk is closed at least this often)', live=False, low=0.0),
 )
+
+
+def check_used_by_law(law: str, names) -> None:
+    """ParameterError if a live change names a parameter `law` does not read.
+
+    ``law`` is read-only, so a ``dsmc.*`` value set on a TVSL controller (or ``tvsl.*`` on a
+    DSMC one) could never take effect: accepting it would report a retune that did not
+    happen. Start-up files are not checked this way (one file may serve several laws).
+    """
+    unused = [nm for nm in names for pre, laws in LAW_GROUPS.items()
+              if nm.startswith(pre) and law not in laws]
+    if unused:
+        pre = unused[0].split('.')[0] + '.'
+        raise ParameterError(f'{", ".join(unused)}: not used by law {law!r} (law is read-only; '
+                             f'{pre}* parameters apply to {", ".join(LAW_GROUPS[pre])})')
 
 
 def defaults(table) -> dict:

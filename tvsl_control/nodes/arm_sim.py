@@ -19,8 +19,9 @@ Topics (relative names, so ``__ns`` moves them):
     over turns, as the integral of its velocity). A
     command of the wrong length or with NaN/inf is dropped, counted and warned about (at most
     once per 2 s); the last good command stays.
-``clock`` (rosgraph_msgs/Clock, published when ``publish_clock``)
-    the simulation time of each published state.
+``/clock`` (rosgraph_msgs/Clock, published when ``publish_clock``)
+    the simulation time of each published state. Absolute: ROS nodes with ``use_sim_time``
+    subscribe ``/clock`` whatever their namespace, so a namespaced arm_sim still drives them.
 ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, published every 1 s of steady time)
     One status ``arm_sim: command timing`` (the node's name), ``hardware_id`` = the model.
     ``level`` WARN if since the previous message a step missed its period, else OK. ``values``:
@@ -197,7 +198,7 @@ class ArmSim(Node):
         self._clock_pub = None
         if values['publish_clock']:
             self._clock_msg = ClockMsg()
-            self._clock_pub = codecs.publisher(self.create_publisher(ClockMsg, 'clock', qos))
+            self._clock_pub = codecs.publisher(self.create_publisher(ClockMsg, '/clock', qos))
         self._sub = self.create_subscription(Float64MultiArray, 'effort_controller/commands',
                                              self._on_command, QoSProfile(depth=1))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
