@@ -27,7 +27,7 @@ from tvsl_control.core import integrate
 from tvsl_control.core.command_timing import (CommandSchedule, DelayStats, Piece,
                                               effect_instant)
 from tvsl_control.core.params import PLANT_PARAMS, build_plant, defaults
-from tvsl_control.nodes import lean
+from tvsl_control.nodes import executor
 
 from test_nodes import Params, Probe, by_stamp, finish, stamp_ns, wait_until
 
@@ -84,7 +84,7 @@ class FakeController:
         node.create_subscription(JointState, 'joint_states',
                                  lambda m: self.states.append((time.monotonic(), m)),
                                  QoSProfile(depth=100000))
-        node.create_subscription(JointState, 'joint_states', self._on_state, lean.state_qos())
+        node.create_subscription(JointState, 'joint_states', self._on_state, executor.state_qos())
 
     def _on_state(self, msg) -> None:
         k = stamp_ns(msg)

@@ -4,7 +4,7 @@ start-up activation, and a publish that waits for its acknowledgement.
 rclpy's LifecycleNode (rclpy.lifecycle, Jazzy 7.1.6) serves the standard services
 ``~/change_state``, ``~/get_state``, ``~/get_available_states``, ``~/get_available_transitions``
 and ``~/get_transition_graph`` (what ``ros2 lifecycle set|get|list`` call). They are ordinary
-services of the node, so the lean executor (nodes/lean.py) waits on them with its other
+services of the node, so the lean executor (nodes/executor.py) waits on them with its other
 services and hands a ready one to rclpy's executor, as it does for the parameter services.
 rclpy turns an exception in a transition callback into ERROR without a word; :func:`transition`
 logs it and answers FAILURE (the node stays where it was), which is what a refused configure
