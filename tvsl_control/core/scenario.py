@@ -77,7 +77,8 @@ class Scenario:
         sub = int(substeps)
         return simulate(setup.model, law, sample_time=setup.sample_time, duration=dur,
                         q0=setup.q0, dq0=setup.dq0, disturbance=setup.disturbance, substeps=sub,
-                        effort_limits=setup.effort_limits)
+                        effort_limits=setup.effort_limits,
+                        command_delay=int(self.plant.get('command_delay', 0)))
 
 
 def load_scenario(name_or_path: str) -> Scenario:
