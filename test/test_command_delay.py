@@ -247,6 +247,8 @@ class Run:
         assert len(self.arrival) > 100, 'the controller answered'
         self.js = by_stamp(self.ctl.states)
         print(f'the probe heard {len(self.js)} of {self.N + 1} states')
+        # (the domain is pid-based: a parallel run on it mixes its states and commands in)
+        assert max(self.js) <= self.N * T_NS, 'states of another arm_sim on this DDS domain'
         # the newest state published before each arrival: what it is taken to answer
         self.answered = np.searchsorted(self.P, self.arrival, side='right') - 1
         setup = build_plant(self.params)
@@ -456,17 +458,20 @@ def test_real_time_sample_holds_the_newest_answer_over_the_whole_period(ros, pro
 
 
 # ---------------------------------------------------------------------- refused values
-def test_refused_command_delay_and_timing_name_the_rule(ros, probe):
+def test_refused_command_delay_and_timing_at_start_up_name_the_rule(ros):
     cases = (('command_delay:=-1', 'command_delay = -1 must be >= 0'),
              ('command_timing:=bogus',
               "command_timing = 'bogus' must be one of: arrival, next_period, sample"))
     procs = [(ros.start(SIM, '--ros-args', '-p', arg), text) for arg, text in cases]
     for proc, text in procs:
-        rc, out = finish(ros, proc, timeout=30.0)
+        # a few s on a quiet machine; the cap is for a loaded one (exit is what is waited for)
+        rc, out = finish(ros, proc, timeout=90.0)
         print(out)
         assert rc == 2 and 'Traceback' not in out, out
         assert len([ln for ln in out.splitlines() if text in ln]) == 1, out
-    # at run time both are read-only: refused, the running value stays
+
+
+def test_command_delay_and_timing_are_read_only_at_run_time(ros, probe):
     params = Params(probe, 'arm_sim')
     probe.start()
     sim = ros.start(SIM, '--ros-args', '-p', 'lockstep:=true', '-p', 'command_delay:=2',
