@@ -663,7 +663,7 @@ def test_typo_in_a_params_file_exits_2_naming_it(ros, tmp_path):
     cases = [
         (CTL, bad, "unknown parameter 'tvsl.gama' (did you mean 'tvsl.gamma'?)"),
         (SIM, bad, "unknown parameter 'sample_tme' (did you mean 'sample_time'?)"),
-        (CTL, value, 'tvsl.v_max = [2.0, -1.0] must be >= 0'),
+        (CTL, value, 'tvsl.v_max = [2.0, -1.0] must be > 0'),
     ]
     procs = [(ros.start(mod, '--ros-args', '--params-file', str(path)), text)
              for mod, path, text in cases]

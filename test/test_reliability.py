@@ -300,7 +300,7 @@ def test_parameter_refusals_name_the_rule(ros, probe, tmp_path):
         (params, 'joints', ['a', 'b', 'c'], r'read-only'),
         (params, 'state_timeout', 0, r'state_timeout|range|Min'),
         (sim_params, 'effort_limits', [1.0, 2.0], r'effort_limits has 2 values'),
-        (sim_params, 'effort_limits', [-1.0], r'effort_limits.*>= 0'),
+        (sim_params, 'effort_limits', [-1.0], r'effort_limits.*> 0'),
         (sim_params, 'timeout_action', 'brake', r"timeout_action = 'brake' must be one of: "
                                                 r"zero, hold"),
         (sim_params, 'model', 'planar_2dof', r'read-only'),

@@ -68,8 +68,8 @@ from std_msgs.msg import Float64MultiArray
 from ..core import integrate
 from ..core.params import PLANT_PARAMS, ParameterError, build_plant
 from . import codecs
-from .timing import Timing
 from .parameters import NodeParameters, run_node
+from .timing import Timing
 
 RESEND_AFTER = 0.2  # s without a command before a lockstep state is published again
 CLOCK_GRACE = 1.0  # s the first lockstep state waits for clock to have wait_for_subscribers

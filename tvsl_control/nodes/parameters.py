@@ -326,7 +326,8 @@ def _help(name: str, factory, args) -> None:
 
 
 def run_node(name: str, factory, args=None) -> int:
-    """The main() of a node: the package's DDS profile, rclpy.init, the node (a bad start-up is
+    """The main() of a node: ``--help`` (exit 0), the DDS profile TVSL_DDS_PROFILE chooses
+    (nodes/dds.py), rclpy.init, the node (a bad start-up is
     one line and exit 2), spin until shutdown, SIGINT/SIGTERM or ``node.done``; the exit code is
     ``node.finish()``. The node provides ``begin()``, ``done`` and ``finish()``."""
     import rclpy
