@@ -37,8 +37,9 @@ Both use the final slope and the limits of the TVSL they are compared with; neit
 parameter left to tune. The sampled law `FixedLineLaw` is built like ``tvsl_discrete``
 (`tvsl.py`): it commands the joint acceleration that puts the *next* sample where the reaching
 law says (s(k+1) = sgn(s_k) max(|s_k| - k T, 0) for ``constant_rate``; s(k+1) = 0 clipped to
-|a| <= a_max and |de(k+1)| <= v_max for ``saturated``), and adds the same one-step lumped-error
-observer, so the two laws differ only in their line.
+|a| <= a_max and |de(k+1)| <= v_max for ``saturated``), and adds the same lumped-error observer
+(observer.py, with the discrete TVSL's gains at no delay), so the two laws differ only in their
+line.
 """
 from __future__ import annotations
 
@@ -51,7 +52,9 @@ from scipy.optimize import brentq
 
 from .design import DesignError
 from .law import ControlOutput, EffortLimit, per_joint
+from .observer import LumpedObserver
 from .reference import SetPoint
+from .tvsl import auto_gains
 
 REACHING_LAWS = ('constant_rate', 'saturated')
 
@@ -283,6 +286,11 @@ class FixedLineLaw:
         self.reaching = reaching
         self.T = float(sample_time)
         self.saturate = EffortLimit(effort_limits, n)
+        # the discrete TVSL's observer with its gains at no delay (tvsl.py AUTO_GAINS): the two
+        # laws differ only in their line
+        _, bandwidth, window, horizon = auto_gains(0, self.T)
+        self.observer = LumpedObserver(self.T, bandwidth, window, horizon)
+        self._holding = None
         self.t0 = None
         self.designs: tuple[FixedLineDesign, ...] = ()
 
@@ -304,12 +312,10 @@ class FixedLineLaw:
         self._k = np.array([d.k if d is not None and math.isfinite(d.k) else 0.0
                             for d in designs])
         self.t0 = float(t0)
-        self._prev = None
-        self._lumped = None
         return self.designs
 
-    def step(self, t: float, q, dq) -> ControlOutput:
-        """Torque for the state (q, dq) sampled at t [s]."""
+    def step(self, t: float, q, dq, applied=None) -> ControlOutput:
+        """Torque for the state (q, dq) sampled at t [s]; `applied` as for the discrete TVSL."""
         if self.t0 is None:
             self.start(t, q, dq)
         T, c = self.T, self.c_f
@@ -330,13 +336,12 @@ class FixedLineLaw:
         D = m.inertia(q, data)
         n_hat = m.nonlinear(q, dq, data) + m.friction_torque(dq)
         u = D @ a + n_hat
-        if self._prev is not None:
-            u_prev, n_prev, D_prev, dq_prev = self._prev
-            lumped = u_prev - n_prev - D_prev @ ((dq - dq_prev) / T)
-            ahead = lumped if self._lumped is None else 2.0 * lumped - self._lumped
-            self._lumped = lumped
-            u = u + ahead
+        held = self._holding if applied is None or self._holding is None else \
+            np.asarray(applied, dtype=float)
+        w = self.observer.update(tau, dq, D, n_hat, held)
+        if w is not None:
+            u = u + w
         u, sat = self.saturate(u)
-        self._prev = (u, n_hat, D, dq)
+        self._holding = u
         gain = self._k.copy() if self.reaching == 'constant_rate' else np.zeros(self.n)
         return ControlOutput(u, s, c.copy(), gain, q_d, dq_d, sat)
