@@ -198,14 +198,14 @@ CONTROLLER_PARAMS = (
     _p('tvsl.steer_rate', 0.0, 'double', '1/s', "tvsl_discrete: s is steered back to the moving "
        "line as s(k+1) = exp(-steer_rate T) s(k); larger = faster, less robust to the inertia "
        'estimate and the delay; 0: chosen for command_delay (core/tvsl.py AUTO_GAINS: 215 at '
-       'd = 0, 112 at d >= 1 for T = 2 ms)', low=0.0),
+       'd = 0, 53 at d = 1, 112 at d >= 2 for T = 2 ms)', low=0.0),
     _p('tvsl.observer_bandwidth', 0.0, 'double', 'rad/s', 'tvsl_discrete: low-pass bandwidth '
        'of the lumped-error observer (core/observer.py); larger = quicker to reject d(t), less '
        'robust to the inertia estimate and the delay; .inf: no filter; 0: chosen for '
-       'command_delay (no filter at d = 0, 112 at d >= 1 for T = 2 ms)', low=0.0),
+       'command_delay (no filter at d <= 1, 112 at d >= 2 for T = 2 ms)', low=0.0),
     _p('tvsl.observer_window', 0, 'int', 'periods', "tvsl_discrete: samples of the observer's "
        'least-squares line (core/observer.py); longer = more robust, slower; 0: chosen for '
-       'command_delay (6 at d = 0, 2 at d >= 1)', low=0, high=10000),
+       'command_delay (6 at d = 0, 12 at d = 1, 2 at d >= 2)', low=0, high=10000),
     _p('state_timeout', 25, 'int', 'periods', 'no joint_states for this many periods: stop '
        'commanding (publish the stop_action command) until states return', low=1, high=1000000),
     _p('autostart', True, 'bool', '-', 'configure and activate at start-up (false: wait for '

@@ -72,11 +72,12 @@ FORMS = ('inertia', 'identity')
 #: (rho, beta, m, H) = (exp(-steer_rate T), 1 - exp(-observer_bandwidth T), the observer's
 #: window [samples] and horizon [steps], observer.py). Chosen with the error model of
 #: stability.py (each row's region covers D^/D in [0.5, 2] with spectral radius <= 0.97) and
-#: checked on the nonlinear closed loop (test_delay.py, tvsl_study delay): at d = 0 no filter and
-#: a 6-sample line (s within 1e-5 rad/s of the line under paper 000's d(t)); with a delay a
-#: filter and a slower steering, which the acceleration peaks at the lines' corners need.
-AUTO_GAINS = {0: (0.65, 1.0, 6, 1.0)}
-AUTO_GAINS_DELAYED = (0.8, 0.2, 2, 0.5)  # every d >= 1
+#: on the nonlinear closed loop among the candidates it admits (README, "Command delay and
+#: model error"): at d = 0 no filter and a 6-sample line; at d = 1 a 12-sample line and a slower
+#: steering; from d = 2 a 112 rad/s filter -- a longer line there puts the acceleration at the
+#: lines' corners above 1.3 a_max for D^/D = 2.
+AUTO_GAINS = {0: (0.65, 1.0, 6, 1.0), 1: (0.9, 1.0, 12, 1.0)}
+AUTO_GAINS_DELAYED = (0.8, 0.2, 2, 0.5)  # every d >= 2
 
 
 def auto_gains(delay: int, sample_time: float) -> tuple[float, float, int, float]:
