@@ -1,5 +1,6 @@
 """Managed (lifecycle) node plumbing for smc_controller: transitions that log their errors,
-start-up activation, and a publish that waits for its acknowledgement.
+start-up activation, a publish that waits for its acknowledgement, and `Managed`: the
+transition callbacks and the stop command of a node on every way out.
 
 rclpy's LifecycleNode (rclpy.lifecycle, Jazzy 7.1.6) serves the standard services
 ``~/change_state``, ``~/get_state``, ``~/get_available_states``, ``~/get_available_transitions``
@@ -13,6 +14,8 @@ logs it and answers FAILURE (the node stays where it was), which is what a refus
 from __future__ import annotations
 
 from rclpy.lifecycle import TransitionCallbackReturn
+
+from ..core.hold import stop_command
 
 STOP_FLUSH = 0.5  # s: how long a stop command waits for its subscribers' acknowledgement
 
@@ -66,3 +69,61 @@ def publish_acknowledged(pub, msg, timeout: float = STOP_FLUSH) -> bool:
         return bool(pub.wait_for_all_acked(Duration(nanoseconds=int(timeout * 1e9))))
     except Exception:  # noqa: BLE001 -- the context may be going away; the message is out
         return False
+
+
+class Managed:
+    """The lifecycle callbacks of smc_controller (a mixin before rclpy's LifecycleNode): each
+    runs the node's ``_configure`` / ``_activate`` / ``_deactivate(why)`` / ``_cleanup`` through
+    `transition`; and the stop_action command, published on deactivate, shutdown, a state
+    timeout and ``destroy_node`` (every way out of main() that Python sees)."""
+
+    def on_configure(self, state):
+        return transition(self, 'configure', self._configure)
+
+    def on_activate(self, state):
+        return transition(self, 'activate', self._activate)
+
+    def on_deactivate(self, state):
+        return transition(self, 'deactivate', lambda: self._deactivate('deactivate'))
+
+    def on_cleanup(self, state):
+        return transition(self, 'cleanup', self._cleanup)
+
+    def on_shutdown(self, state):
+        return transition(self, 'shutdown', lambda: self._deactivate('shutdown'))
+
+    def on_error(self, state):
+        return transition(self, 'error processing',
+                                    lambda: self._deactivate('error'))
+
+    def _publish_stop(self, why: str, *, wait: bool) -> bool:
+        """Publish the stop_action command if the last command sent was not one; True if sent.
+        `wait`: until the subscribers acknowledged it (at most STOP_FLUSH)."""
+        if not self._commanding:
+            return False
+        accepted = self.params.values  # a stop_action just set counts, even before a state
+        stop = stop_command(accepted['stop_action'], self._model_cache[1], self._last_q,
+                            accepted['effort_limits'])
+        self._commanding = False
+        self._safe = stop.u.tolist()
+        self._cmd_msg.data = self._safe
+        if wait:
+            acked = publish_acknowledged(self._cmd_pub, self._cmd_msg)
+        else:
+            self._cmd_pub.publish(self._cmd_msg)
+            acked = None
+        self.stops += 1
+        what = ('zero torque' if stop.action == 'zero' or stop.q_held is None else
+                f'the hold torque {self._safe} (G^ at q = {stop.q_held.tolist()})')
+        self.get_logger().warn(f'{why}: published {what}'
+                               + ('' if acked is not False else ' (not acknowledged in time)'))
+        return True
+
+    def destroy_node(self):
+        # every way out of main() (a signal, the end of the spin, an exception in a callback)
+        # passes here while the context is still valid: the stop command goes out first
+        try:
+            if self._configured:
+                self._publish_stop('shutdown', wait=True)
+        finally:
+            super().destroy_node()

@@ -90,7 +90,7 @@ import sys
 
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode
@@ -99,16 +99,15 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core.hold import stop_command
 from ..core.params import (CONTROLLER_PARAMS, ParameterError, build_law, check_used_by_law,
                            controller_model)
 from ..core.reduced import JointView, continuous_mask
 from ..core.urdf_arm import wrap_near
 from . import codecs, executor, lifecycle
+from .controller_status import WARN_EVERY, ControllerStatus
 from .qos_profiles import command_qos
 from .parameters import NodeParameters, run_node
 
-WARN_EVERY = 2.0  # s between repeated warnings of one kind
 # History of the reliable publishers: the repair window of a subscriber that stalls (a recorder
 # on a busy machine). 100 lost ~2 % of the messages to a recorder under CPU contention in
 # lockstep (README, RELIABILITY); 1000 (2 s at 500 Hz) lost none, for ~3 MB.
@@ -122,7 +121,7 @@ def _model_key(values: dict) -> tuple:
     return tuple(tuple(v) if isinstance(v, list) else v for v in (values[k] for k in _MODEL_KEYS))
 
 
-class SmcController(LifecycleNode):
+class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
     """The sliding-mode controller node (see the module docstring)."""
 
     def __init__(self, **kwargs):
@@ -211,25 +210,6 @@ class SmcController(LifecycleNode):
                                    '~/change_state (configure, then activate)')
 
     # ------------------------------------------------------------------ lifecycle
-    def on_configure(self, state):
-        return lifecycle.transition(self, 'configure', self._configure)
-
-    def on_activate(self, state):
-        return lifecycle.transition(self, 'activate', self._activate)
-
-    def on_deactivate(self, state):
-        return lifecycle.transition(self, 'deactivate', lambda: self._deactivate('deactivate'))
-
-    def on_cleanup(self, state):
-        return lifecycle.transition(self, 'cleanup', self._cleanup)
-
-    def on_shutdown(self, state):
-        return lifecycle.transition(self, 'shutdown', lambda: self._deactivate('shutdown'))
-
-    def on_error(self, state):
-        return lifecycle.transition(self, 'error processing',
-                                    lambda: self._deactivate('error'))
-
     def _configure(self) -> None:
         """Load the nominal model and check that the law builds (a bad one fails configure)."""
         values = self.params.values
@@ -290,38 +270,6 @@ class SmcController(LifecycleNode):
         self._configured = False
         self._law = None
         self._model_cache = (None, None)
-
-    def _publish_stop(self, why: str, *, wait: bool) -> bool:
-        """Publish the stop_action command if the last command sent was not one; True if sent.
-        `wait`: until the subscribers acknowledged it (at most lifecycle.STOP_FLUSH)."""
-        if not self._commanding:
-            return False
-        accepted = self.params.values  # a stop_action just set counts, even before a state
-        stop = stop_command(accepted['stop_action'], self._model_cache[1], self._last_q,
-                            accepted['effort_limits'])
-        self._commanding = False
-        self._safe = stop.u.tolist()
-        self._cmd_msg.data = self._safe
-        if wait:
-            acked = lifecycle.publish_acknowledged(self._cmd_pub, self._cmd_msg)
-        else:
-            self._cmd_pub.publish(self._cmd_msg)
-            acked = None
-        self.stops += 1
-        what = ('zero torque' if stop.action == 'zero' or stop.q_held is None else
-                f'the hold torque {self._safe} (G^ at q = {stop.q_held.tolist()})')
-        self.get_logger().warn(f'{why}: published {what}'
-                               + ('' if acked is not False else ' (not acknowledged in time)'))
-        return True
-
-    def destroy_node(self):
-        # every way out of main() (a signal, the end of the spin, an exception in a callback)
-        # passes here while the context is still valid: the stop command goes out first
-        try:
-            if self._configured:
-                self._publish_stop('shutdown', wait=True)
-        finally:
-            super().destroy_node()
 
     # ------------------------------------------------------------------ parameters
     def _nominal(self, values: dict):
@@ -629,53 +577,6 @@ class SmcController(LifecycleNode):
         else:
             self._pending = (*self._pending[:2], True)
 
-    # ------------------------------------------------------------------ diagnostics
-    def _on_saturated(self, sat) -> None:
-        self.saturated += sat
-        names = [j for j, s in zip(self._joints, sat) if s]
-        self.get_logger().warn(
-            f'torque saturated at effort_limits on {", ".join(names)} (steps so far: '
-            f'{dict(zip(self._joints, self.saturated.tolist()))})',
-            throttle_duration_sec=WARN_EVERY)
-
-    def _counters(self) -> dict:
-        c = {'answered': self.answered, 'duplicate stamps': self.duplicates,
-             'dropped': sum(self.dropped.values())}
-        c.update({f'dropped: {k}': v for k, v in self.dropped.items()})
-        c.update({'non-finite law outputs replaced': self.unsafe, 'stamp gaps': self.gaps,
-                  'state timeouts': self.timeouts, 'motions started': self.motions,
-                  'stop commands': self.stops})
-        c.update({f'saturated steps: {j}': int(v) for j, v in zip(self._joints, self.saturated)})
-        return c
-
-    def _publish_diagnostics(self) -> None:
-        """One DiagnosticStatus: OK, WARN if a state was dropped, a law output replaced, a gap
-        seen or a torque saturated since the last message, ERROR while joint_states are stale."""
-        now = self._counters()
-        last = self._diag_last or {}
-        self._diag_last = now
-        news = [k for k, v in now.items() if k not in ('answered', 'motions started')
-                and not k.startswith('dropped: ') and v > last.get(k, 0)]
-        if self._idle:
-            level, text = DiagnosticStatus.ERROR, (f'no joint_states for {self._timeout:g} s: '
-                                                   'stop command published, waiting for states')
-        elif not self._active:
-            level, text = DiagnosticStatus.OK, f'lifecycle state {lifecycle.state_label(self)}'
-        elif self._t0_ns is None:
-            level, text = DiagnosticStatus.OK, 'waiting for joint_states'
-        elif news:
-            level, text = DiagnosticStatus.WARN, 'since the last report: ' + ', '.join(news)
-        else:
-            level, text = DiagnosticStatus.OK, 'running'
-        st = DiagnosticStatus(level=level, name=f'{self.get_name()}: control loop',
-                              message=text, hardware_id=getattr(self._model_cache[1], 'name',
-                                                                 self._values['model']))
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in now.items()]
-        st.values.append(KeyValue(key='law', value=self._law_name))
-        msg = DiagnosticArray(status=[st])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
-
     done = False  # the controller runs until it is shut down
 
     def begin(self) -> None:
@@ -684,14 +585,6 @@ class SmcController(LifecycleNode):
     def finish(self) -> int:
         self.log_summary()
         return 0
-
-    def log_summary(self) -> None:
-        drops = ', '.join(f'{k}: {v}' for k, v in self.dropped.items()) or 'none'
-        sat = ', '.join(f'{j}: {int(v)}' for j, v in zip(self._joints, self.saturated))
-        self.get_logger().info(
-            f'answered {self.answered} states, {self.duplicates} duplicate stamps, dropped '
-            f'{drops}, {self.unsafe} non-finite law outputs replaced, {self.gaps} stamp gaps, '
-            f'{self.timeouts} state timeouts, {self.motions} motions, saturated steps {sat}')
 
 
 def main(args=None) -> int:
