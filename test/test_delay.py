@@ -71,20 +71,29 @@ def test_delayed_plant_holds_answer_k_over_step_k_plus_d(d):
         np.testing.assert_array_equal(law.seen[k], r.u[k - 1])
 
 
-def test_late_and_early_answers_the_newest_arrived_is_held():
-    """Per-answer delays: answer j takes effect at step j + d_j; the newest answer that has
-    arrived is held, an older one arriving later is ignored."""
+def test_late_and_early_answers_follow_arm_sims_schedule():
+    """Per-answer delays: answer j takes effect at step j + d_j, as arm_sim schedules it: an
+    answer that would take effect before an older one still in flight takes its place (the
+    newest wins), and a step with nothing new holds the last answer."""
     arm = load_model('planar_2dof')
     delays = np.array([1, 3, 1, 1, 2, 0, 1, 1, 1, 1])
     law = _Scripted(2)
     r = simulate(arm, law, sample_time=T, duration=9 * T, q0=[0.0, 0.0], command_delay=delays)
-    held = []
+    pending, held, expected = [], None, []
     for k in range(10):
-        arrived = [j for j in range(k + 1) if j + delays[j] <= k]
-        held.append(max(arrived) if arrived else None)
-    for k, j in enumerate(held):
+        m = k + delays[k]
+        if pending and m <= pending[-1][0]:
+            pending[-1] = (pending[-1][0], k)
+        else:
+            pending.append((m, k))
+        while pending and pending[0][0] <= k:
+            held = pending.pop(0)[1]
+        expected.append(held)
+    for k, j in enumerate(expected):
         np.testing.assert_array_equal(r.u[k], 0.0 if j is None else _answer(j, 2))
-    assert held == [None, 0, 0, 2, 3, 5, 5, 6, 7, 8]  # answer 4 arrives after 5: ignored
+    # answers 2 and 3 (due at 3 and 4) each take the place of the one in flight due at 4, so
+    # answer 3 acts from step 4; answer 5 (due at 5) takes the place of answer 4 (due at 6)
+    assert expected == [None, 0, 0, 0, 3, 3, 5, 6, 7, 8]
 
 
 def test_in_flight_keeps_the_last_d_commands():

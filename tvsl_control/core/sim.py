@@ -5,19 +5,21 @@ sampled at t_k = k T, the law answers with u_k, the plant integrates u_k over [t
 
 With ``command_delay`` d the answer u_k is held over [t_k+d, t_k+d+1] instead (arm_sim's
 ``command_delay``); until the first answer takes effect the arm is held where it is (brakes).
-d may also be one delay per answer (an array): answer j then takes effect at step j + d_j, the
-newest answer that has arrived is held, and a step at which none is new holds the last one.
+d may also be one delay per answer (an array): answer j then takes effect at step j + d_j
+(arm_sim's schedule, core/command_timing.py: an answer that would take effect before an older
+one still in flight takes its place, the newest wins), and a step at which none is new holds
+the last one.
 The law is told, as arm_sim's ``joint_states.effort`` tells the controller, the torque held over
 the step that ended at each state.
 """
 from __future__ import annotations
 
-import heapq
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import integrate
+from .command_timing import CommandSchedule, integrate_pieces
 from .disturbance import Disturbance
 from .metrics import MotionMetrics, evaluate
 
@@ -105,9 +107,8 @@ def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
             if k + 1 < N:
                 q, dq = advance(data, q, dq, u, t, T, disturbance, substeps, None)
             applied = u
-    else:
-        arrivals = []        # (step it takes effect, answer index, torque)
-        held, held_j = None, -1
+    else:  # arm_sim's own schedule: answer k takes effect at step k + d_k, brakes before
+        schedule = CommandSchedule(T)
         applied = np.zeros(n)
         for k in range(N):
             t = k * T
@@ -115,16 +116,16 @@ def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
             Q[k], DQ[k] = q, dq
             S[k], C[k], GAIN[k] = o.s, o.c, o.gain
             QD[k], DQD[k], sat[k] = o.q_d, o.dq_d, o.saturated
-            heapq.heappush(arrivals, (k + int(delays[k]), k, o.u))
-            while arrivals and arrivals[0][0] <= k:
-                _, j, u_j = heapq.heappop(arrivals)
-                if j > held_j:
-                    held_j = j
-                    held = u_j if lim is None else np.clip(u_j, -lim, lim)
-            U[k] = 0.0 if held is None else held
-            if k + 1 < N and held is not None:
-                q, dq = advance(data, q, dq, held, t, T, disturbance, substeps, None)
-            applied = U[k].copy()
+            schedule.add(k + int(delays[k]), 0.0, o.u)
+            pieces, _ = schedule.take(k)
+            if k + 1 < N:
+                q, dq, applied = integrate_pieces(plant, data, q, dq, pieces, t, T,
+                                                  disturbance, substeps, lim)
+            else:
+                held = pieces[-1].u
+                applied = np.zeros(n) if held is None else (
+                    held if lim is None else np.clip(held, -lim, lim))
+            U[k] = applied
     ddq = np.empty((N, n))
     ddq[:-1] = np.diff(out['dq'], axis=0) / T
     ddq[-1] = ddq[-2] if N > 1 else 0.0
