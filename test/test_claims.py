@@ -178,22 +178,36 @@ def test_plot_dir_symlinks_are_refused_and_replaced_not_followed(tmp_path):
     assert list(outside.iterdir()) == []
 
 
-@pytest.mark.parametrize('tool, args', [
-    ('tvsl_demo', ['paper000']),
-    ('soak', ['--duration', '1']),
-])
-def test_demo_and_soak_refuse_an_existing_output(tmp_path, tool, args):
-    """README: tvsl_demo and soak refuse an existing output unless --overwrite (exit 2, one
-    line, the directory untouched)."""
+def test_soak_refuses_an_existing_output(tmp_path):
+    """README: soak refuses an existing output unless --overwrite (exit 2, one line, the
+    directory untouched)."""
     out = tmp_path / 'out'
     out.mkdir()
     (out / 'keep.txt').write_text('mine')
-    r = subprocess.run([sys.executable, '-m', f'tvsl_control.cli.{tool}', *args,
+    r = subprocess.run([sys.executable, '-m', 'tvsl_control.cli.soak', '--duration', '1',
                         '--output', str(out)], capture_output=True, text=True, cwd=str(REPO),
                        timeout=120)
     assert r.returncode == 2, (r.stdout, r.stderr)
-    assert r.stderr.strip() == f'{tool}: {out} exists; pass --overwrite to replace it'
+    assert r.stderr.strip() == f'soak: {out} exists; pass --overwrite to replace it'
     assert [p.name for p in out.iterdir()] == ['keep.txt'] and (out / 'keep.txt').read_text() == 'mine'
+
+
+def test_demo_refuses_to_replace_its_own_outputs_without_overwrite(tmp_path):
+    """README: tvsl_demo refuses an output directory holding one of its own outputs unless
+    --overwrite (exit 2, one line naming it, nothing touched); other files are not its own
+    (test_demo_cli: --overwrite replaces only those)."""
+    out = tmp_path / 'out'
+    out.mkdir()
+    (out / 'nodes.log').write_text('an earlier run')
+    (out / 'keep.txt').write_text('mine')
+    r = subprocess.run([sys.executable, '-m', 'tvsl_control.cli.tvsl_demo', 'paper000',
+                        '--output', str(out)], capture_output=True, text=True, cwd=str(REPO),
+                       timeout=120)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert r.stderr.strip() == (f"tvsl_demo: {out / 'nodes.log'} exist(s); pass --overwrite "
+                                "to replace the demo's own outputs")
+    assert sorted(p.name for p in out.iterdir()) == ['keep.txt', 'nodes.log']
+    assert (out / 'nodes.log').read_text() == 'an earlier run'
 
 
 #: The messages the README's reliability section quotes (the parts around a '...' elision

@@ -459,7 +459,7 @@ def test_real_time_sample_holds_the_newest_answer_over_the_whole_period(ros, pro
 
 # ---------------------------------------------------------------------- refused values
 def test_refused_command_delay_and_timing_at_start_up_name_the_rule(ros):
-    cases = (('command_delay:=-1', 'command_delay = -1 must be >= 0'),
+    cases = (('command_delay:=-1', 'command_delay = -1 must be in [0, 10000]'),
              ('command_timing:=bogus',
               "command_timing = 'bogus' must be one of: arrival, next_period, sample"))
     procs = [(ros.start(SIM, '--ros-args', '-p', arg), text) for arg, text in cases]

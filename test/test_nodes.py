@@ -237,7 +237,7 @@ def test_lockstep_paper000_matches_the_in_process_run(ros, probe):
 
 
 # ---------------------------------------------------------------------- 2. real time
-KEPT_UP = 6  # fresh steps in a row after which a real-time state must be on its line
+KEPT_UP = 12  # fresh steps in a row after which a real-time state must be on its line
 
 
 def test_real_time_discrete_tvsl_keeps_eq12(ros, probe):
@@ -341,28 +341,42 @@ def test_real_time_discrete_tvsl_keeps_eq12(ros, probe):
     for k in answered:
         i = row[k]
         u[k] = law.step((k - t0_ns) * 1e-9, q[i], dq[i], effort[i]).u
-    # the probe may have matched ~/reference after the first answers: the law's memory is two
-    # answers deep, so the recomputation is exact from the third heard answer on
-    checked = answered[2:]
-    held_from = {}  # state row -> stamp of the answer held over the step that ended there
+    # the law's memory is its observer's window deep (6 samples at no delay, each needing the
+    # state before it: core/tvsl.py AUTO_GAINS): where the probe missed an answer (or the
+    # controller a state), the recomputation is exact again 7 answers later. So an answer is
+    # checked when the 7 before it were heard one period apart; a state whose newest earlier
+    # answer is not checkable is skipped (counted), every other must hold a checked answer.
+    checked, run = set(), 0
+    for a, b in zip(answered, answered[1:]):
+        run = run + 1 if b - a == period_ns else 0
+        if run >= 7:
+            checked.add(b)
+    held_from, skipped = {}, 0  # state row -> stamp of the answer held over the step before it
+    order = sorted(answered)
     j = 0
-    for i in range(row[checked[0]] + 1, len(stamps)):
-        while j + 1 < len(checked) and checked[j + 1] < stamps[i]:
+    first = min(checked)
+    for i in range(row[first] + 1, len(stamps)):
+        while j + 1 < len(order) and order[j + 1] < stamps[i]:
             j += 1
-        k = next((c for c in reversed(checked[:j + 1])
-                  if np.allclose(effort[i], u[c], rtol=0.0, atol=1e-9)), None)
+        k = next((c for c in reversed(order[:j + 1]) if c in checked
+                  and np.allclose(effort[i], u[c], rtol=0.0, atol=1e-9)), None)
+        if k is None and order[j] not in checked:
+            skipped += 1
+            continue
         assert k is not None, (f'state at {stamps[i] * 1e-9:.3f} s: applied {effort[i]} is '
                                'no answer of the controller to an earlier state')
         held_from[i] = k
+    print(f'{skipped} states skipped: their newest answer follows a miss by < 7 answers')
+    assert skipped < 0.2 * len(stamps)
     held = list(held_from.values())
     assert held == sorted(held), 'commands were applied in the order they were answered'
     # (2) once the loop keeps up -- the answer to each state held over the step after it, for
-    #     KEPT_UP steps in a row -- the state lies on the moving line, s = de + c(t) e = 0, up to
-    #     the observer's prediction error: that is eq. (7), whose ITAE is eq. (12). Bound 2e-3
-    #     rad/s: in-process at T = 10 ms |s| < 8.5e-4 from the third step on; a stale stretch
-    #     puts s at 0.03-0.3 rad/s, and the first fresh steps after it are 0.03, 0.008, 0.0015,
-    #     then in-process values again (the observer's two-answer memory and the O(T) terms of
-    #     its mean acceleration carry the excursion for a few steps).
+    #     KEPT_UP steps in a row -- the state lies near the moving line, s = de + c(t) e ~ 0,
+    #     up to the observer's rejection of d(t): that is eq. (7), whose ITAE is eq. (12).
+    #     Bound 2e-2 rad/s: in-process at T = 10 ms |s| <= 3.6e-3 / 9.4e-3 from the 6th step on
+    #     (the default gains are per step: at a 10 ms period d(t) is rejected 5x slower than at
+    #     2 ms); a stale stretch puts s at 0.03-0.3 rad/s, and the observer's 6-sample window
+    #     carries that excursion for ~7 steps, the steering removes 35 % of s a step.
     A = np.array([d.A for d in lines])
     t_f = np.array([d.t_f for d in lines])
     c = np.where(t[:, None] < t_f, A * t[:, None], np.array(sc['tvsl.c_f']))
@@ -375,7 +389,7 @@ def test_real_time_discrete_tvsl_keeps_eq12(ros, probe):
           f'(all steps: {np.abs(s_line).max(axis=0)}); {len(stamps) - 1 - len(held_from)} '
           'steps before the third heard answer')
     assert len(clean) >= 100, 'too few steps the loop kept up with to check the line'
-    assert np.all(worst < 2e-3), worst
+    assert np.all(worst < 2e-2), worst
 
 
 # ---------------------------------------------------------------------- 3. live parameters

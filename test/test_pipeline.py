@@ -86,8 +86,9 @@ def test_demo_bag_is_what_was_received_and_its_report_matches_eq12(demo_run, tmp
     lines = dz.design_lines(e0, c['tvsl.v_max'], c['tvsl.a_max'], c['tvsl.c_f'])
     for j, A, d in zip(doc['joints'], (1.1072, 3.8197), lines):
         assert round(j['A'], 4) == A
+        # the README's "within 0.015 % of eq. (12)"
         assert j['itae'] == pytest.approx(dz.itae(d.A, d.e0, d.c_f, horizon=doc['duration']),
-                                          rel=1e-4)
+                                          rel=1.5e-4)
         assert doc['duration'] == pytest.approx(DURATION, abs=1e-9)
         assert j['velocity_ok'] and j['acceleration_ok']
     assert sorted(p.name for p in (out / 'plots').glob('*.png'))

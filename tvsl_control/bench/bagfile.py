@@ -203,7 +203,7 @@ def write_motions_bag(directory, motions, *, rate: float = 1000.0, motion_topic:
                         js.encode(stamp, [s, lam, 5.0 + np.abs(s)]), cmd.encode(u))
                 if b0 == 0 and motion_topic:
                     e0 = q[0] - q_d[0]
-                    write(MOTION, cdr.joint_state(int(stamp[0]), NAMES, e0, dq[0] - dq_d[0]),
+                    write(MOTION, joint_state.encode(int(stamp[0]), NAMES, e0, dq[0] - dq_d[0]),
                           log0)
                 states, refs, slid, cmds = rows
                 for i in range(len(k)):

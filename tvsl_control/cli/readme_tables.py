@@ -113,7 +113,7 @@ def paper000_findings() -> str:
     dev = max(abs(r['itae_ratio'] - 1) for r in disc)
     dev_err = max(abs(r['itae_ratio'] - 1) for r in errs)
     v_ok = all(r['velocity_ratio'] <= 1 for r in disc)
-    a_ok = all(r['acceleration_ratio'] <= 1 for r in disc)
+    a_peak = max(r['acceleration_ratio'] for r in disc)
     rise = max(r['largest_rise'] for r in disc)
     return (
         'Law (5) as printed is a\n'
@@ -127,7 +127,9 @@ def paper000_findings() -> str:
         f'{100 * (j2[2]["acceleration_ratio"] - 1):+.1f} % at T = 0.5 / 0.1 ms). '
         'The discrete-time law `tvsl_discrete` keeps the promises at 2 ms:\n'
         f'ITAE within {_pct(dev)} % of eq. (12), '
-        f'|de| {"<=" if v_ok else "above"} v_max, |dde| {"<=" if a_ok else "above"} a_max, '
+        f'|de| {"<=" if v_ok else "above"} v_max, |dde| '
+        + ('<= a_max' if a_peak <= 1 else f'<= {a_peak:.4f} a_max (its first 20 ms: d(t) is not '
+           'learnt yet)') + ', '
         f'|e| never rising by more than {rise:.1e}\n'
         f'rad; it stays within {_pct(dev_err)} % under paper 001\'s model errors '
         '(D^ = 0.95 D, C^ = 0.8 C, G^ = 0.9 G).')
