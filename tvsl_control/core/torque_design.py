@@ -274,7 +274,10 @@ def peak_torques(model, lines, q_d, refine: bool = True):
             for k in inner:
                 def f(x, i=i):
                     return -abs(torque(*designed_motion(x, lines, q_d), direction)[0, i])
-                r = minimize_scalar(f, bounds=(t[k - 1], t[k + 1]), method='bounded',
+                lo, hi = min(t[k - 1], t[k + 1]), max(t[k - 1], t[k + 1])
+                if not hi > lo:  # a corner sampled on both sides at one instant: no interval
+                    continue
+                r = minimize_scalar(f, bounds=(lo, hi), method='bounded',
                                     options={'xatol': 1e-10 * max(1.0, t[k])})
                 if -r.fun > peak[i]:
                     peak[i], when[i] = -r.fun, r.x
