@@ -14,7 +14,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 SQRT_E = math.sqrt(math.e)
 
@@ -162,6 +161,7 @@ def boundary_error(v_max: float, a_max: float, c_f: float) -> float:
     if not f(a) < 0.0 < f(b):
         raise DesignError(f'e^B bracket ({lo:g}, {hi:g}) holds no sign change of A^a - A^v3; '
                           f'eq. (22) needs c_f < a_max / (sqrt(e) v_max)')
+    from scipy.optimize import brentq  # here: importing scipy.optimize costs the nodes ~0.6 s
     return brentq(f, a, b, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
 
 

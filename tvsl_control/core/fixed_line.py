@@ -47,8 +47,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import quad
-from scipy.optimize import brentq
 
 from .design import DesignError
 from .law import ControlOutput, EffortLimit, per_joint
@@ -131,6 +129,7 @@ def reaching_rate(e0: float, v_max: float, a_max: float, c_f: float) -> tuple[fl
         return a_max, 'a'  # |de| < c_f E <= v_max for every k
     if _reaching_velocity(a_max, E, c_f) <= v_max:
         return a_max, 'a'
+    from scipy.optimize import brentq  # lazily: scipy costs every node ~0.6 s of start-up
     k_v = brentq(lambda k: _reaching_velocity(k, E, c_f) - v_max, 1e-12 * a_max, a_max,
                  xtol=1e-14, rtol=4 * np.finfo(float).eps, maxiter=300)
     return k_v, 'v'
@@ -239,6 +238,7 @@ def itae(d: FixedLineDesign, horizon: float = math.inf) -> float:
     E_t = lambda x: x * abs(float(error_on_fixed_line(x, d)[0]))
     H = float(horizon)
     cut = sorted({0.0, min(d.t_1, H), min(d.t_r, H)})
+    from scipy.integrate import quad
     total = sum(quad(E_t, lo, hi, limit=200, epsabs=1e-13, epsrel=1e-12)[0]
                 for lo, hi in zip(cut, cut[1:]) if hi > lo)
     if H > d.t_r:  # tail e_r exp(-c (t - t_r)) from t_r to H, in closed form

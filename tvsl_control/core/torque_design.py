@@ -45,7 +45,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.optimize import minimize_scalar
 
 from .design import DesignError, LineDesign, design_line, error_on_line, itae, peak_velocity
 
@@ -277,6 +276,7 @@ def peak_torques(model, lines, q_d, refine: bool = True):
                 lo, hi = min(t[k - 1], t[k + 1]), max(t[k - 1], t[k + 1])
                 if not hi > lo:  # a corner sampled on both sides at one instant: no interval
                     continue
+                from scipy.optimize import minimize_scalar  # lazily (start-up of the nodes)
                 r = minimize_scalar(f, bounds=(lo, hi), method='bounded',
                                     options={'xatol': 1e-10 * max(1.0, t[k])})
                 if -r.fun > peak[i]:
