@@ -18,6 +18,7 @@ from tvsl_control.core.params import ParameterError, build_law, build_plant
 from tvsl_control.core.scenario import load_scenario
 from tvsl_control.core.sim import simulate
 from tvsl_control.core.stability import spectral_radius, stable_range
+from tvsl_control.cli import readme_tables
 from tvsl_control.core.tvsl import TvslLaw
 from tvsl_control.studies import delay as study
 from tvsl_control.studies.runner import run_many
@@ -252,16 +253,11 @@ def test_derived_region_predicts_the_closed_loop_defaults(d, kappa, stable):
     assert (tail is not None and tail < 0.05) == stable, tail
 
 
-def _targets(rows):
-    return {(r['delay'], r['kappa']): r for r in rows}
-
-
 @pytest.fixture(scope='module')
 def target_runs():
-    """The discrete TVSL's target grid of the README's delay table, both cores."""
-    tasks = [dict(law='tvsl_discrete', delay=d, kappa=k) for d in (0, 1, 2)
-             for k in (0.5, 0.8, 1.0, 1.25, 2.0)]
-    return _targets(run_many(study.run_one, tasks))
+    """The discrete TVSL's target grid of the README's delay table, both cores: the very runs
+    readme_tables prints from (cached, so test_readme's check of that table reuses them)."""
+    return readme_tables.delay_targets_runs()
 
 
 @pytest.mark.parametrize('d', [0, 1, 2])
@@ -309,9 +305,9 @@ def test_paper001_laws_one_period_late_degrade_gracefully_with_the_prediction():
     ideal loop. (The prediction does not beat ignoring a one-period delay here: with paper
     001's model errors and friction the prediction error costs about what the delay does --
     README, delay-findings.)"""
-    tasks = [dict(law=law, delay=d, kappa=1.0) for law in ('dlsmc', 'dtsmc') for d in (0, 1)]
-    r = run_many(study.run_one, tasks)
-    for ideal, late in ((r[0], r[1]), (r[2], r[3])):
+    runs = readme_tables.dsmc_prediction_runs()  # the README's delay-findings runs (cached)
+    for law in ('dlsmc', 'dtsmc'):
+        ideal, late = runs[(law, 0, 0)], runs[(law, 1, 1)]
         assert not late['diverged'] and not ideal['diverged']
         assert np.all(late['rms_error_steady'] <= 3.0 * ideal['rms_error_steady']), \
             (late['rms_error_steady'], ideal['rms_error_steady'])
