@@ -127,3 +127,52 @@ def test_lean_executor_serves_subscriptions_timers_and_services(ros):
     finally:
         for ctx in (ctx_a, ctx_b):
             ctx.try_shutdown()
+
+
+def test_lean_executor_over_nodes_of_one_context(ros):  # ros: a domain of its own
+    """Several nodes of one context (nodes/compose.py) in one wait set: a message published
+    in one node's callback is taken by the next node in the same pass (Fast DDS delivers
+    inside the process in the publisher's thread), and while messages keep coming without a
+    pause the timers still run (a full pass every FULL_PASS_PERIOD)."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        a = rclpy.create_node('lean_a', context=ctx)
+        b = rclpy.create_node('lean_b', context=ctx)
+        pongs, ticks = [], []
+        ping_pub = b.create_publisher(Float64MultiArray, 'ping', 10)
+        pong_pub = a.create_publisher(Float64MultiArray, 'pong', 10)
+        a.create_subscription(Float64MultiArray, 'ping',  # the lean loop hands over views
+                              lambda m: pong_pub.publish(Float64MultiArray(data=list(m.data))),
+                              QoSProfile(depth=10))
+        looping = [False]
+
+        def on_pong(msg):
+            pongs.append(msg)
+            if looping[0]:
+                ping_pub.publish(Float64MultiArray(data=list(msg.data)))  # never pauses
+        b.create_subscription(Float64MultiArray, 'pong', on_pong, QoSProfile(depth=10))
+        a.create_timer(0.01, lambda: ticks.append(time.monotonic()))
+        ex = executor.LeanExecutor([a, b])
+        deadline = time.monotonic() + 10.0
+        while ping_pub.get_subscription_count() < 1 or pong_pub.get_subscription_count() < 1:
+            ex.spin_once(0.01)
+            assert time.monotonic() < deadline, 'no match inside the process'
+        ex.spin_once(0.0)
+        ping_pub.publish(Float64MultiArray(data=[1.0]))
+        ex.spin_once(1.0)  # one pass: ping taken by a, its pong taken by b
+        assert len(pongs) == 1 and list(pongs[0].data) == [1.0]
+        looping[0] = True
+        ping_pub.publish(Float64MultiArray(data=[2.0]))
+        ticks.clear()
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 0.5:
+            ex.spin_once(0.05)
+        # 50 periods of 10 ms: at least a fifth of them, even on a loaded machine; with no
+        # full pass while messages flow there would be none
+        assert len(pongs) > 100 and len(ticks) >= 10, (len(pongs), len(ticks))
+        ex.shutdown()
+        a.destroy_node()
+        b.destroy_node()
+    finally:
+        ctx.try_shutdown()

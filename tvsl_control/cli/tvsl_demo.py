@@ -1,11 +1,13 @@
 """tvsl_demo: run a scenario through the real nodes, as a launch file would, then report it.
 
-    tvsl_demo SCENARIO [--output DIR] [--overwrite] [--duration S] [--law LAW]
+    tvsl_demo SCENARIO [--output DIR] [--overwrite] [--duration S] [--law LAW] [--compose]
 
 SCENARIO is paper000 | paper001_dlsmc | paper001_dtsmc | panda or a parameter file. The demo starts
 mcap_recorder, smc_controller and arm_sim as separate processes on this machine's loopback
 (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), waits for arm_sim to finish its `duration`, stops
 the others with SIGINT, and runs itae_report on the bag (table, JSON, plots under DIR).
+``--compose`` runs the same three nodes in one process instead (tvsl_control.nodes.compose,
+what a component container does): the same bag, delivered intra-process, faster.
 
 DIR may hold other files: the demo writes only ``bag/``, ``nodes.log``, ``report.json`` and
 ``plots/<itae_report's figures>``. An existing one of those is refused unless ``--overwrite``,
@@ -99,6 +101,9 @@ def main(argv=None) -> int:
     ap.add_argument('--wait-for-subscribers', type=int, default=2, metavar='N',
                     help='arm_sim holds state 0 until joint_states has N subscribers (default 2: '
                          'controller and recorder; add your own listeners)')
+    ap.add_argument('--compose', action='store_true',
+                    help='the three nodes in one process (tvsl_control.nodes.compose: '
+                         'intra-process delivery, as a component container), not three')
     args = ap.parse_args(argv)
     try:
         sc = load_scenario(args.scenario)
@@ -128,6 +133,11 @@ def main(argv=None) -> int:
         extra_sim += ['-p', f'duration:={args.duration}']
     if args.law:
         extra_ctl += ['-p', f'law:={args.law}']
+    if args.compose:
+        code = _run_composed(sc, args, bag, env, out)
+        if code is not None:
+            return code
+        return _report_run(sc, bag, out)
     log = open(out / 'nodes.log', 'w')
     procs = {}
     t_start = time.monotonic()
@@ -172,9 +182,46 @@ def main(argv=None) -> int:
                 _stop(procs[name])
         log.close()
     print(f'{sc.name}: pipeline of 3 processes finished in {wall:.1f} s wall time; bag {bag}')
+    return _report_run(sc, bag, out)
+
+
+def _report_run(sc, bag: Path, out: Path) -> int:
     from .itae_report import main as report
     return report([str(bag), '--params-file', str(sc.path), '--json', str(out / 'report.json'),
                    '--plot', str(out / 'plots'), '--overwrite'])  # out/ is this run's own
+
+
+def _run_composed(sc, args, bag: Path, env: dict, out: Path):
+    """``--compose``: the three nodes in one process (nodes/compose.py); None once it finished
+    its run, else the exit code to return."""
+    pairs = [('sim', f'wait_for_subscribers:={args.wait_for_subscribers}'),
+             ('recorder', f'output:={bag}'),
+             ('recorder', f'overwrite:={str(bool(args.overwrite)).lower()}')]
+    if args.duration:
+        pairs.append(('sim', f'duration:={args.duration}'))
+    if args.law:
+        pairs.append(('controller', f'law:={args.law}'))
+    cmd = [sys.executable, '-m', 'tvsl_control.nodes.compose']
+    for role, pair in pairs:
+        cmd += [f'--{role}', pair]
+    cmd += ['--ros-args', '--params-file', str(sc.path)]
+    t_start = time.monotonic()
+    with open(out / 'nodes.log', 'w') as log:
+        proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            rc = proc.wait(args.timeout)
+        except subprocess.TimeoutExpired:
+            _stop(proc)
+            print(f'tvsl_demo: the pipeline did not finish within {args.timeout:g} s',
+                  file=sys.stderr)
+            return 1
+    if rc != 0:
+        print(f'tvsl_demo: the composed pipeline exited with {rc} (see {out / "nodes.log"})',
+              file=sys.stderr)
+        return 1
+    print(f'{sc.name}: pipeline of 3 nodes in one process finished in '
+          f'{time.monotonic() - t_start:.1f} s wall time; bag {bag}')
+    return None
 
 
 if __name__ == '__main__':

@@ -36,6 +36,9 @@ import time
 EXECUTOR_ENV = 'TVSL_EXECUTOR'
 
 SLOW_PERIOD = 1.0  # s: rclpy's executor looks at the rest (QoS events, guards) this often
+# s: while messages keep coming, passes that only take; the timers (arm_sim's 50 ms re-send
+# check, 1 s diagnostics) and the services are looked at least this often
+FULL_PASS_PERIOD = 0.005
 
 
 def executor_kind() -> str:
@@ -120,7 +123,8 @@ class LeanExecutor:
 
     Parameters
     ----------
-    node : rclpy.node.Node
+    node : rclpy.node.Node or list of them
+        several nodes of one context (the composed pipeline) share the one wait set.
     slow_period : float
         at most this long [s] between two looks of rclpy's executor at the other entities.
     batch_window : float
@@ -135,10 +139,13 @@ class LeanExecutor:
         from rclpy.subscription import Subscription
         self._rclpy = rclpy_implementation
         self._with_info = Subscription.CallbackType.WithMessageInfo
-        self.node = node
-        self.context = node.context
-        self.executor = SingleThreadedExecutor(context=node.context)
-        self.executor.add_node(node)
+        # several nodes of one context (nodes/compose.py): one wait set over all of them
+        self.nodes = list(node) if isinstance(node, (list, tuple)) else [node]
+        self.node = self.nodes[0]
+        self.context = self.node.context
+        self.executor = SingleThreadedExecutor(context=self.context)
+        for each in self.nodes:
+            self.executor.add_node(each)
         self._slow_period = float(slow_period)
         self._batch = float(batch_window)
         self._group = _never_group()
@@ -148,15 +155,20 @@ class LeanExecutor:
         self._seen = None
         self._ws = None
         self._next_slow = 0.0
+        self._hot = False  # the last pass took messages: the next one takes before waiting
+        self._next_full = 0.0
         self.taken = 0  # messages taken by the lean path
 
     # -------------------------------------------------------------- set-up
     def _refresh(self) -> None:
-        node = self.node
-        seen = (tuple(node.subscriptions), tuple(node.timers), tuple(node.services))
+        # rclpy's Node keeps its entities in these lists (its properties are generators: a
+        # tuple of them costs a Python frame per entity, and this runs every pass)
+        seen = tuple((tuple(n._subscriptions), tuple(n._timers), tuple(n._services))
+                     for n in self.nodes)
         if seen == self._seen:
             return
         self._seen = seen
+        seen = [[e for per_node in seen for e in per_node[i]] for i in range(3)]
         from .codecs import decoders
         dec = decoders().by_type
         subs = []
@@ -185,6 +197,17 @@ class LeanExecutor:
             self._serve_slow(timeout_sec)
             self._next_slow = time.monotonic() + self._slow_period
             return
+        if self._hot and time.monotonic() < self._next_full:
+            # the last pass took messages: take again before paying for a wait set (~40-60
+            # us of rcl_wait here). In one process (nodes/compose.py) a callback's publish is
+            # already in the next node's reader; across processes the next message is often
+            # there too. A full pass (timers, services) still runs every FULL_PASS_PERIOD.
+            took = self._take(None)
+            if took:
+                self.taken += took
+                if self._batch > 0.0:
+                    time.sleep(self._batch)
+                return
         wait = min(timeout_sec, max(self._next_slow - time.monotonic(), 0.0))
         ws.clear_entities()
         for entry in self._subs:
@@ -196,24 +219,13 @@ class LeanExecutor:
         ws.wait(int(wait * 1e9))
         if not self.context.ok():
             raise ExternalShutdownException()
+        self._next_full = time.monotonic() + FULL_PASS_PERIOD
         took = 0
         ready = ws.get_ready_entities('subscription') if self._subs else None
         if ready:
-            for ptr, handle, msg_type, decode, sub, with_info in self._subs:
-                if ptr not in ready:
-                    continue
-                take = handle.take_message
-                while True:
-                    got = take(msg_type, True)
-                    if got is None:
-                        break
-                    took += 1
-                    msg = got[0] if decode is None else decode(got[0])
-                    if with_info:
-                        sub.callback(msg, got[1])
-                    else:
-                        sub.callback(msg)
+            took = self._take(ready)
             self.taken += took
+        self._hot = took > 0
         if self._timers:
             ready = ws.get_ready_entities('timer')
             if ready:
@@ -229,6 +241,28 @@ class LeanExecutor:
         if took and self._batch > 0.0:
             time.sleep(self._batch)
 
+    def _take(self, ready) -> int:
+        """Drain the subscriptions in `ready` (pointers; None: every one) into their
+        callbacks, in the order of the nodes; the number of messages taken. Once a callback
+        ran, the later subscriptions are tried too: it may have published to one of them in
+        this process (the controller's command to arm_sim, nodes/compose.py)."""
+        took = 0
+        for ptr, handle, msg_type, decode, sub, with_info in self._subs:
+            if not took and ready is not None and ptr not in ready:
+                continue
+            take = handle.take_message
+            while True:
+                got = take(msg_type, True)
+                if got is None:
+                    break
+                took += 1
+                msg = got[0] if decode is None else decode(got[0])
+                if with_info:
+                    sub.callback(msg, got[1])
+                else:
+                    sub.callback(msg)
+        return took
+
     def _serve_slow(self, timeout_sec: float, limit: int = 20) -> None:
         """Run what the rclpy executor has ready (services, events), up to `limit` callbacks."""
         from rclpy.executors import (ConditionReachedException, ShutdownException,
@@ -243,8 +277,17 @@ class LeanExecutor:
             if handler.exception() is not None:
                 raise handler.exception()
 
+    def add_node(self, node) -> None:
+        """Serve `node` too, after the others (its subscriptions are taken last in a pass)."""
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        self._seen = None
+
     def remove_node(self, node) -> None:
         self.executor.remove_node(node)
+        if node in self.nodes:
+            self.nodes.remove(node)
+            self._seen = None  # the next spin rebuilds the wait set without it
 
     def shutdown(self) -> None:
         self.executor.shutdown()
@@ -252,7 +295,7 @@ class LeanExecutor:
 
 def make_executor(node, **kwargs):
     """LeanExecutor (default) or rclpy's SingleThreadedExecutor (TVSL_EXECUTOR=default; the
-    keyword arguments are the LeanExecutor's), with `node` added; both have
+    keyword arguments are the LeanExecutor's), with `node` (one, or a list) added; both have
     ``spin_once(timeout_sec)``, ``remove_node`` and ``shutdown``."""
     if lean_enabled():
         ex = LeanExecutor(node, **kwargs)
@@ -260,8 +303,10 @@ def make_executor(node, **kwargs):
         freeze_heap()
         return ex
     from rclpy.executors import SingleThreadedExecutor
-    ex = SingleThreadedExecutor(context=node.context)
-    ex.add_node(node)
+    nodes = list(node) if isinstance(node, (list, tuple)) else [node]
+    ex = SingleThreadedExecutor(context=nodes[0].context)
+    for each in nodes:
+        ex.add_node(each)
     return ex
 
 
