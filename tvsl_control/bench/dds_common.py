@@ -19,6 +19,8 @@ PAPER000 = REPO / 'config' / 'paper000_tvsl.yaml'
 _domains = itertools.count()
 #: the chain (arm_sim, smc_controller) on one CPU, the recorder on the other
 PINNED = {'sim': {0}, 'controller': {0}, 'recorder': {1}}
+#: what smc_controller logs once active (autostart): it answers the first joint_states
+CONTROLLER_READY = 'active: the motion starts at the next joint_states'
 
 
 # ================================================================ processes

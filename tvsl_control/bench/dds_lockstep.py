@@ -9,8 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .dds_common import (PAPER000, PINNED, CpuSampler, Proc, _load, _node, _wait_for_text,
-                         cpu_budget, domain_id, node_env, recorder_counts, sim_summary)
+from .dds_common import (CONTROLLER_READY, PAPER000, PINNED, CpuSampler, Proc, _load, _node,
+                         _wait_for_text, cpu_budget, domain_id, node_env, recorder_counts,
+                         sim_summary)
 from .harness import Result, Row, figure
 
 
@@ -37,7 +38,7 @@ def run_lockstep(workdir: Path, *, lean: bool, recorder: bool, duration: float =
                 '/effort_controller/commands', '/smc_controller/reference',
                 '/smc_controller/sliding')], 60.0, 'the recorder did not subscribe')
         else:
-            _wait_for_text(procs['controller'], ['waiting for joint_states'], 60.0,
+            _wait_for_text(procs['controller'], [CONTROLLER_READY], 60.0,
                            'the controller did not start')
         procs['sim'] = _node('arm_sim', *params, '-p', f'duration:={duration}', '-p',
                              f'wait_for_subscribers:={2 if recorder else 1}',
@@ -127,6 +128,7 @@ def run_wall(workdir: Path, *, layout: str, wall: float = 30.0, lean: bool = Tru
         # the budget ran out before arm_sim was up (a loaded machine): no step in `wall`
         out = {'steps': 0, 'sim': 0.0, 'wall': 0.0, 'rtf': 0.0}
     out['rtf_wall'] = out['sim'] / wall
+    out['startup'] = wall - out['wall']  # before arm_sim's first step (its wall time is after)
     out['layout'] = layout
     out['budget'] = {}
     if timing.exists():
@@ -419,17 +421,22 @@ def lockstep_figure(ctx) -> Result:
             r = run_wall(tmp / f'lockstep_{kind.replace(" ", "_")}_{i}', layout=layout,
                          wall=wall, lean=lean, cpus=cpus)
             runs[kind].append(r)
-            lost = sum(r['steps'] + 1 - c for t, c in r['recorded'].items()
+            # every state and clock of the steps run, a reference and sliding record for each
+            # answered one (SIGINT may come between a state and its answer)
+            lost = sum(max(r['steps'] - c, 0) for t, c in r['recorded'].items()
                        if t not in ('/smc_controller/motion', '/effort_controller/commands'))
             ctx.log(f'  {kind:16s} {r["sim"]:.1f} s simulated in {wall:g} s: '
                     f'{r["rtf_wall"]:.2f}x (arm_sim from its first step {r["rtf"]:.2f}x, '
-                    f'load {os.getloadavg()[0]:.2f}), recorder short by {lost}')
+                    f'start-up {r["startup"]:.1f} s, load {os.getloadavg()[0]:.2f}), '
+                    f'recorder short by {lost}')
     load1 = _load()
 
     def rtf(key, field='rtf_wall'):
         a = np.array([r[field] for r in runs[key]])
         # "p99" of a real-time factor: the slow tail, the 1st percentile of the factor
         return float(np.median(a)), float(np.percentile(a, 1))
+    def startup(key):
+        return float(np.median([r['startup'] for r in runs[key]]))
     work = node_work(tmp)
     wake = wake_cost()
     pub = publish_cost(tmp)
@@ -444,7 +451,8 @@ def lockstep_figure(ctx) -> Result:
             'same count', *rtf('composed'), 'x', '3 processes (before), same run',
             *rtf('processes'), '>= 10x real time', rtf('composed')[0] >= 10.0,
             samples=repeat, note=f'from the first step: {rtf("composed", "rtf")[0]:.2f}x '
-            f'(3 processes {rtf("processes", "rtf")[0]:.2f}x)'),
+            f'(3 processes {rtf("processes", "rtf")[0]:.2f}x); start-up '
+            f'{startup("composed"):.1f} s (3 processes {startup("processes"):.1f} s)'),
         Row('DDS lockstep', '3 processes, arm_sim + controller pinned to CPU 0, recorder to '
             'CPU 1', *rtf('processes pinned'), 'x', '3 processes unpinned', *rtf('processes'),
             '-', None, samples=repeat),
@@ -470,6 +478,7 @@ def lockstep_figure(ctx) -> Result:
         r3=rtf('processes')[0], rc=rtf('composed')[0], rp=rtf('processes pinned')[0],
         rd=rtf('default')[0], f3=rtf('processes', 'rtf')[0], fc=rtf('composed', 'rtf')[0],
         ratio=rtf('composed')[0] / max(rtf('processes')[0], 1e-9),
+        s3=startup('processes'), sc=startup('composed'),
         two=two['median_us'], two99=two['p99_us'], twob=two['bound_rtf'],
         one=one['median_us'], one99=one['p99_us'], oneb=one['bound_rtf'],
         bound=1e6 * 0.002 / max(node_us, 1e-9))
@@ -496,7 +505,11 @@ held every state, clock, reference and sliding message of the steps run: {comple
 
 Medians: 3 processes {r3:.2f}x, composed {rc:.2f}x ({ratio:.2f} times the 3 processes in the
 same run), pinned {rp:.2f}x, default {rd:.2f}x. From arm_sim's first step (start-up not
-counted): 3 processes {f3:.2f}x, composed {fc:.2f}x.
+counted): 3 processes {f3:.2f}x, composed {fc:.2f}x. Start-up (from the first process start to
+arm_sim's first step): 3 processes {s3:.1f} s (three interpreters importing rclpy, numpy and
+Pinocchio side by side, then the recorder's subscriptions and arm_sim's discovery of both
+readers, one after the other), composed {sc:.1f} s (one interpreter; discovery inside one
+participant).
 
 The composed layout (tvsl_control/nodes/compose.py): the three nodes are built in one process
 with one rclpy context, i.e. one DDS participant (rmw_fastrtps, Jazzy), and spun by one lean

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .dds_common import (PAPER000, Proc, _load, _node, _wait_for_text, domain_id, node_env,
-                         sim_summary)
+from .dds_common import (CONTROLLER_READY, PAPER000, Proc, _load, _node, _wait_for_text,
+                         domain_id, node_env, sim_summary)
 from .harness import Result, Row, figure
 
 
@@ -43,7 +43,7 @@ def run_realtime(workdir: Path, *, lean: bool, rate: float, duration: float,
                                         *[a for pair in ctl_p for a in ('-p', pair)], env=env,
                                         log=workdir / 'controller.log',
                                         cpus=cpus.get('controller'))
-            _wait_for_text(procs['controller'], ['waiting for joint_states'], 60.0,
+            _wait_for_text(procs['controller'], [CONTROLLER_READY], 60.0,
                            'the controller did not start')
             procs['sim'] = _node('arm_sim', *common, *[a for pair in sim_p for a in ('-p', pair)],
                                  env={**env, 'TVSL_TIMING_FILE': str(timing)},
@@ -200,8 +200,12 @@ REALTIME_DETAILS = """
 Method: arm_sim in real time (`lockstep: false`, absolute deadlines) and smc_controller
 (law (5), paper 000's set-point, `use_sim_time: false`, `state_timeout: 1000`), two
 processes, {duration:g} s,
-sample_time 1 ms and 2 ms, {repeat} run(s) of each lean rate (alternating) and one of the
-default nodes at 1 kHz. arm_sim records when it publishes each state and when each command
+sample_time 1 ms and 2 ms, {repeat} run(s) of each lean rate (alternating), the same two
+nodes in one process at 1 kHz (composed: `python -m tvsl_control.nodes.compose --no-recorder`;
+arm_sim's real-time thread publishes the state into the controller's reader inside the
+process, the one spin loop takes it, and arm_sim's command subscription takes the answer in the
+same pass: one thread woken per period instead of five) and one run of the default nodes at
+1 kHz. arm_sim records when it publishes each state and when each command
 arrives (monotonic clock, `TVSL_TIMING_FILE`). Latency of a state: from just before its
 publication to the first command received after it (the answer to it; in real time the
 controller answers the newest state it has). Late command: a step integrated without a fresh
@@ -226,5 +230,9 @@ it. At 500 Hz the margin is 1.6 ms and the same hiccups cost far fewer steps. Th
 target is missed for the same reasons: about 0.3 ms of the 0.5 ms go to the two deliveries
 and the callback before any hiccup. What would be needed: the controller and arm_sim in one
 process (no deliveries between processes), or a core each, reserved (isolcpus) and polled,
-which a 2-vCPU machine shared with other work cannot give.
+which a 2-vCPU machine shared with other work cannot give. The composed layout removes the
+deliveries between processes but puts arm_sim's real-time thread and the spin loop under one
+GIL: a thread descheduled while it holds the GIL (other work on the vCPUs) stalls the other
+too, which two processes do not share; on a loaded machine that can make it the slower of the
+two (the rows above, same run).
 """
