@@ -136,3 +136,15 @@ def test_compose_refuses_a_malformed_node_argument(tmp_path):
                          cwd=str(REPO), timeout=120)
     assert out.returncode == 2
     assert "'duration=1': expected NAME:=VALUE" in out.stderr
+
+
+def test_compose_names_the_node_and_rule_of_a_bad_parameter(ros, tmp_path):
+    """A refused start-up value is one line naming the node and the parameter, exit 2, as the
+    node alone gives it (no traceback)."""
+    proc = ros.start('tvsl_control.nodes.compose', '--controller', 'law:=sideways',
+                     '--recorder', f'output:={tmp_path / "bag"}', '--ros-args',
+                     '--params-file', 'config/paper000_tvsl.yaml', cwd=str(REPO))
+    text, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 2, text[-2000:]
+    assert 'smc_controller' in text and 'law' in text and 'sideways' in text, text[-2000:]
+    assert 'Traceback' not in text
