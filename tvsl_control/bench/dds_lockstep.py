@@ -465,6 +465,10 @@ def lockstep_figure(ctx) -> Result:
     complete = all(all(c >= r['steps'] for c in r['recorded'].values() if c > 1)
                    for k in ('processes', 'composed') for r in runs[k])
     node_us = work['controller_us'] + work['sim_us']
+    pinned = runs['processes pinned']
+    pair = float(np.median([sum(v for k, v in r['budget'].items()
+                                if k.startswith(('sim/', 'controller/'))) for r in pinned]))
+    pwall = float(np.median([r['budget'].get('_wall_per_step_us', np.nan) for r in pinned]))
     per_step = {k: float(np.median([r['budget'].get('_wall_per_step_us', np.nan)
                                     for r in runs[k]])) for k in runs}
     details = LOCKSTEP_DETAILS.format(
@@ -478,7 +482,10 @@ def lockstep_figure(ctx) -> Result:
         r3=rtf('processes')[0], rc=rtf('composed')[0], rp=rtf('processes pinned')[0],
         rd=rtf('default')[0], f3=rtf('processes', 'rtf')[0], fc=rtf('composed', 'rtf')[0],
         ratio=rtf('composed')[0] / max(rtf('processes')[0], 1e-9),
-        s3=startup('processes'), sc=startup('composed'),
+        s3=startup('processes'), sc=startup('composed'), pair=pair, pwall=pwall,
+        pshare=100.0 * pair / max(pwall, 1e-9),
+        pin_why=(PIN_NONE if not np.isfinite(pwall) else
+                 PIN_BUSY if pair >= 0.8 * pwall else PIN_IDLE),
         two=two['median_us'], two99=two['p99_us'], twob=two['bound_rtf'],
         one=one['median_us'], one99=one['p99_us'], oneb=one['bound_rtf'],
         bound=1e6 * 0.002 / max(node_us, 1e-9))
@@ -561,10 +568,20 @@ messaging, in this run's conditions. Wall time per step: 3 processes {step3:.0f}
 {stepc:.0f} us. What is left between the composed step and the node work is the in-process
 delivery (a publish with a reader in the process ~8-12 us, a take ~9 us, eight deliveries per
 step with the recorder and the controller's /clock) and the recorder's writer thread, which
-shares the GIL with the loop. Why pinning the lockstep pair to one CPU does not help (not
-measured thread by thread; the likely reason): with the recorder alone on the other CPU, the
-pair's five threads (two main loops, two shared-memory
-listeners, arm_sim's event thread) share one vCPU with each other and with whatever else the
-machine runs, and the listener thread of a process still has to run before its main loop is
-woken -- the cross-CPU wake-up saved is paid back in queueing on the shared CPU.
+shares the GIL with the loop.
+
+Pinning the lockstep pair to one CPU: in the pinned runs the threads of arm_sim and
+smc_controller were on CPU 0 for {pair:.0f} us per step, of {pwall:.0f} us of wall time per
+step ({pshare:.0f} %). {pin_why}
 """
+
+PIN_BUSY = (
+    'The step is CPU work on its critical path (the two main loops: wait sets, takes, the '
+    'callbacks, publishes into another process; their listener threads), done one after the '
+    'other in lockstep: one CPU for both is about as busy as the step is long, and the '
+    'cross-CPU wake-ups pinning saves (tens of us, two per step) are a small part of the step.')
+PIN_NONE = 'The pinned runs did not step within their budget (start-up took it): no figure.'
+PIN_IDLE = (
+    'CPU 0 was idle for a good part of each step: the pair waited for something other than '
+    'its own CPU work (other work on the machine, the recorder on CPU 1; not broken down '
+    'further here).')
