@@ -36,6 +36,14 @@ def mcap_messages(bag: Path) -> dict:
     return out
 
 
+def once_per_stamp(messages: dict) -> dict:
+    """The stamped topics (states, clock) without consecutive repeats of the same bytes."""
+    for topic in ('/joint_states', '/clock'):
+        seq = messages.get(topic, [])
+        messages[topic] = [m for i, m in enumerate(seq) if i == 0 or m != seq[i - 1]]
+    return messages
+
+
 def _demo(ros, out: Path, *extra: str) -> str:
     proc = ros.start('tvsl_control.cli.tvsl_demo', 'paper000', '--duration', str(DURATION),
                      '--output', str(out), *extra, cwd=str(REPO))
@@ -52,8 +60,10 @@ def test_composed_bag_equals_three_processes(ros, tmp_path):
     assert 'pipeline of 3 nodes in one process' in text, text[-2000:]
     log = (tmp_path / 'composed' / 'nodes.log').read_text()
     assert 'composed: 3 nodes, one process' in log
-    separate = mcap_messages(tmp_path / 'separate' / 'bag')
-    composed = mcap_messages(tmp_path / 'composed' / 'bag')
+    # a state arm_sim re-sent (lockstep: no answer within its re-send wait, a loaded machine)
+    # is recorded twice, the same bytes (the same stamp); each layout may re-send its own
+    separate = once_per_stamp(mcap_messages(tmp_path / 'separate' / 'bag'))
+    composed = once_per_stamp(mcap_messages(tmp_path / 'composed' / 'bag'))
     steps = int(round(DURATION / 0.002))
     assert set(composed) == set(separate) == {
         '/joint_states', '/effort_controller/commands', '/smc_controller/reference',
