@@ -12,6 +12,7 @@ Nothing here is part of ``make test``: timing is never asserted in the unit suit
 """
 
 FIGURE_MODULES = [
+    'tvsl_control.bench.law_figures',
     'tvsl_control.bench.core_figures',
     'tvsl_control.bench.bag_figures',
     'tvsl_control.bench.dds_figures',

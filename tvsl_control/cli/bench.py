@@ -27,10 +27,8 @@ def changes() -> str:
     """The 'Changes made for speed' section: the core rows from core_figures (their before
     figures live there), the others here."""
     from ..bench import core_figures as cf
-    fmt = {**cf.BEFORE_LAW_STEP, 'sub1': cf.BEFORE_CLOSED_LOOP[1],
-           'sub4': cf.BEFORE_CLOSED_LOOP[4]}
-    rows = [cf.CHANGE_ROWS['law step rows'].format(**fmt),
-            cf.CHANGE_ROWS['closed loop rows'].format(**fmt), *OTHER_CHANGES]
+    fmt = cf.change_values()
+    rows = [cf.CHANGE_ROWS[k].format(**fmt) for k in cf.CHANGE_ROWS] + list(OTHER_CHANGES)
     return ('\n## Changes made for speed\n\n| change | files | before | after |\n'
             '|---|---|---|---|\n' + '\n'.join(rows) + '\n')
 

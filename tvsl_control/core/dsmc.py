@@ -128,7 +128,7 @@ class DsmcLaw:
         e_v, ff, s, shaping, x = [], [], [], [], []
         joints = self._joints
         if self.terminal:
-            e_p, y, size = [], [], []
+            e_p, y = [], []
             for qi, vi, qdi, vdi, vdi_prev in zip(ql, dql, q_d, dq_d, self._dq_d_prev):
                 ep = qi - qdi
                 ev = vi - vdi
@@ -136,12 +136,11 @@ class DsmcLaw:
                 e_v.append(ev)
                 ff.append((vdi - vdi_prev) / T)  # dX_d(k) / T
                 y.append(ep + T * ev)
-                size.append(abs(ep))
-            size += [abs(v) for v in y]
             # both odd roots sign(x) |x|^p in one np.power over 2n values (np.power's bits, not
             # libm's pow); sign(x) |x|^p is copysign(|x|^p, x) as |x|^p is >= 0 or NaN, except
-            # that np.sign(-0.0) is +0.0: a zero power (x = +-0 only, as p < 1) is +0.0
-            mag = (np.array(size) ** self.p).tolist()
+            # that np.sign(-0.0) is +0.0: a zero power (x = +-0 only, as p < 1) is +0.0.
+            # (np.abs is fabs, as abs() of a float: one call instead of 2n.)
+            mag = (np.abs(np.array(e_p + y)) ** self.p).tolist()
             copysign = math.copysign
             for (lam, lam_T, _, _, _), ep, ev, f, m_ep, m_y, yi in zip(
                     joints, e_p, e_v, ff, mag, mag[self.n:], y):

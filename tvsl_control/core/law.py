@@ -154,9 +154,18 @@ class EffortLimit:
         self.limits = lim
         self.active = bool(np.any(np.isfinite(lim)))
         self._low = -lim
+        self._bounds = tuple(zip(self._low.tolist(), lim.tolist()))
 
     def __call__(self, u: np.ndarray):
         if not self.active:
+            return u, np.zeros(u.size, dtype=bool)
+        # Within the limits (most steps) the clip below returns u's own values: checked per
+        # joint on floats (~0.3 us for 7 joints against ~1.2 us for the three numpy calls);
+        # a NaN fails the check and takes the clip (NaN stays NaN, and counts as saturated).
+        for x, (lo, hi) in zip(u.tolist(), self._bounds):
+            if not lo <= x <= hi:
+                break
+        else:
             return u, np.zeros(u.size, dtype=bool)
         # = np.clip(u, -limits, limits) (NaN stays NaN), without np.clip's ~1.5 us of overhead
         clipped = np.minimum(np.maximum(u, self._low), self.limits)

@@ -61,7 +61,8 @@ class LumpedObserver:
         H: steps ahead of the newest sample the line is evaluated at.
     """
 
-    __slots__ = ('T', 'bandwidth', 'beta', 'window', 'horizon', '_taps', '_prev', '_w')
+    __slots__ = ('T', 'bandwidth', 'beta', 'window', 'horizon', '_taps', '_prev', '_m', '_p',
+                 '_buf', '_newest')
 
     def __init__(self, sample_time: float, bandwidth: float = math.inf, window: int = 2,
                  horizon: float = 1.0):
@@ -71,19 +72,47 @@ class LumpedObserver:
         self.window = int(window)
         self.horizon = float(horizon)
         self._taps = {}  # history length -> taps (a motion's first steps use shorter lines)
+        # The last filtered samples f_k, newest first, are rows _p .. _p + _m - 1 of _buf: each
+        # sample is written twice, at row p and p + window (p counting down modulo window), so
+        # the newest-first window is one contiguous block for the taps' product -- no array
+        # built from a list of rows each step (~1.5 us on 7-vectors, the product the same).
+        self._buf = None
+        self._p = 0
         self.reset()
 
     def reset(self) -> None:
         """Forget everything (a gap in the states: what was held over it is not known)."""
         self._prev = None  # (n^, D^, dq, t) at the previous state
-        self._w = []       # the last filtered samples f_k, newest first
+        self._m = 0        # how many filtered samples are kept (<= window)
+        self._newest = None
+
+    def _push(self, w) -> None:
+        buf, m = self._buf, self.window
+        if buf is None or buf.shape[1] != w.size:
+            buf = self._buf = np.empty((2 * m, w.size))
+        p = self._p = (self._p - 1) % m
+        buf[p] = w
+        buf[p + m] = w
+        self._newest = w
+        if self._m < m:
+            self._m += 1
+
+    def samples(self) -> np.ndarray:
+        """The filtered samples kept, newest first, shape (m, n) (a view: copy to keep)."""
+        if not self._m:
+            return np.empty((0, 0))
+        return self._buf[self._p:self._p + self._m]
 
     def copy_from(self, other: 'LumpedObserver', shift: float = 0.0) -> None:
         """Carry on `other`'s memory (a retune keeps the samples it has); `shift` [s] is
         subtracted from its last state's time (the new motion's clock starts later)."""
         prev = other._prev
         self._prev = None if prev is None else prev[:3] + (prev[3] - shift,)
-        self._w = list(other._w[:self.window])
+        kept = other.samples()[:self.window].copy()
+        self._m = 0
+        self._newest = None
+        for w in kept[::-1]:  # oldest first, so the newest ends on top
+            self._push(w)
 
     def update(self, t: float, dq, D, n_hat, held) -> np.ndarray | None:
         """Take the state at t [s] (dq, D^(q), n^(q, dq)) and the torque held over the step that
@@ -96,27 +125,26 @@ class LumpedObserver:
             n_prev, D_prev, dq_prev, t_prev = prev
             dt = t - t_prev
             if not dt > 0.0:  # not a step forward (a clock that jumped back): no sample
-                self._w = []
+                self._m = 0
                 return None
             w = held - n_prev - D_prev.dot((dq - dq_prev) / dt)
             if abs(dt - self.T) > 0.5 * self.T:  # states were skipped: no regular history
-                self._w = []
-            if self._w and self.beta != 1.0:
-                f = self._w[0]
+                self._m = 0
+            if self._m and self.beta != 1.0:
+                f = self._newest
                 w = f + self.beta * (w - f)
-            self._w.insert(0, w)
-            del self._w[self.window:]
+            self._push(w)
         return self.estimate()
 
     def estimate(self) -> np.ndarray | None:
         """The current estimate [N m] from the samples there are (None: none yet)."""
-        w = self._w
-        if not w:
+        m = self._m
+        if not m:
             return None
-        m = len(w)
         if m == 1:
-            return w[0]
+            return self._newest
         taps = self._taps.get(m)
         if taps is None:
             taps = self._taps[m] = line_taps(m, self.horizon)
-        return taps.dot(np.array(w))
+        p = self._p
+        return taps.dot(self._buf[p:p + m])

@@ -166,7 +166,9 @@ class JointView:
         :data:`LOCK_TOLERANCE` since the last build. True if it was rebuilt."""
         if self._locked_at is not None:
             # per joint on floats: a gripper has one or two, numpy's max(abs()) costs ~3 us
-            for x, y in zip(q_locked, self._locked_list):
+            # (tolist: numpy scalars out of an array would make each operation a slow one)
+            now = q_locked.tolist() if type(q_locked) is np.ndarray else q_locked
+            for x, y in zip(now, self._locked_list):
                 if not abs(x - y) <= LOCK_TOLERANCE:
                     break
             else:

@@ -174,7 +174,12 @@ class TvslLaw:
         self.t0 = None
         self.designs: tuple[LineDesign, ...] = ()
         # Per-step constants, fixed here: a retune builds a new law, it never mutates this one.
+        # the discrete law does its per-joint arithmetic on Python floats, in numpy's order of
+        # operations (the same bits as the array expressions in its comments): a numpy call
+        # costs ~0.3-0.5 us on a 3- or 7-vector, one float operation ~0.03 us. Hence lists.
         self._sw = switching_function(self.boundary)
+        self._qd_l = self.reference.position.tolist()  # a set-point: q_d and dq_d = 0 constant
+        self._zero_l = [0.0] * n
         self._dynamics = model_dynamics(model, self.data)
         if self.discrete:
             # s(k+1) = rho s(k) on the line's own sample: rho = exp(-steer_rate T), 0 = deadbeat
@@ -331,14 +336,23 @@ class TvslLaw:
             q, dq = self._predictor.predict(q, dq, commands, w)
             D, n_hat = self._dynamics(q, dq)
         tau = t + self.delay * T - self.t0  # the time the new command takes effect
-        q_d, dq_d, _ = self.reference(tau)
+        q_d, dq_d, _ = self.reference(tau)  # a set-point: the same at tau + T
         c, _ = self.slope(tau)
-        s = (dq - dq_d) + c * (q - q_d)
-        q_d1, dq_d1, _ = self.reference(tau + T)
         c1, _ = self.slope(tau + T)
         rho = self._rho
-        a = -(dq - dq_d1 + c1 * (q + T * dq - q_d1) - rho * s) / (T + 0.5 * c1 * T * T)
-        u = D.dot(a) + n_hat
+        ql = (q if type(q) is np.ndarray else np.asarray(q, dtype=float)).tolist()
+        dql = (dq if type(dq) is np.ndarray else np.asarray(dq, dtype=float)).tolist()
+        # s = (dq - dq_d) + c (q - q_d);
+        # a = -(dq - dq_d1 + c1 (q + T dq - q_d1) - rho s) / (T + 0.5 c1 T T), per joint
+        s, a = [], []
+        for qi, vi, qdi, vdi, ci, c1i in zip(ql, dql, self._qd_l, self._zero_l, c.tolist(),
+                                             c1.tolist()):
+            si = (vi - vdi) + ci * (qi - qdi)
+            s.append(si)
+            a.append(-(vi - vdi + c1i * (qi + T * vi - qdi) - rho * si)
+                     / (T + 0.5 * c1i * T * T))
+        s = np.array(s)
+        u = D.dot(np.array(a)) + n_hat
         if w is not None:
             u = u + w
         u, sat = self.saturate(u)
