@@ -271,6 +271,11 @@ def _arm_parts(values, q0, model, view, r) -> dict:
 # Medians of the 7-joint steps, this code / the code before issue 13's change, measured in ONE
 # process: the old tree imported as a second package, the two laws stepped alternately state
 # by state on the same states (so the machine's load hits both alike); see the section text.
+# Where the time went before and after (medians [us] of single calls, old -> new, interleaved
+# call by call in one process on the Panda's tvsl_discrete states; load average ~10 on 2 cores,
+# so absolute values are inflated ~4x against a quiet run: compare them with each other only).
+BEFORE_PARTS = {'step': (84.1, 68.5), 'lock check': (8.1, 3.8), 'inertia_and_bias': (17.7, 18.2),
+                'saturation': (7.5, 5.5), 'observer update': (19.9, 18.8)}
 BEFORE_ARMS = {  # (arm, law): new / old median ratio
     ('Panda', 'dlsmc'): 0.90,
     ('Panda', 'dtsmc'): 0.90,
@@ -317,6 +322,7 @@ def law_step_arms(ctx) -> Result:
                 prof = profile_text(steps, top=12)
     p = parts
     ratios = ', '.join(f'{arm} {law} {x:.2f}' for (arm, law), x in BEFORE_ARMS.items())
+    parts_before = ', '.join(f'{k} {a:.1f} -> {b:.1f} us' for k, (a, b) in BEFORE_PARTS.items())
     details = f"""
 Method: `law.step(t, q, dq)` of a law built by `build_law` on example-robot-data's Panda as
 `config/panda_tvsl.yaml` runs it (7 arm joints through `JointView`, the two fingers locked: the
@@ -346,7 +352,10 @@ loops that served n = 3 stay the faster path there; no per-n second path was nee
 new / old, the two packages' laws stepped alternately state by state in one process on the
 same states (load average 6-9 on 2 cores: only ratios mean anything there): {ratios}.
 
-Where a tvsl_discrete step's time goes (Panda, medians of single calls):
+Before and after, the parts of the Panda's tvsl_discrete step (old -> new, medians of single
+calls interleaved in one process under a load average of ~10: {parts_before}).
+
+Where a tvsl_discrete step's time goes now (Panda, medians of single calls, this run):
 {p['step']:.1f} us in all, of which the lock check {p['lock']:.1f} us, `inertia_and_bias`
 {p['dyn']:.1f} us (Pinocchio's crba and nonLinearEffects {p['pin']:.1f} us of it), the observer's
 update {p['observer']:.1f} us, the saturation {p['saturate']:.1f} us, the slope
