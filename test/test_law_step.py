@@ -162,3 +162,32 @@ def test_seven_joint_bench_cases_track_without_saturating(label):
         assert not r.saturated.any(), law
         bound = 1e-2 if law in ('dlsmc', 'dtsmc') else 0.1
         assert np.abs(r.q - r.q_d)[-1].max() < bound, law
+
+
+@pytest.mark.parametrize('label', [a[0] for a in SEVEN_JOINT_ARMS])
+def test_dtsmc_sliding_variable_is_eq38_on_random_states(label):
+    """s(k) = e_v + lambda e_p^p of eq. (38), the odd root as `signed_power` (numpy) computes
+    it, against DTSMC's per-joint float step: exactly where finite (signed zeros included),
+    NaN where numpy gives NaN (a NaN's sign bit is not a number of the law)."""
+    from tvsl_control.core.dsmc import signed_power
+    spec = next(a for a in SEVEN_JOINT_ARMS if a[0] == label)
+    values, q0 = arm_case(*spec[1:], 'dtsmc')
+    model = controller_model(values)
+    n = model.n
+    if isinstance(model, JointView):
+        model.lock(q0[n:])
+    law = build_law(values, model=model, q_start=q0[:n])
+    law.start(0.0, q0[:n], np.zeros(n))
+    rng = np.random.default_rng(4)
+    for k, (q, dq) in enumerate(_states(rng, n, 300)):
+        t = k * T
+        q = q0[:n] + q
+        if k % 9 == 0:  # e_p exactly +-0 on a joint: the root's zero
+            q_d = law.reference(t)[0]
+            q[k % n] = q_d[k % n]
+        out = law.step(t, q, dq)
+        q_d, dq_d, _ = law.reference(t)
+        want = (dq - dq_d) + law.lam * signed_power(q - q_d, law.p)
+        finite = ~np.isnan(want)
+        assert np.array_equal(np.isnan(out.s), ~finite), k
+        assert _same(out.s[finite], want[finite]), k

@@ -144,8 +144,12 @@ class DsmcLaw:
             copysign = math.copysign
             for (lam, lam_T, _, _, _), ep, ev, f, m_ep, m_y, yi in zip(
                     joints, e_p, e_v, ff, mag, mag[self.n:], y):
-                p_ep = copysign(m_ep, ep) if m_ep != 0.0 else 0.0
-                ahead = lam_T * (copysign(m_y, yi) if m_y != 0.0 else 0.0)
+                # copysign(m, x) is m for x > 0 and -m for x < 0 (m >= 0 there); the call only
+                # for what is left: x = +-0 (m = 0: +0.0) and NaN (copysign keeps its sign)
+                p_ep = (m_ep if ep > 0.0 else -m_ep if ep < 0.0 else
+                        copysign(m_ep, ep) if m_ep != 0.0 else 0.0)
+                ahead = lam_T * (m_y if yi > 0.0 else -m_y if yi < 0.0 else
+                                 copysign(m_y, yi) if m_y != 0.0 else 0.0)
                 s.append(ev + lam * p_ep)
                 shaping.append(ahead - lam_T * p_ep)
                 x.append(abs(ahead - f))
