@@ -41,6 +41,22 @@ def _states(rng, n, count):
         yield q, dq
 
 
+def _started(values, q0):
+    """(law built as smc_controller builds it, started at rest at q0, q0, n)."""
+    model = controller_model(values)
+    n = model.n
+    if isinstance(model, JointView):
+        model.lock(q0[n:])
+    law = build_law(values, model=model, q_start=q0[:n])
+    law.start(0.0, q0[:n], np.zeros(n))
+    return law, q0, n
+
+
+def _arm_law(label, law_name):
+    spec = next(a for a in SEVEN_JOINT_ARMS if a[0] == label)
+    return _started(*arm_case(*spec[1:], law_name))
+
+
 def test_effort_limit_equals_the_clip_bit_for_bit():
     lim = np.array([87.0, 87.0, 12.0, np.inf, 12.0, 5.0, 0.5])
     sat = EffortLimit(lim, lim.size)
@@ -120,17 +136,10 @@ def test_discrete_tvsl_float_arithmetic_equals_the_array_expressions(arm):
     if arm == 'paper000':
         from tvsl_control.core.scenario import load_scenario
         sc = load_scenario('paper000')
-        values = {**sc.controller, 'law': 'tvsl_discrete'}
-        q0 = np.array(sc.plant['initial_positions'], dtype=float)
+        law, q0, n = _started({**sc.controller, 'law': 'tvsl_discrete'},
+                              np.array(sc.plant['initial_positions'], dtype=float))
     else:
-        spec = next(a for a in SEVEN_JOINT_ARMS if a[0] == arm)
-        values, q0 = arm_case(*spec[1:], 'tvsl_discrete')
-    model = controller_model(values)
-    n = model.n
-    if isinstance(model, JointView):
-        model.lock(q0[n:])
-    law = build_law(values, model=model, q_start=q0[:n])
-    law.start(0.0, q0[:n], np.zeros(n))
+        law, q0, n = _arm_law(arm, 'tvsl_discrete')
     rng = np.random.default_rng(2)
     for k, (q, dq) in enumerate(_states(rng, n, 400)):
         q = q0[:n] + q
@@ -170,14 +179,7 @@ def test_dtsmc_sliding_variable_is_eq38_on_random_states(label):
     it, against DTSMC's per-joint float step: exactly where finite (signed zeros included),
     NaN where numpy gives NaN (a NaN's sign bit is not a number of the law)."""
     from tvsl_control.core.dsmc import signed_power
-    spec = next(a for a in SEVEN_JOINT_ARMS if a[0] == label)
-    values, q0 = arm_case(*spec[1:], 'dtsmc')
-    model = controller_model(values)
-    n = model.n
-    if isinstance(model, JointView):
-        model.lock(q0[n:])
-    law = build_law(values, model=model, q_start=q0[:n])
-    law.start(0.0, q0[:n], np.zeros(n))
+    law, q0, n = _arm_law(label, 'dtsmc')
     rng = np.random.default_rng(4)
     for k, (q, dq) in enumerate(_states(rng, n, 300)):
         t = k * T
