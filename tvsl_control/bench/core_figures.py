@@ -351,8 +351,8 @@ CHANGE_ROWS = {
         "| 7-joint law step: the discrete TVSL's per-joint arithmetic on Python floats; the "
         "observer's window one preallocated newest-first block (no array built from its rows "
         "each step); `JointView.lock`'s and the effort limit's checks on floats; DTSMC's "
-        'magnitudes as one `np.abs`. Bit for bit (33 closed-loop runs, random states on both '
-        'arms, every law). '
+        'magnitudes as one `np.abs` and copysign only for +-0 and NaN. Bit for bit (33 '
+        'closed-loop runs, random states on both arms, every law). '
         '| core/tvsl.py, observer.py, reduced.py, law.py, dsmc.py '
         '| medians new / old, interleaved in one process: {arms} | law step, 7 joints rows |'),
 }

@@ -280,11 +280,11 @@ BEFORE_ARMS = {  # (arm, law): new / old median ratio
     ('Panda', 'dlsmc'): 0.90,
     ('Panda', 'dtsmc'): 0.90,
     ('Panda', 'tvsl'): 0.92,
-    ('Panda', 'tvsl_discrete'): 0.77,
-    ('xArm7', 'dlsmc'): 0.98,
-    ('xArm7', 'dtsmc'): 0.97,
+    ('Panda', 'tvsl_discrete'): 0.74,
+    ('xArm7', 'dlsmc'): 1.01,
+    ('xArm7', 'dtsmc'): 0.96,
     ('xArm7', 'tvsl'): 0.99,
-    ('xArm7', 'tvsl_discrete'): 0.82,
+    ('xArm7', 'tvsl_discrete'): 0.83,
 }
 
 
@@ -346,11 +346,13 @@ written twice, at p and p + m) so the taps multiply a view instead of an array b
 rows each step; `JointView.lock`'s per-state check on floats (it iterated numpy scalars);
 the effort limit's check on floats first (most steps are within the limits, where the clip's
 three numpy calls return u's own values); DTSMC's 2n magnitudes for the odd roots as one
-`np.abs` (fabs, as `abs` of a float) instead of 2n `abs` calls and appends. At
+`np.abs` (fabs, as `abs` of a float) instead of 2n `abs` calls and appends, and the roots'
+signs without `math.copysign` where the sign is plain (x > 0 or x < 0; the call kept for +-0
+and NaN). At
 n = 7 a numpy call on a 7-vector still costs ~10 times one float operation, so the float
 loops that served n = 3 stay the faster path there; no per-n second path was needed. Medians
 new / old, the two packages' laws stepped alternately state by state in one process on the
-same states (load average 6-9 on 2 cores: only ratios mean anything there): {ratios}.
+same states (load average 10-15 on 2 cores: only ratios mean anything there): {ratios}.
 
 Before and after, the parts of the Panda's tvsl_discrete step (old -> new, medians of single
 calls interleaved in one process under a load average of ~10: {parts_before}).
