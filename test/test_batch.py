@@ -25,7 +25,7 @@ DURATION = 2.0
 Q_TOL, DQ_TOL, U_REL = 1e-9, 1e-7, 1e-8
 
 
-def _single(sc, i=None, mc=None, substeps=1):
+def _single(sc, i=None, mc=None, substeps=1, duration=DURATION):
     """The single-run simulate of run i of Monte Carlo inputs `mc` (or the scenario as is)."""
     if mc is not None:
         a, b, c, f = mc['scale'][i]
@@ -37,7 +37,7 @@ def _single(sc, i=None, mc=None, substeps=1):
                    'disturbance.phase': mc['phase'][i].tolist()},
             controller={'model_scale.inertia': a, 'model_scale.coriolis': b,
                         'model_scale.gravity': c, 'model_scale.friction': f})
-    return sc.simulate(DURATION, substeps=substeps)
+    return sc.simulate(duration, substeps=substeps)
 
 
 def _agree(batch: BatchResult, j, r):
@@ -126,3 +126,48 @@ def test_refuses_what_it_does_not_model():
     with pytest.raises(ValueError, match='record'):
         simulate_batch('scara_3dof', law, sample_time=0.002, duration=0.1, q0=[0, 0, 0],
                        record=('nonsense',))
+
+
+# DTSMC one or two periods late amplifies rounding: in the single run itself, 4e-16 rad added to
+# q0 grows to 6e-11 rad after 0.6 s and 1.6e-4 rad after 2 s (d = 1; 5e-9 at 1.4 s for d = 2),
+# while without delay it stays about 3e-11. So its delayed runs are compared over 0.5 s (250
+# steps, friction events included), where that growth is still below the tolerances.
+DELAYED_DURATION = {'paper001_dlsmc': DURATION, 'paper001_dtsmc': 0.5}
+
+
+@pytest.mark.parametrize('name', ['paper001_dlsmc', 'paper001_dtsmc'])
+@pytest.mark.parametrize('delay', [1, 2])
+def test_command_delay_matches_the_single_run(name, delay):
+    """Answer k held over [t_{k+d}, t_{k+d+1}], brakes before: sim.simulate's schedule
+    (core/command_timing.py), so the first d steps hold the state and record u = 0."""
+    sc = load_scenario(name).with_overrides(plant={'command_delay': delay})
+    dur = DELAYED_DURATION[name]
+    r = _single(sc, duration=dur)
+    assert np.all(r.q[:delay + 1] == r.q[0]) and np.all(r.u[:delay] == 0.0)
+    b = batch_from_scenario(sc, runs=2, duration=dur, substeps=1)
+    assert b.events > 0
+    for j in range(2):
+        _agree(b, j, r)
+    # and the delay is there: the ideal loop's run differs by far more than the tolerances
+    ideal = batch_from_scenario(sc.with_overrides(plant={'command_delay': 0}), runs=1,
+                                duration=dur, substeps=1)
+    assert np.max(np.abs(ideal.run(0)['q'] - r.q)) > 1e3 * Q_TOL
+
+
+def test_per_run_command_delay_matches_each_single_run():
+    """One delay per run (0, 1, 2, 1) with per-run Monte Carlo inputs, stepped together."""
+    sc = load_scenario('paper001_dlsmc')
+    mc = monte_carlo_inputs(4, seed=3)
+    delays = [0, 1, 2, 1]
+    b = batch_from_scenario(sc, duration=DURATION, substeps=1, command_delay=delays, **mc)
+    assert b.events > 0
+    for i, d in enumerate(delays):
+        _agree(b, i, _single(sc.with_overrides(plant={'command_delay': d}), i, mc))
+    np.testing.assert_allclose(b.max_abs_u, np.max(np.abs(b.fields['u']), axis=0), rtol=0)
+
+
+def test_command_delay_refused():
+    sc = load_scenario('paper001_dlsmc')
+    for bad, rule in [(-1, 'integers >= 0'), ([1, 2, 3], 'one per run'), (1.5, 'integers')]:
+        with pytest.raises(ValueError, match=rule):
+            batch_from_scenario(sc, runs=2, duration=0.01, command_delay=bad)

@@ -26,14 +26,14 @@ forms of :mod:`tvsl_control.core.closed_form` (which the tests hold against Pino
 1e-9; in practice they agree to rounding), the forward dynamics from an unpivoted symmetric
 elimination (D is SPD).
 
-Dry friction is the same hybrid model as :mod:`tvsl_control.core.integrate`: the signs are
-frozen over a sub-step; a sliding joint whose ``s_i q'_i`` turns negative has its crossing
-time located (Illinois regula falsi on the RK4 step length, to ``time_tol``), is set to
-``q'_i = 0`` there and the mode is re-decided; a joint at rest is held while the force needed
-to hold it stays within the Coulomb level, and released (largest excess first) above it,
-with its breakaway inside a sub-step located the same way. The runs that have an event in a
-sub-step are handled as a sub-batch, so the rest pay nothing. Not supported (ValueError):
-static friction / Stribeck (not a parameter of the nodes either), TVSL laws, URDF arms.
+Dry friction is the same hybrid model as :mod:`tvsl_control.core.integrate` (the batched
+plant and its stick/slip integrator are :mod:`tvsl_control.core.batch_plant`). Not supported
+(ValueError): static friction / Stribeck (not a parameter of the nodes either), TVSL laws,
+URDF arms.
+
+``command_delay`` (one for all runs or one per run) has `sim.simulate`'s meaning: the answer to
+state k is held over [t_{k+d}, t_{k+d+1}], the arm held where it is (torque 0) until the first
+answer takes effect.
 
 Agreement with the single run (test/test_batch.py): the same settings give the same
 trajectories, friction events included, to rounding: ~1e-14 rad in q for DLSMC, ~1e-11 for
@@ -49,9 +49,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .batch_plant import BatchPlant, HybridIntegrator, matvec
 from .closed_form import ClosedFormArm, closed_form_arm
+from .command_timing import TimingError
 from .dsmc import DsmcLaw
-from .integrate import _rk4  # the single run's RK4 (h a float or (B, 1)): one order of operations
 
 __all__ = ['BatchResult', 'simulate_batch', 'batch_from_scenario', 'monte_carlo_inputs',
            'RECORDABLE']
@@ -140,316 +141,6 @@ def monte_carlo_inputs(runs: int, n: int = 3, seed: int = 0) -> dict:
     )
 
 
-# ============================================================== numerics
-
-def _solve_spd(M, b, zero=None):
-    """x with M x = b for a batch of small SPD matrices M (..., n, n): Gaussian elimination
-    without pivoting (SPD needs none), unrolled over n, skipping the entries that `zero`
-    (n, n) bool marks as structurally zero (the SCARA's D13 = D23 = 0: 12 products instead
-    of 28). np.linalg.solve costs ~115 us for 1000 3x3 systems, this ~25 us."""
-    n = b.shape[-1]
-    A = [[None if zero is not None and zero[i, j] else M[..., i, j] for j in range(n)]
-         for i in range(n)]
-    x = [b[..., i] for i in range(n)]
-    for k in range(n):
-        piv = A[k][k]
-        for i in range(k + 1, n):
-            if A[i][k] is None:
-                continue
-            f = A[i][k] / piv
-            for j in range(k + 1, n):
-                if A[k][j] is not None:
-                    A[i][j] = -f * A[k][j] if A[i][j] is None else A[i][j] - f * A[k][j]
-            x[i] = x[i] - f * x[k]
-    y = [None] * n
-    for k in range(n - 1, -1, -1):
-        acc = x[k]
-        for j in range(k + 1, n):
-            if A[k][j] is not None:
-                acc = acc - A[k][j] * y[j]
-        y[k] = acc / A[k][k]
-    return np.stack(y, axis=-1)
-
-
-def _matvec(M, x):
-    return np.einsum('...ij,...j->...i', M, x)
-
-
-class _Plant:
-    """The true arm of a (sub-)batch of runs: closed-form dynamics, friction, disturbance."""
-
-    def __init__(self, arm: ClosedFormArm, visc, coul, amp, freq, phase, zero=None):
-        self.arm = arm
-        self.n = arm.n
-        self.visc, self.coul = visc, coul
-        self.amp, self.freq, self.phase = amp, freq, phase
-        self.dry = coul > 0.0
-        self.dryf = self.dry.astype(float)
-        self.any_dry = bool(self.dry.any())
-        self.eye = np.eye(arm.n)
-        if zero is None:
-            # entries of D that the closed form leaves at 0 whatever q is (checked at 8 q's)
-            probe = np.random.default_rng(0).uniform(-3.0, 3.0, (8, arm.n))
-            zero = np.all(arm.inertia(probe) == 0.0, axis=0)
-        self.zero = zero
-        self._dist_t = None
-        self._dist_v = None
-
-    def take(self, idx) -> '_Plant':
-        return _Plant(self.arm, self.visc[idx], self.coul[idx], self.amp[idx], self.freq[idx],
-                      self.phase[idx], self.zero)
-
-    def dist(self, t):
-        """d(t), (B, n); t a float (cached: RK4 asks twice for t + h/2) or (B, 1) times."""
-        if isinstance(t, float):
-            if t != self._dist_t:
-                self._dist_v = self.amp * np.cos(self.freq * t + self.phase)
-                self._dist_t = t
-            return self._dist_v
-        return self.amp * np.cos(self.freq * t + self.phase)
-
-    def accel(self, t, q, v, ub, held):
-        """(q'', lambda) with the dry signs frozen in ``ub = u - s Fd`` and the joints of mask
-        `held` at rest (q''_held = 0; lambda = the force that holds them, 0 elsewhere)."""
-        arm = self.arm
-        b = ub - self.visc * v - self.dist(t) - arm.nonlinear(q, v)
-        D = arm.inertia(q)
-        if held is None:
-            return _solve_spd(D, b, self.zero), None
-        # held rows and columns replaced by the identity: D_FF x_F = b_F, x_S = 0, still SPD
-        mask = held[..., :, None] | held[..., None, :]
-        ddq = _solve_spd(np.where(mask, self.eye, D), np.where(held, 0.0, b), self.zero)
-        return ddq, np.where(held, b - _matvec(D, ddq), 0.0)
-
-
-class _Mode:
-    """Frozen friction mode of a (sub-)batch: signs s, held mask (None: none held)."""
-
-    __slots__ = ('s', 'held', 'ub')
-
-    def __init__(self, s, held, ub):
-        self.s, self.held, self.ub = s, held, ub
-
-    def take(self, idx) -> '_Mode':
-        return _Mode(self.s[idx], None if self.held is None else self.held[idx], self.ub[idx])
-
-
-class _HybridIntegrator:
-    """integrate.Integrator's hybrid stick/slip RK4, over a batch (see the module docstring)."""
-
-    def __init__(self, plant: _Plant, time_tol: float = 1e-12, max_events: int = 50):
-        self.plant = plant
-        self.tol = time_tol
-        self.max_events = max_events
-        self.events = 0
-
-    # ---------------------------------------------------------------- modes
-    def mode(self, plant: _Plant, t, q, v, u) -> _Mode:
-        """integrate.Integrator._mode over a batch; t a float or (B, 1) per-run times."""
-        s = np.sign(v) * plant.dryf
-        zero = plant.dry & (v == 0.0)
-        if not zero.any():
-            return _Mode(s, None, u - s * plant.coul)
-        held = zero.copy()
-        rows = np.flatnonzero(zero.any(axis=1))   # only runs with a joint at rest decide
-        p = plant.take(rows)
-        tr = t[rows] if np.ndim(t) else t
-        qr, vr, ur = q[rows], v[rows], u[rows]
-        sr, hr = s[rows], held[rows]
-        local = np.arange(rows.size)
-        for _ in range(plant.n):     # greedy: release the largest excess, re-check the rest
-            _, lam = p.accel(tr, qr, vr, ur - sr * p.coul, hr)
-            excess = np.where(hr, np.abs(lam) - p.coul, -np.inf)
-            k = np.argmax(excess, axis=1)
-            release = excess[local, k] > 0.0
-            if not release.any():
-                break
-            r, j = local[release], k[release]
-            hr[r, j] = False
-            sr[r, j] = np.where(lam[r, j] > 0.0, 1.0, -1.0)
-            if not hr.any():
-                break
-        s[rows], held[rows] = sr, hr
-        return _Mode(s, held if held.any() else None, u - s * plant.coul)
-
-    def _piece(self, plant, mode, t, q, v, h):
-        """RK4 over one smooth piece of length h (float or (B, 1)) in a frozen mode."""
-        if mode.held is not None and mode.held.all():
-            return q, v           # everything held: the state does not move
-        return _rk4(lambda tt, qq, vv: plant.accel(tt, qq, vv, mode.ub, mode.held)[0],
-                    t, q, v, h)
-
-    def _triggers(self, plant, mode, t, q1, v1):
-        """(cross, brk) masks at the end of a piece: crossings of s v = 0, breakaways."""
-        cross = mode.s * v1 < 0.0
-        if mode.held is None:
-            return cross, None
-        _, lam = plant.accel(t, q1, v1, mode.ub, mode.held)
-        brk = mode.held & (np.abs(lam) > plant.coul)
-        return cross, brk
-
-    # ---------------------------------------------------------------- a sample period
-    def step(self, q, v, u, t, T, nsub):
-        """(q, v) at t + T from t with u held (integrate.Integrator._advance, batched)."""
-        plant = self.plant
-        h = T / nsub
-        if not plant.any_dry:
-            mode = _Mode(np.zeros_like(v), None, u)
-            for k in range(nsub):
-                q, v = self._piece(plant, mode, t + k * h, q, v, h)
-            return q, v
-        for k in range(nsub):
-            tc = t + k * h
-            t_end = t + (k + 1) * h
-            mode = self.mode(plant, tc, q, v, u)
-            hh = t_end - tc
-            q1, v1 = self._piece(plant, mode, tc, q, v, hh)
-            cross, brk = self._triggers(plant, mode, tc + hh, q1, v1)
-            hit = cross.any(axis=1) if brk is None else (cross | brk).any(axis=1)
-            if hit.any():
-                idx = np.flatnonzero(hit)
-                held = np.zeros_like(cross) if mode.held is None else mode.held
-                qe, ve = self._events(plant.take(idx), u[idx], tc, t_end,
-                                      _Mode(mode.s[idx], held[idx], mode.ub[idx]),
-                                      q[idx], v[idx], q1[idx], v1[idx], cross[idx],
-                                      np.zeros_like(cross[idx]) if brk is None else brk[idx])
-                q1, v1 = q1.copy(), v1.copy()
-                q1[idx], v1[idx] = qe, ve
-            q, v = q1, v1
-        return q, v
-
-    def _events(self, plant, u, tc0, t_end, mode, q, v, q1, v1, cross, brk):
-        """Runs with an event in the piece [tc, t_end] that ends at (q1, v1): locate it,
-        switch there, integrate on in the new mode, until every run reaches t_end.
-
-        Arrays are per run of this sub-batch; `mode.held` and `brk` are full bool arrays.
-        """
-        B = len(q)
-        tc = np.full(B, float(tc0))
-        nev = np.zeros(B, dtype=int)
-        out_q, out_v = np.empty_like(q), np.empty_like(v)
-        live = np.arange(B)
-        while live.size:
-            p = plant.take(live)
-            m = _Mode(mode.s[live], mode.held[live] if mode.held[live].any() else None,
-                      mode.ub[live])
-            hh = t_end - tc[live]
-            theta, qt, vt = self._locate(p, m, tc[live][:, None], q[live], v[live],
-                                         hh[:, None], cross[live],
-                                         brk[live] if brk[live].any() else None,
-                                         q1[live], v1[live])
-            self.events += len(live)
-            tnew = np.where(theta >= 1.0, t_end, tc[live] + theta * hh)
-            crossed = cross[live] & (m.s * vt <= 0.0)
-            vt = np.where(crossed, 0.0, vt)
-            nev[live] += 1
-            m2 = self.mode(p, tnew[:, None], qt, vt, u[live])
-            rest = t_end - tnew
-            go = rest > 0.0
-            out_q[live[~go]], out_v[live[~go]] = qt[~go], vt[~go]
-            if not go.any():
-                break
-            g = np.flatnonzero(go)
-            live, qt, vt, tnew, m2 = live[g], qt[g], vt[g], tnew[g], m2.take(g)
-            p = plant.take(live)
-            hh2 = rest[g]
-            qa, va = self._piece(p, m2, tnew[:, None], qt, vt, hh2[:, None])
-            c2, b2 = self._triggers(p, m2, (tnew + hh2)[:, None], qa, va)
-            b2 = np.zeros_like(c2) if b2 is None else b2
-            again = (c2 | b2).any(axis=1) & (nev[live] < self.max_events)
-            out_q[live[~again]], out_v[live[~again]] = qa[~again], va[~again]
-            a = np.flatnonzero(again)
-            live = live[a]
-            if not live.size:
-                break
-            tc[live] = tnew[a]
-            q[live], v[live] = qt[a], vt[a]
-            q1[live], v1[live] = qa[a], va[a]
-            cross[live], brk[live] = c2[a], b2[a]
-            mode.s[live], mode.ub[live] = m2.s[a], m2.ub[a]
-            mode.held[live] = False if m2.held is None else m2.held[a]
-        return out_q, out_v
-
-    def _locate(self, plant, mode, t0, q0, v0, h, cross, brk, q1, v1):
-        """integrate._locate over a batch: earliest theta in (0, 1] where an event function
-        (s_j v_j of `cross`, level_j - |lambda_j| of `brk`) changes sign; state there."""
-        level = plant.coul
-
-        def g(theta, qq, vv, rows):
-            val = np.where(cross[rows], mode.s[rows] * vv, np.inf).min(axis=1)
-            if brk is not None and mode.held is not None:
-                held = mode.held[rows]
-                _, lam = plant.take(rows).accel(t0[rows] + theta[:, None] * h[rows], qq, vv,
-                                                mode.ub[rows], held)
-                val = np.minimum(val, np.where(brk[rows], level[rows] - np.abs(lam),
-                                               np.inf).min(axis=1))
-            return val
-
-        def stepper(theta, rows):
-            m = mode.take(rows)
-            return self._piece(plant.take(rows), m, t0[rows], q0[rows], v0[rows],
-                               theta[:, None] * h[rows])
-
-        B = len(q0)
-        allr = np.arange(B)
-        a = np.zeros(B)
-        b = np.ones(B)
-        ga = g(a, q0, v0, allr)
-        gb = g(b, q1, v1, allr)
-        qb, vb = q1.copy(), v1.copy()
-        final = gb >= 0.0                     # nothing crossed after all
-        # an event function starting at zero: find a point where all are positive first
-        start = (~final) & (ga <= 0.0)
-        if start.any():
-            rows = np.flatnonzero(start)
-            c = np.full(rows.size, 0.5)
-            searching = np.ones(rows.size, bool)
-            for _ in range(40):
-                if not searching.any():
-                    break
-                r = rows[searching]
-                cs = c[searching]
-                qc, vc = stepper(cs, r)
-                gc = g(cs, qc, vc, r)
-                pos = gc > 0.0
-                rp, rn = r[pos], r[~pos]
-                a[rp], ga[rp] = cs[pos], gc[pos]
-                b[rn], gb[rn] = cs[~pos], gc[~pos]
-                qb[rn], vb[rn] = qc[~pos], vc[~pos]
-                s_idx = np.flatnonzero(searching)
-                searching[s_idx[pos]] = False
-                c[s_idx[~pos]] *= 0.5
-            final[rows[searching]] = True      # never positive: the event at the start
-        side = np.zeros(B, dtype=int)
-        active = ~final
-        hv = h[:, 0]
-        for _ in range(100):
-            active &= (b - a) * hv > self.tol
-            if not active.any():
-                break
-            r = np.flatnonzero(active)
-            ar, br, gar, gbr = a[r], b[r], ga[r], gb[r]
-            c = br - gbr * (br - ar) / (gbr - gar)
-            lo, hi = ar + 0.01 * (br - ar), br - 0.01 * (br - ar)
-            out = ~((lo < c) & (c < hi))
-            wide = out & ((br - ar) * hv[r] > 1e3 * self.tol)
-            c = np.where(wide, np.minimum(np.maximum(c, lo), hi), c)
-            c = np.where(out & ~((ar < c) & (c < br)), 0.5 * (ar + br), c)
-            qc, vc = stepper(c, r)
-            gc = g(c, qc, vc, r)
-            neg = gc <= 0.0
-            rn, rp = r[neg], r[~neg]
-            b[rn], gb[rn] = c[neg], gc[neg]
-            qb[rn], vb[rn] = qc[neg], vc[neg]
-            ga[rn] = np.where(side[rn] == -1, 0.5 * ga[rn], ga[rn])
-            side[rn] = -1
-            a[rp], ga[rp] = c[~neg], gc[~neg]
-            gb[rp] = np.where(side[rp] == 1, 0.5 * gb[rp], gb[rp])
-            side[rp] = 1
-            active[r[gc == 0.0]] = False
-        return b, qb, vb
-
-
 # ============================================================== the batched law
 
 class _BatchDsmc:
@@ -500,7 +191,7 @@ class _BatchDsmc:
         n_hat = (self.b * cdq + self.c * G
                  + self.f * (self.nvisc * dq + np.sign(dq) * self.ncoul))
         sw = s / (np.abs(s) + self.boundary) if self.any_boundary else np.sign(s)
-        u = n_hat + self.a * _matvec(D, ff - shaping - h * s - eps * sw)
+        u = n_hat + self.a * matvec(D, ff - shaping - h * s - eps * sw)
         if self.limits is not None:
             u = np.minimum(np.maximum(u, -self.limits), self.limits)
         self.dq_d_prev = dq_d
@@ -509,12 +200,47 @@ class _BatchDsmc:
 
 # ============================================================== the loop
 
+def _delays(command_delay, B):
+    """command_delay as (B,) ints >= 0 (TimingError naming the rule otherwise)."""
+    d = np.asarray(command_delay)
+    if d.ndim > 1 or (d.ndim == 1 and d.size != B):
+        raise TimingError(f'command_delay must be one integer or one per run ({B}), got '
+                          f'shape {d.shape}')
+    if d.size and (not np.all(np.isfinite(d)) or np.any(d != np.round(d)) or np.any(d < 0)):
+        raise TimingError(f'command_delay = {command_delay!r} must be integers >= 0')
+    return np.broadcast_to(d.astype(int), (B,)).copy()
+
+
+class _HeldCommands:
+    """The answers in flight per run: answer k takes effect at step k + d_b (`sim.simulate`'s
+    schedule with one delay per run: answers never overtake one another, so a ring of the last
+    max(d) + 1 answers is the whole schedule)."""
+
+    def __init__(self, delays, n):
+        self.delays = delays
+        self.size = int(delays.max()) + 1 if delays.size else 1
+        self.ring = None if self.size == 1 else np.zeros((self.size, delays.size, n))
+        self.rows = np.arange(delays.size)
+
+    def take(self, k, u):
+        """(torque held over step k, (B, n); the runs that move (indices), None for all)."""
+        if self.ring is None:
+            return u, None
+        self.ring[k % self.size] = u
+        held = self.ring[(k - self.delays) % self.size, self.rows]
+        braked = self.delays > k
+        if not braked.any():
+            return held, None
+        held[braked] = 0.0
+        return held, np.flatnonzero(~braked)
+
+
 def simulate_batch(arm, law: DsmcLaw, *, sample_time: float, duration: float, q0, dq0=None,
                    scale=None, nominal_viscous=None, nominal_coulomb=None, viscous=None,
                    coulomb=None, amplitude=None, frequency=None, phase=None,
                    substeps: int = 1, effort_limits=None, record=('q', 'dq', 'u', 's'),
                    summary_from: float = 3.0, runs: int | None = None,
-                   time_tol: float = 1e-12) -> BatchResult:
+                   time_tol: float = 1e-12, command_delay=0) -> BatchResult:
     """Run B closed loops of `law` against the closed-form `arm` together.
 
     Parameters
@@ -545,6 +271,11 @@ def simulate_batch(arm, law: DsmcLaw, *, sample_time: float, duration: float, q0
         Start [s] of the window of the rms-error and max|s| summaries.
     runs : int, optional
         B, when no per-run input has a batch axis.
+    command_delay : int or array_like of int, (B,)
+        d [periods], one for all runs or one per run, as `sim.simulate`'s: the answer to state
+        k is held over [t_{k+d}, t_{k+d+1}]; before the first answer takes effect the run is
+        held where it is (brakes, torque 0). The recorded ``u`` (and ``max_abs_u``) is the
+        torque held over each step.
     """
     if not isinstance(law, DsmcLaw):
         raise ValueError(f'the batch simulator runs DLSMC / DTSMC laws, got {type(law).__name__}')
@@ -574,14 +305,15 @@ def simulate_batch(arm, law: DsmcLaw, *, sample_time: float, duration: float, q0
     if np.any(sc < 0.0) or not np.all(np.isfinite(sc)):
         raise ValueError('scale factors must be finite and >= 0')
     pv = lambda x, d, w: _per_run(d if x is None else x, B, n, w)
-    plant = _Plant(arm, pv(viscous, fr.viscous, 'viscous'), pv(coulomb, fr.coulomb, 'coulomb'),
+    plant = BatchPlant(arm, pv(viscous, fr.viscous, 'viscous'), pv(coulomb, fr.coulomb, 'coulomb'),
                    pv(amplitude, zeros, 'amplitude'), pv(frequency, zeros, 'frequency'),
                    pv(phase, zeros, 'phase'))
     if np.any(plant.visc < 0.0) or np.any(plant.coul < 0.0):
         raise ValueError('friction must be >= 0')
     ctl = _BatchDsmc(law, arm, sc, pv(nominal_viscous, fr.viscous, 'nominal_viscous'),
                      pv(nominal_coulomb, fr.coulomb, 'nominal_coulomb'))
-    integ = _HybridIntegrator(plant, time_tol=time_tol)
+    integ = HybridIntegrator(plant, time_tol=time_tol)
+    delays = _delays(command_delay, B)
     T = float(sample_time)
     if not (T > 0.0 and math.isfinite(T)):
         raise ValueError(f'sample_time must be > 0, got {sample_time}')
@@ -599,11 +331,13 @@ def simulate_batch(arm, law: DsmcLaw, *, sample_time: float, duration: float, q0
     max_u = np.zeros((B, n))
     ctl.start()
     e = np.zeros((B, n))
+    held = _HeldCommands(delays, n)
     for k in range(N):
         t = k * T
         u, s, gain, q_d, dq_d = ctl.step(t, q, dq)
         if lim is not None:
             u = np.minimum(np.maximum(u, -lim), lim)
+        u, moving = held.take(k, u)
         q_d_all[k], dq_d_all[k] = q_d, dq_d
         for name, arr in fields.items():
             arr[k] = {'q': q, 'dq': dq, 'u': u, 's': s, 'gain': gain}[name]
@@ -614,7 +348,13 @@ def simulate_batch(arm, law: DsmcLaw, *, sample_time: float, duration: float, q0
             np.maximum(max_s, np.abs(s), out=max_s)
         np.maximum(max_u, np.abs(u), out=max_u)
         if k + 1 < N:
-            q, dq = integ.step(q, dq, u, t, T, nsub)
+            if moving is None:
+                q, dq = integ.step(q, dq, u, t, T, nsub)
+            elif moving.size:   # the braked runs stay where they are
+                qm, dqm = integ.step(q[moving], dq[moving], u[moving], t, T, nsub,
+                                     plant.take(moving))
+                q, dq = q.copy(), dq.copy()
+                q[moving], dq[moving] = qm, dqm
     rms = np.sqrt(sum_e2 / count) if count else np.full((B, n), np.nan)
     return BatchResult(t=np.arange(N) * T, fields=fields, q_d=q_d_all, dq_d=dq_d_all,
                        rms_error=rms, max_abs_s=max_s, max_abs_u=max_u,
@@ -634,7 +374,8 @@ def batch_from_scenario(scenario, runs: int | None = None, *, duration: float | 
     fr = setup.model.friction
     kw = dict(q0=setup.q0, dq0=setup.dq0, viscous=fr.viscous, coulomb=fr.coulomb,
               amplitude=dist.amplitude, frequency=dist.frequency, phase=dist.phase,
-              effort_limits=setup.effort_limits)
+              effort_limits=setup.effort_limits,
+              command_delay=int(scenario.plant.get('command_delay', 0)))
     kw.update(per_run)
     dur = float(scenario.plant.get('duration') or 10.0) if duration is None else duration
     sub = int(scenario.plant.get('substeps', 4)) if substeps is None else substeps
