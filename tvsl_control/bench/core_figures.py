@@ -8,6 +8,7 @@ from ..core.closed_form import closed_form_arm
 from ..core.params import build_law, build_plant, controller_model
 from ..core.scenario import load_scenario
 from .harness import Result, Row, figure, median_p99, profile_text, time_calls, time_runs
+from .step_error import describe as describe_step_error, step_error_study
 
 SCENARIO = 'paper001_dlsmc'
 T = 0.002
@@ -273,6 +274,9 @@ def closed_loop(ctx) -> Result:
     r1 = _sim_once(sc, 1)
     e1, e2, e4 = _energy_drift(1), _energy_drift(2), _energy_drift(4)
     st = _substep_study()
+    se = {name: step_error_study(load_scenario(name), load_scenario(name).simulate(
+        10.0, substeps=4), stride=5 if ctx.quick else 1)
+        for name in ('paper001_dlsmc', 'paper001_dtsmc')}
     bd = _breakdown(sc, r1)
     prof = profile_text(lambda: _sim_once(sc, 1), top=10)
     per = {k: float(np.median(w)) / 5000 * 1e6 for k, w in walls.items()}
@@ -342,7 +346,7 @@ run at {10.0 / np.median(walls[2]):.0f}x here, short of the target too. A
 change of the default must change `Scenario.simulate`'s fallback (a literal 4 in
 core/scenario.py) with it, or the lockstep == in-process comparison of test_nodes.py fails
 (paper 000: {p0['dq_1_4']:.1e} rad between 1 and 4 sub-steps, against its 1e-9).
-"""
+""" + describe_step_error(se)
     return Result(rows, details)
 
 
