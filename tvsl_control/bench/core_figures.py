@@ -271,6 +271,12 @@ def closed_loop(ctx) -> Result:
                         float(np.median(rt)), float(np.percentile(rt, 1)), 'x', '-', None, None,
                         '>= 50x real time', float(np.median(rt)) >= 50.0, samples=repeat))
     walls[2] = time_runs(lambda: _sim_once(sc, 2), 3)  # for the text: no row, no target
+    sc_dt = load_scenario('paper001_dtsmc')    # reported beside it (issue 13): no target
+    for sub in (1, 4):
+        rt = 10.0 / time_runs(lambda: _sim_once(sc_dt, sub), repeat)
+        rows.append(Row('closed loop', f'paper001_dtsmc, 10 s, RK4 substeps = {sub}',
+                        float(np.median(rt)), float(np.percentile(rt, 1)), 'x',
+                        target="- (reported; the target is DLSMC's)", samples=repeat))
     r1 = _sim_once(sc, 1)
     e1, e2, e4 = _energy_drift(1), _energy_drift(2), _energy_drift(4)
     st = _substep_study()

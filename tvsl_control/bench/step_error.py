@@ -9,9 +9,10 @@ the figure: its ratios between sub-step counts are those of the sums).
 
 A step that decides per period how many sub-steps to take can only win where the local error
 is concentrated in a few violent periods: `oracle` is the best such a step could do at an
-average cost of 1.25 RK4 steps a period (the 50x budget: one RK4 step is ~21 of the ~38 us a
-period costs at 1 sub-step), the 1/12 of the periods with the largest error given 4 sub-steps
-(3 extra each) and the rest 1, chosen with hindsight. A third candidate is measured too: RK4
+average cost of 1.25 RK4 steps a period (more than the 50x budget allows: 40 us a period, of
+which a period at 1 sub-step already takes ~35 us, one RK4 step ~21 us of it), the 1/12 of the
+periods with the largest error given 4 sub-steps (3 extra each) and the rest 1, chosen with
+hindsight and without the cost of an error estimate. A third candidate is measured too: RK4
 plus the exact linear tail, ``h sum_{k >= 4} (h J)^k / (k + 1)! f0`` per sub-step of length h,
 with J the Jacobian of the state derivative at the period's start
 (``pinocchio.computeABADerivatives``) and f0 the derivative at the sub-step's start: what RK4
