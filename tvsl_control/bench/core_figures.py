@@ -10,6 +10,7 @@ from ..core.params import build_law, build_plant
 from ..core.scenario import load_scenario
 from .harness import Result, Row, figure, profile_text, time_calls, time_runs, median_p99
 from .law_figures import BEFORE_LAW_STEP, BEFORE_ARMS, SCENARIO, T
+from .step_error import describe as describe_step_error, step_error_study
 
 def _sim_once(sc, substeps):
     return sc.simulate(10.0, substeps=substeps)
@@ -31,9 +32,18 @@ def closed_loop(ctx) -> Result:
                         float(np.median(rt)), float(np.percentile(rt, 1)), 'x', '-', None, None,
                         '>= 50x real time', float(np.median(rt)) >= 50.0, samples=repeat))
     walls[2] = time_runs(lambda: _sim_once(sc, 2), 3)  # for the text: no row, no target
+    sc_dt = load_scenario('paper001_dtsmc')    # reported beside it (issue 13): no target
+    for sub in (1, 4):
+        rt = 10.0 / time_runs(lambda: _sim_once(sc_dt, sub), repeat)
+        rows.append(Row('closed loop', f'paper001_dtsmc, 10 s, RK4 substeps = {sub}',
+                        float(np.median(rt)), float(np.percentile(rt, 1)), 'x',
+                        target="- (reported; the target is DLSMC's)", samples=repeat))
     r1 = _sim_once(sc, 1)
     e1, e2, e4 = _energy_drift(1), _energy_drift(2), _energy_drift(4)
     st = _substep_study()
+    se = {name: step_error_study(load_scenario(name), load_scenario(name).simulate(
+        10.0, substeps=4), stride=5 if ctx.quick else 1)
+        for name in ('paper001_dlsmc', 'paper001_dtsmc')}
     bd = _breakdown(sc, r1)
     prof = profile_text(lambda: _sim_once(sc, 1), top=10)
     per = {k: float(np.median(w)) / 5000 * 1e6 for k, w in walls.items()}
@@ -103,7 +113,7 @@ run at {10.0 / np.median(walls[2]):.0f}x here, short of the target too. A
 change of the default must change `Scenario.simulate`'s fallback (a literal 4 in
 core/scenario.py) with it, or the lockstep == in-process comparison of test_nodes.py fails
 (paper 000: {p0['dq_1_4']:.1e} rad between 1 and 4 sub-steps, against its 1e-9).
-"""
+""" + describe_step_error(se)
     return Result(rows, details)
 
 
