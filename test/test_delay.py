@@ -334,3 +334,29 @@ def test_eq12_of_the_designed_lines_is_what_the_target_rows_compare_with(target_
     designs = dz.design_lines([math.pi, math.pi / 3], [2, 2], [4, 4], [1, 2])
     J = np.array([dz.itae(x.A, x.e0, x.c_f, horizon=6.0) for x in designs])
     np.testing.assert_allclose(r['itae'] / r['itae_ratio'], J, rtol=1e-12)
+
+
+def test_urdf_arm_envelope_rows_are_the_readmes():
+    """The envelope on the xArm7 (7 joints from its URDF, config/xarm7_tvsl.yaml): three rows of
+    the README's delay-targets-urdf table recomputed (the full table takes minutes: readme_tables
+    makes it) and found there digit for digit, and what they claim: one period late with the exact
+    inertia every tight target is met; two periods late at D^/D = 0.5 the wide target is missed
+    by the wrist's acceleration alone (joint 6, where d(t) through the arm's coupling is 1.75
+    a_max), the ITAE holding within 1 %; the same run without d(t) meets it."""
+    from tvsl_control.cli import readme_tables
+    tasks = [dict(law='tvsl_discrete', delay=1, kappa=1.0, arm=study.URDF_ARM),
+             dict(law='tvsl_discrete', delay=2, kappa=0.5, arm=study.URDF_ARM),
+             dict(law='tvsl_discrete', delay=2, kappa=0.5, arm=study.URDF_ARM,
+                  disturbance=False)]
+    exact, late, calm = run_many(study.run_one, tasks)
+    table = readme_tables.section(readme_tables.README.read_text(), 'delay-targets-urdf')
+    rows = table.splitlines()
+    for r in (exact, late, calm):
+        assert readme_tables.delay_target_line(r, worst=True) in rows, r
+    assert len(exact['itae_ratio']) == 7
+    assert study.meets(exact, study.TIGHT)
+    assert not study.meets(late, study.WIDE)
+    assert int(np.argmax(late['acceleration_ratio'])) == 5
+    assert study.meets(late, {**study.WIDE, 'acceleration': math.inf})
+    assert np.all(np.abs(late['itae_ratio'] - 1.0) < 0.01)
+    assert study.meets(calm, study.WIDE)

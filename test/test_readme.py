@@ -27,7 +27,8 @@ def test_parameter_reference_is_generated_from_the_descriptors():
 
 # The numeric sections (reproduction tables, findings): each equal to what the code prints now,
 # to the last printed digit. One run of each scenario serves every section (cached).
-@pytest.mark.parametrize('name', [n for n in readme_tables.SECTIONS if n != 'param-reference'])
+@pytest.mark.parametrize('name', [n for n in readme_tables.SECTIONS if n != 'param-reference'
+                                  and n not in readme_tables.HELD_ELSEWHERE])
 def test_numeric_sections_are_what_the_code_gives(name):
     body = readme_tables.section(README.read_text(), name)
     assert body is not None, f'README lacks the markers of section {name}'

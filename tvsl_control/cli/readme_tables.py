@@ -77,16 +77,19 @@ def sampling_study() -> dict:
     return sampling.run(grid=grid, workers=2)
 
 
-#: The discrete TVSL's delay x inertia-error grid of the README's table (studies/delay.py).
-DELAY_GRID = tuple((d, k) for d in (0, 1, 2) for k in (0.5, 0.8, 1.0, 1.25, 2.0))
-
-
+#: The discrete TVSL's delay x inertia-error envelope (studies/delay.py target_tasks): paper
+#: 000's example, and the URDF arm (delay.URDF_ARM) for the discrete TVSL and law (5).
 @functools.lru_cache(maxsize=None)
-def delay_targets_runs() -> dict:
+def delay_targets_runs(arm: str | None = None) -> tuple:
     from ..studies import delay
     from ..studies.runner import run_many
-    tasks = [dict(law='tvsl_discrete', delay=d, kappa=k) for d, k in DELAY_GRID]
-    return {(r['delay'], r['kappa']): r for r in run_many(delay.run_one, tasks, workers=2)}
+    tasks = delay.target_tasks(arm)
+    if arm is not None:
+        # law (5) in the tight band, and what the URDF arm's d(t) costs where a target is missed
+        tasks += delay.target_tasks(arm, law='tvsl', kappas=(0.8, 1.0, 1.25), jitter=False)
+        tasks += [dict(law='tvsl_discrete', delay=2, kappa=k, arm=arm, disturbance=False)
+                  for k in (0.5, 0.8)]
+    return tuple(run_many(delay.run_one, tasks, workers=2))
 
 
 # ---------------------------------------------------------------------- the sections
@@ -213,28 +216,51 @@ def sampling_findings() -> str:
         f'{ms(dl["t_measured_band_req"], ".1f")} and {ms(dt["t_measured_band_req"], ".1f")} ms.')
 
 
+DELAY_TARGETS_HEAD = ('| d [periods] | D^/D | ITAE vs eq. (12) [%] | max \\|de\\| / v_max | '
+                      'max \\|dde\\| / a_max | largest rise of \\|e\\| [rad] | target |',
+                      '|---|---|---|---|---|---|---|')
+
+
+def delay_target_line(r: dict, worst: bool = False) -> str:
+    """One row of a delay-targets table: the figures per joint ('a / b'), or with `worst` the
+    worst joint's and its number ('+0.76 (6)'); law (5) rows and runs without d(t) say so."""
+    from ..studies import delay
+    d = f"{r['delay']}" + (f" +- 1 on {r['jitter']:.0%} of the steps" if r['jitter'] else '')
+    k = f"{r['kappa']:g}"
+    tags = ([] if r['law'] == 'tvsl_discrete' else ['law (5)']) + \
+        ([] if r.get('disturbance', True) else ['no d(t)'])
+    if tags:
+        d = f"{d} ({', '.join(tags)})"
+    name, target = delay.target_of(r)
+    if r['diverged']:
+        return f'| {d} | {k} | diverged | | | | {name}: MISSED |'
+    verdict = 'met' if delay.meets(r, target) else 'MISSED'
+
+    def cells(values, fmt, signed=False):
+        v = np.asarray(values, float)
+        if not worst:
+            return ' / '.join(format(x, fmt) for x in v)
+        j = int(np.argmax(np.abs(v) if signed else v))
+        return format(v[j], fmt) if v[j] == 0 else f'{format(v[j], fmt)} ({j + 1})'
+    itae = cells(100 * (np.asarray(r['itae_ratio']) - 1), '+.2f', signed=True)
+    return (f"| {d} | {k} | {itae} | {cells(r['velocity_ratio'], '.3f')} | "
+            f"{cells(r['acceleration_ratio'], '.3f')} | {cells(r['largest_rise'], '.1e')} | "
+            f"{name}: {verdict} |")
+
+
 def delay_targets() -> str:
     """The discrete TVSL under command delay d (declared = real) and D^/D: paper 000, T = 2 ms."""
+    return '\n'.join(DELAY_TARGETS_HEAD + tuple(delay_target_line(r)
+                                                 for r in delay_targets_runs()))
+
+
+def delay_targets_urdf() -> str:
+    """The same envelope on the URDF arm (7 joints): the worst joint of each run."""
     from ..studies import delay
-    runs = delay_targets_runs()
-    out = ['| d [periods] | D^/D | ITAE vs eq. (12) [%] | max \\|de\\| / v_max | '
-           'max \\|dde\\| / a_max | largest rise of \\|e\\| [rad] | target |',
-           '|---|---|---|---|---|---|---|']
-    for d, k in DELAY_GRID:
-        r = runs[(d, k)]
-        if r['diverged']:
-            out.append(f'| {d} | {k:g} | diverged | | | | no |')
-            continue
-        tight = delay.TIGHT['kappa'][0] <= k <= delay.TIGHT['kappa'][1]
-        target = delay.TIGHT if tight else delay.WIDE
-        ok = 'met' if delay.meets(r, target) else 'MISSED'
-        itae = ' / '.join(f'{100 * (x - 1):+.2f}' for x in r['itae_ratio'])
-        vel = ' / '.join(f'{x:.3f}' for x in r['velocity_ratio'])
-        acc = ' / '.join(f'{x:.3f}' for x in r['acceleration_ratio'])
-        rise = ' / '.join(f'{x:.1e}' for x in r['largest_rise'])
-        out.append(f"| {d} | {k:g} | {itae} | {vel} | {acc} | {rise} | "
-                   f"{'tight' if tight else 'wide'}: {ok} |")
-    return '\n'.join(out)
+    head = (DELAY_TARGETS_HEAD[0].replace('[%]', '[%] (worst joint)')
+            .replace('a_max |', 'a_max (worst joint) |'), DELAY_TARGETS_HEAD[1])
+    return '\n'.join(head + tuple(delay_target_line(r, worst=True)
+                                   for r in delay_targets_runs(delay.URDF_ARM)))
 
 
 @functools.lru_cache(maxsize=None)
@@ -264,6 +290,10 @@ def delay_findings() -> str:
             'after 3 s [rad, rad, m]:\n\n' + '\n'.join(rows))
 
 
+#: Sections whose full run is too long for the unit suite (3 min on a loaded machine): a test
+#: elsewhere recomputes a subset of their rows and compares them with the README's.
+HELD_ELSEWHERE = {'delay-targets-urdf': 'test_delay.py::test_urdf_arm_envelope_rows_are_the_readmes'}
+
 SECTIONS = {
     'param-reference': param_reference.reference,
     'reproduce-paper000': reproduce_paper000,
@@ -273,6 +303,7 @@ SECTIONS = {
     'sampling-findings': sampling_findings,
     'fixed-line-findings': fixed_line_findings,
     'delay-targets': delay_targets,
+    'delay-targets-urdf': delay_targets_urdf,
     'delay-findings': delay_findings,
 }
 

@@ -19,6 +19,7 @@ SCENARIOS = {
     'paper001_dlsmc': 'paper001_dlsmc.yaml',
     'paper001_dtsmc': 'paper001_dtsmc.yaml',
     'panda': 'panda_tvsl.yaml',  # a real 7-joint arm from example-robot-data (issue 12)
+    'xarm7': 'xarm7_tvsl.yaml',  # 7 joints, no gripper: runs in-process too (issue 10)
 }
 
 

@@ -36,7 +36,10 @@ FIGURES = ('delay.png',)
 LAWS = ('tvsl', 'tvsl_discrete', 'dlsmc', 'dtsmc')
 SCENARIO = {'tvsl': 'paper000', 'tvsl_discrete': 'paper000', 'dlsmc': 'paper001_dlsmc',
             'dtsmc': 'paper001_dtsmc'}
-DURATION = {'paper000': 6.0, 'paper001_dlsmc': 10.0, 'paper001_dtsmc': 10.0}  # [s]
+DURATION = {'paper000': 6.0, 'paper001_dlsmc': 10.0, 'paper001_dtsmc': 10.0,
+            'xarm7': 3.0}  # [s]
+#: the URDF arm the envelope is also measured on (config/xarm7_tvsl.yaml: 7 joints, d(t))
+URDF_ARM = 'xarm7'
 DELAYS = (0, 1, 2, 3)
 KAPPAS = (0.4, 0.5, 0.65, 0.8, 1.0, 1.25, 1.6, 2.0, 2.5)
 DEFAULT_SAMPLES = len(KAPPAS)
@@ -66,10 +69,16 @@ def delays_with_jitter(n_steps: int, delay: int, share: float, seed: int) -> np.
 
 
 def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
-            jitter: float = 0.0, seed: int = 0, duration: float | None = None) -> dict:
-    """One closed loop; the figures of the module docstring (no series: small and picklable)."""
-    name = SCENARIO[law]
-    base = scenario(name)
+            jitter: float = 0.0, seed: int = 0, duration: float | None = None,
+            arm: str | None = None, disturbance: bool = True) -> dict:
+    """One closed loop; the figures of the module docstring (no series: small and picklable).
+
+    `arm`: a scenario name (core/scenario.py SCENARIOS) run instead of the law's own, e.g.
+    `URDF_ARM` for a TVSL law (the row carries it as ``arm``); `disturbance` False: the
+    scenario's d(t) switched off (what the disturbance costs, beside the same run with it).
+    """
+    name = SCENARIO[law] if arm is None else arm
+    base = scenario(name, plant=None if disturbance else {'disturbance.amplitude': [0.0]})
     dur = DURATION[name] if duration is None else float(duration)
     scale = float(base.controller.get('model_scale.inertia', 1.0)) * float(kappa)
     sc = base.with_overrides(controller={'law': law, 'model_scale.inertia': scale,
@@ -80,7 +89,8 @@ def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
     N = int(round(dur / T)) + 1
     plant_delay = delays_with_jitter(N, delay, jitter, seed) if jitter else delay
     out = {'law': law, 'delay': int(delay), 'kappa': float(kappa),
-           'declared': int(delay if declared is None else declared), 'jitter': float(jitter)}
+           'declared': int(delay if declared is None else declared), 'jitter': float(jitter),
+           'arm': name, 'disturbance': bool(disturbance)}
     try:
         law_obj = build_law(sc.controller, q_start=setup.q0)
         with np.errstate(all='ignore'):
@@ -101,10 +111,8 @@ def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
     out['max_abs_acceleration'] = np.max(np.abs(acc[ts >= SETTLE - 1e-12]), axis=0)
     out['max_abs_torque'] = np.max(np.abs(r.u), axis=0)
     if law.startswith('tvsl'):
-        c = sc.controller
-        n = e.shape[1]
-        v_max = np.broadcast_to(np.asarray(c['tvsl.v_max'], float), n)
-        a_max = np.broadcast_to(np.asarray(c['tvsl.a_max'], float), n)
+        # the law's own limits: an empty tvsl.v_max is the URDF's (params.py)
+        v_max, a_max = np.asarray(law_obj.v_max, float), np.asarray(law_obj.a_max, float)
         designs = law_obj.designs
         J = np.array([dz.itae(x.A, x.e0, x.c_f, horizon=r.t[-1]) for x in designs])
         out['itae_ratio'] = out['itae'] / J
@@ -115,6 +123,39 @@ def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
         steady = r.t >= STEADY_STATE_FROM - 1e-12
         out['rms_error_steady'] = rms(e[steady])
     return out
+
+
+#: The envelope's grid (README delay-targets tables, bench delay_targets, test_delay): the
+#: declared (= real) delays, D^/D, and the jittering rows (declared d, real d +- 1 on JITTER of
+#: the steps; one seed per d, test_delay's).
+TARGET_DELAYS = (0, 1, 2)
+TARGET_KAPPAS = (0.5, 0.8, 1.0, 1.25, 2.0)
+JITTER_KAPPAS = (0.8, 1.25)
+JITTER_SEEDS = (11, 12, 13)
+#: the jitter target: never diverges, ITAE within 5 % (no bound on the peaks)
+JITTERED = {'itae': 0.05, 'acceleration': math.inf}
+
+
+def target_tasks(arm: str | None = None, law: str = 'tvsl_discrete',
+                 kappas=TARGET_KAPPAS, jitter: bool = True) -> list[dict]:
+    """run_one's keyword sets for the envelope on `arm` (None: the law's own scenario)."""
+    tasks = [dict(law=law, delay=d, kappa=float(k), arm=arm) for d in TARGET_DELAYS
+             for k in kappas]
+    if jitter:
+        tasks += [dict(law=law, delay=d, kappa=k, jitter=JITTER, seed=JITTER_SEEDS[d], arm=arm)
+                  for d in TARGET_DELAYS for k in JITTER_KAPPAS]
+    return tasks
+
+
+def target_of(row: dict) -> tuple[str, dict]:
+    """The strictest target a run is held to: ('jitter', JITTERED), ('tight', TIGHT) inside
+    TIGHT's D^/D band, else ('wide', WIDE)."""
+    if row['jitter']:
+        return 'jitter', JITTERED
+    lo, hi = TIGHT['kappa']
+    if lo - 1e-9 <= row['kappa'] <= hi + 1e-9:
+        return 'tight', TIGHT
+    return 'wide', WIDE
 
 
 def _tasks(ks) -> list[dict]:
