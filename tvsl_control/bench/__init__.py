@@ -15,4 +15,5 @@ FIGURE_MODULES = [
     'tvsl_control.bench.core_figures',
     'tvsl_control.bench.bag_figures',
     'tvsl_control.bench.dds_figures',
+    'tvsl_control.bench.delay_figures',
 ]
