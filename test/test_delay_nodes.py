@@ -55,27 +55,44 @@ def test_lockstep_one_period_late_equals_the_in_process_delayed_loop(ros, probe)
     assert 'command delay (sample, command_delay 1)' in sim_out or 'command_delay 1' in sim_out
 
 
-def test_real_time_next_period_with_declared_delay_keeps_eq12(ros, probe):
-    """Real time, command_timing next_period (ros2_control's read -> update -> write: the answer
-    to state k held from the next period boundary, one period late at best) and the controller
-    declaring command_delay 1: ITAE near eq. (12) (see the bound below). T = 2 ms, paper 000's: the delayed
-    law's gains are per step (the stability region, core/stability.py, is in steps), so its
-    rejection of d(t) slows with T -- in-process at d = 1 joint 2's ITAE is +0.3 % at 2 ms,
-    +2.3 % at 4 ms, +30 % at 10 ms. An answer a loaded machine makes one period later still is
-    a delay of 2 on that step, which the law survives (test_delay's jitter test)."""
-    period, horizon = 0.002, 4.0
+def _collect_and_start(probe):
+    """The probe's joint_states and reference lists, the probe spinning."""
     states = probe.collect(JointState, 'joint_states')
     refs = probe.collect(JointState, 'smc_controller/reference')
     probe.start()
+    return states, refs
+
+
+def _itae_and_eq12(t, q, dq, declared, period):
+    """ITAE of a motion sampled at t (from the first state answered) and eq. (12)'s J: the
+    lines start where the first command takes effect, `declared` periods after that state."""
+    sc = load_scenario(PAPER000).with_overrides(
+        controller={'law': 'tvsl_discrete', 'sample_time': period}).controller
+    shift = declared * period
+    q_d, J = _eq12(q[0], sc, t[-1] - shift)
+    got = metrics.evaluate(t[declared:] - shift, q[declared:], dq[declared:], q_d,
+                           np.zeros(2)).itae
+    return got, J
+
+
+def _real_time_motion(ros, heard, timing, declared, horizon=4.0, period=0.002):
+    """arm_sim in real time with `timing`, the controller declaring `declared` periods: the
+    ITAE of the first `horizon` s of the motion and eq. (12)'s (the lines start where the first
+    command takes effect, d periods after the first state), the share of the motion's steps
+    that held a stale command, and arm_sim's output. `heard`: `_collect_and_start`'s lists
+    (emptied first: what an earlier run left in them is not this motion's)."""
+    states, refs = heard
+    states.clear()
+    refs.clear()
     sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'lockstep:=false',
                     '-p', 'publish_clock:=false', '-p', 'duration:=0.0',
                     '-p', f'sample_time:={period}', '-p', 'command_timeout:=1000000',
-                    '-p', 'command_timing:=next_period')
+                    '-p', f'command_timing:={timing}')
     ctl = None
     try:
         wait_until(lambda: states, 30.0, 'joint_states in real time')
         ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-p', 'law:=tvsl_discrete',
-                        '-p', f'sample_time:={period}', '-p', 'command_delay:=1',
+                        '-p', f'sample_time:={period}', '-p', f'command_delay:={declared}',
                         '-p', 'use_sim_time:=false')
         wait_until(lambda: refs, 30.0, 'the first answer of the controller')
         end = stamp_ns(refs[0][1]) + (horizon + 0.1) * 1e9
@@ -93,18 +110,26 @@ def test_real_time_next_period_with_declared_delay_keeps_eq12(ros, probe):
     q = np.array([js[k].position for k in stamps])
     dq = np.array([js[k].velocity for k in stamps])
     t = (np.array(stamps) - t0) * 1e-9
-    sc = load_scenario(PAPER000).with_overrides(
-        controller={'law': 'tvsl_discrete', 'sample_time': period}).controller
-    # the lines start where the first command takes effect, one period after the first state
-    q_d, J = _eq12(q[0], sc, t[-1] - period)
-    got = metrics.evaluate(t[1:] - period, q[1:], dq[1:], q_d, np.zeros(2)).itae
-    line = summary_numbers(sim_out)['line']
-    print(f'real time, next_period, T = 2 ms: ITAE {got} vs eq. (12) {J}; {line}')
+    got, J = _itae_and_eq12(t, q, dq, declared, period)
     # steps of the motion over which no new command took effect (the torque held is the one
     # of the step before): what arm_sim's "missed their period" counts, here within the motion
     effort = np.array([js[k].effort for k in stamps])
     missed = float(np.mean(np.all(effort[2:] == effort[1:-1], axis=1)))
-    print(f'{100 * missed:.1f} % of the motion\'s steps held a stale command')
+    print(f'real time, {timing}, command_delay {declared}, T = {period * 1e3:g} ms: ITAE {got} '
+          f'vs eq. (12) {J}; {100 * missed:.1f} % of the motion\'s steps held a stale command; '
+          f"{summary_numbers(sim_out)['line']}")
+    return got, J, missed, sim_out
+
+
+def test_real_time_next_period_with_declared_delay_keeps_eq12(ros, probe):
+    """Real time, command_timing next_period (ros2_control's read -> update -> write: the answer
+    to state k held from the next period boundary, one period late at best) and the controller
+    declaring command_delay 1: ITAE near eq. (12) (see the bound below). T = 2 ms, paper 000's: the delayed
+    law's gains are per step (the stability region, core/stability.py, is in steps), so its
+    rejection of d(t) slows with T -- in-process at d = 1 joint 2's ITAE is +0.3 % at 2 ms,
+    +2.3 % at 4 ms, +30 % at 10 ms. An answer a loaded machine makes one period later still is
+    a delay of 2 on that step, which the law survives (test_delay's jitter test)."""
+    got, J, missed, _ = _real_time_motion(ros, _collect_and_start(probe), 'next_period', 1)
     # Run alone on this machine the motion holds a stale command on ~16 % of its steps (an
     # answer later than its period: a delay of 2 there) and the ITAE is within 0.6-1.3 % of
     # eq. (12) -- the issue's 2 %. Once, inside a full make test, it was +7 / +26 % with the same
@@ -113,3 +138,57 @@ def test_real_time_next_period_with_declared_delay_keeps_eq12(ros, probe):
     # within 50 % of eq. (12); the 2 % claim through the nodes is held in lockstep above
     # (deterministic, equal to the in-process delayed loop) and in-process by test_delay.
     assert np.all(np.isfinite(got)) and np.all(np.abs(got / J - 1.0) < 0.5), (missed, got, J)
+
+
+def test_real_time_arrival_with_the_measured_delay_keeps_eq12(ros, probe):
+    """Real time, command_timing arrival (each command in effect the instant it arrives, the
+    step integrated in two pieces): arm_sim measures the delay from state publication to command
+    effect (its exit summary; /diagnostics carries the same figures), and the controller is then
+    started declaring that delay in whole periods. A first run measures it, a second one (fresh
+    processes, the arm at rest at q(0) again) is the motion: ITAE against eq. (12)."""
+    from test_command_delay import delay_summary
+    period = 0.002
+    heard = _collect_and_start(probe)
+    # the measuring run holds the arm where it starts (target = q(0): no motion, an answer to
+    # every state all the same) with law (5), which survives answers later than declared (the
+    # discrete TVSL declaring 0 does not: NOTES.md), so that a starved controller there costs
+    # nothing but the figures
+    sc = load_scenario(PAPER000)
+    hold = '[' + ', '.join(repr(float(x)) for x in sc.plant['initial_positions']) + ']'
+    sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'lockstep:=false',
+                    '-p', 'publish_clock:=false', '-p', 'duration:=6.0',
+                    '-p', f'sample_time:={period}', '-p', 'command_timeout:=1000000',
+                    '-p', 'command_timing:=arrival')
+    ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-p', 'law:=tvsl',
+                    '-p', f'sample_time:={period}', '-p', 'use_sim_time:=false',
+                    '-p', f'target_positions:={hold}')
+    rc, sim_out = finish(ros, sim)
+    print(sim_out, ros.stop(ctl), sep='\n')
+    assert rc == 0, sim_out
+    measured = delay_summary(sim_out)
+    assert measured['timing'] == 'arrival' and measured['commands'] > 500, measured
+    # in effect at most T after the newest state published before it arrived (arrival's rule)
+    assert 0.0 <= measured['median'] <= period, measured
+    declared = int(round(measured['median'] / period))
+    print(f"measured delay median {measured['median'] * 1e3:.3f} ms, p99 "
+          f"{measured['p99'] * 1e3:.3f} ms: command_delay {declared}")
+    horizon = 4.0
+    got, J, missed, _ = _real_time_motion(ros, heard, 'arrival', declared, horizon, period)
+    # The 2 % claim through the same schedule, deterministic: the loop whose plant holds each
+    # answer `declared` periods late, as the controller declares (in-process; in lockstep the
+    # nodes give the same states to 1e-9 rad: the first test of this file)
+    sc = load_scenario(PAPER000).with_overrides(
+        plant={'command_delay': declared, 'sample_time': period},
+        controller={'law': 'tvsl_discrete', 'sample_time': period, 'command_delay': declared})
+    ref = sc.simulate(duration=horizon)
+    want, J_ref = _itae_and_eq12(ref.t, ref.q, ref.dq, declared, period)
+    print(f'in-process, command_delay {declared}: ITAE / eq. (12) = {want / J_ref}; '
+          f'real time: {got / J}')
+    np.testing.assert_allclose(want, J_ref, rtol=0.02)
+    # Real time on this shared machine: run alone, arm_sim measures a median delay well inside
+    # the period and the controller declares 0; with the other sessions' load (load average
+    # 12 on 2 cores) the controller answered after the period on 84 % of the steps, the median
+    # delay was T (declared 1) and joint 2's ITAE +28 % (joint 1: -3 %). What the scheduling
+    # cannot break is asserted, as for next_period: no divergence, within 50 % of eq. (12).
+    assert np.all(np.isfinite(got)), got
+    assert np.all(np.abs(got / J - 1.0) < 0.5), (missed, got / J)

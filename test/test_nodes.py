@@ -321,15 +321,32 @@ def test_real_time_discrete_tvsl_keeps_eq12(ros, probe):
     got = metrics.evaluate(t, q, dq, q_d, np.zeros(2)).itae
     want = [design.itae(d.A, d.e0, d.c_f, t[-1]) for d in lines]
     print(f'ITAE real time {got}, eq. 12 {want} (horizon {t[-1]:.3f} s)')
+    # The ITAE against eq. (12). Steps of the motion over which the plant held the torque of
+    # the step before (no fresh answer within the period: effort equal to the step before's;
+    # two answers of the law on different states are never equal to the bit):
+    stale = int(np.sum(np.all(effort[2:] == effort[1:-1], axis=1)))
+    ratio = np.asarray(got) / np.asarray(want)
+    print(f'{stale} steps of the motion held a stale command; ITAE / eq. (12) = {ratio}')
+    assert np.all(np.isfinite(got)), got
+    if stale == 0:
+        # every answer held over its own period: the ideal discrete loop, whose ITAE in-process
+        # at T = 10 ms is within 0.03 % / 0.17 % of eq. (12) (same scenario, 5 s); the real-time
+        # plant integrates the same steps, so the issue's 2 % holds with a wide margin
+        np.testing.assert_allclose(ratio, 1.0, atol=0.02)
+    else:
+        # starved steps put bumps the line carries on (below): +24 % and +32 % seen with 6 and
+        # 28 stale steps at 10 ms. What a shared machine's scheduling cannot break is asserted:
+        # within 50 % of eq. (12), and the per-step property that follows
+        assert np.all(np.abs(ratio - 1.0) < 0.5), (stale, ratio)
 
     # A real-time run on a shared machine is only as good as the scheduling: a controller
     # starved for 10-300 ms (seen with two busy loops on the 2 cores) leaves the plant holding a
     # stale torque, which puts the error off its line by a bump that the line then carries on
     # (on the line e / e_eq12 stays constant, and joint 2's e is small late in the motion). At
     # T = 2 ms that made joint 2's ITAE 2-83 % above eq. (12); at 10 ms mostly 0.04-0.5 %, but
-    # 24 % and 32 % in runs with 6 and 28 stale steps. No ITAE bound survives that, so the ITAE
-    # is printed (make bench measures real time), and the property eq. (12) follows from is
-    # asserted per step on the recorded data, which holds however late the commands were:
+    # 24 % and 32 % in runs with 6 and 28 stale steps. So the ITAE bound above depends on
+    # whether any step was stale, and the property eq. (12) follows from is asserted per step
+    # on the recorded data, which holds however late the commands were:
     # (1) the plant only ever held answers of the controller, and every answer is exactly the
     #     core discrete TVSL on the states the controller answered (their stamps are those of
     #     ~/reference), fed the torque arm_sim reports as applied;
