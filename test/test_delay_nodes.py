@@ -1,5 +1,6 @@
 """Command delay through the real nodes: arm_sim holding each answer late, smc_controller
 predicting for it (separate processes over DDS on loopback)."""
+import math
 import re
 
 import numpy as np
@@ -169,7 +170,12 @@ def test_real_time_arrival_with_the_measured_delay_keeps_eq12(ros, probe):
     assert measured['timing'] == 'arrival' and measured['commands'] > 500, measured
     # in effect at most T after the newest state published before it arrived (arrival's rule)
     assert 0.0 <= measured['median'] <= period, measured
-    declared = int(round(measured['median'] / period))
+    # declared: the measured median rounded up to whole periods. Declaring less than the loop
+    # has leaves no margin (the law declaring 0 diverges on answers a period late: NOTES.md;
+    # rounded, a run here with a median of 0.83 ms declared 0 and failed, its output not kept),
+    # while a law declaring d is built for the real delay d +- 1 (test_delay's jitter rows)
+    declared = max(1, math.ceil(measured['median'] / period - 1e-9)) \
+        if measured['median'] > 0.0 else 0
     print(f"measured delay median {measured['median'] * 1e3:.3f} ms, p99 "
           f"{measured['p99'] * 1e3:.3f} ms: command_delay {declared}")
     horizon = 4.0
@@ -185,10 +191,12 @@ def test_real_time_arrival_with_the_measured_delay_keeps_eq12(ros, probe):
     print(f'in-process, command_delay {declared}: ITAE / eq. (12) = {want / J_ref}; '
           f'real time: {got / J}')
     np.testing.assert_allclose(want, J_ref, rtol=0.02)
-    # Real time on this shared machine: run alone, arm_sim measures a median delay well inside
-    # the period and the controller declares 0; with the other sessions' load (load average
-    # 12 on 2 cores) the controller answered after the period on 84 % of the steps, the median
-    # delay was T (declared 1) and joint 2's ITAE +28 % (joint 1: -3 %). What the scheduling
+    # Real time on this shared machine: with the other sessions' load (load average 12 on 2
+    # cores) the controller answered after the period on 77-84 % of the steps, the median delay
+    # was T and joint 2's ITAE +6 % / +28 % (joint 1: -3 %); at load 3 (median 1.12 ms,
+    # declared 1) +4.8 % -- the controller's prediction makes its answers later, so most land
+    # on the next period. (Rounded instead, a median of 0.87 ms declared 0 gave +0.4 %, and one
+    # of 0.83 ms under more load failed: the reason for rounding up.) What the scheduling
     # cannot break is asserted, as for next_period: no divergence, within 50 % of eq. (12).
     assert np.all(np.isfinite(got)), got
     assert np.all(np.abs(got / J - 1.0) < 0.5), (missed, got / J)
