@@ -36,21 +36,39 @@ def ros_env(domain_id: int) -> dict:
     return env
 
 
-@pytest.fixture
-def domain_id() -> int:
+def new_domain_id() -> int:
     """A domain id unlikely to be used by a parallel run (pid-based) or by another test here."""
     return 1 + (os.getpid() * 7 + next(_domains)) % 100
 
 
 @pytest.fixture
-def ros(domain_id, monkeypatch):
-    """Puts this test process on the test's domain, and returns a process launcher for it."""
+def domain_id() -> int:
+    """A domain id unlikely to be used by a parallel run (pid-based) or by another test here."""
+    return new_domain_id()
+
+
+def ros_launcher(domain_id: int, monkeypatch):
+    """Puts this test process on `domain_id`; yields a process launcher for it, then reaps."""
     env = ros_env(domain_id)
     for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID'):
         monkeypatch.setenv(key, env[key])
     launcher = Launcher(env)
     yield launcher
     launcher.stop_all()
+
+
+@pytest.fixture
+def ros(domain_id, monkeypatch):
+    """Puts this test process on the test's domain, and returns a process launcher for it."""
+    yield from ros_launcher(domain_id, monkeypatch)
+
+
+@pytest.fixture(scope='module')
+def ros_module():
+    """`ros` for a module-scoped fixture (one run that several tests read): a domain of its
+    own, this process on it until the module's last test is done."""
+    with pytest.MonkeyPatch.context() as mp:
+        yield from ros_launcher(new_domain_id(), mp)
 
 
 class Launcher:

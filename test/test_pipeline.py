@@ -47,8 +47,12 @@ def _rosbags_joint_states(bag):
     return rows
 
 
-@pytest.fixture
-def demo_run(ros, tmp_path):
+@pytest.fixture(scope='module')
+def demo_run(ros_module, tmp_path_factory):
+    """One demo (three processes, lockstep) that both tests read: neither writes into it (the
+    replay goes to its own directory), so each asserts on the same run it would have made
+    itself -- the second demo run was 40-50 s of a make test under load (profile of issue 14)."""
+    ros, tmp_path = ros_module, tmp_path_factory.mktemp('pipeline')
     probe = Probe()
     live = probe.collect(JointState, '/joint_states')
     probe.start()
