@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from tvsl_control.cli import readme_tables, reproduce
 from tvsl_control.core import design as dz
 from tvsl_control.core.disturbance import Disturbance
 from tvsl_control.core.model import ModelScale, load_model
@@ -27,13 +28,21 @@ def _closed_form_itae():
 
 
 def _excess(law: str, T: float):
-    sc = load_scenario('paper000').with_overrides(plant={'sample_time': T},
-                                                  controller={'sample_time': T, 'law': law})
-    m = sc.simulate(duration=HORIZON, substeps=1 if T < 1e-3 else 4).metrics()
-    return (m.itae / _closed_form_itae() - 1.0,
-            m.max_abs_velocity / 2.0 - 1.0,
-            m.max_abs_acceleration / 4.0 - 1.0,
-            m.largest_rise)
+    """Paper 000's example with `law` at T (plant and controller), over HORIZON: the excess of
+    the measured ITAE, max|de|, max|dde| over eq. (12), v_max = 2, a_max = 4, and the rise.
+
+    The run is readme_tables' cached one (reproduce.paper000_rows: the same scenario, the same
+    overrides, substeps 1 below 1 ms and arm_sim's default 4 above, the same 6 s): in one
+    make test the README's paper000 sections and these tests share it instead of simulating it
+    twice. Only its measured values are taken; the reference they are held to is this file's
+    own (E0, CF, the limits), not the design the rows were printed with."""
+    assert reproduce.HORIZON == HORIZON
+    rows = readme_tables.paper000(law, T)
+    measured = lambda key: np.array([r[key] for r in rows])
+    return (measured('itae') / _closed_form_itae() - 1.0,
+            measured('max_abs_velocity') / 2.0 - 1.0,
+            measured('max_abs_acceleration') / 4.0 - 1.0,
+            measured('largest_rise'))
 
 
 def _random_state(rng, n):

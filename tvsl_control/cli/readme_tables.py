@@ -30,9 +30,17 @@ MODEL_ERRORS = {'model_scale.inertia': 0.95, 'model_scale.coriolis': 0.8,
 
 
 # ---------------------------------------------------------------------- the runs, once each
-@functools.lru_cache(maxsize=None)
 def paper000(law: str, T: float = 0.002, **scale) -> tuple:
-    """`reproduce.paper000_rows` (per joint), cached: several sections print from one run."""
+    """`reproduce.paper000_rows` (per joint), cached: several sections print from one run.
+
+    The cache is keyed on (law, T, scale) as values: lru_cache alone keys ``paper000('tvsl')``
+    and ``paper000('tvsl', 0.002)`` apart and ran the same 6 s simulation twice."""
+    return _paper000(law, float(T), tuple(sorted(scale.items())))
+
+
+@functools.lru_cache(maxsize=None)
+def _paper000(law: str, T: float, scale: tuple) -> tuple:
+    scale = dict(scale)
     if not scale:
         return tuple(reproduce.paper000_rows(law, T))
     from ..core import design as dz
