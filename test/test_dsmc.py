@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from tvsl_control.core.design import DesignError, quasi_sliding_band
+from tvsl_control.cli import readme_tables
+from tvsl_control.core.design import DesignError
 from tvsl_control.core.dsmc import DsmcLaw, signed_power
 from tvsl_control.core.model import load_model
 from tvsl_control.core.params import ParameterError, build_law
@@ -66,34 +67,42 @@ def _run(name, T, duration=10.0, **controller):
 
 @pytest.fixture(scope='module')
 def section5():
-    return {name: _run(name, 0.002) for name in ('paper001_dlsmc', 'paper001_dtsmc')}
+    """Paper 001's section 5 at T = 2, 4, 40 ms, 10 s, per (law, T): the rows readme_tables
+    prints its reproduction table from (reproduce.paper001_rows: the same scenarios and
+    overrides as `_run`, rms over t > 3 s, max|s| there, eq. (17) with the largest steady-state
+    gain, max|u| and total variation of u over the whole run), cached, so the six 10 s runs are
+    simulated once in a make test, not here and again for the README."""
+    rows = {(r['law'], r['T']): r for r in readme_tables.paper001()}
+    return lambda name, T: {k: np.asarray(v) if isinstance(v, list) else v
+                            for k, v in rows[name.split('_')[1], T].items()}
 
 
 def test_section5_both_laws_track_with_s_in_the_predicted_band(section5):
-    for name, (r, late, rms) in section5.items():
+    for name in ('paper001_dlsmc', 'paper001_dtsmc'):
+        r = section5(name, 0.002)
+        rms = r['rms_error_late']
         assert np.all(rms < 5e-3), (name, rms)  # [rad, rad, m] against references of ~1 rad
         # eq. (17) with the largest steady-state gain; model errors (D^ = 0.95 D ...) and d(t)
         # are outside the band's derivation, so allow a factor 2 (measured: up to 1.6)
-        band = quasi_sliding_band(np.max(r.gain[late], axis=0), 2.0, 0.002)
-        assert np.all(np.max(np.abs(r.s[late]), axis=0) <= 2.0 * band), name
-        assert np.all(np.isfinite(r.u))
+        assert np.all(r['max_abs_s_late'] <= 2.0 * r['band_eq17']), name
+        assert np.all(np.isfinite(r['max_abs_torque']))  # np.max propagates a NaN of any u
 
 
 def test_section5_dtsmc_tracks_better_with_larger_torques(section5):
     """Paper 001: "DTSMC presents a better transient response and smaller tracking error"."""
-    (rl, _, rms_l), (rt, _, rms_t) = section5['paper001_dlsmc'], section5['paper001_dtsmc']
-    assert np.all(rms_t < 0.2 * rms_l)  # measured: ~30x smaller
+    rl, rt = section5('paper001_dlsmc', 0.002), section5('paper001_dtsmc', 0.002)
+    assert np.all(rt['rms_error_late'] < 0.2 * rl['rms_error_late'])  # measured: ~30x smaller
     # "... while the control signal values are high in the first steps" and it chatters more
-    assert np.all(np.max(np.abs(rt.u), axis=0) > np.max(np.abs(rl.u), axis=0))
-    tv = lambda u: np.sum(np.abs(np.diff(u, axis=0)), axis=0)
-    assert np.all(tv(rt.u) > tv(rl.u))
+    # ('chattering': the total variation sum |u(k+1) - u(k)|)
+    assert np.all(rt['max_abs_torque'] > rl['max_abs_torque'])
+    assert np.all(rt['chattering'] > rl['chattering'])
 
 
 @pytest.mark.parametrize('name', ['paper001_dlsmc', 'paper001_dtsmc'])
-def test_section5_longer_sampling_time_tracks_worse(name):
+def test_section5_longer_sampling_time_tracks_worse(name, section5):
     """Figs. 7-8: T = 0.04 s against T = 0.004 s."""
-    _, _, fast = _run(name, 0.004)
-    _, _, slow = _run(name, 0.04)
+    fast = section5(name, 0.004)['rms_error_late']
+    slow = section5(name, 0.04)['rms_error_late']
     assert np.all(slow > 3 * fast), (fast, slow)  # measured: 5-18x (DLSMC), 44-117x (DTSMC)
 
 
