@@ -257,7 +257,8 @@ def test_derived_region_predicts_the_closed_loop_defaults(d, kappa, stable):
 def target_runs():
     """The discrete TVSL's target grid of the README's delay table, both cores: the very runs
     readme_tables prints from (cached, so test_readme's check of that table reuses them)."""
-    return readme_tables.delay_targets_runs()
+    return {(r['delay'], r['kappa']): r for r in readme_tables.delay_targets_runs()
+            if not r['jitter']}
 
 
 @pytest.mark.parametrize('d', [0, 1, 2])
@@ -291,10 +292,10 @@ def test_discrete_tvsl_survives_a_jittering_delay():
     """The real delay one period longer or shorter than declared on 10 % of the steps: never
     diverges; ITAE within 5 % of eq. (12) at a declared d of 0 and 1, within 10 % at 2 (whose
     ITAE without jitter is already +5.2 % at D^/D = 0.8: the README's table)."""
-    seeds = (11, 12, 13)
-    tasks = [dict(law='tvsl_discrete', delay=d, kappa=k, jitter=0.1, seed=seeds[d])
-             for d in (0, 1, 2) for k in (0.8, 1.25)]
-    for r in run_many(study.run_one, tasks):
+    jittered = [r for r in readme_tables.delay_targets_runs() if r['jitter']]  # README's rows
+    assert sorted((r['delay'], r['kappa'], r['jitter']) for r in jittered) == \
+        [(d, k, 0.1) for d in (0, 1, 2) for k in (0.8, 1.25)]
+    for r in jittered:
         assert not r['diverged'], r
         assert np.all(np.abs(r['itae_ratio'] - 1.0) <= (0.05 if r['delay'] < 2 else 0.10)), r
 
