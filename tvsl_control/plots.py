@@ -102,9 +102,11 @@ def plot_series(series: dict, names, out_dir, limits=None, label: str = '', pris
                     for sgn in (1, -1):
                         ax.axhline(sgn * lim, color='r', ls='--', lw=0.8,
                                    label=lim_name if sgn > 0 else None)
-            for k, x0 in enumerate(starts):
-                ax.axvline(x0, color='0.5', ls=':', lw=0.8,
-                           label='motion start' if k == 0 else None)
+            if len(starts):
+                # one collection for every start: an axvline each (21 motions x 18 axes)
+                # was a tenth of --plot's time
+                ax.vlines(starts, 0, 1, transform=ax.get_xaxis_transform(), colors='0.5',
+                          linestyles=':', lw=0.8, label='motion start')
             ax.set_ylabel(f'{names[i]}\n{ylabel}')
             ax.grid(True, alpha=0.3)
             ax.legend(loc='upper right', fontsize=7)

@@ -1,11 +1,10 @@
 """Fast, crash-tolerant reading of rosbag2 MCAP bags into numpy arrays.
 
-``read_bag(directory)`` indexes every message of the bag without decoding it: top-level MCAP
-records are walked once, chunks are located, and the message positions inside each chunk are
-taken from the chunk's message-index records (vectorised), with only the gaps between indexed
-messages (schemas, channels, unindexed messages) parsed record by record. No summary section
-is needed, so a bag whose writer was killed reads up to its last complete chunk; a cut
-record at the end is ignored.
+``read_bag(directory)`` indexes every message of the bag without decoding it
+(tvsl_control.bag.mcap_file walks the MCAP records, tvsl_control.bag.inflate decompresses
+and checks the chunks ahead of it); ``iter_windows`` gives the bag as consecutive windows of
+whole chunks, in bounded memory. A bag whose writer was killed reads up to its last complete
+chunk.
 
 Typed accessors decode CDR without a per-message Python loop: the messages of one stream
 share their CDR layout (same joint names, same array lengths), so one message is parsed as a
@@ -13,7 +12,7 @@ template, every message with the same length is compared with it on the bytes th
 the layout (string lengths and contents, sequence counts; never padding), and the numeric
 fields of all matching messages are gathered with numpy at fixed offsets. Messages that do
 not match start a new template (tvsl_control.wire owns each type's layout and this column
-decoder; this module finds the messages and assembles the columns of a topic).
+decoder; this module assembles the columns of a topic).
 
 Accessors:
   * sensor_msgs/msg/JointState      -> JointStates(stamp, log_time, names, position, velocity,
@@ -26,10 +25,7 @@ does not carry (e.g. an empty effort) is NaN.
 """
 from __future__ import annotations
 
-import mmap
 import os
-import struct
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, NamedTuple, Optional, Union
@@ -37,27 +33,14 @@ from typing import Any, Callable, Iterable, Iterator, NamedTuple, Optional, Unio
 import numpy as np
 
 from ..wire import clock as _clock, float64_multi_array as _fma, joint_state as _js
-from ..wire.cdr import BATCH as _BATCH, DecodeError, block as _block, column as _column, \
-    gather as _gather
+from ..wire.cdr import DecodeError
 from . import metadata as _metadata
 from .errors import BagError
-
-MAGIC = b'\x89MCAP0\r\n'
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
-OP_MESSAGE_INDEX, OP_DATA_END = 7, 15
-_KNOWN_OPS = set(range(1, 16))
+from .mcap_file import McapFile as _McapFile, windows as _windows
 
 JOINT_STATE = _js.TYPE
 FLOAT64_MULTI_ARRAY = _fma.TYPE
 CLOCK = _clock.TYPE
-
-_RELEASE_BYTES = 64 << 20     # drop mapped file pages from this process every so many bytes
-_PAGE = mmap.PAGESIZE
-
-_u16 = struct.Struct('<H').unpack_from
-_u32 = struct.Struct('<I').unpack_from
-_u64 = struct.Struct('<Q').unpack_from
-
 
 # ============================================================== public data types
 
@@ -113,393 +96,6 @@ class ClockTimes:
 
     def __len__(self) -> int:
         return len(self.log_time)
-
-
-# ============================================================== MCAP indexing
-
-def _string(buf, p: int, end: int) -> tuple[str, int]:
-    if p + 4 > end:
-        raise ValueError('string past record end')
-    n = _u32(buf, p)[0]
-    q = p + 4 + n
-    if q > end:
-        raise ValueError('string past record end')
-    return bytes(buf[p + 4:q]).decode('utf-8'), q
-
-
-def _decompressor(name: str) -> Callable[[bytes, int], bytes]:
-    if name == 'zstd':
-        for module in ('compression.zstd', 'backports.zstd'):
-            try:
-                mod = __import__(module, fromlist=['decompress'])
-                return lambda data, size, _m=mod: _m.decompress(data)
-            except ImportError:
-                pass
-        try:
-            import zstandard
-            return lambda data, size: zstandard.ZstdDecompressor().decompress(
-                data, max_output_size=size)
-        except ImportError:
-            pass
-        raise BagError('bag uses zstd chunk compression but no zstd module is installed')
-    if name == 'lz4':
-        try:
-            import lz4.frame
-        except ImportError:
-            raise BagError('bag uses lz4 chunk compression but lz4 is not installed') from None
-        return lambda data, size: lz4.frame.decompress(data)
-    raise BagError(f'unsupported chunk compression {name!r}')
-
-
-class _McapFile:
-    """Message positions, channels and schemas of one .mcap file."""
-
-    def __init__(self, path: Path, verify_crc: bool = True, index: bool = True):
-        self.path = path
-        self.schemas: dict[int, tuple[str, str, bytes]] = {}
-        self.channels: dict[int, tuple[str, str, int, dict]] = {}
-        self.complete = False       # DataEnd (so a summary) reached
-        self.truncated = False      # a record was cut
-        self.profile = ''
-        try:
-            size = path.stat().st_size
-        except OSError as exc:
-            raise BagError(f'{path}: {exc.strerror}') from None
-        if size < len(MAGIC) + 9:
-            raise BagError(f'{path}: empty or truncated to nothing ({size} bytes)')
-        with open(path, 'rb') as handle:
-            self._mmap = mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ)
-        buf = self._mmap
-        if buf[:len(MAGIC)] != MAGIC:
-            raise BagError(f'{path}: not an MCAP file (bad magic)')
-        self.size = size
-        self._extra = extra = bytearray()   # decompressed chunks, addressed after the file
-        if not index:                       # streaming: `_windows` walks it
-            self.arena = buf
-            return
-        positions = list(self._walk(verify_crc))
-        self._extra = None                  # copied into the arena below, or never used
-        if extra:
-            arena = bytearray(buf)
-            arena += extra
-            self.arena = bytes(arena)
-            try:
-                self._mmap.close()
-            except BufferError:
-                pass
-            self._mmap = None
-        else:
-            self.arena = buf
-        self.u8 = np.frombuffer(self.arena, dtype=np.uint8)
-        pos = np.concatenate(positions) if positions else np.zeros(0, np.int64)
-        self._index_messages(pos)
-
-    # -------------------------------------------------- top level
-
-    def _walk(self, verify_crc: bool) -> Iterator[np.ndarray]:
-        """Message positions, chunk by chunk in file order (a chunk's once its message
-        indexes are read). Compressed chunks are decompressed into ``self._extra`` and
-        addressed from ``self.size`` on; a caller may swap in a new ``_extra`` between two
-        yields (the streaming reader does, so it holds one window's chunks at a time)."""
-        buf, size = self._mmap, self.size
-        p = len(MAGIC)
-        released = 0
-        first = True
-        last_chunk: Optional[dict] = None
-        while True:
-            if p + 9 > size:
-                self.truncated = p != size
-                break
-            op = buf[p]
-            length = _u64(buf, p + 1)[0]
-            body = p + 9
-            end = body + length
-            if end > size:
-                self.truncated = True
-                break
-            if op == 0:
-                # zero fill after a crash (allocated but never written): end of data
-                self.truncated = True
-                break
-            if op not in _KNOWN_OPS and op < 0x80:
-                raise BagError(f'{self.path}: corrupt data at byte {p} (opcode {op:#x})')
-            try:
-                if first:
-                    if op != OP_HEADER:
-                        raise BagError(f'{self.path}: corrupt (first record is not a header)')
-                    self.profile, _ = _string(buf, body, end)
-                    first = False
-                elif op == OP_CHUNK:
-                    if last_chunk is not None:
-                        yield self._chunk_messages(last_chunk)
-                    last_chunk = self._chunk(buf, body, end, size, verify_crc, self._extra)
-                elif op == OP_MESSAGE_INDEX:
-                    if last_chunk is not None:
-                        channel = _u16(buf, body)[0]
-                        n = _u32(buf, body + 2)[0]
-                        if body + 6 + n > end or n % 16:
-                            raise ValueError('bad message index')
-                        pairs = np.frombuffer(buf, dtype='<u8', count=n // 8, offset=body + 6)
-                        last_chunk['index'].append((channel, pairs[1::2].astype(np.int64)))
-                elif op == OP_SCHEMA:
-                    self._schema(buf, body, end)
-                elif op == OP_CHANNEL:
-                    self._channel(buf, body, end)
-                elif op == OP_MESSAGE:
-                    if last_chunk is not None:   # its indexes are complete: keep file order
-                        yield self._chunk_messages(last_chunk)
-                        last_chunk = None
-                    yield np.array([p], dtype=np.int64)
-                elif op in (OP_DATA_END, OP_FOOTER):
-                    self.complete = op == OP_DATA_END
-                    break
-            except (ValueError, struct.error, UnicodeDecodeError) as exc:
-                raise BagError(f'{self.path}: corrupt record at byte {p} ({exc})') from None
-            p = end
-            if p - released >= _RELEASE_BYTES:
-                self.release(released, p)
-                released = p
-        if first:
-            raise BagError(f'{self.path}: truncated to nothing (no complete header)')
-        if last_chunk is not None:
-            yield self._chunk_messages(last_chunk)
-
-    def _schema(self, buf, body: int, end: int) -> None:
-        sid = _u16(buf, body)[0]
-        name, q = _string(buf, body + 2, end)
-        encoding, q = _string(buf, q, end)
-        n = _u32(buf, q)[0]
-        if q + 4 + n > end:
-            raise ValueError('schema data past record end')
-        self.schemas[sid] = (name, encoding, bytes(buf[q + 4:q + 4 + n]))
-
-    def _channel(self, buf, body: int, end: int) -> None:
-        cid, sid = struct.unpack_from('<HH', buf, body)
-        topic, q = _string(buf, body + 4, end)
-        encoding, q = _string(buf, q, end)
-        n = _u32(buf, q)[0]
-        q += 4
-        mend = q + n
-        if mend > end:
-            raise ValueError('channel metadata past record end')
-        meta = {}
-        while q < mend:
-            key, q = _string(buf, q, mend)
-            value, q = _string(buf, q, mend)
-            meta[key] = value
-        self.channels[cid] = (topic, encoding, sid, meta)
-
-    def _chunk(self, buf, body: int, end: int, size: int, verify_crc: bool,
-               extra: bytearray) -> dict:
-        _start, _end, usize = struct.unpack_from('<QQQ', buf, body)
-        crc = _u32(buf, body + 24)[0]
-        compression, q = _string(buf, body + 28, end)
-        rlen = _u64(buf, q)[0]
-        data_start = q + 8
-        data_end = data_start + rlen
-        if data_end > end:
-            raise ValueError('chunk records past record end')
-        if compression:
-            raw = _decompressor(compression)(bytes(buf[data_start:data_end]), usize)
-            if len(raw) != usize:
-                raise ValueError('decompressed size mismatch')
-            if verify_crc and crc and zlib.crc32(raw) != crc:
-                raise BagError(f'{self.path}: corrupt chunk at byte {body - 9} (CRC mismatch)')
-            data_start = size + len(extra)
-            extra += raw
-            data_end = data_start + len(raw)
-            source = None
-        else:
-            if verify_crc and crc and zlib.crc32(memoryview(buf)[data_start:data_end]) != crc:
-                raise BagError(f'{self.path}: corrupt chunk at byte {body - 9} (CRC mismatch)')
-            source = buf
-        return {'start': data_start, 'end': data_end, 'index': [], 'raw': raw if compression
-                else None, 'source': source, 'file_pos': body - 9}
-
-    # -------------------------------------------------- inside chunks
-
-    def _chunk_messages(self, chunk: dict) -> np.ndarray:
-        """Absolute (arena) positions of the message records of one chunk."""
-        start, end = chunk['start'], chunk['end']
-        if chunk['raw'] is not None:
-            local, base = chunk['raw'], start
-        else:
-            local, base = chunk['source'], 0
-        u8 = np.frombuffer(local, dtype=np.uint8)
-        try:
-            indexed = (np.concatenate([off for _, off in chunk['index']]) + start
-                       if chunk['index'] else np.zeros(0, np.int64))
-            if len(indexed):
-                indexed = np.sort(indexed)
-                if np.any(indexed[1:] == indexed[:-1]):
-                    indexed = np.unique(indexed)
-                rel = indexed - base
-                if rel[0] < start - base or rel[-1] + 9 > end - base:
-                    raise ValueError
-                if not np.all(u8[rel] == OP_MESSAGE):
-                    raise ValueError
-                lengths = _gather(u8, rel + 1, '<u8').astype(np.int64)
-                if np.any(lengths < 22):
-                    raise ValueError
-                ends = indexed + 9 + lengths
-                if ends[-1] > end or np.any(ends[:-1] > indexed[1:]):
-                    raise ValueError
-                gap_starts = np.concatenate(([start], ends))
-                gap_ends = np.concatenate((indexed, [end]))
-            else:
-                raise ValueError
-        except ValueError:
-            indexed = np.zeros(0, np.int64)
-            gap_starts = np.array([start])
-            gap_ends = np.array([end])
-        found: list[int] = []
-        for g in np.nonzero(gap_ends > gap_starts)[0]:
-            self._scan(local, base, int(gap_starts[g]), int(gap_ends[g]), found, chunk)
-        if found:
-            indexed = np.sort(np.concatenate((indexed, np.array(found, dtype=np.int64))))
-        return indexed
-
-    def _scan(self, local, base: int, p: int, end: int, found: list, chunk: dict) -> None:
-        """Parses records in [p, end) (arena addresses) of one chunk, one by one."""
-        while p < end:
-            q = p - base
-            if p + 9 > end:
-                raise BagError(f'{self.path}: corrupt chunk at byte {chunk["file_pos"]}')
-            op = local[q]
-            length = _u64(local, q + 1)[0]
-            rec_end = p + 9 + length
-            if rec_end > end:
-                raise BagError(f'{self.path}: corrupt chunk at byte {chunk["file_pos"]}')
-            try:
-                if op == OP_MESSAGE:
-                    if length < 22:
-                        raise ValueError('short message record')
-                    found.append(p)
-                elif op == OP_SCHEMA:
-                    self._schema(local, q + 9, rec_end - base)
-                elif op == OP_CHANNEL:
-                    self._channel(local, q + 9, rec_end - base)
-                else:
-                    raise ValueError(f'record {op:#x} inside a chunk')
-            except (ValueError, struct.error, UnicodeDecodeError) as exc:
-                raise BagError(f'{self.path}: corrupt chunk at byte {chunk["file_pos"]} '
-                               f'({exc})') from None
-            p = rec_end
-
-    def _index_messages(self, pos: np.ndarray) -> None:
-        u8 = self.u8
-        if len(pos) == 0:
-            self.channel_ids = np.zeros(0, np.uint16)
-            self.log_time = np.zeros(0, np.int64)
-            self.data_pos = np.zeros(0, np.int64)
-            self.data_len = np.zeros(0, np.int64)
-            return
-        # one gather of the record header [length u64, channel u16, sequence u32, log time
-        # u64] instead of three: each gather pass costs ~35 ns per message, whatever its width
-        M = len(pos)
-        self.data_len = np.empty(M, np.int64)
-        self.channel_ids = np.empty(M, np.uint16)
-        self.log_time = np.empty(M, np.int64)
-        for b in range(0, M, _BATCH * 16):
-            at = pos[b:b + _BATCH * 16]
-            head = _block(u8, at + 1, 22)
-            self.data_len[b:b + len(at)] = _column(head, 0, '<u8').astype(np.int64) - 22
-            self.channel_ids[b:b + len(at)] = _column(head, 8, '<u2')
-            self.log_time[b:b + len(at)] = _column(head, 14, '<u8').astype(np.int64)
-            self.release_span(at, 31)
-        pos += 31             # in place: pos is ours, and 8 bytes a message add up
-        self.data_pos = pos
-        present = np.nonzero(np.bincount(self.channel_ids))[0].tolist()
-        unknown = set(present) - set(self.channels)
-        if unknown:
-            raise BagError(f'{self.path}: messages on undeclared channel(s) {sorted(unknown)}')
-
-    def release(self, lo: int, hi: int) -> None:
-        """Drop the mapped pages of bytes [lo, hi) from this process (MADV_DONTNEED). They
-        stay in the page cache and come back on the next access, so this changes nothing but
-        the resident size: without it, reading a bag maps all of it (2.4 GB for a 1-hour
-        1 kHz pipeline bag) into the reader's RSS."""
-        m = self._mmap
-        if m is None or not hasattr(m, 'madvise') or not hasattr(mmap, 'MADV_DONTNEED'):
-            return
-        lo = max(0, int(lo)) // _PAGE * _PAGE
-        hi = min(int(hi), len(m))
-        if hi > lo:
-            try:
-                m.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
-            except (OSError, ValueError):
-                pass
-
-    def release_span(self, pos: np.ndarray, width: int) -> None:
-        """`release` the byte range spanned by records at sorted-ish positions `pos`."""
-        if len(pos) and self._mmap is not None:
-            self.release(int(pos.min()), int(pos.max()) + width)
-
-    def data(self, i: int) -> bytes:
-        a = int(self.data_pos[i])
-        return bytes(self.arena[a:a + int(self.data_len[i])])
-
-    def close(self) -> None:
-        self.u8 = None
-        if isinstance(self.arena, mmap.mmap):
-            try:
-                self.arena.close()
-            except BufferError:
-                pass
-        self.arena = None
-
-
-class _Window(_McapFile):
-    """The messages at positions `pos` of an open `_McapFile`, indexed like a file of their
-    own so that `Bag` decodes them with the same code. Shares the parent's schemas and
-    channels; closing it leaves the parent open."""
-
-    def __init__(self, parent: _McapFile, pos: np.ndarray, extra: Optional[bytearray]):
-        self.path = parent.path
-        self.schemas, self.channels = parent.schemas, parent.channels
-        self.complete, self.truncated, self.profile = False, False, parent.profile
-        if extra is None:               # uncompressed chunks: addresses are file offsets
-            self._mmap, self.arena = parent._mmap, parent._mmap
-        else:                           # decompressed chunks: addresses from parent.size on
-            self._mmap, self.arena = None, extra
-            pos = pos - parent.size
-        self.u8 = np.frombuffer(self.arena, dtype=np.uint8)
-        self._index_messages(pos)
-
-    def close(self) -> None:
-        self.u8 = self.arena = self._mmap = None
-
-
-def _windows(f: _McapFile, verify_crc: bool, window_messages: int) -> Iterator[_Window]:
-    """`f`'s messages as consecutive windows of whole chunks, about `window_messages` each.
-    A window holds either file-addressed or decompressed messages, never both."""
-    f._extra = bytearray()
-    parts: list[np.ndarray] = []
-    count = 0
-    kind = False
-
-    def flush():
-        window = _Window(f, np.concatenate(parts), f._extra if kind else None)
-        if kind:
-            # every chunk in the arena is in this window (the walk decompresses the next
-            # chunk only after yielding this one): the next window gets a new arena
-            f._extra = bytearray()
-        return window
-    for pos in f._walk(verify_crc):
-        if not len(pos):
-            continue
-        k = bool(pos[0] >= f.size)
-        if parts and k != kind:
-            yield flush()
-            parts, count = [], 0
-        kind = k
-        parts.append(pos)
-        count += len(pos)
-        if count >= window_messages:
-            yield flush()
-            parts, count = [], 0
-    if parts:
-        yield flush()
 
 
 # ============================================================== CDR columns

@@ -8,6 +8,8 @@ and the peak RSS is the child's alone (os.wait4). Worker modes of this module::
     python -m tvsl_control.bench.bag_figures phases BAG       # whole-bag path, phases, JSON
     python -m tvsl_control.bench.bag_figures streamed BAG     # streamed report, profile, JSON
     python -m tvsl_control.bench.bag_figures mcap BAG LIMIT   # baseline decode, JSON
+    python -m tvsl_control.bench.bag_figures inline ARGS...   # itae_report ARGS, chunks
+                                                              # decompressed inline
     python -m tvsl_control.bench.bag_figures update [--quick] # the 21-motion figure, spliced
 """
 from __future__ import annotations
@@ -58,7 +60,8 @@ def run_child(args: list) -> dict:
     if p.returncode != 0:
         raise RuntimeError(f'{args} failed with {p.returncode}')
     return {'wall': wall, 'maxrss_mb': ru.ru_maxrss / 1024.0, 'anon_mb': peak_anon[0] / 1024.0,
-            'user': ru.ru_utime, 'sys': ru.ru_stime, 'stdout': out.decode(errors='replace')}
+            'user': ru.ru_utime, 'sys': ru.ru_stime, 'majflt': ru.ru_majflt,
+            'inblock': ru.ru_inblock, 'stdout': out.decode(errors='replace')}
 
 
 # ---------------------------------------------------------------- worker modes
@@ -92,13 +95,16 @@ def _phases(bag_path: str) -> dict:
     return {'marks': marks}
 
 
-def _streamed(bag_path: str) -> dict:
-    """`summarize_bag` under cProfile: where the streamed report's time goes."""
+def _streamed(bag_path: str, inline: bool = False) -> dict:
+    """`summarize_bag` under cProfile (the main thread's profile): where the streamed
+    report's time goes; `inline`: chunks decompressed in the walk's thread."""
     import cProfile
     import io
     import pstats
 
+    from ..bag import inflate
     from ..report import report, summarize_bag
+    inflate.READ_AHEAD = not inline
     prof = cProfile.Profile()
     t0 = time.perf_counter()
     prof.enable()
@@ -149,7 +155,12 @@ def _main(argv) -> int:
     if mode == 'phases':
         print(json.dumps(_phases(argv[1])))
     elif mode == 'streamed':
-        print(json.dumps(_streamed(argv[1])))
+        print(json.dumps(_streamed(argv[1], inline='--inline' in argv[2:])))
+    elif mode == 'inline':
+        from ..bag import inflate
+        from ..cli import itae_report
+        inflate.READ_AHEAD = False
+        return itae_report.main(argv[1:])
     elif mode == 'mcap':
         print(json.dumps(_mcap_baseline(argv[1], int(argv[2]))))
     else:
@@ -215,6 +226,9 @@ def itae_report_figure(ctx) -> Result:
     for name, t, r, a in phases:
         lines.append(f'| {name} | {t - prev:.2f} | {r:.0f} | {a:.0f} |')
         prev = t
+    from .bag_zstd import zstd_rows
+    z_rows, z_details = zstd_rows(ctx, duration, bagdir, run_child)
+    rows += z_rows
     b0 = json.loads(base[0]['stdout'])
     touch = run_child(['-c', 'import numpy as np, time; t = time.perf_counter(); '
                        'a = np.ones(1 << 27); print(time.perf_counter() - t)'])
@@ -271,7 +285,7 @@ Earlier changes to the reader, kept: each batch of messages gathered once for th
 and all fields, the record headers once; mapped pages of the bag dropped from the resident
 set behind the walk (`MADV_DONTNEED`: they stay in the page cache); no unused per-message
 copies. Before those, on the 1-hour bag: 16.8 s wall, 5.1 GB peak RSS.
-"""
+""" + z_details
     return Result(rows, details)
 
 
@@ -338,7 +352,7 @@ def _compare_alone(multi_bag: str, specs, tmpdir: str) -> dict:
 def itae_report_motions_figure(ctx) -> Result:
     from .bagfile import MotionSpec, write_motions_bag
     duration = 360.0 if ctx.quick else 3600.0
-    repeat = 3
+    repeat = 5
     specs = motion_specs(duration)
     multi = os.path.join(ctx.tmpdir, 'motions_bag')
     single = os.path.join(ctx.tmpdir, 'single_bag')
@@ -353,6 +367,10 @@ def itae_report_motions_figure(ctx) -> Result:
     other_json = os.path.join(ctx.tmpdir, 'other.json')
     cli = ['-m', 'tvsl_control.cli.itae_report']
     runs, singles, plots = [], [], []
+    # one untimed run of each first: the bag just written may be partly out of the page
+    # cache (the other bag was written after it), and a run that reads it from disk
+    # waits for I/O that its CPU time does not show (inblock and major faults below)
+    warm = [run_child([*cli, b, '--json', other_json, '--overwrite']) for b in (multi, single)]
     for i in range(repeat):        # alternating, so that load drifts hit both alike
         runs.append(run_child([*cli, multi, '--json', out_json, '--overwrite']))
         singles.append(run_child([*cli, single, '--json', other_json, '--overwrite']))
@@ -373,12 +391,15 @@ def itae_report_motions_figure(ctx) -> Result:
     med, p99 = median_p99(wall)
     smed, sp99 = median_p99(swall)
     ratio = med / smed
+    pair = float(np.median(wall / swall))      # pair by pair: the steadier under load
+    io = {k: [(r['inblock'], r['majflt']) for r in v]
+          for k, v in (('warm-up', warm), ('21 motions', runs), ('single', singles))}
     rows = [
         Row('itae_report motions', f'whole CLI, {label} bag of 21 motions (20 new targets, '
             '1 restart), child process', med, p99, 's',
             f'the same CLI on a single-motion {label} bag', smed, sp99,
             '<= 1.2x the single-motion bag', ratio <= 1.2, samples=repeat,
-            note=f'ratio {ratio:.2f}'),
+            note=f'ratio {ratio:.2f} (pair by pair {pair:.2f})'),
         Row('itae_report motions', 'CPU time (user + system) of that process', *median_p99(cpu),
             's', 'the single-motion bag', *median_p99(scpu), '<= 1.2x the single-motion bag',
             float(np.median(cpu) / np.median(scpu)) <= 1.2, samples=repeat,
@@ -416,9 +437,12 @@ before motion {RESTART_AT + 1} (stamps from 0 again) -- and one single motion of
 messages). `python -m tvsl_control.cli.itae_report BAG --json FILE` runs {repeat} times on
 each, alternating, as a child process (wall time from the parent, CPU time and peak RSS from
 `os.wait4`), and twice with `--plot DIR` on the 21-motion bag. Time ratio 21-motion /
-single-motion bag: wall {ratio:.2f}, CPU {np.median(cpu) / np.median(scpu):.2f} (the CPU time is
+single-motion bag: wall {ratio:.2f} (median of the pairwise ratios {pair:.2f}), CPU
+{np.median(cpu) / np.median(scpu):.2f} (the CPU time is
 the steadier of the two when other work shares the cores: load average
-{os.getloadavg()[0]:.1f} at the end of this figure on 2 cores). The report printed {rows_printed} motion row
+{os.getloadavg()[0]:.1f} at the end of this figure on 2 cores). Blocks read from disk and major
+page faults per run (inblock, majflt): {'; '.join(f'{k} {v}' for k, v in io.items())}; each
+bag had one untimed run first, so the timed runs read it from the page cache. The report printed {rows_printed} motion row
 blocks; the causes found: {', '.join(f'{c} x{causes.count(c)}' for c in dict.fromkeys(causes))}.
 
 Equality: each motion of the 21-motion bag is compared with a bag holding that motion alone

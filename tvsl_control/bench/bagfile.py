@@ -8,6 +8,11 @@ are exactly what :mod:`tvsl_control.wire` encodes (checked on a sample of messag
 container is :class:`tvsl_control.bag.writer.BagWriter`'s. Encoding message by message
 through tvsl_control.wire would take longer than the benchmark itself, so each stream is encoded once
 as a template and the numbers are written into copies of it with numpy.
+
+``write_pipeline_bag(..., container='zstd')`` writes the same messages with the mcap library's
+own writer (``mcap.writer.Writer``) the way ``ros2 bag record -s mcap`` does: zstd chunks of
+768 KiB uncompressed (``mcap::McapWriterOptions`` defaults, which rosbag2's MCAP storage uses),
+message indexes and the summary, plus rosbag2's ``metadata.yaml`` beside the file.
 """
 from __future__ import annotations
 
@@ -17,7 +22,8 @@ import numpy as np
 
 from ..wire import float64_multi_array, joint_state
 from ..bag.from_run import COMMANDS, REFERENCE, SLIDING, STATES
-from ..bag.writer import BagWriter
+from ..bag import definitions, metadata
+from ..bag.writer import DEFAULT_CHUNK_SIZE, BagWriter
 
 NAMES = ('joint1', 'joint2', 'joint3')
 _BLOCK = 20000
@@ -68,6 +74,79 @@ class _CommandStream:
         return buf
 
 
+class _ZstdBag:
+    """A bag directory written by ``mcap.writer.Writer`` itself with zstd chunks (what
+    rosbag2's MCAP storage writes with its default options), with BagWriter's interface
+    (add_topic, write, a context manager) so the generators below feed either. Only the
+    metadata.yaml beside it comes from this package (rosbag2 writes one too)."""
+
+    def __init__(self, directory):
+        from pathlib import Path
+
+        from mcap.writer import CompressionType, Writer
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        for old in self.directory.glob('*.mcap'):
+            old.unlink()
+        self.relative_file = f'{self.directory.name}_0.mcap'
+        self._stream = open(self.directory / self.relative_file, 'wb')
+        # the C++ writer's DefaultChunkSize (1024 * 768); CompressionLevel::Default is zstd
+        # level 1 there, the Python writer compresses at zstandard's default (3): the reader
+        # decompresses both at the same speed, the file is a little smaller here
+        self._mcap = Writer(self._stream, chunk_size=DEFAULT_CHUNK_SIZE,
+                            compression=CompressionType.ZSTD)
+        self._mcap.start(profile='ros2', library='rosbag2 (mcap python writer)')
+        self._topics: dict = {}
+        self._schemas: dict = {}
+        self._start = self._end = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.finish()
+
+    def add_topic(self, name: str, type_name: str) -> None:
+        if type_name not in self._schemas:
+            encoding, text = definitions.message_definition(type_name)
+            self._schemas[type_name] = self._mcap.register_schema(type_name, encoding,
+                                                                  text.encode())
+        digest = definitions.type_description_hash(type_name)
+        channel = self._mcap.register_channel(
+            name, 'cdr', self._schemas[type_name],
+            {'offered_qos_profiles': metadata.qos_profiles_yaml([]), 'topic_type_hash': digest})
+        self._topics[name] = {'name': name, 'type': type_name, 'channel': channel,
+                              'type_description_hash': digest, 'count': 0}
+
+    def write(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        t = self._topics[topic]
+        t['count'] += 1
+        self._mcap.add_message(t['channel'], log_time_ns, data, log_time_ns, t['count'])
+        if self._start is None:
+            self._start = log_time_ns
+        self._end = log_time_ns
+
+    def finish(self) -> None:
+        topics = [{'name': t['name'], 'type': t['type'], 'serialization_format': 'cdr',
+                   'offered_qos_profiles': [], 'type_description_hash':
+                   t['type_description_hash'], 'message_count': t['count']}
+                  for t in self._topics.values()]
+        info = metadata.build_metadata(relative_file=self.relative_file, topics=topics,
+                                       start_ns=self._start, end_ns=self._end)
+        self._mcap.add_metadata('rosbag2', {'serialized_metadata': metadata.dump_yaml(info)})
+        self._mcap.finish()
+        self._stream.close()
+        metadata.write_metadata(self.directory, info)
+
+
+def _container(directory, container: str):
+    if container == 'bagwriter':
+        return BagWriter(directory, overwrite=True)
+    if container == 'zstd':
+        return _ZstdBag(directory)
+    raise ValueError(f"container must be 'bagwriter' or 'zstd', not {container!r}")
+
+
 def _signals(k: np.ndarray, T: float):
     t = k * T
     w = np.array([1.0, 1.0, 1.0])
@@ -82,8 +161,10 @@ def _signals(k: np.ndarray, T: float):
 
 
 def write_pipeline_bag(directory, *, duration: float = 3600.0, rate: float = 1000.0,
-                       check: int = 50) -> int:
+                       check: int = 50, container: str = 'bagwriter') -> int:
     """Write the bag (see the module docstring); returns the number of messages.
+    `container`: 'bagwriter' (the package's BagWriter, uncompressed chunks) or 'zstd' (the
+    mcap library's writer with rosbag2's default zstd chunks).
 
     `check` messages of each stream are re-encoded with tvsl_control.wire and compared byte for byte.
     """
@@ -96,7 +177,7 @@ def write_pipeline_bag(directory, *, duration: float = 3600.0, rate: float = 100
     count = 0
     rng = np.random.default_rng(0)
     sample = set(rng.integers(0, N, check).tolist()) if check else set()
-    with BagWriter(directory, overwrite=True) as bag:
+    with _container(directory, container) as bag:
         bag.add_topic(STATES, 'sensor_msgs/msg/JointState')
         bag.add_topic(COMMANDS, 'std_msgs/msg/Float64MultiArray')
         bag.add_topic(REFERENCE, 'sensor_msgs/msg/JointState')

@@ -1,0 +1,215 @@
+"""The reader on bags as ``ros2 bag record -s mcap`` writes them: zstd chunks of 768 KiB written
+by the mcap library's own writer (the bench's generator), checked against independent readers
+(mcap + mcap-ros2-support, rosbags), against the same messages in uncompressed chunks, and on
+damaged and truncated files. The chunks are decompressed in a background thread
+(tvsl_control.bag.inflate): these tests also hold that thread to its promises (same bytes,
+errors where the walk meets them, no thread left behind)."""
+from __future__ import annotations
+
+import struct
+import threading
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.rosbag2 import Reader as RosbagsReader
+
+from tvsl_control.bag.errors import BagError
+from tvsl_control.bag.reader import iter_windows, read_bag
+from tvsl_control.bench.bagfile import write_pipeline_bag
+from tvsl_control.report import summarize_bag
+
+STATES, REFERENCE = '/joint_states', '/smc_controller/reference'
+SECONDS = 12.0          # 48 k messages: about 9 chunks of 768 KiB, several reader windows
+
+
+@pytest.fixture(scope='module')
+def bags(tmp_path_factory):
+    root = tmp_path_factory.mktemp('zstd')
+    n = write_pipeline_bag(root / 'zstd', duration=SECONDS, container='zstd', check=20)
+    m = write_pipeline_bag(root / 'plain', duration=SECONDS, container='bagwriter', check=0)
+    assert n == m == 4 * int(SECONDS * 1000)
+    return root / 'zstd', root / 'plain'
+
+
+def _file(d):
+    return next(d.glob('*.mcap'))
+
+
+def _chunks(path):
+    """(file offset, compression, compressed size) of every chunk, from mcap's summary."""
+    with open(path, 'rb') as fh:
+        summary = make_reader(fh).get_summary()
+    return [(c.chunk_start_offset, c.compression, c.compressed_size)
+            for c in summary.chunk_indexes]
+
+
+def _inflate_threads():
+    return [t for t in threading.enumerate() if t.name == 'mcap-inflate']
+
+
+def test_the_generated_bag_is_what_rosbag2_writes(bags):
+    """zstd chunks of the C++ writer's default size (rosbag2's), every chunk compressed, and
+    a metadata.yaml that rosbags opens with the right counts."""
+    zstd, _ = bags
+    chunks = _chunks(_file(zstd))
+    assert len(chunks) >= 5 and {c for _, c, _ in chunks} == {'zstd'}
+    with open(_file(zstd), 'rb') as fh:
+        summary = make_reader(fh).get_summary()
+    sizes = [c.uncompressed_size for c in summary.chunk_indexes[:-1]]
+    # the writer closes a chunk once it passes 768 KiB: by less than one message
+    assert all(768 * 1024 < s < 768 * 1024 + 400 for s in sizes)
+    with RosbagsReader(zstd) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts == {t: int(SECONDS * 1000) for t in
+                      (STATES, REFERENCE, '/smc_controller/sliding',
+                       '/effort_controller/commands')}
+
+
+def test_zstd_bag_reads_as_mcap_ros2_support_decodes_it(bags):
+    """Every /joint_states message: stamp, position, velocity, effort against mcap's own
+    reader and mcap-ros2-support's decoder (exact: the same float64 bytes)."""
+    zstd, _ = bags
+    stamp, pos, vel, eff, log = [], [], [], [], []
+    with open(_file(zstd), 'rb') as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, _, message, msg in reader.iter_decoded_messages(topics=[STATES]):
+            stamp.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+            pos.append(msg.position)
+            vel.append(msg.velocity)
+            eff.append(msg.effort)
+            log.append(message.log_time)
+    with read_bag(zstd) as bag:
+        js = bag.joint_states(STATES)
+        np.testing.assert_array_equal(js.stamp_ns, stamp)
+        np.testing.assert_array_equal(js.log_time_ns, log)
+        np.testing.assert_array_equal(js.position, np.array(pos))
+        np.testing.assert_array_equal(js.velocity, np.array(vel))
+        np.testing.assert_array_equal(js.effort, np.array(eff))
+    assert not _inflate_threads()
+
+
+@pytest.mark.parametrize('window_messages', [1, 5000, 10**7])
+def test_windows_of_the_zstd_bag_equal_the_uncompressed_bag(bags, window_messages):
+    """The same messages in zstd chunks and in uncompressed ones give the same columns,
+    window by window (1 message: a window per chunk; 10**7: the whole bag in one)."""
+    zstd, plain = bags
+
+    def columns(d):
+        out = {STATES: [], REFERENCE: [], '/effort_controller/commands': []}
+        windows = 0
+        for w in iter_windows(d, window_messages=window_messages):
+            windows += 1
+            out[STATES].append(w.joint_states(STATES).position)
+            out[REFERENCE].append(w.joint_states(REFERENCE).velocity)
+            out['/effort_controller/commands'].append(
+                w.float64_multi_array('/effort_controller/commands').data)
+        return {k: np.concatenate(v) for k, v in out.items()}, windows
+    a, wa = columns(zstd)
+    b, _ = columns(plain)
+    assert len(a[STATES]) == int(SECONDS * 1000)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    if window_messages == 1:
+        assert wa == len(_chunks(_file(zstd)))
+    assert not _inflate_threads()
+
+
+def test_report_of_the_zstd_bag_equals_the_uncompressed_one(bags):
+    """The report's numbers do not depend on the container: bit for bit."""
+    zstd, plain = bags
+    a, b = summarize_bag(zstd), summarize_bag(plain)
+    assert len(a) == len(b) == 1
+    for f in ('itae', 'max_abs_velocity', 'max_abs_acceleration', 'final_abs_error',
+              'max_abs_torque'):
+        np.testing.assert_array_equal(getattr(a[0].metrics, f), getattr(b[0].metrics, f))
+
+
+def _copy_with(src, dst_dir, edit):
+    dst_dir.mkdir()
+    raw = bytearray(_file(src).read_bytes())
+    edit(raw)
+    path = dst_dir / f'{dst_dir.name}_0.mcap'
+    path.write_bytes(bytes(raw))
+    return path
+
+
+def test_a_damaged_zstd_chunk_is_named(bags, tmp_path):
+    """A wrong CRC and a payload that does not decompress are errors naming the chunk's
+    byte; without CRC checks the CRC-damaged file reads (its payload is intact)."""
+    zstd, _ = bags
+    offset, _, csize = _chunks(_file(zstd))[3]
+    # chunk record: opcode, length, start, end, uncompressed size, then the CRC
+    crc_at = offset + 9 + 24
+
+    def bad_crc(raw):
+        raw[crc_at:crc_at + 4] = struct.pack('<I', struct.unpack_from('<I', raw, crc_at)[0] ^ 1)
+    path = _copy_with(zstd, tmp_path / 'crc', bad_crc)
+    with pytest.raises(BagError, match=rf'corrupt chunk at byte {offset} \(CRC mismatch\)'):
+        read_bag(path)
+    with pytest.raises(BagError, match=rf'corrupt chunk at byte {offset} \(CRC mismatch\)'):
+        for _ in iter_windows(path, window_messages=1):
+            pass
+    with read_bag(path, verify_crc=False) as bag:
+        assert len(bag.joint_states(STATES)) == int(SECONDS * 1000)
+
+    def bad_payload(raw):
+        # the chunk's zstd frame starts after its header (compression 'zstd' and the length
+        # of the records): zero 64 bytes in its middle
+        start = offset + 9 + 32 + 4 + 8 + csize // 2
+        raw[start:start + 64] = bytes(64)
+    path = _copy_with(zstd, tmp_path / 'payload', bad_payload)
+    with pytest.raises(BagError, match=rf'corrupt (chunk|record) at byte {offset}\b'):
+        read_bag(path)
+    assert not _inflate_threads()
+
+
+def test_a_truncated_zstd_bag_reads_to_its_last_whole_chunk(bags, tmp_path):
+    """Cut inside the 5th chunk: read_bag and the windows give the messages of the first 4
+    chunks, the same ones."""
+    zstd, _ = bags
+    chunks = _chunks(_file(zstd))
+    cut_at = chunks[4][0] + chunks[4][2] // 2
+    path = _copy_with(zstd, tmp_path / 'cut', lambda raw: raw.__delitem__(slice(cut_at, None)))
+    with read_bag(path) as bag:
+        assert bag.truncated
+        want = bag.joint_states(STATES).stamp_ns
+    assert 0 < len(want) < int(SECONDS * 1000)
+    got = np.concatenate([w.joint_states(STATES).stamp_ns
+                          for w in iter_windows(path, window_messages=3000)])
+    np.testing.assert_array_equal(got, want)
+    with read_bag(bags[0]) as whole:
+        np.testing.assert_array_equal(want, whole.joint_states(STATES).stamp_ns[:len(want)])
+
+
+def test_leaving_the_windows_early_stops_the_read_ahead(bags):
+    """A consumer that stops after one window (a generator closed early) leaves no
+    background thread and no open file behind."""
+    zstd, _ = bags
+    it = iter_windows(zstd, window_messages=2000)
+    first = next(it)
+    assert len(first.joint_states(STATES)) > 0
+    assert _inflate_threads()               # reading ahead while the window is in use
+    it.close()
+    assert not _inflate_threads()
+
+
+def test_the_window_arena_is_reused_unless_something_still_views_it():
+    """Windows of decompressed chunks share one buffer (fresh memory is slow to touch);
+    a view someone kept of the last window makes the next one use new memory instead of
+    overwriting what that view shows."""
+    from tvsl_control.bag.mcap_file import Arena
+    a = Arena()
+    a.append(b'abc' * 1000)
+    a.append(b'd')
+    assert len(a) == 3001 and a.array()[-1] == ord('d')
+    buf = a.buf
+    a.reset()
+    assert a.buf is buf and len(a) == 0
+    a.append(b'xyz')
+    kept = a.array()                      # a consumer still holding the window's bytes
+    a.reset()
+    assert a.buf is not buf
+    a.append(b'new')
+    assert bytes(kept) == b'xyz' and bytes(a.array()) == b'new'

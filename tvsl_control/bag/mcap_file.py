@@ -1,0 +1,456 @@
+"""The MCAP record walk: message positions, schemas and channels of one .mcap file.
+
+`McapFile` indexes every message of a file without decoding it: top-level MCAP records are
+walked once, chunks are located (their payloads decompressed and CRC-checked a few chunks
+ahead by `inflate.Inflater`, in a background thread), and the message positions inside each
+chunk are taken from the chunk's message-index records (vectorised), with only the gaps
+between indexed messages (schemas, channels, unindexed messages) parsed record by record. No
+summary section is needed, so a file whose writer was killed reads up to its last complete
+chunk; a cut record at the end is ignored. `windows` cuts the walk into consecutive `Window`s
+of whole chunks, for reading a file of any size in bounded memory.
+
+Positions address one byte arena: the mapped file, or, for messages of compressed chunks,
+their decompressed records (addressed from the file's size on while walking).
+"""
+from __future__ import annotations
+
+import mmap
+import struct
+from pathlib import Path
+from typing import Iterator, Optional
+
+import numpy as np
+
+from ..wire.cdr import BATCH as _BATCH, block as _block, column as _column, gather as _gather
+from . import inflate as _inflate
+from .errors import BagError
+
+MAGIC = b'\x89MCAP0\r\n'
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
+OP_MESSAGE_INDEX, OP_DATA_END = 7, 15
+_KNOWN_OPS = set(range(1, 16))
+
+_RELEASE_BYTES = 64 << 20     # drop mapped file pages from this process every so many bytes
+_PAGE = mmap.PAGESIZE
+
+_u16 = struct.Struct('<H').unpack_from
+_u32 = struct.Struct('<I').unpack_from
+_u64 = struct.Struct('<Q').unpack_from
+
+
+def _string(buf, p: int, end: int) -> tuple[str, int]:
+    if p + 4 > end:
+        raise ValueError('string past record end')
+    n = _u32(buf, p)[0]
+    q = p + 4 + n
+    if q > end:
+        raise ValueError('string past record end')
+    return bytes(buf[p + 4:q]).decode('utf-8'), q
+
+
+class Arena:
+    """The decompressed chunks of a window (or of a whole file), one after another in one
+    reused buffer. A new process's first touch of fresh memory is slow on a virtual machine
+    (see the itae_report figure), and a window's decompressed records are ~20 MB: so the
+    streaming reader writes every window into the same buffer (`reset`), unless something
+    still views the last one, which then keeps it."""
+
+    def __init__(self):
+        self.buf = bytearray()
+        self.used = 0
+
+    def __len__(self) -> int:
+        return self.used
+
+    def append(self, data) -> None:
+        n = self.used + len(data)
+        if n > len(self.buf):
+            self.buf.extend(bytes(max(n - len(self.buf), len(self.buf))))   # doubles
+        self.buf[self.used:n] = data
+        self.used = n
+
+    def reset(self) -> None:
+        """Empty; the same memory unless something views it (a resize tells: it raises)."""
+        try:
+            self.buf.append(0)
+            self.buf.pop()
+        except BufferError:
+            self.buf = bytearray()
+        self.used = 0
+
+    def array(self) -> np.ndarray:
+        return np.frombuffer(self.buf, dtype=np.uint8, count=self.used)
+
+
+class McapFile:
+    """Message positions, channels and schemas of one .mcap file."""
+
+    def __init__(self, path: Path, verify_crc: bool = True, index: bool = True):
+        self.path = path
+        self.schemas: dict[int, tuple[str, str, bytes]] = {}
+        self.channels: dict[int, tuple[str, str, int, dict]] = {}
+        self.complete = False       # DataEnd (so a summary) reached
+        self.truncated = False      # a record was cut
+        self.profile = ''
+        try:
+            size = path.stat().st_size
+        except OSError as exc:
+            raise BagError(f'{path}: {exc.strerror}') from None
+        if size < len(MAGIC) + 9:
+            raise BagError(f'{path}: empty or truncated to nothing ({size} bytes)')
+        with open(path, 'rb') as handle:
+            self._mmap = mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ)
+        buf = self._mmap
+        if buf[:len(MAGIC)] != MAGIC:
+            raise BagError(f'{path}: not an MCAP file (bad magic)')
+        self.size = size
+        self._inflater: Optional[_inflate.Inflater] = None
+        self._extra = extra = Arena()       # decompressed chunks, addressed after the file
+        if not index:                       # streaming: `windows` walks it
+            self.arena = buf
+            return
+        positions = list(self._walk(verify_crc))
+        self._extra = None                  # copied into the arena below, or never used
+        pos = np.concatenate(positions) if positions else np.zeros(0, np.int64)
+        if extra and len(pos) and int(pos.min()) >= size:
+            # every message is in a compressed chunk (a rosbag2 zstd bag): the decompressed
+            # records are the arena, without a copy of the file in front of them
+            self.arena = extra.buf
+            pos -= size
+            self._close_map()
+        elif extra:
+            arena = bytearray(buf)
+            arena += extra.array()
+            self.arena = bytes(arena)
+            self._close_map()
+        else:
+            self.arena = buf
+        self.u8 = np.frombuffer(self.arena, dtype=np.uint8)
+        if self.arena is extra.buf:
+            self.u8 = self.u8[:len(extra)]
+        self._index_messages(pos)
+
+    def _close_map(self) -> None:
+        try:
+            self._mmap.close()
+        except BufferError:
+            pass
+        self._mmap = None
+
+    # -------------------------------------------------- top level
+
+    def _walk(self, verify_crc: bool) -> Iterator[np.ndarray]:
+        """Message positions, chunk by chunk in file order (a chunk's once its message
+        indexes are read). Compressed chunks are decompressed into ``self._extra`` and
+        addressed from ``self.size`` on; a caller may reset ``_extra`` between two yields
+        (the streaming reader does, so it holds one window's chunks at a time)."""
+        buf, size = self._mmap, self.size
+        p = len(MAGIC)
+        self._inflater = _inflate.Inflater(buf, size, p, verify_crc)
+        try:
+            yield from self._records(buf, size, p, verify_crc)
+        finally:
+            self._stop_inflater()
+
+    def _stop_inflater(self) -> None:
+        if self._inflater is not None:
+            self._inflater.close()
+            self._inflater = None
+
+    def _records(self, buf, size: int, p: int, verify_crc: bool) -> Iterator[np.ndarray]:
+        released = 0
+        first = True
+        last_chunk: Optional[dict] = None
+        while True:
+            if p + 9 > size:
+                self.truncated = p != size
+                break
+            op = buf[p]
+            length = _u64(buf, p + 1)[0]
+            body = p + 9
+            end = body + length
+            if end > size:
+                self.truncated = True
+                break
+            if op == 0:
+                # zero fill after a crash (allocated but never written): end of data
+                self.truncated = True
+                break
+            if op not in _KNOWN_OPS and op < 0x80:
+                raise BagError(f'{self.path}: corrupt data at byte {p} (opcode {op:#x})')
+            try:
+                if first:
+                    if op != OP_HEADER:
+                        raise BagError(f'{self.path}: corrupt (first record is not a header)')
+                    self.profile, _ = _string(buf, body, end)
+                    first = False
+                elif op == OP_CHUNK:
+                    if last_chunk is not None:
+                        yield self._chunk_messages(last_chunk)
+                    last_chunk = self._chunk(buf, body, end, size, self._extra)
+                elif op == OP_MESSAGE_INDEX:
+                    if last_chunk is not None:
+                        channel = _u16(buf, body)[0]
+                        n = _u32(buf, body + 2)[0]
+                        if body + 6 + n > end or n % 16:
+                            raise ValueError('bad message index')
+                        pairs = np.frombuffer(buf, dtype='<u8', count=n // 8, offset=body + 6)
+                        last_chunk['index'].append((channel, pairs[1::2].astype(np.int64)))
+                elif op == OP_SCHEMA:
+                    self._schema(buf, body, end)
+                elif op == OP_CHANNEL:
+                    self._channel(buf, body, end)
+                elif op == OP_MESSAGE:
+                    if last_chunk is not None:   # its indexes are complete: keep file order
+                        yield self._chunk_messages(last_chunk)
+                        last_chunk = None
+                    yield np.array([p], dtype=np.int64)
+                elif op in (OP_DATA_END, OP_FOOTER):
+                    self.complete = op == OP_DATA_END
+                    break
+            except (ValueError, struct.error, UnicodeDecodeError) as exc:
+                raise BagError(f'{self.path}: corrupt record at byte {p} ({exc})') from None
+            p = end
+            if p - released >= _RELEASE_BYTES:
+                self.release(released, p)
+                released = p
+        if first:
+            raise BagError(f'{self.path}: truncated to nothing (no complete header)')
+        if last_chunk is not None:
+            yield self._chunk_messages(last_chunk)
+
+    def _schema(self, buf, body: int, end: int) -> None:
+        sid = _u16(buf, body)[0]
+        name, q = _string(buf, body + 2, end)
+        encoding, q = _string(buf, q, end)
+        n = _u32(buf, q)[0]
+        if q + 4 + n > end:
+            raise ValueError('schema data past record end')
+        self.schemas[sid] = (name, encoding, bytes(buf[q + 4:q + 4 + n]))
+
+    def _channel(self, buf, body: int, end: int) -> None:
+        cid, sid = struct.unpack_from('<HH', buf, body)
+        topic, q = _string(buf, body + 4, end)
+        encoding, q = _string(buf, q, end)
+        n = _u32(buf, q)[0]
+        q += 4
+        mend = q + n
+        if mend > end:
+            raise ValueError('channel metadata past record end')
+        meta = {}
+        while q < mend:
+            key, q = _string(buf, q, mend)
+            value, q = _string(buf, q, mend)
+            meta[key] = value
+        self.channels[cid] = (topic, encoding, sid, meta)
+
+    def _chunk(self, buf, body: int, end: int, size: int, extra: Arena) -> dict:
+        c = self._inflater.take(body, end)
+        if not c.crc_ok:
+            self._inflater.done(c)
+            raise BagError(f'{self.path}: corrupt chunk at byte {body - 9} (CRC mismatch)')
+        if c.compression:
+            # the payload is a pool buffer of the inflater: copied into the window's arena
+            # now, scanned for messages (from the buffer) once its message indexes are read
+            data_start = size + len(extra)
+            extra.append(c.payload)
+            return {'start': data_start, 'end': data_start + c.usize, 'index': [],
+                    'raw': c.payload, 'source': None, 'file_pos': body - 9, 'inflated': c}
+        return {'start': c.data_start, 'end': c.data_end, 'index': [], 'raw': None,
+                'source': buf, 'file_pos': body - 9, 'inflated': c}
+
+    # -------------------------------------------------- inside chunks
+
+    def _chunk_messages(self, chunk: dict) -> np.ndarray:
+        """Absolute (arena) positions of the message records of one chunk."""
+        try:
+            return self._positions(chunk)
+        finally:
+            if self._inflater is not None:      # its pool token (and buffer) back
+                self._inflater.done(chunk['inflated'])
+
+    def _positions(self, chunk: dict) -> np.ndarray:
+        start, end = chunk['start'], chunk['end']
+        if chunk['raw'] is not None:
+            local, base = chunk['raw'], start
+        else:
+            local, base = chunk['source'], 0
+        u8 = np.frombuffer(local, dtype=np.uint8)
+        try:
+            indexed = (np.concatenate([off for _, off in chunk['index']]) + start
+                       if chunk['index'] else np.zeros(0, np.int64))
+            if len(indexed):
+                indexed = np.sort(indexed, kind='stable')   # a few sorted runs: merged fast
+                if np.any(indexed[1:] == indexed[:-1]):
+                    indexed = np.unique(indexed)
+                rel = indexed - base
+                if rel[0] < start - base or rel[-1] + 9 > end - base:
+                    raise ValueError
+                if not np.all(u8[rel] == OP_MESSAGE):
+                    raise ValueError
+                lengths = _gather(u8, rel + 1, '<u8').astype(np.int64)
+                if np.any(lengths < 22):
+                    raise ValueError
+                ends = indexed + 9 + lengths
+                if ends[-1] > end or np.any(ends[:-1] > indexed[1:]):
+                    raise ValueError
+                gap_starts = np.concatenate(([start], ends))
+                gap_ends = np.concatenate((indexed, [end]))
+            else:
+                raise ValueError
+        except ValueError:
+            indexed = np.zeros(0, np.int64)
+            gap_starts = np.array([start])
+            gap_ends = np.array([end])
+        found: list[int] = []
+        for g in np.nonzero(gap_ends > gap_starts)[0]:
+            self._scan(local, base, int(gap_starts[g]), int(gap_ends[g]), found, chunk)
+        if found:
+            indexed = np.sort(np.concatenate((indexed, np.array(found, dtype=np.int64))))
+        return indexed
+
+    def _scan(self, local, base: int, p: int, end: int, found: list, chunk: dict) -> None:
+        """Parses records in [p, end) (arena addresses) of one chunk, one by one."""
+        while p < end:
+            q = p - base
+            if p + 9 > end:
+                raise BagError(f'{self.path}: corrupt chunk at byte {chunk["file_pos"]}')
+            op = local[q]
+            length = _u64(local, q + 1)[0]
+            rec_end = p + 9 + length
+            if rec_end > end:
+                raise BagError(f'{self.path}: corrupt chunk at byte {chunk["file_pos"]}')
+            try:
+                if op == OP_MESSAGE:
+                    if length < 22:
+                        raise ValueError('short message record')
+                    found.append(p)
+                elif op == OP_SCHEMA:
+                    self._schema(local, q + 9, rec_end - base)
+                elif op == OP_CHANNEL:
+                    self._channel(local, q + 9, rec_end - base)
+                else:
+                    raise ValueError(f'record {op:#x} inside a chunk')
+            except (ValueError, struct.error, UnicodeDecodeError) as exc:
+                raise BagError(f'{self.path}: corrupt chunk at byte {chunk["file_pos"]} '
+                               f'({exc})') from None
+            p = rec_end
+
+    def _index_messages(self, pos: np.ndarray) -> None:
+        u8 = self.u8
+        if len(pos) == 0:
+            self.channel_ids = np.zeros(0, np.uint16)
+            self.log_time = np.zeros(0, np.int64)
+            self.data_pos = np.zeros(0, np.int64)
+            self.data_len = np.zeros(0, np.int64)
+            return
+        # one gather of the record header [length u64, channel u16, sequence u32, log time
+        # u64] instead of three: each gather pass costs ~35 ns per message, whatever its width
+        M = len(pos)
+        self.data_len = np.empty(M, np.int64)
+        self.channel_ids = np.empty(M, np.uint16)
+        self.log_time = np.empty(M, np.int64)
+        for b in range(0, M, _BATCH * 16):
+            at = pos[b:b + _BATCH * 16]
+            head = _block(u8, at + 1, 22)
+            self.data_len[b:b + len(at)] = _column(head, 0, '<u8').astype(np.int64) - 22
+            self.channel_ids[b:b + len(at)] = _column(head, 8, '<u2')
+            self.log_time[b:b + len(at)] = _column(head, 14, '<u8').astype(np.int64)
+            self.release_span(at, 31)
+        pos += 31             # in place: pos is ours, and 8 bytes a message add up
+        self.data_pos = pos
+        present = np.nonzero(np.bincount(self.channel_ids))[0].tolist()
+        unknown = set(present) - set(self.channels)
+        if unknown:
+            raise BagError(f'{self.path}: messages on undeclared channel(s) {sorted(unknown)}')
+
+    def release(self, lo: int, hi: int) -> None:
+        """Drop the mapped pages of bytes [lo, hi) from this process (MADV_DONTNEED). They
+        stay in the page cache and come back on the next access, so this changes nothing but
+        the resident size: without it, reading a bag maps all of it (2.4 GB for a 1-hour
+        1 kHz pipeline bag) into the reader's RSS."""
+        m = self._mmap
+        if m is None or not hasattr(m, 'madvise') or not hasattr(mmap, 'MADV_DONTNEED'):
+            return
+        lo = max(0, int(lo)) // _PAGE * _PAGE
+        hi = min(int(hi), len(m))
+        if hi > lo:
+            try:
+                m.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
+            except (OSError, ValueError):
+                pass
+
+    def release_span(self, pos: np.ndarray, width: int) -> None:
+        """`release` the byte range spanned by records at sorted-ish positions `pos`."""
+        if len(pos) and self._mmap is not None:
+            self.release(int(pos.min()), int(pos.max()) + width)
+
+    def data(self, i: int) -> bytes:
+        a = int(self.data_pos[i])
+        return bytes(self.arena[a:a + int(self.data_len[i])])
+
+    def close(self) -> None:
+        self._stop_inflater()
+        self.u8 = None
+        if isinstance(self.arena, mmap.mmap):
+            try:
+                self.arena.close()
+            except BufferError:
+                pass
+        self.arena = None
+
+
+class Window(McapFile):
+    """The messages at positions `pos` of an open `McapFile`, indexed like a file of their
+    own so that `Bag` decodes them with the same code. Shares the parent's schemas and
+    channels; closing it leaves the parent open."""
+
+    def __init__(self, parent: McapFile, pos: np.ndarray, extra: Optional[Arena]):
+        self.path = parent.path
+        self.schemas, self.channels = parent.schemas, parent.channels
+        self.complete, self.truncated, self.profile = False, False, parent.profile
+        if extra is None:               # uncompressed chunks: addresses are file offsets
+            self._mmap, self.arena = parent._mmap, parent._mmap
+        else:                           # decompressed chunks: addresses from parent.size on
+            self._mmap, self.arena = None, extra.buf
+            pos = pos - parent.size
+        self.u8 = (np.frombuffer(self.arena, dtype=np.uint8) if extra is None
+                   else extra.array())
+        self._index_messages(pos)
+
+    def close(self) -> None:
+        self.u8 = self.arena = self._mmap = None
+
+
+def windows(f: McapFile, verify_crc: bool, window_messages: int) -> Iterator[Window]:
+    """`f`'s messages as consecutive windows of whole chunks, about `window_messages` each.
+    A window holds either file-addressed or decompressed messages, never both. Windows of
+    decompressed messages share one `Arena`: the walk copies the next chunk into it only
+    after the consumer is back from the window before (and has closed it)."""
+    f._extra = Arena()
+    parts: list[np.ndarray] = []
+    count = 0
+    kind = False
+
+    def flush():
+        return Window(f, np.concatenate(parts), f._extra if kind else None)
+    for pos in f._walk(verify_crc):
+        if not len(pos):
+            continue
+        k = bool(pos[0] >= f.size)
+        if parts and k != kind:
+            yield flush()
+            if kind:
+                f._extra.reset()
+            parts, count = [], 0
+        kind = k
+        parts.append(pos)
+        count += len(pos)
+        if count >= window_messages:
+            # now, before the walk goes on to copy the next chunk into the arena
+            yield flush()
+            if kind:
+                f._extra.reset()
+            parts, count = [], 0
+    if parts:
+        yield flush()

@@ -1,0 +1,117 @@
+"""Rows of the itae_report figure for a bag as ``ros2 bag record -s mcap`` writes it: zstd chunks.
+
+The bag is generated here with the mcap library's own writer (``bagfile.write_pipeline_bag``
+with ``container='zstd'``: ``mcap.writer.Writer``, zstd, 768 KiB chunks as rosbag2's default
+``mcap::McapWriterOptions``, message indexes, summary, rosbag2's metadata.yaml), holding the
+same messages as the uncompressed pipeline bag of the figure. Measured, alternating, as child
+processes: `itae_report` on it (chunks decompressed a few ahead in a background thread,
+tvsl_control.bag.inflate), the same with the decompression inline in the walk's thread
+(``bag_figures inline``: the design before, on one core), and `itae_report` on the
+uncompressed bag (the baseline: what the reader does without decompressing).
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import numpy as np
+
+from .bagfile import bag_size, write_pipeline_bag
+from .harness import Row, median_p99
+
+
+def _report(path: str) -> dict:
+    with open(path) as fh:
+        return json.load(fh)
+
+
+def zstd_rows(ctx, duration: float, plain_bag: str, run_child, repeat: int = 3):
+    """(rows, details) for the zstd bag of `duration` [s] beside `plain_bag` (the same
+    messages, uncompressed chunks)."""
+    label = f'{duration / 3600:g} h bag' if duration >= 3600 else f'{duration / 60:g} min bag'
+    full = duration >= 3600
+    bagdir = os.path.join(ctx.tmpdir, 'zstd_bag')
+    t0 = time.perf_counter()
+    n_msgs = write_pipeline_bag(bagdir, duration=duration, container='zstd')
+    gen = time.perf_counter() - t0
+    size = bag_size(bagdir) / 1e6
+    ctx.log(f'  zstd bag (mcap writer): {n_msgs} messages, {size:.0f} MB, generated in '
+            f'{gen:.0f} s')
+    out = {k: os.path.join(ctx.tmpdir, f'{k}.json') for k in ('zstd', 'inline', 'plain')}
+    cli = ['-m', 'tvsl_control.cli.itae_report']
+    runs = {'zstd': [], 'inline': [], 'plain': []}
+    for _ in range(repeat):        # alternating, so that load drifts hit all three alike
+        runs['zstd'].append(run_child([*cli, bagdir, '--json', out['zstd'], '--overwrite']))
+        runs['inline'].append(run_child(['-m', 'tvsl_control.bench.bag_figures', 'inline',
+                                         bagdir, '--json', out['inline'], '--overwrite']))
+        runs['plain'].append(run_child([*cli, plain_bag, '--json', out['plain'],
+                                        '--overwrite']))
+    same = _report(out['zstd']) == _report(out['plain']) == _report(out['inline'])
+    profiles = {k: json.loads(run_child(['-m', 'tvsl_control.bench.bag_figures', 'streamed',
+                                         bagdir, *flag])['stdout'])
+                for k, flag in (('after', []), ('before', ['--inline']))}
+    wall = {k: np.array([r['wall'] for r in v]) for k, v in runs.items()}
+    rss = {k: np.array([r['maxrss_mb'] for r in v]) for k, v in runs.items()}
+    cpu = {k: np.array([r['user'] + r['sys'] for r in v]) for k, v in runs.items()}
+    med = {k: median_p99(v) for k, v in wall.items()}
+    tail = '' if full else ' (for 1 h)'
+    rows = [
+        Row('itae_report', f'zstd bag of the mcap writer (rosbag2 default chunks; {label}, '
+            f'{n_msgs / 1e6:.1f} M msgs): whole CLI, child process', *med['zstd'], 's',
+            'the same messages in uncompressed chunks (BagWriter)', *med['plain'],
+            '<= 5 s' + tail, med['zstd'][0] <= 5.0 if full else None, samples=repeat,
+            note=f'ratio {med["zstd"][0] / med["plain"][0]:.2f}'),
+        Row('itae_report', f'peak RSS of that process (zstd, {label})',
+            *median_p99(rss['zstd']), 'MB', 'uncompressed chunks', *median_p99(rss['plain']),
+            '< 512 MB' + tail, float(np.max(rss['zstd'])) < 512 if full else None,
+            samples=repeat),
+        Row('itae_report', f'before: zstd chunks decompressed inline, one thread ({label})',
+            *med['inline'], 's', 'after: read-ahead thread (row above)', *med['zstd'], '-',
+            None, samples=repeat),
+        Row('itae_report', 'CPU time (user + system) of the zstd run', *median_p99(cpu['zstd']),
+            's', 'uncompressed chunks', *median_p99(cpu['plain']), '-', None, samples=repeat),
+        Row('itae_report', 'zstd report equal to the uncompressed one (JSON, every number)',
+            float(same), float(same), '', '-', None, None, 'equal', same, samples=1),
+    ]
+    details = f"""
+The zstd bag: the same {n_msgs / 1e6:.1f} M messages written by the mcap library's own writer
+(`mcap.writer.Writer`, `CompressionType.ZSTD`, chunk size 768 KiB: `mcap::McapWriterOptions`'
+DefaultChunkSize, which `ros2 bag record -s mcap` uses; message indexes and summary; rosbag2's
+metadata.yaml beside it), {size:.0f} MB, {gen:.0f} s to generate (not timed). The Python writer
+compresses at zstandard's default level 3 where the C++ writer's CompressionLevel::Default is
+level 1: the file is a little smaller, decompression runs at the same speed. `itae_report`
+ran {repeat} times on it, on the uncompressed bag and with the decompression inline,
+alternating (medians: {med['zstd'][0]:.2f} s, {med['plain'][0]:.2f} s, {med['inline'][0]:.2f} s;
+CPU {np.median(cpu['zstd']):.2f} s, {np.median(cpu['plain']):.2f} s,
+{np.median(cpu['inline']):.2f} s; peak RSS {np.median(rss['zstd']):.0f},
+{np.median(rss['plain']):.0f}, {np.median(rss['inline']):.0f} MB). The reports are
+{'equal' if same else 'NOT equal'} number for number.
+
+The design change (bag/inflate.py, bag/mcap_file.py): a background thread walks the file's
+top-level records a few chunks (8) ahead of the reader and decompresses each chunk
+(zstandard's `stream_reader(...).readinto`: one decompressor object, straight into one of a
+small pool of reused buffers) and checks its CRC, both in C with the GIL released; the reader
+copies each payload into its window's arena, which is one reused buffer for all windows
+(first touches of fresh memory are slow on this machine, see above), and the thread touches
+the message-index pages the reader reads next. A chunk the thread did not prepare is prepared
+inline by the same function, so errors are raised where the walk meets them. Before: the
+same walk with the decompression inline (`bag_figures inline`, the read-ahead off).
+
+Profile of the streamed report on the zstd bag, main thread, after
+({profiles['after']['wall']:.1f} s under cProfile; tottime):
+
+```
+{profiles['after']['profile']}
+```
+
+Before (decompression inline, {profiles['before']['wall']:.1f} s under cProfile):
+
+```
+{profiles['before']['profile']}
+```
+"""
+    return rows, details
+
+
+__all__ = ['zstd_rows']
