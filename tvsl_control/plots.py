@@ -18,13 +18,19 @@ from .core import design as dz  # noqa: E402
 
 
 def _panels(n: int, title: str):
-    fig, axes = plt.subplots(n, 1, figsize=(7.5, 2.3 * n + 0.6), sharex=True, squeeze=False)
+    height = 2.3 * n + 0.6
+    fig, axes = plt.subplots(n, 1, figsize=(7.5, height), sharex=True, squeeze=False)
     fig.suptitle(title)
+    # fixed margins [in] for the title, two-line y labels and the x label: tight_layout
+    # measured every text of the figure first, a third of --plot's time
+    fig.subplots_adjust(left=1.05 / 7.5, right=1 - 0.15 / 7.5, bottom=0.5 / height,
+                        top=1 - 0.45 / height, hspace=0.12)
     return fig, axes[:, 0]
 
 
-def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
+def _save(fig, path: Path, tight: bool = True) -> Path:
+    if tight:
+        fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -112,7 +118,7 @@ def plot_series(series: dict, names, out_dir, limits=None, label: str = '', pris
             ax.legend(loc='upper right', fontsize=7)
         axes[-1].set_xlabel('t [s] since the motion start' if not starts else
                             't [s] since the first motion start (motions end to end)')
-        paths.append(_save(fig, out / f'{fname}.png'))
+        paths.append(_save(fig, out / f'{fname}.png', tight=False))
     return paths
 
 
