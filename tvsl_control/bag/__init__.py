@@ -11,7 +11,9 @@ mcap + mcap-ros2-support) read it.
   reader.read_bag(directory) -> Bag             (also a crash-truncated bag, or one .mcap)
       .topics {name: TopicInfo}, .joint_states(), .float64_multi_array(), .clock(),
       .raw(topic), .records(topics) -> Record(topic, type, log_time_ns, data)
-  reader.iter_records(directory, topics=None)
+  reader.iter_records(directory, topics=None), reader.iter_windows(directory)
+  mcap_file.McapFile                            (the record walk under read_bag / iter_windows)
+  inflate.Inflater                              (chunks decompressed + CRC-checked ahead, a thread)
   definitions.message_definition(type_name) -> (encoding, full schema text)
   errors.BagError (a ValueError): every failure, with a one-line message.
 """
