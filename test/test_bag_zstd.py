@@ -116,14 +116,27 @@ def test_windows_of_the_zstd_bag_equal_the_uncompressed_bag(bags, window_message
     assert not _inflate_threads()
 
 
-def test_report_of_the_zstd_bag_equals_the_uncompressed_one(bags):
-    """The report's numbers do not depend on the container: bit for bit."""
+@pytest.mark.parametrize('window_messages', [5000, 10**7])
+def test_report_of_the_zstd_bag_equals_the_uncompressed_one(bags, window_messages):
+    """The report's numbers do not depend on the container: peaks bit for bit; the ITAE
+    bit for bit in one window, else to 1e-13 relative (windows are whole chunks, and the
+    two writers cut chunks at other messages: the same terms summed in another order,
+    rounding ~1e-16 x sqrt(12 000))."""
+    from tvsl_control.bench.bag_zstd import compare_reports
+    from tvsl_control.report import report
     zstd, plain = bags
-    a, b = summarize_bag(zstd), summarize_bag(plain)
+    a = summarize_bag(zstd, window_messages=window_messages)
+    b = summarize_bag(plain, window_messages=window_messages)
     assert len(a) == len(b) == 1
-    for f in ('itae', 'max_abs_velocity', 'max_abs_acceleration', 'final_abs_error',
+    for f in ('max_abs_velocity', 'max_abs_acceleration', 'final_abs_error',
               'max_abs_torque'):
         np.testing.assert_array_equal(getattr(a[0].metrics, f), getattr(b[0].metrics, f))
+    if window_messages > 4 * SECONDS * 1000:
+        np.testing.assert_array_equal(a[0].metrics.itae, b[0].metrics.itae)
+    else:
+        np.testing.assert_allclose(a[0].metrics.itae, b[0].metrics.itae, rtol=1e-13, atol=0)
+    rel, other = compare_reports(report(a[0]), report(b[0]))
+    assert other == 0 and rel <= 1e-13
 
 
 def _copy_with(src, dst_dir, edit):

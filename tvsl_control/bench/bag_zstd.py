@@ -26,6 +26,27 @@ def _report(path: str) -> dict:
         return json.load(fh)
 
 
+def compare_reports(a, b) -> tuple[float, int]:
+    """(largest relative difference of two reports' floats, number of other leaves that
+    differ): the windows of two containers cut the sums (ITAE, chattering) at other
+    messages, so those agree to rounding; everything else must be equal."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        if set(a) != set(b):
+            return 0.0, 1
+        parts = [compare_reports(a[k], b[k]) for k in a]
+    elif isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return 0.0, 1
+        parts = [compare_reports(x, y) for x, y in zip(a, b)]
+    elif isinstance(a, float) and isinstance(b, float):
+        if a == b:
+            return 0.0, 0
+        return abs(a - b) / max(abs(a), abs(b)), 0
+    else:
+        return 0.0, int(a != b)
+    return max((p[0] for p in parts), default=0.0), sum(p[1] for p in parts)
+
+
 def zstd_rows(ctx, duration: float, plain_bag: str, run_child, repeat: int = 3):
     """(rows, details) for the zstd bag of `duration` [s] beside `plain_bag` (the same
     messages, uncompressed chunks)."""
@@ -47,7 +68,11 @@ def zstd_rows(ctx, duration: float, plain_bag: str, run_child, repeat: int = 3):
                                          bagdir, '--json', out['inline'], '--overwrite']))
         runs['plain'].append(run_child([*cli, plain_bag, '--json', out['plain'],
                                         '--overwrite']))
-    same = _report(out['zstd']) == _report(out['plain']) == _report(out['inline'])
+    reports = {k: _report(v) for k, v in out.items()}
+    rel, other = compare_reports(reports['zstd'], reports['plain'])
+    rel_i, other_i = compare_reports(reports['zstd'], reports['inline'])
+    # a sum of N terms in another order: rounding ~1e-16 x sqrt(N) relative, N = 3.6 M
+    same = rel <= 1e-12 and other == 0 and rel_i == 0.0 and other_i == 0
     profiles = {k: json.loads(run_child(['-m', 'tvsl_control.bench.bag_figures', 'streamed',
                                          bagdir, *flag])['stdout'])
                 for k, flag in (('after', []), ('before', ['--inline']))}
@@ -71,8 +96,11 @@ def zstd_rows(ctx, duration: float, plain_bag: str, run_child, repeat: int = 3):
             None, samples=repeat),
         Row('itae_report', 'CPU time (user + system) of the zstd run', *median_p99(cpu['zstd']),
             's', 'uncompressed chunks', *median_p99(cpu['plain']), '-', None, samples=repeat),
-        Row('itae_report', 'zstd report equal to the uncompressed one (JSON, every number)',
-            float(same), float(same), '', '-', None, None, 'equal', same, samples=1),
+        Row('itae_report', 'zstd report vs the uncompressed one: largest relative '
+            'difference (sums; every other number equal)', rel, rel, '', '-', None, None,
+            '<= 1e-12', same, samples=1,
+            note=f'{other} other numbers differ; read-ahead vs inline: {rel_i:.1g}, '
+                 f'{other_i}'),
     ]
     details = f"""
 The zstd bag: the same {n_msgs / 1e6:.1f} M messages written by the mcap library's own writer
@@ -85,8 +113,11 @@ ran {repeat} times on it, on the uncompressed bag and with the decompression inl
 alternating (medians: {med['zstd'][0]:.2f} s, {med['plain'][0]:.2f} s, {med['inline'][0]:.2f} s;
 CPU {np.median(cpu['zstd']):.2f} s, {np.median(cpu['plain']):.2f} s,
 {np.median(cpu['inline']):.2f} s; peak RSS {np.median(rss['zstd']):.0f},
-{np.median(rss['plain']):.0f}, {np.median(rss['inline']):.0f} MB). The reports are
-{'equal' if same else 'NOT equal'} number for number.
+{np.median(rss['plain']):.0f}, {np.median(rss['inline']):.0f} MB). The reports agree: sums
+(ITAE, chattering) to a relative {rel:.1g} (the windows are whole chunks, and the two writers
+cut chunks at other messages, so the sums are added in another order), {other} other numbers
+differ; read-ahead and inline give the same report ({other_i} numbers differ, sums to
+{rel_i:.1g}).
 
 The design change (bag/inflate.py, bag/mcap_file.py): a background thread walks the file's
 top-level records a few chunks (8) ahead of the reader and decompresses each chunk
