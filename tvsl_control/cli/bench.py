@@ -51,6 +51,16 @@ OTHER_CHANGES = (
     '`--plot` keeps the whole run | bag/reader.py, report.py, core/metrics.py, '
     'cli/itae_report.py | 1-hour bag: 13.4 s, 2.7 GB peak RSS (the whole-bag path, measured '
     'again beside it) | itae_report rows |',
+    '| zstd chunks (`ros2 bag record -s mcap`): decompressed and CRC-checked 8 chunks ahead '
+    'in a background thread (zstandard `readinto`, one decompressor, pooled buffers; C with '
+    'the GIL released), the window arena reused, message-index positions merged by a stable '
+    'sort; the reader split into mcap_file (walk), inflate (chunks), reader (columns) | '
+    'bag/mcap_file.py, bag/inflate.py (new), bag/reader.py | 1-hour zstd bag: 10.7 s, 259 MB '
+    '(issue 13); on a shared machine, main-thread CPU of the streamed report 20.9 s before, '
+    '13.0 s after | itae_report zstd rows |',
+    '| `--plot`: fixed figure margins instead of `tight_layout`, motion starts as one '
+    '`vlines` per axis instead of an `axvline` each | plots.py | plot_series on 21-motion '
+    'envelopes 7.2 s CPU | 4.3 s CPU (alternating, same process) |',
 )
 
 
