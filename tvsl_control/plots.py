@@ -18,13 +18,19 @@ from .core import design as dz  # noqa: E402
 
 
 def _panels(n: int, title: str):
-    fig, axes = plt.subplots(n, 1, figsize=(7.5, 2.3 * n + 0.6), sharex=True, squeeze=False)
+    height = 2.3 * n + 0.6
+    fig, axes = plt.subplots(n, 1, figsize=(7.5, height), sharex=True, squeeze=False)
     fig.suptitle(title)
+    # fixed margins [in] for the title, two-line y labels and the x label: tight_layout
+    # measured every text of the figure first, a third of --plot's time
+    fig.subplots_adjust(left=1.05 / 7.5, right=1 - 0.15 / 7.5, bottom=0.5 / height,
+                        top=1 - 0.45 / height, hspace=0.12)
     return fig, axes[:, 0]
 
 
-def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
+def _save(fig, path: Path, tight: bool = True) -> Path:
+    if tight:
+        fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -102,15 +108,17 @@ def plot_series(series: dict, names, out_dir, limits=None, label: str = '', pris
                     for sgn in (1, -1):
                         ax.axhline(sgn * lim, color='r', ls='--', lw=0.8,
                                    label=lim_name if sgn > 0 else None)
-            for k, x0 in enumerate(starts):
-                ax.axvline(x0, color='0.5', ls=':', lw=0.8,
-                           label='motion start' if k == 0 else None)
+            if len(starts):
+                # one collection for every start: an axvline each (21 motions x 18 axes)
+                # was a tenth of --plot's time
+                ax.vlines(starts, 0, 1, transform=ax.get_xaxis_transform(), colors='0.5',
+                          linestyles=':', lw=0.8, label='motion start')
             ax.set_ylabel(f'{names[i]}\n{ylabel}')
             ax.grid(True, alpha=0.3)
             ax.legend(loc='upper right', fontsize=7)
         axes[-1].set_xlabel('t [s] since the motion start' if not starts else
                             't [s] since the first motion start (motions end to end)')
-        paths.append(_save(fig, out / f'{fname}.png'))
+        paths.append(_save(fig, out / f'{fname}.png', tight=False))
     return paths
 
 
