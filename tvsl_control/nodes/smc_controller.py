@@ -90,6 +90,10 @@ import sys
 
 import numpy as np
 import rclpy
+# The TVSL design's solvers: core.design imports scipy.optimize only when it designs (arm_sim
+# and the recorder never need it); the controller loads it at start-up, or the first answer of
+# its first motion would wait ~0.6 s for the import while a real-time arm is held
+import scipy.optimize  # noqa: F401
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
