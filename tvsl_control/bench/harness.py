@@ -175,7 +175,36 @@ def machine() -> dict:
         'rclpy': _version('ros-jazzy-rclpy'),
         'BLAS environment': ', '.join(f'{k}={v}' for k, v in env.items()) or 'none set',
         'load average at start': ' '.join(f'{x:.2f}' for x in os.getloadavg()),
+        'speed probe at start': speed_probe(),
     }
+
+
+def speed_probe() -> str:
+    """How fast this machine runs the two kinds of work the figures are made of, best of 5:
+    a pure-Python loop and one numpy call on a 3-vector. The same VM type has measured 3-4x
+    apart from one day to the next (the host's other tenants): compare figures across runs
+    only through their same-run baselines, or scaled by these."""
+    import numpy
+    a = numpy.ones(3)
+
+    def best(fn, n):
+        times = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            fn(n)
+            times.append((time.perf_counter() - t0) / n)
+        return min(times)
+
+    def loop(n):
+        s = 0
+        for i in range(n):
+            s += i
+
+    def np_add(n):
+        for _ in range(n):
+            a + a
+    return (f'{best(loop, 1_000_000) * 1e9:.0f} ns per Python loop iteration (s += i), '
+            f'{best(np_add, 100_000) * 1e9:.0f} ns per numpy 3-vector add')
 
 
 def git_commit() -> str:
