@@ -181,9 +181,10 @@ def machine() -> dict:
 
 def speed_probe() -> str:
     """How fast this machine runs the two kinds of work the figures are made of, best of 5:
-    a pure-Python loop and one numpy call on a 3-vector. The same VM type has measured 3-4x
-    apart from one day to the next (the host's other tenants): compare figures across runs
-    only through their same-run baselines, or scaled by these."""
+    a pure-Python loop and one numpy call on a 3-vector. Machines of this kind run on different
+    hosts (an Intel Xeon with avx512 on 2026-12-12, an AMD EPYC without it on 2026-12-17: a
+    numpy call ~3x apart): compare figures across runs only through their same-run baselines,
+    or scaled by these."""
     import numpy
     a = numpy.ones(3)
 
