@@ -47,20 +47,33 @@ def domain_id() -> int:
     return new_domain_id()
 
 
-def ros_launcher(domain_id: int, monkeypatch):
-    """Puts this test process on `domain_id`; yields a process launcher for it, then reaps."""
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Keeps each phase's report on the item, so a fixture's teardown knows the test failed."""
+    outcome = yield
+    report = outcome.get_result()
+    setattr(item, f'report_{report.when}', report)
+
+
+def ros_launcher(domain_id: int, monkeypatch, request=None):
+    """Puts this test process on `domain_id`; yields a process launcher for it, then reaps.
+
+    When the test failed, the output of every process still running at its end is printed
+    (pytest shows it under "Captured stdout teardown"): a timeout in a wait then says what
+    the nodes were doing."""
     env = ros_env(domain_id)
     for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID'):
         monkeypatch.setenv(key, env[key])
     launcher = Launcher(env)
     yield launcher
-    launcher.stop_all()
+    report = getattr(request.node, 'report_call', None) if request is not None else None
+    launcher.stop_all(show=report is not None and report.failed)
 
 
 @pytest.fixture
-def ros(domain_id, monkeypatch):
+def ros(domain_id, monkeypatch, request):
     """Puts this test process on the test's domain, and returns a process launcher for it."""
-    yield from ros_launcher(domain_id, monkeypatch)
+    yield from ros_launcher(domain_id, monkeypatch, request)
 
 
 @pytest.fixture(scope='module')
@@ -77,12 +90,18 @@ class Launcher:
     def __init__(self, env: dict):
         self.env = env
         self.procs: list[subprocess.Popen] = []
+        self.groups: set[int] = set()  # pids that lead a process group of their own
 
     def start(self, module: str, *args: str, **popen_kwargs) -> subprocess.Popen:
-        kwargs = dict(env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        # a process group of its own: what it starts (tvsl_demo's and soak's nodes) is reaped
+        # with it, so no node outlives its test and joins a later test that reuses the domain
+        kwargs = dict(env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                      start_new_session=True)
         kwargs.update(popen_kwargs)
         proc = subprocess.Popen([sys.executable, '-m', module, *args], **kwargs)
         self.procs.append(proc)
+        if kwargs['start_new_session']:
+            self.groups.add(proc.pid)
         return proc
 
     def stop(self, proc: subprocess.Popen, sig=signal.SIGINT, timeout: float = 10.0) -> str:
@@ -96,7 +115,16 @@ class Launcher:
             out, _ = proc.communicate()
         return out or ''
 
-    def stop_all(self):
+    def stop_all(self, show: bool = False, tail: int = 80):
         for proc in self.procs:
             if proc.poll() is None:
-                self.stop(proc, timeout=5.0)
+                out = self.stop(proc, timeout=5.0)
+                if show:
+                    lines = out.splitlines()[-tail:]
+                    print(f'--- {proc.args[2]} (exit {proc.returncode}), '
+                          f'last {len(lines)} lines:', *lines, sep='\n')
+            if proc.pid in self.groups:
+                try:
+                    os.killpg(proc.pid, signal.SIGKILL)  # whatever of its group is still there
+                except (ProcessLookupError, PermissionError):
+                    pass
