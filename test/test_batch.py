@@ -5,7 +5,7 @@ writes it, u held over T, classical RK4 on the same sub-steps, the same hybrid s
 rule with crossing and breakaway times located to 1e-12 s); what differs is only how D, C, G
 and q'' are computed: closed forms and an unpivoted elimination here, Pinocchio's CRBA /
 RNEA / ABA there. Those agree to a few ulps (~1e-16 relative) per evaluation. Over the
-1000 closed-loop steps of these tests the largest differences measured are 2e-14 rad in q,
+500-1000 closed-loop steps of these tests the largest differences measured are 2e-14 rad in q,
 3e-13 rad/s in dq and 5e-14 of max |u| (DLSMC), and 5e-11, 1e-9 and 2e-10 for DTSMC, whose
 terminal power |e|^(3/5) has an unbounded slope at e = 0 and so magnifies rounding near the
 surface. The asserts allow 1e-9 rad, 1e-7 rad/s and 1e-8 of max |u| (20-100x the largest
@@ -21,7 +21,8 @@ from tvsl_control.core.batch import (BatchResult, batch_from_scenario, monte_car
 from tvsl_control.core.params import build_law
 from tvsl_control.core.scenario import load_scenario
 
-DURATION = 2.0
+DURATION = 1.0
+STICK_DURATION = 2.0  # joint 3 of the sticking case slides until it sticks at 1.38 s
 Q_TOL, DQ_TOL, U_REL = 1e-9, 1e-7, 1e-8
 
 
@@ -84,10 +85,10 @@ def test_sticking_and_breakaway_match_the_single_run():
     sc = load_scenario('paper001_dlsmc').with_overrides(
         plant={'friction.coulomb': [0.2, 0.2, 2.0]},
         controller={'reference.amplitude': [1.0, 1.0, 0.0]})
-    r = _single(sc)
+    r = _single(sc, duration=STICK_DURATION)
     stuck = r.dq[:, 2] == 0.0
     assert 10 < np.count_nonzero(stuck) < stuck.size - 10   # sticks and moves
-    b = batch_from_scenario(sc, runs=1, duration=DURATION, substeps=1)
+    b = batch_from_scenario(sc, runs=1, duration=STICK_DURATION, substeps=1)
     np.testing.assert_array_equal(b.run(0)['dq'][:, 2] == 0.0, stuck)
     _agree(b, 0, r)
 

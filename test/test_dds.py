@@ -213,10 +213,11 @@ def test_system_profile_reaches_a_controller_on_another_host(ros):
 
 def test_loopback_profile_never_finds_the_other_host(ros):
     """The same two hosts with the loopback profile: arm_sim never gets a command (its state
-    re-sends go unanswered) in 25 s -- the multi-host failure the README warns about. 25 s
-    is ten times what the system run above needs here, and loopback discovery on one host
-    takes well under a second (test_nodes)."""
-    out, ctl_out, finished = two_host_run(ros, 'loopback', timeout=25.0)
+    re-sends go unanswered) in 12 s -- the multi-host failure the README warns about. 12 s
+    is twice what the whole system run above takes here (5 s, start-up included), and
+    discovery with the loopback profile on one host takes well under a second (participant
+    announcements every 0.25 s: test_nodes)."""
+    out, ctl_out, finished = two_host_run(ros, 'loopback', timeout=12.0)
     assert not finished, out
     assert 'TVSL_DDS_PROFILE=loopback' in out + ctl_out
     assert 'finished' not in out

@@ -15,17 +15,19 @@ def run(ros, *args, timeout=240):
 
 
 def test_overwrite_replaces_only_the_demos_own_outputs(ros, tmp_path):
+    """--compose (the three nodes in one process: the same outputs, test_compose) keeps the
+    three runs short; what is checked here is what the demo writes and removes."""
     out = tmp_path / 'mine'
     out.mkdir()
     (out / 'notes.txt').write_text('the user\'s')  # e.g. `--output .` in a checkout
     (out / 'plots').mkdir()
     (out / 'plots' / 'sketch.svg').write_text('<svg/>')
-    rc, text = run(ros, '--output', str(out))  # a directory without demo outputs: fine
+    rc, text = run(ros, '--output', str(out), '--compose')  # no demo outputs: fine
     assert rc == 0, text
     first = json.loads((out / 'report.json').read_text())
-    rc, text = run(ros, '--output', str(out))
+    rc, text = run(ros, '--output', str(out), '--compose')
     assert rc == 2 and 'pass --overwrite' in text and 'report.json' in text, text
-    rc, text = run(ros, '--output', str(out), '--overwrite')
+    rc, text = run(ros, '--output', str(out), '--overwrite', '--compose')
     assert rc == 0, text
     assert (out / 'notes.txt').read_text() == 'the user\'s'
     assert (out / 'plots' / 'sketch.svg').exists()

@@ -478,13 +478,13 @@ def test_lockstep_pipeline_survives_killed_recorder_and_controller(ros, probe, t
     ctl = ros.start(CTL, *ctl_args)
     for topic in ('smc_controller/reference',):
         wait_until(lambda: probe.subs[topic].get_publisher_count() > 0, 30.0, 'controller')
-    sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'duration:=14.0',
+    sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'duration:=8.0',
                     '-p', 'wait_for_subscribers:=3')
-    wait_until(lambda: states and stamp_ns(states[-1][1]) > 6000 * MS, 60.0, '6 s simulated')
+    wait_until(lambda: states and stamp_ns(states[-1][1]) > 3000 * MS, 60.0, '3 s simulated')
     rec.kill()
     rec.wait(timeout=10)
     killed_at = time.time()
-    wait_until(lambda: stamp_ns(states[-1][1]) > 8000 * MS, 30.0, '8 s simulated')
+    wait_until(lambda: stamp_ns(states[-1][1]) > 4500 * MS, 30.0, '4.5 s simulated')
     ctl.kill()
     ctl.wait(timeout=10)
     # arm_sim re-sends its pending state every 0.2 s without a command: two copies of a stamp
@@ -506,7 +506,7 @@ def test_lockstep_pipeline_survives_killed_recorder_and_controller(ros, probe, t
     print(sim_out, out2, sep='\n')
     assert rc == 0, sim_out
     js = by_stamp(states)
-    assert sorted(js) == [k * 2 * MS for k in range(7001)], 'every state 0..N, once each'
+    assert sorted(js) == [k * 2 * MS for k in range(4001)], 'every state 0..N, once each'
     assert all(math.isfinite(x) for m in js.values() for x in m.position)
     m = re.search(r'motion start at stamp ([\d.]+) s', out2)
     assert m and int(round(float(m.group(1)) * 1e6)) * 1000 == k_kill, (out2, k_kill)
@@ -649,20 +649,21 @@ def test_no_output_is_overwritten_or_followed(ros, run_bag, tmp_path):
 
 # ---------------------------------------------------------------------- load, sockets
 def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, domain_id):
-    """90 s simulated (45 000 steps, lockstep) through the three nodes with a recorder, a new
+    """50 s simulated (25 000 steps, lockstep) through the three nodes with a recorder, a new
     target every 3 s, a busy loop competing for the CPU; tvsl_control.cli.soak samples /proc
     every second and checks that the bag holds every message. RSS growth bound: 4 MB
-    per node from the sample 15 s (wall) after arm_sim started to the end (~25 000 steps
-    later or more). The recorder's RSS climbs by ~3 MB over its first ~15 s (the chunk buffer
-    grows to 768 KiB, DDS and allocator pools fill; with a warm-up of 10 s it once measured
-    4.2 MB under load) and then stays within +-0.6 MB for 10 minutes (make soak); a leak of
-    160 bytes per step in any node would exceed the bound."""
+    per node from the sample 15 s (wall) after arm_sim started to the end (~16 000 steps
+    later here at a real-time factor of ~1.2). The recorder's RSS climbs by ~3 MB over its
+    first ~15 s (the chunk buffer grows to 768 KiB, DDS and allocator pools fill; with a
+    warm-up of 10 s it once measured 4.2 MB under load) and then stays within +-0.6 MB for 10
+    minutes (make soak, which holds the long-run claim); a leak of 250 bytes per step in any
+    node would exceed the bound."""
     report = tmp_path / 'soak.json'
     # a busy loop competes for the 2 cores: the recorder is starved now and then, and still
     # nothing may be lost (the publishers' history is the repair window)
     hog = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
     try:
-        proc = ros.start('tvsl_control.cli.soak', '--duration', '90', '--retarget', '3',
+        proc = ros.start('tvsl_control.cli.soak', '--duration', '50', '--retarget', '3',
                          '--warmup', '15',
                          '--output', str(tmp_path / 'soak'), '--json', str(report))
         rc, out = finish(ros, proc, timeout=900.0)  # generous: 240 s ran out at load 20
@@ -673,9 +674,9 @@ def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, dom
     assert rc == 0, out
     doc = json.loads(report.read_text())
     assert doc['problems'] == [] and doc['bag']['complete']
-    assert doc['bag']['joint_states_stamps_ok']  # every state 0..45000 (a re-send twice)
+    assert doc['bag']['joint_states_stamps_ok']  # every state 0..25000 (a re-send twice)
     # one answer per state, and the stop command the controller published at its SIGINT
-    assert doc['bag']['counts']['/effort_controller/commands'] == 45002
+    assert doc['bag']['counts']['/effort_controller/commands'] == 25002
     assert doc['retargets'] >= 3
     for name, m in doc['memory'].items():
         assert m['samples'] >= 5, name

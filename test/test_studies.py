@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from tvsl_control.cli import readme_tables
 from tvsl_control.core import design as dz
 from tvsl_control.core import fixed_line as fl
 from tvsl_control.core.design import DesignError
@@ -112,7 +113,9 @@ def test_run_many_keeps_order_and_matches_serial():
 # -- the five studies ----------------------------------------------------------------------------
 
 def test_sampling_band_grows_like_eq17_and_the_qsm_is_lost_past_the_papers_range(tmp_path):
-    res = sampling.run(samples=2, workers=1, duration=6.0, refine=2)
+    # the run the README's sampling findings print (readme_tables: the study on the T grid cut
+    # to paper 001's T and the brackets of its crossings), computed once for both tests
+    res = readme_tables.sampling_study()
     for law in sampling.LAWS:
         f = res['findings'][law]
         # in the paper's range the QSM holds and |s| stays near the band of eq. (17)
