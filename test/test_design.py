@@ -173,3 +173,22 @@ def test_tvsl_design_cli_json():
                           '--v-max', '-1', '--a-max', '4', '--c-f', '1'], capture_output=True, text=True)
     assert bad.returncode == 2 and 'velocity limit must be positive' in bad.stderr
     assert 'Traceback' not in bad.stderr
+
+
+def test_boundary_error_bisection_is_brents_root_to_the_last_bits():
+    """e^B of eq. (22) by the package's bisection (no scipy import in the nodes) against
+    scipy's Brent method at its tightest tolerance, over eq. (22)'s whole domain of c_f: the
+    same root within 4 eps relative, and A^a = A^v3 there."""
+    from scipy.optimize import brentq
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        v, a = 10.0 ** rng.uniform(-2, 2, size=2)
+        cf = rng.uniform(0.01, 0.999) * a / (math.sqrt(math.e) * v)  # eq. (22): c_f below
+        eB = dz.boundary_error(v, a, cf)
+        f = lambda e: dz._a_acc(e, a) - dz._a_v3(e, v, cf)
+        lo = v / cf * (1.0 + 1e-12) + 1e-12 * v / cf
+        ref = brentq(f, lo, math.sqrt(math.e) * v / cf, xtol=1e-300,
+                     rtol=4 * np.finfo(float).eps, maxiter=500)
+        assert abs(eB - ref) <= 4 * np.finfo(float).eps * ref, (v, a, cf, eB, ref)
+    with pytest.raises(DesignError, match='no sign change'):
+        dz.boundary_error(1.0, 1.0, 1.0)  # c_f above a / (sqrt(e) v): eq. (21), no e^B

@@ -147,8 +147,8 @@ def _a_v3(e0, v_max, c_f):
 def boundary_error(v_max: float, a_max: float, c_f: float) -> float:
     """e^B of eq. (22): the root of A^a(e0) - A^v3(e0) in (v_max/c_f, sqrt(e) v_max/c_f) [rad].
 
-    Found with Brent's bracketed method (paper: "bisection or regula falsi"). At the left end
-    A^v3 -> +inf and at the right end A^v3 = A^v1 = c_f^2 < A^a whenever
+    Found by bisection (the paper: "bisection or regula falsi") to the last bits of a double.
+    At the left end A^v3 -> +inf and at the right end A^v3 = A^v1 = c_f^2 < A^a whenever
     c_f < a_max / (sqrt(e) v_max), so the bracket always holds a sign change there.
     """
     lo, hi = v_max / c_f, SQRT_E * v_max / c_f
@@ -161,8 +161,26 @@ def boundary_error(v_max: float, a_max: float, c_f: float) -> float:
     if not f(a) < 0.0 < f(b):
         raise DesignError(f'e^B bracket ({lo:g}, {hi:g}) holds no sign change of A^a - A^v3; '
                           f'eq. (22) needs c_f < a_max / (sqrt(e) v_max)')
-    from scipy.optimize import brentq  # here: importing scipy.optimize costs the nodes ~0.6 s
-    return brentq(f, a, b, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
+    return bisect_root(f, a, b)
+
+
+def bisect_root(f, a: float, b: float) -> float:
+    """The root of `f` in [a, b] (f(a) < 0 < f(b)) by bisection, within 2 eps |root| (the
+    rounding of f aside).
+
+    Not scipy.optimize: importing it costs a node ~0.6 s of start-up (and the first motion of
+    a controller that imported it lazily, 0.6 s without answers); eq. (22)'s bracket spans
+    less than a factor sqrt(e), so this is ~50 halvings.
+    """
+    for _ in range(200):
+        m = 0.5 * (a + b)
+        if not a < m < b or b - a <= 4.0 * np.finfo(float).eps * abs(m):
+            return m
+        if f(m) < 0.0:
+            a = m
+        else:
+            b = m
+    return 0.5 * (a + b)
 
 
 def _check_line_inputs(e0, v_max, a_max, c_f):

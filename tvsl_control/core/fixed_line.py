@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .design import DesignError
+from .design import DesignError, bisect_root
 from .law import ControlOutput, EffortLimit, per_joint
 from .observer import LumpedObserver
 from .reference import SetPoint
@@ -129,9 +129,7 @@ def reaching_rate(e0: float, v_max: float, a_max: float, c_f: float) -> tuple[fl
         return a_max, 'a'  # |de| < c_f E <= v_max for every k
     if _reaching_velocity(a_max, E, c_f) <= v_max:
         return a_max, 'a'
-    from scipy.optimize import brentq  # lazily: scipy costs every node ~0.6 s of start-up
-    k_v = brentq(lambda k: _reaching_velocity(k, E, c_f) - v_max, 1e-12 * a_max, a_max,
-                 xtol=1e-14, rtol=4 * np.finfo(float).eps, maxiter=300)
+    k_v = bisect_root(lambda k: _reaching_velocity(k, E, c_f) - v_max, 1e-12 * a_max, a_max)
     return k_v, 'v'
 
 

@@ -10,7 +10,7 @@ keep the running one if it raises).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -25,66 +25,12 @@ from .reduced import JointView, joint_limits, resolve_joints
 from .reference import SetPoint, Sinusoid
 from .delay import DelayCompensated, check_delay
 from .tvsl import FORMS, TvslLaw
+from .param_spec import (RECORDER_PARAMS, Param, ParameterError, _p,  # noqa: F401 -- re-exported
+                         check_bounds, defaults)
 
 LAW_NAMES = ('tvsl', 'tvsl_discrete', 'dlsmc', 'dtsmc')
 #: Parameter groups that only some laws read (prefix -> those laws).
 LAW_GROUPS = {'tvsl.': ('tvsl', 'tvsl_discrete'), 'dsmc.': ('dlsmc', 'dtsmc')}
-
-
-class ParameterError(ValueError):
-    """A parameter value breaks a rule; the message names the parameter and the rule."""
-
-
-@dataclass(frozen=True)
-class Param:
-    """One parameter: ``kind`` is 'double', 'double[]', 'string', 'string[]', 'bool' or 'int'."""
-
-    name: str
-    default: object
-    kind: str
-    unit: str
-    description: str
-    live: bool = True
-    low: float | None = None
-    high: float | None = None
-    choices: tuple = field(default=())
-    low_open: bool = False    # True: low itself is refused (x > low), else x >= low
-    high_open: bool = False   # True: x < high, else x <= high
-
-    def bounds_text(self) -> str:
-        """The rule of low / high: '>= 0', '> 0', '[1e-05, 1]', '(0, 1)'; '' if none."""
-        if self.low is None and self.high is None:
-            return ''
-        if self.high is None:
-            return f"{'>' if self.low_open else '>='} {self.low:g}"
-        if self.low is None:
-            return f"{'<' if self.high_open else '<='} {self.high:g}"
-        return (f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}"
-                f"{')' if self.high_open else ']'}")
-
-    def check(self, value) -> None:
-        """ParameterError naming the rule if `value` (every element of an array) breaks
-        low / high; non-numeric values are left to the builders' own errors."""
-        if self.low is None and self.high is None:
-            return
-        try:
-            vals = np.asarray(value, dtype=float).ravel()
-        except (TypeError, ValueError):
-            return
-        lo_ok = True if self.low is None else (vals > self.low if self.low_open
-                                                else vals >= self.low)
-        hi_ok = True if self.high is None else (vals < self.high if self.high_open
-                                                 else vals <= self.high)
-        if not np.all(lo_ok & hi_ok):
-            shown = value.tolist() if isinstance(value, np.ndarray) else value
-            every = ' (every element)' if np.ndim(value) else ''
-            rule = self.bounds_text()
-            rule = rule if rule[0] in '<>' else f'in {rule}'
-            raise ParameterError(f'{self.name} = {shown!r} must be {rule}{every}')
-
-
-def _p(*args, **kw) -> Param:
-    return Param(*args, **kw)
 
 
 PLANT_PARAMS = (
@@ -221,18 +167,6 @@ CONTROLLER_PARAMS = (
 )
 
 
-RECORDER_PARAMS = (
-    _p('output', 'bag_<YYYY_MM_DD-HH_MM_SS>', 'string', '-', 'bag directory to create '
-       '(default: bag_ and the start time)', live=False),
-    _p('topics', ['joint_states', 'effort_controller/commands', 'smc_controller/reference',
-                  'smc_controller/sliding', 'smc_controller/motion', '/clock'], 'string[]', '-',
-       'topics to record; relative names resolve in the node namespace', live=False),
-    _p('overwrite', False, 'bool', '-', 'replace an existing bag in output', live=False),
-    _p('flush_period', 1.0, 'double', 's', 'longest time a received message stays unwritten '
-       '(a chunk is closed at least this often)', live=False, low=0.0),
-)
-
-
 def check_used_by_law(law: str, names) -> None:
     """ParameterError if a live change names a parameter `law` does not read.
 
@@ -246,18 +180,6 @@ def check_used_by_law(law: str, names) -> None:
         pre = unused[0].split('.')[0] + '.'
         raise ParameterError(f'{", ".join(unused)}: not used by law {law!r} (law is read-only; '
                              f'{pre}* parameters apply to {", ".join(LAW_GROUPS[pre])})')
-
-
-def defaults(table) -> dict:
-    return {p.name: p.default for p in table}
-
-
-def check_bounds(table, params: dict) -> None:
-    """Every value of `params` within its table entry's low / high (ParameterError), so that
-    the builders refuse exactly what the descriptors and the parameter reference state."""
-    for p in table:
-        if p.name in params:
-            p.check(params[p.name])
 
 
 def _arr(params: dict, name: str) -> np.ndarray:

@@ -34,7 +34,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.parameter import Parameter
 
-from ..core.params import Param, ParameterError
+from ..core.param_spec import Param, ParameterError
 from .params_files import wildcard_only_names
 
 Type = Parameter.Type

@@ -90,10 +90,6 @@ import sys
 
 import numpy as np
 import rclpy
-# The TVSL design's solvers: core.design imports scipy.optimize only when it designs (arm_sim
-# and the recorder never need it); the controller loads it at start-up, or the first answer of
-# its first motion would wait ~0.6 s for the import while a real-time arm is held
-import scipy.optimize  # noqa: F401
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
@@ -119,6 +115,13 @@ PUBLISH_DEPTH = 1000
 DIAGNOSTICS_PERIOD = 1.0  # s (steady clock) between DiagnosticArray messages on /diagnostics
 _MODEL_KEYS = ('model', 'model_scale.inertia', 'model_scale.coriolis', 'model_scale.gravity',
                'model_scale.friction', 'friction.viscous', 'friction.coulomb')
+
+
+def _needs_torque_solver(law) -> bool:
+    """True for a TVSL law that scales its rates to effort limits (core/torque_design.py: its
+    peak search refines with scipy.optimize, ~0.6 s to import). Loaded at configure for such a
+    law; one that gains effort limits live loads it in that parameter change's trial start."""
+    return bool(getattr(getattr(law, 'law', law), 'torque_feasible', False))
 
 
 def _model_key(values: dict) -> tuple:
@@ -225,6 +228,8 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         if len(set(joints)) != len(joints):
             raise ParameterError(f'joints = {list(joints)} has duplicate names')
         law = build_law(values, model=model)  # start-up check; rebuilt at motion start
+        if _needs_torque_solver(law):
+            import scipy.optimize  # noqa: F401 -- now, not in the first motion's first answer
         self._model_cache = (_model_key(values), model)
         self._values = values
         self._joints = joints
