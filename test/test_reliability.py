@@ -409,6 +409,10 @@ def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe
     wait_until(lambda: len(refs) > n_refs + 10, 30.0, 'the new controller')
     restart = stamp_ns(refs[n_refs][1])
     wait_until(lambda: stamp_ns(states[-1][1]) > restart + 3000 * MS, 15.0, '3 s of motion')
+    # the motion's end: a state the new controller answered (after its stop the arm integrates
+    # its stop command, the hold torque G^(q) with neither damping nor disturbance rejection,
+    # and drifts off the line: 0.06 rad on joint 2 within 0.1 s, which this test once measured)
+    k_end = stamp_ns(refs[-1][1])
     out2 = ros.stop(ctl2)
     sim_out = ros.stop(sim, signal.SIGTERM)
     print(sim_out, out2, sep='\n')
@@ -454,13 +458,14 @@ def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe
     ctl_sc = load_scenario(PAPER000).controller
     target = np.array(ctl_sc['target_positions'])
     e0 = np.array(js[start].position) - target
-    t_end = (stamps[-1] - start) * 1e-9
+    t_end = (k_end - start) * 1e-9
     lines = design.design_lines(e0, ctl_sc['tvsl.v_max'], ctl_sc['tvsl.a_max'], ctl_sc['tvsl.c_f'])
     e_line = np.array([design.error_on_line(t_end, d.A, d.e0, d.c_f)[0] for d in lines])
-    e_end = q[-1] - target
+    e_end = np.array(js[k_end].position) - target
     print(f'new motion: e {e0} -> {e_end} rad after {t_end:.2f} s (on its line: {e_line})')
-    # real time on 2 busy cores: late commands leave joint 2 up to ~0.03 rad off its line
-    np.testing.assert_allclose(e_end, e_line, atol=0.05)
+    # measured 2-4e-5 rad off the line after 3 s (both joints, five runs, a quiet machine);
+    # 5e-3 leaves room for answers late on a loaded one (a missed period is a delay of 1 there)
+    np.testing.assert_allclose(e_end, e_line, atol=5e-3)
 
 
 # ---------------------------------------------------------------------- restarts (lockstep)
