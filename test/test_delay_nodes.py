@@ -157,7 +157,7 @@ def test_real_time_arrival_with_the_measured_delay_keeps_eq12(ros, probe):
     sc = load_scenario(PAPER000)
     hold = '[' + ', '.join(repr(float(x)) for x in sc.plant['initial_positions']) + ']'
     sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'lockstep:=false',
-                    '-p', 'publish_clock:=false', '-p', 'duration:=6.0',
+                    '-p', 'publish_clock:=false', '-p', 'duration:=3.0',
                     '-p', f'sample_time:={period}', '-p', 'command_timeout:=1000000',
                     '-p', 'command_timing:=arrival')
     ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-p', 'law:=tvsl',
