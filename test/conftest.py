@@ -67,7 +67,10 @@ def ros_launcher(domain_id: int, monkeypatch, request=None):
     launcher = Launcher(env)
     yield launcher
     report = getattr(request.node, 'report_call', None) if request is not None else None
-    launcher.stop_all(show=report is not None and report.failed)
+    failed = report is not None and report.failed
+    if failed:
+        print(f'--- ROS_DOMAIN_ID {domain_id}')
+    launcher.stop_all(show=failed)
 
 
 @pytest.fixture
@@ -91,6 +94,7 @@ class Launcher:
         self.env = env
         self.procs: list[subprocess.Popen] = []
         self.groups: set[int] = set()  # pids that lead a process group of their own
+        self.outputs: dict[int, str] = {}  # what stop() read, by pid
 
     def start(self, module: str, *args: str, **popen_kwargs) -> subprocess.Popen:
         # a process group of its own: what it starts (tvsl_demo's and soak's nodes) is reaped
@@ -113,16 +117,22 @@ class Launcher:
         except subprocess.TimeoutExpired:
             proc.kill()
             out, _ = proc.communicate()
+        self.outputs[proc.pid] = out or ''
         return out or ''
 
     def stop_all(self, show: bool = False, tail: int = 80):
+        """Stops what still runs; `show`: prints the end of every process's output (of those
+        stopped or read by the test too), in the order they were started."""
         for proc in self.procs:
-            if proc.poll() is None:
-                out = self.stop(proc, timeout=5.0)
-                if show:
-                    lines = out.splitlines()[-tail:]
-                    print(f'--- {proc.args[2]} (exit {proc.returncode}), '
-                          f'last {len(lines)} lines:', *lines, sep='\n')
+            running = proc.poll() is None
+            if running or (show and proc.pid not in self.outputs and proc.stdout is not None
+                           and not proc.stdout.closed):
+                self.stop(proc, timeout=5.0)
+            if show:
+                lines = self.outputs.get(proc.pid, '(read by the test)').splitlines()[-tail:]
+                print(f'--- {" ".join(proc.args[2:3])} (pid {proc.pid}, exit {proc.returncode}'
+                      f'{", stopped at teardown" if running else ""}), last {len(lines)} lines:',
+                      *lines, sep='\n')
             if proc.pid in self.groups:
                 try:
                     os.killpg(proc.pid, signal.SIGKILL)  # whatever of its group is still there

@@ -113,8 +113,11 @@ def test_namespaced_arm_sim_publishes_the_absolute_clock(ros, probe):
     got = probe.collect(Clock, '/clock')
     relative = probe.collect(Clock, '/robot1/clock')
     probe.start()
+    # runs until stopped: discovery can take longer than a short run (2.3-3 s measured for a
+    # participant joining a domain where others were just SIGKILLed; a 2 s run once ended
+    # before the probe matched it)
     sim = ros.start(SIM, '--ros-args', '-r', '__ns:=/robot1', '-p', 'publish_clock:=true',
-                    '-p', 'lockstep:=false', '-p', 'duration:=2.0')
+                    '-p', 'lockstep:=false', '-p', 'duration:=0.0')
     wait_until(lambda: len(got) > 10, 30.0, '/clock from the namespaced arm_sim')
     out = ros.stop(sim)
     assert not relative, 'clock under the namespace'
