@@ -1,8 +1,10 @@
 """Shared fixtures: ROS processes on loopback only, a DDS domain of their own per test."""
 from __future__ import annotations
 
+import fcntl
 import itertools
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -36,9 +38,58 @@ def ros_env(domain_id: int) -> dict:
     return env
 
 
+SHM_DIR = Path('/dev/shm')
+
+
+def _lock_held(path: Path) -> bool:
+    """True if a live process holds Fast DDS's lock file `path` (as `fastdds shm clean` tests)."""
+    try:
+        with open(path, 'rb') as fd:  # (not created when missing)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return False
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return True
+
+
+def clear_stale_shm_ports(domain_id: int, shm_dir: Path = SHM_DIR) -> list:
+    """Removes the Fast DDS shared-memory ports of `domain_id` that no live process holds.
+
+    A participant that dies without closing (SIGKILL, a crash) leaves its port in /dev/shm
+    (fastrtps_port<N>, its lock file and sem.fastrtps_port<N>_mutex). A later participant of
+    the same domain and participant id opens that port again, and sometimes its data never
+    arrives: domain 9 here failed three runs of three in a row (arm_sim's states never reached
+    the test) with two such ports, left without their lock file hours before, and passed once
+    they were removed. `fastdds shm clean` finds only ports whose lock file is still there;
+    this removes the ports whose lock file is gone too. Only this domain's RTPS port range."""
+    lo, hi = 7400 + 250 * domain_id, 7400 + 250 * (domain_id + 1)
+    removed = []
+    try:
+        names = os.listdir(shm_dir)
+    except FileNotFoundError:
+        return removed
+    for name in names:
+        m = re.fullmatch(r'fastrtps_port(\d+)', name)
+        if not m or not lo <= int(m.group(1)) < hi:
+            continue
+        if _lock_held(shm_dir / f'{name}_el') or _lock_held(shm_dir / f'{name}_sl'):
+            continue
+        for stale in (name, f'{name}_el', f'{name}_sl', f'sem.{name}_mutex'):
+            try:
+                (shm_dir / stale).unlink()
+                removed.append(stale)
+            except FileNotFoundError:
+                pass
+    return removed
+
+
 def new_domain_id() -> int:
-    """A domain id unlikely to be used by a parallel run (pid-based) or by another test here."""
-    return 1 + (os.getpid() * 7 + next(_domains)) % 100
+    """A domain id unlikely to be used by a parallel run (pid-based) or by another test here,
+    cleared of the shared-memory ports that dead participants left in it."""
+    domain = 1 + (os.getpid() * 7 + next(_domains)) % 100
+    clear_stale_shm_ports(domain)
+    return domain
 
 
 @pytest.fixture
@@ -71,6 +122,7 @@ def ros_launcher(domain_id: int, monkeypatch, request=None):
     if failed:
         print(f'--- ROS_DOMAIN_ID {domain_id}')
     launcher.stop_all(show=failed)
+    clear_stale_shm_ports(domain_id)  # what its SIGKILLed nodes left, for a later run here
 
 
 @pytest.fixture
