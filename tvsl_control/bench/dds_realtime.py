@@ -192,7 +192,9 @@ def realtime_figure(ctx) -> Result:
     details = REALTIME_DETAILS.format(duration=duration, repeat=repeat, load0=load0,
                                       load1=load1, table='\n'.join(lines), j=jit,
                                       jpct=100.0 * jit['over_1ms'] / jit['n'],
-                                      jsec=jit['n'] / 1000.0)
+                                      jsec=jit['n'] / 1000.0, p50=lat(l1k)[0] / 1e3,
+                                      spare=1.0 - lat(l1k)[0] / 1e3,
+                                      spare500=2.0 - lat(l500)[0] / 1e3, late=late(l1k)[0])
     return Result(rows, details)
 
 
@@ -222,13 +224,14 @@ absolute 1 ms deadlines with 0.1 ms of work each (`sleep_jitter`, run right afte
 figure), woke more than 1 ms late {j[over_1ms]} times in {jsec:g} s ({jpct:.2f} % of its
 periods; p50 {j[p50]:.0f} us, p99 {j[p99]:.0f} us, max {j[max]:.0f} us late). A state's round
 trip needs five wake-ups in a row (arm_sim's real-time thread, the controller's listener
-thread and its spin loop, arm_sim's listener thread and its spin loop), and it has only about
-0.6 ms to spare after its ~0.3 ms median: five threads that each miss by that much a few
-hundredths of a percent of the time give a few tenths of a percent of late commands, what the
-lean runs show on a quiet machine; any other work on the two vCPUs (the load column) adds to
-it. At 500 Hz the margin is 1.6 ms and the same hiccups cost far fewer steps. The p99 latency
-target is missed for the same reasons: about 0.3 ms of the 0.5 ms go to the two deliveries
-and the callback before any hiccup. What would be needed: the controller and arm_sim in one
+thread and its spin loop, arm_sim's listener thread and its spin loop), and here it has
+{spare:.2f} ms to spare after its {p50:.2f} ms median: five threads, each of which misses by
+that much now and then, make the {late:.2f} % of late commands of the lean runs (0.95 % on the
+Intel Xeon host where issue 13 measured it, whose median was ~0.3 ms and where a numpy call
+cost a third of what it costs here); any other work on the two vCPUs (the load column)
+adds to it. At 500 Hz the margin is {spare500:.2f} ms and the same hiccups cost far fewer
+steps. The p99 latency target is missed for the same reasons: the median, {p50:.2f} ms of the
+0.5 ms, goes to the two deliveries and the callback before any hiccup. What would be needed: the controller and arm_sim in one
 process (no deliveries between processes), or a core each, reserved (isolcpus) and polled,
 which a 2-vCPU machine shared with other work cannot give. The composed layout removes the
 deliveries between processes but puts arm_sim's real-time thread and the spin loop under one
