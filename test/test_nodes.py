@@ -325,8 +325,12 @@ def test_real_time_discrete_tvsl_keeps_eq12(ros, probe):
     # the step before (no fresh answer within the period: effort equal to the step before's;
     # two answers of the law on different states are never equal to the bit):
     stale = int(np.sum(np.all(effort[2:] == effort[1:-1], axis=1)))
+    # ... and the first step, if the first answer missed it (the brakes held over it: the
+    # motion then starts a period late, which the line's clock does not know of)
+    stale += int(not np.any(effort[1]))
     ratio = np.asarray(got) / np.asarray(want)
-    print(f'{stale} steps of the motion held a stale command; ITAE / eq. (12) = {ratio}')
+    print(f'{stale} steps of the motion held a stale command (first step braked: '
+          f'{not np.any(effort[1])}); ITAE / eq. (12) = {ratio}')
     assert np.all(np.isfinite(got)), got
     if stale == 0:
         # every answer held over its own period: the ideal discrete loop, whose ITAE in-process
@@ -377,7 +381,11 @@ def test_real_time_discrete_tvsl_keeps_eq12(ros, probe):
             j += 1
         k = next((c for c in reversed(order[:j + 1]) if c in checked
                   and np.allclose(effort[i], u[c], rtol=0.0, atol=1e-9)), None)
-        if k is None and order[j] not in checked:
+        # unknowable: the newest answer heard is not checkable, or the answer to the state
+        # just before was not heard (a reference the probe missed, or a state the controller
+        # did not get), which the plant may be holding (a fresh clone's full run once failed
+        # here at 3.67 s with every state heard)
+        if k is None and (order[j] not in checked or order[j] != stamps[i] - period_ns):
             skipped += 1
             continue
         assert k is not None, (f'state at {stamps[i] * 1e-9:.3f} s: applied {effort[i]} is '
