@@ -169,8 +169,8 @@ def bisect_root(f, a: float, b: float) -> float:
     rounding of f aside).
 
     Not scipy.optimize: importing it costs a node ~0.6 s of start-up (and the first motion of
-    a controller that imported it lazily, 0.6 s without answers); eq. (22)'s bracket spans
-    less than a factor sqrt(e), so this is ~50 halvings.
+    a controller that imported it lazily, 0.6 s without answers). ~50 halvings for eq. (22)'s
+    bracket (less than a factor sqrt(e) wide), at most ~90 for fixed_line's twelve decades.
     """
     for _ in range(200):
         m = 0.5 * (a + b)
