@@ -430,8 +430,19 @@ class Params:
         p = Parameter(name, value=value) if type_ is None else Parameter(name, type_, value)
         return self._wait(self.client.set_parameters([p])).results[0]
 
-    def get(self, name):
-        v = self._wait(self.client.get_parameters([name])).values[0]
+    def get(self, name, tries: int = 3):
+        # a read may be asked again: a service sends its answer once, and drops it when the
+        # client's reply reader is not matched yet ("failed to send response (timeout)")
+        for _ in range(tries - 1):
+            future = self.client.get_parameters([name])
+            deadline = time.monotonic() + 5.0
+            while not future.done() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if future.done():
+                break
+        else:
+            future = self.client.get_parameters([name])
+        v = self._wait(future).values[0]
         return Parameter.from_parameter_msg(ParameterMsg(name=name, value=v))
 
     def value(self, name):
