@@ -8,6 +8,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -139,6 +140,53 @@ def ros_module():
         yield from ros_launcher(new_domain_id(), mp)
 
 
+def _cpu_ticks(pid: int) -> int:
+    with open(f'/proc/{pid}/stat') as stat:
+        fields = stat.read().rsplit(')', 1)[1].split()
+    return int(fields[11]) + int(fields[12])  # utime + stime
+
+
+def kill_while_idle(victim: subprocess.Popen, feeder: subprocess.Popen,
+                    quiet: float = 0.1, timeout: float = 10.0) -> None:
+    """SIGKILL `victim` at a moment it is idle: `feeder` (the process whose messages keep it
+    busy) is stopped (SIGSTOP) until the victim's CPU time stays still for `quiet` s, then
+    continued after the kill.
+
+    Why: Fast DDS (2.14) guards each shared-memory port with a process-shared mutex that does not
+    survive its holder. A participant SIGKILLed inside a push into a peer's port, or a pop from
+    its own, leaves it locked, and the next publisher to that port blocks in its publish for
+    good (CI, once: arm_sim deaf to SIGINT and not one re-send in 30 s after the controller's
+    SIGKILL). With LOCALHOST discovery rmw_fastrtps adds a shared-memory transport whatever the
+    profile says, so the victim cannot simply be kept off it. An idle victim holds no such lock;
+    what the nodes do about a dead peer is the same."""
+    os.kill(feeder.pid, signal.SIGSTOP)
+    try:
+        deadline = time.monotonic() + timeout
+        last = _cpu_ticks(victim.pid)
+        while True:
+            time.sleep(quiet)
+            now = _cpu_ticks(victim.pid)
+            if now == last or time.monotonic() > deadline:
+                break
+            last = now
+        victim.kill()
+        victim.wait(timeout=10)
+    finally:
+        os.kill(feeder.pid, signal.SIGCONT)
+
+
+def python_stacks(pid: int, timeout: float = 30.0) -> str:
+    """Every Python thread of `pid` with its native frames (py-spy from the venv), as text."""
+    spy = Path(sys.executable).with_name('py-spy')
+    try:
+        done = subprocess.run([str(spy), 'dump', '--native', '--pid', str(pid)],
+                              capture_output=True, text=True, timeout=timeout)
+        text = done.stdout + done.stderr
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        text = f'(no stack: {exc})'
+    return f'\n--- pid {pid} did not stop on SIGINT; its threads (py-spy dump --native):\n{text}'
+
+
 class Launcher:
     """Starts `python -m MODULE ARGS` processes (as `ros2 run` would) and reaps them."""
 
@@ -166,11 +214,16 @@ class Launcher:
             proc.send_signal(sig)
         try:
             out, _ = proc.communicate(timeout=timeout)
+            stack = ''
         except subprocess.TimeoutExpired:
+            # deaf to SIGINT: its main thread is stuck in a C call (rclpy's handler runs between
+            # bytecodes). Where it is stuck is the evidence: a Fast DDS publish blocked on a
+            # shared-memory port lock that a SIGKILLed peer died holding, say
+            stack = python_stacks(proc.pid)
             proc.kill()
             out, _ = proc.communicate()
-        self.outputs[proc.pid] = out or ''
-        return out or ''
+        self.outputs[proc.pid] = (out or '') + stack
+        return (out or '') + stack
 
     def stop_all(self, show: bool = False, tail: int = 80):
         """Stops what still runs; `show`: prints the end of every process's output (of those

@@ -38,7 +38,7 @@ from tvsl_control.core import design
 from tvsl_control.core.params import build_law
 from tvsl_control.core.scenario import load_scenario
 
-from conftest import REPO
+from conftest import REPO, kill_while_idle
 from test_nodes import (PAPER000, PAPER001, Params, Probe, by_stamp, finish, joint_state,
                         publish_until_answered, stamp_ns, wait_until)
 
@@ -397,8 +397,7 @@ def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe
     t0 = next(stamp_ns(m) for _, m in list(states) if m.effort[0])
     # generous: 0.8 s of real-time motion took more than 10 s of waiting at load 17
     wait_until(lambda: stamp_ns(states[-1][1]) > t0 + 800 * MS, 60.0, '0.8 s of motion')
-    ctl.kill()  # SIGKILL: no goodbye, no last command
-    ctl.wait(timeout=10)
+    kill_while_idle(ctl, sim)  # SIGKILL: no goodbye, no last command
     k_kill = stamp_ns(states[-1][1])
     dq_kill = np.abs(states[-1][1].velocity).max()
     # 1.2 s of simulated time held (not of wall time: a loaded machine slows the simulation)
@@ -487,12 +486,10 @@ def test_lockstep_pipeline_survives_killed_recorder_and_controller(ros, probe, t
     sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'duration:=8.0',
                     '-p', 'wait_for_subscribers:=3')
     wait_until(lambda: states and stamp_ns(states[-1][1]) > 3000 * MS, 60.0, '3 s simulated')
-    rec.kill()
-    rec.wait(timeout=10)
+    kill_while_idle(rec, sim)
     killed_at = time.time()
     wait_until(lambda: stamp_ns(states[-1][1]) > 4500 * MS, 30.0, '4.5 s simulated')
-    ctl.kill()
-    ctl.wait(timeout=10)
+    kill_while_idle(ctl, sim)
     # arm_sim re-sends its pending state every 0.2 s without a command: two copies of a stamp
     # mark where it waits (a fixed sleep raced a probe that was behind on a loaded machine);
     # then two more re-sends, 0.4 s, without a newer state

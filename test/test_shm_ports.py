@@ -5,7 +5,7 @@ from __future__ import annotations
 import fcntl
 import os
 
-from conftest import SHM_DIR, clear_stale_shm_ports
+from conftest import SHM_DIR, Launcher, clear_stale_shm_ports, ros_env
 from test_nodes import SIM, wait_until
 
 D = 9  # RTPS ports 9650..9899
@@ -49,3 +49,23 @@ def test_a_running_nodes_port_is_kept(ros, domain_id):
     assert clear_stale_shm_ports(domain_id) == [] and ports() == mine
     ros.stop(sim)
     assert not ports() & mine, 'a node that exits closes its port'
+
+
+def test_a_process_deaf_to_sigint_leaves_its_stack(tmp_path):
+    """Launcher.stop on a process that ignores SIGINT (what a node stuck inside a C call is):
+    killed after the timeout, and its output ends with where its threads were (py-spy)."""
+    ready = tmp_path / 'ready'
+    (tmp_path / 'deaf_node.py').write_text(
+        'import pathlib, signal, sys, time\n'
+        'signal.signal(signal.SIGINT, signal.SIG_IGN)\n'
+        'def stuck_in_a_call():\n'
+        f'    pathlib.Path({str(ready)!r}).touch()\n'
+        '    time.sleep(120)\n'
+        'stuck_in_a_call()\n')
+    launcher = Launcher(dict(ros_env(D), PYTHONPATH=str(tmp_path)))
+    proc = launcher.start('deaf_node')
+    wait_until(ready.exists, 30.0, 'the process to start')
+    out = launcher.stop(proc, timeout=1.0)
+    assert proc.returncode == -9
+    assert 'did not stop on SIGINT' in out and 'stuck_in_a_call (deaf_node.py:5)' in out, out
+    launcher.stop_all()
