@@ -324,6 +324,32 @@ def test_command_delay_parameter_is_checked():
     assert isinstance(law, DelayCompensated) and law.delay == 1
     disc = build_law({**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 2})
     assert isinstance(disc, TvslLaw) and disc.delay == 2
+    # the observer's reading point: 0 is the delay's choice, else as set; never below 0
+    assert disc.observer.horizon == 0.5
+    tight = build_law({**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 1,
+                       **study.TIGHT_BAND_GAINS})
+    assert (tight.observer.horizon, tight.observer.window) == (3.8, 8)
+    assert tight.observer.beta == pytest.approx(1 - math.exp(-180.0 * T), rel=1e-12)
+    with pytest.raises(ParameterError, match='observer_horizon'):
+        build_law({**sc.controller, 'law': 'tvsl_discrete', 'tvsl.observer_horizon': -1.0})
+
+
+def test_tight_band_gains_meet_the_tight_band_one_period_late():
+    """README, "the tight-band gains": with study.TIGHT_BAND_GAINS at d = 1 every run of paper
+    000 and the URDF arm in the tight band (jittering ones included) meets the tight targets and
+    D^/D = 0.5 the wide ones; D^/D = 2 is the trade the README states: stable, above 1.3 a_max
+    on both arms. Where the defaults at d = 1 miss the tight band (the rise of |e|, paper 000)."""
+    runs = readme_tables.tight_band_runs()
+    assert {r['arm'] for r in runs} == {'paper000', study.URDF_ARM} and len(runs) == 14
+    for r in runs:
+        name, target = study.target_of(r)
+        if r['kappa'] == 2.0:
+            assert not r['diverged'] and np.max(r['acceleration_ratio']) > 1.3, r
+        else:
+            assert study.meets(r, target), (r['arm'], r['kappa'], name, r)
+    defaults = {(r['delay'], r['kappa']): r for r in readme_tables.delay_targets_runs()
+                if not r['jitter']}
+    assert not study.meets(defaults[(1, 1.0)], study.TIGHT)
 
 
 def test_eq12_of_the_designed_lines_is_what_the_target_rows_compare_with(target_runs):

@@ -237,6 +237,8 @@ def delay_target_line(r: dict, worst: bool = False) -> str:
     k = f"{r['kappa']:g}"
     tags = ([] if r['law'] == 'tvsl_discrete' else ['law (5)']) + \
         ([] if r.get('disturbance', True) else ['no d(t)'])
+    if r.get('gains'):
+        d = f"{r['arm']}, {d}"  # (the tight-band table holds both arms)
     if tags:
         d = f"{d} ({', '.join(tags)})"
     name, target = delay.target_of(r)
@@ -260,6 +262,23 @@ def delay_targets() -> str:
     """The discrete TVSL under command delay d (declared = real) and D^/D: paper 000, T = 2 ms."""
     return '\n'.join(DELAY_TARGETS_HEAD + tuple(delay_target_line(r)
                                                  for r in delay_targets_runs()))
+
+
+@functools.lru_cache(maxsize=None)
+def tight_band_runs() -> tuple:
+    """The envelope's d = 1 runs with `delay.TIGHT_BAND_GAINS`, paper 000 and the URDF arm."""
+    from ..studies import delay
+    from ..studies.runner import run_many
+    tasks = [dict(t, gains='tight-band') for arm in (None, delay.URDF_ARM)
+             for t in delay.target_tasks(arm) if t['delay'] == 1]
+    return tuple(run_many(delay.run_one, tasks, workers=2))
+
+
+def delay_targets_tight_band() -> str:
+    """d = 1 with the tight-band gains: paper 000 and the URDF arm (worst joint)."""
+    head = tuple(h.replace('ITAE vs eq. (12) [%]', 'ITAE vs eq. (12) [%] (worst joint)')
+                 .replace('| d [periods] |', '| arm, d [periods] |') for h in DELAY_TARGETS_HEAD)
+    return '\n'.join(head + tuple(delay_target_line(r, worst=True) for r in tight_band_runs()))
 
 
 def delay_targets_urdf() -> str:
@@ -312,6 +331,7 @@ SECTIONS = {
     'fixed-line-findings': fixed_line_findings,
     'delay-targets': delay_targets,
     'delay-targets-urdf': delay_targets_urdf,
+    'delay-targets-tight-band': delay_targets_tight_band,
     'delay-findings': delay_findings,
 }
 

@@ -152,6 +152,10 @@ CONTROLLER_PARAMS = (
     _p('tvsl.observer_window', 0, 'int', 'periods', "tvsl_discrete: samples of the observer's "
        'least-squares line (core/observer.py); longer = more robust, slower; 0: chosen for '
        'command_delay (6 at d = 0, 12 at d = 1, 2 at d >= 2)', low=0, high=10000),
+    _p('tvsl.observer_horizon', 0.0, 'double', 'periods', "tvsl_discrete: how far ahead of "
+       "its newest sample the observer's line is read (core/observer.py); d + 1 reaches the "
+       'step the command is held over, plus (1 - beta) / beta for the low-pass lag; 0: chosen '
+       'for command_delay (1 at d <= 1, 0.5 at d >= 2)', low=0.0, high=1000.0),
     _p('state_timeout', 25, 'int', 'periods', 'no joint_states for this many periods: stop '
        'commanding (publish the stop_action command) until states return', low=1, high=1000000),
     _p('autostart', True, 'bool', '-', 'configure and activate at start-up (false: wait for '
@@ -322,6 +326,7 @@ def build_law(params: dict, model=None, q_start=None):
                               steer_rate=float(p['tvsl.steer_rate']) or None,
                               observer_bandwidth=float(p['tvsl.observer_bandwidth']) or None,
                               observer_window=int(p['tvsl.observer_window']) or None,
+                              observer_horizon=float(p['tvsl.observer_horizon']) or None,
                               torque_feasible=bool(p['tvsl.torque_feasible']))
             return law_obj if discrete or not delay else DelayCompensated(law_obj, delay)
         dd = _arr(p, 'dsmc.delta_d')

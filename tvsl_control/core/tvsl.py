@@ -166,7 +166,11 @@ class TvslLaw:
         self.steer_rate = float(steer_rate)
         self.observer_bandwidth = float(observer_bandwidth)
         self.observer_window = int(observer_window)
-        self._observer_horizon = auto[3] if observer_horizon is None else float(observer_horizon)
+        horizon = auto[3] if observer_horizon is None else float(observer_horizon)
+        if not (math.isfinite(horizon) and horizon >= 0.0):
+            raise DesignError(f'tvsl.observer_horizon = {observer_horizon!r} must be a finite '
+                              'number of periods >= 0')
+        self._observer_horizon = horizon
         self.saturate = EffortLimit(effort_limits, n)
         self.torque_feasible = bool(torque_feasible) and self.saturate.active
         self.torque_infeasible: str | None = None

@@ -50,6 +50,14 @@ SEED = 20261
 TIGHT = {'kappa': (0.8, 1.25), 'itae': 0.02, 'velocity': 1.01, 'acceleration': 1.05,
          'rise': 1e-4}
 WIDE = {'kappa': (0.5, 2.0), 'itae': 0.05, 'acceleration': 1.3}
+#: The discrete TVSL's gains for one period of delay when D^/D is known within TIGHT's band
+#: (T = 2 ms): rho = 0.50, beta = 0.30, an 8-sample line read 3.8 steps ahead -- d + 1 = 2 steps
+#: to the step the command is held over, plus the low-pass's lag of a ramp, (1 - beta) / beta
+#: = 2.3 steps, less half a step. The default gains at d = 1 (no filter, a 12-sample line read 1
+#: step ahead, rho = 0.9) answer d(t) a period late and keep D^/D = 2 within the wide band's
+#: peaks; these meet the tight band and not D^/D = 2 (README, "Command delay").
+TIGHT_BAND_GAINS = {'tvsl.steer_rate': 350.0, 'tvsl.observer_bandwidth': 180.0,
+                    'tvsl.observer_window': 8, 'tvsl.observer_horizon': 3.8}
 
 
 def kappas(samples: int | None) -> np.ndarray:
@@ -70,27 +78,31 @@ def delays_with_jitter(n_steps: int, delay: int, share: float, seed: int) -> np.
 
 def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
             jitter: float = 0.0, seed: int = 0, duration: float | None = None,
-            arm: str | None = None, disturbance: bool = True) -> dict:
+            arm: str | None = None, disturbance: bool = True, gains: str | None = None) -> dict:
     """One closed loop; the figures of the module docstring (no series: small and picklable).
 
     `arm`: a scenario name (core/scenario.py SCENARIOS) run instead of the law's own, e.g.
     `URDF_ARM` for a TVSL law (the row carries it as ``arm``); `disturbance` False: the
-    scenario's d(t) switched off (what the disturbance costs, beside the same run with it).
+    scenario's d(t) switched off (what the disturbance costs, beside the same run with it);
+    `gains` 'tight-band': the controller runs `TIGHT_BAND_GAINS` instead of its defaults.
     """
     name = SCENARIO[law] if arm is None else arm
     base = scenario(name, plant=None if disturbance else {'disturbance.amplitude': [0.0]})
     dur = DURATION[name] if duration is None else float(duration)
     scale = float(base.controller.get('model_scale.inertia', 1.0)) * float(kappa)
+    if gains not in (None, 'tight-band'):
+        raise ValueError(f"gains = {gains!r}: expected None or 'tight-band'")
     sc = base.with_overrides(controller={'law': law, 'model_scale.inertia': scale,
                                          'command_delay': delay if declared is None
-                                         else int(declared)})
+                                         else int(declared),
+                                         **(TIGHT_BAND_GAINS if gains else {})})
     setup = build_plant(sc.plant)
     T = setup.sample_time
     N = int(round(dur / T)) + 1
     plant_delay = delays_with_jitter(N, delay, jitter, seed) if jitter else delay
     out = {'law': law, 'delay': int(delay), 'kappa': float(kappa),
            'declared': int(delay if declared is None else declared), 'jitter': float(jitter),
-           'arm': name, 'disturbance': bool(disturbance)}
+           'arm': name, 'disturbance': bool(disturbance), 'gains': gains}
     try:
         law_obj = build_law(sc.controller, q_start=setup.q0)
         with np.errstate(all='ignore'):
