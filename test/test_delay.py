@@ -16,6 +16,7 @@ from tvsl_control.core.law import control_output
 from tvsl_control.core.model import ModelScale, load_model
 from tvsl_control.core.params import ParameterError, build_law, build_plant
 from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.metrics import ACCELERATION_WINDOW, windowed_acceleration
 from tvsl_control.core.sim import simulate
 from tvsl_control.core.stability import spectral_radius, stable_range
 from tvsl_control.cli import readme_tables
@@ -327,29 +328,38 @@ def test_command_delay_parameter_is_checked():
     # the observer's reading point: 0 is the delay's choice, else as set; never below 0
     assert disc.observer.horizon == 0.5
     tight = build_law({**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 1,
-                       **study.TIGHT_BAND_GAINS})
+                       **study.ONE_PERIOD_GAINS})
     assert (tight.observer.horizon, tight.observer.window) == (3.8, 8)
     assert tight.observer.beta == pytest.approx(1 - math.exp(-180.0 * T), rel=1e-12)
     with pytest.raises(ParameterError, match='observer_horizon'):
         build_law({**sc.controller, 'law': 'tvsl_discrete', 'tvsl.observer_horizon': -1.0})
 
 
-def test_tight_band_gains_meet_the_tight_band_one_period_late():
-    """README, "the tight-band gains": with study.TIGHT_BAND_GAINS at d = 1 every run of paper
-    000 and the URDF arm in the tight band (jittering ones included) meets the tight targets and
-    D^/D = 0.5 the wide ones; D^/D = 2 is the trade the README states: stable, above 1.3 a_max
-    on both arms. Where the defaults at d = 1 miss the tight band (the rise of |e|, paper 000)."""
-    runs = readme_tables.tight_band_runs()
+def test_one_period_gains_with_the_inertia_estimate_meet_the_envelope():
+    """README, "One period late": with study.ONE_PERIOD_GAINS (the online inertia estimate, the
+    observer read d + 1 + (1 - beta) / beta - 0.5 steps ahead) at d = 1 every run of paper 000
+    and the URDF arm meets its target, D^/D in [0.5, 2] and the jittering delay included; the
+    defaults at d = 1 miss the tight band (the rise of |e|, paper 000), and the same gains
+    without the estimate put D^/D = 2 above the wide band's 1.3 a_max (the README's trade-off)."""
+    runs = readme_tables.one_period_runs()
     assert {r['arm'] for r in runs} == {'paper000', study.URDF_ARM} and len(runs) == 14
     for r in runs:
         name, target = study.target_of(r)
-        if r['kappa'] == 2.0:
-            assert not r['diverged'] and np.max(r['acceleration_ratio']) > 1.3, r
-        else:
-            assert study.meets(r, target), (r['arm'], r['kappa'], name, r)
+        assert study.meets(r, target), (r['arm'], r['kappa'], name, r)
     defaults = {(r['delay'], r['kappa']): r for r in readme_tables.delay_targets_runs()
                 if not r['jitter']}
     assert not study.meets(defaults[(1, 1.0)], study.TIGHT)
+    fixed = {k: v for k, v in study.ONE_PERIOD_GAINS.items() if k != 'tvsl.inertia_estimate'}
+    sc = load_scenario('paper000')
+    ctl = {**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 1, **fixed,
+           'model_scale.inertia': 2.0}
+    setup = build_plant(sc.plant)
+    law = build_law(ctl, q_start=setup.q0)
+    assert law.inertia is None
+    r = simulate(setup.model, law, sample_time=T, duration=1.0, q0=setup.q0, dq0=setup.dq0,
+                 disturbance=setup.disturbance, command_delay=1)
+    ts, acc = windowed_acceleration(r.t, r.dq, ACCELERATION_WINDOW)
+    assert np.max(np.abs(acc[ts >= study.SETTLE]) / law.a_max) > 1.3
 
 
 def test_eq12_of_the_designed_lines_is_what_the_target_rows_compare_with(target_runs):

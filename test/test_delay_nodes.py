@@ -4,10 +4,12 @@ import math
 import re
 
 import numpy as np
+import pytest
 from sensor_msgs.msg import JointState
 
 from tvsl_control.core import design, metrics
 from tvsl_control.core.scenario import load_scenario
+from tvsl_control.studies.delay import ONE_PERIOD_GAINS
 
 from test_nodes import (CTL, PAPER000, SIM, by_stamp, finish, probe, stamp_ns,  # noqa: F401
                         start_lockstep_pair,
@@ -20,13 +22,19 @@ def _eq12(q0, sc, horizon):
     return q_d, np.array([design.itae(d.A, d.e0, d.c_f, horizon) for d in lines])
 
 
-def test_lockstep_one_period_late_equals_the_in_process_delayed_loop(ros, probe):
+@pytest.mark.parametrize('settings', [{}, {**ONE_PERIOD_GAINS, 'model_scale.inertia': 2.0}],
+                         ids=['defaults', 'one-period-estimate-inertia-x2'])
+def test_lockstep_one_period_late_equals_the_in_process_delayed_loop(ros, probe, settings):
     """arm_sim command_delay 1 (the answer to state k held over [t_k+1, t_k+2]) and the
     controller's command_delay 1: the recorded states are the in-process loop of the same
     scenario (core/sim.py with command_delay 1) to 1e-9 rad, and its ITAE is eq. (12)'s within
-    2 % (the lines start where the first command takes effect, one period after the first state)."""
+    2 % (the lines start where the first command takes effect, one period after the first state).
+    Also with the README's one-period settings (the online inertia estimate and its gains, set
+    through --ros-args as a user would) on a controller whose inertia is twice the arm's."""
     duration = 3.0
     over = ('-p', 'command_delay:=1', '-p', 'law:=tvsl_discrete')
+    for name, value in settings.items():
+        over += ('-p', f'{name}:={str(value).lower() if isinstance(value, bool) else value}')
     states, refs, _, launch = start_lockstep_pair(
         ros, probe, sim_args=('-p', f'duration:={duration}', '-p', 'command_delay:=1'),
         ctl_args=over)
@@ -43,7 +51,7 @@ def test_lockstep_one_period_late_equals_the_in_process_delayed_loop(ros, probe)
     dq = np.array([js[k].velocity for k in sorted(js)])
     sc = load_scenario(PAPER000).with_overrides(plant={'command_delay': 1},
                                                 controller={'law': 'tvsl_discrete',
-                                                            'command_delay': 1})
+                                                            'command_delay': 1, **settings})
     ref = sc.simulate(duration=duration)
     err = np.max(np.abs(q - ref.q))
     print(f'max |q_DDS - q_in-process| = {err:.3g} rad')

@@ -238,7 +238,7 @@ def delay_target_line(r: dict, worst: bool = False) -> str:
     tags = ([] if r['law'] == 'tvsl_discrete' else ['law (5)']) + \
         ([] if r.get('disturbance', True) else ['no d(t)'])
     if r.get('gains'):
-        d = f"{r['arm']}, {d}"  # (the tight-band table holds both arms)
+        d = f"{r['arm']}, {d}"  # (the one-period table holds both arms)
     if tags:
         d = f"{d} ({', '.join(tags)})"
     name, target = delay.target_of(r)
@@ -265,20 +265,20 @@ def delay_targets() -> str:
 
 
 @functools.lru_cache(maxsize=None)
-def tight_band_runs() -> tuple:
-    """The envelope's d = 1 runs with `delay.TIGHT_BAND_GAINS`, paper 000 and the URDF arm."""
+def one_period_runs() -> tuple:
+    """The envelope's d = 1 runs with `delay.ONE_PERIOD_GAINS`, paper 000 and the URDF arm."""
     from ..studies import delay
     from ..studies.runner import run_many
-    tasks = [dict(t, gains='tight-band') for arm in (None, delay.URDF_ARM)
+    tasks = [dict(t, gains='one-period') for arm in (None, delay.URDF_ARM)
              for t in delay.target_tasks(arm) if t['delay'] == 1]
     return tuple(run_many(delay.run_one, tasks, workers=2))
 
 
-def delay_targets_tight_band() -> str:
-    """d = 1 with the tight-band gains: paper 000 and the URDF arm (worst joint)."""
+def delay_targets_one_period() -> str:
+    """d = 1 with the one-period gains: paper 000 and the URDF arm (worst joint)."""
     head = tuple(h.replace('ITAE vs eq. (12) [%]', 'ITAE vs eq. (12) [%] (worst joint)')
                  .replace('| d [periods] |', '| arm, d [periods] |') for h in DELAY_TARGETS_HEAD)
-    return '\n'.join(head + tuple(delay_target_line(r, worst=True) for r in tight_band_runs()))
+    return '\n'.join(head + tuple(delay_target_line(r, worst=True) for r in one_period_runs()))
 
 
 def delay_targets_urdf() -> str:
@@ -331,7 +331,7 @@ SECTIONS = {
     'fixed-line-findings': fixed_line_findings,
     'delay-targets': delay_targets,
     'delay-targets-urdf': delay_targets_urdf,
-    'delay-targets-tight-band': delay_targets_tight_band,
+    'delay-targets-one-period': delay_targets_one_period,
     'delay-findings': delay_findings,
 }
 

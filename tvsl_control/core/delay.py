@@ -103,16 +103,22 @@ class Predictor:
         if self.substeps < 0:
             raise DesignError(f'prediction substeps = {substeps!r} must be >= 0')
 
-    def _acc(self, q, dq, u, lumped):
+    def _acc(self, q, dq, u, lumped, scale=1.0):
         D, bias = self._dyn(q, dq)
         rhs = u - bias if lumped is None else u - bias - lumped
-        return np.linalg.solve(D, rhs)
+        a = np.linalg.solve(D, rhs)
+        return a if scale == 1.0 else a / scale
 
-    def period(self, q, dq, u, lumped=None):
-        """(q, dq) one period on, `u` held [N m] (None: held where it is)."""
+    def period(self, q, dq, u, lumped=None, inertia_scale: float = 1.0):
+        """(q, dq) one period on, `u` held [N m] (None: held where it is); the model's inertia
+        taken as `inertia_scale` D^ (core/inertia_estimate.py)."""
         if u is None:
             return q, dq
-        acc = self._acc
+        if inertia_scale == 1.0:
+            acc = self._acc
+        else:
+            def acc(q, dq, u, lumped):
+                return self._acc(q, dq, u, lumped, inertia_scale)
         if self.substeps == 0:
             T = self.T
             a = acc(q, dq, u, lumped)
@@ -130,10 +136,10 @@ class Predictor:
             dq = dq + (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
         return q, dq
 
-    def predict(self, q, dq, commands, lumped=None):
+    def predict(self, q, dq, commands, lumped=None, inertia_scale: float = 1.0):
         """(q, dq) after the `commands` (oldest first), one period each."""
         for u in commands:
-            q, dq = self.period(q, dq, u, lumped)
+            q, dq = self.period(q, dq, u, lumped, inertia_scale)
         return q, dq
 
 

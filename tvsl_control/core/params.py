@@ -152,6 +152,9 @@ CONTROLLER_PARAMS = (
     _p('tvsl.observer_window', 0, 'int', 'periods', "tvsl_discrete: samples of the observer's "
        'least-squares line (core/observer.py); longer = more robust, slower; 0: chosen for '
        'command_delay (6 at d = 0, 12 at d = 1, 2 at d >= 2)', low=0, high=10000),
+    _p('tvsl.inertia_estimate', False, 'bool', '-', 'tvsl_discrete: estimate D / D^ online '
+       "(one factor, from the lumped error's step changes against D^ a: "
+       'core/inertia_estimate.py) and use g D^ in the torque, the observer and the prediction'),
     _p('tvsl.observer_horizon', 0.0, 'double', 'periods', "tvsl_discrete: how far ahead of "
        "its newest sample the observer's line is read (core/observer.py); d + 1 reaches the "
        'step the command is held over, plus (1 - beta) / beta for the low-pass lag; 0: chosen '
@@ -327,7 +330,8 @@ def build_law(params: dict, model=None, q_start=None):
                               observer_bandwidth=float(p['tvsl.observer_bandwidth']) or None,
                               observer_window=int(p['tvsl.observer_window']) or None,
                               observer_horizon=float(p['tvsl.observer_horizon']) or None,
-                              torque_feasible=bool(p['tvsl.torque_feasible']))
+                              torque_feasible=bool(p['tvsl.torque_feasible']),
+                              inertia_estimate=bool(p['tvsl.inertia_estimate']))
             return law_obj if discrete or not delay else DelayCompensated(law_obj, delay)
         dd = _arr(p, 'dsmc.delta_d')
         law_obj = DsmcLaw(model, ref, sample_time=T, lam=_arr(p, 'dsmc.lambda'),

@@ -46,10 +46,17 @@ but its loop through the model error has a small stability region: D^/D < 1.14 w
 and none at all with a delay (stability.py derives the region; the figures match the closed
 loop). steer_rate and the observer's bandwidth and window trade that region against the speed at
 which s returns to the line and d(t) is rejected; left at 0 they are chosen for the declared
-delay (`AUTO_GAINS`). Measured on paper 000's example (T = 2 ms, 6 s, test_delay.py and README):
-within 2 % of eq. (12), |de| <= v_max, |dde| <= 1.05 a_max and |e| never rising by more than
-1e-4 rad for d <= 2 and D^/D in [0.8, 1.25]; no divergence for D^/D in [0.5, 2]. The law has no
+delay (`AUTO_GAINS`). Measured on paper 000's example (T = 2 ms, 6 s, test_delay.py and the
+README's table): every target at d = 0; at d = 1 all but the rise of |e| (up to 9e-4 rad against
+1e-4); at d = 2 the ITAE (up to +5 %, +8.6 % at D^/D = 0.5) and the rise; no divergence for
+D^/D in [0.5, 2] at any of them. The law has no
 switching term, so it does not chatter; `gamma`/`zeta` are not used by it.
+
+Inertia estimate. With ``inertia_estimate`` the law estimates one factor g = D / D^ online from
+its lumped error (inertia_estimate.py) and uses g D^ wherever it uses D^: the torque, the
+observer's samples and the prediction. The model-error loop above then closes at D^'/D -> 1,
+so faster gains stay stable over D^/D in [0.5, 2] (studies/delay.py ONE_PERIOD_GAINS: every
+target of the envelope at d = 1 on paper 000's example and the xArm7).
 """
 from __future__ import annotations
 
@@ -60,6 +67,7 @@ import numpy as np
 from .delay import InFlight, Predictor, check_delay
 from .design import DesignError, LineDesign
 from .moving_start import design_through
+from .inertia_estimate import InertiaScale
 from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, per_joint,
                   switching_function)
 from .observer import LumpedObserver
@@ -126,7 +134,7 @@ class TvslLaw:
                  sample_time: float | None = None, effort_limits=None, command_delay: int = 0,
                  steer_rate: float | None = None, observer_bandwidth: float | None = None,
                  observer_window: int | None = None, observer_horizon: float | None = None,
-                 torque_feasible: bool = False):
+                 torque_feasible: bool = False, inertia_estimate: bool = False):
         n = model.n
         self.model = model
         self.data = model.create_data()
@@ -194,6 +202,8 @@ class TvslLaw:
             # the model the law steers with and its observer measures against (delay.py)
             self._predictor = Predictor(model, self.data, self.T, substeps=0)
             self._holding = None  # what this law's record says is held over the current step
+        # D^' = g D^ with g estimated online (inertia_estimate.py); None: D^ as it is
+        self.inertia = InertiaScale() if self.discrete and inertia_estimate else None
 
     # -- the lines -------------------------------------------------------------------------
     def start(self, t0: float, q, dq) -> tuple[LineDesign, ...]:
@@ -255,6 +265,7 @@ class TvslLaw:
             self.observer.copy_from(old.observer)
             if old.delay == self.delay:
                 self.in_flight, self._holding = old.in_flight, old._holding
+            self._carry_inertia(old)
 
     def continue_loop(self, old, shift: float) -> None:
         """A new motion of the same loop: keep `old`'s record of the commands in flight and its
@@ -265,6 +276,11 @@ class TvslLaw:
         self.observer.copy_from(old.observer, shift)
         if old.delay == self.delay:
             self.in_flight, self._holding = old.in_flight, old._holding
+        self._carry_inertia(old)
+
+    def _carry_inertia(self, old) -> None:
+        if self.inertia is not None and getattr(old, 'inertia', None) is not None:
+            self.inertia.copy_from(old.inertia)
 
     def reset_observer(self) -> None:
         """Forget the discrete law's step memory (last state, torque, lumped-error estimate).
@@ -280,6 +296,8 @@ class TvslLaw:
             self.observer.reset()
             self.in_flight.clear()
             self._holding = None
+            if self.inertia is not None:
+                self.inertia.reset()
 
     def slope(self, tau: float):
         """(c(tau), dc/dt(tau)) of eq. (4) at time tau [s] since the motion start."""
@@ -334,11 +352,17 @@ class TvslLaw:
             held = np.asarray(applied, dtype=float)
         else:  # nothing of ours held (braked, after a gap): the observer skips the step
             held = self._holding
+        g = 1.0
+        if self.inertia is not None:
+            g = self.inertia.update(t, dq, D, n_hat, held)
+            D = D * g
         w = self.observer.update(t, dq, D, n_hat, held)
         if self.delay:
             commands = self.in_flight.commands()
-            q, dq = self._predictor.predict(q, dq, commands, w)
+            q, dq = self._predictor.predict(q, dq, commands, w, g)
             D, n_hat = self._dynamics(q, dq)
+            if g != 1.0:
+                D = D * g
         tau = t + self.delay * T - self.t0  # the time the new command takes effect
         q_d, dq_d, _ = self.reference(tau)  # a set-point: the same at tau + T
         c, _ = self.slope(tau)

@@ -1,0 +1,84 @@
+r"""An online estimate of the inertia error for the discrete TVSL (``tvsl.inertia_estimate``).
+
+The lumped error of a step (observer.py) is, on the controller's model D^, n^,
+
+    w_k = u_{k-1} - n^_{k-1} - D^_{k-1} a_k,   a_k = (dq_k - dq_{k-1}) / dt,
+
+and the plant obeys D a + n + d = u, so with n^ = n
+
+    w_k = (D - D^) a_k + d(t) = theta r_k + d(t),   r_k = D^_{k-1} a_k,
+
+exactly when the inertia is off by one factor, D = (1 + theta) D^ (``model_scale.inertia`` off:
+D^/D = kappa, theta = 1/kappa - 1). The disturbance is smooth and the acceleration of a TVSL motion
+jumps (the first command, the lines' corners), so step differences separate them:
+
+    dw_k = theta dr_k + (d_k - d_{k-1}),   theta^ = sum_j lam^j dw_j . dr_j / sum_j lam^j |dr_j|^2,
+
+a least-squares fit with forgetting lam over every joint at once. The law then uses
+D^' = g D^, g = 1 + theta^ (clipped to `BOUNDS`), in its torque, its observer and its
+prediction, so the model-error loop that limits the gains (stability.py) closes with
+D^'/D -> 1. A step whose |dr|^2 is below `QUIET` of the running sum carries no information
+and changes nothing (at rest the sums would otherwise forget down to the disturbance's noise).
+Measured on paper 000's example (T = 2 ms, d = 1, the one-period gains of studies/delay.py):
+g within 0.02 % of 1/kappa after 20 ms at D^/D = 2.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+FORGETTING = 0.98      # lam: the fit's memory is about 1 / (1 - lam) = 50 informative steps
+BOUNDS = (0.25, 4.0)   # g is kept within these (D^/D from 4 down to 0.25)
+QUIET = 1e-3           # a step with |dr|^2 below this share of the running sum is skipped
+
+
+class InertiaScale:
+    """g = D / D^ of the module docstring for one controller; ``update`` once per step."""
+
+    __slots__ = ('g', '_num', '_den', '_prev', '_w', '_r')
+
+    def __init__(self):
+        self.g = 1.0
+        self._num = 0.0
+        self._den = 0.0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last step (a gap in the states); the estimate g and its sums stay."""
+        self._prev = None  # (n^, D^, dq, t) at the previous state
+        self._w = None     # the last sample's w and r
+        self._r = None
+
+    def copy_from(self, other: 'InertiaScale') -> None:
+        """Carry on `other`'s estimate (a new motion or a retune of the same loop)."""
+        self.g, self._num, self._den = other.g, other._num, other._den
+
+    def update(self, t: float, dq, D, n_hat, held) -> float:
+        """Take the state at t [s] (dq, the model's own D^(q) and n^(q, dq), not scaled by g)
+        and the torque held over the step that ended there (None: not this controller's, the
+        step is skipped); returns g."""
+        prev = self._prev
+        self._prev = (np.array(n_hat, dtype=float), np.array(D, dtype=float),
+                      np.array(dq, dtype=float), t)
+        if prev is None or held is None:
+            self._w = None
+            return self.g
+        n_prev, D_prev, dq_prev, t_prev = prev
+        dt = t - t_prev
+        if not dt > 0.0:
+            self._w = None
+            return self.g
+        r = D_prev.dot((self._prev[2] - dq_prev) / dt)
+        w = np.asarray(held, dtype=float) - n_prev - r
+        if self._w is not None:
+            dr = r - self._r
+            dr2 = float(dr.dot(dr))
+            if dr2 > QUIET * self._den and dr2 > 1e-12:
+                self._num = FORGETTING * self._num + float((w - self._w).dot(dr))
+                self._den = FORGETTING * self._den + dr2
+                lo, hi = BOUNDS
+                self.g = min(max(1.0 + self._num / self._den, lo), hi)
+        self._w, self._r = w, r
+        return self.g
+
+
+__all__ = ['InertiaScale', 'FORGETTING', 'BOUNDS', 'QUIET']
