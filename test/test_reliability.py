@@ -387,8 +387,11 @@ def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe
                     '-p', 'command_timeout:=25', '-p', 'timeout_action:=hold',
                     # today's ideal timing: the discrete TVSL as built does not take a delay
                     '-p', 'command_timing:=sample')
+    # state_timeout 5 s: kill_while_idle stops arm_sim until the controller is idle, and the
+    # default 25 periods would have the controller notice that stall and publish its stop
+    # command (a goodbye) before the SIGKILL
     ctl_args = ('--ros-args', '--params-file', PAPER000, '-p', 'use_sim_time:=false',
-                '-p', 'law:=tvsl_discrete')
+                '-p', 'law:=tvsl_discrete', '-p', 'state_timeout:=2500')
     wait_until(lambda: states, 30.0, 'joint_states')
     ctl = ros.start(CTL, *ctl_args)
     # the motion starts with the first command: the first state with a non-zero effort (the
