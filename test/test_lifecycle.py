@@ -176,18 +176,37 @@ class Lifecycle:
         self.change = probe.node.create_client(ChangeState, f'/{node}/change_state')
         self.get_state = probe.node.create_client(GetState, f'/{node}/get_state')
 
-    def _call(self, client, request):
+    # where a transition that succeeded leaves the node
+    GOAL = {Transition.TRANSITION_CONFIGURE: 'inactive', Transition.TRANSITION_ACTIVATE: 'active',
+            Transition.TRANSITION_DEACTIVATE: 'inactive',
+            Transition.TRANSITION_CLEANUP: 'unconfigured'}
+
+    def _call(self, client, request, timeout: float = 10.0):
+        """The answer, or None when none came within `timeout`: a service sends its answer
+        once, and drops it when the client's reply reader is not matched yet ('failed to send
+        response (timeout)' in the node's log, seen on a fresh clone's run)."""
         assert client.wait_for_service(timeout_sec=20.0), client.srv_name
         fut = client.call_async(request)
-        wait_until(fut.done, 10.0, f'{client.srv_name} answer')
-        return fut.result()
+        deadline = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return fut.result() if fut.done() else None
 
-    def state(self) -> str:
-        return self._call(self.get_state, GetState.Request()).current_state.label
+    def state(self, tries: int = 3) -> str:
+        """get_state changes nothing, so a lost answer is asked for again."""
+        for _ in range(tries):
+            got = self._call(self.get_state, GetState.Request(), timeout=5.0)
+            if got is not None:
+                return got.current_state.label
+        raise AssertionError(f'no answer from {self.get_state.srv_name} in {tries} tries')
 
     def set(self, transition_id: int) -> bool:
-        return self._call(self.change,
-                          ChangeState.Request(transition=Transition(id=transition_id))).success
+        """A transition is not sent twice (a second configure would be refused): when its answer
+        is lost, the state says whether it took place."""
+        got = self._call(self.change, ChangeState.Request(transition=Transition(id=transition_id)))
+        if got is not None:
+            return got.success
+        return self.state() == self.GOAL[transition_id]
 
 
 def test_autostart_false_waits_for_activate_and_deactivate_stops(ros, probe):

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
-from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import Parameter as ParameterMsg, SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -427,7 +427,20 @@ class Params:
         return future.result()
 
     def set(self, name, value, type_=None):
+        """The set's result. Its answer can be lost as a read's can (`get`); a set is not sent
+        twice blindly (a second target_positions is a second motion): the value read back says
+        whether it was taken, and only a set that was not is sent again (refused again, if it
+        was refused: with the node's own reason)."""
         p = Parameter(name, value=value) if type_ is None else Parameter(name, type_, value)
+        future = self.client.set_parameters([p])
+        deadline = time.monotonic() + 10.0
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if future.done():
+            return future.result().results[0]
+        now = self.value(name)
+        if now == (value if isinstance(value, (str, bool, int, float)) else list(value)):
+            return SetParametersResult(successful=True, reason='(answer lost; value read back)')
         return self._wait(self.client.set_parameters([p])).results[0]
 
     def get(self, name, tries: int = 3):
