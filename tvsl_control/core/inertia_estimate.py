@@ -57,8 +57,8 @@ class InertiaScale:
         and the torque held over the step that ended there (None: not this controller's, the
         step is skipped); returns g."""
         prev = self._prev
-        self._prev = (np.array(n_hat, dtype=float), np.array(D, dtype=float),
-                      np.array(dq, dtype=float), t)
+        dq = np.array(dq, dtype=float)
+        self._prev = (np.array(n_hat, dtype=float), np.array(D, dtype=float), dq, t)
         if prev is None or held is None:
             self._w = None
             return self.g
@@ -67,7 +67,7 @@ class InertiaScale:
         if not dt > 0.0:
             self._w = None
             return self.g
-        r = D_prev.dot((self._prev[2] - dq_prev) / dt)
+        r = D_prev.dot((dq - dq_prev) / dt)
         w = np.asarray(held, dtype=float) - n_prev - r
         if self._w is not None:
             dr = r - self._r
