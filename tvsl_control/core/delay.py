@@ -114,24 +114,21 @@ class Predictor:
         taken as `inertia_scale` D^ (core/inertia_estimate.py)."""
         if u is None:
             return q, dq
-        if inertia_scale == 1.0:
-            acc = self._acc
-        else:
-            def acc(q, dq, u, lumped):
-                return self._acc(q, dq, u, lumped, inertia_scale)
+        g = inertia_scale
+        acc = self._acc
         if self.substeps == 0:
             T = self.T
-            a = acc(q, dq, u, lumped)
+            a = acc(q, dq, u, lumped, g)
             return q + T * dq + (0.5 * T * T) * a, dq + T * a
         h = self.T / self.substeps
         for _ in range(self.substeps):
-            k1v = acc(q, dq, u, lumped)
+            k1v = acc(q, dq, u, lumped, g)
             k2q = dq + 0.5 * h * k1v
-            k2v = acc(q + 0.5 * h * dq, k2q, u, lumped)
+            k2v = acc(q + 0.5 * h * dq, k2q, u, lumped, g)
             k3q = dq + 0.5 * h * k2v
-            k3v = acc(q + 0.5 * h * k2q, k3q, u, lumped)
+            k3v = acc(q + 0.5 * h * k2q, k3q, u, lumped, g)
             k4q = dq + h * k3v
-            k4v = acc(q + h * k3q, k4q, u, lumped)
+            k4v = acc(q + h * k3q, k4q, u, lumped, g)
             q = q + (h / 6.0) * (dq + 2.0 * k2q + 2.0 * k3q + k4q)
             dq = dq + (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
         return q, dq
