@@ -67,7 +67,9 @@ at the next state: the law is rebuilt from the merged parameters and resumes the
 An invalid value is refused with the rule it breaks and the running law goes on.
 
 ``state_timeout``: no joint_states for that many periods of the node's clock (ROS time: with
-``use_sim_time`` it follows ``clock``) after a motion started -> one stop command (``stop_action``) is
+``use_sim_time`` it follows ``clock``; checked every quarter of it, and found at two checks in
+a row, so that one jump of the clock is not taken for a silence) after a motion started ->
+one stop command (``stop_action``) is
 published and a warning logged (the controller stops commanding: a ros2_control forward
 controller would otherwise hold the last torque for ever; what the arm then does is the
 driver's -- arm_sim's ``timeout_action``). With ``use_sim_time`` a ``/clock`` that jumps back
@@ -200,6 +202,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         self._idle = False
         self._after_timeout = False  # the next answered state is the first after a state timeout
         self._progress = (0, 0)
+        self._stale_once = False  # the last check already found no progress past the timeout
         self._make_timeout_timer(int(values['state_timeout']))
         # with use_sim_time a clock that jumps back is a restarted plant (see _on_clock_jump)
         self._clock_went_back = False
@@ -554,10 +557,18 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         count, since = self._progress
         if self.answered != count:
             self._progress = (self.answered, now)
+            self._stale_once = False
             if self._idle:
                 self._idle = False
                 self.get_logger().info('joint_states are back: commanding again')
         elif not self._idle and now - since > self._timeout * 1e9:
+            # two checks in a row (a quarter timeout apart): one jump of the node's clock (a
+            # /clock that starts or leaps) is not a silence -- in lockstep the stop command
+            # would be taken for an answer
+            if not self._stale_once:
+                self._stale_once = True
+                return
+            self._stale_once = False
             self._idle = True
             self._after_timeout = True
             self.timeouts += 1
