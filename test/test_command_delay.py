@@ -482,8 +482,7 @@ def test_command_delay_and_timing_are_read_only_at_run_time(ros, probe):
         r = params.set(name, value)
         assert not r.successful and 'read-only' in r.reason, (name, r.reason)
         assert params.value(name) == before
-    descs = params._wait(params.client.describe_parameters(
-        ['command_delay', 'command_timing'])).descriptors
+    descs = params.describe(['command_delay', 'command_timing'])
     assert descs[0].integer_range[0].from_value == 0
     assert 'periods' in descs[0].description
     assert 'one of: arrival, next_period, sample' in descs[1].description

@@ -131,7 +131,7 @@ def test_composed_parameters_through_the_service(ros, tmp_path):
         assert rec.value('output') == str(tmp_path / 'bag')
 
         def names(client):
-            return set(client._wait(client.client.list_parameters([], 0)).result.names)
+            return set(client.names())
         assert 'law' in names(ctl) and 'law' not in names(sim) and 'output' in names(rec)
         text = ros.stop(proc, timeout=30.0)
         assert proc.returncode == 0, text[-3000:]

@@ -443,20 +443,29 @@ class Params:
             return SetParametersResult(successful=True, reason='(answer lost; value read back)')
         return self._wait(self.client.set_parameters([p])).results[0]
 
-    def get(self, name, tries: int = 3):
-        # a read may be asked again: a service sends its answer once, and drops it when the
-        # client's reply reader is not matched yet ("failed to send response (timeout)")
+    def read(self, request, tries: int = 3):
+        """The answer to a read-only call (`request()` sends it and returns its future), asked
+        again up to `tries` times, 5 s apart: a service sends its answer once, and drops it when
+        the client's reply reader is not matched yet ("failed to send response (timeout)")."""
         for _ in range(tries - 1):
-            future = self.client.get_parameters([name])
+            future = request()
             deadline = time.monotonic() + 5.0
             while not future.done() and time.monotonic() < deadline:
                 time.sleep(0.01)
             if future.done():
-                break
-        else:
-            future = self.client.get_parameters([name])
-        v = self._wait(future).values[0]
+                return future.result()
+        return self._wait(request())
+
+    def get(self, name):
+        v = self.read(lambda: self.client.get_parameters([name])).values[0]
         return Parameter.from_parameter_msg(ParameterMsg(name=name, value=v))
+
+    def names(self, prefixes=(), depth=0):
+        return list(self.read(lambda: self.client.list_parameters(list(prefixes), depth))
+                    .result.names)
+
+    def describe(self, names):
+        return self.read(lambda: self.client.describe_parameters(list(names))).descriptors
 
     def value(self, name):
         v = self.get(name).value
@@ -485,8 +494,7 @@ def test_live_parameters(ros, probe):
         wait_until(lambda: tuple(newest(sliding).effort) == g, 10.0, f'gains {g}')
 
     # descriptors as `ros2 param describe` shows them: type, unit, range, read-only
-    d = params._wait(params.client.describe_parameters(
-        ['sample_time', 'tvsl.gamma', 'state_timeout', 'law'])).descriptors
+    d = params.describe(['sample_time', 'tvsl.gamma', 'state_timeout', 'law'])
     assert d[0].type == Parameter.Type.DOUBLE.value and d[0].read_only and '[s]' in d[0].description
     assert (d[0].floating_point_range[0].from_value, d[0].floating_point_range[0].to_value) == \
         (1e-5, 1.0)

@@ -14,10 +14,7 @@ def test_integer_flush_period_is_accepted_and_read_back_as_seconds(ros, probe, t
                     '-p', 'flush_period:=1')  # what `-p` and `ros2 param` send: an INTEGER
     assert params.client.wait_for_services(timeout_sec=20.0)
     assert params.value('flush_period') == 1.0
-    d = params.client.describe_parameters(['flush_period', 'output'])
-    from test_nodes import wait_until
-    wait_until(d.done, 10.0, 'describe_parameters')
-    flush, output = d.result().descriptors
+    flush, output = params.describe(['flush_period', 'output'])
     assert flush.read_only and 's]' in flush.description and output.read_only
     out = ros.stop(rec)
     assert rec.returncode == 0 and 'Traceback' not in out, out

@@ -279,10 +279,10 @@ def test_parameter_refusals_name_the_rule(ros, probe, tmp_path):
     assert sim_params.client.wait_for_services(timeout_sec=20.0)
     # every parameter of both nodes has a descriptor with its type and a description
     for client, node in ((params, 'smc_controller'), (sim_params, 'arm_sim')):
-        names = client._wait(client.client.list_parameters()).result.names
+        names = client.names()
         ours = [n for n in names if n != 'use_sim_time' and not n.startswith('qos_overrides')
                 and n != 'start_type_description_service']
-        descs = client._wait(client.client.describe_parameters(ours)).descriptors
+        descs = client.describe(ours)
         assert len(ours) > 10
         for n, desc in zip(ours, descs):
             assert desc.type != 0 and desc.description, (node, n)
