@@ -13,7 +13,9 @@ export TVSL_DDS_PROFILE ?= loopback
 export ROS_DOMAIN_ID ?= $(shell echo $$(( ($$$$ % 90) + 5 )))
 export PYTHONPATH := $(CURDIR)$(if $(PYTHONPATH),:$(PYTHONPATH))
 export MPLBACKEND := Agg
-export PYTHONDONTWRITEBYTECODE := 1
+# Byte code is cached in the venv, not beside the sources: the tree stays clean, and a node
+# process the suite starts does not compile the package again (~0.2 s of its start-up here).
+export PYTHONPYCACHEPREFIX := $(CURDIR)/$(VENV)/pycache
 
 .PHONY: all venv demo test bench soak clean FORCE
 

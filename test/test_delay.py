@@ -20,7 +20,7 @@ from tvsl_control.core.metrics import ACCELERATION_WINDOW, windowed_acceleration
 from tvsl_control.core.sim import simulate
 from tvsl_control.core.stability import spectral_radius, stable_range
 from tvsl_control.cli import readme_tables
-from tvsl_control.core.tvsl import TvslLaw
+from tvsl_control.core.tvsl import AUTO_GAINS_ESTIMATE, TvslLaw
 from tvsl_control.studies import delay as study
 from tvsl_control.studies.runner import run_many
 
@@ -243,10 +243,12 @@ def test_derived_region_predicts_the_closed_loop_deadbeat(d, kappa, stable):
 
 
 @pytest.mark.parametrize('d,kappa,stable', [(1, 2.2, True), (1, 3.0, False)])
-def test_derived_region_predicts_the_closed_loop_defaults(d, kappa, stable):
-    """The default gains at d = 1: the region ends at D^/D = 2.40 (stability.stable_range)."""
+def test_derived_region_predicts_the_closed_loop_fixed_gains(d, kappa, stable):
+    """The fixed-gain loop's gains at d = 1 (AUTO_GAINS, no inertia estimate): the region ends
+    at D^/D = 2.40 (stability.stable_range)."""
     law = TvslLaw(load_model('planar_2dof'), [0, 0], v_max=2, a_max=4, c_f=1, discrete=True,
                   sample_time=T, command_delay=d)
+    assert law.inertia is None
     from tvsl_control.core.stability import law_gains
     rho, beta, m, H = law_gains(law)
     assert (spectral_radius(d, kappa, rho, beta, m, H) < 1.0) == stable
@@ -262,27 +264,39 @@ def target_runs():
             if not r['jitter']}
 
 
+@pytest.fixture(scope='module')
+def fixed_runs():
+    """The same grid without the inertia estimate: the README's delay-targets-fixed table."""
+    return {(r['delay'], r['kappa']): r for r in readme_tables.fixed_gain_runs()
+            if not r['jitter']}
+
+
 @pytest.mark.parametrize('d', [0, 1, 2])
-def test_discrete_tvsl_targets_with_delay_and_inertia_error(target_runs, d):
-    """The issue's targets, held where the README's table says they are met. Tight (D^/D in
-    [0.8, 1.25]): ITAE within 2 % of eq. (12), |de| <= 1.01 v_max, |dde| <= 1.05 a_max (20 ms
-    windows from 30 ms on), |e| never rising by more than 1e-4 rad -- met at d = 0; at d = 1 all
-    but the rise (d(t) is rejected a period later: the residual wobble of joint 2 late in the
-    motion makes |e| rise by up to 1e-3 rad); at d = 2 the ITAE and the rise are missed (README).
-    Wide (D^/D in [0.5, 2]): no divergence, ITAE within 5 %, |dde| <= 1.3 a_max -- met at d = 0
-    and 1; at d = 2 no divergence and the peaks hold, the ITAE is +8.6 % at D^/D = 0.5."""
+def test_discrete_tvsl_targets_with_delay_and_inertia_error(target_runs, fixed_runs, d):
+    """The issue's targets. Tight (D^/D in [0.8, 1.25]): ITAE within 2 % of eq. (12), |de| <=
+    1.01 v_max, |dde| <= 1.05 a_max (20 ms windows from 30 ms on), |e| never rising by more
+    than 1e-4 rad; wide (D^/D in [0.5, 2]): no divergence, ITAE within 5 %, |dde| <= 1.3 a_max.
+    The defaults (the inertia estimate) meet both at d = 0, 1, 2. The fixed-gain loop, where the
+    README's delay-targets-fixed table says: both at d = 0; at d = 1 all but the rise (d(t) is
+    rejected a period later: the residual wobble of joint 2 late in the motion makes |e| rise by
+    up to 1e-3 rad); at d = 2 the ITAE and the rise are missed, the peaks hold, and the ITAE is
+    +8.6 % at D^/D = 0.5."""
     for kappa in (0.8, 1.0, 1.25):
-        r = target_runs[(d, kappa)]
+        assert study.meets(target_runs[(d, kappa)], study.TIGHT), (d, kappa)
+        r = fixed_runs[(d, kappa)]
         if d == 0:
             assert study.meets(r, study.TIGHT), (d, kappa)
         elif d == 1:
             assert study.meets(r, {k: v for k, v in study.TIGHT.items() if k != 'rise'})
             assert np.all(r['largest_rise'] < 1e-3), r['largest_rise']
+            assert not study.meets(r, study.TIGHT)
         else:
             assert not r['diverged'] and np.all(r['acceleration_ratio'] <= 1.05)
             assert np.all(np.abs(r['itae_ratio'] - 1.0) <= 0.06)
+            assert not study.meets(r, study.TIGHT)
     for kappa in (0.5, 2.0):
-        r = target_runs[(d, kappa)]
+        assert study.meets(target_runs[(d, kappa)], study.WIDE), (d, kappa)
+        r = fixed_runs[(d, kappa)]
         if d < 2:
             assert study.meets(r, study.WIDE), (d, kappa)
         else:
@@ -290,15 +304,18 @@ def test_discrete_tvsl_targets_with_delay_and_inertia_error(target_runs, d):
 
 
 def test_discrete_tvsl_survives_a_jittering_delay():
-    """The real delay one period longer or shorter than declared on 10 % of the steps: never
-    diverges; ITAE within 5 % of eq. (12) at a declared d of 0 and 1, within 10 % at 2 (whose
-    ITAE without jitter is already +5.2 % at D^/D = 0.8: the README's table)."""
-    jittered = [r for r in readme_tables.delay_targets_runs() if r['jitter']]  # README's rows
-    assert sorted((r['delay'], r['kappa'], r['jitter']) for r in jittered) == \
-        [(d, k, 0.1) for d in (0, 1, 2) for k in (0.8, 1.25)]
-    for r in jittered:
-        assert not r['diverged'], r
-        assert np.all(np.abs(r['itae_ratio'] - 1.0) <= (0.05 if r['delay'] < 2 else 0.10)), r
+    """The real delay one period longer or shorter than declared on 10 % of the steps: the
+    defaults meet the jitter target (never diverges, ITAE within 5 % of eq. (12)) at a declared
+    d of 0, 1 and 2; without the inertia estimate at 0 and 1, and within 10 % at 2 (whose ITAE
+    without jitter is already +5.2 % at D^/D = 0.8: the README's delay-targets-fixed table)."""
+    for runs, d2 in ((readme_tables.delay_targets_runs(), 0.05),
+                     (readme_tables.fixed_gain_runs(), 0.10)):
+        jittered = [r for r in runs if r['jitter']]  # README's rows
+        assert sorted((r['delay'], r['kappa'], r['jitter']) for r in jittered) == \
+            [(d, k, 0.1) for d in (0, 1, 2) for k in (0.8, 1.25)]
+        for r in jittered:
+            assert not r['diverged'], r
+            assert np.all(np.abs(r['itae_ratio'] - 1.0) <= (0.05 if r['delay'] < 2 else d2)), r
 
 
 def test_paper001_laws_one_period_late_degrade_gracefully_with_the_prediction():
@@ -325,34 +342,50 @@ def test_command_delay_parameter_is_checked():
     assert isinstance(law, DelayCompensated) and law.delay == 1
     disc = build_law({**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 2})
     assert isinstance(disc, TvslLaw) and disc.delay == 2
-    # the observer's reading point: 0 is the delay's choice, else as set; never below 0
-    assert disc.observer.horizon == 0.5
-    tight = build_law({**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 1,
-                       **study.ONE_PERIOD_GAINS})
-    assert (tight.observer.horizon, tight.observer.window) == (3.8, 8)
-    assert tight.observer.beta == pytest.approx(1 - math.exp(-180.0 * T), rel=1e-12)
+    # the observer's reading point: 0 is the delay's choice (AUTO_GAINS_ESTIMATE with the
+    # inertia estimate, the default; AUTO_GAINS without), else as set; never below 0
+    assert disc.inertia is not None and disc.observer.horizon == 4.3
+    three = build_law({**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 3})
+    assert three.observer.horizon == pytest.approx(5.3, abs=1e-12)
+    fixed = build_law({**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 2,
+                       **study.FIXED_GAINS})
+    assert fixed.inertia is None and fixed.observer.horizon == 0.5
+    one = build_law({**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 1})
+    assert (one.observer.horizon, one.observer.window) == (3.8, 8)
+    assert one.observer.beta == pytest.approx(0.3, rel=1e-12)
+    set_ = build_law({**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 1,
+                      'tvsl.observer_horizon': 2.5, 'tvsl.observer_bandwidth': 180.0})
+    assert set_.observer.horizon == 2.5
+    assert set_.observer.beta == pytest.approx(1 - math.exp(-180.0 * T), rel=1e-12)
     with pytest.raises(ParameterError, match='observer_horizon'):
         build_law({**sc.controller, 'law': 'tvsl_discrete', 'tvsl.observer_horizon': -1.0})
 
 
-def test_one_period_gains_with_the_inertia_estimate_meet_the_envelope():
-    """README, "One period late": with study.ONE_PERIOD_GAINS (the online inertia estimate, the
-    observer read d + 1 + (1 - beta) / beta - 0.5 steps ahead) at d = 1 every run of paper 000
-    and the URDF arm meets its target, D^/D in [0.5, 2] and the jittering delay included; the
-    defaults at d = 1 miss the tight band (the rise of |e|, paper 000), and the same gains
-    without the estimate put D^/D = 2 above the wide band's 1.3 a_max (the README's trade-off)."""
-    runs = readme_tables.one_period_runs()
-    assert {r['arm'] for r in runs} == {'paper000', study.URDF_ARM} and len(runs) == 14
-    for r in runs:
-        name, target = study.target_of(r)
-        assert study.meets(r, target), (r['arm'], r['kappa'], name, r)
-    defaults = {(r['delay'], r['kappa']): r for r in readme_tables.delay_targets_runs()
-                if not r['jitter']}
-    assert not study.meets(defaults[(1, 1.0)], study.TIGHT)
-    fixed = {k: v for k, v in study.ONE_PERIOD_GAINS.items() if k != 'tvsl.inertia_estimate'}
+def test_the_defaults_meet_the_envelope_and_the_fixed_gain_loop_does_not():
+    """README, "Command delay": with the defaults (the online inertia estimate and the gains the
+    law picks with it, AUTO_GAINS_ESTIMATE) every run of paper 000's envelope and the URDF arm's
+    meets its target, d = 0, 1, 2, D^/D in [0.5, 2] and the jittering delay included. Without the
+    estimate (FIXED_GAINS, the fixed-gain loop) d = 1 misses the tight band (the rise of |e|),
+    and the estimate's d = 1 gains with the estimate off put D^/D = 2 above the wide band's
+    1.3 a_max: no fixed gains found meet both bands at d = 1 (the README's trade-off)."""
+    for arm in (None, study.URDF_ARM):
+        runs = [r for r in readme_tables.delay_targets_runs(arm)
+                if r['law'] == 'tvsl_discrete' and not r.get('gains')]
+        assert len(runs) == 21 and {r['delay'] for r in runs} == {0, 1, 2}
+        for r in runs:
+            name, target = study.target_of(r)
+            assert study.meets(r, target), (r['arm'], r['delay'], r['kappa'], name, r)
+    fixed = {(r['delay'], r['kappa']): r for r in readme_tables.fixed_gain_runs()
+             if not r['jitter']}
+    assert fixed[(1, 1.0)]['gains'] == 'fixed'
+    assert not study.meets(fixed[(1, 1.0)], study.TIGHT)
+    assert not study.meets(fixed[(2, 1.0)], study.TIGHT)
+    rho, beta, window, horizon = AUTO_GAINS_ESTIMATE[1]
     sc = load_scenario('paper000')
-    ctl = {**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 1, **fixed,
-           'model_scale.inertia': 2.0}
+    ctl = {**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 1, **study.FIXED_GAINS,
+           'tvsl.steer_rate': -math.log(rho) / T, 'tvsl.observer_bandwidth':
+           -math.log1p(-beta) / T, 'tvsl.observer_window': window,
+           'tvsl.observer_horizon': horizon, 'model_scale.inertia': 2.0}
     setup = build_plant(sc.plant)
     law = build_law(ctl, q_start=setup.q0)
     assert law.inertia is None
@@ -370,26 +403,29 @@ def test_eq12_of_the_designed_lines_is_what_the_target_rows_compare_with(target_
 
 
 def test_urdf_arm_envelope_rows_are_the_readmes():
-    """The envelope on the xArm7 (7 joints from its URDF, config/xarm7_tvsl.yaml): three rows of
+    """The envelope on the xArm7 (7 joints from its URDF, config/xarm7_tvsl.yaml): four rows of
     the README's delay-targets-urdf table recomputed (the full table takes minutes: readme_tables
     makes it) and found there digit for digit, and what they claim: one period late with the exact
-    inertia every tight target is met; two periods late at D^/D = 0.5 the wide target is missed
-    by the wrist's acceleration alone (joint 6, where d(t) through the arm's coupling is 1.75
-    a_max), the ITAE holding within 1 %; the same run without d(t) meets it."""
+    inertia every tight target is met; two periods late at D^/D = 0.5 the defaults meet the wide
+    target, while without the inertia estimate it is missed by the wrist's acceleration alone
+    (joint 6, where d(t) through the arm's coupling is 1.75 a_max), the ITAE holding within 1 %,
+    and the same run without d(t) meets it."""
     from tvsl_control.cli import readme_tables
     tasks = [dict(law='tvsl_discrete', delay=1, kappa=1.0, arm=study.URDF_ARM),
              dict(law='tvsl_discrete', delay=2, kappa=0.5, arm=study.URDF_ARM),
+             dict(law='tvsl_discrete', delay=2, kappa=0.5, arm=study.URDF_ARM, gains='fixed'),
              dict(law='tvsl_discrete', delay=2, kappa=0.5, arm=study.URDF_ARM,
-                  disturbance=False)]
-    exact, late, calm = run_many(study.run_one, tasks)
+                  disturbance=False, gains='fixed')]
+    exact, late, fixed, calm = run_many(study.run_one, tasks)
     table = readme_tables.section(readme_tables.README.read_text(), 'delay-targets-urdf')
     rows = table.splitlines()
-    for r in (exact, late, calm):
+    for r in (exact, late, fixed, calm):
         assert readme_tables.delay_target_line(r, worst=True) in rows, r
     assert len(exact['itae_ratio']) == 7
     assert study.meets(exact, study.TIGHT)
-    assert not study.meets(late, study.WIDE)
-    assert int(np.argmax(late['acceleration_ratio'])) == 5
-    assert study.meets(late, {**study.WIDE, 'acceleration': math.inf})
-    assert np.all(np.abs(late['itae_ratio'] - 1.0) < 0.01)
+    assert study.meets(late, study.WIDE)
+    assert not study.meets(fixed, study.WIDE)
+    assert int(np.argmax(fixed['acceleration_ratio'])) == 5
+    assert study.meets(fixed, {**study.WIDE, 'acceleration': math.inf})
+    assert np.all(np.abs(fixed['itae_ratio'] - 1.0) < 0.01)
     assert study.meets(calm, study.WIDE)

@@ -9,7 +9,6 @@ from sensor_msgs.msg import JointState
 
 from tvsl_control.core import design, metrics
 from tvsl_control.core.scenario import load_scenario
-from tvsl_control.studies.delay import ONE_PERIOD_GAINS
 
 from test_nodes import (CTL, PAPER000, SIM, by_stamp, finish, probe, stamp_ns,  # noqa: F401
                         start_lockstep_pair,
@@ -22,15 +21,16 @@ def _eq12(q0, sc, horizon):
     return q_d, np.array([design.itae(d.A, d.e0, d.c_f, horizon) for d in lines])
 
 
-@pytest.mark.parametrize('settings', [{}, {**ONE_PERIOD_GAINS, 'model_scale.inertia': 2.0}],
-                         ids=['defaults', 'one-period-estimate-inertia-x2'])
+@pytest.mark.parametrize('settings', [{}, {'model_scale.inertia': 2.0},
+                                      {'model_scale.inertia': 2.0, 'tvsl.inertia_estimate': False}],
+                         ids=['defaults', 'inertia-x2', 'inertia-x2-no-estimate'])
 def test_lockstep_one_period_late_equals_the_in_process_delayed_loop(ros, probe, settings):
     """arm_sim command_delay 1 (the answer to state k held over [t_k+1, t_k+2]) and the
     controller's command_delay 1: the recorded states are the in-process loop of the same
     scenario (core/sim.py with command_delay 1) to 1e-9 rad, and its ITAE is eq. (12)'s within
     2 % (the lines start where the first command takes effect, one period after the first state).
-    Also with the README's one-period settings (the online inertia estimate and its gains, set
-    through --ros-args as a user would) on a controller whose inertia is twice the arm's."""
+    Also on a controller whose inertia is twice the arm's (the online inertia estimate, the
+    default, at work), and the same without it (set through --ros-args as a user would)."""
     duration = 3.0
     over = ('-p', 'command_delay:=1', '-p', 'law:=tvsl_discrete')
     for name, value in settings.items():

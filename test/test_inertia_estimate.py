@@ -2,11 +2,11 @@
 whose lumped error is known, and in paper 000's closed loop one period late."""
 import numpy as np
 
-from tvsl_control.core.inertia_estimate import BOUNDS, InertiaScale
+from tvsl_control.core.inertia_estimate import BOUNDS, QUIET_STEP, InertiaScale
+from tvsl_control.core.observer import LumpedObserver
 from tvsl_control.core.params import build_law, build_plant
 from tvsl_control.core.scenario import load_scenario
 from tvsl_control.core.sim import simulate
-from tvsl_control.studies.delay import ONE_PERIOD_GAINS
 
 T = 2e-3
 
@@ -56,13 +56,13 @@ def test_quiet_steps_and_unknown_torques_change_nothing():
 
 
 def test_closed_loop_one_period_late_finds_the_inertia_within_20_ms():
-    """README: paper 000's example, d = 1, D^/D = 2, ONE_PERIOD_GAINS: g within 0.02 % of 0.5
+    """README: paper 000's example, d = 1, D^/D = 2, the defaults: g within 0.02 % of 0.5
     after 20 ms, and it stays within 3 % over the run (measured: 2 % at 2 s, where the motion's
     corners are past and d(t) alone moves the fit)."""
     sc = load_scenario('paper000')
     setup = build_plant(sc.plant)
     law = build_law({**sc.controller, 'law': 'tvsl_discrete', 'command_delay': 1,
-                     'model_scale.inertia': 2.0, **ONE_PERIOD_GAINS}, q_start=setup.q0)
+                     'model_scale.inertia': 2.0}, q_start=setup.q0)
     seen = []
     step = law.step
 
@@ -76,3 +76,48 @@ def test_closed_loop_one_period_late_finds_the_inertia_within_20_ms():
     g = dict((round(t / T), x) for t, x in seen)
     assert abs(g[10] / 0.5 - 1.0) < 2e-4, g[10]
     assert max(abs(x / 0.5 - 1.0) for k, x in g.items() if k >= 10) < 0.03
+
+
+def test_a_step_whose_acceleration_barely_changes_is_not_the_first_fit():
+    """While the acceleration holds still the step change of the lumped error is d(t)'s. Here
+    D = 1.5 D^ and d(t) steps by -1.4 dr against a wobble of the acceleration of 0.05 % of it:
+    as the fit's first pair that would give g = 1 + 0.5 - 1.4 = 0.1 (clipped to 0.25). Its |dr|
+    is below 1 % of |r| (QUIET_STEP), so it is skipped and g stays 1; the next jump of the
+    acceleration (d(t) still) gives g = 1.5 at once."""
+    est = InertiaScale()
+    D, n = np.diag([0.8, 0.3]), np.array([0.2, -0.1])
+    base = np.array([2.0, 1.0])
+    wobble = 1e-3 * np.array([1.0, 1.0])
+    dq, d = np.zeros(2), np.zeros(2)
+    est.update(0.0, dq, D, n, None)
+    accs = [base + k * wobble for k in range(4)] + [base + np.array([1.0, -2.0])]
+    for k, a in enumerate(accs, start=1):
+        if 1 < k < len(accs):
+            d = d - 1.4 * D.dot(wobble)   # d(t) steps against the wobble's dr = D^ wobble
+        dq = dq + T * a
+        est.update(k * T, dq, D, n, 1.5 * D.dot(a) + n + d)
+        if k < len(accs):
+            assert est.g == 1.0, k
+    r, dr = D.dot(accs[1]), D.dot(wobble)
+    assert float(dr.dot(dr)) < QUIET_STEP * float(r.dot(r))  # the rule that skipped them
+    assert abs(est.g - 1.5) < 1e-9
+
+
+def test_observer_rescale_forgets_the_samples_and_rescales_the_last_state():
+    """LumpedObserver.rescale(f): the kept samples (which hold the old D^'s share of the error)
+    are dropped, and the last state's D^ is multiplied by f, so the next sample is the new
+    model's: w = u - n^ - f D^ a."""
+    obs = LumpedObserver(T, window=4, horizon=1.0)
+    D, n = np.diag([2.0, 1.0]), np.array([0.5, -0.5])
+    dq = np.zeros(2)
+    a = np.array([1.0, -1.0])
+    for k in range(4):
+        obs.update(k * T, dq, D, n, np.array([3.0, 1.0]) if k else None)
+        dq = dq + T * a
+    assert obs.samples().shape[0] == 3
+    obs.rescale(1.5)
+    assert obs.estimate() is None
+    got = obs.update(4 * T, dq, 1.5 * D, n, np.array([3.0, 1.0]))
+    want = np.array([3.0, 1.0]) - n - 1.5 * D.dot(a)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    assert obs.samples().shape[0] == 1

@@ -117,6 +117,8 @@ def test_observer_block_equals_the_line_through_the_last_samples():
 def _discrete_expected(law, t, q, dq, w):
     """The discrete TVSL's s and u as the module docstring writes them, on arrays."""
     D, n_hat = law._dynamics(q, dq)
+    if law.inertia is not None:  # the estimate's g D^ (g after the step's own update)
+        D = D * law.inertia.g
     tau = t - law.t0
     q_d, dq_d, _ = law.reference(tau)
     c, _ = law.slope(tau)

@@ -242,16 +242,18 @@ def test_discrete_tvsl_uses_the_torque_that_was_really_applied():
     assert np.all(np.abs(itae(np.arange(N) * T, e) / _closed_form_itae() - 1) < 0.01)
 
 
-def _gap_run(reset: bool, T=1e-3, at=0.4, gap=27, timeout=25, after=10):
+def _gap_run(reset: bool, T=1e-3, at=0.4, gap=27, timeout=25, after=10, estimate=True):
     """1 kHz discrete TVSL; at `at` no state reaches the controller for `gap` periods (a machine
     stall longer than smc_controller's state_timeout of `timeout` periods): the plant holds the
     last command, then the zero one published at the timeout. Then the states come back and the
-    motion resumes; `reset`: as smc_controller does, TvslLaw.reset_observer() first."""
+    motion resumes; `reset`: as smc_controller does, TvslLaw.reset_observer() first;
+    `estimate`: tvsl.inertia_estimate."""
     from tvsl_control.core import integrate
     from tvsl_control.core.params import build_law, build_plant
 
     sc = load_scenario('paper000').with_overrides(
-        plant={'sample_time': T}, controller={'law': 'tvsl_discrete', 'sample_time': T})
+        plant={'sample_time': T}, controller={'law': 'tvsl_discrete', 'sample_time': T,
+                                              'tvsl.inertia_estimate': estimate})
     plant = build_plant(sc.plant)
     law = build_law(sc.controller, q_start=plant.q0)
     data = plant.model.create_data()
@@ -280,17 +282,22 @@ def test_discrete_tvsl_resumes_cleanly_after_a_state_timeout():
     before the gap, the estimate across it takes the zero torque of the last step for what was
     held over the whole gap, and the extrapolation carries that on: the states after the gap
     are off the line by 0.04 rad/s and the torque wobbles (24, then 1 N m against ~9). Reset, the
-    first step back is answered as a motion start and s returns to the line at the steering rate."""
-    s_kept, u_kept = _gap_run(reset=False)
-    s, u = _gap_run(reset=True)
+    first step back is answered as a motion start and s returns to the line at the steering rate.
+    The comparison is the observer's memory alone (the inertia estimate off); reset, the
+    default (the estimate on, which keeps its g across the gap) returns as fast."""
+    s_kept, u_kept = _gap_run(reset=False, estimate=False)
+    s_fixed, u_fixed = _gap_run(reset=True, estimate=False)
+    s_est, u_est = _gap_run(reset=True)
     print('after the gap, memory kept: |s|', s_kept.round(4), '|u|', u_kept.round(1))
-    print('after the gap, reset:       |s|', s.round(4), '|u|', u.round(1))
-    assert s[0] == s_kept[0]  # the gap's own excursion (zero torque for 2 ms): the same
-    assert np.all(np.isfinite(u)) and np.max(u[1:]) < 15.0  # bounded, no wobble after the kick
-    # back onto the line at the rate asked, s(k+1) = rho s(k), not worse than 10 % above it
+    print('after the gap, reset:       |s|', s_fixed.round(4), '|u|', u_fixed.round(1))
+    print('reset, inertia estimate:    |s|', s_est.round(4), '|u|', u_est.round(1))
+    assert s_fixed[0] == s_kept[0]  # the gap's own excursion (zero torque for 2 ms): the same
     rho = math.exp(-auto_gains(0, 1e-3)[0] * 1e-3)
-    k = np.arange(1, s.size)
-    assert np.all(s[1:] <= 1.1 * s[0] * rho ** k + 1e-4)
+    for s, u in ((s_fixed, u_fixed), (s_est, u_est)):
+        assert np.all(np.isfinite(u)) and np.max(u[1:]) < 15.0  # bounded, no wobble after the kick
+        # back onto the line at the rate asked, s(k+1) = rho s(k), not worse than 10 % above it
+        k = np.arange(1, s.size)
+        assert np.all(s[1:] <= 1.1 * s[0] * rho ** k + 1e-4)
     assert np.max(s_kept[1:3]) > 0.02  # what the memory from before the gap did instead
 
 

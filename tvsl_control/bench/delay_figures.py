@@ -67,34 +67,30 @@ def delay_targets(ctx) -> Result:
     runs = {}
     for arm in (None, delay.URDF_ARM):
         runs[arm] = run_many(delay.run_one, delay.target_tasks(arm), workers=2)
-    # d = 1 again with the online inertia estimate and its gains (ONE_PERIOD_GAINS)
-    one = run_many(delay.run_one, [dict(t, gains='one-period') for arm in (None, delay.URDF_ARM)
-                                   for t in delay.target_tasks(arm) if t['delay'] == 1],
-                   workers=2)
+    # paper 000 again without the inertia estimate (FIXED_GAINS: the fixed-gain loop)
+    fixed = run_many(delay.run_one, [dict(t, gains='fixed') for t in delay.target_tasks()],
+                     workers=2)
     seconds = time.perf_counter() - t0
     rows = rows_of(runs[None], "paper 000's example") + rows_of(runs[delay.URDF_ARM],
                                                                  delay.URDF_ARM)
-    for name, label in (('paper000', "paper 000's example"), (delay.URDF_ARM, delay.URDF_ARM)):
-        rows += rows_of([r for r in one if r['arm'] == name],
-                        f'{label}, inertia estimate + one-period gains')
+    rows += rows_of(fixed, "paper 000's example, no inertia estimate")
     tables = '\n\n'.join(
         f'{label}:\n\n' + '\n'.join(DELAY_TARGETS_HEAD + tuple(delay_target_line(r, worst=w)
                                                                for r in runs[arm]))
         for arm, label, w in ((None, "Paper 000's example (joints 1 / 2)", False),
                               (delay.URDF_ARM, f'{delay.URDF_ARM} (worst joint and its number)',
                                True)))
-    tables += ('\n\nd = 1 with `ONE_PERIOD_GAINS` (studies/delay.py: the inertia estimate and '
-               'its gains), both arms (worst joint):\n\n'
-               + '\n'.join(DELAY_TARGETS_HEAD + tuple(delay_target_line(r, worst=True)
-                                                      for r in one)))
+    tables += ("\n\nPaper 000's example without the inertia estimate (`FIXED_GAINS`, "
+               'studies/delay.py: the fixed-gain loop of core/stability.py):\n\n'
+               + '\n'.join(DELAY_TARGETS_HEAD + tuple(delay_target_line(r) for r in fixed)))
     details = f"""
 Method: `studies.delay.run_one` for `target_tasks(arm)` ({len(runs[None])} runs per arm:
 d in {delay.TARGET_DELAYS} x D^/D in {delay.TARGET_KAPPAS}, and the jitter runs), in-process,
 T = 2 ms, the plant's delay = the declared one; paper 000's example 6 s, {delay.URDF_ARM}
 (config/xarm7_tvsl.yaml) 3 s. Peaks and rises from {delay.SETTLE * 1e3:.0f} ms after the motion
 start, 20 ms acceleration windows; eq. (12)'s J per joint from each joint's section-3 design.
-{sum(len(v) for v in runs.values()) + len(one)} runs in {seconds:.0f} s on two workers (the last
-{len(one)}: d = 1 with the inertia estimate and its gains, README "One period late").
+{sum(len(v) for v in runs.values()) + len(fixed)} runs in {seconds:.0f} s on two workers (the last
+{len(fixed)}: paper 000 again without the inertia estimate, the controller's default).
 A row's figure is the worst joint's ITAE deviation over the band's runs; `met` is every run of
 the band meeting the whole envelope (the target column). Every run:
 

@@ -93,10 +93,11 @@ def delay_targets_runs(arm: str | None = None) -> tuple:
     from ..studies.runner import run_many
     tasks = delay.target_tasks(arm)
     if arm is not None:
-        # law (5) in the tight band, and what the URDF arm's d(t) costs where a target is missed
+        # law (5) in the tight band; without the inertia estimate two periods late, where the
+        # fixed-gain loop misses, with d(t) and without (what the arm's d(t) costs there)
         tasks += delay.target_tasks(arm, law='tvsl', kappas=(0.8, 1.0, 1.25), jitter=False)
-        tasks += [dict(law='tvsl_discrete', delay=2, kappa=k, arm=arm, disturbance=False)
-                  for k in (0.5, 0.8)]
+        tasks += [dict(law='tvsl_discrete', delay=2, kappa=k, arm=arm, disturbance=dist,
+                       gains='fixed') for dist in (True, False) for k in (0.5, 0.8)]
     return tuple(run_many(delay.run_one, tasks, workers=2))
 
 
@@ -229,16 +230,16 @@ DELAY_TARGETS_HEAD = ('| d [periods] | D^/D | ITAE vs eq. (12) [%] | max \\|de\\
                       '|---|---|---|---|---|---|---|')
 
 
-def delay_target_line(r: dict, worst: bool = False) -> str:
+def delay_target_line(r: dict, worst: bool = False, tag_gains: bool = True) -> str:
     """One row of a delay-targets table: the figures per joint ('a / b'), or with `worst` the
-    worst joint's and its number ('+0.76 (6)'); law (5) rows and runs without d(t) say so."""
+    worst joint's and its number ('+0.76 (6)'); law (5) rows, runs without d(t) and (with
+    `tag_gains`) runs without the inertia estimate say so."""
     from ..studies import delay
     d = f"{r['delay']}" + (f" +- 1 on {r['jitter']:.0%} of the steps" if r['jitter'] else '')
     k = f"{r['kappa']:g}"
     tags = ([] if r['law'] == 'tvsl_discrete' else ['law (5)']) + \
+        (['no inertia estimate'] if tag_gains and r.get('gains') == 'fixed' else []) + \
         ([] if r.get('disturbance', True) else ['no d(t)'])
-    if r.get('gains'):
-        d = f"{r['arm']}, {d}"  # (the one-period table holds both arms)
     if tags:
         d = f"{d} ({', '.join(tags)})"
     name, target = delay.target_of(r)
@@ -265,20 +266,18 @@ def delay_targets() -> str:
 
 
 @functools.lru_cache(maxsize=None)
-def one_period_runs() -> tuple:
-    """The envelope's d = 1 runs with `delay.ONE_PERIOD_GAINS`, paper 000 and the URDF arm."""
+def fixed_gain_runs() -> tuple:
+    """Paper 000's envelope without the inertia estimate (`delay.FIXED_GAINS`)."""
     from ..studies import delay
     from ..studies.runner import run_many
-    tasks = [dict(t, gains='one-period') for arm in (None, delay.URDF_ARM)
-             for t in delay.target_tasks(arm) if t['delay'] == 1]
+    tasks = [dict(t, gains='fixed') for t in delay.target_tasks()]
     return tuple(run_many(delay.run_one, tasks, workers=2))
 
 
-def delay_targets_one_period() -> str:
-    """d = 1 with the one-period gains: paper 000 and the URDF arm (worst joint)."""
-    head = tuple(h.replace('ITAE vs eq. (12) [%]', 'ITAE vs eq. (12) [%] (worst joint)')
-                 .replace('| d [periods] |', '| arm, d [periods] |') for h in DELAY_TARGETS_HEAD)
-    return '\n'.join(head + tuple(delay_target_line(r, worst=True) for r in one_period_runs()))
+def delay_targets_fixed() -> str:
+    """The same table as `delay_targets`, the controller without its inertia estimate."""
+    return '\n'.join(DELAY_TARGETS_HEAD + tuple(delay_target_line(r, tag_gains=False)
+                                                 for r in fixed_gain_runs()))
 
 
 def delay_targets_urdf() -> str:
@@ -331,7 +330,7 @@ SECTIONS = {
     'fixed-line-findings': fixed_line_findings,
     'delay-targets': delay_targets,
     'delay-targets-urdf': delay_targets_urdf,
-    'delay-targets-one-period': delay_targets_one_period,
+    'delay-targets-fixed': delay_targets_fixed,
     'delay-findings': delay_findings,
 }
 

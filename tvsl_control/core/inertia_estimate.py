@@ -18,9 +18,13 @@ a least-squares fit with forgetting lam over every joint at once. The law then u
 D^' = g D^, g = 1 + theta^ (clipped to `BOUNDS`), in its torque, its observer and its
 prediction, so the model-error loop that limits the gains (stability.py) closes with
 D^'/D -> 1. A step whose |dr|^2 is below `QUIET` of the running sum carries no information
-and changes nothing (at rest the sums would otherwise forget down to the disturbance's noise).
-Measured on paper 000's example (T = 2 ms, d = 1, the one-period gains of studies/delay.py):
-g within 0.02 % of 1/kappa after 20 ms at D^/D = 2.
+and changes nothing (at rest the sums would otherwise forget down to the disturbance's noise);
+nor does one whose |dr| is below 1 % of its own |r| (`QUIET_STEP`): while the acceleration
+holds still -- the first steps of a motion, at a_max -- dw is d(t)'s step change alone, and one
+such pair as the fit's first put g at its bound (paper 000, d = 2: g = 0.25 for two steps, the
+torque a quarter of what it needed, 1.10 a_max in the recovery).
+Measured on paper 000's example (T = 2 ms, d = 1, the law's AUTO_GAINS_ESTIMATE): g within
+0.02 % of 1/kappa after 20 ms at D^/D = 2.
 """
 from __future__ import annotations
 
@@ -29,6 +33,7 @@ import numpy as np
 FORGETTING = 0.98      # lam: the fit's memory is about 1 / (1 - lam) = 50 informative steps
 BOUNDS = (0.25, 4.0)   # g is kept within these (D^/D from 4 down to 0.25)
 QUIET = 1e-3           # a step with |dr|^2 below this share of the running sum is skipped
+QUIET_STEP = 1e-4      # ... or below this share of |r|^2: |dr| under 1 % of the step's own D^ a
 
 
 class InertiaScale:
@@ -72,7 +77,7 @@ class InertiaScale:
         if self._w is not None:
             dr = r - self._r
             dr2 = float(dr.dot(dr))
-            if dr2 > QUIET * self._den and dr2 > 1e-12:
+            if dr2 > QUIET * self._den and dr2 > QUIET_STEP * float(r.dot(r)) and dr2 > 1e-12:
                 self._num = FORGETTING * self._num + float((w - self._w).dot(dr))
                 self._den = FORGETTING * self._den + dr2
                 lo, hi = BOUNDS
@@ -81,4 +86,4 @@ class InertiaScale:
         return self.g
 
 
-__all__ = ['InertiaScale', 'FORGETTING', 'BOUNDS', 'QUIET']
+__all__ = ['InertiaScale', 'FORGETTING', 'BOUNDS', 'QUIET', 'QUIET_STEP']

@@ -97,6 +97,17 @@ class LumpedObserver:
         if self._m < m:
             self._m += 1
 
+    def rescale(self, factor: float) -> None:
+        """The controller's D^ was just multiplied by `factor` (an inertia estimate): the kept
+        samples hold the old D^'s share of the lumped error, which the new D^ now carries, so
+        they are forgotten; the last state's D^ is rescaled so that the next step's sample is
+        one of the new model."""
+        self._m = 0
+        self._newest = None
+        if self._prev is not None:
+            n_prev, D_prev, dq_prev, t_prev = self._prev
+            self._prev = (n_prev, D_prev * factor, dq_prev, t_prev)
+
     def samples(self) -> np.ndarray:
         """The filtered samples kept, newest first, shape (m, n) (a view: copy to keep)."""
         if not self._m:

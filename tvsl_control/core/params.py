@@ -142,23 +142,28 @@ CONTROLLER_PARAMS = (
        'answers the state it predicts for that time (core/delay.py)', live=False, low=0,
        high=1000),
     _p('tvsl.steer_rate', 0.0, 'double', '1/s', "tvsl_discrete: s is steered back to the moving "
-       "line as s(k+1) = exp(-steer_rate T) s(k); larger = faster, less robust to the inertia "
-       'estimate and the delay; 0: chosen for command_delay (core/tvsl.py AUTO_GAINS: 215 at '
-       'd = 0, 53 at d = 1, 112 at d >= 2 for T = 2 ms)', low=0.0),
+       "line as s(k+1) = exp(-steer_rate T) s(k); larger = faster, less robust to an inertia "
+       'error and the delay; 0: chosen for command_delay (core/tvsl.py AUTO_GAINS_ESTIMATE, '
+       'T = 2 ms: 215 at d = 0, 347 at d >= 1; without the inertia estimate AUTO_GAINS: 215, '
+       '53 at d = 1, 112 at d >= 2)', low=0.0),
     _p('tvsl.observer_bandwidth', 0.0, 'double', 'rad/s', 'tvsl_discrete: low-pass bandwidth '
        'of the lumped-error observer (core/observer.py); larger = quicker to reject d(t), less '
-       'robust to the inertia estimate and the delay; .inf: no filter; 0: chosen for '
-       'command_delay (no filter at d <= 1, 112 at d >= 2 for T = 2 ms)', low=0.0),
+       'robust to an inertia error and the delay; .inf: no filter; 0: chosen for '
+       'command_delay (T = 2 ms: no filter at d = 0, 178 at d >= 1; without the inertia '
+       'estimate: none at d <= 1, 112 at d >= 2)', low=0.0),
     _p('tvsl.observer_window', 0, 'int', 'periods', "tvsl_discrete: samples of the observer's "
        'least-squares line (core/observer.py); longer = more robust, slower; 0: chosen for '
-       'command_delay (6 at d = 0, 12 at d = 1, 2 at d >= 2)', low=0, high=10000),
-    _p('tvsl.inertia_estimate', False, 'bool', '-', 'tvsl_discrete: estimate D / D^ online '
+       'command_delay (6 at d = 0, 8 at d >= 1; without the inertia estimate: 6, 12 at d = 1, '
+       '2 at d >= 2)', low=0, high=10000),
+    _p('tvsl.inertia_estimate', True, 'bool', '-', 'tvsl_discrete: estimate D / D^ online '
        "(one factor, from the lumped error's step changes against D^ a: "
-       'core/inertia_estimate.py) and use g D^ in the torque, the observer and the prediction'),
+       'core/inertia_estimate.py) and use g D^ in the torque, the observer and the prediction; '
+       'false: the fixed-gain loop (core/stability.py)'),
     _p('tvsl.observer_horizon', 0.0, 'double', 'periods', "tvsl_discrete: how far ahead of "
        "its newest sample the observer's line is read (core/observer.py); d + 1 reaches the "
        'step the command is held over, plus (1 - beta) / beta for the low-pass lag; 0: chosen '
-       'for command_delay (1 at d <= 1, 0.5 at d >= 2)', low=0.0, high=1000.0),
+       'for command_delay (1 at d = 0, 3.8 at d = 1, d + 2.3 at d >= 2; without the inertia '
+       'estimate: 1 at d <= 1, 0.5 at d >= 2)', low=0.0, high=1000.0),
     _p('state_timeout', 25, 'int', 'periods', 'no joint_states for this many periods: stop '
        'commanding (publish the stop_action command) until states return', low=1, high=1000000),
     _p('autostart', True, 'bool', '-', 'configure and activate at start-up (false: wait for '

@@ -44,19 +44,22 @@ the arm cannot follow them) and s, c are those of the predicted time.
 Robustness. Deadbeat steering with the unfiltered one-step observer is exact on the nominal model
 but its loop through the model error has a small stability region: D^/D < 1.14 with no delay
 and none at all with a delay (stability.py derives the region; the figures match the closed
-loop). steer_rate and the observer's bandwidth and window trade that region against the speed at
-which s returns to the line and d(t) is rejected; left at 0 they are chosen for the declared
-delay (`AUTO_GAINS`). Measured on paper 000's example (T = 2 ms, 6 s, test_delay.py and the
-README's table): every target at d = 0; at d = 1 all but the rise of |e| (up to 9e-4 rad against
-1e-4); at d = 2 the ITAE (up to +5 %, +8.6 % at D^/D = 0.5) and the rise; no divergence for
-D^/D in [0.5, 2] at any of them. The law has no
-switching term, so it does not chatter; `gamma`/`zeta` are not used by it.
+loop). steer_rate and the observer's bandwidth, window and horizon trade that region against the
+speed at which s returns to the line and d(t) is rejected; left at 0 they are chosen for the
+declared delay. The law has no switching term, so it does not chatter; `gamma`/`zeta` are not
+used by it.
 
-Inertia estimate. With ``inertia_estimate`` the law estimates one factor g = D / D^ online from
-its lumped error (inertia_estimate.py) and uses g D^ wherever it uses D^: the torque, the
-observer's samples and the prediction. The model-error loop above then closes at D^'/D -> 1,
-so faster gains stay stable over D^/D in [0.5, 2] (studies/delay.py ONE_PERIOD_GAINS: every
-target of the envelope at d = 1 on paper 000's example and the xArm7).
+Inertia estimate (``inertia_estimate``, the node's default). The law estimates one factor
+g = D / D^ online from its lumped error (inertia_estimate.py) and uses g D^ wherever it uses D^:
+the torque, the observer's samples and the prediction; when g moves by more than 2 % the
+observer forgets its samples, which hold the old D^'s share of the error. The model-error loop
+above then closes at D^'/D -> 1, so faster gains stay stable over D^/D in [0.5, 2]
+(`AUTO_GAINS_ESTIMATE`). Measured on paper 000's example and the xArm7 (T = 2 ms, with d(t);
+studies/delay.py, the README's tables, test_delay.py): every target of the envelope at d = 0,
+1 and 2, D^/D in [0.5, 2] and the jittering delay included. Without it (the fixed-gain loop,
+`AUTO_GAINS`, whose region stability.py derives): every target at d = 0; at d = 1 all but the
+rise of |e| (up to 9e-4 rad against 1e-4); at d = 2 the ITAE (up to +5 %, +8.6 % at
+D^/D = 0.5) and the rise; no divergence for D^/D in [0.5, 2] at any of them.
 """
 from __future__ import annotations
 
@@ -86,11 +89,25 @@ FORMS = ('inertia', 'identity')
 #: lines' corners above 1.3 a_max for D^/D = 2.
 AUTO_GAINS = {0: (0.65, 1.0, 6, 1.0), 1: (0.9, 1.0, 12, 1.0)}
 AUTO_GAINS_DELAYED = (0.8, 0.2, 2, 0.5)  # every d >= 2
+#: ... and with the inertia estimate on (`inertia_estimate`): the model-error loop then closes
+#: at D^'/D -> 1 (inertia_estimate.py), so from d = 1 a faster steering and filter, the line
+#: read 3.8 steps (d = 1) and 4.3 steps (d >= 2: + 1 a period more) ahead of its newest sample,
+#: near where the command acts once the filter's lag of (1 - beta) / beta = 2.3 steps is
+#: counted. Chosen on the nonlinear loop (studies/delay.py): every target of the envelope at
+#: d = 0, 1, 2 on paper 000's example and the xArm7 (README table "delay-targets-estimate").
+AUTO_GAINS_ESTIMATE = {0: AUTO_GAINS[0], 1: (0.5, 0.3, 8, 3.8), 2: (0.5, 0.3, 8, 4.3)}
 
 
-def auto_gains(delay: int, sample_time: float) -> tuple[float, float, int, float]:
-    """(steer_rate [1/s], observer_bandwidth [rad/s], window, horizon) of `AUTO_GAINS`."""
-    rho, beta, window, horizon = AUTO_GAINS.get(int(delay), AUTO_GAINS_DELAYED)
+def auto_gains(delay: int, sample_time: float,
+               inertia_estimate: bool = False) -> tuple[float, float, int, float]:
+    """(steer_rate [1/s], observer_bandwidth [rad/s], window, horizon) of `AUTO_GAINS`, or
+    of `AUTO_GAINS_ESTIMATE` for a law with the inertia estimate."""
+    d = int(delay)
+    if inertia_estimate:
+        rho, beta, window, horizon = AUTO_GAINS_ESTIMATE[min(d, 2)]
+        horizon += max(d - 2, 0)
+    else:
+        rho, beta, window, horizon = AUTO_GAINS.get(d, AUTO_GAINS_DELAYED)
     bandwidth = math.inf if beta == 1.0 else -math.log1p(-beta) / sample_time
     return -math.log(rho) / sample_time, bandwidth, window, horizon
 
@@ -159,7 +176,8 @@ class TvslLaw:
         if self.delay and not self.discrete:
             raise DesignError('command_delay of a law as printed is compensated by '
                               'delay.DelayCompensated around it, not by TvslLaw itself')
-        auto = auto_gains(self.delay, self.T) if self.discrete else (math.inf, math.inf, 2, 1.0)
+        auto = (auto_gains(self.delay, self.T, inertia_estimate) if self.discrete
+                else (math.inf, math.inf, 2, 1.0))
         steer_rate = auto[0] if steer_rate is None else steer_rate
         observer_bandwidth = auto[1] if observer_bandwidth is None else observer_bandwidth
         observer_window = auto[2] if observer_window is None else observer_window
@@ -354,7 +372,10 @@ class TvslLaw:
             held = self._holding
         g = 1.0
         if self.inertia is not None:
+            g_old = self.inertia.g
             g = self.inertia.update(t, dq, D, n_hat, held)
+            if abs(g - g_old) > 0.02 * g_old:
+                self.observer.rescale(g / g_old)
             D = D * g
         w = self.observer.update(t, dq, D, n_hat, held)
         if self.delay:

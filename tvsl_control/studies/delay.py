@@ -50,16 +50,10 @@ SEED = 20261
 TIGHT = {'kappa': (0.8, 1.25), 'itae': 0.02, 'velocity': 1.01, 'acceleration': 1.05,
          'rise': 1e-4}
 WIDE = {'kappa': (0.5, 2.0), 'itae': 0.05, 'acceleration': 1.3}
-#: The discrete TVSL for one period of delay (T = 2 ms): the online inertia estimate
-#: (core/inertia_estimate.py) and rho = 0.50, beta = 0.30, an 8-sample line read 3.8 steps
-#: ahead -- d + 1 = 2 steps to the step the command is held over, plus the low-pass's lag of a
-#: ramp, (1 - beta) / beta = 2.3 steps, less half a step. The default gains at d = 1 (no filter,
-#: a 12-sample line read 1 step ahead, rho = 0.9) answer d(t) a period late; without the
-#: estimate these gains meet the tight band and put D^/D = 2 at 2.3 a_max (README, "Command
-#: delay": no fixed gains found meet both bands at d = 1).
-ONE_PERIOD_GAINS = {'tvsl.steer_rate': 350.0, 'tvsl.observer_bandwidth': 180.0,
-                    'tvsl.observer_window': 8, 'tvsl.observer_horizon': 3.8,
-                    'tvsl.inertia_estimate': True}
+#: The discrete TVSL without its online inertia estimate (the node's default):
+#: the fixed-gain loop of core/stability.py with tvsl.py's AUTO_GAINS, kept as the comparison
+#: (README, "Command delay": what the estimate buys).
+FIXED_GAINS = {'tvsl.inertia_estimate': False}
 
 
 def kappas(samples: int | None) -> np.ndarray:
@@ -86,18 +80,19 @@ def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
     `arm`: a scenario name (core/scenario.py SCENARIOS) run instead of the law's own, e.g.
     `URDF_ARM` for a TVSL law (the row carries it as ``arm``); `disturbance` False: the
     scenario's d(t) switched off (what the disturbance costs, beside the same run with it);
-    `gains` 'one-period': the controller runs `ONE_PERIOD_GAINS` instead of its defaults.
+    `gains` 'fixed': the controller runs `FIXED_GAINS` (no inertia estimate) instead of its
+    defaults.
     """
     name = SCENARIO[law] if arm is None else arm
     base = scenario(name, plant=None if disturbance else {'disturbance.amplitude': [0.0]})
     dur = DURATION[name] if duration is None else float(duration)
     scale = float(base.controller.get('model_scale.inertia', 1.0)) * float(kappa)
-    if gains not in (None, 'one-period'):
-        raise ValueError(f"gains = {gains!r}: expected None or 'one-period'")
+    if gains not in (None, 'fixed'):
+        raise ValueError(f"gains = {gains!r}: expected None or 'fixed'")
     sc = base.with_overrides(controller={'law': law, 'model_scale.inertia': scale,
                                          'command_delay': delay if declared is None
                                          else int(declared),
-                                         **(ONE_PERIOD_GAINS if gains else {})})
+                                         **(FIXED_GAINS if gains else {})})
     setup = build_plant(sc.plant)
     T = setup.sample_time
     N = int(round(dur / T)) + 1
