@@ -90,7 +90,7 @@ T = 2 ms, the plant's delay = the declared one; paper 000's example 6 s, {delay.
 (config/xarm7_tvsl.yaml) 3 s. Peaks and rises from {delay.SETTLE * 1e3:.0f} ms after the motion
 start, 20 ms acceleration windows; eq. (12)'s J per joint from each joint's section-3 design.
 {sum(len(v) for v in runs.values()) + len(fixed)} runs in {seconds:.0f} s on two workers (the last
-{len(fixed)}: paper 000 again without the inertia estimate, the controller's default).
+{len(fixed)}: paper 000 again without the inertia estimate, which is on by default).
 A row's figure is the worst joint's ITAE deviation over the band's runs; `met` is every run of
 the band meeting the whole envelope (the target column). Every run:
 
