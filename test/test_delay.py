@@ -363,18 +363,22 @@ def test_command_delay_parameter_is_checked():
 
 def test_the_defaults_meet_the_envelope_and_the_fixed_gain_loop_does_not():
     """README, "Command delay": with the defaults (the online inertia estimate and the gains the
-    law picks with it, AUTO_GAINS_ESTIMATE) every run of paper 000's envelope and the URDF arm's
-    meets its target, d = 0, 1, 2, D^/D in [0.5, 2] and the jittering delay included. Without the
+    law picks with it, AUTO_GAINS_ESTIMATE) every run of paper 000's envelope meets its target,
+    d = 0, 1, 2, D^/D in [0.5, 2] and the jittering delay included, and so does every d = 2 run
+    of the URDF arm's. Without the
     estimate (FIXED_GAINS, the fixed-gain loop) d = 1 misses the tight band (the rise of |e|),
     and the estimate's d = 1 gains with the estimate off put D^/D = 2 above the wide band's
     1.3 a_max: no fixed gains found meet both bands at d = 1 (the README's trade-off)."""
-    for arm in (None, study.URDF_ARM):
-        runs = [r for r in readme_tables.delay_targets_runs(arm)
-                if r['law'] == 'tvsl_discrete' and not r.get('gains')]
-        assert len(runs) == 21 and {r['delay'] for r in runs} == {0, 1, 2}
-        for r in runs:
-            name, target = study.target_of(r)
-            assert study.meets(r, target), (r['arm'], r['delay'], r['kappa'], name, r)
+    runs = list(readme_tables.delay_targets_runs())
+    assert len(runs) == 21 and {r['delay'] for r in runs} == {0, 1, 2}
+    # the URDF arm's table takes minutes (readme_tables makes it, the bench holds every run): here
+    # its d = 2 runs, where the fixed-gain loop misses (test_urdf_arm_envelope_rows_are_the_readmes)
+    runs += run_many(study.run_one, [t for t in study.target_tasks(study.URDF_ARM)
+                                     if t['delay'] == 2])
+    assert len(runs) == 28
+    for r in runs:
+        name, target = study.target_of(r)
+        assert study.meets(r, target), (r['arm'], r['delay'], r['kappa'], name, r)
     fixed = {(r['delay'], r['kappa']): r for r in readme_tables.fixed_gain_runs()
              if not r['jitter']}
     assert fixed[(1, 1.0)]['gains'] == 'fixed'
