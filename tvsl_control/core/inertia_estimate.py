@@ -61,9 +61,10 @@ class InertiaScale:
         """Take the state at t [s] (dq, the model's own D^(q) and n^(q, dq), not scaled by g)
         and the torque held over the step that ended there (None: not this controller's, the
         step is skipped); returns g."""
+        # (the arrays are kept as given, as the observer keeps them: the law's D^, n^ and dq
+        # are new arrays each step; three copies cost ~1.5 us of a 7-joint step)
         prev = self._prev
-        dq = np.array(dq, dtype=float)
-        self._prev = (np.array(n_hat, dtype=float), np.array(D, dtype=float), dq, t)
+        self._prev = (n_hat, D, dq, t)
         if prev is None or held is None:
             self._w = None
             return self.g
@@ -73,12 +74,19 @@ class InertiaScale:
             self._w = None
             return self.g
         r = D_prev.dot((dq - dq_prev) / dt)
-        w = np.asarray(held, dtype=float) - n_prev - r
+        w = (np.asarray(held, dtype=float) - n_prev - r).tolist()
+        r = r.tolist()
         if self._w is not None:
-            dr = r - self._r
-            dr2 = float(dr.dot(dr))
-            if dr2 > QUIET * self._den and dr2 > QUIET_STEP * float(r.dot(r)) and dr2 > 1e-12:
-                self._num = FORGETTING * self._num + float((w - self._w).dot(dr))
+            # |dr|^2, |r|^2 and dw . dr in one pass on floats (four numpy calls and three
+            # float() on 7-vectors cost ~3 us)
+            dr2 = r2 = cross = 0.0
+            for ri, rp, wi, wp in zip(r, self._r, w, self._w):
+                d = ri - rp
+                dr2 += d * d
+                r2 += ri * ri
+                cross += (wi - wp) * d
+            if dr2 > QUIET * self._den and dr2 > QUIET_STEP * r2 and dr2 > 1e-12:
+                self._num = FORGETTING * self._num + cross
                 self._den = FORGETTING * self._den + dr2
                 lo, hi = BOUNDS
                 self.g = min(max(1.0 + self._num / self._den, lo), hi)
