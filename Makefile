@@ -47,7 +47,7 @@ demo: $(STAMP)
 	$(PY) -m tvsl_control.cli.reproduce paper000
 
 test: $(STAMP)
-	$(PY) -m pytest -q test
+	$(PY) -m pytest -q --durations=25 test
 
 bench: $(STAMP)
 	$(PY) -m tvsl_control.cli.bench
