@@ -34,7 +34,7 @@ def test_recovers_one_factor_under_a_smooth_disturbance():
     D = np.array([[0.7, 0.1], [0.1, 0.2]])
     n = np.array([1.0, -0.5])
     for theta in (-0.5, -0.2, 0.25, 1.0):
-        est = _feed(InertiaScale(), 600, theta, D, n, lambda t: 0.4 * np.cos(5.0 * t) + 0.3)
+        est = _feed(InertiaScale(T), 600, theta, D, n, lambda t: 0.4 * np.cos(5.0 * t) + 0.3)
         assert abs(est.g - (1.0 + theta)) < 1e-4, (theta, est.g)
 
 
@@ -43,15 +43,15 @@ def test_quiet_steps_and_unknown_torques_change_nothing():
     it; a step whose torque is not known (None) is not used, nor the one after it; g is kept
     within BOUNDS."""
     D, n = np.eye(2), np.zeros(2)
-    est = _feed(InertiaScale(), 30, -0.5, D, n, lambda t: 0.0)   # jumps at k = 0 and 25
+    est = _feed(InertiaScale(T), 30, -0.5, D, n, lambda t: 0.0)   # jumps at k = 0 and 25
     assert abs(est.g - 0.5) < 1e-9
     # the same start, then 270 steps at a constant acceleration under a drifting offset
-    drift = _feed(InertiaScale(), 30, -0.5, D, n, lambda t: 0.2 * t)
-    quiet = _feed(InertiaScale(), 300, -0.5, D, n, lambda t: 0.2 * t, jumps_until=30)
+    drift = _feed(InertiaScale(T), 30, -0.5, D, n, lambda t: 0.2 * t)
+    quiet = _feed(InertiaScale(T), 300, -0.5, D, n, lambda t: 0.2 * t, jumps_until=30)
     assert quiet.g == drift.g and abs(drift.g - 0.5) < 1e-3
-    fresh = _feed(InertiaScale(), 60, 9.0, D, n, lambda t: 0.0)
+    fresh = _feed(InertiaScale(T), 60, 9.0, D, n, lambda t: 0.0)
     assert fresh.g == BOUNDS[1]
-    skipped = _feed(InertiaScale(), 26, -0.5, D, n, lambda t: 0.0, held_none=set(range(26)))
+    skipped = _feed(InertiaScale(T), 26, -0.5, D, n, lambda t: 0.0, held_none=set(range(26)))
     assert skipped.g == 1.0
 
 
@@ -84,7 +84,7 @@ def test_a_step_whose_acceleration_barely_changes_is_not_the_first_fit():
     as the fit's first pair that would give g = 1 + 0.5 - 1.4 = 0.1 (clipped to 0.25). Its |dr|
     is below 1 % of |r| (QUIET_STEP), so it is skipped and g stays 1; the next jump of the
     acceleration (d(t) still) gives g = 1.5 at once."""
-    est = InertiaScale()
+    est = InertiaScale(T)
     D, n = np.diag([0.8, 0.3]), np.array([0.2, -0.1])
     base = np.array([2.0, 1.0])
     wobble = 1e-3 * np.array([1.0, 1.0])
@@ -121,3 +121,130 @@ def test_observer_rescale_forgets_the_samples_and_rescales_the_last_state():
     want = np.array([3.0, 1.0]) - n - 1.5 * D.dot(a)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
     assert obs.samples().shape[0] == 1
+
+
+def test_a_non_finite_sample_or_a_lost_state_changes_nothing():
+    """A NaN torque (one bad effort value) is skipped, not summed: in the sums it would stay
+    for good (max/min do not clip a NaN) and every later torque would be NaN. A state lost
+    (t advancing by 2 T) hides a command change: its sample is not the one torque `held` says,
+    so no pair across it is fitted. Either way g ends where the clean steps put it."""
+    D, n = np.eye(2), np.zeros(2)
+    clean = _feed(InertiaScale(T), 60, -0.5, D, n, lambda t: 0.0)
+    assert abs(clean.g - 0.5) < 1e-9
+    est = InertiaScale(T)
+    rng = np.random.default_rng(7)
+    dq, a = np.zeros(2), None
+    for k in range(60):
+        held = None if a is None else 0.5 * D.dot(a) + n
+        if k == 26:  # the step after an acceleration jump: a pair the fit takes
+            held = np.array([np.nan, 0.0])
+        est.update(k * T, dq, D, n, held)
+        assert np.isfinite(est.g)
+        if k % 25 == 0:
+            a = rng.uniform(-4.0, 4.0, 2)
+        dq = dq + T * a
+    assert abs(est.g - 0.5) < 1e-9
+    # a lost state whose step changed the torque: read as one step it would look like an
+    # acceleration jump answered by the wrong torque (g = 0.48 from 1 on an exact model)
+    gap = InertiaScale(T)
+    dq = np.zeros(2)
+    accs = {0: np.array([1.0, 1.0]), 1: np.array([3.0, -1.0]), 2: np.array([0.5, 2.0])}
+    gap.update(0.0, dq, D, n, None)
+    t = 0.0
+    for k, a in accs.items():
+        dq = dq + T * a
+        t += T
+        if k == 1:   # the state after this step is lost: the next one comes 2 T later
+            continue
+        held = D.dot(a if k != 2 else accs[2]) + n
+        gap.update(t, dq, D, n, held)
+    assert gap.g == 1.0
+
+
+def _braked_first_step(period, estimate):
+    """Paper 000's example at `period` with the first answer a period late (arm_sim's brakes
+    hold the arm over the first step and report effort 0): g at the end and max |s| from the
+    13th step on (as test_nodes' real-time test measures it)."""
+    from tvsl_control.core import design
+    sc = load_scenario('paper000').with_overrides(
+        plant={'sample_time': period},
+        controller={'law': 'tvsl_discrete', 'sample_time': period,
+                    'tvsl.inertia_estimate': estimate})
+    setup = build_plant(sc.plant)
+    law = build_law(sc.controller, q_start=setup.q0)
+    N = int(round(5.0 / period)) + 1
+    delays = np.zeros(N, dtype=int)
+    delays[0] = 1
+    r = simulate(setup.model, law, sample_time=period, duration=5.0, q0=setup.q0,
+                 dq0=setup.dq0, disturbance=setup.disturbance, command_delay=delays)
+    assert np.all(r.u[0] == 0.0) and np.all(r.q[1] == r.q[0])  # the braked step
+    q_d = np.array(sc.controller['target_positions'])
+    lines = design.design_lines(r.q[0] - q_d, sc.controller['tvsl.v_max'],
+                                sc.controller['tvsl.a_max'], sc.controller['tvsl.c_f'])
+    A, t_f = np.array([d.A for d in lines]), np.array([d.t_f for d in lines])
+    c = np.where(r.t[:, None] < t_f, A * r.t[:, None], np.array(sc.controller['tvsl.c_f']))
+    s = r.dq + c * (r.q - q_d)
+    return (law.inertia.g if law.inertia is not None else None), np.abs(s[13:]).max(axis=0)
+
+
+def test_a_braked_first_step_is_not_a_sample():
+    """The first answer late (what test_nodes' real-time test sees when the controller misses
+    the first period): the brakes held the arm, not the zero torque arm_sim reports, so the
+    step is not a sample -- not a bit of motion over it tells the law so. Read as one, it made
+    the observer take G^ for a disturbance and the estimate g = 0.55 on an exact model for the
+    rest of the motion (|s| 0.057 / 0.148 rad/s from the 13th step at T = 10 ms, the node
+    test's bound 2e-2). With the step skipped the run is the ideal loop's: in-process at 10 ms
+    |s| <= 3.6e-3 / 9.4e-3 there, with or without the estimate."""
+    g, worst = _braked_first_step(0.01, True)
+    assert abs(g - 1.0) < 0.01, g
+    _, fixed = _braked_first_step(0.01, False)
+    assert np.all(worst < 1e-2) and np.all(fixed < 1e-2), (worst, fixed)
+
+
+def _swap_run(first, second, d, t_swap=0.5, duration=1.0):
+    """Paper 000's example, the law built from `first`'s overrides, retuned at t_swap to
+    `second`'s (new law, resume(old): what smc_controller does on `ros2 param set`); the
+    largest step acceleration / a_max over the 0.1 s after the swap, and g at the end."""
+    sc = load_scenario('paper000')
+    setup = build_plant(sc.plant)
+    base = {**sc.controller, 'law': 'tvsl_discrete', 'command_delay': d}
+
+    class Swap:
+        def __init__(self):
+            self.law = build_law({**base, **first}, q_start=setup.q0)
+
+        def start(self, *a):
+            return self.law.start(*a)
+
+        def step(self, t, q, dq, applied=None):
+            if t_swap is not None and t >= t_swap and self.law.t0 is not None \
+                    and not getattr(self, 'swapped', False):
+                new = build_law({**base, **second}, q_start=setup.q0)
+                new.resume(self.law)
+                self.law, self.swapped = new, True
+            return self.law.step(t, q, dq, applied)
+    run = Swap()
+    r = simulate(setup.model, run, sample_time=T, duration=duration, q0=setup.q0,
+                 dq0=setup.dq0, disturbance=setup.disturbance, command_delay=d)
+    i = int(round(t_swap / T))
+    ddq = np.diff(r.dq, axis=0) / T
+    peak = np.abs(ddq[i:i + 50]).max(axis=0) / np.asarray(sc.controller['tvsl.a_max'])
+    return peak, (run.law.inertia.g if run.law.inertia is not None else None)
+
+
+def test_a_retune_keeps_the_observer_and_the_estimate_in_the_same_units():
+    """Retunes that `ros2 param set` makes mid-motion (both parameters are live), D^ = 2 D,
+    d = 1:
+    - the estimate turned off: the observer's memory was measured against g D^ and is now read
+      against D^, so it forgets its samples (rescale): joint 1's peak acceleration after the
+      swap as if it had been off throughout (0.55 a_max; 1.17 when carried as it was);
+    - the model's inertia corrected to D^ = D: g D^ stays where the estimate had put it
+      (g = 0.5 -> 1 at once; carried unchanged it stayed 0.5 for the rest of the run, now
+      that the motion's corners that move the fit are past: an effective D^'/D of 0.5)."""
+    off = {'tvsl.inertia_estimate': False}
+    two = {'model_scale.inertia': 2.0}
+    peak_swap, _ = _swap_run({**two, 'tvsl.inertia_estimate': True}, {**two, **off}, 1)
+    peak_off, _ = _swap_run({**two, **off}, {**two, **off}, 1)
+    assert peak_swap[0] < 1.1 * peak_off[0], (peak_swap, peak_off)
+    _, g = _swap_run(two, {'model_scale.inertia': 1.0}, 1, duration=1.0)
+    assert abs(g - 1.0) < 0.01, g

@@ -135,14 +135,21 @@ def _discrete_expected(law, t, q, dq, w):
 
 @pytest.mark.parametrize('arm', [a[0] for a in SEVEN_JOINT_ARMS] + ['paper000'])
 def test_discrete_tvsl_float_arithmetic_equals_the_array_expressions(arm):
-    if arm == 'paper000':
-        from tvsl_control.core.scenario import load_scenario
-        sc = load_scenario('paper000')
-        law, q0, n = _started({**sc.controller, 'law': 'tvsl_discrete'},
-                              np.array(sc.plant['initial_positions'], dtype=float))
-    else:
-        law, q0, n = _arm_law(arm, 'tvsl_discrete')
+    """The step's float arithmetic against the array expressions, bit for bit, with the
+    inertia estimate's g (random states put it anywhere in its bounds). A NaN velocity makes
+    that step's torque NaN, and the law's record of it would make every later one NaN too (its
+    observer takes its own torque for the one held): the law after a NaN state is a new one,
+    so that the steps compared are not NaN against NaN."""
+    def new_law():
+        if arm == 'paper000':
+            from tvsl_control.core.scenario import load_scenario
+            sc = load_scenario('paper000')
+            return _started({**sc.controller, 'law': 'tvsl_discrete'},
+                            np.array(sc.plant['initial_positions'], dtype=float))
+        return _arm_law(arm, 'tvsl_discrete')
+    law, q0, n = new_law()
     rng = np.random.default_rng(2)
+    finite = scaled = 0
     for k, (q, dq) in enumerate(_states(rng, n, 400)):
         q = q0[:n] + q
         t = k * T if k < 300 else 5.0 + k * T  # rotating lines, then the final ones
@@ -152,6 +159,11 @@ def test_discrete_tvsl_float_arithmetic_equals_the_array_expressions(arm):
         s, u = _discrete_expected(law, t, q, dq, w)
         assert _same(out.s, s), k
         assert _same(out.u, u), k
+        finite += bool(np.all(np.isfinite(out.u)))
+        scaled += law.inertia.g != 1.0
+        if np.isnan(dq).any():
+            law, q0, n = new_law()
+    assert finite >= 380 and scaled >= 300, (finite, scaled)
 
 
 @pytest.mark.parametrize('label', [a[0] for a in SEVEN_JOINT_ARMS])

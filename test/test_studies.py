@@ -220,8 +220,9 @@ def test_robustness_common_draws_and_physical_expectations(tmp_path):
 
 def test_discrete_tvsl_survives_an_inertia_overestimated_by_20_percent():
     """The deadbeat law of before diverged at D^ = 1.2 D (its region ended at 1.143:
-    core/stability.py); the default gains at no delay keep the loop stable to D^/D = 2.06, and
-    the robustness study's worst corner (D^ = 1.2 D with its other errors) stays on eq. (12)."""
+    core/stability.py; the fixed-gain loop's at no delay ends at 2.06); the defaults (the
+    inertia estimate on) at the robustness study's worst corner (D^ = 1.2 D with its other
+    errors) stay on eq. (12)."""
     u = [0.5, 0.25, 0.25, 0.375, 1 / 3, 0.0, 0.0]  # D^ 1.0 (u0 = 0.5), paper-like others
     ok = robustness.run_one('tvsl_discrete', u)
     assert ok['finite'] and np.allclose(ok['itae_ratio'], 1.0, atol=0.01)

@@ -208,10 +208,14 @@ def test_a_retuned_law_resumes_the_same_motion():
                                rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize('estimate', [False, True])
 @pytest.mark.parametrize('inertia', [0.7, 1.1])
-def test_discrete_tvsl_margin_on_the_inertia_estimate(inertia):
+def test_discrete_tvsl_keeps_eq12_with_the_inertia_off(inertia, estimate):
+    """D^/D = 0.7 and 1.1: within 1 % of eq. (12), the fixed-gain loop (inside its region
+    [0.28, 2.06], core/stability.py) and the default with its inertia estimate alike."""
     sc = load_scenario('paper000').with_overrides(
-        controller={'law': 'tvsl_discrete', 'model_scale.inertia': inertia})
+        controller={'law': 'tvsl_discrete', 'model_scale.inertia': inertia,
+                    'tvsl.inertia_estimate': estimate})
     m = sc.simulate(duration=HORIZON).metrics()
     assert np.all(np.abs(m.itae / _closed_form_itae() - 1) < 0.01)
 
@@ -219,7 +223,8 @@ def test_discrete_tvsl_margin_on_the_inertia_estimate(inertia):
 def test_discrete_tvsl_uses_the_torque_that_was_really_applied():
     """20 % of the commands arrive late (the plant holds the previous one): told the applied
     torque, the observer does not mistake it for a disturbance and the motion stays optimal.
-    (Without `applied` this run diverges.)"""
+    (Without `applied` the inertia estimate takes the late commands for an inertia error:
+    g = 0.76 on this exact model; README, "Use it on your own robot".)"""
     from tvsl_control.core import integrate
     from tvsl_control.core.params import build_law, build_plant
 

@@ -285,7 +285,8 @@ class FixedLineLaw:
         self.T = float(sample_time)
         self.saturate = EffortLimit(effort_limits, n)
         # the discrete TVSL's observer with its gains at no delay (tvsl.py AUTO_GAINS): the two
-        # laws differ only in their line
+        # laws differ in their line and in the TVSL's inertia estimate (none here; at D^ = D,
+        # the study's case, it stays at g ~ 1)
         _, bandwidth, window, horizon = auto_gains(0, self.T)
         self.observer = LumpedObserver(self.T, bandwidth, window, horizon)
         self._holding = None

@@ -28,6 +28,8 @@ Measured on paper 000's example (T = 2 ms, d = 1, the law's AUTO_GAINS_ESTIMATE)
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 FORGETTING = 0.98      # lam: the fit's memory is about 1 / (1 - lam) = 50 informative steps
@@ -39,12 +41,13 @@ QUIET_STEP = 1e-4      # ... or below this share of |r|^2: |dr| under 1 % of the
 class InertiaScale:
     """g = D / D^ of the module docstring for one controller; ``update`` once per step."""
 
-    __slots__ = ('g', '_num', '_den', '_prev', '_w', '_r')
+    __slots__ = ('g', '_num', '_den', '_prev', '_w', '_r', '_T')
 
-    def __init__(self):
+    def __init__(self, sample_time: float):
         self.g = 1.0
         self._num = 0.0
         self._den = 0.0
+        self._T = float(sample_time)  # T [s]: a step much longer or shorter is a gap
         self.reset()
 
     def reset(self) -> None:
@@ -53,16 +56,26 @@ class InertiaScale:
         self._w = None     # the last sample's w and r
         self._r = None
 
-    def copy_from(self, other: 'InertiaScale') -> None:
-        """Carry on `other`'s estimate (a new motion or a retune of the same loop)."""
-        self.g, self._num, self._den = other.g, other._num, other._den
+    def copy_from(self, other: 'InertiaScale', ratio: float = 1.0) -> None:
+        """Carry on `other`'s estimate (a new motion or a retune of the same loop); `ratio` is
+        other's D^ over this one's (a retune of the model's inertia). What the fit has learnt
+        is D = g D^ itself, which a new D^ does not change: g becomes g ratio, and the sums are
+        those of the same samples against the new D^ (r = D^ a scales by 1 / ratio). A fit with
+        no sample yet has learnt nothing: g = 1, the new D^ as the user set it."""
+        if other._den > 0.0:
+            lo, hi = BOUNDS
+            self.g = min(max(other.g * ratio, lo), hi)
+            self._den = other._den / (ratio * ratio)
+            self._num = other._num if ratio == 1.0 else (self.g - 1.0) * self._den
+        else:
+            self.g, self._num, self._den = 1.0, 0.0, 0.0
 
     def update(self, t: float, dq, D, n_hat, held) -> float:
         """Take the state at t [s] (dq, the model's own D^(q) and n^(q, dq), not scaled by g)
         and the torque held over the step that ended there (None: not this controller's, the
         step is skipped); returns g."""
-        # (the arrays are kept as given, as the observer keeps them: the law's D^, n^ and dq
-        # are new arrays each step; three copies cost ~1.5 us of a 7-joint step)
+        # (the arrays are kept as given, as the observer keeps them: the law passes its own
+        # copy of dq and the D^, n^ its model returned; copies here cost ~1.5 us of a 7-joint step)
         prev = self._prev
         self._prev = (n_hat, D, dq, t)
         if prev is None or held is None:
@@ -70,7 +83,9 @@ class InertiaScale:
             return self.g
         n_prev, D_prev, dq_prev, t_prev = prev
         dt = t - t_prev
-        if not dt > 0.0:
+        if not dt > 0.0 or abs(dt - self._T) > 0.5 * self._T:
+            # a clock that jumped back, or states lost: the torque held over the gap is not the
+            # one torque `held` says (a lost state there hides a command change), no sample
             self._w = None
             return self.g
         r = D_prev.dot((dq - dq_prev) / dt)
@@ -85,7 +100,10 @@ class InertiaScale:
                 dr2 += d * d
                 r2 += ri * ri
                 cross += (wi - wp) * d
-            if dr2 > QUIET * self._den and dr2 > QUIET_STEP * r2 and dr2 > 1e-12:
+            # (a non-finite sample -- a NaN state or torque -- is skipped: in the sums it would
+            # stay for good, and max/min do not clip a NaN)
+            if (dr2 > QUIET * self._den and dr2 > QUIET_STEP * r2 and dr2 > 1e-12
+                    and dr2 < math.inf and -math.inf < cross < math.inf):
                 self._num = FORGETTING * self._num + cross
                 self._den = FORGETTING * self._den + dr2
                 lo, hi = BOUNDS

@@ -89,12 +89,13 @@ FORMS = ('inertia', 'identity')
 #: lines' corners above 1.3 a_max for D^/D = 2.
 AUTO_GAINS = {0: (0.65, 1.0, 6, 1.0), 1: (0.9, 1.0, 12, 1.0)}
 AUTO_GAINS_DELAYED = (0.8, 0.2, 2, 0.5)  # every d >= 2
-#: ... and with the inertia estimate on (`inertia_estimate`): the model-error loop then closes
-#: at D^'/D -> 1 (inertia_estimate.py), so from d = 1 a faster steering and filter, the line
-#: read 3.8 steps (d = 1) and 4.3 steps (d >= 2: + 1 a period more) ahead of its newest sample,
-#: near where the command acts once the filter's lag of (1 - beta) / beta = 2.3 steps is
-#: counted. Chosen on the nonlinear loop (studies/delay.py): every target of the envelope at
-#: d = 0, 1, 2 on paper 000's example and the xArm7 (README table "delay-targets-estimate").
+#: ... and with the inertia estimate on (`inertia_estimate`, the node's default): the
+#: model-error loop then closes at D^'/D -> 1 (inertia_estimate.py), so from d = 1 a faster
+#: steering and filter, the line read 3.8 steps (d = 1) and d + 2.3 steps (d >= 2: one period
+#: more per period of delay) ahead of its newest sample, near where the command acts once the
+#: filter's lag of (1 - beta) / beta = 2.3 steps is counted. Chosen on the nonlinear loop
+#: (studies/delay.py): every target of the envelope at d = 0, 1, 2 on paper 000's example and
+#: the xArm7 (README tables "delay-targets" and "delay-targets-urdf").
 AUTO_GAINS_ESTIMATE = {0: AUTO_GAINS[0], 1: (0.5, 0.3, 8, 3.8), 2: (0.5, 0.3, 8, 4.3)}
 
 
@@ -144,6 +145,15 @@ class TvslLaw:
         stays within them (core/torque_design.py). If no rate can (the static torque along
         the path breaks a limit), the lines of section 3 are kept and `torque_infeasible`
         says why.
+    command_delay : int
+        d [periods] the discrete law compensates (core/delay.py); the law as printed takes it
+        through delay.DelayCompensated.
+    steer_rate, observer_bandwidth, observer_window, observer_horizon : optional
+        The discrete law's gains [1/s, rad/s, samples, periods]; None: `auto_gains` for d.
+    inertia_estimate : bool
+        The discrete law's online estimate of D / D^ (module docstring). False here, the bare
+        loop whose region core/stability.py derives; `params.build_law`, and so every node,
+        CLI and study, takes the parameter table's default, true.
     """
 
     def __init__(self, model, target, *, v_max, a_max, c_f, gamma=0.0, zeta=0.0,
@@ -221,7 +231,9 @@ class TvslLaw:
             self._predictor = Predictor(model, self.data, self.T, substeps=0)
             self._holding = None  # what this law's record says is held over the current step
         # D^' = g D^ with g estimated online (inertia_estimate.py); None: D^ as it is
-        self.inertia = InertiaScale() if self.discrete and inertia_estimate else None
+        self.inertia = InertiaScale(self.T) if self.discrete and inertia_estimate else None
+        self._g_forgot = 1.0      # g when the observer last forgot its samples (rescale)
+        self._last_state = None   # (q, dq) of the previous step, as lists: a standstill test
 
     # -- the lines -------------------------------------------------------------------------
     def start(self, t0: float, q, dq) -> tuple[LineDesign, ...]:
@@ -297,8 +309,31 @@ class TvslLaw:
         self._carry_inertia(old)
 
     def _carry_inertia(self, old) -> None:
+        """Carry `old`'s inertia estimate and make the observer's memory this law's: its last
+        state's D^ is old's D^' = g_old D^_old, and this law measures against g_new D^_new.
+
+        A retune of the model's inertia (D^_old / D^_new = ratio, taken from the traces at the
+        motion's start) keeps g D^ where the estimate had put it once it has samples (g_new =
+        g_old ratio: InertiaScale.copy_from); a law without the estimate (turned off), a fresh
+        one (turned on: g = 1) or an estimate with no sample yet measures against another D^',
+        and the observer then forgets the samples that held the old one's share of the error
+        (LumpedObserver.rescale), as when g moves within a motion."""
+        self._last_state = old._last_state
+        g_old = old.inertia.g if getattr(old, 'inertia', None) is not None else 1.0
+        ratio = 1.0
+        q = self.q_start if self.t0 is not None else getattr(old, 'q_start', None)
+        if old.model is not self.model and q is not None:
+            ratio = (float(np.trace(old.model.inertia(q, old.data)))
+                     / float(np.trace(self.model.inertia(q, self.data))))
+            if abs(ratio - 1.0) < 1e-12:
+                ratio = 1.0
         if self.inertia is not None and getattr(old, 'inertia', None) is not None:
-            self.inertia.copy_from(old.inertia)
+            self.inertia.copy_from(old.inertia, ratio)
+        g_new = self.inertia.g if self.inertia is not None else 1.0
+        self._g_forgot = g_new
+        factor = g_new / (g_old * ratio)
+        if abs(factor - 1.0) > 1e-12:
+            self.observer.rescale(factor)
 
     def reset_observer(self) -> None:
         """Forget the discrete law's step memory (last state, torque, lumped-error estimate).
@@ -314,6 +349,7 @@ class TvslLaw:
             self.observer.reset()
             self.in_flight.clear()
             self._holding = None
+            self._last_state = None
             if self.inertia is not None:
                 self.inertia.reset()
 
@@ -365,17 +401,31 @@ class TvslLaw:
 
     def _discrete(self, t, q, dq, applied):
         T = self.T
+        q = q if type(q) is np.ndarray else np.asarray(q, dtype=float)
+        # the observer and the estimate keep dq until the next step: the law's own copy, so a
+        # caller may reuse its buffer (~0.3 us)
+        dq = np.array(dq, dtype=float)
+        ql, dql = q.tolist(), dq.tolist()
+        last, self._last_state = self._last_state, (ql, dql)
         D, n_hat = self._dynamics(q, dq)
         if applied is not None and self._holding is not None:
             held = np.asarray(applied, dtype=float)
         else:  # nothing of ours held (braked, after a gap): the observer skips the step
             held = self._holding
+        if held is not None and last is not None and last[0] == ql and last[1] == dql:
+            # not a bit of motion over the step: the arm was held (brakes: a first answer that
+            # missed its period, arm_sim's command_timing), and what held it is not the torque
+            # reported (0) -- a sample of it would read G^ as a disturbance and, in the inertia
+            # estimate, bias g for good (paper 000, T = 10 ms: g = 0.55 on an exact model)
+            held = None
         g = 1.0
         if self.inertia is not None:
             g_old = self.inertia.g
             g = self.inertia.update(t, dq, D, n_hat, held)
-            if abs(g - g_old) > 0.02 * g_old:
-                self.observer.rescale(g / g_old)
+            if g != g_old:
+                if abs(g - self._g_forgot) > 0.02 * self._g_forgot:
+                    self.observer.rescale(g / g_old)
+                    self._g_forgot = g
             D = D * g
         w = self.observer.update(t, dq, D, n_hat, held)
         if self.delay:
@@ -389,8 +439,8 @@ class TvslLaw:
         c, _ = self.slope(tau)
         c1, _ = self.slope(tau + T)
         rho = self._rho
-        ql = (q if type(q) is np.ndarray else np.asarray(q, dtype=float)).tolist()
-        dql = (dq if type(dq) is np.ndarray else np.asarray(dq, dtype=float)).tolist()
+        if self.delay:  # the predicted state's
+            ql, dql = q.tolist(), dq.tolist()
         # s = (dq - dq_d) + c (q - q_d);
         # a = -(dq - dq_d1 + c1 (q + T dq - q_d1) - rho s) / (T + 0.5 c1 T T), per joint
         s, a = [], []
