@@ -363,3 +363,41 @@ def test_a_state_moving_away_starts_from_rest_design_and_steers_back():
     assert t_s == 0.0 and d == dz.design_line(1.0, 2.0, 4.0, 1.0)
     d, t_s = design_through(1.0, -1.5, 2.0, 4.0, 1.0)  # faster than the final line c_f e
     assert t_s == 0.0
+
+
+@pytest.mark.parametrize('delay', [0, 1])
+def test_an_answer_that_overflows_once_is_not_the_laws_record(delay):
+    """One state the law cannot answer finitely (dq = 1e200: the bias overflows), the caller
+    holding its last safe command instead (smc_controller's rule), and the law told nothing of
+    what was held (applied_effort: commands). Recording that NaN answer as held made the
+    observer's every later sample NaN, and so every later answer: 250 of 250 steps after it.
+    Now only that step's answer is non-finite, and the motion goes on as without it."""
+    from tvsl_control.core import integrate
+    from tvsl_control.core.params import build_law, build_plant
+
+    sc = load_scenario('paper000').with_overrides(
+        controller={'law': 'tvsl_discrete', 'command_delay': delay})
+    setup = build_plant(sc.plant)
+    law = build_law(sc.controller, q_start=setup.q0)
+    T = setup.sample_time
+    q, dq, safe = setup.q0.copy(), np.zeros(2), np.zeros(2)
+    data = setup.model.create_data()
+    law.start(0.0, q, dq)
+    clean = build_law(sc.controller, q_start=setup.q0)
+    clean.start(0.0, q, dq)
+    qc, dqc, bad = q.copy(), dq.copy(), []
+    for k in range(300):
+        with np.errstate(all='ignore'):
+            u = law.step(k * T, q, np.array([1e200, 0.0]) if k == 50 else dq).u
+        if np.all(np.isfinite(u)):
+            safe = u
+        else:
+            bad.append(k)
+        q, dq = integrate.step(setup.model, data, q, dq, safe, k * T, T, setup.disturbance)
+        uc = clean.step(k * T, qc, dqc).u
+        qc, dqc = integrate.step(setup.model, data, qc, dqc, uc, k * T, T, setup.disturbance)
+    assert bad == [50]
+    # one period of the previous torque held, then a restarted observer: 0.5 s later the arm
+    # is within 3e-5 rad (d = 0) and 1.3e-4 rad (d = 1) of the run without the overflow
+    print('off the clean run by', np.abs(q - qc))
+    assert np.all(np.abs(q - qc) < 5e-4), np.abs(q - qc)

@@ -455,7 +455,14 @@ class TvslLaw:
         if w is not None:
             u = u + w
         u, sat = self.saturate(u)
-        if self.delay:
+        if not all(map(math.isfinite, u.tolist())):
+            # (an overflow: a state far off the model's range) the caller sends something else
+            # (smc_controller: the last safe command), so this answer is no record of what is
+            # held; kept, it would feed the observer a NaN sample every step, and every later
+            # answer would be NaN too. Forget the step memory, as after a gap: the next answer
+            # is like a motion's first, and the observer starts again from it.
+            self.reset_observer()
+        elif self.delay:
             self._holding = commands[0]
             self.in_flight.sent(u)
         else:
