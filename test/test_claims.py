@@ -308,3 +308,50 @@ def test_hold_torque_stays_within_effort_limits(ros):
     u = np.array([m.effort for _, m in states if m.effort])
     assert np.all(np.abs(u) <= 2.0), np.abs(u).max()
     assert np.isclose(np.abs(u).max(), 2.0, rtol=0, atol=1e-12)
+
+
+HUNG_TEARDOWN = '''
+import sys
+from rclpy.node import Node
+from tvsl_control.nodes import parameters
+
+
+class Done(Node):
+    """Its work done at once; its DDS teardown then never returns, holding the GIL in C (as
+    rmw_destroy_node once did: no bytecode runs, so no Python handler, SIGINT's included)."""
+    done = True
+
+    def __init__(self):
+        super().__init__('hung_teardown')
+
+    def begin(self):
+        pass
+
+    def finish(self):
+        print('finished', flush=True)
+        return 0
+
+    def destroy_node(self):
+        sum(range(10 ** 13))   # hours in one C call
+
+
+parameters.TEARDOWN_TIMEOUT = float(sys.argv[1])
+sys.exit(parameters.run_node('hung_teardown', Done))
+'''
+
+
+def test_a_node_whose_dds_teardown_hangs_exits_1_with_its_stacks(tmp_path, domain_id):
+    """README (Faults): a node whose teardown (destroy_node, rclpy.shutdown) blocks inside a C
+    call with the GIL held -- once seen in rmw_destroy_node -- prints its threads' stacks and
+    exits 1 after TEARDOWN_TIMEOUT (10 s; 1 s here), instead of hanging deaf to SIGINT."""
+    from conftest import ros_env
+    script = tmp_path / 'hung_teardown.py'
+    script.write_text(HUNG_TEARDOWN)
+    start = time.monotonic()
+    proc = subprocess.run([sys.executable, str(script), '1.0'], env=ros_env(domain_id),
+                          capture_output=True, text=True, timeout=60)
+    took = time.monotonic() - start
+    assert proc.returncode == 1, (proc.returncode, proc.stdout, proc.stderr)
+    assert 'finished' in proc.stdout
+    assert 'Timeout (0:00:01)!' in proc.stderr and 'destroy_node' in proc.stderr, proc.stderr
+    assert took < 30.0, took   # the watchdog, not the 60 s timeout (start-up is ~1-3 s)

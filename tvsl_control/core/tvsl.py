@@ -51,8 +51,8 @@ used by it.
 
 Inertia estimate (``inertia_estimate``, the node's default). The law estimates one factor
 g = D / D^ online from its lumped error (inertia_estimate.py) and uses g D^ wherever it uses D^:
-the torque, the observer's samples and the prediction; when g moves by more than 2 % the
-observer forgets its samples, which hold the old D^'s share of the error. The model-error loop
+the torque, the observer's samples and the prediction; when g has moved by 2 % since it
+last did, the observer forgets its samples, which hold the old D^'s share of the error. The model-error loop
 above then closes at D^'/D -> 1, so faster gains stay stable over D^/D in [0.5, 2]
 (`AUTO_GAINS_ESTIMATE`). Measured on paper 000's example and the xArm7 (T = 2 ms, with d(t);
 studies/delay.py, the README's tables, test_delay.py): every target of the envelope at d = 0,

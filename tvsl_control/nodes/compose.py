@@ -118,7 +118,7 @@ def run(argv=None) -> int:
     from .dds import load_profile
     from .executor import make_executor
     from .mcap_recorder import McapRecorder
-    from .parameters import ShutdownSignals, startup_failure
+    from .parameters import ShutdownSignals, startup_failure, teardown_deadline
     from .smc_controller import SmcController
 
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -183,21 +183,25 @@ def run(argv=None) -> int:
             if rec._writer_error is not None:
                 print(f'compose: mcap_recorder: error: {rec._writer_error}', file=sys.stderr)
                 code = 1
-            rec.destroy_node()
-        for node in nodes.values():  # a start-up failure: the nodes built so far
-            node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown()
+        with teardown_deadline():
+            if rec is not None:
+                rec.destroy_node()
+            for node in nodes.values():  # a start-up failure: the nodes built so far
+                node.destroy_node()
+            if executor is not None:
+                executor.shutdown()
+            rclpy.try_shutdown()
     return code
 
 
 def _end(executor, nodes: dict, role: str) -> int:
     """finish() and destroy one node (the controller's destroy publishes its stop command)."""
     node = nodes.pop(role)
+    from .parameters import teardown_deadline
     code = node.finish()
     executor.remove_node(node)
-    node.destroy_node()
+    with teardown_deadline():
+        node.destroy_node()
     return code or 0
 
 

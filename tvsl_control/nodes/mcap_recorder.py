@@ -43,7 +43,7 @@ from ..bag.writer import BagWriter
 from .dds import load_profile
 from .usage import exit_on_help
 from .executor import make_executor
-from .parameters import NodeParameters, startup_failure
+from .parameters import NodeParameters, startup_failure, teardown_deadline
 
 DEFAULT_TOPICS = next(p.default for p in RECORDER_PARAMS if p.name == 'topics')
 OUTPUT_DEFAULT = next(p.default for p in RECORDER_PARAMS if p.name == 'output')  # a time stamp
@@ -244,12 +244,14 @@ def main(args=None) -> int:
             if node._writer_error is not None:
                 print(f'mcap_recorder: error: {node._writer_error}', file=sys.stderr)
                 code = 1
+        with teardown_deadline():  # the bag is finished: the DDS teardown may not hang
+            if node is not None:
+                if executor is not None:
+                    executor.remove_node(node)
+                node.destroy_node()
             if executor is not None:
-                executor.remove_node(node)
-            node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown()
+                executor.shutdown()
+            rclpy.try_shutdown()
         for s, handler in previous.items():
             signal.signal(s, handler)
     return code

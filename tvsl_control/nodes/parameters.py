@@ -25,6 +25,7 @@ One :class:`NodeParameters` per node does four things:
 from __future__ import annotations
 
 import array
+import contextlib
 import difflib
 import math
 import sys
@@ -49,6 +50,10 @@ ROS_TYPE = {
 }
 
 #: Parameters every rclpy node may receive that are not ours (left alone).
+#: [s] the longest a node's DDS teardown (destroy_node, rclpy.shutdown) may take once its work
+#: is done and its outputs are finished: then it prints its threads' stacks and exits 1.
+TEARDOWN_TIMEOUT = 10.0
+
 FOREIGN_NAMES = frozenset({'use_sim_time', 'start_type_description_service'})
 FOREIGN_PREFIXES = ('qos_overrides.',)
 
@@ -335,6 +340,22 @@ def _help(name: str, factory, args) -> None:
                  sys.argv if args is None else args)
 
 
+@contextlib.contextmanager
+def teardown_deadline():
+    """The DDS teardown of a process whose work is done (destroy_node, rclpy.shutdown) gets
+    `TEARDOWN_TIMEOUT`; past it the process prints every thread's stack and exits 1.
+
+    Seen once here: arm_sim's destroy_node blocked inside rmw_destroy_node (a new peer was
+    matching as it left) holding the GIL, deaf to SIGINT, for good. faulthandler's watchdog is
+    a C thread: it needs no GIL to print the stacks and leave."""
+    import faulthandler
+    faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT, exit=True)
+    try:
+        yield
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+
+
 def run_node(name: str, factory, args=None) -> int:
     """The main() of a node: ``--help`` (exit 0), the DDS profile TVSL_DDS_PROFILE chooses
     (nodes/dds.py), rclpy.init, the node (a bad start-up is
@@ -370,7 +391,8 @@ def run_node(name: str, factory, args=None) -> int:
             pass
         return node.finish()
     finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        with teardown_deadline():
+            if node is not None:
+                node.destroy_node()
+            if rclpy.ok():
+                rclpy.shutdown()
