@@ -14,8 +14,11 @@ export ROS_DOMAIN_ID ?= $(shell echo $$(( ($$$$ % 90) + 5 )))
 export PYTHONPATH := $(CURDIR)$(if $(PYTHONPATH),:$(PYTHONPATH))
 export MPLBACKEND := Agg
 # Byte code is cached in the venv, not beside the sources: the tree stays clean, and a node
-# process the suite starts does not compile the package again (~0.2 s of its start-up here).
+# process the suite starts does not compile the package again. An environment's
+# PYTHONDONTWRITEBYTECODE (this machine's shells set it) would keep that cache empty: node
+# start-up 1.5-1.8 s instead of 0.55-0.75 s here, for each of the suite's few hundred starts.
 export PYTHONPYCACHEPREFIX := $(CURDIR)/$(VENV)/pycache
+unexport PYTHONDONTWRITEBYTECODE
 
 .PHONY: all venv demo test bench soak clean FORCE
 
