@@ -15,8 +15,9 @@ export PYTHONPATH := $(CURDIR)$(if $(PYTHONPATH),:$(PYTHONPATH))
 export MPLBACKEND := Agg
 # Byte code is cached in the venv, not beside the sources: the tree stays clean, and a node
 # process the suite starts does not compile the package again. An environment's
-# PYTHONDONTWRITEBYTECODE (this machine's shells set it) would keep that cache empty: node
-# start-up 1.5-1.8 s instead of 0.55-0.75 s here, for each of the suite's few hundred starts.
+# PYTHONDONTWRITEBYTECODE (this machine's shells set it) would keep the standard library and
+# the package out of that cache (pip compiles only what it installs): a node's imports then
+# took 1.5-1.8 s instead of 0.55-0.75 s here, for each of the suite's few hundred starts.
 export PYTHONPYCACHEPREFIX := $(CURDIR)/$(VENV)/pycache
 unexport PYTHONDONTWRITEBYTECODE
 
