@@ -20,20 +20,23 @@ smc_controller:
     stop_action: hold          # on deactivate, shutdown and state timeout: G^(q) at the last q
     state_timeout: 25          # periods (50 ms at 500 Hz) without joint_states -> stop_action
     applied_effort: commands   # joint_state_broadcaster's effort is measured, not the held torque
-    # The recommended law: paper 000's law (5) as printed, with a boundary layer. It keeps the
-    # velocity and acceleration limits by design (tvsl.v_max, tvsl.a_max: set them from the
-    # URDF's <limit velocity> and well below), and stays stable with the one period of delay
-    # of read-update-write (NOTES: the discrete TVSL as built diverged there); the boundary
-    # layer removes the switching that would chatter the drives.
-    law: tvsl
+    # The recommended law: the discrete TVSL, declaring the one period of delay of
+    # ros2_control's read-update-write (README, "Command delay and model error": paper 000's
+    # promises kept one and two periods late, the inertia off by 0.5-2x, with its defaults and
+    # the online inertia estimate). It keeps the velocity and acceleration limits by design
+    # (tvsl.v_max, tvsl.a_max: set them from the URDF's <limit velocity> and well below).
+    # law: tvsl (law (5) as printed, with tvsl.gamma and a boundary layer) needs no record of
+    # what was applied, but leaves the model error to its switching gain.
+    law: tvsl_discrete
+    command_delay: 1           # periods: the answer to the state read in cycle k is written in k + 1
     target_positions: []       # empty: hold the first state after activation; set it live
     tvsl:
       form: inertia
       v_max: [0.5]             # rad/s, every joint (or one value per joint)
       a_max: [1.0]             # rad/s^2
       c_f: [1.0]               # 1/s
-      gamma: [0.5]             # N m: at least the unmodelled torque (payload, friction error)
-      boundary: [0.05]         # rad/s
+      gamma: [0.5]             # N m, law tvsl only: at least the unmodelled torque
+      boundary: [0.05]         # rad/s, law tvsl only
     # qos_overrides (commands keep-last 1, reliable by default, matching the effort controller):
     # qos_overrides:
     #   /effort_controller/commands:

@@ -22,7 +22,8 @@ def test_hardware_file_is_not_a_simulation_file():
     p = yaml.safe_load(open(HW))['smc_controller']['ros__parameters']
     assert p['use_sim_time'] is False and p['autostart'] is False
     assert p['stop_action'] == 'hold' and p['applied_effort'] == 'commands'
-    assert 'REPLACE' in p['model'] and p['law'] == 'tvsl' and p['target_positions'] == []
+    assert 'REPLACE' in p['model'] and p['target_positions'] == []
+    assert p['law'] == 'tvsl_discrete' and p['command_delay'] == 1  # README's recommendation
 
 
 def test_hardware_file_brings_the_controller_up_by_lifecycle(ros, probe):

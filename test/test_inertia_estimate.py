@@ -248,3 +248,25 @@ def test_a_retune_keeps_the_observer_and_the_estimate_in_the_same_units():
     assert peak_swap[0] < 1.1 * peak_off[0], (peak_swap, peak_off)
     _, g = _swap_run(two, {'model_scale.inertia': 1.0}, 1, duration=1.0)
     assert abs(g - 1.0) < 0.01, g
+
+
+def test_a_joint_held_by_static_friction_is_broken_free():
+    """Paper 000's arm near its target, no d(t), Coulomb friction the model knows exactly: the
+    arm sticks (the state does not change by a bit) while the torque is below the breakaway,
+    and the observer's growing sample of the friction is what breaks it free. Skipping those
+    still steps as if braked left the arm where it started (3.0 N m, 3 mm off: 3000 of 3000
+    steps still); forgetting the observer on g's drift since its last forget instead of on a
+    step's change made the final error 13x (Coulomb 1.0 N m: 3.2e-4 against 2.5e-5 rad)."""
+    q_d = np.array(load_scenario('paper000').controller['target_positions'])
+
+    def run(coulomb, offset):
+        sc = load_scenario('paper000').with_overrides(
+            plant={'disturbance.amplitude': [0.0, 0.0], 'friction.coulomb': [coulomb] * 2,
+                   'initial_positions': (q_d + offset).tolist()},
+            controller={'law': 'tvsl_discrete', 'friction.coulomb': [coulomb] * 2})
+        return sc.simulate(duration=6.0)
+    r = run(1.0, 0.01)
+    assert np.abs(r.q[-1] - r.q_d[-1]).max() < 1e-4
+    stuck = run(3.0, 0.003)
+    still = np.all(stuck.q[1:] == stuck.q[:-1], axis=1)
+    assert np.abs(stuck.q[-1] - stuck.q[0]).max() > 1e-3 and still.mean() < 0.9, still.mean()

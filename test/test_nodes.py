@@ -358,6 +358,14 @@ def test_real_time_discrete_tvsl_keeps_eq12(ros, probe):
     law.start(0.0, q[0], dq[0])
     row = {k: i for i, k in enumerate(stamps)}
     answered = sorted(k for k in by_stamp(refs) if k in row)
+    # The law's memory is not a window deep: its inertia estimate (on by default) is a fit over
+    # every step of the motion, so the recomputation is exact only on the controller's own
+    # inputs from the motion's start. Its summary says when those were every state: no stamp
+    # gap, nothing dropped, no duplicate -- then every state of the motion was answered,
+    # whichever ~/reference messages the probe missed (under load it missed the first 7, and
+    # the replay from the 8th never met the node's answers again).
+    if re.search(r'0 duplicate stamps, dropped none, .* 0 stamp gaps', ctl_out):
+        answered = list(stamps)
     u = {}
     for k in answered:
         i = row[k]

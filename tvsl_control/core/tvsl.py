@@ -51,8 +51,8 @@ used by it.
 
 Inertia estimate (``inertia_estimate``, the node's default). The law estimates one factor
 g = D / D^ online from its lumped error (inertia_estimate.py) and uses g D^ wherever it uses D^:
-the torque, the observer's samples and the prediction; when g has moved by 2 % since it
-last did, the observer forgets its samples, which hold the old D^'s share of the error. The model-error loop
+the torque, the observer's samples and the prediction; when g moves by more than 2 % in a
+step the observer forgets its samples, which hold the old D^'s share of the error. The model-error loop
 above then closes at D^'/D -> 1, so faster gains stay stable over D^/D in [0.5, 2]
 (`AUTO_GAINS_ESTIMATE`). Measured on paper 000's example and the xArm7 (T = 2 ms, with d(t);
 studies/delay.py, the README's tables, test_delay.py): every target of the envelope at d = 0,
@@ -232,7 +232,6 @@ class TvslLaw:
             self._holding = None  # what this law's record says is held over the current step
         # D^' = g D^ with g estimated online (inertia_estimate.py); None: D^ as it is
         self.inertia = InertiaScale(self.T) if self.discrete and inertia_estimate else None
-        self._g_forgot = 1.0      # g when the observer last forgot its samples (rescale)
         self._last_state = None   # (q, dq) of the previous step, as lists: a standstill test
 
     # -- the lines -------------------------------------------------------------------------
@@ -323,14 +322,16 @@ class TvslLaw:
         ratio = 1.0
         q = self.q_start if self.t0 is not None else getattr(old, 'q_start', None)
         if old.model is not self.model and q is not None:
-            ratio = (float(np.trace(old.model.inertia(q, old.data)))
-                     / float(np.trace(self.model.inertia(q, self.data))))
+            before = float(np.trace(old.model.inertia(q, old.data)))
+            after = float(np.trace(self.model.inertia(q, self.data)))
+            # (a degenerate model, D^ = 0 by model_scale.inertia 0: no ratio, the estimate as is)
+            if before > 0.0 and after > 0.0 and math.isfinite(before / after):
+                ratio = before / after
             if abs(ratio - 1.0) < 1e-12:
                 ratio = 1.0
         if self.inertia is not None and getattr(old, 'inertia', None) is not None:
             self.inertia.copy_from(old.inertia, ratio)
         g_new = self.inertia.g if self.inertia is not None else 1.0
-        self._g_forgot = g_new
         factor = g_new / (g_old * ratio)
         if abs(factor - 1.0) > 1e-12:
             self.observer.rescale(factor)
@@ -412,20 +413,24 @@ class TvslLaw:
             held = np.asarray(applied, dtype=float)
         else:  # nothing of ours held (braked, after a gap): the observer skips the step
             held = self._holding
-        if held is not None and last is not None and last[0] == ql and last[1] == dql:
-            # not a bit of motion over the step: the arm was held (brakes: a first answer that
-            # missed its period, arm_sim's command_timing), and what held it is not the torque
-            # reported (0) -- a sample of it would read G^ as a disturbance and, in the inertia
-            # estimate, bias g for good (paper 000, T = 10 ms: g = 0.55 on an exact model)
+        still = last is not None and last[0] == ql and last[1] == dql
+        if still and held is not None and not any(held.tolist()):
+            # not a bit of motion under a torque reported as 0: the brakes held the arm (a first
+            # answer that missed its period, arm_sim's command_timing), not the torque reported
+            # -- as a sample it reads G^ as a disturbance and, in the inertia estimate, biased g
+            # for good (paper 000, T = 10 ms: g = 0.55 on an exact model). Held still under a
+            # torque (static friction) it is a sample: the observer's growing estimate of the
+            # friction is what breaks the joint free.
             held = None
         g = 1.0
         if self.inertia is not None:
             g_old = self.inertia.g
             g = self.inertia.update(t, dq, D, n_hat, held)
-            if g != g_old:
-                if abs(g - self._g_forgot) > 0.02 * self._g_forgot:
-                    self.observer.rescale(g / g_old)
-                    self._g_forgot = g
+            # (per step, not the drift since the last rescale: a g wandering under static
+            # friction then forgot the observer's friction estimate again and again, 10x the
+            # final error of paper 000 held by Coulomb friction it models exactly)
+            if abs(g - g_old) > 0.02 * g_old:
+                self.observer.rescale(g / g_old)
             D = D * g
         w = self.observer.update(t, dq, D, n_hat, held)
         if self.delay:

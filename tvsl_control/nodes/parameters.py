@@ -349,7 +349,10 @@ def teardown_deadline():
     matching as it left) holding the GIL, deaf to SIGINT, for good. faulthandler's watchdog is
     a C thread: it needs no GIL to print the stacks and leave."""
     import faulthandler
-    faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT, exit=True)
+    try:
+        faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT, exit=True)
+    except (OSError, RuntimeError, ValueError, AttributeError):  # no usable stderr: no watchdog,
+        pass                                                     # the teardown all the same
     try:
         yield
     finally:
