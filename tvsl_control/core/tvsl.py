@@ -52,8 +52,8 @@ used by it.
 Inertia estimate (``inertia_estimate``, the node's default). The law estimates one factor
 g = D / D^ online from its lumped error (inertia_estimate.py) and uses g D^ wherever it uses D^:
 the torque, the observer's samples and the prediction; when g moves by more than 2 % in a
-step the observer forgets its samples, which hold the old D^'s share of the error. The model-error loop
-above then closes at D^'/D -> 1, so faster gains stay stable over D^/D in [0.5, 2]
+step the observer forgets its samples, which hold the old D^'s share of the error. The
+model-error loop above then closes at D^'/D -> 1, so faster gains stay stable over D^/D in [0.5, 2]
 (`AUTO_GAINS_ESTIMATE`). Measured on paper 000's example and the xArm7 (T = 2 ms, with d(t);
 studies/delay.py, the README's tables, test_delay.py): every target of the envelope at d = 0,
 1 and 2, D^/D in [0.5, 2] and the jittering delay included. Without it (the fixed-gain loop,
@@ -427,7 +427,7 @@ class TvslLaw:
             g_old = self.inertia.g
             g = self.inertia.update(t, dq, D, n_hat, held)
             # (per step, not the drift since the last rescale: a g wandering under static
-            # friction then forgot the observer's friction estimate again and again, 10x the
+            # friction then forgot the observer's friction estimate again and again: 13x the
             # final error of paper 000 held by Coulomb friction it models exactly)
             if abs(g - g_old) > 0.02 * g_old:
                 self.observer.rescale(g / g_old)
