@@ -49,11 +49,11 @@ ROS_TYPE = {
     'int': Type.INTEGER,
 }
 
-#: Parameters every rclpy node may receive that are not ours (left alone).
 #: [s] the longest a node's DDS teardown (destroy_node, rclpy.shutdown) may take once its work
 #: is done and its outputs are finished: then it prints its threads' stacks and exits 1.
 TEARDOWN_TIMEOUT = 10.0
 
+#: Parameters every rclpy node may receive that are not ours (left alone).
 FOREIGN_NAMES = frozenset({'use_sim_time', 'start_type_description_service'})
 FOREIGN_PREFIXES = ('qos_overrides.',)
 
