@@ -279,6 +279,10 @@ class TvslLaw:
         self._c_final.setflags(write=False)
         self._dc_final = np.zeros(self.n)
         self._dc_final.setflags(write=False)
+        # the discrete law's per-joint form of slope() (floats, the same IEEE products)
+        self._lines_l = tuple(zip(self._A.tolist(), self._t_f.tolist(), self.c_f.tolist(),
+                                  shift.tolist()))
+        self._c_final_l = self._c_final.tolist()
         self.t0 = float(t0)
         self.q_start = q.copy()
         return self.designs
@@ -370,6 +374,17 @@ class TvslLaw:
         c = np.where(rotating, self._A * tau, self.c_f)
         return c, np.where(rotating, self._A, 0.0)
 
+    def _slope_list(self, tau: float) -> list:
+        """c(tau) of `slope` as a list of floats, bit for bit: the discrete law needs it per
+        joint, and slope()'s np.where pair and tolist cost ~2.5 us a call on 7 joints."""
+        if tau >= self._t_f_max:
+            return self._c_final_l
+        if self._shift is not None:
+            return [a * (tau + sh) if tau < tf else cf for a, tf, cf, sh in self._lines_l]
+        if tau < self._t_f_min:
+            return [a * tau for a, _, _, _ in self._lines_l]
+        return [a * tau if tau < tf else cf for a, tf, cf, _ in self._lines_l]
+
     # -- the laws --------------------------------------------------------------------------
     def step(self, t: float, q, dq, applied=None) -> ControlOutput:
         """Torque for the state (q, dq) sampled at t [s].
@@ -439,18 +454,20 @@ class TvslLaw:
             D, n_hat = self._dynamics(q, dq)
             if g != 1.0:
                 D = D * g
-        tau = t + self.delay * T - self.t0  # the time the new command takes effect
+        # the time the new command takes effect (float(): a numpy scalar t would make every
+        # product below a slow numpy-scalar one, with the same bits)
+        tau = float(t + self.delay * T - self.t0)
         q_d, dq_d, _ = self.reference(tau)  # a set-point: the same at tau + T
-        c, _ = self.slope(tau)
-        c1, _ = self.slope(tau + T)
+        cl = self._slope_list(tau)
+        c1l = self._slope_list(tau + T)
+        c = self._c_final if cl is self._c_final_l else np.array(cl)
         rho = self._rho
         if self.delay:  # the predicted state's
             ql, dql = q.tolist(), dq.tolist()
         # s = (dq - dq_d) + c (q - q_d);
         # a = -(dq - dq_d1 + c1 (q + T dq - q_d1) - rho s) / (T + 0.5 c1 T T), per joint
         s, a = [], []
-        for qi, vi, qdi, vdi, ci, c1i in zip(ql, dql, self._qd_l, self._zero_l, c.tolist(),
-                                             c1.tolist()):
+        for qi, vi, qdi, vdi, ci, c1i in zip(ql, dql, self._qd_l, self._zero_l, cl, c1l):
             si = (vi - vdi) + ci * (qi - qdi)
             s.append(si)
             a.append(-(vi - vdi + c1i * (qi + T * vi - qdi) - rho * si)
@@ -472,4 +489,4 @@ class TvslLaw:
             self.in_flight.sent(u)
         else:
             self._holding = u
-        return control_output(u, s, c, np.zeros(self.n), q_d, dq_d, sat)
+        return control_output(u, s, c, self._dc_final, q_d, dq_d, sat)  # gain: zeros
