@@ -86,7 +86,14 @@ def test_every_joint_order_gives_the_same_motion(scenario, law):
         err = np.max(np.abs(got_q - want_q))
         print(f'{scenario} {law} joints {order}: max |dq| against the model order {err:.3g}')
         assert err < 1e-9, order
-        np.testing.assert_allclose(got_u, want_u, rtol=1e-7, atol=1e-7)
+        # The torque answers that state: DTSMC's (lambda/T)((e_p + T e_v)^p - e_p^p) has the
+        # gain (lambda/T) p |x|^(p-1) D^ ~ 5e4 N m/rad near the surface, so the 1.5e-11 rad
+        # a host with AVX-512 kernels (other BLAS and power rounding) leaves after 500 steps
+        # moves it by 8e-7 N m of its 3.6e3 (0 on AVX2 hosts). Hence a bound relative to the
+        # run's largest torque, 1e-8 of it: 36 uN m for DTSMC, 0.1 uN m for paper 000 -- the
+        # dynamics in the wrong order were off by N m within 3 steps.
+        np.testing.assert_allclose(got_u, want_u, rtol=1e-7,
+                                   atol=max(1e-8 * np.max(np.abs(want_u)), 1e-12))
 
 
 def test_swapped_joints_through_the_nodes_over_dds(ros):

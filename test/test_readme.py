@@ -32,8 +32,30 @@ def test_parameter_reference_is_generated_from_the_descriptors():
 def test_numeric_sections_are_what_the_code_gives(name):
     body = readme_tables.section(README.read_text(), name)
     assert body is not None, f'README lacks the markers of section {name}'
-    assert body == readme_tables.SECTIONS[name](), \
-        'regenerate: python -m tvsl_control.cli.readme_tables --write'
+    computed = readme_tables.SECTIONS[name]()
+    if name in readme_tables.HOST_SENSITIVE:  # (its margin and why: readme_tables)
+        assert readme_tables.same_section(name, body, computed), \
+            f'{body}\n!=\n{computed}\nregenerate: python -m tvsl_control.cli.readme_tables --write'
+    else:
+        assert body == computed, 'regenerate: python -m tvsl_control.cli.readme_tables --write'
+
+
+def test_a_host_sensitive_section_is_held_to_its_margin_and_its_words():
+    """delay-findings' numbers may differ by their stated margin, nothing else may."""
+    name = 'delay-findings'
+    margin = readme_tables.HOST_SENSITIVE[name]
+    body = '| dtsmc | [8.9e-05, 6.0e-05] | diverged |'
+    assert readme_tables.same_section(name, body, body.replace('8.9e-05', '8.7e-05'))
+    inside = f'{8.9e-05 * (1 - 0.9 * margin):.3e}'
+    outside = f'{8.9e-05 * (1 - 1.2 * margin):.3e}'
+    assert readme_tables.same_section(name, body, body.replace('8.9e-05', inside))
+    assert not readme_tables.same_section(name, body, body.replace('8.9e-05', outside))
+    assert not readme_tables.same_section(name, body, body.replace('diverged', '[1.0e-05]'))
+    assert not readme_tables.same_section(name, body, body.replace('dtsmc', 'dlsmc'))
+    assert not readme_tables.same_section(name, None, body)
+    # every other section: to the last digit
+    assert not readme_tables.same_section('reproduce-paper001', body,
+                                          body.replace('8.9e-05', '8.8e-05'))
 
 
 def test_readme_tables_check_names_a_drifted_section(tmp_path):

@@ -316,6 +316,35 @@ def delay_findings() -> str:
             'after 3 s [rad, rad, m]:\n\n' + '\n'.join(rows))
 
 
+#: Sections whose numbers depend on the host's floating-point kernels, with the relative margin
+#: they are held to (every other section: to its last printed digit). DTSMC one and two periods
+#: late chatters at kN m, so its rms error carries the rounding of the BLAS products and of
+#: np.power, whose kernels differ between hosts: an AVX2 and an AVX-512 host of this kind gave
+#: 8.9 / 8.7e-05, 6.0 / 6.2e-05, 5.1 / 5.0e-05, 2.7 / 2.8e-04 (2-4 %, printed to 2 digits).
+#: The text around the numbers, and every 'diverged', must still be equal.
+HOST_SENSITIVE = {'delay-findings': 0.10}
+
+_NUMBER = re.compile(r'[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?')
+
+
+def same_section(name: str, printed: str | None, computed: str) -> bool:
+    """Whether the README's body of section `name` is what the code computed: equal, or for a
+    `HOST_SENSITIVE` section the same text with every number within its margin."""
+    if printed is None:
+        return False
+    if printed == computed:
+        return True
+    margin = HOST_SENSITIVE.get(name)
+    if margin is None:
+        return False
+    if _NUMBER.split(printed) != _NUMBER.split(computed):
+        return False
+    a = [float(x) for x in _NUMBER.findall(printed)]
+    b = [float(x) for x in _NUMBER.findall(computed)]
+    return len(a) == len(b) and all(abs(x - y) <= margin * max(abs(x), abs(y))
+                                    for x, y in zip(a, b))
+
+
 #: Sections whose full run is too long for the unit suite (3 min on a loaded machine): a test
 #: elsewhere recomputes a subset of their rows and compares them with the README's.
 HELD_ELSEWHERE = {'delay-targets-urdf': 'test_delay.py::test_urdf_arm_envelope_rows_are_the_readmes'}
@@ -364,7 +393,7 @@ def main(argv=None) -> int:
         return 0
     text = args.readme.read_text()
     if args.check:
-        stale = [n for n, b in bodies.items() if section(text, n) != b]
+        stale = [n for n, b in bodies.items() if not same_section(n, section(text, n), b)]
         for n in stale:
             print(f'{args.readme}: section {n} differs from the code', file=sys.stderr)
         return 1 if stale else 0
