@@ -157,12 +157,12 @@ class EffortLimit:
         self._bounds = tuple(zip(self._low.tolist(), lim.tolist()))
         # the answer of a step within the limits (most steps): one read-only array, not a new
         # np.zeros each step (~0.2 us)
-        self._none = np.zeros(n, dtype=bool)
-        self._none.setflags(write=False)
+        self._unsaturated = np.zeros(n, dtype=bool)
+        self._unsaturated.setflags(write=False)
 
     def __call__(self, u: np.ndarray):
         if not self.active:
-            return u, self._none
+            return u, self._unsaturated
         # Within the limits (most steps) the clip below returns u's own values: checked per
         # joint on floats (~0.3 us for 7 joints against ~1.2 us for the three numpy calls);
         # a NaN fails the check and takes the clip (NaN stays NaN, and counts as saturated).
@@ -170,7 +170,7 @@ class EffortLimit:
             if not lo <= x <= hi:
                 break
         else:
-            return u, self._none
+            return u, self._unsaturated
         # = np.clip(u, -limits, limits) (NaN stays NaN), without np.clip's ~1.5 us of overhead
         clipped = np.minimum(np.maximum(u, self._low), self.limits)
         return clipped, clipped != u
