@@ -279,10 +279,10 @@ class TvslLaw:
         self._c_final.setflags(write=False)
         self._dc_final = np.zeros(self.n)
         self._dc_final.setflags(write=False)
-        # the discrete law's per-joint form of slope() (floats, the same IEEE products)
+        # slope() per joint on floats (the same IEEE products as the arrays')
         self._lines_l = tuple(zip(self._A.tolist(), self._t_f.tolist(), self.c_f.tolist(),
                                   shift.tolist()))
-        self._c_final_l = self._c_final.tolist()
+        self._c_final_l, self._dc_final_l = self._c_final.tolist(), self._dc_final.tolist()
         self.t0 = float(t0)
         self.q_start = q.copy()
         return self.designs
@@ -360,30 +360,25 @@ class TvslLaw:
 
     def slope(self, tau: float):
         """(c(tau), dc/dt(tau)) of eq. (4) at time tau [s] since the motion start."""
-        # the same values as the np.where pair below; its two calls cost ~2 us a step, and
         # after max t_f (most of a motion) the answer is a constant (read-only arrays)
         if tau >= self._t_f_max:
             return self._c_final, self._dc_final
-        if self._shift is not None:  # lines joined while moving: c_i = A_i (tau + t_s,i)
-            rotating = tau < self._t_f
-            return (np.where(rotating, self._A * (tau + self._shift), self.c_f),
-                    np.where(rotating, self._A, 0.0))
-        if tau < self._t_f_min:
-            return self._A * tau, self._A.copy()
-        rotating = tau < self._t_f
-        c = np.where(rotating, self._A * tau, self.c_f)
-        return c, np.where(rotating, self._A, 0.0)
+        c, dc = self._slope_lists(tau)
+        return np.array(c), np.array(dc)
 
-    def _slope_list(self, tau: float) -> list:
-        """c(tau) of `slope` as a list of floats, bit for bit: the discrete law needs it per
-        joint, and slope()'s np.where pair and tolist cost ~2.5 us a call on 7 joints."""
+    def _slope_lists(self, tau: float, rates: bool = True) -> tuple[list, list | None]:
+        """`slope` per joint, as lists of floats (dc/dt None unless `rates`): the discrete law
+        needs c per joint, and floats cost less than np.where pairs (2.5 -> 1.7 us on 7 joints)."""
         if tau >= self._t_f_max:
-            return self._c_final_l
-        if self._shift is not None:
-            return [a * (tau + sh) if tau < tf else cf for a, tf, cf, sh in self._lines_l]
-        if tau < self._t_f_min:
-            return [a * tau for a, _, _, _ in self._lines_l]
-        return [a * tau if tau < tf else cf for a, tf, cf, _ in self._lines_l]
+            return self._c_final_l, self._dc_final_l
+        lines = self._lines_l
+        if self._shift is not None:  # lines joined while moving: c_i = A_i (tau + t_s,i)
+            c = [a * (tau + sh) if tau < tf else cf for a, tf, cf, sh in lines]
+        elif tau < self._t_f_min:  # every line rotating
+            c = [a * tau for a, _, _, _ in lines]
+        else:
+            c = [a * tau if tau < tf else cf for a, tf, cf, _ in lines]
+        return c, [a if tau < tf else 0.0 for a, tf, _, _ in lines] if rates else None
 
     # -- the laws --------------------------------------------------------------------------
     def step(self, t: float, q, dq, applied=None) -> ControlOutput:
@@ -458,8 +453,8 @@ class TvslLaw:
         # product below a slow numpy-scalar one, with the same bits)
         tau = float(t + self.delay * T - self.t0)
         q_d, dq_d, _ = self.reference(tau)  # a set-point: the same at tau + T
-        cl = self._slope_list(tau)
-        c1l = self._slope_list(tau + T)
+        cl = self._slope_lists(tau, rates=False)[0]
+        c1l = self._slope_lists(tau + T, rates=False)[0]
         c = self._c_final if cl is self._c_final_l else np.array(cl)
         rho = self._rho
         if self.delay:  # the predicted state's
