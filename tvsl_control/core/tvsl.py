@@ -267,7 +267,7 @@ class TvslLaw:
             except DesignError as exc:  # no rate meets the limits: the paper's lines, saturating
                 self.torque_infeasible = str(exc)
         self.designs = tuple(designs)
-        # A = inf lines never rotate (t_f = 0); keep the product A t finite for np.where
+        # A = inf lines never rotate (t_f = 0); keep the product A t finite
         self._A = np.array([d.A if math.isfinite(d.A) else 0.0 for d in designs])
         # a line joined at t_s of its motion stops rotating t_f - t_s after the start
         self._shift = shift if np.any(shift) else None
