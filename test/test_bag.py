@@ -100,14 +100,15 @@ def write_bag(directory: Path, messages, **kwargs) -> Path:
     return directory
 
 
-def write_lz4(directory: Path, messages, chunk_size: int) -> Path:
+def write_lz4(directory: Path, messages, chunk_size: int, **options) -> Path:
     """`messages` as one .mcap of mcap's own Writer: lz4 chunks, chunk index only, no
-    metadata.yaml (as `ros2 bag record` can write with a storage preset)."""
+    metadata.yaml (as `ros2 bag record` can write with a storage preset). `options` go to
+    the Writer (say, message indexes, or no chunks)."""
     from mcap.writer import CompressionType, IndexType, Writer
     directory.mkdir()
+    options = {'index_types': IndexType.CHUNK, **options}
     with open(directory / f'{directory.name}_0.mcap', 'wb') as handle:
-        w = Writer(handle, chunk_size=chunk_size, compression=CompressionType.LZ4,
-                   index_types=IndexType.CHUNK)
+        w = Writer(handle, chunk_size=chunk_size, compression=CompressionType.LZ4, **options)
         w.start(profile='ros2', library='test')
         schemas, channels = {}, {}
         for topic, msgtype, t, _, data in messages:
@@ -558,6 +559,52 @@ def test_fast_reader_reads_compressed_chunks_of_another_writer(tmp_path):
         assert [r.data for r in bag.records()] == [m[4] for m in messages]
         js = bag.joint_states()
         assert len(js) == sum(1 for m in messages if m[0] == '/joint_states')
+        np.testing.assert_array_equal(js.position[:, 0], [m[3].position[0] for m in messages
+                                                           if m[0] == '/joint_states'])
+
+
+def _drop_message_index(path: Path, nth: int) -> int:
+    """Rewrites the .mcap at `path` without its `nth` message-index record (its summary
+    offsets are left stale: the fast reader does not need them); returns that record's
+    number of messages."""
+    data = path.read_bytes()
+    out, p, seen, dropped = bytearray(data[:8]), 8, 0, 0
+    while p + 9 <= len(data):
+        op, n = data[p], int.from_bytes(data[p + 1:p + 9], 'little')
+        record = data[p:p + 9 + n]
+        if op == 7 and seen == nth:
+            dropped = int.from_bytes(record[11:15], 'little') // 16
+        else:
+            out += record
+        seen += op == 7
+        p += 9 + n
+        if op == 2:            # footer: the closing magic follows
+            break
+    path.write_bytes(bytes(out + data[p:]))
+    return dropped
+
+
+@pytest.mark.parametrize('layout', ['message indexes', 'an index missing', 'no chunks'])
+def test_fast_reader_reads_every_layout_of_another_writer(tmp_path, layout):
+    """mcap's Writer with message indexes (the reader takes positions from them), with one
+    chunk's index of one channel taken out (those messages are found by parsing the gaps
+    between the indexed ones, then merged in file order), and with no chunks at all
+    (messages, schemas and channels as top-level records)."""
+    from mcap.writer import IndexType
+    messages = make_messages(120)
+    options = ({'use_chunking': False} if layout == 'no chunks'
+               else {'index_types': IndexType.ALL})
+    d = write_lz4(tmp_path / 'other', messages, chunk_size=2000, **options)
+    if layout == 'an index missing':
+        assert _drop_message_index(next(d.glob('*.mcap')), 3) > 0
+    with read_bag(d) as bag:
+        assert bag.message_count == len(messages)
+        got = list(bag.records())
+        assert [(r.topic, r.log_time_ns, r.data) for r in got] == \
+            [(m[0], m[2], m[4]) for m in messages]
+        js = bag.joint_states()
+        np.testing.assert_array_equal(js.log_time_ns, [m[2] for m in messages
+                                                       if m[0] == '/joint_states'])
         np.testing.assert_array_equal(js.position[:, 0], [m[3].position[0] for m in messages
                                                            if m[0] == '/joint_states'])
 

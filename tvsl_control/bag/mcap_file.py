@@ -17,11 +17,11 @@ from __future__ import annotations
 import mmap
 import struct
 from pathlib import Path
-from typing import Iterator, Optional
+from typing import Iterator, NamedTuple, Optional
 
 import numpy as np
 
-from ..wire.cdr import BATCH as _BATCH, block as _block, column as _column, gather as _gather
+from ..wire.cdr import block as _block, column as _column
 from . import inflate as _inflate
 from .errors import BagError
 
@@ -36,6 +36,39 @@ _PAGE = mmap.PAGESIZE
 _u16 = struct.Struct('<H').unpack_from
 _u32 = struct.Struct('<I').unpack_from
 _u64 = struct.Struct('<Q').unpack_from
+
+
+class Headers(NamedTuple):
+    """The message records of one chunk (or of a run of chunks), in file order: record
+    position (arena address), record length, channel id and log time, gathered together in
+    one pass over the records' first 23 bytes."""
+    pos: np.ndarray           # int64
+    length: np.ndarray        # int64, the record's length field (body bytes)
+    channel: np.ndarray       # uint16
+    log_time: np.ndarray      # int64 [ns]
+
+    @staticmethod
+    def of(u8: np.ndarray, rel: np.ndarray, base: int) -> 'Headers':
+        """The headers of the message records at `rel` of `u8` (arena addresses rel + base):
+        [opcode u8, length u64, channel u16, sequence u32, log time u64]. Raises ValueError if
+        one is not a message record (the caller knows that 31 bytes are there)."""
+        blk = _block(u8, rel, 23)
+        if not np.all(blk[:, 0] == OP_MESSAGE):
+            raise ValueError('not a message record')
+        return Headers(rel + base, _column(blk, 1, '<u8').astype(np.int64),
+                       _column(blk, 9, '<u2'), _column(blk, 15, '<u8').astype(np.int64))
+
+    @staticmethod
+    def join(parts: list) -> 'Headers':
+        if not parts:
+            return Headers(np.zeros(0, np.int64), np.zeros(0, np.int64),
+                           np.zeros(0, np.uint16), np.zeros(0, np.int64))
+        if len(parts) == 1:
+            return parts[0]
+        return Headers(*(np.concatenate([h[k] for h in parts]) for k in range(4)))
+
+    def take(self, order: np.ndarray) -> 'Headers':
+        return Headers(*(a[order] for a in self))
 
 
 def _string(buf, p: int, end: int) -> tuple[str, int]:
@@ -109,9 +142,9 @@ class McapFile:
         if not index:                       # streaming: `windows` walks it
             self.arena = buf
             return
-        positions = list(self._walk(verify_crc))
+        heads = Headers.join(list(self._walk(verify_crc)))
         self._extra = None                  # copied into the arena below, or never used
-        pos = np.concatenate(positions) if positions else np.zeros(0, np.int64)
+        pos = heads.pos
         if extra and len(pos) and int(pos.min()) >= size:
             # every message is in a compressed chunk (a rosbag2 zstd bag): the decompressed
             # records are the arena, without a copy of the file in front of them
@@ -128,7 +161,7 @@ class McapFile:
         self.u8 = np.frombuffer(self.arena, dtype=np.uint8)
         if self.arena is extra.buf:
             self.u8 = self.u8[:len(extra)]
-        self._index_messages(pos)
+        self._index_messages(heads)
 
     def _close_map(self) -> None:
         try:
@@ -139,8 +172,8 @@ class McapFile:
 
     # -------------------------------------------------- top level
 
-    def _walk(self, verify_crc: bool) -> Iterator[np.ndarray]:
-        """Message positions, chunk by chunk in file order (a chunk's once its message
+    def _walk(self, verify_crc: bool) -> Iterator[Headers]:
+        """Message `Headers`, chunk by chunk in file order (a chunk's once its message
         indexes are read). Compressed chunks are decompressed into ``self._extra`` and
         addressed from ``self.size`` on; a caller may reset ``_extra`` between two yields
         (the streaming reader does, so it holds one window's chunks at a time)."""
@@ -157,7 +190,7 @@ class McapFile:
             self._inflater.close()
             self._inflater = None
 
-    def _records(self, buf, size: int, p: int, verify_crc: bool) -> Iterator[np.ndarray]:
+    def _records(self, buf, size: int, p: int, verify_crc: bool) -> Iterator[Headers]:
         released = 0
         first = True
         last_chunk: Optional[dict] = None
@@ -204,7 +237,10 @@ class McapFile:
                     if last_chunk is not None:   # its indexes are complete: keep file order
                         yield self._chunk_messages(last_chunk)
                         last_chunk = None
-                    yield np.array([p], dtype=np.int64)
+                    if length < 22:
+                        raise ValueError('short message record')
+                    yield Headers.of(np.frombuffer(buf, dtype=np.uint8),
+                                     np.array([p], dtype=np.int64), 0)
                 elif op in (OP_DATA_END, OP_FOOTER):
                     self.complete = op == OP_DATA_END
                     break
@@ -261,15 +297,15 @@ class McapFile:
 
     # -------------------------------------------------- inside chunks
 
-    def _chunk_messages(self, chunk: dict) -> np.ndarray:
-        """Absolute (arena) positions of the message records of one chunk."""
+    def _chunk_messages(self, chunk: dict) -> Headers:
+        """The message records of one chunk, positions in arena addresses."""
         try:
             return self._positions(chunk)
         finally:
             if self._inflater is not None:      # its pool token (and buffer) back
                 self._inflater.done(chunk['inflated'])
 
-    def _positions(self, chunk: dict) -> np.ndarray:
+    def _positions(self, chunk: dict) -> Headers:
         start, end = chunk['start'], chunk['end']
         if chunk['raw'] is not None:
             local, base = chunk['raw'], start
@@ -284,11 +320,10 @@ class McapFile:
                 if np.any(indexed[1:] == indexed[:-1]):
                     indexed = np.unique(indexed)
                 rel = indexed - base
-                if rel[0] < start - base or rel[-1] + 9 > end - base:
+                if rel[0] < start - base or rel[-1] + 31 > end - base:
                     raise ValueError
-                if not np.all(u8[rel] == OP_MESSAGE):
-                    raise ValueError
-                lengths = _gather(u8, rel + 1, '<u8').astype(np.int64)
+                heads = Headers.of(u8, rel, base)
+                lengths = heads.length
                 if np.any(lengths < 22):
                     raise ValueError
                 ends = indexed + 9 + lengths
@@ -299,15 +334,17 @@ class McapFile:
             else:
                 raise ValueError
         except ValueError:
-            indexed = np.zeros(0, np.int64)
+            heads = Headers.join([])
             gap_starts = np.array([start])
             gap_ends = np.array([end])
         found: list[int] = []
         for g in np.nonzero(gap_ends > gap_starts)[0]:
             self._scan(local, base, int(gap_starts[g]), int(gap_ends[g]), found, chunk)
         if found:
-            indexed = np.sort(np.concatenate((indexed, np.array(found, dtype=np.int64))))
-        return indexed
+            more = Headers.of(u8, np.array(found, dtype=np.int64) - base, base)
+            heads = Headers.join([heads, more])
+            heads = heads.take(np.argsort(heads.pos, kind='stable'))
+        return heads
 
     def _scan(self, local, base: int, p: int, end: int, found: list, chunk: dict) -> None:
         """Parses records in [p, end) (arena addresses) of one chunk, one by one."""
@@ -336,29 +373,12 @@ class McapFile:
                                f'({exc})') from None
             p = rec_end
 
-    def _index_messages(self, pos: np.ndarray) -> None:
-        u8 = self.u8
-        if len(pos) == 0:
-            self.channel_ids = np.zeros(0, np.uint16)
-            self.log_time = np.zeros(0, np.int64)
-            self.data_pos = np.zeros(0, np.int64)
-            self.data_len = np.zeros(0, np.int64)
-            return
-        # one gather of the record header [length u64, channel u16, sequence u32, log time
-        # u64] instead of three: each gather pass costs ~35 ns per message, whatever its width
-        M = len(pos)
-        self.data_len = np.empty(M, np.int64)
-        self.channel_ids = np.empty(M, np.uint16)
-        self.log_time = np.empty(M, np.int64)
-        for b in range(0, M, _BATCH * 16):
-            at = pos[b:b + _BATCH * 16]
-            head = _block(u8, at + 1, 22)
-            self.data_len[b:b + len(at)] = _column(head, 0, '<u8').astype(np.int64) - 22
-            self.channel_ids[b:b + len(at)] = _column(head, 8, '<u2')
-            self.log_time[b:b + len(at)] = _column(head, 14, '<u8').astype(np.int64)
-            self.release_span(at, 31)
-        pos += 31             # in place: pos is ours, and 8 bytes a message add up
-        self.data_pos = pos
+    def _index_messages(self, heads: Headers) -> None:
+        """The message columns from `heads` (whose positions address ``self.u8``)."""
+        self.channel_ids = heads.channel
+        self.log_time = heads.log_time
+        self.data_len = heads.length - 22
+        self.data_pos = heads.pos + 31
         present = np.nonzero(np.bincount(self.channel_ids))[0].tolist()
         unknown = set(present) - set(self.channels)
         if unknown:
@@ -405,7 +425,7 @@ class Window(McapFile):
     own so that `Bag` decodes them with the same code. Shares the parent's schemas and
     channels; closing it leaves the parent open."""
 
-    def __init__(self, parent: McapFile, pos: np.ndarray, extra: Optional[Arena]):
+    def __init__(self, parent: McapFile, heads: Headers, extra: Optional[Arena]):
         self.path = parent.path
         self.schemas, self.channels = parent.schemas, parent.channels
         self.complete, self.truncated, self.profile = False, False, parent.profile
@@ -413,10 +433,10 @@ class Window(McapFile):
             self._mmap, self.arena = parent._mmap, parent._mmap
         else:                           # decompressed chunks: addresses from parent.size on
             self._mmap, self.arena = None, extra.buf
-            pos = pos - parent.size
+            heads = heads._replace(pos=heads.pos - parent.size)
         self.u8 = (np.frombuffer(self.arena, dtype=np.uint8) if extra is None
                    else extra.array())
-        self._index_messages(pos)
+        self._index_messages(heads)
 
     def close(self) -> None:
         self.u8 = self.arena = self._mmap = None
@@ -428,13 +448,14 @@ def windows(f: McapFile, verify_crc: bool, window_messages: int) -> Iterator[Win
     decompressed messages share one `Arena`: the walk copies the next chunk into it only
     after the consumer is back from the window before (and has closed it)."""
     f._extra = Arena()
-    parts: list[np.ndarray] = []
+    parts: list[Headers] = []
     count = 0
     kind = False
 
     def flush():
-        return Window(f, np.concatenate(parts), f._extra if kind else None)
-    for pos in f._walk(verify_crc):
+        return Window(f, Headers.join(parts), f._extra if kind else None)
+    for heads in f._walk(verify_crc):
+        pos = heads.pos
         if not len(pos):
             continue
         k = bool(pos[0] >= f.size)
@@ -444,7 +465,7 @@ def windows(f: McapFile, verify_crc: bool, window_messages: int) -> Iterator[Win
                 f._extra.reset()
             parts, count = [], 0
         kind = k
-        parts.append(pos)
+        parts.append(heads)
         count += len(pos)
         if count >= window_messages:
             # now, before the walk goes on to copy the next chunk into the arena
