@@ -6,6 +6,7 @@ import shutil
 import struct
 import sys
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -205,6 +206,62 @@ def test_mcap_schema_channels_profile_and_summary(sample):
     (record,) = [m for m in meta if m.name == 'rosbag2']
     serialized = yaml.safe_load(record.metadata['serialized_metadata'])
     assert serialized['message_count'] == len(messages)
+
+
+def test_every_index_of_the_summary_points_at_its_record(sample):
+    """The summary as mcap's StreamReader parses it (chunk CRCs checked): each chunk index
+    gives the offset, length, times and sizes of its chunk, and the offset of each channel's
+    message index; the summary offsets give each group's records; the statistics count the
+    messages; the footer's CRC is the specification's (crc32 of the summary section and the
+    footer up to the CRC)."""
+    from io import BytesIO
+    from mcap import records as R
+    from mcap.opcode import Opcode
+    bag, messages = sample
+    data = (bag / 'sample_0.mcap').read_bytes()
+
+    def record_at(offset):
+        reader = StreamReader(BytesIO(data[offset:]), skip_magic=True, emit_chunks=True)
+        return next(iter(reader.records))
+
+    assert sum(isinstance(r, R.Message) for r in StreamReader(
+        BytesIO(data), validate_crcs=True).records) == len(messages)
+    every = list(StreamReader(BytesIO(data), emit_chunks=True).records)
+    summary = make_reader(BytesIO(data)).get_summary()
+    assert len(summary.chunk_indexes) == sum(isinstance(r, R.Chunk) for r in every) > 5
+    for ci in summary.chunk_indexes:
+        chunk = record_at(ci.chunk_start_offset)
+        assert isinstance(chunk, R.Chunk) and chunk.compression == ''
+        assert (chunk.message_start_time, chunk.message_end_time) == \
+            (ci.message_start_time, ci.message_end_time)
+        assert len(chunk.data) == ci.compressed_size == ci.uncompressed_size
+        assert ci.chunk_length == 9 + 8 * 4 + 4 + 4 + len(chunk.data)   # times, sizes, crc
+        total = 0
+        for channel_id, offset in ci.message_index_offsets.items():
+            index = record_at(offset)
+            assert isinstance(index, R.MessageIndex) and index.channel_id == channel_id
+            for log_time, at in index.records:    # at: the message's offset in the chunk
+                assert chunk.data[at] == 0x05
+                assert struct.unpack_from('<HIQ', chunk.data, at + 9)[::2] == \
+                    (channel_id, log_time)
+            total += 9 + 2 + 4 + 16 * len(index.records)
+        assert ci.message_index_length == total
+    stats = summary.statistics
+    assert stats.message_count == len(messages) and stats.chunk_count == len(
+        summary.chunk_indexes)
+    assert stats.message_start_time == min(m[2] for m in messages)
+    assert stats.message_end_time == max(m[2] for m in messages)
+    footer = every[-1]
+    assert isinstance(footer, R.Footer)
+    kinds = {R.Schema: Opcode.SCHEMA, R.Channel: Opcode.CHANNEL,
+             R.Statistics: Opcode.STATISTICS, R.ChunkIndex: Opcode.CHUNK_INDEX,
+             R.MetadataIndex: Opcode.METADATA_INDEX}
+    groups = [r for r in every if isinstance(r, R.SummaryOffset)]
+    assert sorted(g.group_opcode for g in groups) == sorted(kinds.values())
+    for offset in groups:
+        assert kinds[type(record_at(offset.group_start))] == offset.group_opcode
+    end = len(data) - 8 - 4               # the CRC, then the closing magic
+    assert footer.summary_crc == zlib.crc32(data[footer.summary_start:end])
 
 
 def test_mcap_ros2_decoder_reads_every_message(sample):

@@ -22,14 +22,11 @@ import time
 from pathlib import Path
 from typing import Optional, Union
 
-from mcap.writer import CompressionType, Writer as McapWriter
-from mcap.writer import LIBRARY_IDENTIFIER
-
 from . import definitions, metadata
 from .errors import BagError
+from .mcap_writer import McapWriter
 
 DEFAULT_CHUNK_SIZE = 768 * 1024  # the MCAP C++ writer's default, which rosbag2 uses
-_RECORD_OVERHEAD = 9 + 22        # opcode + length + message header
 
 
 class BagWriter:
@@ -56,10 +53,6 @@ class BagWriter:
         self._lock = threading.RLock()
         self._topics: dict[str, dict] = {}        # name -> topic record (insertion order)
         self._schemas: dict[str, int] = {}        # type -> schema id
-        self._pending_bytes = 0
-        self._pending_counts: dict[str, int] = {}
-        self._pending_start: Optional[int] = None
-        self._pending_end: Optional[int] = None
         self._chunk_opened_at: Optional[float] = None
         self._start_ns: Optional[int] = None      # over messages on disk
         self._end_ns: Optional[int] = None
@@ -67,9 +60,8 @@ class BagWriter:
 
         self._stream = open(self.path, 'xb')
         try:
-            self._mcap = McapWriter(self._stream, chunk_size=1 << 62,
-                                    compression=CompressionType.NONE)
-            self._mcap.start(profile='ros2', library=f'tvsl_control/{LIBRARY_IDENTIFIER}')
+            self._mcap = McapWriter(self._stream)
+            self._mcap.start(profile='ros2', library='tvsl_control 0.1.0')
             self._stream.flush()
             self._write_metadata()
         except BaseException:
@@ -172,21 +164,15 @@ class BagWriter:
             t = self._topics.get(topic)
             if t is None:
                 raise BagError(f'write to unknown topic {topic} (add_topic first)')
-            data = bytes(serialized_cdr)
             t['sequence'] += 1
             self._mcap.add_message(
-                channel_id=t['channel'], log_time=log_time_ns, data=data,
-                publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
-                sequence=t['sequence'] & 0xFFFFFFFF)
+                t['channel'], log_time_ns, bytes(serialized_cdr),
+                log_time_ns if publish_time_ns is None else int(publish_time_ns),
+                t['sequence'] & 0xFFFFFFFF)
             t['pending'] += 1
             if self._chunk_opened_at is None:
                 self._chunk_opened_at = time.monotonic()
-            self._pending_bytes += len(data) + _RECORD_OVERHEAD
-            self._pending_start = (log_time_ns if self._pending_start is None
-                                   else min(self._pending_start, log_time_ns))
-            self._pending_end = (log_time_ns if self._pending_end is None
-                                 else max(self._pending_end, log_time_ns))
-            if self._pending_bytes >= self.chunk_size:
+            if self._mcap.chunk_bytes >= self.chunk_size:
                 self._close_chunk()
 
     def flush(self) -> None:
@@ -226,17 +212,14 @@ class BagWriter:
     def _close_chunk(self, write_meta: bool = True) -> None:
         if self._chunk_opened_at is None:
             return
-        self._mcap.flush()          # finalizes the chunk + message indexes, flushes the file
+        times = self._mcap.chunk_times
+        self._mcap.flush()          # writes the chunk + message indexes, flushes the file
         for t in self._topics.values():
             t['count'] += t['pending']
             t['pending'] = 0
-        if self._pending_start is not None:
-            self._start_ns = (self._pending_start if self._start_ns is None
-                              else min(self._start_ns, self._pending_start))
-            self._end_ns = (self._pending_end if self._end_ns is None
-                            else max(self._end_ns, self._pending_end))
-        self._pending_bytes = 0
-        self._pending_start = self._pending_end = None
+        if times is not None:
+            self._start_ns = times[0] if self._start_ns is None else min(self._start_ns, times[0])
+            self._end_ns = times[1] if self._end_ns is None else max(self._end_ns, times[1])
         self._chunk_opened_at = None
         if write_meta:
             self._write_metadata()
