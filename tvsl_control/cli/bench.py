@@ -59,6 +59,17 @@ OTHER_CHANGES = (
     '| `--plot`: fixed figure margins instead of `tight_layout`, motion starts as one '
     '`vlines` per axis instead of an `axvline` each | plots.py | plot_series on 21-motion '
     'envelopes 7.2 s CPU | 4.3 s CPU (alternating, same process) |',
+    '| bag walk: each chunk\'s message headers (position, length, channel, log time) gathered '
+    'once, from its message indexes, instead of an opcode and a length gather in the walk and '
+    'a header gather again per window; the report the same byte for byte | bag/mcap_file.py '
+    '| 1-hour zstd bag: 7.30 s (farm-bench, 5 pairs, median ratio 0.90); walk alone of the '
+    'uncompressed bag 2.83 s -> 1.80 s (Intel Xeon host, session 10) | itae_report rows |',
+    '| the bag writer packs its MCAP records itself (bag/mcap_writer.py) instead of through '
+    'the mcap library\'s Writer, whose per-message record objects cost several us | '
+    'bag/mcap_writer.py (new), bag/writer.py | `BagWriter.write` 5.5 us per message, 2.1 us '
+    'after (500 k messages, same run); composed lockstep: the recorder\'s writer thread held '
+    'the GIL 6.8 % of the time, 1.6 % after (py-spy --gil, 12 s each, one pair) | DDS lockstep '
+    'and recorder rows |',
 )
 
 
