@@ -236,32 +236,76 @@ def test_every_index_of_the_summary_points_at_its_record(sample):
             (ci.message_start_time, ci.message_end_time)
         assert len(chunk.data) == ci.compressed_size == ci.uncompressed_size
         assert ci.chunk_length == 9 + 8 * 4 + 4 + 4 + len(chunk.data)   # times, sizes, crc
-        total = 0
+        inside = {}               # offset in the chunk -> (channel, log time) of a message
+        at = 0
+        while at < len(chunk.data):
+            op, n = struct.unpack_from('<BQ', chunk.data, at)
+            if op == 0x05:
+                inside[at] = struct.unpack_from('<HIQ', chunk.data, at + 9)[::2]
+            at += 9 + n
+        assert (min(t for _, t in inside.values()), max(t for _, t in inside.values())) == \
+            (chunk.message_start_time, chunk.message_end_time)
+        total, indexed = 0, {}
         for channel_id, offset in ci.message_index_offsets.items():
             index = record_at(offset)
             assert isinstance(index, R.MessageIndex) and index.channel_id == channel_id
-            for log_time, at in index.records:    # at: the message's offset in the chunk
-                assert chunk.data[at] == 0x05
-                assert struct.unpack_from('<HIQ', chunk.data, at + 9)[::2] == \
-                    (channel_id, log_time)
+            indexed.update({at: (channel_id, log_time) for log_time, at in index.records})
             total += 9 + 2 + 4 + 16 * len(index.records)
+        assert indexed == inside          # every message of the chunk, once, as it is
         assert ci.message_index_length == total
     stats = summary.statistics
     assert stats.message_count == len(messages) and stats.chunk_count == len(
         summary.chunk_indexes)
     assert stats.message_start_time == min(m[2] for m in messages)
     assert stats.message_end_time == max(m[2] for m in messages)
+    data_end = next(i for i, r in enumerate(every) if isinstance(r, R.DataEnd))
+    in_data = every[:data_end]
+    assert (stats.schema_count, stats.channel_count, stats.metadata_count) == tuple(
+        sum(isinstance(r, k) for r in in_data) for k in (R.Schema, R.Channel, R.Metadata))
+    (meta_index,) = summary.metadata_indexes
+    meta = record_at(meta_index.offset)
+    assert isinstance(meta, R.Metadata) and meta.name == meta_index.name == 'rosbag2'
+    assert data[meta_index.offset + meta_index.length] in (0x06, 0x0F)   # next record
     footer = every[-1]
     assert isinstance(footer, R.Footer)
     kinds = {R.Schema: Opcode.SCHEMA, R.Channel: Opcode.CHANNEL,
              R.Statistics: Opcode.STATISTICS, R.ChunkIndex: Opcode.CHUNK_INDEX,
              R.MetadataIndex: Opcode.METADATA_INDEX}
-    groups = [r for r in every if isinstance(r, R.SummaryOffset)]
+    summary_records = every[data_end + 1:-1]
+    groups = [r for r in summary_records if isinstance(r, R.SummaryOffset)]
     assert sorted(g.group_opcode for g in groups) == sorted(kinds.values())
-    for offset in groups:
-        assert kinds[type(record_at(offset.group_start))] == offset.group_opcode
+    for offset in groups:         # the whole group, nothing more: every record of its kind
+        blob = data[offset.group_start:offset.group_start + offset.group_length]
+        group = []
+        with pytest.raises(EndOfFile):   # a slice has no closing magic: it ends so
+            for r in StreamReader(BytesIO(blob), skip_magic=True, emit_chunks=True).records:
+                group.append(r)
+        assert {kinds[type(r)] for r in group} == {offset.group_opcode}
+        assert len(group) == sum(kinds.get(type(r)) == offset.group_opcode
+                                 for r in summary_records)
     end = len(data) - 8 - 4               # the CRC, then the closing magic
     assert footer.summary_crc == zlib.crc32(data[footer.summary_start:end])
+
+
+def test_chunk_and_bag_times_are_the_least_and_greatest_written(tmp_path):
+    """Log times written out of order (a recorder hears topics in any order): each chunk's,
+    the statistics' and metadata.yaml's start and end are the least and greatest."""
+    d = tmp_path / 'b'
+    with BagWriter(d) as writer:
+        writer.add_topic('/x', JS)
+        for k in (30, 10, 20, 5, 40, 35):
+            writer.write('/x', b'\x00\x01\x00\x00', T0 + k)
+            if k == 20:
+                writer.flush()
+    with open(d / 'b_0.mcap', 'rb') as handle:
+        summary = make_reader(handle).get_summary()
+    assert [(c.message_start_time - T0, c.message_end_time - T0)
+            for c in summary.chunk_indexes] == [(10, 30), (5, 40)]
+    stats = summary.statistics
+    assert (stats.message_start_time - T0, stats.message_end_time - T0) == (5, 40)
+    info = yaml.safe_load((d / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['starting_time']['nanoseconds_since_epoch'] == T0 + 5
+    assert info['duration']['nanoseconds'] == 35
 
 
 def test_mcap_ros2_decoder_reads_every_message(sample):
@@ -510,6 +554,30 @@ def test_writer_rejects_misuse(tmp_path):
         writer.write('/x', b'', T0)
 
 
+@pytest.mark.parametrize('times', [(-1, None), (1 << 64, None), (T0, -5), (T0, 1 << 64)],
+                         ids=['log<0', 'log>=2**64', 'publish<0', 'publish>=2**64'])
+def test_a_refused_time_loses_nothing(tmp_path, times):
+    """A time MCAP cannot hold (uint64 ns) is refused with the rule it breaks, whether it is
+    the chunk's first message or not, and the bag is finished with every other message and
+    a summary that mcap's reader reads."""
+    d = tmp_path / 'b'
+    sent = [bytes([0, 1, 0, 0, i]) for i in range(3)]
+    with BagWriter(d) as writer:
+        writer.add_topic('/x', JS)
+        for k, data in enumerate(sent):
+            if k in (0, 2):
+                with pytest.raises(BagError, match=r'\[0, 2\*\*64\)'):
+                    writer.write('/x', b'bad', times[0], publish_time_ns=times[1])
+            writer.write('/x', data, T0 + k)
+    with open(d / 'b_0.mcap', 'rb') as handle:
+        reader = make_reader(handle)
+        assert reader.get_summary().statistics.message_count == 3
+        got = [(m.log_time, m.data) for _, _, m in reader.iter_messages()]
+    assert got == [(T0 + k, data) for k, data in enumerate(sent)]
+    with read_bag(d) as bag:
+        assert bag.complete and [r.data for r in bag.records()] == sent
+
+
 def one_line_error(path) -> str:
     with pytest.raises(BagError) as info:
         read_bag(path)
@@ -642,18 +710,37 @@ def _drop_message_index(path: Path, nth: int) -> int:
 
 
 @pytest.mark.parametrize('layout', ['message indexes', 'an index missing', 'no chunks'])
-def test_fast_reader_reads_every_layout_of_another_writer(tmp_path, layout):
-    """mcap's Writer with message indexes (the reader takes positions from them), with one
-    chunk's index of one channel taken out (those messages are found by parsing the gaps
-    between the indexed ones, then merged in file order), and with no chunks at all
-    (messages, schemas and channels as top-level records)."""
+def test_fast_reader_reads_every_layout_of_another_writer(tmp_path, layout, monkeypatch):
+    """mcap's Writer with message indexes (the reader takes positions from them: no chunk
+    is parsed record by record past its schemas and channels), with one chunk's index of
+    one channel taken out (those messages are found by parsing the gaps between the indexed
+    ones, then merged in file order), and with no chunks at all (messages, schemas and
+    channels as top-level records)."""
     from mcap.writer import IndexType
+    from tvsl_control.bag import mcap_file
+    parsed = []                   # messages found by the record-by-record parse
+    scan = mcap_file.McapFile._scan
+
+    def counting_scan(self, local, base, p, end, found, chunk):
+        n = len(found)
+        scan(self, local, base, p, end, found, chunk)
+        parsed.append(len(found) - n)
+    monkeypatch.setattr(mcap_file.McapFile, '_scan', counting_scan)
     messages = make_messages(120)
     options = ({'use_chunking': False} if layout == 'no chunks'
                else {'index_types': IndexType.ALL})
     d = write_lz4(tmp_path / 'other', messages, chunk_size=2000, **options)
+    dropped = 0
     if layout == 'an index missing':
-        assert _drop_message_index(next(d.glob('*.mcap')), 3) > 0
+        dropped = _drop_message_index(next(d.glob('*.mcap')), 3)
+        assert dropped > 0
+    f = mcap_file.McapFile(next(d.glob('*.mcap')))
+    try:                          # file order, each message once
+        assert len(f.data_pos) == len(messages) and np.all(np.diff(f.data_pos) > 0)
+    finally:
+        f.close()
+    if layout != 'no chunks':
+        assert sum(parsed) == dropped
     with read_bag(d) as bag:
         assert bag.message_count == len(messages)
         got = list(bag.records())

@@ -71,6 +71,18 @@ class Headers(NamedTuple):
         return Headers(*(a[order] for a in self))
 
 
+_LONE_BATCH = 4096   # top-level messages yielded at most together (a window's bound)
+
+
+def _lone_headers(lone: list) -> Headers:
+    """`Headers` of top-level message records given as (position, length, channel, log
+    time) tuples, parsed one by one (they are not in chunks: no message index)."""
+    pos, length, channel, log_time = zip(*lone)
+    return Headers(np.array(pos, np.int64), np.array(length, np.int64),
+                   np.array(channel, np.uint16),
+                   np.array(log_time, np.uint64).astype(np.int64))
+
+
 def _string(buf, p: int, end: int) -> tuple[str, int]:
     if p + 4 > end:
         raise ValueError('string past record end')
@@ -194,6 +206,7 @@ class McapFile:
         released = 0
         first = True
         last_chunk: Optional[dict] = None
+        lone: list = []        # top-level messages in a row: yielded together, in file order
         while True:
             if p + 9 > size:
                 self.truncated = p != size
@@ -211,6 +224,9 @@ class McapFile:
                 break
             if op not in _KNOWN_OPS and op < 0x80:
                 raise BagError(f'{self.path}: corrupt data at byte {p} (opcode {op:#x})')
+            if lone and (op != OP_MESSAGE or len(lone) >= _LONE_BATCH):
+                yield _lone_headers(lone)
+                lone = []
             try:
                 if first:
                     if op != OP_HEADER:
@@ -239,8 +255,7 @@ class McapFile:
                         last_chunk = None
                     if length < 22:
                         raise ValueError('short message record')
-                    yield Headers.of(np.frombuffer(buf, dtype=np.uint8),
-                                     np.array([p], dtype=np.int64), 0)
+                    lone.append((p, length, _u16(buf, body)[0], _u64(buf, body + 6)[0]))
                 elif op in (OP_DATA_END, OP_FOOTER):
                     self.complete = op == OP_DATA_END
                     break
@@ -252,6 +267,8 @@ class McapFile:
                 released = p
         if first:
             raise BagError(f'{self.path}: truncated to nothing (no complete header)')
+        if lone:
+            yield _lone_headers(lone)
         if last_chunk is not None:
             yield self._chunk_messages(last_chunk)
 
@@ -313,8 +330,12 @@ class McapFile:
             local, base = chunk['source'], 0
         u8 = np.frombuffer(local, dtype=np.uint8)
         try:
-            indexed = (np.concatenate([off for _, off in chunk['index']]) + start
+            offsets = (np.concatenate([off for _, off in chunk['index']])
                        if chunk['index'] else np.zeros(0, np.int64))
+            # offsets past the chunk (or past 2**63, negative here) would overflow below
+            if len(offsets) and (offsets.min() < 0 or offsets.max() > end - start):
+                raise ValueError
+            indexed = offsets + start
             if len(indexed):
                 indexed = np.sort(indexed, kind='stable')   # a few sorted runs: merged fast
                 if np.any(indexed[1:] == indexed[:-1]):

@@ -94,14 +94,16 @@ class McapWriter:
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
                     sequence: int) -> None:
         """One message record into the open chunk (`channel_id` from `register_channel`)."""
+        # packed first: a value that does not fit raises here and leaves nothing behind
+        head = _MESSAGE(OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time,
+                        publish_time)
         chunk = self._chunk
         index = self._index.get(channel_id)
         if index is None:
             index = self._index[channel_id] = array('Q')
         index.append(log_time)
         index.append(len(chunk))
-        chunk += _MESSAGE(OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time,
-                          publish_time)
+        chunk += head
         chunk += data
         self._counts[channel_id] += 1
         if self._chunk_start is None:

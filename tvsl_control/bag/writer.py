@@ -11,7 +11,7 @@ Crash safety: the open chunk is closed, written and flushed to the OS at least e
 ``flush_period_s`` of wall time (a background thread watches it even when no message
 arrives), and metadata.yaml is rewritten atomically after every chunk with the counts of
 what is on disk. A process killed with SIGKILL therefore leaves a bag whose .mcap lacks only
-its summary and at most the last ``flush_period_s`` of messages; read.py and any streaming
+its summary and at most the last ``flush_period_s`` of messages; reader.py and any streaming
 MCAP reader read it.
 """
 from __future__ import annotations
@@ -27,6 +27,7 @@ from .errors import BagError
 from .mcap_writer import McapWriter
 
 DEFAULT_CHUNK_SIZE = 768 * 1024  # the MCAP C++ writer's default, which rosbag2 uses
+_TIME_END = 1 << 64              # MCAP times are uint64 nanoseconds
 
 
 class BagWriter:
@@ -157,8 +158,10 @@ class BagWriter:
               publish_time_ns: Optional[int] = None) -> None:
         """Appends one serialized message; times in ns since the epoch."""
         log_time_ns = int(log_time_ns)
-        if log_time_ns < 0:
-            raise BagError(f'negative log time {log_time_ns}')
+        publish_time_ns = log_time_ns if publish_time_ns is None else int(publish_time_ns)
+        if not 0 <= log_time_ns < _TIME_END or not 0 <= publish_time_ns < _TIME_END:
+            raise BagError(f'log and publish times must be in [0, 2**64) ns (MCAP uint64), '
+                           f'got {log_time_ns}, {publish_time_ns}')
         with self._lock:
             self._check_open()
             t = self._topics.get(topic)
@@ -166,8 +169,7 @@ class BagWriter:
                 raise BagError(f'write to unknown topic {topic} (add_topic first)')
             t['sequence'] += 1
             self._mcap.add_message(
-                t['channel'], log_time_ns, bytes(serialized_cdr),
-                log_time_ns if publish_time_ns is None else int(publish_time_ns),
+                t['channel'], log_time_ns, bytes(serialized_cdr), publish_time_ns,
                 t['sequence'] & 0xFFFFFFFF)
             t['pending'] += 1
             if self._chunk_opened_at is None:
