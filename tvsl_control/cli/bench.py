@@ -64,6 +64,11 @@ OTHER_CHANGES = (
     'a header gather again per window; the report the same byte for byte | bag/mcap_file.py '
     '| 1-hour zstd bag: 7.30 s (farm-bench, 5 pairs, median ratio 0.90); walk alone of the '
     'uncompressed bag 2.83 s -> 1.80 s (Intel Xeon host, session 10) | itae_report rows |',
+    '| CDR layout check: only the words from the first to the last checked byte compared; '
+    'each field copied once from the gathered block, not through a contiguous temporary | '
+    'wire/cdr.py | decode of 12 windows of the 1-hour zstd bag (1.6 M messages), in-process, '
+    '7 alternations: 0.249 s, 0.220 s after, the columns equal bit for bit; whole zstd report '
+    'ratio 0.974 (4 pairs) | itae_report rows |',
     '| the bag writer packs its MCAP records itself (bag/mcap_writer.py) instead of through '
     'the mcap library\'s Writer, whose per-message record objects cost several us | '
     'bag/mcap_writer.py (new), bag/writer.py | `BagWriter.write` 5.5 us per message, 2.1 us '

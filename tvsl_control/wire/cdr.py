@@ -225,6 +225,11 @@ def match_and_gather(u8: np.ndarray, pos: np.ndarray, data: bytes, layout: Layou
     tmpl = np.pad(tmpl, (0, width - len(tmpl))) & mask
     word = np.uint64 if width % 8 == 0 else np.uint8
     mask_w, tmpl_w = mask.view(word), tmpl.view(word)
+    # compared: the words from the first to the last that hold a checked byte (numbers past
+    # the last count, e.g. a JointState's efforts, need no comparison)
+    used = np.flatnonzero(mask_w)
+    lo, hi = int(used[0]), int(used[-1]) + 1
+    mask_w, tmpl_w = mask_w[lo:hi], tmpl_w[lo:hi]
     M = len(pos)
     ok = np.empty(M, dtype=bool)
     values = {}
@@ -234,10 +239,12 @@ def match_and_gather(u8: np.ndarray, pos: np.ndarray, data: bytes, layout: Layou
     rows = rows_view(u8, width)
     for b in range(0, M, BATCH):
         blk = rows[pos[b:b + BATCH]]
-        ok[b:b + BATCH] = ~np.any((blk.view(word) & mask_w) != tmpl_w, axis=1)
+        ok[b:b + BATCH] = ~np.any((blk.view(word)[:, lo:hi] & mask_w) != tmpl_w, axis=1)
         for name, (off, dtype, n) in layout.fields.items():
-            if n != 0:
-                values[name][b:b + BATCH] = column(blk, off, dtype, n)
+            if n != 0:           # a view of the block's bytes, copied once into the column
+                dt = np.dtype(dtype)
+                field = blk[:, off:off + dt.itemsize * (1 if n is None else n)].view(dt)
+                values[name][b:b + BATCH] = field[:, 0] if n is None else field
         if release is not None:
             release(pos[b:b + BATCH], width)
     return ok, values
