@@ -180,8 +180,8 @@ def machine() -> dict:
 
 
 def speed_probe() -> str:
-    """How fast this machine runs the two kinds of work the figures are made of, best of 5:
-    a pure-Python loop and one numpy call on a 3-vector. Machines of this kind run on different
+    """How fast this machine runs the kinds of work the figures are made of: a pure-Python
+    loop and one numpy call on a 3-vector (best of 5), and a large memory copy (median of 5). Machines of this kind run on different
     hosts (an Intel Xeon with avx512 on 2026-12-12, an AMD EPYC without it on 2026-12-17: a
     numpy call ~3x apart): compare figures across runs only through their same-run baselines,
     or scaled by these."""
@@ -204,8 +204,20 @@ def speed_probe() -> str:
     def np_add(n):
         for _ in range(n):
             a + a
+    # memory traffic: what the bag reader and the batch are bound by, and what a neighbour on
+    # a shared host can slow while the two probes above stay put (2026-12-17: the batch's
+    # single-run baseline 40 % slower between two runs, the loop probe 27 -> 28 ns)
+    src = numpy.ones(32 << 20)                      # 256 MB, touched before timing
+    dst = numpy.empty_like(src)
+    copies = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        numpy.copyto(dst, src)
+        copies.append(src.nbytes / (time.perf_counter() - t0) / 1e9)
+    del src, dst
     return (f'{best(loop, 1_000_000) * 1e9:.0f} ns per Python loop iteration (s += i), '
-            f'{best(np_add, 100_000) * 1e9:.0f} ns per numpy 3-vector add')
+            f'{best(np_add, 100_000) * 1e9:.0f} ns per numpy 3-vector add, '
+            f'{numpy.median(copies):.1f} GB/s memory copy (256 MB, median of 5)')
 
 
 def git_commit() -> str:
