@@ -41,6 +41,10 @@ def _map(items: list) -> bytes:
     return _U32(len(body)) + body
 
 
+def _string_map(d: dict) -> bytes:
+    return _map([_string(k) + _string(v) for k, v in d.items()])
+
+
 def _record(op: int, body: bytes) -> bytes:
     return _RECORD(op, len(body)) + body
 
@@ -85,7 +89,7 @@ class McapWriter:
                          metadata: dict) -> int:
         channel_id = len(self._channels) + 1
         body = (_U16(channel_id) + _U16(schema_id) + _string(topic) + _string(message_encoding)
-                + _map([_string(k) + _string(v) for k, v in metadata.items()]))
+                + _string_map(metadata))
         self._channels.append(body)
         self._counts[channel_id] = 0
         self._write(_record(OP_CHANNEL, body))
@@ -119,9 +123,10 @@ class McapWriter:
         return len(self._chunk)
 
     @property
-    def chunk_times(self) -> Optional[tuple]:
-        """(first, last) log time [ns] of the open chunk's messages; None if it has none."""
-        return None if self._chunk_start is None else (self._chunk_start, self._chunk_end)
+    def written_times(self) -> Optional[tuple]:
+        """(least, greatest) log time [ns] of the messages in written chunks (what a reader
+        of the file finds now); None before the first chunk."""
+        return None if self._start is None else (self._start, self._end)
 
     def flush(self) -> None:
         """Writes the open chunk and its message indexes, then flushes the stream."""
@@ -129,15 +134,14 @@ class McapWriter:
         self._stream.flush()
 
     def add_metadata(self, name: str, metadata: dict) -> None:
-        record = _record(OP_METADATA, _string(name) + _map(
-            [_string(k) + _string(v) for k, v in metadata.items()]))
+        record = _record(OP_METADATA, _string(name) + _string_map(metadata))
         self._metadata_indexes.append(_U64(self._offset) + _U64(len(record)) + _string(name))
         self._write(record)
 
     def _close_chunk(self) -> None:
         if not self._index:
             return
-        records = bytes(self._chunk)
+        records = self._chunk
         start, end = self._chunk_start, self._chunk_end
         chunk_offset = self._offset
         chunk = _record(OP_CHUNK, _TIMES(start, end) + _U64(len(records))

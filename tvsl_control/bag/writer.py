@@ -55,8 +55,6 @@ class BagWriter:
         self._topics: dict[str, dict] = {}        # name -> topic record (insertion order)
         self._schemas: dict[str, int] = {}        # type -> schema id
         self._chunk_opened_at: Optional[float] = None
-        self._start_ns: Optional[int] = None      # over messages on disk
-        self._end_ns: Optional[int] = None
         self._finished = False
 
         self._stream = open(self.path, 'xb')
@@ -214,14 +212,10 @@ class BagWriter:
     def _close_chunk(self, write_meta: bool = True) -> None:
         if self._chunk_opened_at is None:
             return
-        times = self._mcap.chunk_times
         self._mcap.flush()          # writes the chunk + message indexes, flushes the file
         for t in self._topics.values():
             t['count'] += t['pending']
             t['pending'] = 0
-        if times is not None:
-            self._start_ns = times[0] if self._start_ns is None else min(self._start_ns, times[0])
-            self._end_ns = times[1] if self._end_ns is None else max(self._end_ns, times[1])
         self._chunk_opened_at = None
         if write_meta:
             self._write_metadata()
@@ -234,8 +228,9 @@ class BagWriter:
             'type_description_hash': t['type_description_hash'],
             'message_count': t['count'],
         } for t in self._topics.values()]
+        start_ns, end_ns = self._mcap.written_times or (None, None)   # messages on disk
         return metadata.build_metadata(relative_file=self.relative_file, topics=topics,
-                                       start_ns=self._start_ns, end_ns=self._end_ns,
+                                       start_ns=start_ns, end_ns=end_ns,
                                        custom_data=self.custom_data)
 
     def _write_metadata(self) -> None:
