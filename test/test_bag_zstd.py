@@ -208,21 +208,44 @@ def test_leaving_the_windows_early_stops_the_read_ahead(bags):
     assert not _inflate_threads()
 
 
-def test_the_window_arena_is_reused_unless_something_still_views_it():
-    """Windows of decompressed chunks share one buffer (fresh memory is slow to touch);
-    a view someone kept of the last window makes the next one use new memory instead of
-    overwriting what that view shows."""
-    from tvsl_control.bag.mcap_file import Arena
-    a = Arena()
-    a.append(b'abc' * 1000)
-    a.append(b'd')
-    assert len(a) == 3001 and a.array()[-1] == ord('d')
-    buf = a.buf
-    a.reset()
-    assert a.buf is buf and len(a) == 0
-    a.append(b'xyz')
-    kept = a.array()                      # a consumer still holding the window's bytes
-    a.reset()
-    assert a.buf is not buf
-    a.append(b'new')
-    assert bytes(kept) == b'xyz' and bytes(a.array()) == b'new'
+@pytest.mark.parametrize('segment_chunks', [1, 2.5])
+def test_segments_are_refilled_only_once_nothing_views_them(bags, monkeypatch,
+                                                            segment_chunks):
+    """Windows read their chunks in the inflater's segments, which circulate through a pool
+    of SEGMENTS (segments of 1 and of 2.5 chunks here, so that the bag's ~9 chunks go round it
+    several times): the columns are those of the uncompressed bag, no more buffers are made
+    than the pool holds, and a view a consumer kept of a window keeps its bytes (its segment is
+    not refilled; a fresh buffer takes its place)."""
+    from tvsl_control.bag import inflate
+    zstd, plain = bags
+    sizes = sorted(c.uncompressed_size for c in _chunk_records(_file(zstd)))
+    monkeypatch.setattr(inflate, 'SEGMENT_BYTES', int(sizes[-1] * segment_chunks))
+
+    def run(keep_first):
+        arenas, cols, kept = [], [], None
+        for w in iter_windows(zstd, window_messages=10**7):
+            f = w._files[0]
+            if not any(a is f.arena for a in arenas):
+                arenas.append(f.arena)
+            if keep_first and kept is None:
+                kept = (f.u8, f.u8.copy())
+            cols.append(w.joint_states(STATES).position)
+        return arenas, np.concatenate(cols), kept
+    with read_bag(plain) as bag:
+        want = bag.joint_states(STATES).position
+    arenas, got, _ = run(False)
+    windows_per_pass = len(_chunk_records(_file(zstd))) / max(1, int(segment_chunks))
+    assert windows_per_pass > inflate.SEGMENTS
+    assert len(arenas) <= inflate.SEGMENTS
+    np.testing.assert_array_equal(got, want)
+    arenas, got, (view, copy) = run(True)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(view, copy)
+    assert len(arenas) == inflate.SEGMENTS + 1     # the kept one is never refilled
+    assert not _inflate_threads()
+
+
+def _chunk_records(path):
+    with open(path, 'rb') as fh:
+        summary = make_reader(fh).get_summary()
+    return summary.chunk_indexes

@@ -6,8 +6,11 @@ much CPU as the whole vectorised decode. Both run in C with the GIL released, so
 does them in a background thread, a few chunks ahead of the record walk (mcap_file.McapFile)
 that consumes them, while the main thread parses the chunks before: on two cores the
 decompression is off the critical path. One decompressor object is reused, and it
-decompresses into a small pool of reused buffers (no allocation per chunk); the walk copies
-each payload into its window's arena and gives the buffer back.
+decompresses each chunk straight to its place in a `Segment`: a reused buffer that holds
+consecutive chunks one after another, so that a window of the streaming reader reads its
+chunks where they were decompressed (without a copy into an arena of its own). A small
+pool of segments circulates: a segment goes back to the pool once the filler has moved on
+from it and every chunk in it is done (`Inflater.done`).
 
 The thread is a pure read-ahead: it walks the top-level records itself and stops at the
 first thing it does not understand. The walk asks for each chunk by file position; a chunk the
@@ -22,6 +25,8 @@ import threading
 import zlib
 from typing import Callable, Optional
 
+import numpy as np
+
 from .errors import BagError
 
 OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END, OP_FOOTER = 6, 7, 15, 2
@@ -34,6 +39,14 @@ READ_AHEAD = True
 #: Chunks prepared ahead of the walk: enough to ride out the scheduling jitter of a shared
 #: machine, few enough that the read-ahead holds a few MB (768 KiB uncompressed each).
 DEPTH = 8
+
+#: Bytes of a segment (a chunk larger than this gets a segment of its own size). About one
+#: window of the streaming reader (mcap_file.windows ends a window where a segment ends):
+#: ~100 k messages of a pipeline bag.
+SEGMENT_BYTES = 16 << 20
+
+#: Segments in the pool: the one a window reads, the one being filled, one to spare.
+SEGMENTS = 3
 
 _u64 = struct.Struct('<Q').unpack_from
 _chunk_head = struct.Struct('<QQQI').unpack_from     # start, end, uncompressed size, crc
@@ -95,15 +108,100 @@ class Chunk:
     pool buffer) or, uncompressed, ``data_start`` / ``data_end`` in the file; ``crc_ok``."""
 
     __slots__ = ('file_pos', 'usize', 'compression', 'data_start', 'data_end', 'payload',
-                 'buffer', 'pooled', 'crc_ok')
+                 'segment', 'offset', 'crc_ok')
 
     def __init__(self, file_pos, usize, compression, data_start, data_end):
         self.file_pos, self.usize, self.compression = file_pos, usize, compression
         self.data_start, self.data_end = data_start, data_end
         self.payload: Optional[memoryview] = None
-        self.buffer: Optional[bytearray] = None
-        self.pooled = False                # holds one of an Inflater's pool tokens
+        self.segment: Optional[Segment] = None    # where the payload is (compressed chunks)
+        self.offset = 0                           # ... from this byte of the segment on
         self.crc_ok = True
+
+
+class Segment:
+    """Decompressed chunks one after another in one buffer (``buf[:fill]``). It goes back
+    to its pool when it is sealed (its filler moved on) and no chunk in it is held; a buffer
+    something still views (a resize tells: it raises) is not reused, a fresh one replaces
+    it."""
+
+    __slots__ = ('buf', 'fill', 'holds', 'sealed', '_pool', '_lock')
+
+    def __init__(self, buf: bytearray, pool: queue.Queue, lock: threading.Lock):
+        self.buf, self.fill, self.holds, self.sealed = buf, 0, 0, False
+        self._pool, self._lock = pool, lock
+
+    def array(self) -> np.ndarray:
+        return np.frombuffer(self.buf, dtype=np.uint8, count=self.fill)
+
+    def place(self, n: int) -> tuple[int, memoryview]:
+        """(offset, view) of the next `n` bytes, held until `drop`."""
+        off = self.fill
+        self.fill += n
+        with self._lock:
+            self.holds += 1
+        return off, memoryview(self.buf)[off:off + n]
+
+    def drop(self) -> None:
+        with self._lock:
+            self.holds -= 1
+            free = self.sealed and self.holds == 0
+        if free:
+            self._recycle()
+
+    def seal(self) -> None:
+        with self._lock:
+            self.sealed = True
+            free = self.holds == 0
+        if free:
+            self._recycle()
+
+    def _recycle(self) -> None:
+        buf, self.buf = self.buf, None
+        try:
+            buf.append(0)
+            buf.pop()
+        except BufferError:
+            buf = None
+        _offer(self._pool, buf)
+
+
+def _offer(pool: queue.Queue, item) -> None:
+    try:
+        pool.put_nowait(item)
+    except queue.Full:              # a fresh buffer made while the pool was empty
+        pass
+
+
+class _Filler:
+    """Places one thread's chunks in segments of `pool`, one after another."""
+
+    def __init__(self, pool: queue.Queue, lock: threading.Lock, wait: Callable):
+        self._pool, self._lock, self._wait = pool, lock, wait
+        self.segment: Optional[Segment] = None
+
+    def __call__(self, c: Chunk) -> Optional[memoryview]:
+        """The view `c`'s payload goes to (``c.segment``, ``c.offset`` set); None if the
+        filler was stopped while it waited for a segment."""
+        seg = self.segment
+        if seg is None or seg.fill + c.usize > len(seg.buf):
+            self.seal()
+            buf = self._wait()
+            if buf is False:
+                return None
+            if buf is None:
+                buf = bytearray(max(SEGMENT_BYTES, c.usize))
+            elif len(buf) < c.usize:
+                buf.extend(bytes(c.usize - len(buf)))
+            seg = self.segment = Segment(buf, self._pool, self._lock)
+        c.segment = seg
+        c.offset, view = seg.place(c.usize)
+        return view
+
+    def seal(self) -> None:
+        if self.segment is not None:
+            self.segment.seal()
+            self.segment = None
 
 
 def chunk_header(buf, body: int, end: int) -> Chunk:
@@ -122,10 +220,18 @@ def chunk_header(buf, body: int, end: int) -> Chunk:
     return Chunk(body - 9, usize, compression, data_start, data_start + rlen)
 
 
+def _forfeit(c: Chunk, dst: memoryview) -> None:
+    dst.release()
+    if c.segment is not None:
+        c.segment.drop()
+        c.segment = None
+
+
 def prepare(buf, body: int, end: int, verify_crc: bool, into: dict,
-            buffer: Optional[bytearray] = None) -> Chunk:
+            place: Optional[Callable[[Chunk], Optional[memoryview]]] = None) -> Optional[Chunk]:
     """Header, payload and CRC verdict of the chunk whose body is at `body`. `into` caches
-    one decompressor per codec; `buffer` is reused for the payload (grown if needed).
+    one decompressor per codec; `place(chunk)` gives the view its payload is decompressed
+    into (default: a fresh buffer), or None to give up (then this returns None).
     Raises ValueError / struct.error for a malformed record, BagError for a codec."""
     c = chunk_header(buf, body, end)
     crc = _u32(buf, body + 24)[0]
@@ -134,19 +240,20 @@ def prepare(buf, body: int, end: int, verify_crc: bool, into: dict,
             codec = into.get(c.compression)
             if codec is None:
                 codec = into[c.compression] = decompressor(c.compression)
-            if buffer is None:
-                buffer = bytearray(c.usize)
-            elif len(buffer) < c.usize:
-                buffer.extend(bytes(c.usize - len(buffer)))
-            dst = memoryview(buffer)[:c.usize]
+            dst = place(c) if place is not None else memoryview(bytearray(c.usize))
+            if dst is None:
+                return None
             try:
                 n = codec(src, dst)
-            except Exception as exc:       # each codec has its own error type
-                dst.release()
+            except BaseException as exc:
+                _forfeit(c, dst)
+                if not isinstance(exc, Exception):
+                    raise
+                # each codec has its own error type
                 raise ValueError(f'{c.compression} payload does not decompress '
                                  f'({type(exc).__name__}: {exc})') from None
             if n != c.usize:
-                dst.release()
+                _forfeit(c, dst)
                 raise ValueError('decompressed size mismatch')
             c.payload = dst
             data = dst
@@ -154,28 +261,29 @@ def prepare(buf, body: int, end: int, verify_crc: bool, into: dict,
             data = src
         if verify_crc and crc:
             c.crc_ok = zlib.crc32(data) == crc
-    c.buffer = buffer
     return c
 
 
 class Inflater:
     """Prepares (`prepare`) the chunks of mapped MCAP `buf` from byte `start` on in a
     background thread; `take(body, end)` gives the one whose body is at `body`, from the
-    thread if it has it, else prepared in the caller's thread. `done(chunk)` returns its
-    buffer to the pool; `close()` stops the thread (idempotent)."""
+    thread if it has it, else prepared in the caller's thread. `done(chunk)` lets go of its
+    payload (its segment goes back to the pool once nothing in it is held); `close()` stops
+    the thread (idempotent)."""
 
     def __init__(self, buf, size: int, start: int, verify_crc: bool, depth: int = DEPTH):
         self._buf, self._size, self._verify = buf, size, verify_crc
         self._ready: queue.Queue = queue.Queue(maxsize=depth)
-        # depth in the queue, one being filled, two held by the walk (the chunk whose
-        # message indexes it is reading and the next)
-        self._free: queue.Queue = queue.Queue()
-        for _ in range(depth + 3):
+        self._free: queue.Queue = queue.Queue(maxsize=SEGMENTS)   # buffers (None: fresh)
+        for _ in range(SEGMENTS):
             self._free.put(None)
+        lock = threading.Lock()
+        self._fill_thread = _Filler(self._free, lock, self._wait_segment)
+        self._fill_caller = _Filler(self._free, lock, self._segment_now)
         self._codecs: dict = {}            # the caller's (the thread has its own)
         self._stop = threading.Event()
         self._ended = False                # the thread will give nothing more
-        self._starved = False              # the thread waits for a buffer
+        self._starved = False              # the thread waits for a segment
         self._thread = threading.Thread(target=self._run, args=(start,), name='mcap-inflate',
                                         daemon=True)
         if READ_AHEAD:
@@ -191,8 +299,8 @@ class Inflater:
             try:
                 item = self._ready.get(timeout=0.5)
             except queue.Empty:
-                if self._starved:          # a token lost on some path: never a deadlock
-                    self._free.put(None)
+                if self._starved:          # a segment held on some path: never a deadlock
+                    _offer(self._free, None)
                 continue
             if item is None:
                 self._ended = True
@@ -202,44 +310,51 @@ class Inflater:
             self.done(item)                # not the one asked for: the walks disagree
             if item.file_pos > file_pos:
                 break
-        try:
-            buffer, pooled = self._free.get_nowait(), True
-        except queue.Empty:
-            buffer, pooled = None, False
-        try:
-            chunk = prepare(self._buf, body, end, self._verify, self._codecs, buffer)
-        except BaseException:
-            if pooled:
-                self._free.put(buffer)
-            raise
-        chunk.pooled = pooled
-        return chunk
+        return prepare(self._buf, body, end, self._verify, self._codecs, self._fill_caller)
 
     def done(self, chunk: Chunk) -> None:
-        """Gives `chunk`'s buffer back to the pool (a fresh one if something still views it,
-        say an array in the traceback of an error)."""
-        buffer, chunk.buffer = chunk.buffer, None
+        """Lets go of `chunk`'s payload (idempotent). Its segment is reused once nothing in
+        it is held, unless something still views it (say an array in the traceback of an
+        error): then a fresh buffer takes its place."""
         if chunk.payload is not None:
             try:
                 chunk.payload.release()
             except BufferError:
-                buffer = None
+                pass
             chunk.payload = None
-        if chunk.pooled:
-            chunk.pooled = False
-            self._free.put(buffer)
+        if chunk.segment is not None:
+            chunk.segment.drop()
+            chunk.segment = None
+
+    def _segment_now(self):
+        try:
+            return self._free.get_nowait()
+        except queue.Empty:
+            return None
+
+    def _wait_segment(self):
+        self._starved = True
+        try:
+            while not self._stop.is_set():
+                try:
+                    return self._free.get(timeout=0.1)
+                except queue.Empty:
+                    pass
+            return False
+        finally:
+            self._starved = False
 
     def close(self) -> None:
         self._stop.set()
         while self._thread.ident is not None and self._thread.is_alive():
-            try:                           # unblock a thread waiting to put or for a buffer
+            try:                           # unblock a thread waiting to put
                 item = self._ready.get_nowait()
                 if item is not None:
                     self.done(item)
             except queue.Empty:
                 pass
-            self._free.put(None)
             self._thread.join(timeout=0.05)
+        self._fill_caller.seal()
         self._ended = True
 
     # -------------------------------------------------- the thread
@@ -254,18 +369,12 @@ class Inflater:
                 if end > size or op in (0, OP_DATA_END, OP_FOOTER):
                     break
                 if op == OP_CHUNK:
-                    self._starved = True
-                    buffer = self._free.get()
-                    self._starved = False
-                    if self._stop.is_set():
-                        break
                     try:
-                        chunk = prepare(buf, body, end, self._verify, codecs, buffer)
+                        chunk = prepare(buf, body, end, self._verify, codecs,
+                                        self._fill_thread)
                     except Exception:      # the walk meets it again and says what it is
-                        self._free.put(buffer)
                         break
-                    chunk.pooled = True
-                    if not self._put(chunk):
+                    if chunk is None or not self._put(chunk):
                         break
                 elif op == OP_MESSAGE_INDEX and length > 4096:
                     # touch its pages here (crc32 releases the GIL): the walk reads them
@@ -276,6 +385,7 @@ class Inflater:
         except Exception:                  # a read-ahead gives up quietly: the walk goes on
             pass
         finally:
+            self._fill_thread.seal()
             self._put(None)
 
     def _put(self, item) -> bool:
@@ -290,5 +400,5 @@ class Inflater:
         return False
 
 
-__all__ = ['Chunk', 'Inflater', 'prepare', 'decompressor', 'chunk_header', 'DEPTH',
-           'READ_AHEAD']
+__all__ = ['Chunk', 'Segment', 'Inflater', 'prepare', 'decompressor', 'chunk_header', 'DEPTH',
+           'READ_AHEAD', 'SEGMENT_BYTES', 'SEGMENTS']

@@ -10,7 +10,9 @@ chunk; a cut record at the end is ignored. `windows` cuts the walk into consecut
 of whole chunks, for reading a file of any size in bounded memory.
 
 Positions address one byte arena: the mapped file, or, for messages of compressed chunks,
-their decompressed records (addressed from the file's size on while walking).
+their decompressed records (addressed from the file's size on while walking): all of them
+copied one after another for the whole-file index, one inflater segment per window for the
+streaming reader.
 """
 from __future__ import annotations
 
@@ -94,11 +96,8 @@ def _string(buf, p: int, end: int) -> tuple[str, int]:
 
 
 class Arena:
-    """The decompressed chunks of a window (or of a whole file), one after another in one
-    reused buffer. A new process's first touch of fresh memory is slow on a virtual machine
-    (see the itae_report figure), and a window's decompressed records are ~20 MB: so the
-    streaming reader writes every window into the same buffer (`reset`), unless something
-    still views the last one, which then keeps it."""
+    """The decompressed chunks of a whole file, one after another in one buffer (the
+    whole-file index; the streaming reader reads them in the inflater's segments instead)."""
 
     def __init__(self):
         self.buf = bytearray()
@@ -113,15 +112,6 @@ class Arena:
             self.buf.extend(bytes(max(n - len(self.buf), len(self.buf))))   # doubles
         self.buf[self.used:n] = data
         self.used = n
-
-    def reset(self) -> None:
-        """Empty; the same memory unless something views it (a resize tells: it raises)."""
-        try:
-            self.buf.append(0)
-            self.buf.pop()
-        except BufferError:
-            self.buf = bytearray()
-        self.used = 0
 
     def array(self) -> np.ndarray:
         return np.frombuffer(self.buf, dtype=np.uint8, count=self.used)
@@ -154,7 +144,7 @@ class McapFile:
         if not index:                       # streaming: `windows` walks it
             self.arena = buf
             return
-        heads = Headers.join(list(self._walk(verify_crc)))
+        heads = Headers.join([h for h, _ in self._walk(verify_crc)])
         self._extra = None                  # copied into the arena below, or never used
         pos = heads.pos
         if extra and len(pos) and int(pos.min()) >= size:
@@ -184,11 +174,14 @@ class McapFile:
 
     # -------------------------------------------------- top level
 
-    def _walk(self, verify_crc: bool) -> Iterator[Headers]:
-        """Message `Headers`, chunk by chunk in file order (a chunk's once its message
-        indexes are read). Compressed chunks are decompressed into ``self._extra`` and
-        addressed from ``self.size`` on; a caller may reset ``_extra`` between two yields
-        (the streaming reader does, so it holds one window's chunks at a time)."""
+    def _walk(self, verify_crc: bool) -> Iterator[tuple]:
+        """(message `Headers`, the `inflate.Chunk` they are in or None), chunk by chunk in
+        file order (a chunk's once its message indexes are read). With an arena
+        (``self._extra``, the whole-file index) compressed chunks are copied into it and
+        addressed from ``self.size`` on, and each chunk is done when yielded. Without one
+        (the streaming reader) they stay in their inflater segment, addressed from
+        ``self.size`` on within it, and the caller calls ``self._inflater.done`` on each chunk
+        once nothing reads it."""
         buf, size = self._mmap, self.size
         p = len(MAGIC)
         self._inflater = _inflate.Inflater(buf, size, p, verify_crc)
@@ -225,7 +218,7 @@ class McapFile:
             if op not in _KNOWN_OPS and op < 0x80:
                 raise BagError(f'{self.path}: corrupt data at byte {p} (opcode {op:#x})')
             if lone and (op != OP_MESSAGE or len(lone) >= _LONE_BATCH):
-                yield _lone_headers(lone)
+                yield _lone_headers(lone), None
                 lone = []
             try:
                 if first:
@@ -268,7 +261,7 @@ class McapFile:
         if first:
             raise BagError(f'{self.path}: truncated to nothing (no complete header)')
         if lone:
-            yield _lone_headers(lone)
+            yield _lone_headers(lone), None
         if last_chunk is not None:
             yield self._chunk_messages(last_chunk)
 
@@ -297,16 +290,20 @@ class McapFile:
             meta[key] = value
         self.channels[cid] = (topic, encoding, sid, meta)
 
-    def _chunk(self, buf, body: int, end: int, size: int, extra: Arena) -> dict:
+    def _chunk(self, buf, body: int, end: int, size: int, extra: Optional[Arena]) -> dict:
         c = self._inflater.take(body, end)
         if not c.crc_ok:
             self._inflater.done(c)
             raise BagError(f'{self.path}: corrupt chunk at byte {body - 9} (CRC mismatch)')
         if c.compression:
-            # the payload is a pool buffer of the inflater: copied into the window's arena
-            # now, scanned for messages (from the buffer) once its message indexes are read
-            data_start = size + len(extra)
-            extra.append(c.payload)
+            # the payload is in an inflater segment: copied into the file's arena now (whole
+            # file) or read there (streaming); scanned for messages once its message indexes
+            # are read
+            if extra is not None:
+                data_start = size + len(extra)
+                extra.append(c.payload)
+            else:
+                data_start = size + c.offset
             return {'start': data_start, 'end': data_start + c.usize, 'index': [],
                     'raw': c.payload, 'source': None, 'file_pos': body - 9, 'inflated': c}
         return {'start': c.data_start, 'end': c.data_end, 'index': [], 'raw': None,
@@ -314,13 +311,19 @@ class McapFile:
 
     # -------------------------------------------------- inside chunks
 
-    def _chunk_messages(self, chunk: dict) -> Headers:
-        """The message records of one chunk, positions in arena addresses."""
+    def _chunk_messages(self, chunk: dict) -> tuple:
+        """(the message records of one chunk, positions in arena addresses; its
+        `inflate.Chunk`), done here unless the streaming reader still reads it."""
+        c = chunk['inflated']
+        keep = self._extra is None
         try:
-            return self._positions(chunk)
+            return self._positions(chunk), c
+        except BaseException:
+            keep = False
+            raise
         finally:
-            if self._inflater is not None:      # its pool token (and buffer) back
-                self._inflater.done(chunk['inflated'])
+            if not keep and self._inflater is not None:
+                self._inflater.done(c)
 
     def _positions(self, chunk: dict) -> Headers:
         start, end = chunk['start'], chunk['end']
@@ -446,17 +449,17 @@ class Window(McapFile):
     own so that `Bag` decodes them with the same code. Shares the parent's schemas and
     channels; closing it leaves the parent open."""
 
-    def __init__(self, parent: McapFile, heads: Headers, extra: Optional[Arena]):
+    def __init__(self, parent: McapFile, heads: Headers, segment: Optional[_inflate.Segment]):
         self.path = parent.path
         self.schemas, self.channels = parent.schemas, parent.channels
         self.complete, self.truncated, self.profile = False, False, parent.profile
-        if extra is None:               # uncompressed chunks: addresses are file offsets
+        if segment is None:             # uncompressed chunks: addresses are file offsets
             self._mmap, self.arena = parent._mmap, parent._mmap
+            self.u8 = np.frombuffer(self.arena, dtype=np.uint8)
         else:                           # decompressed chunks: addresses from parent.size on
-            self._mmap, self.arena = None, extra.buf
+            self._mmap, self.arena = None, segment.buf
+            self.u8 = segment.array()
             heads = heads._replace(pos=heads.pos - parent.size)
-        self.u8 = (np.frombuffer(self.arena, dtype=np.uint8) if extra is None
-                   else extra.array())
         self._index_messages(heads)
 
     def close(self) -> None:
@@ -465,34 +468,48 @@ class Window(McapFile):
 
 def windows(f: McapFile, verify_crc: bool, window_messages: int) -> Iterator[Window]:
     """`f`'s messages as consecutive windows of whole chunks, about `window_messages` each.
-    A window holds either file-addressed or decompressed messages, never both. Windows of
-    decompressed messages share one `Arena`: the walk copies the next chunk into it only
-    after the consumer is back from the window before (and has closed it)."""
-    f._extra = Arena()
+    A window holds either file-addressed messages or decompressed ones of one inflater
+    segment (so a window also ends where a segment does), never both. The chunks of a
+    window are done (their segment free to be refilled) once the consumer is back from it
+    and has closed it."""
+    f._extra = None
     parts: list[Headers] = []
+    chunks: list = []
     count = 0
-    kind = False
+    segment = None
 
     def flush():
-        return Window(f, Headers.join(parts), f._extra if kind else None)
-    for heads in f._walk(verify_crc):
-        pos = heads.pos
-        if not len(pos):
-            continue
-        k = bool(pos[0] >= f.size)
-        if parts and k != kind:
+        window = Window(f, Headers.join(parts), segment)
+        parts.clear()
+        return window
+
+    def let_go():
+        for c in chunks:
+            f._inflater.done(c)
+        chunks.clear()
+    try:
+        for heads, chunk in f._walk(verify_crc):
+            seg = chunk.segment if chunk is not None else None
+            if not len(heads.pos):
+                if chunk is not None:
+                    f._inflater.done(chunk)
+                continue
+            if parts and seg is not segment:
+                yield flush()
+                let_go()
+                count = 0
+            segment = seg
+            parts.append(heads)
+            if chunk is not None:
+                chunks.append(chunk)
+            count += len(heads.pos)
+            if count >= window_messages:
+                # now, before the walk goes on to the next chunk
+                yield flush()
+                let_go()
+                count = 0
+        if parts:
             yield flush()
-            if kind:
-                f._extra.reset()
-            parts, count = [], 0
-        kind = k
-        parts.append(heads)
-        count += len(pos)
-        if count >= window_messages:
-            # now, before the walk goes on to copy the next chunk into the arena
-            yield flush()
-            if kind:
-                f._extra.reset()
-            parts, count = [], 0
-    if parts:
-        yield flush()
+    finally:
+        if f._inflater is not None:
+            let_go()

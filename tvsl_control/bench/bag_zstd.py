@@ -121,11 +121,12 @@ differ; read-ahead and inline give the same report ({other_i} numbers differ, su
 
 The design change (bag/inflate.py, bag/mcap_file.py): a background thread walks the file's
 top-level records a few chunks (8) ahead of the reader and decompresses each chunk
-(zstandard's `stream_reader(...).readinto`: one decompressor object, straight into one of a
-small pool of reused buffers) and checks its CRC, both in C with the GIL released; the reader
-copies each payload into its window's arena, which is one reused buffer for all windows
-(first touches of fresh memory are slow on this machine, see above), and the thread touches
-the message-index pages the reader reads next. A chunk the thread did not prepare is prepared
+(zstandard's `stream_reader(...).readinto`: one decompressor object, straight to its place
+in a segment: one of a pool of three reused 16 MB buffers, each holding consecutive chunks)
+and checks its CRC, both in C with the GIL released; a window of the reader reads its chunks
+in their segment, without a copy (first touches of fresh memory are slow on this machine, see
+above, hence the reuse), and the thread touches the message-index pages the reader reads
+next. A chunk the thread did not prepare is prepared
 inline by the same function, so errors are raised where the walk meets them. Before: the
 same walk with the decompression inline (`bag_figures inline`, the read-ahead off).
 

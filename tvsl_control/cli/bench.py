@@ -64,6 +64,12 @@ OTHER_CHANGES = (
     'a header gather again per window; the report the same byte for byte | bag/mcap_file.py '
     '| 1-hour zstd bag: 7.30 s (farm-bench, 5 pairs, median ratio 0.90); walk alone of the '
     'uncompressed bag 2.83 s -> 1.80 s (Intel Xeon host, session 10) | itae_report rows |',
+    '| zstd chunks decompressed straight into segments that windows read in place (a pool of '
+    'three 16 MB buffers of consecutive chunks; a window ends where its segment does) instead '
+    'of into small pool buffers copied into a window arena by the main thread | '
+    'bag/inflate.py, bag/mcap_file.py | 1-hour zstd bag: 7.01 s (farm-bench, 5 pairs, median '
+    'ratio 0.89), the main thread\'s copy 0.70 s of it; the report\'s sums within 6.6e-16 '
+    '(relative; windows cut elsewhere), every other number equal | itae_report rows |',
     '| CDR layout check: only the words from the first to the last checked byte compared; '
     'each field copied once from the gathered block, not through a contiguous temporary | '
     'wire/cdr.py | decode of 12 windows of the 1-hour zstd bag (1.6 M messages), in-process, '
