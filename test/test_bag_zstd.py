@@ -6,6 +6,9 @@ damaged and truncated files. The chunks are decompressed in a background thread
 errors where the walk meets them, no thread left behind)."""
 from __future__ import annotations
 
+import multiprocessing
+import os
+import signal
 import struct
 import threading
 
@@ -249,3 +252,167 @@ def _chunk_records(path):
     with open(path, 'rb') as fh:
         summary = make_reader(fh).get_summary()
     return summary.chunk_indexes
+
+
+# ------------------------------------------------------- the walk in a child process
+
+def _walk_children():
+    return [p for p in multiprocessing.active_children() if p.name == 'mcap-walk']
+
+
+def _read_windows(d, process, window_messages, topics=None):
+    """Per window: its topics and counts, times, and the columns a report reads."""
+    out = []
+    for w in iter_windows(d, window_messages=window_messages, topics=topics,
+                          process=process):
+        row = [sorted((t, i.count) for t, i in w.topics.items()), w.message_count,
+               w.start_ns, w.end_ns]
+        for t in (STATES, REFERENCE):
+            if t in w.topics:
+                js = w.joint_states(t)
+                row += [js.stamp_ns, js.log_time_ns, js.position, js.velocity, js.effort]
+        if COMMANDS in w.topics:
+            row.append(w.float64_multi_array(COMMANDS).data)
+        out.append(row)
+    return out
+
+
+def _assert_same_windows(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert len(x) == len(y) and x[:4] == y[:4]
+        for u, v in zip(x[4:], y[4:]):
+            np.testing.assert_array_equal(u, v)
+
+
+COMMANDS = '/effort_controller/commands'
+
+
+@pytest.mark.parametrize('window_messages', [1, 5000, 10**7])
+@pytest.mark.parametrize('container', ['zstd', 'plain'])
+def test_the_walk_in_a_child_process_gives_the_same_windows(bags, container,
+                                                            window_messages):
+    """process=True (the walk forked off, zstd chunks decompressed into shared memory, the
+    decode here) gives the windows of the walk in this process: the same cut, topics,
+    counts, times and columns, bit for bit; and no child is left behind."""
+    d = bags[0] if container == 'zstd' else bags[1]
+    a = _read_windows(d, False, window_messages)
+    b = _read_windows(d, True, window_messages)
+    _assert_same_windows(a, b)
+    assert sum(len(x[4]) for x in a if len(x) > 4) > 0
+    assert not _walk_children() and not _inflate_threads()
+
+
+@pytest.mark.parametrize('process', [False, True])
+def test_windows_of_named_topics_hold_only_those(bags, process):
+    """topics= keeps the messages of the topics the names name (the reference by a suffix
+    without its namespace), with their counts and times; the cut is that of all topics."""
+    zstd, _ = bags
+    whole = _read_windows(zstd, False, 5000)
+    named = _read_windows(zstd, process, 5000, topics=['joint_states', 'reference'])
+    assert len(named) == len(whole)
+    for x, y in zip(named, whole):
+        assert [t for t, _ in x[0]] == [STATES, REFERENCE]
+        assert x[0] == [(t, c) for t, c in y[0] if t in (STATES, REFERENCE)]
+        assert x[1] == sum(c for _, c in x[0])
+        for u, v in zip(x[4:], y[4:14]):
+            np.testing.assert_array_equal(u, v)
+
+
+@pytest.mark.parametrize('container', ['zstd', 'plain'])
+def test_the_report_is_the_same_with_the_walk_in_a_child_process(bags, container):
+    """summarize_bag's numbers do not depend on where the walk runs: bit for bit."""
+    d = bags[0] if container == 'zstd' else bags[1]
+    a = summarize_bag(d, window_messages=5000, process=False)
+    b = summarize_bag(d, window_messages=5000, process=True)
+    assert len(a) == len(b) == 1
+    for f in a[0].metrics.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(a[0].metrics, f), getattr(b[0].metrics, f))
+    assert a[0].samples == b[0].samples > 0
+
+
+def test_an_error_of_the_walk_is_raised_after_the_windows_before_it(bags, tmp_path):
+    """A CRC-damaged chunk: the child's BagError, naming the chunk, reaches the reader after
+    the same windows as in-process; no child is left behind."""
+    zstd, _ = bags
+    offset = _chunks(_file(zstd))[3][0]
+    crc_at = offset + 9 + 24
+
+    def bad_crc(raw):
+        raw[crc_at:crc_at + 4] = struct.pack('<I', struct.unpack_from('<I', raw, crc_at)[0] ^ 1)
+    path = _copy_with(zstd, tmp_path / 'crc', bad_crc)
+    seen = {}
+    for process in (False, True):
+        n = 0
+        with pytest.raises(BagError, match=rf'corrupt chunk at byte {offset} \(CRC mismatch\)'):
+            for w in iter_windows(path, window_messages=1, process=process):
+                n += len(w.joint_states(STATES)) if STATES in w.topics else 0
+        seen[process] = n
+    assert seen[True] == seen[False] > 0
+    assert not _walk_children()
+
+
+def test_a_truncated_bag_reads_the_same_with_the_walk_in_a_child_process(bags, tmp_path):
+    zstd, _ = bags
+    chunks = _chunks(_file(zstd))
+    cut_at = chunks[4][0] + chunks[4][2] // 2
+    path = _copy_with(zstd, tmp_path / 'cut', lambda raw: raw.__delitem__(slice(cut_at, None)))
+    _assert_same_windows(_read_windows(path, False, 3000), _read_windows(path, True, 3000))
+
+
+def test_leaving_early_or_losing_the_walk_process(bags):
+    """A consumer that stops after one window leaves no child process; a child that dies
+    mid-bag is a BagError, not a hang or a short read."""
+    zstd, _ = bags
+    it = iter_windows(zstd, window_messages=2000, process=True)
+    assert len(next(it).joint_states(STATES)) > 0
+    assert len(_walk_children()) == 1
+    it.close()
+    assert not _walk_children()
+    it = iter_windows(zstd, window_messages=2000, process=True)
+    next(it)
+    os.kill(_walk_children()[0].pid, signal.SIGKILL)
+    with pytest.raises(BagError, match='walk process ended unexpectedly'):
+        for _ in it:
+            pass
+    assert not _walk_children()
+
+
+@pytest.mark.parametrize('segment_chunks', [0.01, 2.5])
+def test_shared_segments_are_refilled_only_once_nothing_here_views_them(bags, monkeypatch,
+                                                                       segment_chunks):
+    """Shared maps of 2.5 chunks (the bag goes round them several times) or smaller than a
+    chunk (every window then sent through the pipe): the columns are the uncompressed bag's,
+    and a view kept of a window keeps its bytes (its map retires; the child fills a buffer
+    of its own instead)."""
+    from tvsl_control.bag import inflate
+    zstd, plain = bags
+    sizes = sorted(c.uncompressed_size for c in _chunk_records(_file(zstd)))
+    monkeypatch.setattr(inflate, 'SEGMENT_BYTES', int(sizes[-1] * segment_chunks))
+    with read_bag(plain) as bag:
+        want = bag.joint_states(STATES).position
+    for keep_first in (False, True):
+        kept, cols = None, []
+        for w in iter_windows(zstd, window_messages=10**7, process=True):
+            f = w._files[0]
+            if keep_first and kept is None:
+                kept = (f.u8, f.u8.copy())
+            cols.append(w.joint_states(STATES).position)
+        np.testing.assert_array_equal(np.concatenate(cols), want)
+        if keep_first:
+            np.testing.assert_array_equal(*kept)
+    assert not _walk_children()
+
+
+def test_each_window_of_a_segment_has_room_for_its_headers():
+    """The headers map places a window whose records start at byte a at _heads_at(a): with
+    the least message record (31 bytes), n messages from a leave room for their 26 n bytes of
+    headers before the place of the next window (at a + 31 n or later), at every offset."""
+    from tvsl_control.bag.walker import _HEAD_BYTES, _heads_at, _heads_map_size
+    rng = np.random.default_rng(1)
+    for a in [0, 1, 7, 30, 31, 248, *rng.integers(0, 16 << 20, 2000).tolist()]:
+        for n in (1, 2, 3, 8, 100, 4097):
+            assert _heads_at(a) % 8 == 0
+            assert _heads_at(a) + _HEAD_BYTES * n <= _heads_at(a + 31 * n)
+    size = 16 << 20
+    assert _heads_at(size - 31) + _HEAD_BYTES <= _heads_map_size(size)

@@ -37,7 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bag.errors import BagError
-from .bag.reader import WINDOW_MESSAGES, iter_windows
+from .bag import walker
+from .bag.reader import WINDOW_MESSAGES, iter_windows, names_topic
 
 #: How much later than its row a motion message may be logged, and how long a row waits for
 #: one [ns]: both are published by one node at one state, a recorder logs them within ms.
@@ -117,8 +118,7 @@ class _Topic:
 
     def resolve(self, bag):
         """This window's topic name, or None if the window lacks it; ambiguity is an error."""
-        bare = self.name.lstrip('/')
-        found = [t for t in bag.topics if t in (self.name, '/' + bare) or t.endswith('/' + bare)]
+        found = [t for t in bag.topics if names_topic(self.name, t)]
         if not found:
             return None
         try:
@@ -380,12 +380,19 @@ def _find(sorted_stamps: np.ndarray, wanted: np.ndarray):
 
 
 def join_bag(path, consumer, *, states=STATES, reference=REFERENCE, sliding=None,
-             motion=MOTION, window_messages: int = WINDOW_MESSAGES):
+             motion=MOTION, window_messages: int = WINDOW_MESSAGES,
+             process: bool | None = None):
     """Run the join over the bag at `path` into `consumer`; returns the consumer. Errors:
-    ReportError (what the bag lacks), BagError (a bag that cannot be read)."""
+    ReportError (what the bag lacks), BagError (a bag that cannot be read). The bag is read
+    for the joined topics only; `process`: walk it in a child process (default: where
+    `walker.available()`), the same numbers either way."""
     join = MotionJoin(consumer, states=states, reference=reference, sliding=sliding,
                       motion=motion)
-    for bag in iter_windows(path, window_messages=window_messages):
+    topics = [t for t in (states, reference, sliding, motion) if t]
+    if process is None:
+        process = walker.available()
+    for bag in iter_windows(path, window_messages=window_messages, topics=topics,
+                            process=process):
         join.push(bag)
     join.finish()
     return consumer

@@ -121,14 +121,17 @@ class Chunk:
 
 class Segment:
     """Decompressed chunks one after another in one buffer (``buf[:fill]``). It goes back
-    to its pool when it is sealed (its filler moved on) and no chunk in it is held; a buffer
-    something still views (a resize tells: it raises) is not reused, a fresh one replaces
-    it."""
+    to its pool when it is sealed (its filler moved on) and no chunk in it is held, as the
+    pool token it was made from: its own buffer, reused unless something still views it (a
+    resize tells: it raises; a fresh buffer then takes its place), or ``slot``, the index of
+    one of the `Inflater`'s shared buffers (`retire` gives a fresh buffer back instead)."""
 
-    __slots__ = ('buf', 'fill', 'holds', 'sealed', '_pool', '_lock')
+    __slots__ = ('buf', 'fill', 'holds', 'sealed', 'slot', '_token', '_pool', '_lock')
 
-    def __init__(self, buf: bytearray, pool: queue.Queue, lock: threading.Lock):
+    def __init__(self, buf, slot: Optional[int], token, pool: queue.Queue,
+                 lock: threading.Lock):
         self.buf, self.fill, self.holds, self.sealed = buf, 0, 0, False
+        self.slot, self._token = slot, token
         self._pool, self._lock = pool, lock
 
     def array(self) -> np.ndarray:
@@ -141,6 +144,11 @@ class Segment:
         with self._lock:
             self.holds += 1
         return off, memoryview(self.buf)[off:off + n]
+
+    def retire(self) -> None:
+        """Its shared buffer is not to be filled again (something in another process still
+        views it)."""
+        self._token = None
 
     def drop(self) -> None:
         with self._lock:
@@ -157,13 +165,15 @@ class Segment:
             self._recycle()
 
     def _recycle(self) -> None:
-        buf, self.buf = self.buf, None
-        try:
-            buf.append(0)
-            buf.pop()
-        except BufferError:
-            buf = None
-        _offer(self._pool, buf)
+        token = self._token
+        if token is self.buf:
+            try:
+                token.append(0)
+                token.pop()
+            except BufferError:
+                token = None
+        self.buf = self._token = None
+        _offer(self._pool, token)
 
 
 def _offer(pool: queue.Queue, item) -> None:
@@ -174,10 +184,12 @@ def _offer(pool: queue.Queue, item) -> None:
 
 
 class _Filler:
-    """Places one thread's chunks in segments of `pool`, one after another."""
+    """Places one thread's chunks in segments from `pool`, one after another. A pool token
+    is a buffer, None (a fresh buffer is made) or the index of a buffer of `shared`."""
 
-    def __init__(self, pool: queue.Queue, lock: threading.Lock, wait: Callable):
-        self._pool, self._lock, self._wait = pool, lock, wait
+    def __init__(self, pool: queue.Queue, lock: threading.Lock, wait: Callable,
+                 shared: tuple = ()):
+        self._pool, self._lock, self._wait, self._shared = pool, lock, wait, shared
         self.segment: Optional[Segment] = None
 
     def __call__(self, c: Chunk) -> Optional[memoryview]:
@@ -186,17 +198,27 @@ class _Filler:
         seg = self.segment
         if seg is None or seg.fill + c.usize > len(seg.buf):
             self.seal()
-            buf = self._wait()
-            if buf is False:
+            token = self._wait()
+            if token is False:
                 return None
-            if buf is None:
-                buf = bytearray(max(SEGMENT_BYTES, c.usize))
-            elif len(buf) < c.usize:
-                buf.extend(bytes(c.usize - len(buf)))
-            seg = self.segment = Segment(buf, self._pool, self._lock)
+            seg = self.segment = self._segment(token, c.usize)
         c.segment = seg
         c.offset, view = seg.place(c.usize)
         return view
+
+    def _segment(self, token, usize: int) -> Segment:
+        if isinstance(token, int):
+            buf = self._shared[token]
+            if len(buf) >= usize:
+                return Segment(buf, token, token, self._pool, self._lock)
+            # a chunk larger than a shared buffer: a buffer of its own, the token kept
+            return Segment(bytearray(usize), None, token, self._pool, self._lock)
+        buf = token
+        if buf is None:
+            buf = bytearray(max(SEGMENT_BYTES, usize))
+        elif len(buf) < usize:
+            buf.extend(bytes(usize - len(buf)))
+        return Segment(buf, None, buf, self._pool, self._lock)
 
     def seal(self) -> None:
         if self.segment is not None:
@@ -271,15 +293,22 @@ class Inflater:
     payload (its segment goes back to the pool once nothing in it is held); `close()` stops
     the thread (idempotent)."""
 
-    def __init__(self, buf, size: int, start: int, verify_crc: bool, depth: int = DEPTH):
+    def __init__(self, buf, size: int, start: int, verify_crc: bool, depth: int = DEPTH,
+                 shared: tuple = ()):
+        """`shared`: buffers (say shared memory that another process reads) to place the
+        chunks in, instead of a pool of SEGMENTS buffers of its own. A segment then comes
+        back only when its chunks are done: the read-ahead waits for it, however long."""
         self._buf, self._size, self._verify = buf, size, verify_crc
         self._ready: queue.Queue = queue.Queue(maxsize=depth)
-        self._free: queue.Queue = queue.Queue(maxsize=SEGMENTS)   # buffers (None: fresh)
-        for _ in range(SEGMENTS):
-            self._free.put(None)
+        n = len(shared) or SEGMENTS
+        self._free: queue.Queue = queue.Queue(maxsize=n)      # pool tokens (see _Filler)
+        for k in range(n):
+            self._free.put(k if shared else None)
+        self._patient = bool(shared)
         lock = threading.Lock()
-        self._fill_thread = _Filler(self._free, lock, self._wait_segment)
-        self._fill_caller = _Filler(self._free, lock, self._segment_now)
+        self._fill_thread = _Filler(self._free, lock, self._wait_segment, tuple(shared))
+        self._fill_caller = _Filler(self._free, lock, self._wait_segment if shared
+                                    else self._segment_now, tuple(shared))
         self._codecs: dict = {}            # the caller's (the thread has its own)
         self._stop = threading.Event()
         self._ended = False                # the thread will give nothing more
@@ -299,8 +328,8 @@ class Inflater:
             try:
                 item = self._ready.get(timeout=0.5)
             except queue.Empty:
-                if self._starved:          # a segment held on some path: never a deadlock
-                    _offer(self._free, None)
+                if self._starved and not self._patient:
+                    _offer(self._free, None)   # a segment held on some path: no deadlock
                 continue
             if item is None:
                 self._ended = True
@@ -312,7 +341,8 @@ class Inflater:
                 break
         return prepare(self._buf, body, end, self._verify, self._codecs, self._fill_caller)
 
-    def done(self, chunk: Chunk) -> None:
+    @staticmethod
+    def done(chunk: Chunk) -> None:
         """Lets go of `chunk`'s payload (idempotent). Its segment is reused once nothing in
         it is held, unless something still views it (say an array in the traceback of an
         error): then a fresh buffer takes its place."""

@@ -19,7 +19,7 @@ from __future__ import annotations
 import mmap
 import struct
 from pathlib import Path
-from typing import Iterator, NamedTuple, Optional
+from typing import Callable, Iterator, NamedTuple, Optional
 
 import numpy as np
 
@@ -127,6 +127,7 @@ class McapFile:
         self.complete = False       # DataEnd (so a summary) reached
         self.truncated = False      # a record was cut
         self.profile = ''
+        self.shared: tuple = ()     # buffers for the inflater's segments (bag/walker.py)
         try:
             size = path.stat().st_size
         except OSError as exc:
@@ -184,7 +185,7 @@ class McapFile:
         once nothing reads it."""
         buf, size = self._mmap, self.size
         p = len(MAGIC)
-        self._inflater = _inflate.Inflater(buf, size, p, verify_crc)
+        self._inflater = _inflate.Inflater(buf, size, p, verify_crc, shared=self.shared)
         try:
             yield from self._records(buf, size, p, verify_crc)
         finally:
@@ -463,15 +464,20 @@ class Window(McapFile):
         self._index_messages(heads)
 
     def close(self) -> None:
+        # the index arrays too: the walk in a child process puts them in shared memory
         self.u8 = self.arena = self._mmap = None
+        self.channel_ids = self.log_time = self.data_pos = self.data_len = None
 
 
-def windows(f: McapFile, verify_crc: bool, window_messages: int) -> Iterator[Window]:
-    """`f`'s messages as consecutive windows of whole chunks, about `window_messages` each.
-    A window holds either file-addressed messages or decompressed ones of one inflater
-    segment (so a window also ends where a segment does), never both. The chunks of a
-    window are done (their segment free to be refilled) once the consumer is back from it
-    and has closed it."""
+def window_parts(f: McapFile, verify_crc: bool, window_messages: int,
+                 keep: Optional[Callable[[dict], list]] = None) -> Iterator[tuple]:
+    """`f`'s messages cut into consecutive windows of whole chunks, about `window_messages`
+    each: (`Headers`, the inflater `Segment` they address or None for file addresses, the
+    window's `inflate.Chunk`s). A window holds either file-addressed messages or decompressed
+    ones of one segment (so a window also ends where a segment does), never both. Its
+    chunks stay held (their segment is not refilled) until the caller lets go of them
+    (`inflate.Inflater.done`). `keep(channels)` (the channel table so far) names the channel
+    ids whose messages a window holds (default: all); the cut does not depend on it."""
     f._extra = None
     parts: list[Headers] = []
     chunks: list = []
@@ -479,37 +485,42 @@ def windows(f: McapFile, verify_crc: bool, window_messages: int) -> Iterator[Win
     segment = None
 
     def flush():
-        window = Window(f, Headers.join(parts), segment)
+        heads = Headers.join(parts)
+        if keep is not None:
+            heads = heads.take(np.flatnonzero(np.isin(heads.channel, keep(f.channels))))
+        out = (heads, segment, list(chunks))
         parts.clear()
-        return window
-
-    def let_go():
-        for c in chunks:
-            f._inflater.done(c)
         chunks.clear()
-    try:
-        for heads, chunk in f._walk(verify_crc):
-            seg = chunk.segment if chunk is not None else None
-            if not len(heads.pos):
-                if chunk is not None:
-                    f._inflater.done(chunk)
-                continue
-            if parts and seg is not segment:
-                yield flush()
-                let_go()
-                count = 0
-            segment = seg
-            parts.append(heads)
+        return out
+    for heads, chunk in f._walk(verify_crc):
+        seg = chunk.segment if chunk is not None else None
+        if not len(heads.pos):
             if chunk is not None:
-                chunks.append(chunk)
-            count += len(heads.pos)
-            if count >= window_messages:
-                # now, before the walk goes on to the next chunk
-                yield flush()
-                let_go()
-                count = 0
-        if parts:
+                _inflate.Inflater.done(chunk)
+            continue
+        if parts and seg is not segment:
             yield flush()
-    finally:
-        if f._inflater is not None:
-            let_go()
+            count = 0
+        segment = seg
+        parts.append(heads)
+        if chunk is not None:
+            chunks.append(chunk)
+        count += len(heads.pos)
+        if count >= window_messages:
+            # now, before the walk goes on to the next chunk
+            yield flush()
+            count = 0
+    if parts:
+        yield flush()
+
+
+def windows(f: McapFile, verify_crc: bool, window_messages: int,
+            keep: Optional[Callable[[dict], list]] = None) -> Iterator[Window]:
+    """`window_parts` as `Window`s; a window's chunks are let go of once the consumer is
+    back from it and has closed it."""
+    for heads, segment, chunks in window_parts(f, verify_crc, window_messages, keep):
+        try:
+            yield Window(f, heads, segment)
+        finally:
+            for c in chunks:
+                _inflate.Inflater.done(c)

@@ -36,6 +36,7 @@ from ..wire import clock as _clock, float64_multi_array as _fma, joint_state as 
 from ..wire.cdr import DecodeError
 from . import metadata as _metadata
 from .errors import BagError
+from . import walker as _walker
 from .mcap_file import McapFile as _McapFile, windows as _windows
 
 JOINT_STATE = _js.TYPE
@@ -235,7 +236,7 @@ class Bag:
             return name
         if '/' + name.lstrip('/') in self.topics:
             return '/' + name.lstrip('/')
-        found = [t for t in self.topics if t.endswith('/' + name.lstrip('/'))]
+        found = [t for t in self.topics if names_topic(name, t)]
         if len(found) == 1:
             return found[0]
         raise BagError(f'{self.path}: no topic {name!r} (has {", ".join(self.topics) or "none"})')
@@ -389,6 +390,13 @@ class Bag:
             yield Record(topic, types[k], int(times[i]), f.data(int(where[i])))
 
 
+def names_topic(name: str, topic: str) -> bool:
+    """Whether `name` may name `topic` as `Bag.topic` resolves names: the same, with a
+    leading '/', or a suffix after a '/' (``joint_states`` names ``/robot/joint_states``)."""
+    bare = name.lstrip('/')
+    return topic in (name, '/' + bare) or topic.endswith('/' + bare)
+
+
 def read_bag(directory: Union[str, os.PathLike], *, verify_crc: bool = True,
              allow_empty: bool = False) -> Bag:
     """Indexes a bag directory (or a single .mcap file). Raises BagError, one line, if it is
@@ -417,20 +425,36 @@ WINDOW_MESSAGES = 1 << 17
 
 
 def iter_windows(directory: Union[str, os.PathLike], *, verify_crc: bool = True,
-                 window_messages: int = WINDOW_MESSAGES) -> Iterator[Bag]:
+                 window_messages: int = WINDOW_MESSAGES,
+                 topics: Optional[Iterable[str]] = None,
+                 process: bool = False) -> Iterator[Bag]:
     """The bag as consecutive `Bag` windows of whole chunks (about `window_messages`
     messages each), in file order, for reading a bag of any size in bounded memory.
 
     Each window is a `Bag` over its messages only (its `topics` are those it holds) and is
     closed when the next one is produced. Errors are the same as `read_bag`'s, raised when
     the walk reaches them; a bag cut short by a crash ends with its last complete chunk.
+
+    `topics`: names (as `Bag.topic` takes them, see `names_topic`); a window then holds only
+    the messages of the topics they name (its counts and times are theirs). Where windows are
+    cut does not depend on it. `process`: the record walk runs in a child process while this
+    one decodes (bag/walker.py; `walker.available()` says whether it can here): the same
+    windows, the same numbers.
     """
     path = Path(directory)
     root, paths, meta = _resolve_files(path)
+    keep = None
+    if topics is not None:
+        names = list(topics)
+
+        def keep(channels):
+            return [cid for cid, ch in channels.items()
+                    if any(names_topic(n, ch[0]) for n in names)]
+    cut = _walker.windows if process else _windows
     for p in paths:
         f = _McapFile(p, verify_crc=verify_crc, index=False)
         try:
-            for w in _windows(f, verify_crc, window_messages):
+            for w in cut(f, verify_crc, window_messages, keep):
                 bag = Bag(root, [w], meta)
                 try:
                     yield bag

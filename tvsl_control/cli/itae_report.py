@@ -37,7 +37,6 @@ from pathlib import Path
 import numpy as np
 
 from ..core.metrics import ACCELERATION_WINDOW
-from ..core.scenario import ScenarioError, load_scenario
 from ..envelope import Envelopes
 from ..join import SLIDING, join_bag
 from ..report import Limits, ReportError, format_motions, report_motions, summarize_bag
@@ -57,10 +56,17 @@ def _floats(text):
         raise argparse.ArgumentTypeError(f'{text!r} is not a comma-separated list of numbers')
 
 
+def _scenario(args):
+    # imported here: the scenario loader pulls in Pinocchio, which a report without
+    # --params-file does not need (~0.1 s of the start-up)
+    from ..core.scenario import load_scenario
+    return load_scenario(args.params_file)
+
+
 def limits_from(args, n: int) -> Limits | None:
     v = a = cf = None
     if args.params_file:
-        ctl = load_scenario(args.params_file).controller
+        ctl = _scenario(args).controller
         if str(ctl.get('law', 'tvsl')).startswith('tvsl'):
             v, a, cf = ctl.get('tvsl.v_max'), ctl.get('tvsl.a_max'), ctl.get('tvsl.c_f')
             if v is not None and len(v) == 0:  # empty: the URDF's velocity limits, as the law
@@ -82,8 +88,7 @@ def prismatic_joints(args, names) -> list[bool]:
         return []
     try:
         from ..core.model import load_model
-        model = load_model(str(load_scenario(args.params_file).controller.get('model',
-                                                                              'planar_2dof')))
+        model = load_model(str(_scenario(args).controller.get('model', 'planar_2dof')))
     except ValueError:
         return []
     kinds = dict(zip(model.joint_names, model.joint_types))
@@ -165,7 +170,7 @@ def main(argv=None) -> int:
                 picked, [m.metrics.duration for m in motions], [m.samples for m in motions],
                 window=args.window), sliding=SLIDING)
             run.motions = motions
-    except (ReportError, ScenarioError, ValueError, OSError) as exc:
+    except (ReportError, ValueError, OSError) as exc:     # ScenarioError is a ValueError
         print(f'itae_report: {args.bag}: {exc}', file=sys.stderr)
         return 2
     print(format_motions(doc, total))
