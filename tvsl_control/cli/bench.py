@@ -70,6 +70,15 @@ OTHER_CHANGES = (
     'bag/inflate.py, bag/mcap_file.py | 1-hour zstd bag: 7.01 s (farm-bench, 5 pairs, median '
     'ratio 0.89), the main thread\'s copy 0.70 s of it; the report\'s sums within 6.6e-16 '
     '(relative; windows cut elsewhere), every other number equal | itae_report rows |',
+    '| a different design for the report\'s reader: the record walk in a child process '
+    '(forked; its inflater decompresses into shared segments, each window\'s message headers '
+    'go into shared memory, a few numbers through a pipe; the child keeps to one CPU) while '
+    'the report\'s process decodes in place and joins; windows of the joined topics only | '
+    'bag/walker.py (new), bag/inflate.py, bag/mcap_file.py, bag/reader.py, join.py | 1-hour '
+    'zstd bag: 7.68 s (a2c6bc0), against 4.83 s (farm-bench, 5 pairs, median ratio 0.64, '
+    'spread 0.60-0.73); the walk in the report\'s process, same code: ratio 0.87 before the '
+    'shared headers and the pinning; the report the same bit for bit either way | itae_report '
+    'rows (the "before" row: bag_figures one_process) |',
     '| CDR layout check: only the words from the first to the last checked byte compared; '
     'each field copied once from the gathered block, not through a contiguous temporary | '
     'wire/cdr.py | decode of 12 windows of the 1-hour zstd bag (1.6 M messages), in-process, '
