@@ -260,11 +260,14 @@ def _walk_children():
     return [p for p in multiprocessing.active_children() if p.name == 'mcap-walk']
 
 
-def _read_windows(d, process, window_messages, topics=None):
-    """Per window: its topics and counts, times, and the columns a report reads."""
+def _read_windows(d, process, window_messages, topics=None, pause=0.0):
+    """Per window: its topics and counts, times, and the columns a report reads. `pause`
+    [s] after each window lets a walk process run ahead of the reader."""
+    import time
     out = []
     for w in iter_windows(d, window_messages=window_messages, topics=topics,
                           process=process):
+        time.sleep(pause)
         row = [sorted((t, i.count) for t, i in w.topics.items()), w.message_count,
                w.start_ns, w.end_ns]
         for t in (STATES, REFERENCE):
@@ -288,16 +291,17 @@ def _assert_same_windows(a, b):
 COMMANDS = '/effort_controller/commands'
 
 
-@pytest.mark.parametrize('window_messages', [1, 5000, 10**7])
+@pytest.mark.parametrize('window_messages', [1, 5000, 12000, 10**7])
 @pytest.mark.parametrize('container', ['zstd', 'plain'])
 def test_the_walk_in_a_child_process_gives_the_same_windows(bags, container,
                                                             window_messages):
     """process=True (the walk forked off, zstd chunks decompressed into shared memory, the
     decode here) gives the windows of the walk in this process: the same cut, topics,
-    counts, times and columns, bit for bit; and no child is left behind."""
+    counts, times and columns, bit for bit; and no child is left behind. (12000 messages:
+    windows of two or three chunks, several in one shared segment.)"""
     d = bags[0] if container == 'zstd' else bags[1]
     a = _read_windows(d, False, window_messages)
-    b = _read_windows(d, True, window_messages)
+    b = _read_windows(d, True, window_messages, pause=0.02 if window_messages == 12000 else 0)
     _assert_same_windows(a, b)
     assert sum(len(x[4]) for x in a if len(x) > 4) > 0
     assert not _walk_children() and not _inflate_threads()
@@ -360,14 +364,19 @@ def test_a_truncated_bag_reads_the_same_with_the_walk_in_a_child_process(bags, t
     _assert_same_windows(_read_windows(path, False, 3000), _read_windows(path, True, 3000))
 
 
-def test_leaving_early_or_losing_the_walk_process(bags):
-    """A consumer that stops after one window leaves no child process; a child that dies
-    mid-bag is a BagError, not a hang or a short read."""
+def test_leaving_early_or_losing_the_walk_process(bags, monkeypatch):
+    """A consumer that stops after one window: the child, waiting for a segment (segments of
+    one chunk here), sees the reader's pipes end and exits by itself (code 0, not killed); a
+    child that dies mid-bag is a BagError, not a hang or a short read."""
+    from tvsl_control.bag import inflate
     zstd, _ = bags
+    sizes = sorted(c.uncompressed_size for c in _chunk_records(_file(zstd)))
+    monkeypatch.setattr(inflate, 'SEGMENT_BYTES', sizes[-1])
     it = iter_windows(zstd, window_messages=2000, process=True)
     assert len(next(it).joint_states(STATES)) > 0
-    assert len(_walk_children()) == 1
+    child, = _walk_children()
     it.close()
+    assert child.exitcode == 0
     assert not _walk_children()
     it = iter_windows(zstd, window_messages=2000, process=True)
     next(it)
@@ -376,6 +385,61 @@ def test_leaving_early_or_losing_the_walk_process(bags):
         for _ in it:
             pass
     assert not _walk_children()
+
+
+_ORPHAN = """
+import os, signal, sys
+from tvsl_control.bag import inflate
+from tvsl_control.bag.reader import iter_windows
+inflate.SEGMENT_BYTES = int(sys.argv[2])
+it = iter_windows(sys.argv[1], window_messages=2000, process=True)
+next(it)
+print(' '.join(open(f'/proc/{os.getpid()}/task/{os.getpid()}/children').read().split()),
+      flush=True)
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_a_killed_reader_leaves_no_walk_process(bags):
+    """The reader's process killed mid-bag (SIGKILL: no cleanup runs): its walk process
+    sees the pipes end and exits, instead of waiting for a segment forever."""
+    import subprocess
+    import sys
+    import time
+    zstd, _ = bags
+    size = max(c.uncompressed_size for c in _chunk_records(_file(zstd)))
+    out = subprocess.run([sys.executable, '-c', _ORPHAN, str(zstd), str(size)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == -signal.SIGKILL, out.stderr
+    pids = [int(p) for p in out.stdout.split()]
+    assert len(pids) == 1
+    deadline = time.monotonic() + 20
+    while os.path.exists(f'/proc/{pids[0]}') and time.monotonic() < deadline:
+        with open(f'/proc/{pids[0]}/stat') as fh:
+            if fh.read().rsplit(')', 1)[1].split()[0] == 'Z':
+                break                       # exited; a zombie until its new parent reaps it
+        time.sleep(0.05)
+    alive = os.path.exists(f'/proc/{pids[0]}')
+    if alive:
+        with open(f'/proc/{pids[0]}/stat') as fh:
+            alive = fh.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    assert not alive
+
+
+def _daemon_says(q):
+    from tvsl_control.bag import walker
+    q.put(walker.available())
+
+
+def test_the_walk_stays_in_a_daemonic_process():
+    """A daemonic process (a Pool worker) may not have children: `available` says no there,
+    so join_bag's default does not fail in one."""
+    ctx = multiprocessing.get_context('fork')
+    q = ctx.Queue()
+    p = ctx.Process(target=_daemon_says, args=(q,), daemon=True)
+    p.start()
+    assert q.get(timeout=30) is False
+    p.join(timeout=30)
 
 
 @pytest.mark.parametrize('segment_chunks', [0.01, 2.5])
@@ -389,10 +453,15 @@ def test_shared_segments_are_refilled_only_once_nothing_here_views_them(bags, mo
     zstd, plain = bags
     sizes = sorted(c.uncompressed_size for c in _chunk_records(_file(zstd)))
     monkeypatch.setattr(inflate, 'SEGMENT_BYTES', int(sizes[-1] * segment_chunks))
+    from tvsl_control.bag import walker
+    verdicts = []
+    viewed = walker._viewed
+    monkeypatch.setattr(walker, '_viewed', lambda m: verdicts.append(viewed(m)) or verdicts[-1])
     with read_bag(plain) as bag:
         want = bag.joint_states(STATES).position
     for keep_first in (False, True):
         kept, cols = None, []
+        verdicts.clear()
         for w in iter_windows(zstd, window_messages=10**7, process=True):
             f = w._files[0]
             if keep_first and kept is None:
@@ -401,14 +470,20 @@ def test_shared_segments_are_refilled_only_once_nothing_here_views_them(bags, mo
         np.testing.assert_array_equal(np.concatenate(cols), want)
         if keep_first:
             np.testing.assert_array_equal(*kept)
+        if segment_chunks > 1:      # shared maps in use: retired only when viewed
+            assert len(verdicts) > 0 and any(verdicts) == keep_first
     assert not _walk_children()
 
 
 def test_each_window_of_a_segment_has_room_for_its_headers():
     """The headers map places a window whose records start at byte a at _heads_at(a): with
     the least message record (31 bytes), n messages from a leave room for their 26 n bytes of
-    headers before the place of the next window (at a + 31 n or later), at every offset."""
-    from tvsl_control.bag.walker import _HEAD_BYTES, _heads_at, _heads_map_size
+    headers before the place of the next window (at a + 31 n or later), at every offset; and
+    windows of 1 to 5 consecutive chunks of a segment, as full of the least records as they
+    can be, get places whose headers do not overlap and fit in the map."""
+    from types import SimpleNamespace
+
+    from tvsl_control.bag.walker import _HEAD_BYTES, _heads_at, _heads_map_size, _heads_place
     rng = np.random.default_rng(1)
     for a in [0, 1, 7, 30, 31, 248, *rng.integers(0, 16 << 20, 2000).tolist()]:
         for n in (1, 2, 3, 8, 100, 4097):
@@ -416,3 +491,46 @@ def test_each_window_of_a_segment_has_room_for_its_headers():
             assert _heads_at(a) + _HEAD_BYTES * n <= _heads_at(a + 31 * n)
     size = 16 << 20
     assert _heads_at(size - 31) + _HEAD_BYTES <= _heads_map_size(size)
+    for _ in range(200):
+        sizes = rng.integers(31, 1 << 20, 40)
+        offsets = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+        chunks = [SimpleNamespace(offset=int(o), usize=int(u)) for o, u in zip(offsets, sizes)
+                  if o + u <= size]
+        k, end = 0, 0
+        while k < len(chunks):
+            group = chunks[k:k + int(rng.integers(1, 6))]
+            k += len(group)
+            n = (group[-1].offset + group[-1].usize - group[0].offset) // 31
+            at = _heads_place(group)
+            assert at >= end and at + _HEAD_BYTES * n <= _heads_map_size(size)
+            end = at + _HEAD_BYTES * n
+
+
+def test_windows_of_the_smallest_records_in_a_child_process(tmp_path):
+    """Messages with empty payloads (31-byte records, the least: the most headers per byte
+    of a segment) in zstd chunks, windows of several chunks, several windows to a segment,
+    the reader pausing so that the walk runs ahead: every message of every window as
+    in-process (the headers of one window must not land where the next one's go)."""
+    import time
+
+    from mcap.writer import CompressionType, Writer
+    path = tmp_path / 'tiny.mcap'
+    with open(path, 'wb') as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD, chunk_size=768 * 1024)
+        w.start('ros2', 'test')
+        sid = w.register_schema('std_msgs/msg/Empty', 'ros2msg', b'')
+        chans = [w.register_channel(f'/tiny{k}', 'cdr', sid) for k in range(3)]
+        for i in range(150_000):
+            w.add_message(chans[i % 3], log_time=i * 1000, data=b'', publish_time=i * 1000)
+        w.finish()
+
+    def read(process):
+        out = []
+        for bag in iter_windows(path, window_messages=40_000, process=process):
+            out.append(list(bag.records()))
+            if process:
+                time.sleep(0.05)
+        return out
+    a, b = read(False), read(True)
+    assert len(a) >= 3 and sum(map(len, a)) == 150_000
+    assert a == b

@@ -28,7 +28,9 @@ import collections
 import mmap
 import multiprocessing
 import os
+import pickle
 import signal
+import sys
 import threading
 from typing import Callable, Iterator, Optional
 
@@ -56,15 +58,29 @@ def _heads_at(offset: int) -> int:
     return 8 * (offset * 40 // (31 * 8))
 
 
+def _heads_place(chunks: list) -> int:
+    """Where the headers of the window of `chunks` (consecutive, in one segment) go."""
+    return _heads_at(min(c.offset for c in chunks))
+
+
 def _heads_map_size(segment_bytes: int) -> int:
     return _heads_at(segment_bytes) + 8 + _HEAD_BYTES
 
 
+#: This process's ends of the pipes of every walk running now: a child closes them all, so
+#: that it sees the reader go (EOF, EPIPE) and a second walk's child does not hold the
+#: first's pipes open.
+_LIVE: set = set()
+
+
 def available() -> bool:
-    """Whether `windows` can run here: `fork` is a start method, two CPUs are usable, and
-    this process runs no other thread (a fork copies only the calling thread; a lock that
-    another thread holds would stay held in the child)."""
-    if not CHILD_PROCESS or 'fork' not in multiprocessing.get_all_start_methods():
+    """Whether `windows` can run here: Linux (fork, and `mmap.resize` to tell a viewed map),
+    two CPUs usable, not a daemonic process (it may not have children: a Pool worker), no
+    other Python thread (a fork copies only the calling thread; a lock another thread holds
+    would stay held in the child) and no rclpy loaded (its DDS threads are native ones)."""
+    if not CHILD_PROCESS or sys.platform != 'linux' or 'rclpy' in sys.modules:
+        return False
+    if multiprocessing.current_process().daemon:
         return False
     try:
         cpus = len(os.sched_getaffinity(0))
@@ -86,7 +102,7 @@ class _Arena:
 def _viewed(m: mmap.mmap) -> bool:
     try:
         m.resize(len(m))            # refused while a buffer of it is exported
-    except BufferError:
+    except Exception:               # BufferError; anything else: cannot tell, so viewed
         return True
     return False
 
@@ -103,15 +119,16 @@ def windows(f: McapFile, verify_crc: bool, window_messages: int,
     child = ctx.Process(target=_serve, name='mcap-walk', daemon=True,
                         args=(f, verify_crc, window_messages, keep, shared, heads_maps, tx,
                               ack_rx))
-    child.start()
-    tx.close()
-    ack_rx.close()
+    _LIVE.update((rx, ack_tx))
     try:
+        child.start()
+        tx.close()
+        ack_rx.close()
         while True:
             try:
                 msg = rx.recv()
                 if msg[0] == 'window':
-                    _, slot, schemas, channels, used, shipped, n, at = msg
+                    _, slot, schemas, channels, profile, used, shipped, n, at = msg
                     if slot is None:
                         heads = Headers(*(np.frombuffer(rx.recv_bytes(), dt)
                                           for _, dt in _FIELDS))
@@ -129,6 +146,7 @@ def windows(f: McapFile, verify_crc: bool, window_messages: int,
                 raise msg[1]
             f.schemas.update(schemas)
             f.channels.update(channels)
+            f.profile = profile
             arena = (None if slot is None and data is None else
                      _Arena(shared[slot] if slot is not None else data, used))
             window = Window(f, heads, arena)
@@ -136,7 +154,7 @@ def windows(f: McapFile, verify_crc: bool, window_messages: int,
                 yield window
             finally:
                 window.close()
-                del arena, heads
+                del window, arena, heads
                 retire = slot is not None and (_viewed(shared[slot]) or
                                                _viewed(heads_maps[slot]))
                 try:
@@ -144,12 +162,14 @@ def windows(f: McapFile, verify_crc: bool, window_messages: int,
                 except OSError:             # the child has finished (or died)
                     pass
     finally:
-        rx.close()
-        ack_tx.close()
-        child.join(timeout=5)
-        if child.is_alive():
-            child.terminate()
-            child.join()
+        _LIVE.difference_update((rx, ack_tx))
+        for c in (rx, tx, ack_rx, ack_tx):
+            c.close()                       # the child sees EOF / EPIPE and exits
+        if child.pid is not None:
+            child.join(timeout=5)
+            if child.is_alive():
+                child.terminate()
+                child.join()
         for m in shared + heads_maps:
             try:
                 m.close()
@@ -201,8 +221,11 @@ def _keep_to_one_cpu() -> None:
 def _serve(f: McapFile, verify_crc: bool, window_messages: int, keep, shared, heads_maps,
            tx, ack_rx) -> None:
     """The child: walks `f`, sends its windows through `tx`, lets go of each window's chunks
-    when `ack_rx` says the reader is done with it."""
+    when `ack_rx` says the reader is done with it. Exits when the reader goes away."""
+    for c in list(_LIVE):           # the reader's ends (and other walks'): see module
+        c.close()
     signal.signal(signal.SIGINT, signal.SIG_IGN)    # Ctrl-C is the reader's to handle
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)   # not an application's handler
     _keep_to_one_cpu()
     f.shared = shared
     sent = collections.deque()      # (segment, chunks) of each window sent, oldest first
@@ -221,32 +244,50 @@ def _serve(f: McapFile, verify_crc: bool, window_messages: int, keep, shared, he
             for c in chunks:
                 _inflate.Inflater.done(c)
     threading.Thread(target=acknowledged, name='mcap-walk-acks', daemon=True).start()
+
+    def send(*parts) -> None:
+        try:
+            for x in parts:
+                if isinstance(x, tuple):
+                    tx.send(x)
+                else:
+                    tx.send_bytes(x)
+        except (BrokenPipeError, ConnectionError):
+            os._exit(0)             # the reader stopped reading
     try:
         for heads, segment, chunks in window_parts(f, verify_crc, window_messages, keep):
             slot = segment.slot if segment is not None else None
             shipped = segment is not None and slot is None
-            at = 0
+            at, data = 0, []
             if slot is not None:
-                at = _heads_at(min(c.offset for c in chunks))
+                at = _heads_place(chunks)
                 _write_heads(heads_maps[slot], heads, at)
+            elif shipped:           # only the window's own chunks, addressed from their start
+                lo = min(c.offset for c in chunks)
+                hi = max(c.offset + c.usize for c in chunks)
+                heads = heads._replace(pos=heads.pos - lo)
+                data = [memoryview(segment.buf)[lo:hi]]
             with lock:
                 sent.append((segment, chunks))
-            tx.send(('window', slot, f.schemas, f.channels,
-                     segment.fill if segment is not None else 0, shipped, len(heads.pos), at))
-            if slot is None:
-                for a in heads:
-                    tx.send_bytes(np.ascontiguousarray(a))
-            if shipped:
-                with memoryview(segment.buf)[:segment.fill] as data:
-                    tx.send_bytes(data)
-        tx.send(('end', f.complete, f.truncated, f.profile))
-    except OSError:
-        os._exit(0)                 # the reader stopped reading
-    except Exception as exc:        # the walk's own error, raised there
-        try:
-            tx.send(('error', exc))
-        except Exception:
-            tx.send(('error', BagError(f'{f.path}: {type(exc).__name__}: {exc}')))
+            used = len(data[0]) if data else segment.fill if segment is not None else 0
+            send(('window', slot, f.schemas, f.channels, f.profile, used, shipped,
+                  len(heads.pos), at),
+                 *([np.ascontiguousarray(a) for a in heads] if slot is None else []), *data)
+            for d in data:
+                d.release()
+        send(('end', f.complete, f.truncated, f.profile))
+    except Exception as exc:        # the walk's own error, raised in the reader
+        send(('error', _portable(exc, f)))
+
+
+def _portable(exc: Exception, f: McapFile) -> Exception:
+    """`exc` if it survives a pickle round trip (some exceptions pickle but do not unpickle),
+    else a BagError that names it."""
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return exc
+    except Exception:
+        return BagError(f'{f.path}: {type(exc).__name__}: {exc}')
 
 
 __all__ = ['available', 'windows']
