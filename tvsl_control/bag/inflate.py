@@ -104,8 +104,9 @@ def _copying(decompress: Callable[[bytes], bytes]) -> Callable[[memoryview, memo
 
 
 class Chunk:
-    """Where one chunk's records are: ``payload`` (its decompressed records, a view of a
-    pool buffer) or, uncompressed, ``data_start`` / ``data_end`` in the file; ``crc_ok``."""
+    """Where one chunk's records are: ``payload`` (its decompressed records, a view of
+    bytes ``offset`` on of its ``segment``) or, uncompressed, ``data_start`` / ``data_end``
+    in the file; ``crc_ok``."""
 
     __slots__ = ('file_pos', 'usize', 'compression', 'data_start', 'data_end', 'payload',
                  'segment', 'offset', 'crc_ok')
