@@ -426,20 +426,28 @@ def test_a_killed_reader_leaves_no_walk_process(bags):
     assert not alive
 
 
-def _daemon_says(q):
+def _says_available(q):
+    import sys
+
     from tvsl_control.bag import walker
+    sys.modules.pop('rclpy', None)      # this test's own process may have loaded it
     q.put(walker.available())
 
 
 def test_the_walk_stays_in_a_daemonic_process():
     """A daemonic process (a Pool worker) may not have children: `available` says no there,
-    so join_bag's default does not fail in one."""
+    so join_bag's default does not fail in one; the same process not daemonic says yes (two
+    CPUs, Linux, one thread: the daemon flag is what decides)."""
     ctx = multiprocessing.get_context('fork')
-    q = ctx.Queue()
-    p = ctx.Process(target=_daemon_says, args=(q,), daemon=True)
-    p.start()
-    assert q.get(timeout=30) is False
-    p.join(timeout=30)
+    said = {}
+    for daemon in (True, False):
+        q = ctx.Queue()
+        p = ctx.Process(target=_says_available, args=(q,), daemon=daemon)
+        p.start()
+        said[daemon] = q.get(timeout=30)
+        p.join(timeout=30)
+    assert said[True] is False
+    assert said[False] is (len(os.sched_getaffinity(0)) >= 2)
 
 
 @pytest.mark.parametrize('segment_chunks', [0.01, 2.5])
