@@ -518,7 +518,8 @@ def test_windows_of_the_smallest_records_in_a_child_process(tmp_path):
     """Messages with empty payloads (31-byte records, the least: the most headers per byte
     of a segment) in zstd chunks, windows of several chunks, several windows to a segment,
     the reader pausing so that the walk runs ahead: every message of every window as
-    in-process (the headers of one window must not land where the next one's go)."""
+    in-process and as mcap's own reader reads the file (the headers of one window must not
+    land where the next one's go)."""
     import time
 
     from mcap.writer import CompressionType, Writer
@@ -542,3 +543,8 @@ def test_windows_of_the_smallest_records_in_a_child_process(tmp_path):
     a, b = read(False), read(True)
     assert len(a) >= 3 and sum(map(len, a)) == 150_000
     assert a == b
+    with open(path, 'rb') as fh:
+        theirs = [(ch.topic, m.log_time, bytes(m.data))
+                  for _, ch, m in make_reader(fh).iter_messages(log_time_order=False)]
+    ours = [(r.topic, r.log_time_ns, r.data) for window in b for r in window]
+    assert ours == theirs

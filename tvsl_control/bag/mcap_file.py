@@ -316,14 +316,14 @@ class McapFile:
         """(the message records of one chunk, positions in arena addresses; its
         `inflate.Chunk`), done here unless the streaming reader still reads it."""
         c = chunk['inflated']
-        keep = self._extra is None
+        still_read = self._extra is None
         try:
             return self._positions(chunk), c
         except BaseException:
-            keep = False
+            still_read = False
             raise
         finally:
-            if not keep and self._inflater is not None:
+            if not still_read and self._inflater is not None:
                 self._inflater.done(c)
 
     def _positions(self, chunk: dict) -> Headers:

@@ -133,7 +133,7 @@ def windows(f: McapFile, verify_crc: bool, window_messages: int,
                         heads = Headers(*(np.frombuffer(rx.recv_bytes(), dt)
                                           for _, dt in _FIELDS))
                     else:
-                        heads = _read_heads(heads_maps[slot], n, at)
+                        heads = _heads_in(heads_maps[slot], n, at)
                     data = rx.recv_bytes() if shipped else None
             except EOFError:
                 child.join(timeout=5)
@@ -177,21 +177,15 @@ def windows(f: McapFile, verify_crc: bool, window_messages: int,
                 pass
 
 
-def _read_heads(m: mmap.mmap, n: int, at: int) -> Headers:
+def _heads_in(m: mmap.mmap, n: int, at: int) -> Headers:
+    """The `Headers` of n messages at byte `at` of headers map `m`, as views of it: read
+    there, or assigned to (``_heads_in(...).pos[:] = ...``) by the walk."""
     cols = {}
     for name in _ORDER:
         dt = np.dtype(dict(_FIELDS)[name])
         cols[name] = np.frombuffer(m, dtype=dt, count=n, offset=at)
         at += n * dt.itemsize
     return Headers(**cols)
-
-
-def _write_heads(m: mmap.mmap, heads: Headers, at: int) -> None:
-    for name in _ORDER:
-        a = getattr(heads, name)
-        dt = np.dtype(dict(_FIELDS)[name])
-        np.frombuffer(m, dtype=dt, count=len(a), offset=at)[:] = a
-        at += len(a) * dt.itemsize
 
 
 def _current_cpu() -> Optional[int]:
@@ -261,7 +255,8 @@ def _serve(f: McapFile, verify_crc: bool, window_messages: int, keep, shared, he
             at, data = 0, []
             if slot is not None:
                 at = _heads_place(chunks)
-                _write_heads(heads_maps[slot], heads, at)
+                for view, a in zip(_heads_in(heads_maps[slot], len(heads.pos), at), heads):
+                    view[:] = a
             elif shipped:           # only the window's own chunks, addressed from their start
                 lo = min(c.offset for c in chunks)
                 hi = max(c.offset + c.usize for c in chunks)
