@@ -96,5 +96,5 @@ def run(samples: int | None = None, workers=None, scheduler=None, duration: floa
 
 
 def plot(result: dict, out_dir):
-    from .. import plots
-    return plots.plot_chattering_study(result, out_dir)
+    from .figures import plot_chattering_study
+    return plot_chattering_study(result, out_dir)

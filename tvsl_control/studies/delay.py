@@ -266,7 +266,7 @@ def plot(result: dict, out_dir):
     eq. (12) (TVSL) or over the law's ideal run (DSMC), diverged runs crossed out."""
     from pathlib import Path
 
-    from ..plots import _save, plt
+    from ..plots import plt, save_figure
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     st, runs = result['settings'], result['series']['runs']
@@ -301,4 +301,4 @@ def plot(result: dict, out_dir):
         ax.set_title(f"{law} ({'vs eq. 12' if law.startswith('tvsl') else 'vs its d = 0, D^ = D run'})",
                      fontsize=9)
     fig.colorbar(im, ax=axes[0].tolist(), label='log10 ITAE ratio', shrink=0.85)
-    return [_save(fig, out / 'delay.png')]
+    return [save_figure(fig, out / 'delay.png')]

@@ -167,5 +167,5 @@ def run(samples: int | None = None, workers=None, scheduler=None, duration: floa
 
 
 def plot(result: dict, out_dir):
-    from .. import plots
-    return plots.plot_fixed_line_study(result, out_dir)
+    from .figures import plot_fixed_line_study
+    return plot_fixed_line_study(result, out_dir)

@@ -158,5 +158,5 @@ def run(samples: int | None = None, workers=None, scheduler=None, duration: floa
 
 
 def plot(result: dict, out_dir):
-    from .. import plots
-    return plots.plot_landscape_study(result, out_dir)
+    from .figures import plot_landscape_study
+    return plot_landscape_study(result, out_dir)

@@ -169,5 +169,5 @@ def run(samples: int | None = None, workers=None, scheduler=None, seed: int = SE
 
 
 def plot(result: dict, out_dir):
-    from .. import plots
-    return plots.plot_robustness_study(result, out_dir)
+    from .figures import plot_robustness_study
+    return plot_robustness_study(result, out_dir)

@@ -227,5 +227,5 @@ def run(samples: int | None = None, workers=None, scheduler=None, band_req: floa
 
 
 def plot(result: dict, out_dir):
-    from .. import plots
-    return plots.plot_sampling_study(result, out_dir)
+    from .figures import plot_sampling_study
+    return plot_sampling_study(result, out_dir)
