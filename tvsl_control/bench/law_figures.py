@@ -241,6 +241,48 @@ def _floor_samples(model, law: str, r, passes: int) -> np.ndarray:
     return np.concatenate(out)
 
 
+def _busy(k: int) -> float:
+    x = 0.0
+    for _ in range(k):
+        x += 1.5
+    return x
+
+
+def fixed_work_samples(median_us: float, samples: int) -> np.ndarray:
+    """Per-call wall times [s] of a call of fixed work (a float loop, nothing allocated, no
+    memory touched) sized to a median of `median_us`: what this machine alone does to the tail
+    of a call that long. Sized in three rounds of 301 calls (the loop's cost per turn is
+    measured, not assumed)."""
+    k = 200
+    for _ in range(3):
+        med = float(np.median(time_calls(lambda: _busy(k), samples=301, warmup=10))) * 1e6
+        k = max(1, round(k * median_us / med))
+    return time_calls(lambda: _busy(k), samples=samples, warmup=0)
+
+
+def _one_state_samples(values, q0, model, view, r, passes: int) -> np.ndarray:
+    """Per-call wall times [s] of the same step on one state of run r again and again (t moving
+    on by T, q and dq those of the run's middle sample): the same branches and arithmetic every
+    call, so what varies is the machine's."""
+    n = model.n
+    locked = q0[n:]
+    k = len(r.t) // 2
+    q, dq = r.q[k], r.dq[k]
+    out = []
+    for _ in range(passes):
+        lw = build_law(values, model=model, q_start=q0[:n])
+        lw.start(0.0, q, dq)
+        it = iter(range(len(r.t)))
+
+        def one():
+            i = next(it)
+            if view is not None:
+                view.lock(locked)
+            lw.step(i * T, q, dq)
+        out.append(time_calls(one, samples=len(r.t), warmup=0))
+    return np.concatenate(out)
+
+
 def _arm_parts(values, q0, model, view, r) -> dict:
     """Medians [us] of single calls on run r's states: tvsl_discrete's step and its parts."""
     import pinocchio as pin
@@ -292,7 +334,7 @@ BEFORE_ARMS = {  # (arm, law): new / old median ratio
         order=11)
 def law_step_arms(ctx) -> Result:
     passes = 2 if ctx.quick else 6
-    rows, parts, prof = [], None, ''
+    rows, parts, prof, tails = [], None, '', []
     for label, spec, joints, q0_, target in SEVEN_JOINT_ARMS:
         for law in LAWS:
             values, q0 = arm_case(spec, joints, q0_, target, law)
@@ -301,6 +343,12 @@ def law_step_arms(ctx) -> Result:
             base = _floor_samples(model, law, r, passes)
             med, p99 = median_p99(ours * 1e6)
             bmed, bp99 = median_p99(base * 1e6)
+            per_pass = ours.reshape(passes, -1)
+            slow_in = (per_pass > np.percentile(ours, 99)).sum(axis=0)
+            tails.append((label, law, int((slow_in >= max(2, (passes + 1) // 2)).sum()), med, p99,
+                          *median_p99(_one_state_samples(values, q0, model, view, r, passes)
+                                      * 1e6),
+                          *median_p99(fixed_work_samples(med, len(ours)) * 1e6)))
             what = (f'{law}, {label} 7 of 9 joints (fingers locked)' if view is not None
                     else f'{law}, {label} (7 joints)')
             floor = 'its Pinocchio calls alone (crba, nonLinearEffects' + (
@@ -321,6 +369,9 @@ def law_step_arms(ctx) -> Result:
                             lw.step(r.t[k], r.q[k], r.dq[k])
                 prof = profile_text(steps, top=12)
     p = parts
+    tail_rows = '\n'.join(f'| {arm} | {law} | {m:.1f} / {q:.1f} us | {rep} | {om:.1f} / {oq:.1f} us '
+                          f'| {fm:.1f} / {fq:.1f} us |'
+                          for arm, law, rep, m, q, om, oq, fm, fq in tails)
     ratios = ', '.join(f'{arm} {law} {x:.2f}' for (arm, law), x in BEFORE_ARMS.items())
     parts_before = ', '.join(f'{k} {a:.1f} -> {b:.1f} us' for k, (a, b) in BEFORE_PARTS.items())
     details = f"""
@@ -353,6 +404,22 @@ n = 7 a numpy call on a 7-vector still costs ~10 times one float operation, so t
 loops that served n = 3 stay the faster path there; no per-n second path was needed. Medians
 new / old, the two packages' laws stepped alternately state by state in one process on the
 same states (load average 10-15 on 2 cores: only ratios mean anything there): {ratios}.
+
+The p99 column and this machine. Where the tail comes from, measured right after each row
+(medians / p99 of single calls): the same step on one state again and again (t moving on by
+T: the same branches and arithmetic every call, `_one_state_samples`), and a float loop sized
+to the step's median that allocates nothing and touches no memory (`fixed_work_samples`):
+
+| arm | law | step, the run's states | states among the slowest 1 % in half the passes or more (two at least) | the same step, one state | float loop, same median |
+|---|---|---|---|---|---|
+{tail_rows}
+
+The step on one state has about the tail of the step on the run's states, and the slowest
+calls are not the same states from one pass to the next (of {len(r.t)} states, the count
+column): the slow calls are not particular states. A call
+of the same length with a small footprint has a shorter tail than one that goes through numpy
+and Pinocchio: what the machine's interruptions cost a call grows with the memory and code it
+touches.
 
 Before and after, the parts of the Panda's tvsl_discrete step (old -> new, medians of single
 calls interleaved in one process under a load average of ~10: {parts_before}).
