@@ -249,10 +249,10 @@ def _busy(k: int) -> float:
 
 
 def fixed_work_samples(median_us: float, samples: int) -> np.ndarray:
-    """Per-call wall times [s] of a call of fixed work (a float loop, nothing allocated, no
-    memory touched) sized to a median of `median_us`: what this machine alone does to the tail
-    of a call that long. Sized in three rounds of 301 calls (the loop's cost per turn is
-    measured, not assumed)."""
+    """Per-call wall times [s] of a call of fixed work -- a loop of Python float additions, no
+    numpy, no Pinocchio: a footprint of a few cache lines -- sized to a median of `median_us`:
+    what this machine does to the tail of a call that long and that small. Sized in three rounds
+    of 301 calls (the loop's cost per turn is measured, not assumed)."""
     k = 200
     for _ in range(3):
         med = float(np.median(time_calls(lambda: _busy(k), samples=301, warmup=10))) * 1e6
@@ -261,9 +261,10 @@ def fixed_work_samples(median_us: float, samples: int) -> np.ndarray:
 
 
 def _one_state_samples(values, q0, model, view, r, passes: int) -> np.ndarray:
-    """Per-call wall times [s] of the same step on one state of run r again and again (t moving
-    on by T, q and dq those of the run's middle sample): the same branches and arithmetic every
-    call, so what varies is the machine's."""
+    """Per-call wall times [s] of the step on one state of run r again and again (t moving on by
+    T, q and dq those of the run's middle sample): the same state every call, so a slow call
+    there is not a particular state (the law's own memory -- its observer's samples, its lines'
+    rotation -- still moves)."""
     n = model.n
     locked = q0[n:]
     k = len(r.t) // 2
@@ -372,6 +373,9 @@ def law_step_arms(ctx) -> Result:
     tail_rows = '\n'.join(f'| {arm} | {law} | {m:.1f} / {q:.1f} us | {rep} | {om:.1f} / {oq:.1f} us '
                           f'| {fm:.1f} / {fq:.1f} us |'
                           for arm, law, rep, m, q, om, oq, fm, fq in tails)
+    one_vs_run = [oq / q for _, _, _, _, q, _, oq, _, _ in tails]
+    loop_vs_run = [fq / q for _, _, _, _, q, _, _, _, fq in tails]
+    repeats = [rep for _, _, rep, *_ in tails]
     ratios = ', '.join(f'{arm} {law} {x:.2f}' for (arm, law), x in BEFORE_ARMS.items())
     parts_before = ', '.join(f'{k} {a:.1f} -> {b:.1f} us' for k, (a, b) in BEFORE_PARTS.items())
     details = f"""
@@ -406,20 +410,24 @@ new / old, the two packages' laws stepped alternately state by state in one proc
 same states (load average 10-15 on 2 cores: only ratios mean anything there): {ratios}.
 
 The p99 column and this machine. Where the tail comes from, measured right after each row
-(medians / p99 of single calls): the same step on one state again and again (t moving on by
-T: the same branches and arithmetic every call, `_one_state_samples`), and a float loop sized
-to the step's median that allocates nothing and touches no memory (`fixed_work_samples`):
+(medians / p99 of single calls): how many states are among the slowest 1 % of calls in half
+the passes or more (two at least; of {len(r.t)} states); the step on one state again and
+again (t moving on by T, `_one_state_samples`); and a loop of Python float additions sized to
+the step's median (no numpy, no Pinocchio: a footprint of a few cache lines,
+`fixed_work_samples`):
 
-| arm | law | step, the run's states | states among the slowest 1 % in half the passes or more (two at least) | the same step, one state | float loop, same median |
+| arm | law | step, the run's states | states among the slowest 1 % in half the passes or more | the step on one state | float loop, same median |
 |---|---|---|---|---|---|
 {tail_rows}
 
-The step on one state has about the tail of the step on the run's states, and the slowest
-calls are not the same states from one pass to the next (of {len(r.t)} states, the count
-column): the slow calls are not particular states. A call
-of the same length with a small footprint has a shorter tail than one that goes through numpy
-and Pinocchio: what the machine's interruptions cost a call grows with the memory and code it
-touches.
+In this run: {min(repeats)}-{max(repeats)} states of {len(r.t)} were among the slowest in half
+the passes; the one-state step's p99 was {min(one_vs_run):.2f}-{max(one_vs_run):.2f} times the
+step's on the run's states (median {float(np.median(one_vs_run)):.2f}); the float loop's
+{min(loop_vs_run):.2f}-{max(loop_vs_run):.2f} times (median
+{float(np.median(loop_vs_run)):.2f}). Few repeating states and a one-state ratio near 1 say
+that the tail is not in the states; a float-loop ratio below 1 says that the machine's
+interruptions cost a call of the same length less when it touches a few cache lines than when
+it goes through numpy and Pinocchio.
 
 Before and after, the parts of the Panda's tvsl_discrete step (old -> new, medians of single
 calls interleaved in one process under a load average of ~10: {parts_before}).
