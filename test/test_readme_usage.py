@@ -40,3 +40,13 @@ def test_every_cli_row_lists_every_option(tool):
     assert options, text
     missing = sorted(o for o in options if o not in row)
     assert not missing, f'{tool}: {missing} not in its README row'
+
+
+def test_every_study_list_in_the_readme_names_every_study():
+    """Each `tvsl_study {...}` the README shows lists the choices of tvsl_study --help."""
+    text = subprocess.run([sys.executable, '-m', TOOLS['tvsl_study'], '--help'],
+                          capture_output=True, text=True, cwd=REPO, timeout=60).stdout
+    choices = re.search(r'\{([a-z,-]+)\}', text).group(1)
+    shown = re.findall(r'tvsl_study \{([a-z,-]+)\}', README)
+    assert len(shown) >= 2, shown
+    assert all(s == choices for s in shown), (choices, shown)
