@@ -192,3 +192,16 @@ def test_boundary_error_bisection_is_brents_root_to_the_last_bits():
         assert abs(eB - ref) <= 4 * np.finfo(float).eps * ref, (v, a, cf, eB, ref)
     with pytest.raises(DesignError, match='no sign change'):
         dz.boundary_error(1.0, 1.0, 1.0)  # c_f above a / (sqrt(e) v): eq. (21), no e^B
+
+
+def test_tvsl_design_model_without_any_limit_says_why_a_is_infinite():
+    """planar_2dof's URDF has no velocity limit: with no --v-max/--a-max the lines start at
+    their final slope (A = inf, an unbounded torque at t = 0), and the tool says so; with
+    --a-max the rates are finite and nothing is said."""
+    cmd = [sys.executable, '-m', 'tvsl_control.cli.tvsl_design', '--model', 'planar_2dof',
+           '--q0', '1,1', '--target', '0,0', '--c-f', '1,2']
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and ' inf ' in out.stdout, out.stdout
+    assert out.stderr.count('A = inf') == 2 and 'give --a-max' in out.stderr, out.stderr
+    out = subprocess.run(cmd + ['--a-max', '4'], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and 'A = inf' not in out.stderr, out.stderr

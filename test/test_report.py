@@ -76,7 +76,8 @@ def test_report_flags_a_broken_constraint(run_bag, tmp_path):
     _, path, _ = run_bag
     out = _report(path, '--v-max', '1.5', '--a-max', '4', '--json', '-')
     assert out.returncode == 0, out.stderr
-    doc = json.loads(out.stdout[out.stdout.index('{'):])
+    doc = json.loads(out.stdout)  # '--json -': stdout is the document alone, the table on stderr
+    assert out.stderr.startswith('motion 1 of 1') and 'ITAE' in out.stderr, out.stderr
     assert doc['joints'][0]['velocity_ok'] is False  # joint 1 rides 2 rad/s
     assert doc['joints'][1]['velocity_ok'] is True
 
@@ -89,6 +90,20 @@ def test_report_of_a_corrupt_bag_is_one_line_and_nonzero(tmp_path, content):
     out = _report(bag)
     assert out.returncode != 0
     assert 'Traceback' not in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_report_names_a_corrupt_file_once(tmp_path):
+    (tmp_path / 'bad.mcap').write_bytes(b'not an mcap file at all')
+    out = _report(tmp_path / 'bad.mcap')
+    assert out.returncode == 2 and out.stderr.count('bad.mcap') == 1, out.stderr
+
+
+def test_c_f_without_limits_is_refused_with_the_rule(run_bag):
+    """--c-f alone would give no design (it needs the limits): refused, not ignored."""
+    _, path, _ = run_bag
+    out = _report(path, '--c-f', '1,2')
+    assert out.returncode == 2 and '--v-max and/or --a-max' in out.stderr, out.stderr
+    assert 'Traceback' not in out.stderr
 
 
 def test_report_of_a_missing_bag(tmp_path):

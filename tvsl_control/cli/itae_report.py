@@ -14,7 +14,9 @@ reports that motion alone. --json holds the single-motion document for one motio
 
 t is measured from each motion's start. Limits for the
 verdicts come from --v-max/--a-max, or from the smc_controller section of --params-file; with
-c_f known the report also gives paper 000's closed-form ITAE (eq. 12) over the same horizon.
+c_f known the report also gives paper 000's closed-form ITAE (eq. 12) over the same horizon
+(--c-f without any limit is refused: the design needs them). With ``--json -`` stdout is the
+JSON document alone and the table goes to stderr.
 
 Outputs: FILE and DIR (with its parents) are created; DIR receives the fixed names of
 ``PLOT_FILES`` only (nothing named after the bag's contents). An existing FILE or plot is not
@@ -77,6 +79,9 @@ def limits_from(args, n: int) -> Limits | None:
     a = args.a_max or a
     cf = args.c_f or cf
     if v is None and a is None:
+        if args.c_f:
+            raise ReportError('--c-f gives the design and eq. (12) only with the limits it is '
+                              'designed under: add --v-max and/or --a-max (or --params-file)')
         return None
     full = lambda x: np.broadcast_to(np.asarray(x if x is not None else [np.inf], float), (n,))
     return Limits(full(v), full(a), None if cf is None else full(cf))
@@ -106,6 +111,12 @@ def _existing_outputs(args) -> list:
     return out
 
 
+def _text_stream(args):
+    """Where the table and the 'wrote' lines go: stderr when the JSON is stdout ('--json -'),
+    so that stdout is the JSON document alone."""
+    return sys.stderr if args.json == '-' else sys.stdout
+
+
 def _write_outputs(args, doc, run, limits, existing) -> None:
     if args.json:
         text = json.dumps(doc, indent=2, default=float)
@@ -127,13 +138,22 @@ def _write_outputs(args, doc, run, limits, existing) -> None:
         for p in plot_series(run.arrays(), run.names, args.plot, limits,
                              prismatic=prismatic_joints(args, run.names),
                              e0=run.motions[0].e0 if one else None, starts=starts):
-            print(f'wrote {p}')
+            print(f'wrote {p}', file=_text_stream(args))
+
+
+def _naming(bag, exc) -> str:
+    """`exc` prefixed with the bag's path, unless its message starts with it already (the
+    reader's errors name the file they are about)."""
+    msg, path = str(exc), os.fspath(bag)
+    names = {path, path.rstrip('/'), os.path.basename(path.rstrip('/'))} - {''}
+    return msg if any(msg.startswith(f'{n}:') for n in names) else f'{path}: {msg}'
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='itae_report', description=__doc__.split('\n')[0])
     ap.add_argument('bag', help='bag directory (metadata.yaml + .mcap) or an .mcap file')
-    ap.add_argument('--json', metavar='FILE', help="write the report as JSON ('-': stdout)")
+    ap.add_argument('--json', metavar='FILE',
+                    help="write the report as JSON ('-': stdout, the table then goes to stderr)")
     ap.add_argument('--plot', metavar='DIR', help='write PNG figures into DIR')
     ap.add_argument('--overwrite', action='store_true',
                     help='replace an existing --json FILE or figures in --plot DIR')
@@ -146,6 +166,9 @@ def main(argv=None) -> int:
     ap.add_argument('--motion', type=int, metavar='N',
                     help='report (and plot) only the N-th motion of the bag (1-based)')
     args = ap.parse_args(argv)
+    if args.c_f and not (args.v_max or args.a_max or args.params_file):
+        ap.error('--c-f gives the design and eq. (12) only with the limits it is designed '
+                 'under: add --v-max and/or --a-max (or --params-file)')
     existing = _existing_outputs(args)
     if existing and not args.overwrite:
         print(f'itae_report: {", ".join(map(str, existing))} already '
@@ -171,9 +194,9 @@ def main(argv=None) -> int:
                 window=args.window), sliding=SLIDING)
             run.motions = motions
     except (ReportError, ValueError, OSError) as exc:     # ScenarioError is a ValueError
-        print(f'itae_report: {args.bag}: {exc}', file=sys.stderr)
+        print(f'itae_report: {_naming(args.bag, exc)}', file=sys.stderr)
         return 2
-    print(format_motions(doc, total))
+    print(format_motions(doc, total), file=_text_stream(args))
     try:
         _write_outputs(args, doc, run, limits, existing)
     except OSError as exc:

@@ -102,6 +102,11 @@ def _motion(ap, args) -> int:
     for nm, d in zip(names, md.lines):
         print(f'{nm:>{w}} {d.e0:>10.4f} {d.A:>10.4f} {d.t_f:>8.4f} {d.itae:>11.4f} '
               f'{d.peak_torque:>9.4g} {d.effort_limit:>8.4g}  {d.branch}')
+    for nm, d in zip(names, md.lines):
+        if math.isinf(d.A):
+            print(f'tvsl_design: note: {nm}: A = inf, no acceleration limit shapes its line: it '
+                  f'starts at its final slope, a step in de at t = 0 that no finite torque makes; '
+                  f'give --a-max', file=sys.stderr)
     if binding is None:
         print('the torque limits do not bind: the lines of section 3')
     else:

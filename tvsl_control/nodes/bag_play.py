@@ -213,7 +213,7 @@ def main(argv=None) -> int:
         log = node.get_logger()
         first, last = bag.time_range(player.topics)
         span = (last - first) * 1e-9
-        log.info(f'playing {bag.path}: {player.count} messages on {len(player.topics)} '
+        log.info(f'playing {args.bag}: {player.count} messages on {len(player.topics)} '
                  f'topics, {span:.3f} s at rate {args.rate:g}'
                  + (f', /clock at {args.clock:g} Hz' if player.clock_pub else ''))
         ready = True
