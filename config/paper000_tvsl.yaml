@@ -1,7 +1,7 @@
 # Paper 000 (Bartoszewicz & Zuk), section 4: planar 2-DOF arm (eq. 24), TVSL law (5).
 # e(0) = [pi, pi/3] rad, q_d = [pi/4, pi/7] rad, so q(0) = q_d + e(0).
 # d(t) = [0.3 cos(10 t), 0.4 cos(5 t)] N m, gamma = diag(0.3, 0.4) N m,
-# v_max = 2 rad/s, a_max = 4 rad/s^2, c_f = [1, 2] 1/s (implied by t_f = c_f / A, NOTES.md).
+# v_max = 2 rad/s, a_max = 4 rad/s^2, c_f = [1, 2] 1/s (implied by the paper's t_f = c_f / A).
 arm_sim:
   ros__parameters:
     model: planar_2dof

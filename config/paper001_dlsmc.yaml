@@ -1,4 +1,4 @@
-# Paper 001 (Majidabad & Shandiz), section 5: SCARA (eq. 48, consistent form, NOTES.md) with the
+# Paper 001 (Majidabad & Shandiz), section 5: SCARA (eq. 48, consistent form: README, "The SCARA model used") with the
 # friction of eq. 49 (viscous 12, Coulomb 0.2: the model's own), d(t) = 0.2 sin(3 t) (eq. 50),
 # estimates D^ = 0.95 D, C^ = 0.8 C, G^ = 0.9 G, F^ = 0.95 F, T = 0.002 s, h = 2, lambda = 3,
 # delta_A = diag(5, 6, 5), delta_D of eq. 51.

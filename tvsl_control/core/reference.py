@@ -1,7 +1,7 @@
 """What the controller tracks: a set-point or a smooth trajectory q_d(t), measured from the motion start.
 
 Paper 000 drives a set-point q_d. Paper 001 tracks time-varying positions but does not print
-them (NOTES.md); the `Sinusoid` here is the documented choice for its section 5 scenarios:
+them; the `Sinusoid` here is the documented choice for its section 5 scenarios:
 q_d,i(t) = offset_i + amplitude_i sin(w_i t + phase_i), smooth with analytic derivatives.
 """
 from __future__ import annotations

@@ -1,13 +1,13 @@
 """mcap_recorder: records topics into a rosbag2-compatible MCAP bag (what `ros2 bag record` does).
 
-    mcap_recorder --ros-args -p output:=run1 -p topics:="[joint_states, clock]"
+    mcap_recorder --ros-args -p output:=run1 -p topics:="[joint_states, /clock]"
 
 Parameters (read-only, set at start):
   output        bag directory to create (default ``bag_<YYYY_MM_DD-HH_MM_SS>``)
   topics        topic names; relative names resolve in the node's namespace (default: what the
                 demo publishes: joint_states, effort_controller/commands,
                 smc_controller/reference, smc_controller/sliding, smc_controller/motion,
-                clock)
+                /clock)
   overwrite     replace an existing bag in `output` (default false: refuse)
   flush_period  the longest time [s] a received message stays in memory before it is in the
                 file (a chunk is closed at least this often; default 1.0)
