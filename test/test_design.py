@@ -205,3 +205,22 @@ def test_tvsl_design_model_without_any_limit_says_why_a_is_infinite():
     assert out.stderr.count('A = inf') == 2 and 'give --a-max' in out.stderr, out.stderr
     out = subprocess.run(cmd + ['--a-max', '4'], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and 'A = inf' not in out.stderr, out.stderr
+
+
+@pytest.mark.parametrize('A, e0, c_f', [(1.1072, 3.0, 1.0), (3.8197, -1.0, 2.0), (0.3, 0.5, 3.0),
+                                        (math.inf, 1.2, 2.0), (50.0, 0.1, 1.0)])
+def test_itae_of_a_joined_motion_is_the_integral_from_the_join(A, e0, c_f):
+    """itae_joined = int_0^H t |e(t + t_s)| dt of the motion on the line (eqs. 7-9), against
+    adaptive quadrature (relative 1e-13 asked; the closed form's own error is ~1e-15), joins
+    before, at and after t_f, finite and infinite horizons; t_s = 0 is eq. (12) itself."""
+    from scipy.integrate import quad
+    t_f = 0.0 if math.isinf(A) else c_f / A
+    for t_s in (1e-9, 0.3 * t_f, 0.99 * t_f, t_f, 1.5 * t_f + 0.1):
+        for H in (0.05, 0.7, 6.0, math.inf):
+            f = lambda t: t * abs(float(dz.error_on_line(t + t_s, A, e0, c_f)[0]))
+            upper = H if math.isfinite(H) else 400.0 + 60.0 / c_f
+            kink = [p for p in (t_f - t_s,) if 0.0 < p < upper]
+            want = quad(f, 0.0, upper, points=kink or None, limit=500, epsabs=0.0,
+                        epsrel=1e-13)[0]
+            assert dz.itae_joined(A, e0, c_f, t_s, H) == pytest.approx(want, rel=1e-9)
+    assert dz.itae_joined(A, e0, c_f, 0.0, 6.0) == dz.itae(A, e0, c_f, 6.0)

@@ -4,11 +4,13 @@ does), then itae_report on the bag: two motion rows, starting where the controll
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import sys
 
 import numpy as np
+import pytest
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
@@ -74,4 +76,11 @@ def test_a_live_new_target_is_a_second_motion_row(ros, tmp_path):
         assert [j['e0'] for j in m['joints']] == list(msg.position)
     # the second motion is judged against its own design: e(0) from where the first one was
     assert doc['motions'][1]['joints'][0]['A'] != doc['motions'][0]['joints'][0]['A']
+    # ... and it is the controller's: the rates it logged at each start (a start while moving
+    # included: core/moving_start.py), to the log's 9 digits
+    logged = [float(x) for x in re.findall(r'design joint\d: e0 = \S+ rad, A = (\S+) 1/s\^2',
+                                            ctl_out)]
+    reported = [j['A'] for m in doc['motions'] for j in m['joints']]
+    assert len(logged) == len(reported) == 4, ctl_out
+    assert reported == pytest.approx(logged, rel=1e-8)
     assert np.isfinite(doc['motions'][1]['joints'][0]['itae_closed_form'])

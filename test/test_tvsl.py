@@ -325,7 +325,7 @@ def test_reset_observer_restarts_the_estimate_not_the_motion():
 
 
 @pytest.mark.parametrize('dq0', [[-0.2, -0.1], [-0.5, -0.3], [-0.9, -0.9]])
-def test_new_target_while_moving_joins_the_designed_motion_through_the_state(dq0):
+def test_new_target_while_moving_joins_the_designed_motion_through_the_state(dq0, tmp_path):
     """A motion started while the arm moves towards its target (0 < -de/e < c_f): the lines
     are those of the section-3 motion that passes through the state (core/moving_start.py), so
     s(0) = 0 exactly, |de| <= v_max and |dde| <= a_max hold from the start, and e decays along
@@ -348,6 +348,17 @@ def test_new_target_while_moving_joins_the_designed_motion_through_the_state(dq0
         # the state is on the virtual motion at t_s: e = e0' exp(-A t_s^2/2), de = -A t_s e
         assert d.e0 * math.exp(-d.A * t_s ** 2 / 2) == pytest.approx(e, rel=1e-12)
         assert -d.A * t_s * e == pytest.approx(de, rel=1e-9)
+    # the report judges the run against that same motion (A, t_f and the ITAE from the join,
+    # not paper 000's from rest at e, which is 4-22 % off here): its eq. (12) is the run's
+    # ITAE within 0.1 % (0.015 % from rest, README; margin for the observer's first steps)
+    from tvsl_control.bag.from_run import write_run_bag
+    from tvsl_control.report import Limits, report, summarize_bag
+    write_run_bag(tmp_path / 'bag', r, ['joint1', 'joint2'])
+    (summary,) = summarize_bag(tmp_path / 'bag')
+    doc = report(summary, Limits(np.full(2, 2.0), np.full(2, 4.0), np.array([1.0, 2.0])))
+    for j, d, t_s in zip(doc['joints'], law.designs, law._shift):
+        assert (j['A'], j['t_f'], j['t_s']) == (d.A, d.t_f, t_s)
+        assert j['itae'] / j['itae_closed_form'] == pytest.approx(1.0, abs=1e-3)
     ts, acc = windowed_acceleration(r.t, r.dq)
     assert np.all(np.max(np.abs(r.dq), axis=0) <= 2.0)
     # from 30 ms on, as for every start (before that the observer has not learnt d(t))

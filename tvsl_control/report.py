@@ -14,6 +14,7 @@ import numpy as np
 
 from .bag.reader import WINDOW_MESSAGES
 from .core import design as dz
+from .core.moving_start import design_through
 from .core.metrics import (ACCELERATION_WINDOW, MetricsAccumulator, MotionMetrics, evaluate,
                            windowed_acceleration)
 from .join import REFERENCE, SLIDING, STATES, MotionStart, ReportError, Rows, join_bag
@@ -96,11 +97,12 @@ class Summary:
     t0: float
     index: int = 0            # the motion's place in the bag (0-based)
     cause: str = 'first'      # why it starts (tvsl_control.join.MotionStart)
+    de0: np.ndarray | None = None  # de(0) [rad/s]: a motion started while moving
 
 
 def summarize(run: Run, window: float = ACCELERATION_WINDOW) -> Summary:
     return Summary(run.names, run.metrics(window), run.q[0] - run.q_d[0], int(run.t.size),
-                   run.t0)
+                   run.t0, de0=run.dq[0] - run.dq_d[0])
 
 
 class _Summaries:
@@ -113,18 +115,20 @@ class _Summaries:
     def start(self, m: MotionStart, names) -> None:
         self._m, self._names = m, tuple(names)
         self._acc = MetricsAccumulator(self.window)
-        self._e0 = None
+        self._e0 = self._de0 = None
 
     def add(self, rows: Rows) -> None:
         if self._e0 is None:
             self._e0 = rows.q[0] - rows.q_d[0]
+            self._de0 = rows.dq[0] - rows.dq_d[0]
         t = rows.stamp_ns * 1e-9 - self._m.start_ns * 1e-9
         self._acc.add(t, rows.q - rows.q_d, rows.dq - rows.dq_d, rows.u)
 
     def end(self) -> None:
         m = self._m
         self.out.append(Summary(self._names, self._acc.result(m.start_ns * 1e-9), self._e0,
-                                self._acc.samples, m.start_ns * 1e-9, m.index, m.cause))
+                                self._acc.samples, m.start_ns * 1e-9, m.index, m.cause,
+                                self._de0))
 
 
 def summarize_bag(path, window: float = ACCELERATION_WINDOW, *, states=STATES,
@@ -173,9 +177,13 @@ def report(run: Run | Summary, limits: Limits | None = None,
                      acceleration_ok=bool(m.max_abs_acceleration[i] <= a * 1.02),
                      monotone=bool(m.largest_rise[i] <= 1e-5))
             if limits.c_f is not None and abs(e0[i]) > 1e-12:
-                d = dz.design_line(e0[i], v, a, float(limits.c_f[i]))
-                j.update(A=d.A, t_f=d.t_f, branch=d.branch,
-                         itae_closed_form=dz.itae(d.A, e0[i], d.c_f, horizon=m.duration))
+                # the controller's design: the section-3 motion through (e(0), de(0)), joined
+                # at its t_s (at rest: paper 000's, t_s = 0; core/moving_start.py)
+                de = 0.0 if summary.de0 is None else float(summary.de0[i])
+                d, t_s = design_through(float(e0[i]), de, v, a, float(limits.c_f[i]))
+                j.update(A=d.A, t_f=d.t_f, branch=d.branch, t_s=t_s,
+                         itae_closed_form=dz.itae_joined(d.A, d.e0, d.c_f, t_s,
+                                                         horizon=m.duration))
         joints.append(j)
     for j, e in zip(joints, e0):
         j['e0'] = float(e)
@@ -228,7 +236,8 @@ _CAUSE = {'first': 'the first answered state', 'motion topic': 'smc_controller/m
 
 def format_motions(doc: dict, total: int | None = None) -> str:
     """`format_table` per motion of `report_motions`' document, each headed by its start,
-    e(0) and, where c_f is known, the design (A, t_f, branch) of each joint; `total`: the
+    e(0) and, where c_f is known, the design (A, t_f, branch; t_s of a start while moving) of
+    each joint; `total`: the
     bag's motion count (default: the document's)."""
     docs = doc['motions'] if 'motions' in doc else [doc]
     out = []
@@ -237,6 +246,7 @@ def format_motions(doc: dict, total: int | None = None) -> str:
                 f'({_CAUSE.get(d["cause"], d["cause"])}), e(0) = '
                 + ', '.join(f'{j["e0"]:.6g}' for j in d['joints']))
         design = [f'{j["name"]}: A = {j["A"]:.6g} 1/s^2, t_f = {j["t_f"]:.6g} s ({j["branch"]})'
+                  + (f', joined at t_s = {j["t_s"]:.6g} s (moving start)' if j.get('t_s') else '')
                   for j in d['joints'] if 'A' in j]
         out.append('\n'.join([head] + (['design ' + '; '.join(design)] if design else [])
                              + [format_table(d)]))

@@ -102,6 +102,49 @@ def itae(A: float, e0: float, c_f: float, horizon: float = math.inf) -> float:
     return phase1 + e0 * (upper - primitive(t_f))
 
 
+def itae_joined(A: float, e0: float, c_f: float, t_s: float,
+                horizon: float = math.inf) -> float:
+    """ITAE (11) of a motion joined at t_s [s] of the motion on the line from e0 (a start while
+    moving, core/moving_start.py), with t counted from the join: int_0^H t |e(t + t_s)| dt, in
+    closed form. t_s = 0 is `itae` itself.
+
+    Parameters
+    ----------
+    A, e0, c_f : float
+        The line's rotation rate [1/s^2], its motion's (virtual) start error [rad] and final
+        slope [1/s], as `itae`.
+    t_s : float
+        Where the motion is joined [s], 0 <= t_s.
+    horizon : float
+        Upper limit of the integral from the join [s].
+    """
+    if t_s == 0.0:
+        return itae(A, e0, c_f, horizon)
+    e0, H = abs(e0), horizon
+    t_f = 0.0 if math.isinf(A) else c_f / A
+    out = 0.0
+    end = min(H, t_f - t_s)
+    if end > 0.0:
+        # phase 1, e0 exp(-A tau^2 / 2) over tau in [t_s, t_s + end]: int (tau - t_s) e dtau
+        a, b = t_s, t_s + end
+        r = math.sqrt(A / 2.0)
+        m1 = e0 / A * (math.exp(-A * a * a / 2.0) - math.exp(-A * b * b / 2.0))
+        # (erfc: erf near 1 would lose the digits of the difference far along the Gaussian)
+        m0 = e0 * math.sqrt(math.pi / (2.0 * A)) * (math.erfc(a * r) - math.erfc(b * r))
+        out += m1 - t_s * m0
+    start = max(0.0, t_f - t_s)
+    if H > start:
+        # phase 2, e0 exp(c_f^2 / 2A - c_f (u + t_s)) for u from the join: int u e du, the
+        # exponents kept together (a small A does not overflow)
+        k = (0.0 if math.isinf(A) else c_f * c_f / (2.0 * A)) - c_f * t_s
+
+        def primitive(u):  # of u exp(k - c_f u)
+            return 0.0 if math.isinf(u) else -math.exp(k - c_f * u) * (u / c_f + 1.0 / c_f**2)
+
+        out += e0 * (primitive(H) - primitive(start))
+    return out
+
+
 def error_on_line(t, A: float, e0: float, c_f: float):
     """e(t), de(t), dde(t) of the motion on the line, eqs. (7)-(10) [rad, rad/s, rad/s^2]."""
     t = np.asarray(t, dtype=float)
