@@ -237,8 +237,7 @@ _CAUSE = {'first': 'the first answered state', 'motion topic': 'smc_controller/m
 def format_motions(doc: dict, total: int | None = None) -> str:
     """`format_table` per motion of `report_motions`' document, each headed by its start,
     e(0) and, where c_f is known, the design (A, t_f, branch; t_s of a start while moving) of
-    each joint; `total`: the
-    bag's motion count (default: the document's)."""
+    each joint; `total`: the bag's motion count (default: the document's)."""
     docs = doc['motions'] if 'motions' in doc else [doc]
     out = []
     for d in docs:
