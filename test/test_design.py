@@ -211,8 +211,9 @@ def test_tvsl_design_model_without_any_limit_says_why_a_is_infinite():
                                         (math.inf, 1.2, 2.0), (50.0, 0.1, 1.0)])
 def test_itae_of_a_joined_motion_is_the_integral_from_the_join(A, e0, c_f):
     """itae_joined = int_0^H t |e(t + t_s)| dt of the motion on the line (eqs. 7-9), against
-    adaptive quadrature (relative 1e-13 asked; the closed form's own error is ~1e-15), joins
-    before, at and after t_f, finite and infinite horizons; t_s = 0 is eq. (12) itself."""
+    adaptive quadrature (relative 1e-13 asked; the two agreed within 7e-11 on this grid when
+    it was written), joins before, at and after t_f, finite and infinite horizons; t_s = 0 is
+    eq. (12) itself."""
     from scipy.integrate import quad
     t_f = 0.0 if math.isinf(A) else c_f / A
     for t_s in (1e-9, 0.3 * t_f, 0.99 * t_f, t_f, 1.5 * t_f + 0.1):
