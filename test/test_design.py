@@ -212,11 +212,11 @@ def test_tvsl_design_model_without_any_limit_says_why_a_is_infinite():
 def test_itae_of_a_joined_motion_is_the_integral_from_the_join(A, e0, c_f):
     """itae_joined = int_0^H t |e(t + t_s)| dt of the motion on the line (eqs. 7-9), against
     adaptive quadrature (relative 1e-13 asked; the two agreed within 7e-11 on this grid when
-    it was written), joins before, at and after t_f, finite and infinite horizons; t_s = 0 is
-    eq. (12) itself."""
+    it was written), joins at 0 (eq. 12 itself, `itae`), before, at and after t_f, finite and
+    infinite horizons."""
     from scipy.integrate import quad
     t_f = 0.0 if math.isinf(A) else c_f / A
-    for t_s in (1e-9, 0.3 * t_f, 0.99 * t_f, t_f, 1.5 * t_f + 0.1):
+    for t_s in (0.0, 1e-9, 0.3 * t_f, 0.99 * t_f, t_f, 1.5 * t_f + 0.1):
         for H in (0.05, 0.7, 6.0, math.inf):
             f = lambda t: t * abs(float(dz.error_on_line(t + t_s, A, e0, c_f)[0]))
             upper = H if math.isfinite(H) else 400.0 + 60.0 / c_f
@@ -224,4 +224,3 @@ def test_itae_of_a_joined_motion_is_the_integral_from_the_join(A, e0, c_f):
             want = quad(f, 0.0, upper, points=kink or None, limit=500, epsabs=0.0,
                         epsrel=1e-13)[0]
             assert dz.itae_joined(A, e0, c_f, t_s, H) == pytest.approx(want, rel=1e-9)
-    assert dz.itae_joined(A, e0, c_f, 0.0, 6.0) == dz.itae(A, e0, c_f, 6.0)

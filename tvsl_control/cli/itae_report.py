@@ -65,6 +65,10 @@ def _scenario(args):
     return load_scenario(args.params_file)
 
 
+C_F_NEEDS_LIMITS = ('--c-f gives the design and eq. (12) only with the limits it is designed '
+                    'under: add --v-max and/or --a-max (or --params-file)')
+
+
 def limits_from(args, n: int) -> Limits | None:
     v = a = cf = None
     if args.params_file:
@@ -80,8 +84,7 @@ def limits_from(args, n: int) -> Limits | None:
     cf = args.c_f or cf
     if v is None and a is None:
         if args.c_f:
-            raise ReportError('--c-f gives the design and eq. (12) only with the limits it is '
-                              'designed under: add --v-max and/or --a-max (or --params-file)')
+            raise ReportError(C_F_NEEDS_LIMITS)  # a --params-file without them
         return None
     full = lambda x: np.broadcast_to(np.asarray(x if x is not None else [np.inf], float), (n,))
     return Limits(full(v), full(a), None if cf is None else full(cf))
@@ -167,8 +170,7 @@ def main(argv=None) -> int:
                     help='report (and plot) only the N-th motion of the bag (1-based)')
     args = ap.parse_args(argv)
     if args.c_f and not (args.v_max or args.a_max or args.params_file):
-        ap.error('--c-f gives the design and eq. (12) only with the limits it is designed '
-                 'under: add --v-max and/or --a-max (or --params-file)')
+        ap.error(C_F_NEEDS_LIMITS)  # before the bag is read
     existing = _existing_outputs(args)
     if existing and not args.overwrite:
         print(f'itae_report: {", ".join(map(str, existing))} already '

@@ -82,31 +82,14 @@ def itae(A: float, e0: float, c_f: float, horizon: float = math.inf) -> float:
     horizon : float
         Upper limit of the integral (11) [s].
     """
-    e0 = abs(e0)
-    if math.isinf(A):
-        # e = e0 exp(-c_f t): int_0^H t e0 exp(-c_f t) dt
-        H = horizon
-        tail = 0.0 if math.isinf(H) else math.exp(-c_f * H) * (H / c_f + 1.0 / c_f**2)
-        return e0 * (1.0 / c_f**2 - tail)
-    t_f = c_f / A
-    H = horizon
-    if H <= t_f:
-        return e0 / A * (1.0 - math.exp(-A * H * H / 2.0))
-    phase1 = e0 / A * (1.0 - math.exp(-A * t_f * t_f / 2.0))
-    # phase 2: e0 exp(c_f^2 / 2A - c_f t), integrated in closed form (exponents kept together
-    # so that a small A does not overflow)
-    def primitive(t):  # of t exp(c_f^2 / 2A - c_f t)
-        return -math.exp(c_f * c_f / (2.0 * A) - c_f * t) * (t / c_f + 1.0 / c_f**2)
-
-    upper = 0.0 if math.isinf(H) else primitive(H)
-    return phase1 + e0 * (upper - primitive(t_f))
+    return itae_joined(A, e0, c_f, 0.0, horizon)
 
 
 def itae_joined(A: float, e0: float, c_f: float, t_s: float,
                 horizon: float = math.inf) -> float:
     """ITAE (11) of a motion joined at t_s [s] of the motion on the line from e0 (a start while
     moving, core/moving_start.py), with t counted from the join: int_0^H t |e(t + t_s)| dt, in
-    closed form. t_s = 0 is `itae` itself.
+    closed form (t_s = 0: eq. 12, `itae`).
 
     Parameters
     ----------
@@ -118,8 +101,6 @@ def itae_joined(A: float, e0: float, c_f: float, t_s: float,
     horizon : float
         Upper limit of the integral from the join [s].
     """
-    if t_s == 0.0:
-        return itae(A, e0, c_f, horizon)
     e0, H = abs(e0), horizon
     t_f = 0.0 if math.isinf(A) else c_f / A
     out = 0.0
