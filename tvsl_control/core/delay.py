@@ -81,6 +81,73 @@ class InFlight:
             self._q.append(u)
 
 
+class HoldLength:
+    """How many periods the plant holds each command of a law, as the law can tell it.
+
+    A loaded host holds a command for several periods: the controller answers late, so its next
+    command misses the plant's period (a stale step), or it answers only the newest of several
+    states. A law that steers the next sample onto its line (the discrete TVSL) asks for an
+    acceleration sized for one period; held L periods it corrects L times as much, and a fast
+    steering (s -> rho s per period, rho = 0.5) then overshoots for L > 2 / (1 - rho) = 4 and
+    diverges when that repeats (the loaded-host traces of core/timing_trace.py). The law sees
+    two things: the stamps of the states it answers (a gap of G periods: its commands cannot
+    change faster than every G periods) and ``applied`` (joint_states.effort, the torque held
+    over the step that ended at the state): unchanged from its previous state, the plant has
+    held one command across both. ``update`` takes them per answered state and returns L >= 1
+    (periods): the longest hold seen lately, forgotten towards 1 with `forget` per period.
+    A loop that holds every command one period keeps L = 1 exactly.
+
+    Parameters
+    ----------
+    sample_time : float
+        T [s].
+    forget : float
+        Per period, the excess L - 1 is multiplied by this (0.9: a 50-period hold is
+        forgotten to 2 in 37 periods). Chosen on paper 000's example, T = 1 ms, under the
+        recorded loaded-host traces: 0.8 lets the ITAE of one reach +14 %, 0.7 diverges; 0.98
+        steers so slowly after a long hold that it costs +6 to +12 %.
+    """
+
+    __slots__ = ('T', 'forget', 'value', '_t', '_applied', '_run')
+
+    def __init__(self, sample_time: float, forget: float = 0.9):
+        self.T = float(sample_time)
+        self.forget = float(forget)
+        self.value = 1.0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last state (a gap the caller handles: after a state timeout); L stays."""
+        self._t = None
+        self._applied = None
+        self._run = 0.0
+
+    def update(self, t: float, applied) -> float:
+        """The state of time t [s] answered, `applied` the torque held over the step that
+        ended there (a list; None: not known, not this law's); returns L [periods]."""
+        prev_t, self._t = self._t, t
+        if prev_t is None:
+            self._applied = applied
+            return self.value
+        gap = (t - prev_t) / self.T
+        if not gap > 0.0 or gap != gap:  # a clock that jumped back: no measure
+            self._applied = None
+            return self.value
+        gap = max(round(gap), 1)
+        if applied is not None and applied == self._applied:
+            self._run += gap   # one command held across both states
+        else:
+            self._run = gap    # what was held changed within the gap (at most gap ago)
+        self._applied = applied
+        v = self.value
+        if v != 1.0:
+            v = 1.0 + (v - 1.0) * self.forget ** gap
+        if self._run > v:
+            v = float(self._run)
+        self.value = v
+        return v
+
+
 class Predictor:
     """x(t_k) -> x(t_k + d T) on a nominal model, the in-flight commands held period by period.
 

@@ -8,7 +8,8 @@ With ``command_delay`` d the answer u_k is held over [t_k+d, t_k+d+1] instead (a
 d may also be one delay per answer (an array): answer j then takes effect at step j + d_j
 (arm_sim's schedule, core/command_timing.py: an answer that would take effect before an older
 one still in flight takes its place, the newest wins), and a step at which none is new holds
-the last one.
+the last one. ``command_timing`` (core/timing_trace.py) says per step which answer is held and
+which states the controller answers at all: stale runs, a drifting delay, bursts, stalls, drops.
 The law is told, as arm_sim's ``joint_states.effort`` tells the controller, the torque held over
 the step that ended at each state.
 """
@@ -51,7 +52,7 @@ class SimResult:
 
 def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
              disturbance: Disturbance | None = None, substeps: int | None = None,
-             effort_limits=None, command_delay=0) -> SimResult:
+             effort_limits=None, command_delay=0, command_timing=None) -> SimResult:
     """Run `law` against `plant` from (q0, dq0) for `duration` seconds.
 
     Parameters
@@ -75,6 +76,10 @@ def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
     command_delay : int or array_like of int
         d [periods]: answer k is held over [t_k+d, t_k+d+1]; or one delay per answer (length N).
         `u` records the torque held over each step (zeros while braked).
+    command_timing : TimingTrace, optional
+        Instead of `command_delay`: the answer held over each step and the states answered
+        (core/timing_trace.py; fitted to N steps). A state the controller does not answer is
+        not shown to the law; its row of s, c, gain, q_d, dq_d repeats the last answer's.
     """
     T = float(sample_time)
     N = int(round(duration / T)) + 1
@@ -95,7 +100,10 @@ def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
     if np.any(delays < 0):
         raise ValueError(f'command_delay must be >= 0, got {int(delays.min())}')
     law.start(0.0, q, dq)
-    if not delays.any():  # the ideal loop: answer k held over [t_k, t_k+1]
+    if command_timing is not None:
+        _traced(plant, law, data, advance, command_timing.fit(N), T, N, q, dq, disturbance,
+                substeps, lim, out, sat)
+    elif not delays.any():  # the ideal loop: answer k held over [t_k, t_k+1]
         applied = None
         for k in range(N):
             t = k * T
@@ -130,3 +138,29 @@ def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
     ddq[:-1] = np.diff(out['dq'], axis=0) / T
     ddq[-1] = ddq[-2] if N > 1 else 0.0
     return SimResult(t=np.arange(N) * T, ddq=ddq, saturated=sat, **out)
+
+
+def _traced(plant, law, data, advance, trace, T, N, q, dq, disturbance, substeps, lim, out, sat):
+    """simulate's loop under a timing trace: answer j is held from the step the trace says."""
+    n = plant.n
+    answers = {}
+    held, o = None, None
+    applied = np.zeros(n)
+    lag, answered = trace.lag.tolist(), trace.answered.tolist()
+    Q, DQ, U, S, C, GAIN, QD, DQD = (out[k] for k in ('q', 'dq', 'u', 's', 'c', 'gain', 'q_d',
+                                                       'dq_d'))
+    for k in range(N):
+        t = k * T
+        if answered[k] or o is None:
+            o = law.step(t, q, dq, applied)
+            answers[k] = o.u
+        Q[k], DQ[k] = q, dq
+        S[k], C[k], GAIN[k] = o.s, o.c, o.gain
+        QD[k], DQD[k], sat[k] = o.q_d, o.dq_d, o.saturated
+        if lag[k] >= 0:
+            held = answers[k - lag[k]]
+        applied = np.zeros(n) if held is None else (held if lim is None else
+                                                    np.clip(held, -lim, lim))
+        U[k] = applied
+        if k + 1 < N and held is not None:
+            q, dq = advance(data, q, dq, applied, t, T, disturbance, substeps, None)

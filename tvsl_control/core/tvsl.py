@@ -67,7 +67,7 @@ import math
 
 import numpy as np
 
-from .delay import InFlight, Predictor, check_delay
+from .delay import HoldLength, InFlight, Predictor, check_delay
 from .design import DesignError, LineDesign
 from .moving_start import design_through
 from .inertia_estimate import InertiaScale
@@ -230,6 +230,8 @@ class TvslLaw:
             # the model the law steers with and its observer measures against (delay.py)
             self._predictor = Predictor(model, self.data, self.T, substeps=0)
             self._holding = None  # what this law's record says is held over the current step
+            # how many periods the plant holds each command (delay.py): the steering's horizon
+            self.hold = HoldLength(self.T)
         # D^' = g D^ with g estimated online (inertia_estimate.py); None: D^ as it is
         self.inertia = InertiaScale(self.T) if self.discrete and inertia_estimate else None
         self._last_state = None   # (q, dq) of the previous step, as lists: a standstill test
@@ -298,6 +300,7 @@ class TvslLaw:
             self.observer.copy_from(old.observer)
             if old.delay == self.delay:
                 self.in_flight, self._holding = old.in_flight, old._holding
+            self.hold = old.hold
             self._carry_inertia(old)
 
     def continue_loop(self, old, shift: float) -> None:
@@ -309,6 +312,7 @@ class TvslLaw:
         self.observer.copy_from(old.observer, shift)
         if old.delay == self.delay:
             self.in_flight, self._holding = old.in_flight, old._holding
+            self.hold = old.hold
         self._carry_inertia(old)
 
     def _carry_inertia(self, old) -> None:
@@ -355,6 +359,7 @@ class TvslLaw:
             self.in_flight.clear()
             self._holding = None
             self._last_state = None
+            self.hold.reset()
             if self.inertia is not None:
                 self.inertia.reset()
 
@@ -421,8 +426,10 @@ class TvslLaw:
         D, n_hat = self._dynamics(q, dq)
         if applied is not None and self._holding is not None:
             held = np.asarray(applied, dtype=float)
+            L = self.hold.update(t, held.tolist())
         else:  # nothing of ours held (braked, after a gap): the observer skips the step
             held = self._holding
+            L = self.hold.update(t, None)
         still = last is not None and last[0] == ql and last[1] == dql
         if still and held is not None and not any(held.tolist()):
             # not a bit of motion under a torque reported as 0: the brakes held the arm (a first
@@ -454,9 +461,13 @@ class TvslLaw:
         tau = float(t + self.delay * T - self.t0)
         q_d, dq_d, _ = self.reference(tau)  # a set-point: the same at tau + T
         cl = self._slope_lists(tau, rates=False)[0]
-        c1l = self._slope_lists(tau + T, rates=False)[0]
         c = self._c_final if cl is self._c_final_l else np.array(cl)
         rho = self._rho
+        if L != 1.0:
+            # held L periods (delay.HoldLength): steer onto the line over those L periods,
+            # s(k+L) = rho^L s(k), so a command held as long as the last ones does not overshoot
+            T, rho = L * T, rho ** L
+        c1l = self._slope_lists(tau + T, rates=False)[0]
         if self.delay:  # the predicted state's
             ql, dql = q.tolist(), dq.tolist()
         # s = (dq - dq_d) + c (q - q_d);

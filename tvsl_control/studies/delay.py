@@ -27,6 +27,7 @@ import numpy as np
 from ..core import design as dz
 from ..core.metrics import ACCELERATION_WINDOW, itae, largest_rise, windowed_acceleration
 from ..core.params import build_law, build_plant
+from ..core import timing_trace as tt
 from ..core.sim import simulate
 from .common import STEADY_STATE_FROM, rms, scenario
 from .runner import run_many, sample_seeds
@@ -72,19 +73,42 @@ def delays_with_jitter(n_steps: int, delay: int, share: float, seed: int) -> np.
     return np.maximum(delay + np.where(off, sign, 0), 0)
 
 
+def timing_of(spec, n_steps: int, sample_time: float):
+    """A TimingTrace from a `TRACES` spec: a recorded trace's name, or (generator, kwargs) of
+    core/timing_trace.py ('stall' lengths given in seconds as ``seconds``)."""
+    if isinstance(spec, tt.TimingTrace):
+        return spec
+    if isinstance(spec, str):
+        return tt.load_trace(spec)
+    kind, kw = spec
+    kw = dict(kw)
+    if 'seconds' in kw:
+        kw['length'] = int(round(kw.pop('seconds') / sample_time))
+    for key in ('at', 'every'):  # fractions of the run
+        if isinstance(kw.get(key), float):
+            kw[key] = int(kw[key] * n_steps)
+    return getattr(tt, kind)(n_steps, **kw)
+
+
 def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
             jitter: float = 0.0, seed: int = 0, duration: float | None = None,
-            arm: str | None = None, disturbance: bool = True, gains: str | None = None) -> dict:
+            arm: str | None = None, disturbance: bool = True, gains: str | None = None,
+            sample_time: float | None = None, trace=None, timing=None) -> dict:
     """One closed loop; the figures of the module docstring (no series: small and picklable).
 
     `arm`: a scenario name (core/scenario.py SCENARIOS) run instead of the law's own, e.g.
     `URDF_ARM` for a TVSL law (the row carries it as ``arm``); `disturbance` False: the
     scenario's d(t) switched off (what the disturbance costs, beside the same run with it);
     `gains` 'fixed': the controller runs `FIXED_GAINS` (no inertia estimate) instead of its
-    defaults.
+    defaults. `sample_time` [s]: T of both nodes (None: the scenario's). `trace` / `timing`: the
+    plant follows a timing trace (a `timing_of` spec / a TimingTrace) instead of `delay`, which
+    the controller still declares; the row then carries the trace's name and stale share.
     """
     name = SCENARIO[law] if arm is None else arm
-    base = scenario(name, plant=None if disturbance else {'disturbance.amplitude': [0.0]})
+    plant = {} if disturbance else {'disturbance.amplitude': [0.0]}
+    if sample_time is not None:
+        plant['sample_time'] = float(sample_time)
+    base = scenario(name, plant=plant)
     dur = DURATION[name] if duration is None else float(duration)
     scale = float(base.controller.get('model_scale.inertia', 1.0)) * float(kappa)
     if gains not in (None, 'fixed'):
@@ -97,16 +121,21 @@ def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
     T = setup.sample_time
     N = int(round(dur / T)) + 1
     plant_delay = delays_with_jitter(N, delay, jitter, seed) if jitter else delay
+    spec = timing if timing is not None else trace
+    traced = None if spec is None else timing_of(spec, N, T).fit(N)
     out = {'law': law, 'delay': int(delay), 'kappa': float(kappa),
            'declared': int(delay if declared is None else declared), 'jitter': float(jitter),
-           'arm': name, 'disturbance': bool(disturbance), 'gains': gains}
+           'arm': name, 'disturbance': bool(disturbance), 'gains': gains, 'sample_time': T,
+           'trace': None if traced is None else traced.name,
+           'stale_share': None if traced is None else traced.stale_share()}
     try:
         law_obj = build_law(sc.controller, q_start=setup.q0)
         with np.errstate(all='ignore'):
             r = simulate(setup.model, law_obj, sample_time=T, duration=dur, q0=setup.q0,
                          dq0=setup.dq0, disturbance=setup.disturbance,
                          substeps=int(sc.plant.get('substeps', 4)),
-                         effort_limits=setup.effort_limits, command_delay=plant_delay)
+                         effort_limits=setup.effort_limits, command_delay=plant_delay,
+                         command_timing=traced)
         ok = bool(np.all(np.isfinite(r.q)) and np.all(np.isfinite(r.dq)))
     except (ValueError, ArithmeticError, np.linalg.LinAlgError, RuntimeError):
         ok = False
@@ -128,6 +157,7 @@ def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
         out['velocity_ratio'] = np.max(np.abs(de), axis=0) / v_max
         out['acceleration_ratio'] = out['max_abs_acceleration'] / a_max
         out['largest_rise'] = largest_rise(e[late])
+        out['final_error_ratio'] = np.abs(e[-1]) / np.maximum(np.abs(e[0]), 1e-12)
     else:
         steady = r.t >= STEADY_STATE_FROM - 1e-12
         out['rms_error_steady'] = rms(e[steady])

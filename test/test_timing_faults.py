@@ -1,0 +1,157 @@
+"""Timing faults of a loaded host (issue 24): the discrete TVSL degrades, never diverges.
+
+The traces (core/timing_trace.py) say per step which answer the plant holds and which states
+the controller answers: three recorded on this machine in real time at 1 kHz beside two busy
+loops (tvsl_control/data/timing), and synthetic ones (stale runs of 5-50 steps, a delay jumping
+among 1-4 periods, bursts, a 50 ms controller stall, dropped answers). Paper 000's example with
+its d(t), the law's defaults (inertia estimate on), the controller declaring command_delay 1.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from tvsl_control.bag.timing_trace import trace_from_bag
+from tvsl_control.bag.writer import BagWriter
+from tvsl_control.core import timing_trace as tt
+from tvsl_control.core.delay import HoldLength
+from tvsl_control.core.sim import simulate
+from tvsl_control.studies import delay as study
+from tvsl_control.wire import float64_multi_array, joint_state
+
+
+def _synthetic(N, T):
+    """(trace, ITAE target or None) per synthetic fault; the 2 % target where <= 5 % stale."""
+    stall = int(round(0.05 / T))  # 50 ms
+    return [(tt.stale_runs(N, 1, 3, (5, 50), 1), 0.02),
+            (tt.stale_runs(N, 1, 40, (5, 50), 2), None),
+            (tt.jumping_delay(N, (1, 2, 3, 4), seed=3), 0.02),
+            (tt.bursts(N, 1, seed=4), None),
+            (tt.stall(N, 1, at=N // 10, length=stall), 0.02),
+            (tt.stall(N, 1, at=N // 12, length=stall, every=N // 6), None),
+            (tt.drops(N, 1, 0.04, 5), 0.02),
+            (tt.drops(N, 1, 0.5, 6), None)]
+
+
+def _ideal(T):
+    return study.run_one('tvsl_discrete', 1, 1.0, sample_time=T)
+
+
+def _check(row, ideal, itae_target):
+    """No divergence, torque within twice the undisturbed-timing run's peak, the arm at its
+    target (|e| at the end within 1 % of |e(0)|), and the ITAE target where there is one."""
+    assert not row['diverged'], row['trace']
+    assert np.all(row['max_abs_torque'] <= 2.0 * ideal['max_abs_torque']), row
+    assert np.all(row['final_error_ratio'] <= 0.01), row
+    if itae_target is not None:
+        assert np.all(np.abs(row['itae_ratio'] - 1.0) <= itae_target), row
+
+
+@pytest.mark.parametrize('name', tt.recorded_traces())
+def test_recorded_loaded_host_traces(name):
+    """Each recorded trace at its own T (1 ms): converges, ITAE within 10 % of eq. (12)."""
+    trace = tt.load_trace(name)
+    assert trace.sample_time == pytest.approx(1e-3)
+    assert trace.stale_share() > 0.5  # what makes them loaded-host traces
+    row = study.run_one('tvsl_discrete', 1, 1.0, sample_time=trace.sample_time, trace=name)
+    _check(row, _ideal(trace.sample_time), 0.10)
+
+
+@pytest.mark.parametrize('T', [1e-3, 2e-3])
+@pytest.mark.parametrize('which', range(8))
+def test_synthetic_timing_faults(T, which):
+    N = int(round(study.DURATION['paper000'] / T)) + 1
+    trace, target = _synthetic(N, T)[which]
+    if target is not None:
+        assert trace.stale_share() <= 0.05 + 1e-9, trace.name
+    row = study.run_one('tvsl_discrete', 1, 1.0, sample_time=T, timing=trace)
+    _check(row, _ideal(T), target)
+
+
+def test_trace_of_per_answer_delays_is_command_delay_bit_for_bit():
+    """simulate(command_timing=from_delays(d)) is simulate(command_delay=d): the trace replays
+    arm_sim's schedule (late answers merged, the newest wins), not an approximation of it."""
+    from tvsl_control.core.params import build_law, build_plant
+    from tvsl_control.studies.common import scenario
+    sc = scenario('paper000', controller={'law': 'tvsl_discrete', 'command_delay': 1})
+    setup = build_plant(sc.plant)
+    d = np.random.default_rng(7).integers(0, 4, 501)
+    runs = []
+    for kw in ({'command_delay': d}, {'command_timing': tt.from_delays(d)}):
+        law = build_law(sc.controller, q_start=setup.q0)
+        runs.append(simulate(setup.model, law, sample_time=setup.sample_time, duration=1.0,
+                             q0=setup.q0, disturbance=setup.disturbance, **kw))
+    np.testing.assert_array_equal(runs[0].q, runs[1].q)
+    np.testing.assert_array_equal(runs[0].u, runs[1].u)
+
+
+def test_a_trace_no_plant_could_produce_is_refused():
+    with pytest.raises(tt.TraceError, match='before its state'):
+        tt.TimingTrace([0, 2, -1], [True, True, True])
+    with pytest.raises(tt.TraceError, match='did not answer'):
+        tt.TimingTrace([0, 1, -1], [False, True, True])
+    with pytest.raises(tt.TraceError, match='keep holding'):
+        tt.TimingTrace([0, -2], [True, True])
+
+
+def test_fit_repeats_a_short_trace_into_a_valid_one():
+    trace = tt.load_trace('loaded_1khz_a')
+    long = trace.fit(3 * len(trace) + 5)
+    assert len(long) == 3 * len(trace) + 5
+    assert long.stale_share() == pytest.approx(trace.stale_share(), abs=0.02)
+    np.testing.assert_array_equal(long.lag[:len(trace)], trace.lag)
+
+
+def test_hold_length_reads_merges_and_gaps():
+    """L = 1 for a command held one period each; a gap of G periods between answered states or
+    an unchanged `applied` across states is a hold of that many periods, forgotten after."""
+    h = HoldLength(1e-3)
+    for k in range(5):
+        assert h.update(k * 1e-3, [float(k)]) == 1.0
+    assert h.update(11e-3, [5.0]) == 7.0          # a gap of 7 periods
+    for k in range(12, 22):                        # the same torque held 10 periods more
+        L = h.update(k * 1e-3, [5.0])
+    assert L == 17.0
+    for k in range(22, 80):
+        L = h.update(k * 1e-3, [float(k)])
+    assert 1.0 < L < 1.1                           # forgotten at 0.9 per period
+    h2 = HoldLength(1e-3)
+    for k in range(5):
+        h2.update(k * 1e-3, None)                  # the law's own record: gaps only
+    assert h2.value == 1.0
+
+
+def _write_bag(path, trace, answers, names):
+    """A bag as the recorder writes it for a run that followed `trace` (module docstring of
+    bag/timing_trace.py): the torque held over step k in state k+1's effort."""
+    held = trace.held()
+    zero = np.zeros(len(names))
+    with BagWriter(path) as bag:
+        for topic, type_name in (('/joint_states', 'sensor_msgs/msg/JointState'),
+                                 ('/effort_controller/commands', 'std_msgs/msg/Float64MultiArray'),
+                                 ('/smc_controller/reference', 'sensor_msgs/msg/JointState')):
+            bag.add_topic(topic, type_name)
+        for k in range(len(trace)):
+            stamp = k * 1_000_000
+            effort = zero if k == 0 or held[k - 1] < 0 else answers[held[k - 1]]
+            bag.write('/joint_states', joint_state.encode(stamp, names, zero, zero, effort),
+                      stamp + 1)
+            if trace.answered[k]:
+                bag.write('/smc_controller/reference',
+                          joint_state.encode(stamp, names, zero, zero), stamp + 2)
+                bag.write('/effort_controller/commands',
+                          float64_multi_array.encode(answers[k]), stamp + 3)
+
+
+def test_trace_from_bag_round_trip(tmp_path):
+    """A bag written for a known trace gives that trace back (the last step's lag is not in a
+    bag: no state after it carries its torque)."""
+    N = 400
+    trace = tt.bursts(N, 2, (2, 5), 0.4, seed=9)
+    rng = np.random.default_rng(3)
+    answers = {k: rng.normal(size=2) for k in range(N)}
+    _write_bag(tmp_path / 'bag', trace, answers, ['j1', 'j2'])
+    got = trace_from_bag(tmp_path / 'bag', 1e-3)
+    np.testing.assert_array_equal(got.answered, trace.answered)
+    np.testing.assert_array_equal(got.lag[:-1], trace.lag[:-1])
+    assert math.isclose(got.sample_time, 1e-3)
