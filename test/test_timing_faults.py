@@ -6,13 +6,16 @@ loops (tvsl_control/data/timing), and synthetic ones (stale runs of 5-50 steps, 
 among 1-4 periods, bursts, a 50 ms controller stall, dropped answers). Paper 000's example with
 its d(t), the law's defaults (inertia estimate on), the controller declaring command_delay 1.
 """
+import functools
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tvsl_control.bag.timing_trace import trace_from_bag
 from tvsl_control.bag.writer import BagWriter
+from tvsl_control.cli import readme_tables
 from tvsl_control.core import timing_trace as tt
 from tvsl_control.core.delay import HoldLength
 from tvsl_control.core.sim import simulate
@@ -20,52 +23,42 @@ from tvsl_control.studies import delay as study
 from tvsl_control.wire import float64_multi_array, joint_state
 
 
-def _synthetic(N, T):
-    """(trace, ITAE target or None) per synthetic fault; the 2 % target where <= 5 % stale."""
-    stall = int(round(0.05 / T))  # 50 ms
-    return [(tt.stale_runs(N, 1, 3, (5, 50), 1), 0.02),
-            (tt.stale_runs(N, 1, 40, (5, 50), 2), None),
-            (tt.jumping_delay(N, (1, 2, 3, 4), seed=3), 0.02),
-            (tt.bursts(N, 1, seed=4), None),
-            (tt.stall(N, 1, at=N // 10, length=stall), 0.02),
-            (tt.stall(N, 1, at=N // 12, length=stall, every=N // 6), None),
-            (tt.drops(N, 1, 0.04, 5), 0.02),
-            (tt.drops(N, 1, 0.5, 6), None)]
+TASKS = study.timing_tasks()
+README = Path(__file__).resolve().parents[1] / 'README.md'
 
 
-def _ideal(T):
-    return study.run_one('tvsl_discrete', 1, 1.0, sample_time=T)
+@functools.lru_cache(maxsize=None)
+def _reference(T):
+    return study.timing_reference(T)
 
 
-def _check(row, ideal, itae_target):
-    """No divergence, torque within twice the undisturbed-timing run's peak, the arm at its
-    target (|e| at the end within 1 % of |e(0)|), and the ITAE target where there is one."""
-    assert not row['diverged'], row['trace']
-    assert np.all(row['max_abs_torque'] <= 2.0 * ideal['max_abs_torque']), row
-    assert np.all(row['final_error_ratio'] <= 0.01), row
-    if itae_target is not None:
-        assert np.all(np.abs(row['itae_ratio'] - 1.0) <= itae_target), row
+def _label(task):
+    spec = task['trace']
+    name = spec if isinstance(spec, str) else f"{spec[0]}-{spec[1].get('seed', '')}"
+    return f"{name}-{task['sample_time'] * 1e3:g}ms" + ('-fixed' if task.get('gains') else '')
 
 
-@pytest.mark.parametrize('name', tt.recorded_traces())
-def test_recorded_loaded_host_traces(name):
-    """Each recorded trace at its own T (1 ms): converges, ITAE within 10 % of eq. (12)."""
-    trace = tt.load_trace(name)
-    assert trace.sample_time == pytest.approx(1e-3)
-    assert trace.stale_share() > 0.5  # what makes them loaded-host traces
-    row = study.run_one('tvsl_discrete', 1, 1.0, sample_time=trace.sample_time, trace=name)
-    _check(row, _ideal(trace.sample_time), 0.10)
-
-
-@pytest.mark.parametrize('T', [1e-3, 2e-3])
-@pytest.mark.parametrize('which', range(8))
-def test_synthetic_timing_faults(T, which):
-    N = int(round(study.DURATION['paper000'] / T)) + 1
-    trace, target = _synthetic(N, T)[which]
-    if target is not None:
-        assert trace.stale_share() <= 0.05 + 1e-9, trace.name
-    row = study.run_one('tvsl_discrete', 1, 1.0, sample_time=T, timing=trace)
-    _check(row, _ideal(T), target)
+@pytest.mark.parametrize('task', TASKS, ids=[_label(t) for t in TASKS])
+def test_timing_fault_rows(task):
+    """Each timing row (studies/delay.py timing_tasks): no divergence, torque within twice the
+    regular loop's peak, |e| at the end within 1 % of |e(0)|; ITAE within 10 % of eq. (12) under
+    a recorded trace, within 2 % where at most 5 % of the steps are stale; and the README's row
+    is this run's (the delay-timing section is held here, readme_tables.HELD_ELSEWHERE)."""
+    row = study.run_one(**task)
+    ref = _reference(task['sample_time'])
+    name, bound = study.timing_target_of(task, row)
+    if isinstance(task['trace'], str):
+        trace = tt.load_trace(task['trace'])
+        assert trace.sample_time == pytest.approx(task['sample_time'])
+        assert trace.stale_share() > 0.5  # what makes them loaded-host traces
+        assert name == 'loaded'
+    assert not row['diverged']
+    assert np.all(row['max_abs_torque'] <= study.TORQUE * ref['max_abs_torque']), row
+    assert np.all(row['final_error_ratio'] <= study.FINAL), row
+    assert np.all(np.abs(row['itae_ratio'] - 1.0) <= bound), row
+    assert study.meets_timing(row, ref, bound)
+    section = readme_tables.section(README.read_text(), 'delay-timing')
+    assert readme_tables.timing_line(task, row, ref) in section.split('\n')
 
 
 def test_trace_of_per_answer_delays_is_command_delay_bit_for_bit():

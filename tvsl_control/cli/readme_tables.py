@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import math
 import re
 import sys
 from pathlib import Path
@@ -289,6 +290,51 @@ def delay_targets_urdf() -> str:
                                    for r in delay_targets_runs(delay.URDF_ARM)))
 
 
+TIMING_HEAD = ('| timing trace | T [ms] | stale steps [%] | longest stale run | lag median / max '
+               '[periods] | ITAE vs eq. (12) [%] | max \\|u\\| / regular loop\'s | \\|e\\| end / '
+               '\\|e(0)\\| | target |',
+               '|---|---|---|---|---|---|---|---|---|')
+
+
+def timing_line(task: dict, row: dict, reference: dict) -> str:
+    """One row of the delay-timing table (studies/delay.py `timing_tasks`)."""
+    from ..core.timing_trace import TimingTrace
+    from ..studies import delay
+    T = row['sample_time']
+    N = int(round(delay.DURATION['paper000'] / T)) + 1
+    trace = delay.timing_of(task['trace'], N, T).fit(N)
+    s = trace.summary()
+    assert isinstance(trace, TimingTrace)
+    name = (f"recorded {task['trace']}" if isinstance(task['trace'], str) else trace.name) + \
+        (' (no inertia estimate)' if row.get('gains') == 'fixed' else '')
+    tname, bound = delay.timing_target_of(task, row)
+    head = (f"| {name} | {T * 1e3:g} | {100 * s['stale_share']:.1f} | {s['longest_stale_run']} | "
+            f"{s['lag_median']:g} / {s['lag_max']} |")
+    if row['diverged']:
+        return f'{head} diverged | | | {tname}: MISSED |'
+    ok = delay.meets_timing(row, reference, bound)
+    itae = ' / '.join(f'{100 * (x - 1):+.2f}' for x in row['itae_ratio'])
+    torque = ' / '.join(f'{x:.2f}' for x in row['max_abs_torque'] / reference['max_abs_torque'])
+    final = ' / '.join(f'{x:.1e}' for x in row['final_error_ratio'])
+    target = tname if math.isinf(bound) else f'{tname} ({100 * bound:g} %)'
+    return f"{head} {itae} | {torque} | {final} | {target}: {'met' if ok else 'MISSED'} |"
+
+
+def timing_rows() -> list[tuple[dict, dict, dict]]:
+    """(task, row, reference) of every timing row, in `timing_tasks` order."""
+    from ..studies import delay
+    from ..studies.runner import run_many
+    tasks = delay.timing_tasks()
+    rows = run_many(delay.run_one, tasks, workers=2)
+    refs = {T: delay.timing_reference(T) for T in sorted({t['sample_time'] for t in tasks})}
+    return [(t, r, refs[t['sample_time']]) for t, r in zip(tasks, rows)]
+
+
+def delay_timing() -> str:
+    """The discrete TVSL under the timing faults of a loaded host, recorded and synthetic."""
+    return '\n'.join(TIMING_HEAD + tuple(timing_line(*x) for x in timing_rows()))
+
+
 @functools.lru_cache(maxsize=None)
 def dsmc_prediction_runs() -> dict:
     from ..studies import delay
@@ -347,7 +393,8 @@ def same_section(name: str, printed: str | None, computed: str) -> bool:
 
 #: Sections whose full run is too long for the unit suite (3 min on a loaded machine): a test
 #: elsewhere recomputes a subset of their rows and compares them with the README's.
-HELD_ELSEWHERE = {'delay-targets-urdf': 'test_delay.py::test_urdf_arm_envelope_rows_are_the_readmes'}
+HELD_ELSEWHERE = {'delay-targets-urdf': 'test_delay.py::test_urdf_arm_envelope_rows_are_the_readmes',
+                  'delay-timing': 'test_timing_faults.py (each row recomputed by its test)'}
 
 SECTIONS = {
     'param-reference': param_reference.reference,
@@ -361,6 +408,7 @@ SECTIONS = {
     'delay-targets-urdf': delay_targets_urdf,
     'delay-targets-fixed': delay_targets_fixed,
     'delay-findings': delay_findings,
+    'delay-timing': delay_timing,
 }
 
 

@@ -122,9 +122,11 @@ class HoldLength:
         self._applied = None
         self._run = 0.0
 
-    def update(self, t: float, applied) -> float:
+    def update(self, t: float, applied, ambiguous: bool = False) -> float:
         """The state of time t [s] answered, `applied` the torque held over the step that
-        ended there (a list; None: not known, not this law's); returns L [periods]."""
+        ended there (a list; None: not known, not this law's); `ambiguous`: the law itself
+        sent equal commands lately (saturated at its effort limits), so an unchanged `applied`
+        is no hold. Returns L [periods]."""
         prev_t, self._t = self._t, t
         if prev_t is None:
             self._applied = applied
@@ -134,7 +136,7 @@ class HoldLength:
             self._applied = None
             return self.value
         gap = max(round(gap), 1)
-        if applied is not None and applied == self._applied:
+        if applied is not None and not ambiguous and applied == self._applied:
             self._run += gap   # one command held across both states
         else:
             self._run = gap    # what was held changed within the gap (at most gap ago)

@@ -232,6 +232,8 @@ class TvslLaw:
             self._holding = None  # what this law's record says is held over the current step
             # how many periods the plant holds each command (delay.py): the steering's horizon
             self.hold = HoldLength(self.T)
+            self._sent = None   # the last answer (a list) and how many answers ago one
+            self._repeat = 0    # equalled its predecessor (an unchanged applied is no hold then)
         # D^' = g D^ with g estimated online (inertia_estimate.py); None: D^ as it is
         self.inertia = InertiaScale(self.T) if self.discrete and inertia_estimate else None
         self._last_state = None   # (q, dq) of the previous step, as lists: a standstill test
@@ -300,7 +302,7 @@ class TvslLaw:
             self.observer.copy_from(old.observer)
             if old.delay == self.delay:
                 self.in_flight, self._holding = old.in_flight, old._holding
-            self.hold = old.hold
+            self.hold, self._sent, self._repeat = old.hold, old._sent, old._repeat
             self._carry_inertia(old)
 
     def continue_loop(self, old, shift: float) -> None:
@@ -312,7 +314,7 @@ class TvslLaw:
         self.observer.copy_from(old.observer, shift)
         if old.delay == self.delay:
             self.in_flight, self._holding = old.in_flight, old._holding
-            self.hold = old.hold
+            self.hold, self._sent, self._repeat = old.hold, old._sent, old._repeat
         self._carry_inertia(old)
 
     def _carry_inertia(self, old) -> None:
@@ -426,7 +428,7 @@ class TvslLaw:
         D, n_hat = self._dynamics(q, dq)
         if applied is not None and self._holding is not None:
             held = np.asarray(applied, dtype=float)
-            L = self.hold.update(t, held.tolist())
+            L = self.hold.update(t, held.tolist(), self._repeat > 0)
         else:  # nothing of ours held (braked, after a gap): the observer skips the step
             held = self._holding
             L = self.hold.update(t, None)
@@ -490,9 +492,15 @@ class TvslLaw:
             # answer would be NaN too. Forget the step memory, as after a gap: the next answer
             # is like a motion's first, and the observer starts again from it.
             self.reset_observer()
-        elif self.delay:
-            self._holding = commands[0]
-            self.in_flight.sent(u)
         else:
-            self._holding = u
+            ul = u.tolist()
+            # equal answers in a row (saturated): for d + 2 answers, applied unchanged across
+            # states may be two of them, not one held twice
+            self._repeat = self.delay + 2 if ul == self._sent else max(self._repeat - 1, 0)
+            self._sent = ul
+            if self.delay:
+                self._holding = commands[0]
+                self.in_flight.sent(u)
+            else:
+                self._holding = u
         return control_output(u, s, c, self._dc_final, q_d, dq_d, sat)  # gain: zeros

@@ -17,6 +17,8 @@ A run diverges when the state leaves the model's domain or turns non-finite. ``p
 rows repeat paper 001's laws at kappa = 1 without the prediction (the controller declares d = 0
 while the plant delays), so what the prediction buys is measured. ``jitter`` rows: the real
 delay one period longer or shorter than declared on 10 % of the steps, at random (seeded).
+``timing`` rows (`timing_tasks`): the discrete TVSL under the timing faults of a loaded host
+(core/timing_trace.py), recorded and synthetic, at T = 1 and 2 ms.
 """
 from __future__ import annotations
 
@@ -197,6 +199,65 @@ def target_of(row: dict) -> tuple[str, dict]:
     return 'wide', WIDE
 
 
+#: Timing faults of a loaded host (issue 24; core/timing_trace.py), the controller declaring
+#: d = 1 with its defaults, D^ = D: the traces recorded on a loaded host at their own T (1 ms),
+#: and synthetic ones at T = 1 and 2 ms (`timing_of` specs; 'at' and 'every' as shares of the
+#: run, a stall's length in seconds).
+SYNTHETIC_TIMING = (
+    ('stale_runs', {'delay': 1, 'runs': 3, 'length': (5, 50), 'seed': 1}),
+    ('stale_runs', {'delay': 1, 'runs': 40, 'length': (5, 50), 'seed': 2}),
+    ('jumping_delay', {'delays': (1, 2, 3, 4), 'seed': 3}),
+    ('bursts', {'delay': 1, 'seed': 4}),
+    ('stall', {'delay': 1, 'at': 0.1, 'seconds': 0.05}),
+    ('stall', {'delay': 1, 'at': 1 / 12, 'seconds': 0.05, 'every': 1 / 6}),
+    ('drops', {'delay': 1, 'share': 0.04, 'seed': 5}),
+    ('drops', {'delay': 1, 'share': 0.5, 'seed': 6}))
+TIMING_PERIODS = (1e-3, 2e-3)  # [s] of the synthetic rows
+#: the targets: no divergence ever, torque within TORQUE x the regular loop's peak, |e| at
+#: the end within FINAL of |e(0)|; ITAE within 10 % of eq. (12) under a recorded trace and
+#: within 2 % where at most MILD_STALE of the steps are stale
+TIMING_TARGETS = {'loaded': 0.10, 'mild': 0.02, 'degraded': math.inf}
+MILD_STALE = 0.05
+TORQUE = 2.0
+FINAL = 0.01
+
+
+def timing_tasks(fixed: bool = True) -> list[dict]:
+    """run_one's keyword sets for the timing rows (`fixed`: the recorded traces again without
+    the inertia estimate, what it buys there)."""
+    tasks = [dict(law='tvsl_discrete', delay=1, kappa=1.0, sample_time=tt.load_trace(n).sample_time,
+                  trace=n) for n in tt.recorded_traces()]
+    if fixed:
+        tasks += [dict(t, gains='fixed') for t in tasks]
+    tasks += [dict(law='tvsl_discrete', delay=1, kappa=1.0, sample_time=T, trace=spec)
+              for T in TIMING_PERIODS for spec in SYNTHETIC_TIMING]
+    return tasks
+
+
+def timing_reference(sample_time: float) -> dict:
+    """The regular loop the timing rows are compared with (every answer held one period late)."""
+    return run_one('tvsl_discrete', 1, 1.0, sample_time=sample_time)
+
+
+def timing_target_of(task: dict, row: dict) -> tuple[str, float]:
+    """('loaded', 0.10) for a recorded trace, ('mild', 0.02) for one at most MILD_STALE stale,
+    else ('degraded', inf): the ITAE bound a timing row is held to."""
+    if isinstance(task['trace'], str):
+        return 'loaded', TIMING_TARGETS['loaded']
+    if row['stale_share'] <= MILD_STALE + 1e-12:
+        return 'mild', TIMING_TARGETS['mild']
+    return 'degraded', TIMING_TARGETS['degraded']
+
+
+def meets_timing(row: dict, reference: dict, itae_bound: float) -> bool:
+    """No divergence, bounded torque, the arm at its target, the ITAE within `itae_bound`."""
+    if row['diverged']:
+        return False
+    return bool(np.all(row['max_abs_torque'] <= TORQUE * reference['max_abs_torque'])
+                and np.all(row['final_error_ratio'] <= FINAL)
+                and np.all(np.abs(row['itae_ratio'] - 1.0) <= itae_bound))
+
+
 def _tasks(ks) -> list[dict]:
     tasks = [dict(law=law, delay=d, kappa=float(k)) for law in LAWS for d in DELAYS for k in ks]
     # paper 001's laws without the prediction, and every law under a jittering delay
@@ -205,7 +266,7 @@ def _tasks(ks) -> list[dict]:
     seeds = sample_seeds(SEED, 3)
     tasks += [dict(law='tvsl_discrete', delay=d, kappa=k, jitter=JITTER, seed=seeds[d])
               for d in (0, 1, 2) for k in (0.8, 1.0, 1.25)]
-    return tasks
+    return tasks + timing_tasks()
 
 
 def meets(row: dict, target: dict) -> bool:
@@ -223,7 +284,8 @@ def meets(row: dict, target: dict) -> bool:
 
 def _findings(runs: list[dict]) -> dict:
     f = {}
-    main = [r for r in runs if not r['jitter'] and r['declared'] == r['delay']]
+    main = [r for r in runs if not r['jitter'] and r['declared'] == r['delay']
+            and r.get('trace') is None and r.get('gains') is None]
     for law in LAWS:
         mine = [r for r in main if r['law'] == law]
         per_delay = {}
@@ -258,6 +320,12 @@ def _findings(runs: list[dict]) -> dict:
         law: {str(r['delay']): (None if r['diverged'] else r['rms_error_steady'])
               for r in runs if r['law'] == law and r['declared'] == 0 and r['delay'] > 0}
         for law in ('dlsmc', 'dtsmc')}
+    f['timing'] = [{'trace': r['trace'], 'sample_time': r['sample_time'],
+                    'stale_share': r['stale_share'], 'gains': r['gains'],
+                    'diverged': r['diverged'],
+                    'worst_itae_percent': None if r['diverged'] else
+                    float(np.max(np.abs(r['itae_ratio'] - 1))) * 100}
+                   for r in runs if r.get('trace') is not None]
     jit = [r for r in runs if r['jitter']]
     f['jitter'] = {'runs': len(jit), 'diverged': sum(r['diverged'] for r in jit),
                    'worst_itae_percent': max((float(np.max(np.abs(r['itae_ratio'] - 1))) * 100
@@ -272,7 +340,8 @@ def run(samples: int | None = None, workers=None, scheduler=None) -> dict:
     rows = []
     for r in runs:
         n = len(r['itae']) if 'itae' in r else 0
-        base = {k: r[k] for k in ('law', 'delay', 'declared', 'kappa', 'jitter', 'diverged')}
+        base = {k: r[k] for k in ('law', 'delay', 'declared', 'kappa', 'jitter', 'diverged',
+                                  'sample_time', 'trace', 'stale_share', 'gains')}
         if not n:
             rows.append(dict(base))
             continue
@@ -307,7 +376,8 @@ def plot(result: dict, out_dir):
                  'ITAE ratio of the worst joint (x: diverged)', fontsize=10)
     for ax, law in zip(axes[0], st['laws']):
         mine = {(r['delay'], r['kappa']): r for r in runs if r['law'] == law
-                and not r['jitter'] and r['declared'] == r['delay']}
+                and not r['jitter'] and r['declared'] == r['delay']
+                and r.get('trace') is None and r.get('gains') is None}
         ideal = mine.get((0, 1.0))
         grid = np.full((len(ds), len(ks)), np.nan)
         for i, d in enumerate(ds):
