@@ -17,6 +17,8 @@ A run diverges when the state leaves the model's domain or turns non-finite. ``p
 rows repeat paper 001's laws at kappa = 1 without the prediction (the controller declares d = 0
 while the plant delays), so what the prediction buys is measured. ``jitter`` rows: the real
 delay one period longer or shorter than declared on 10 % of the steps, at random (seeded).
+``timing`` rows (`timing_tasks`): the discrete TVSL under the timing faults of a loaded host
+(core/timing_trace.py), recorded and synthetic, at T = 1 and 2 ms.
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ import numpy as np
 from ..core import design as dz
 from ..core.metrics import ACCELERATION_WINDOW, itae, largest_rise, windowed_acceleration
 from ..core.params import build_law, build_plant
+from ..core import timing_trace as tt
 from ..core.sim import simulate
 from .common import STEADY_STATE_FROM, rms, scenario
 from .runner import run_many, sample_seeds
@@ -72,19 +75,42 @@ def delays_with_jitter(n_steps: int, delay: int, share: float, seed: int) -> np.
     return np.maximum(delay + np.where(off, sign, 0), 0)
 
 
+def timing_of(spec, n_steps: int, sample_time: float):
+    """A TimingTrace from a `TRACES` spec: a recorded trace's name, or (generator, kwargs) of
+    core/timing_trace.py ('stall' lengths given in seconds as ``seconds``)."""
+    if isinstance(spec, tt.TimingTrace):
+        return spec
+    if isinstance(spec, str):
+        return tt.load_trace(spec)
+    kind, kw = spec
+    kw = dict(kw)
+    if 'seconds' in kw:
+        kw['length'] = int(round(kw.pop('seconds') / sample_time))
+    for key in ('at', 'every'):  # fractions of the run
+        if isinstance(kw.get(key), float):
+            kw[key] = int(kw[key] * n_steps)
+    return getattr(tt, kind)(n_steps, **kw)
+
+
 def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
             jitter: float = 0.0, seed: int = 0, duration: float | None = None,
-            arm: str | None = None, disturbance: bool = True, gains: str | None = None) -> dict:
+            arm: str | None = None, disturbance: bool = True, gains: str | None = None,
+            sample_time: float | None = None, trace=None, timing=None) -> dict:
     """One closed loop; the figures of the module docstring (no series: small and picklable).
 
     `arm`: a scenario name (core/scenario.py SCENARIOS) run instead of the law's own, e.g.
     `URDF_ARM` for a TVSL law (the row carries it as ``arm``); `disturbance` False: the
     scenario's d(t) switched off (what the disturbance costs, beside the same run with it);
     `gains` 'fixed': the controller runs `FIXED_GAINS` (no inertia estimate) instead of its
-    defaults.
+    defaults. `sample_time` [s]: T of both nodes (None: the scenario's). `trace` / `timing`: the
+    plant follows a timing trace (a `timing_of` spec / a TimingTrace) instead of `delay`, which
+    the controller still declares; the row then carries the trace's name and stale share.
     """
     name = SCENARIO[law] if arm is None else arm
-    base = scenario(name, plant=None if disturbance else {'disturbance.amplitude': [0.0]})
+    plant = {} if disturbance else {'disturbance.amplitude': [0.0]}
+    if sample_time is not None:
+        plant['sample_time'] = float(sample_time)
+    base = scenario(name, plant=plant)
     dur = DURATION[name] if duration is None else float(duration)
     scale = float(base.controller.get('model_scale.inertia', 1.0)) * float(kappa)
     if gains not in (None, 'fixed'):
@@ -97,16 +123,21 @@ def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
     T = setup.sample_time
     N = int(round(dur / T)) + 1
     plant_delay = delays_with_jitter(N, delay, jitter, seed) if jitter else delay
+    spec = timing if timing is not None else trace
+    traced = None if spec is None else timing_of(spec, N, T).fit(N)
     out = {'law': law, 'delay': int(delay), 'kappa': float(kappa),
            'declared': int(delay if declared is None else declared), 'jitter': float(jitter),
-           'arm': name, 'disturbance': bool(disturbance), 'gains': gains}
+           'arm': name, 'disturbance': bool(disturbance), 'gains': gains, 'sample_time': T,
+           'trace': None if traced is None else traced.name,
+           'stale_share': None if traced is None else traced.stale_share()}
     try:
         law_obj = build_law(sc.controller, q_start=setup.q0)
         with np.errstate(all='ignore'):
             r = simulate(setup.model, law_obj, sample_time=T, duration=dur, q0=setup.q0,
                          dq0=setup.dq0, disturbance=setup.disturbance,
                          substeps=int(sc.plant.get('substeps', 4)),
-                         effort_limits=setup.effort_limits, command_delay=plant_delay)
+                         effort_limits=setup.effort_limits, command_delay=plant_delay,
+                         command_timing=traced)
         ok = bool(np.all(np.isfinite(r.q)) and np.all(np.isfinite(r.dq)))
     except (ValueError, ArithmeticError, np.linalg.LinAlgError, RuntimeError):
         ok = False
@@ -128,6 +159,7 @@ def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
         out['velocity_ratio'] = np.max(np.abs(de), axis=0) / v_max
         out['acceleration_ratio'] = out['max_abs_acceleration'] / a_max
         out['largest_rise'] = largest_rise(e[late])
+        out['final_error_ratio'] = np.abs(e[-1]) / np.maximum(np.abs(e[0]), 1e-12)
     else:
         steady = r.t >= STEADY_STATE_FROM - 1e-12
         out['rms_error_steady'] = rms(e[steady])
@@ -167,6 +199,65 @@ def target_of(row: dict) -> tuple[str, dict]:
     return 'wide', WIDE
 
 
+#: Timing faults of a loaded host (issue 24; core/timing_trace.py), the controller declaring
+#: d = 1 with its defaults, D^ = D: the traces recorded on a loaded host at their own T (1 ms),
+#: and synthetic ones at T = 1 and 2 ms (`timing_of` specs; 'at' and 'every' as shares of the
+#: run, a stall's length in seconds).
+SYNTHETIC_TIMING = (
+    ('stale_runs', {'delay': 1, 'runs': 3, 'length': (5, 50), 'seed': 1}),
+    ('stale_runs', {'delay': 1, 'runs': 40, 'length': (5, 50), 'seed': 2}),
+    ('jumping_delay', {'delays': (1, 2, 3, 4), 'seed': 3}),
+    ('bursts', {'delay': 1, 'seed': 4}),
+    ('stall', {'delay': 1, 'at': 0.1, 'seconds': 0.05}),
+    ('stall', {'delay': 1, 'at': 1 / 12, 'seconds': 0.05, 'every': 1 / 6}),
+    ('drops', {'delay': 1, 'share': 0.04, 'seed': 5}),
+    ('drops', {'delay': 1, 'share': 0.5, 'seed': 6}))
+TIMING_PERIODS = (1e-3, 2e-3)  # [s] of the synthetic rows
+#: the targets: no divergence ever, torque within TORQUE x the regular loop's peak, |e| at
+#: the end within FINAL of |e(0)|; ITAE within 10 % of eq. (12) under a recorded trace and
+#: within 2 % where at most MILD_STALE of the steps are stale
+TIMING_TARGETS = {'loaded': 0.10, 'mild': 0.02, 'degraded': math.inf}
+MILD_STALE = 0.05
+TORQUE = 2.0
+FINAL = 0.01
+
+
+def timing_tasks(fixed: bool = True) -> list[dict]:
+    """run_one's keyword sets for the timing rows (`fixed`: the recorded traces again without
+    the inertia estimate, what it buys there)."""
+    tasks = [dict(law='tvsl_discrete', delay=1, kappa=1.0, sample_time=tt.load_trace(n).sample_time,
+                  trace=n) for n in tt.recorded_traces()]
+    if fixed:
+        tasks += [dict(t, gains='fixed') for t in tasks]
+    tasks += [dict(law='tvsl_discrete', delay=1, kappa=1.0, sample_time=T, trace=spec)
+              for T in TIMING_PERIODS for spec in SYNTHETIC_TIMING]
+    return tasks
+
+
+def timing_reference(sample_time: float) -> dict:
+    """The regular loop the timing rows are compared with (every answer held one period late)."""
+    return run_one('tvsl_discrete', 1, 1.0, sample_time=sample_time)
+
+
+def timing_target_of(task: dict, row: dict) -> tuple[str, float]:
+    """('loaded', 0.10) for a recorded trace, ('mild', 0.02) for one at most MILD_STALE stale,
+    else ('degraded', inf): the ITAE bound a timing row is held to."""
+    if isinstance(task['trace'], str):
+        return 'loaded', TIMING_TARGETS['loaded']
+    if row['stale_share'] <= MILD_STALE + 1e-12:
+        return 'mild', TIMING_TARGETS['mild']
+    return 'degraded', TIMING_TARGETS['degraded']
+
+
+def meets_timing(row: dict, reference: dict, itae_bound: float) -> bool:
+    """No divergence, bounded torque, the arm at its target, the ITAE within `itae_bound`."""
+    if row['diverged']:
+        return False
+    return bool(np.all(row['max_abs_torque'] <= TORQUE * reference['max_abs_torque'])
+                and np.all(row['final_error_ratio'] <= FINAL)
+                and np.all(np.abs(row['itae_ratio'] - 1.0) <= itae_bound))
+
+
 def _tasks(ks) -> list[dict]:
     tasks = [dict(law=law, delay=d, kappa=float(k)) for law in LAWS for d in DELAYS for k in ks]
     # paper 001's laws without the prediction, and every law under a jittering delay
@@ -175,7 +266,7 @@ def _tasks(ks) -> list[dict]:
     seeds = sample_seeds(SEED, 3)
     tasks += [dict(law='tvsl_discrete', delay=d, kappa=k, jitter=JITTER, seed=seeds[d])
               for d in (0, 1, 2) for k in (0.8, 1.0, 1.25)]
-    return tasks
+    return tasks + timing_tasks()
 
 
 def meets(row: dict, target: dict) -> bool:
@@ -193,7 +284,8 @@ def meets(row: dict, target: dict) -> bool:
 
 def _findings(runs: list[dict]) -> dict:
     f = {}
-    main = [r for r in runs if not r['jitter'] and r['declared'] == r['delay']]
+    main = [r for r in runs if not r['jitter'] and r['declared'] == r['delay']
+            and r.get('trace') is None and r.get('gains') is None]
     for law in LAWS:
         mine = [r for r in main if r['law'] == law]
         per_delay = {}
@@ -228,6 +320,12 @@ def _findings(runs: list[dict]) -> dict:
         law: {str(r['delay']): (None if r['diverged'] else r['rms_error_steady'])
               for r in runs if r['law'] == law and r['declared'] == 0 and r['delay'] > 0}
         for law in ('dlsmc', 'dtsmc')}
+    f['timing'] = [{'trace': r['trace'], 'sample_time': r['sample_time'],
+                    'stale_share': r['stale_share'], 'gains': r['gains'],
+                    'diverged': r['diverged'],
+                    'worst_itae_percent': None if r['diverged'] else
+                    float(np.max(np.abs(r['itae_ratio'] - 1))) * 100}
+                   for r in runs if r.get('trace') is not None]
     jit = [r for r in runs if r['jitter']]
     f['jitter'] = {'runs': len(jit), 'diverged': sum(r['diverged'] for r in jit),
                    'worst_itae_percent': max((float(np.max(np.abs(r['itae_ratio'] - 1))) * 100
@@ -242,7 +340,8 @@ def run(samples: int | None = None, workers=None, scheduler=None) -> dict:
     rows = []
     for r in runs:
         n = len(r['itae']) if 'itae' in r else 0
-        base = {k: r[k] for k in ('law', 'delay', 'declared', 'kappa', 'jitter', 'diverged')}
+        base = {k: r[k] for k in ('law', 'delay', 'declared', 'kappa', 'jitter', 'diverged',
+                                  'sample_time', 'trace', 'stale_share', 'gains')}
         if not n:
             rows.append(dict(base))
             continue
@@ -277,7 +376,8 @@ def plot(result: dict, out_dir):
                  'ITAE ratio of the worst joint (x: diverged)', fontsize=10)
     for ax, law in zip(axes[0], st['laws']):
         mine = {(r['delay'], r['kappa']): r for r in runs if r['law'] == law
-                and not r['jitter'] and r['declared'] == r['delay']}
+                and not r['jitter'] and r['declared'] == r['delay']
+                and r.get('trace') is None and r.get('gains') is None}
         ideal = mine.get((0, 1.0))
         grid = np.full((len(ds), len(ks)), np.nan)
         for i, d in enumerate(ds):
