@@ -218,7 +218,13 @@ def test_loop_repeats_until_interrupted(ros, listener, bag):
 def test_bad_bag_is_a_one_line_error(ros, tmp_path, bag):
     (tmp_path / 'empty').mkdir()
     for args in ([str(tmp_path / 'missing')], [str(tmp_path / 'empty')],
-                 [str(bag[0]), '--topics', '/not_there']):
+                 [str(bag[0]), '--topics', '/not_there'],
+                 # lockstep: answers that bag_play itself replays, states it does not replay,
+                 # nobody publishing the answers
+                 [str(bag[0]), '--wait-for', 'effort_controller/commands'],
+                 [str(bag[0]), '--topics', '/clock', '--wait-for', '/answers'],
+                 [str(bag[0]), '--topics', '/joint_states', '--wait-for', '/answers',
+                  '--wait-for-subscribers', '0.5']):
         proc = ros.start(PLAY, *args)
         out = ros.stop(proc, timeout=30) if proc.wait(timeout=30) is not None else ''
         assert proc.returncode == 1

@@ -24,6 +24,7 @@ from tvsl_control.bag.reader import read_bag
 RATE = 200.0
 DURATION = 2.0
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+WRITE_WAIT = 0.01  # s: the recorder's writer thread writes what was taken every 5 ms
 
 
 @pytest.fixture
@@ -191,3 +192,51 @@ def test_sigkill_loses_at_most_about_one_second(ros, node, tmp_path):
     with read_bag(bag) as ours:
         assert not ours.complete
         assert len(ours.joint_states()) == len(got)
+
+
+def test_log_time_is_the_dds_reception_time_not_the_take(ros, node, tmp_path):
+    """The recorder node in this process, not spun while 20 messages arrive (10 ms apart):
+    DDS receives them meanwhile, and the bag's log times are those receptions (rmw's
+    received_timestamp, what rosbag2 writes), not the take 0.5 s later; publish times are the
+    publishers' source timestamps. Read back with mcap. (Its callback times, as before, made a
+    lockstep bag's states bursts that bag_play replayed faster than a controller answers.)"""
+    from rclpy.parameter import Parameter
+    from tvsl_control.nodes.executor import make_executor
+    from tvsl_control.nodes.mcap_recorder import McapRecorder
+    pub = node.create_publisher(JointState, '/joint_states', 1000)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    bag = tmp_path / 'rec'
+    rec = McapRecorder(context=context, parameter_overrides=[
+        Parameter('output', value=str(bag)), Parameter('topics', value=['/joint_states'])])
+    executor = make_executor(rec)
+    try:
+        deadline = time.monotonic() + 20.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)   # discovery: the recorder subscribes
+        assert pub.get_subscription_count() == 1, 'recorder never subscribed'
+        sent = []
+        for i in range(20):
+            before = time.time_ns()
+            pub.publish(joint_state(i))
+            sent.append((before, time.time_ns()))
+            time.sleep(0.01)
+        time.sleep(0.5)
+        taken_after = time.time_ns()
+        while rec.message_count < 20 and time.monotonic() < deadline + 20.0:
+            executor.spin_once(timeout_sec=0.05)
+            time.sleep(WRITE_WAIT)
+    finally:
+        rec.finish()
+        executor.shutdown()
+        rec.destroy_node()
+        rclpy.shutdown(context=context)
+    with open(bag / 'rec_0.mcap', 'rb') as handle:
+        got = [(m.log_time, m.publish_time) for _, _, m in make_reader(handle).iter_messages()]
+    assert len(got) == 20
+    delay = [(log - after) * 1e-3 for (log, _), (_, after) in zip(got, sent)]
+    print(f'log time after the publish returned: {min(delay):.0f} to {max(delay):.0f} us; '
+          f'the take began {(taken_after - sent[-1][1]) * 1e-9:.2f} s after the last')
+    for (log, publish), (before, after) in zip(got, sent):
+        assert before <= publish <= after        # the source timestamp, taken in publish()
+        assert publish <= log < taken_after      # received before anything was taken

@@ -1,7 +1,8 @@
 """bag_play: replays a recorded bag, the job of `ros2 bag play`.
 
     bag_play BAG [--rate R] [--loop] [--topics T [T ...]] [--clock [HZ]]
-                 [--delay S] [--wait-for-subscribers [TIMEOUT]] [--ros-args ...]
+                 [--delay S] [--wait-for-subscribers [TIMEOUT]]
+                 [--wait-for ANSWER [--wait-after STATES] [--wait-timeout S]] [--ros-args ...]
 
 Messages are published serialized, exactly as recorded, on the recorded topic names (remaps
 given with --ros-args -r apply), in log-time order, with their original log-time spacing
@@ -18,6 +19,21 @@ time (log time of the replay position), as `ros2 bag play --clock` does; a /cloc
 recorded in the bag is then not replayed. --loop replays until interrupted. At the end bag_play
 waits (up to 2 s) for reliable subscribers to acknowledge, then exits 0. A bag that cannot be
 read or a --topics name not in it: one-line error on stderr, exit status 1.
+
+Lockstep replay (--wait-for ANSWER): re-running a controller on a recorded run state for state.
+After each message of the STATES topic (--wait-after, default joint_states) bag_play waits for
+one message on ANSWER (e.g. effort_controller/commands, resolved in bag_play's namespace) before
+it sends anything else. Waiting pauses the playback (the schedule and --clock resume where they
+were, as `ros2 bag play`'s pause does), so the recorded spacing / R is the least time between
+two messages and a controller is never sent a state before it answered the last one; --rate
+1000 replays as fast as the answers come. A state not answered within 0.2 s is re-sent (as
+arm_sim re-sends in lockstep: smc_controller answers a stamp once and counts re-sends as
+duplicates); after --wait-timeout S (default 1) bag_play counts it unanswered, warns and goes
+on. Answers are counted, not matched: ANSWER must not be replayed from the bag (refused), and
+a controller that publishes on its own (a state_timeout stop command) would be taken for an
+answer -- give it ``use_sim_time`` or a large state_timeout. Before the first message bag_play
+waits (up to the --wait-for-subscribers TIMEOUT, default 10 s) for a publisher of ANSWER and a
+subscriber of STATES; without a publisher of ANSWER: one-line error, exit status 1.
 """
 from __future__ import annotations
 
@@ -41,6 +57,8 @@ from .dds import load_profile
 
 QUEUE_DEPTH = 1000
 CLOCK_TOPIC = '/clock'
+RESEND_PERIOD = 0.2  # s: an unanswered state is sent again this often (arm_sim's lockstep re-send)
+WARN_EVERY = 2.0  # s: unanswered states are warned about at most this often
 
 
 def playback_qos(offered_qos_profiles: str) -> QoSProfile:
@@ -60,6 +78,10 @@ def playback_qos(offered_qos_profiles: str) -> QoSProfile:
                       reliability=reliability, durability=durability)
 
 
+class PlayError(ValueError):
+    """A replay that cannot start as asked (one line, exit status 1)."""
+
+
 def parse_args(argv):
     ap = argparse.ArgumentParser(
         prog='bag_play', description='Replay a rosbag2 MCAP bag with its original timing.')
@@ -77,9 +99,20 @@ def parse_args(argv):
                     metavar='TIMEOUT',
                     help='first wait (up to TIMEOUT s, default 10) for a subscriber on '
                          'every replayed topic')
+    ap.add_argument('--wait-for', metavar='ANSWER', default=None,
+                    help='lockstep: after each message of --wait-after, wait for one message '
+                         'on ANSWER (e.g. effort_controller/commands) before the next')
+    ap.add_argument('--wait-after', metavar='STATES', default='joint_states',
+                    help='with --wait-for: the replayed topic whose messages wait for an '
+                         'answer (default joint_states)')
+    ap.add_argument('--wait-timeout', type=float, default=1.0, metavar='S',
+                    help='with --wait-for: count a state unanswered after S s (re-sent every '
+                         f'{RESEND_PERIOD:g} s until then) and go on (default 1)')
     args = ap.parse_args(argv)
     if not args.rate > 0:
         ap.error('--rate must be positive')
+    if not args.wait_timeout > 0:
+        ap.error('--wait-timeout must be positive')
     if args.clock is not None and not args.clock > 0:
         ap.error('--clock HZ must be positive')
     if args.delay < 0:
@@ -118,6 +151,23 @@ class Player:
             self.clock_pub = node.create_publisher(
                 Clock, CLOCK_TOPIC, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.count = sum(bag.topics[t].count for t in self.topics)
+        # lockstep (--wait-for): the states that wait, the answers they wait for
+        self.paced = self.answer_topic = self._answer_sub = None
+        self._answers = 0
+        self._cond = threading.Condition()
+        self._spinner = None
+        self.states = self.answered = self.unanswered = self.resent = 0
+        if args.wait_for is not None:
+            self.paced = bag.topic(args.wait_after)
+            if self.paced not in self.topics:
+                raise PlayError(f'--wait-after {args.wait_after}: {self.paced} is not replayed '
+                                f'(replayed: {", ".join(self.topics)})')
+            self.answer_topic = node.resolve_topic_name(args.wait_for)
+            if self.answer_topic in self.topics or (self.clock_pub is not None
+                                                    and self.answer_topic == CLOCK_TOPIC):
+                raise PlayError(f'--wait-for {args.wait_for}: {self.answer_topic} is replayed '
+                                f'from the bag too, and bag_play would take its own messages '
+                                f'for answers; leave it out (--topics {self.paced} ...)')
 
     # -------------------------------------------------------------- waiting
 
@@ -143,6 +193,91 @@ class Player:
                 return True
             time.sleep(0.02)
         return False
+
+    # -------------------------------------------------------------- lockstep answers
+
+    def subscribe_answers(self, timeout: float) -> None:
+        """--wait-for: subscribe to the answer topic (its type and QoS from its publishers, as
+        mcap_recorder does), spin it in a thread, and wait for the states' subscriber."""
+        from .executor import make_executor
+        from .mcap_recorder import adapted_qos
+        node, topic = self.node, self.answer_topic
+        deadline = time.monotonic() + timeout
+        infos = node.get_publishers_info_by_topic(topic)
+        while not infos:
+            if self.stop.is_set():
+                return
+            if time.monotonic() > deadline:
+                raise PlayError(f'--wait-for {topic}: no publisher after {timeout:g} s '
+                                f'(is the controller running?)')
+            time.sleep(0.02)
+            infos = node.get_publishers_info_by_topic(topic)
+        type_name = sorted({i.topic_type for i in infos})[0]
+        cls = definitions.message_class(type_name)
+        self._answer_sub = node.create_subscription(
+            cls, topic, self._on_answer,
+            adapted_qos([i for i in infos if i.topic_type == type_name]), raw=True)
+        executor = make_executor(node)
+
+        def spin():
+            while not self.stop.is_set() and self._spinner is not None:
+                executor.spin_once(timeout_sec=0.05)
+            executor.shutdown()
+        self._spinner = threading.Thread(target=spin, name='bag_play-answers', daemon=True)
+        self._spinner.start()
+        paced = self.pubs[self.paced]
+        while not self.stop.is_set():
+            ready = (self._answer_sub.get_publisher_count() > 0
+                     and paced.get_subscription_count() > 0)
+            if ready:
+                break
+            if time.monotonic() > deadline:
+                self.log.warning(f'no subscriber of {self.paced} after {timeout:g} s; '
+                                 'playing (states are re-sent until answered)')
+                break
+            time.sleep(0.02)
+        self.log.info(f'lockstep: each message of {self.paced} waits for one on {topic} '
+                      f'[{type_name}]')
+
+    def _on_answer(self, data) -> None:
+        with self._cond:
+            self._answers += 1
+            self._cond.notify_all()
+
+    def await_answer(self, pub, data: bytes, before: int) -> None:
+        """Waits for an answer past `before`, re-sending `data` every RESEND_PERIOD; gives up
+        after --wait-timeout (counted, warned)."""
+        self.states += 1
+        start = time.monotonic()
+        deadline = start + self.args.wait_timeout
+        resend = start + RESEND_PERIOD
+        while not self.stop.is_set():
+            with self._cond:
+                now = time.monotonic()
+                if self._answers <= before and now < min(deadline, resend):
+                    self._cond.wait(min(min(deadline, resend) - now, 0.05))
+                if self._answers > before:
+                    self.answered += 1
+                    return
+            now = time.monotonic()
+            if now >= deadline:
+                break
+            if now >= resend:
+                pub.publish(data)
+                self.resent += 1
+                resend = now + RESEND_PERIOD
+        if self.stop.is_set():
+            return
+        self.unanswered += 1
+        self.log.warning(f'no answer on {self.answer_topic} within {self.args.wait_timeout:g} '
+                         f's to message {self.states} of {self.paced}; going on '
+                         f'({self.unanswered} unanswered so far)',
+                         throttle_duration_sec=WARN_EVERY)
+
+    def answer_summary(self) -> str:
+        return (f'; {self.answered} of {self.states} messages of {self.paced} answered on '
+                f'{self.answer_topic} ({self.unanswered} not within '
+                f'{self.args.wait_timeout:g} s, {self.resent} re-sent)')
 
     # -------------------------------------------------------------- playing
 
@@ -178,7 +313,18 @@ class Player:
                 time.sleep(min(max(wake - now, 0.0), 0.05))
             if self.stop.is_set():
                 break
-            self.pubs[rec.topic].publish(rec.data)
+            pub = self.pubs[rec.topic]
+            if rec.topic == self.paced:
+                before = self._answers  # (before the publish: the answer may come at once)
+                pub.publish(rec.data)
+                waited = time.monotonic()
+                self.await_answer(pub, rec.data, before)
+                # the wait pauses the playback: the schedule and the clock resume from here
+                waited = time.monotonic() - waited
+                start += waited
+                next_tick += waited
+            else:
+                pub.publish(rec.data)
             sent += 1
         if self.clock_pub and first is not None and not self.stop.is_set():
             self.publish_clock(first + int((time.monotonic() - start) * rate * 1e9))
@@ -187,6 +333,12 @@ class Player:
     def finish(self) -> None:
         for pub in self.pubs.values():
             pub.wait_for_all_acked(Duration(seconds=2.0))
+        self.stop_answers()
+
+    def stop_answers(self) -> None:
+        spinner, self._spinner = self._spinner, None
+        if spinner is not None:
+            spinner.join(timeout=5.0)
 
 
 def main(argv=None) -> int:
@@ -208,6 +360,7 @@ def main(argv=None) -> int:
     node = rclpy.create_node('bag_play')
     node.get_logger().info(dds_line)
     code = 0
+    player = None
     try:
         player = Player(node, bag, args, stop)
         log = node.get_logger()
@@ -219,6 +372,8 @@ def main(argv=None) -> int:
         ready = True
         if args.wait_for_subscribers is not None:
             ready = player.wait_for_subscribers(args.wait_for_subscribers)
+        if ready and args.wait_for is not None:
+            player.subscribe_answers(args.wait_for_subscribers or 10.0)
         if ready and player.sleep(args.delay):
             loops = 0
             while not stop.is_set():
@@ -226,16 +381,19 @@ def main(argv=None) -> int:
                 sent = player.play_once()
                 loops += 1
                 log.info(f'played {sent} messages in {time.monotonic() - t0:.3f} s'
-                         + (f' (loop {loops})' if args.loop else ''))
+                         + (f' (loop {loops})' if args.loop else '')
+                         + (player.answer_summary() if player.paced else ''))
                 if not args.loop or sent == 0:
                     break
         player.finish()
-    except BagError as exc:
+    except (BagError, PlayError) as exc:
         print(f'bag_play: error: {exc}', file=sys.stderr)
         code = 1
     except KeyboardInterrupt:
         pass
     finally:
+        if player is not None:
+            player.stop_answers()
         node.destroy_node()
         rclpy.try_shutdown()
         bag.close()

@@ -13,8 +13,12 @@ Parameters (read-only, set at start):
                 file (a chunk is closed at least this often; default 1.0)
 
 Each topic's type is taken from the ROS graph (polled until a publisher appears, so topics may
-come up later). Messages are taken serialized (raw) and written unchanged; log time = receive
-time on the node's clock, publish time = the publisher's source timestamp. The subscription QoS
+come up later). Messages are taken serialized (raw) and written unchanged. Times are those
+rosbag2 (Jazzy) writes: log time = the time DDS received the sample (rmw's received_timestamp,
+system time), not when this node got round to taking it -- the takes come in batches, and a
+bag_play of callback times would replay bursts; with ``use_sim_time`` it is the node's clock
+(/clock) at the take, as rosbag2's. Publish time (MCAP's publish_time) = the publisher's source
+timestamp. The subscription QoS
 adapts to the publishers as rosbag2 does (reliable only if all publishers are, transient local
 only if all are), and their offered profiles are stored in the bag. SIGINT or SIGTERM finishes
 the bag (summary, metadata.yaml) and the node logs what it recorded. After SIGKILL the bag
@@ -101,7 +105,9 @@ class McapRecorder(Node):
         self.backlog_max = 0
         self._closing = threading.Event()
         self._writer_error = None
-        self._now = self.get_clock().handle.get_now  # receive time (.nanoseconds), no Time
+        self._now = self.get_clock().handle.get_now  # (.nanoseconds), no Time
+        # rosbag2's rule: reception time from rmw, the node's clock only with use_sim_time
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._writer_thread = threading.Thread(target=self._write_loop, name='recorder-writer',
                                                daemon=True)
         self._writer_thread.start()
@@ -149,10 +155,15 @@ class McapRecorder(Node):
             self._timer.cancel()
 
     def _on_message(self, topic: str, data: bytes, info) -> None:
-        now = self._now().nanoseconds
-        publish = info.get('source_timestamp') if isinstance(info, dict) else None
+        received = publish = None
+        if isinstance(info, dict):
+            publish = info.get('source_timestamp')
+            if not self._sim_time:
+                received = info.get('received_timestamp')
+        if not received:  # sim time, or an rmw without reception times: the take's time
+            received = self._now().nanoseconds
         if not self._closing.is_set():
-            self._queue.append((topic, data, now, publish or now))
+            self._queue.append((topic, data, received, publish or received))
 
     def _write_loop(self) -> None:
         queue, counts = self._queue, self.counts
