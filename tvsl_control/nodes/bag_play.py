@@ -33,7 +33,11 @@ on. Answers are counted, not matched: ANSWER must not be replayed from the bag (
 a controller that publishes on its own (a state_timeout stop command) would be taken for an
 answer -- give it ``use_sim_time`` or a large state_timeout. Before the first message bag_play
 waits (up to the --wait-for-subscribers TIMEOUT, default 10 s) for a publisher of ANSWER and a
-subscriber of STATES; without a publisher of ANSWER: one-line error, exit status 1.
+subscriber of STATES; without a publisher of ANSWER: one-line error, exit status 1. With
+--loop each pass starts again from the first stamp, older than the last answered one:
+smc_controller drops it until its state_timeout passes on its clock (wall time; never with
+``use_sim_time``, whose clock stands still while bag_play waits), its stop command is then
+counted as the answer, and the next state starts a new motion (a restarted plant).
 """
 from __future__ import annotations
 
