@@ -201,6 +201,24 @@ def test_clock_publishes_bag_time(ros, listener, bag):
     assert values.max() >= times[-1] - 0.1e9
 
 
+def test_by_stamp_times_the_replay_by_the_header_stamps(ros, listener, bag):
+    """The bag's states are stamped 10 ms apart throughout; their log times pause 300 ms after
+    message 59 and then run 5 ms apart. --by-stamp replays them 10 ms / R apart, both before and
+    after (the log-time schedule's last 40 would be half that)."""
+    directory, times, js_data, _, _ = bag
+    listener.subscribe('/joint_states', JointState)
+    listener.start()
+    out = run_to_end(ros, str(directory), '--topics', 'joint_states', '--by-stamp',
+                     '--rate', '2', '--wait-for-subscribers', '10')
+    assert 'timed by header stamps' in out, out
+    wait_until(lambda: len(listener.data('/joint_states')) >= len(js_data))
+    assert listener.data('/joint_states') == js_data
+    stamps = [T0 + i * 10_000_000 for i in range(len(js_data))]
+    sent = listener.sent('/joint_states')
+    assert_schedule(sent, stamps, rate=2.0)
+    assert_schedule(sent[60:], stamps[60:], rate=2.0)
+
+
 def test_loop_repeats_until_interrupted(ros, listener, bag):
     directory, _, js_data, _, _ = bag
     listener.subscribe('/joint_states', JointState)
@@ -219,6 +237,7 @@ def test_bad_bag_is_a_one_line_error(ros, tmp_path, bag):
     (tmp_path / 'empty').mkdir()
     for args in ([str(tmp_path / 'missing')], [str(tmp_path / 'empty')],
                  [str(bag[0]), '--topics', '/not_there'],
+                 [str(bag[0]), '--by-stamp'],  # the commands have no header stamp
                  # lockstep: answers that bag_play itself replays, states it does not replay,
                  # nobody publishing the answers
                  [str(bag[0]), '--wait-for', 'effort_controller/commands'],

@@ -1,7 +1,7 @@
 """bag_play: replays a recorded bag, the job of `ros2 bag play`.
 
     bag_play BAG [--rate R] [--loop] [--topics T [T ...]] [--clock [HZ]]
-                 [--delay S] [--wait-for-subscribers [TIMEOUT]]
+                 [--delay S] [--wait-for-subscribers [TIMEOUT]] [--by-stamp]
                  [--wait-for ANSWER [--wait-after STATES] [--wait-timeout S]] [--ros-args ...]
 
 Messages are published serialized, exactly as recorded, on the recorded topic names (remaps
@@ -19,6 +19,13 @@ time (log time of the replay position), as `ros2 bag play --clock` does; a /cloc
 recorded in the bag is then not replayed. --loop replays until interrupted. At the end bag_play
 waits (up to 2 s) for reliable subscribers to acknowledge, then exits 0. A bag that cannot be
 read or a --topics name not in it: one-line error on stderr, exit status 1.
+
+--by-stamp times the replay by the messages' own stamps instead of their log times: message k
+goes out (stamp_k - stamp_0) / R after message 0, in the bag's log-time order; a stamp that
+goes back (a restarted simulator) continues the schedule without a pause. Every replayed topic
+must be stamped (header.stamp, or a leading builtin_interfaces/Time as rosgraph_msgs/Clock),
+else a one-line error; --clock then publishes the stamps' time. A lockstep run, recorded at the
+pace of its round trips, is so replayed at its simulated time (T per state).
 
 Lockstep replay (--wait-for ANSWER): re-running a controller on a recorded run state for state.
 After each message of the STATES topic (--wait-after, default joint_states) bag_play waits for
@@ -43,6 +50,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+import struct
 import sys
 import threading
 import time
@@ -82,8 +90,21 @@ def playback_qos(offered_qos_profiles: str) -> QoSProfile:
                       reliability=reliability, durability=durability)
 
 
+STAMP_TYPES = ('std_msgs/Header', 'builtin_interfaces/Time')  # a leading field bearing a stamp
+
+
 class PlayError(ValueError):
     """A replay that cannot start as asked (one line, exit status 1)."""
+
+
+def stamp_ns(data: bytes) -> int:
+    """The stamp [ns] of a serialized message whose first field is a std_msgs/Header or a
+    builtin_interfaces/Time: int32 sec, uint32 nanosec right after the 4-byte CDR
+    encapsulation (its second byte: 1 little endian, 0 big endian)."""
+    if len(data) < 12:
+        raise BagError(f'a message of {len(data)} bytes holds no stamp')
+    sec, nanosec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 def parse_args(argv):
@@ -103,6 +124,9 @@ def parse_args(argv):
                     metavar='TIMEOUT',
                     help='first wait (up to TIMEOUT s, default 10) for a subscriber on '
                          'every replayed topic')
+    ap.add_argument('--by-stamp', action='store_true',
+                    help="time the replay by the messages' header stamps instead of their log "
+                         'times (every replayed topic must be stamped)')
     ap.add_argument('--wait-for', metavar='ANSWER', default=None,
                     help='lockstep: after each message of --wait-after, wait for one message '
                          'on ANSWER (e.g. effort_controller/commands) before the next')
@@ -147,6 +171,10 @@ class Player:
         for t in self.topics:
             info = bag.topics[t]
             cls = definitions.message_class(info.type)
+            if args.by_stamp and next(iter(cls.get_fields_and_field_types().values()),
+                                      None) not in STAMP_TYPES:
+                raise PlayError(f'--by-stamp: {t} [{info.type}] has no header stamp; replay '
+                                f'stamped topics only (--topics ...)')
             self.pubs[t] = node.create_publisher(cls, t, playback_qos(info.offered_qos_profiles))
         self.clock_pub = None
         if args.clock is not None:
@@ -298,13 +326,19 @@ class Player:
         start = time.monotonic()
         next_tick = start
         records = self.bag.records(self.topics)
+        by_stamp = self.args.by_stamp
+        last = None
         for rec in records:
+            key = stamp_ns(rec.data) if by_stamp else rec.log_time_ns
             if first is None:
-                first = rec.log_time_ns
+                first = last = key
                 if self.clock_pub:
                     self.publish_clock(first)
                     next_tick = start + period
-            due = start + (rec.log_time_ns - first) * 1e-9 / rate
+            if key < last:  # a stamp went back (a restart): go on from here, no pause
+                first += key - last
+            last = key
+            due = start + (key - first) * 1e-9 / rate
             while not self.stop.is_set():
                 now = time.monotonic()
                 if period and next_tick <= now and next_tick <= due:
@@ -371,13 +405,15 @@ def main(argv=None) -> int:
         first, last = bag.time_range(player.topics)
         span = (last - first) * 1e-9
         log.info(f'playing {args.bag}: {player.count} messages on {len(player.topics)} '
-                 f'topics, {span:.3f} s at rate {args.rate:g}'
+                 f'topics, {span:.3f} s of log time at rate {args.rate:g}'
+                 + (', timed by header stamps' if args.by_stamp else '')
                  + (f', /clock at {args.clock:g} Hz' if player.clock_pub else ''))
         ready = True
         if args.wait_for_subscribers is not None:
             ready = player.wait_for_subscribers(args.wait_for_subscribers)
         if ready and args.wait_for is not None:
-            player.subscribe_answers(args.wait_for_subscribers or 10.0)
+            player.subscribe_answers(10.0 if args.wait_for_subscribers is None
+                                     else args.wait_for_subscribers)
         if ready and player.sleep(args.delay):
             loops = 0
             while not stop.is_set():
