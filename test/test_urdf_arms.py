@@ -113,6 +113,55 @@ def test_view_in_another_order_with_locked_fingers_equals_the_raw_rows():
         np.testing.assert_allclose(b, (C @ dq + G)[idx], rtol=1e-12, atol=1e-10)
 
 
+@pytest.mark.parametrize('locked', [(5,), (0,), (0, 3, 5), (2,)])
+def test_continuous_joints_locked_or_controlled_in_a_subset_equal_the_raw_rows(locked):
+    """Issue 25: Kinova (continuous joints 1, 4, 6) with a `joints` subset. The angle model
+    carries the URDF's frames (without them pin.buildReducedModel segfaulted), and the reduced
+    model equals the raw URDF model's rows at pin.integrate's (cos, sin) configuration, with a
+    locked continuous joint any number of turns away."""
+    raw, model = raw_and_model('kinova')
+    assert [f.name for f in model.pin_model.frames] == [f.name for f in raw.frames]
+    assert [f.parentJoint for f in model.pin_model.frames] == [f.parentJoint for f in raw.frames]
+    active = [i for i in range(6) if i not in locked]
+    view = controller_model({'model': ERD + URDFS['kinova'],
+                             'joints': [model.joint_names[i] for i in active]})
+    assert view.locked_names == tuple(model.joint_names[i] for i in locked)
+    rng = np.random.default_rng(25)
+    data = raw.createData()
+    for _ in range(8):
+        q, dq = random_state(model, rng)
+        q[model.continuous] += rng.integers(-3, 4, 3) * 2 * math.pi
+        dq[list(locked)] = 0.0
+        view.lock(q[list(locked)])
+        D, C, G = raw_dynamics(raw, data, q, dq)
+        M, b = view.inertia_and_bias(q[active], dq[active])
+        np.testing.assert_allclose(M, D[np.ix_(active, active)], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(view.gravity(q[active]), G[active], rtol=1e-12, atol=1e-11)
+        np.testing.assert_allclose(b, (C @ dq + G)[active], rtol=1e-12, atol=1e-10)
+    # and the law builds on it (the issue's crash: build_law -> lock -> buildReducedModel)
+    law = build_law({'model': ERD + URDFS['kinova'], 'law': 'tvsl_discrete',
+                     'joints': [model.joint_names[i] for i in active],
+                     'target_positions': [[0.3, 2.0, 1.5, 0.3, 2.0, 0.3][i] for i in active]},
+                    q_start=np.array([[0.0, 2.3, 1.8, 0.0, 2.3, 0.0][i] for i in active]))
+    assert law.model.joint_names == tuple(model.joint_names[i] for i in active)
+
+
+def test_tiago_raw_urdf_with_its_arm_as_joints_builds_in_both_nodes_models():
+    """TIAGo's raw URDF: two continuous wheel joints among 48, the arm's seven as `joints`."""
+    spec = ERD + 'tiago_description/robots/tiago.urdf'
+    arm = [f'arm_{i}_joint' for i in range(1, 8)]
+    plant = build_plant({'model': spec, 'joints': arm})
+    m = plant.model
+    assert m.n == 48 and m.continuous.sum() == 2
+    assert [m.joint_names[i] for i in plant.commanded] == arm
+    view = controller_model({'model': spec, 'joints': arm})
+    assert len(view.locked_names) == 41 and 'wheel_left_joint' in view.locked_names
+    law = build_law({'model': spec, 'law': 'tvsl_discrete', 'joints': arm,
+                     'target_positions': [0.5, 0.2, -1.2, 1.0, 0.3, -0.3, 0.3]},
+                    q_start=np.full(7, 0.2))
+    assert law.model.n == 7
+
+
 def test_locked_joints_rebuild_only_beyond_the_tolerance():
     view = JointView(load_model(ERD + URDFS['z1']), ModelScale(), [f'joint{i}' for i in range(1, 7)])
     assert view.locked_names == ('jointGripper',)

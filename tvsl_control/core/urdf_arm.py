@@ -142,6 +142,12 @@ def angle_model(pm: 'pin.Model') -> tuple['pin.Model', tuple[bool, ...]]:
         jid = out.addJoint(int(pm.parents[j]), new, pm.jointPlacements[j], pm.names[j], eff, vel,
                            lo, hi)
         out.appendBodyToJoint(jid, pm.inertias[j], pin.SE3.Identity())
+    # the frames as they are: the joints keep their indices, so each frame's parent joint and
+    # parent frame still hold. Without them pin.buildReducedModel (a `joints` subset) reads
+    # past the end of the frame vector and segfaults (issue 25). append_inertia=False: the
+    # joint inertias copied above already hold every frame's inertia
+    for f in list(pm.frames)[1:]:  # frame 0 is the universe, which pin.Model() has
+        out.addFrame(pin.Frame(f), False)
     out.armature = np.array(pm.armature)
     out.gravity = pm.gravity
     return out, tuple(flags)
