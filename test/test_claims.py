@@ -240,8 +240,8 @@ QUOTED = {
                                      'the_sim_with_a_message',
     'non-finite state at t = 0.012000 s': 'test_reliability.py::test_nonfinite_plant_state_'
                                           'stops_the_sim_with_a_message',
-    'position outside the limits of scara_3dof':
-        'test_nodes.py::test_bad_commands_are_dropped_',
+    'joint3 reached its upper limit 1 m':
+        'test_nodes.py::test_bad_commands_are_dropped_and_a_joint_rests_on_its_end_stop',
     're-sending it': 'test_reliability.py::test_lockstep_pipeline_survives_killed_recorder_'
                      'and_controller',
     'saturated steps: joint1': 'test_reliability.py::test_controller_drops_bad_states_reports_'

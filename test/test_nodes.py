@@ -679,13 +679,14 @@ def test_joint_order_by_name_and_bad_states(ros, probe):
 
 
 # ---------------------------------------------------------------------- divergence, bad commands
-def test_bad_commands_are_dropped_and_divergence_stops_the_sim(ros, probe):
+def test_bad_commands_are_dropped_and_a_joint_rests_on_its_end_stop(ros, probe):
     states = probe.collect(JointState, 'joint_states')
     pub = probe.node.create_publisher(Float64MultiArray, 'effort_controller/commands',
                                       QoSProfile(depth=10))
     probe.start()
     sim = ros.start(SIM, '--ros-args', '-p', 'model:=scara_3dof', '-p', 'lockstep:=true',
-                    '-p', 'initial_positions:=[0.0, 0.0, 0.5]', '-p', 'effort_limits:=[50.0]')
+                    '-p', 'initial_positions:=[0.0, 0.0, 0.5]', '-p', 'effort_limits:=[50.0]',
+                    '-p', 'duration:=0.4')
     wait_until(lambda: states, 30.0, 'state 0')
     wait_until(lambda: pub.get_subscription_count() > 0, 10.0, 'arm_sim to subscribe')
     for data in ([1.0, 2.0], [0.0, math.nan, 0.0], [math.inf, 0.0, 0.0]):
@@ -693,7 +694,7 @@ def test_bad_commands_are_dropped_and_divergence_stops_the_sim(ros, probe):
         time.sleep(0.05)  # arm_sim keeps only the newest command (depth 1)
     time.sleep(0.3)
     assert len(by_stamp(states)) == 1, 'a bad command advanced the simulation'
-    for _ in range(2000):  # joint 3 pushed up at the 50 N limit: it leaves [-1, 1] m
+    for _ in range(2000):  # joint 3 pushed up at the 50 N limit: into its stop at 1 m
         if sim.poll() is not None:
             break
         n = len(states)
@@ -701,13 +702,22 @@ def test_bad_commands_are_dropped_and_divergence_stops_the_sim(ros, probe):
         wait_until(lambda: len(states) > n or sim.poll() is not None, 5.0, 'a step')
     rc, out = finish(ros, sim, timeout=10.0)
     print(out)
-    assert rc == 1, out
+    # the URDF's limit is an end stop, not divergence (issue 25): the run goes on to its end
+    assert rc == 0, out
     assert 'dropped a command with 2 values, expected 3' in out
     assert re.search(r'(?<!\d)3 bad commands dropped', out), out
-    assert 'position outside the limits of scara_3dof' in out and 'Traceback' not in out
+    assert 'joint3 reached its upper limit 1 m' in out and 'Traceback' not in out
     js = by_stamp(states)
+    assert sorted(js) == [k * 2_000_000 for k in range(201)]
     assert all(math.isfinite(x) for m in js.values() for x in m.position)
-    assert max(m.position[2] for m in js.values()) <= 1.0
+    z = np.array([js[k].position[2] for k in sorted(js)])
+    dz = np.array([js[k].velocity[2] for k in sorted(js)])
+    # 0.5 m at ~90 m/s^2 takes ~0.1 s; from then on it rests on the stop, pushed into it
+    stop = np.flatnonzero(z == 1.0)
+    assert z.max() == 1.0 and stop.size > 100 and np.all(z[stop[0]:] == 1.0), z
+    assert np.all(dz[stop[0]:] == 0.0), 'an inelastic stop: no velocity into the limit'
+    m = re.search(r'steps ended on an end stop: joint3 (\d+)', out)
+    assert m and int(m.group(1)) == stop.size, out
     efforts = {m.effort[2] for m in js.values() if m.effort}
     assert max(efforts) == 50.0, 'effort_limits saturate the applied force'
 

@@ -237,6 +237,8 @@ def test_nonfinite_plant_state_stops_the_sim_with_a_message(ros, probe):
     assert rc == 1 and 'Traceback' not in out
     lines = [ln for ln in out.splitlines() if 'simulation diverged, stopping' in ln]
     assert len(lines) == 1 and 'non-finite state at t = 0.012000 s' in lines[0], out
+    # it names the joint (issue 25): joint1 took the 1e300 N m
+    assert 'non-finite state at t = 0.012000 s: joint1 q = ' in lines[0], out
     js = by_stamp(states)
     assert sorted(js) == [k * 2 * MS for k in range(6)], 'the bad state is not published'
     assert all(math.isfinite(x) for m in js.values() for x in (*m.position, *m.velocity))

@@ -156,7 +156,7 @@ def test_no_rate_meets_a_limit_below_the_static_torque():
     # the shoulder lift holds the arm against gravity: ~60 N m along this path
     lim = LIMITS.copy()
     lim[1] = 20.0
-    with pytest.raises(dz.DesignError, match=r'joint 2: the static torque .* effort limit 20'):
+    with pytest.raises(dz.DesignError, match=r'shoulder_lift_joint: the static torque .* effort limit 20'):
         td.torque_limited(UR5, _lines(), Q_D, lim)
     # the controller keeps section 3's lines then (and saturates), saying why
     law = TvslLaw(UR5, Q_D, v_max=UR5.velocity_limits, a_max=A_MAX, c_f=C_F, discrete=True,
@@ -223,7 +223,7 @@ def test_tvsl_design_cli_model_json():
                           ur5_path(), '--q0', fmt(Q0), '--target', fmt(Q_D), '--c-f', '3',
                           '--effort-limits', '150,20,150,28,28,28'], capture_output=True,
                          text=True, cwd=REPO, timeout=120)
-    assert res.returncode == 2 and 'joint 2: the static torque' in res.stderr
+    assert res.returncode == 2 and 'shoulder_lift_joint: the static torque' in res.stderr
 
 
 # ---------------------------------------------------------------------- through DDS

@@ -38,6 +38,9 @@ URDFS = {
     'z1': 'z1_description/urdf/z1.urdf',
     'so101': 'so_arm_description/urdf/so101.urdf',
     'xarm7': 'xarm_description/urdf/xarm7.urdf',
+    'kinova5': 'kinova_description/robots/kinova.urdf',
+    'tiago': 'tiago_description/robots/tiago.urdf',
+    'baxter': 'baxter_description/urdf/baxter.urdf',
 }
 T = 0.002
 
@@ -64,23 +67,25 @@ def raw_dynamics(raw, data, q, dq):
 
 
 # ------------------------------------------------------------------ dynamics against Pinocchio
-@pytest.mark.parametrize('name', sorted(URDFS))
+@pytest.mark.parametrize('name', sorted(set(URDFS) - {'kinova5'}))
 def test_dynamics_equal_pinocchio_on_the_raw_urdf(name):
     raw, model = raw_and_model(name)
     assert model.n == raw.nv and model.joint_names == tuple(raw.names[1:])
     if name == 'kinova':
         assert raw.nq == 9 and model.continuous.tolist() == [True, False, False, True, False, True]
-        assert np.all(np.isinf(model.position_lower[model.continuous]))
+    elif name == 'tiago':
+        assert raw.nq == 50 and np.flatnonzero(model.continuous).tolist() == [46, 47]
     else:
         assert not model.continuous.any()
+    assert np.all(np.isinf(model.position_lower[model.continuous]))
     np.testing.assert_array_equal(model.effort_limits, raw.effortLimit)
     np.testing.assert_array_equal(model.velocity_limits, raw.velocityLimit)
     rng = np.random.default_rng(12)
     data = raw.createData()
     for _ in range(20):
         q, dq = random_state(model, rng)
-        if name == 'kinova':
-            q[model.continuous] += rng.integers(-3, 4, 3) * 2 * math.pi  # any turn
+        if model.continuous.any():
+            q[model.continuous] += rng.integers(-3, 4, model.continuous.sum()) * 2 * math.pi
         D, C, G = raw_dynamics(raw, data, q, dq)
         # the same Pinocchio algorithms on models whose joints agree to the last bit for
         # bounded joints; a continuous joint's (cos, sin) from pin.integrate vs the revolute
@@ -222,6 +227,21 @@ ARMS = {
     'kinova': ([], [0.2 + 2 * math.pi, 2.0, 1.5, 0.0, 2.0, 0.0], [0.5, 2.3, 1.8, 0.3, 2.3, -0.3]),
     'z1': ([f'joint{i}' for i in range(1, 7)], [0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -0.5],
            [0.3, 1.3, -1.3, 0.3, 0.3, 0.3]),
+    # issue 25: continuous joints with a subset (SIGSEGV in smc_controller before): Kinova's
+    # last continuous joint held by arm_sim and locked by the controller
+    'kinova5': ([f'j2s6s200_joint_{i}' for i in range(1, 6)],
+                [0.2 + 2 * math.pi, 2.0, 1.5, 0.0, 2.0, 0.0], [0.5, 2.3, 1.8, -0.3, 2.3]),
+    # TIAGo's raw URDF (48 joints, two continuous wheels) with its arm as joints; the torso and
+    # most finger joints start at their lower limit 0 and rest there on the end stop
+    'tiago': ([f'arm_{i}_joint' for i in range(1, 8)],
+              [0.0, 0.2, 0.0, -1.5, 1.0] + [0.0] * 43,
+              [0.5, -0.3, -1.2, 1.3, 0.3, -0.3, 0.3]),
+    # Baxter's left arm; its fingers start at 0, their URDF limit (arm_sim stopped with
+    # "position outside the limits" on a 1-2 um sag before). Both shoulders bent: at q = 0
+    # gravity on s1 (56 N m) is beyond its 50 N m limit, and the held right arm would fall
+    'baxter': (['left_s0', 'left_s1', 'left_e0', 'left_e1', 'left_w0', 'left_w1', 'left_w2'],
+               [0.0] + [0.0, -0.8, 0.0, 1.8, 0.0, 0.5, 0.0, 0.0, 0.0] * 2,
+               [0.3, -1.1, 0.3, 2.1, -0.3, 0.8, 0.3]),
 }
 
 

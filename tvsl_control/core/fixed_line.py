@@ -50,6 +50,7 @@ import numpy as np
 
 from .design import DesignError, bisect_root
 from .law import ControlOutput, EffortLimit, per_joint
+from .model import joint_label
 from .observer import LumpedObserver
 from .reference import SetPoint
 from .tvsl import auto_gains
@@ -306,7 +307,7 @@ class FixedLineLaw:
                 designs.append(design_fixed_line(e0, self.v_max[i], self.a_max[i], self.c_f[i],
                                                  self.reaching))
             except DesignError as exc:
-                raise DesignError(f'joint {i + 1}: {exc}') from None
+                raise DesignError(f'{joint_label(self.model, i)}: {exc}') from None
         self.designs = tuple(designs)
         self._k = np.array([d.k if d is not None and math.isfinite(d.k) else 0.0
                             for d in designs])

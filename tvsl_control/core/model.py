@@ -38,7 +38,7 @@ import pinocchio as pin
 from .urdf_arm import ERD_PREFIX, UrdfArmError, angle_model, example_robot_data_path
 
 __all__ = ['ModelError', 'Friction', 'ModelScale', 'ArmModel', 'NominalModel',
-           'BUILTIN_MODELS', 'builtin_urdf_path', 'load_model']
+           'BUILTIN_MODELS', 'builtin_urdf_path', 'load_model', 'joint_label']
 
 BUILTIN_MODELS = ('planar_2dof', 'scara_3dof')
 
@@ -53,6 +53,13 @@ _BUILTIN_DEFAULTS = {
 def _sign0(v: float) -> float:
     """np.sign of a float that is neither > 0 nor < 0: +0.0 for +-0.0, NaN for NaN."""
     return 0.0 if v == 0.0 else v
+
+def joint_label(model, i: int) -> str:
+    """How a message names joint ``i`` of ``model``: its name (``left_s1``), or ``joint i+1``
+    for a model without names (a closed-form arm)."""
+    names = getattr(model, 'joint_names', None)
+    return str(names[i]) if names is not None and 0 <= i < len(names) else f'joint {i + 1}'
+
 
 class ModelError(ValueError):
     """A model cannot be built or used: unknown builtin, bad URDF path or content, bad sizes."""

@@ -47,6 +47,7 @@ import numpy as np
 import pinocchio as pin
 
 from .design import DesignError, LineDesign, design_line, error_on_line, itae, peak_velocity
+from .model import joint_label
 
 TORQUE_BRANCH = 'torque'
 ANGLE_STEP = 0.01          # [rad] largest joint travel between samples (grid rule b)
@@ -340,7 +341,7 @@ def largest_scale(model, lines, q_d, effort_limits, upper: float = 1.0):
     over = np.flatnonzero(limited & (static >= lim))
     if over.size:
         i = int(over[0])
-        raise DesignError(f'joint {i + 1}: the static torque along the path (gravity and '
+        raise DesignError(f'{joint_label(model, i)}: the static torque along the path (gravity and '
                           f'Coulomb friction) reaches {static[i]:.6g} >= effort limit '
                           f'{lim[i]:g}: no rotation rate keeps this motion within the limit')
     g_lo = float(np.max(np.where(limited, static / np.where(limited, lim, 1.0), 0.0))) - 1.0
@@ -437,6 +438,6 @@ def design_motion(model, q0, q_d, v_max, a_max, c_f, effort_limits=None) -> Moti
         try:
             lines.append(design_line(e0, v_max[i], a_max[i], c_f[i]))
         except DesignError as exc:
-            raise DesignError(f'joint {i + 1}: {exc}') from None
+            raise DesignError(f'{joint_label(model, i)}: {exc}') from None
     lim = getattr(model, 'effort_limits', None) if effort_limits is None else effort_limits
     return torque_limited(model, lines, q_d, lim, q0=q0)

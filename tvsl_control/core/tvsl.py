@@ -70,6 +70,7 @@ import numpy as np
 from .delay import InFlight, Predictor, check_delay
 from .design import DesignError, LineDesign
 from .moving_start import design_through
+from .model import joint_label
 from .inertia_estimate import InertiaScale
 from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, per_joint,
                   switching_function)
@@ -258,7 +259,7 @@ class TvslLaw:
                 d, shift[i] = design_through(e0, de[i], self.v_max[i], self.a_max[i],
                                              self.c_f[i])
             except DesignError as exc:
-                raise DesignError(f'joint {i + 1}: {exc}') from None
+                raise DesignError(f'{joint_label(self.model, i)}: {exc}') from None
             designs.append(d)
         self.torque_infeasible = None
         if self.torque_feasible and not np.any(shift):  # (a motion joined while moving keeps

@@ -84,8 +84,18 @@ Exit summary and ``/diagnostics``: median, p99 (resolution T / 1000) and missed 
 
 ``duration`` > 0 stops the run after that much simulated time (lockstep: once the last state has
 been answered) and exits 0 with a one-line summary (steps, sim time, wall time, real-time factor).
-A non-finite state or a position outside the model's limits stops the run with an error and exit
-code 1 -- the bad state is not published. A parameter problem at start-up exits with code 2.
+Position limits
+---------------
+The URDF's position limits are end stops (:mod:`tvsl_control.core.end_stop`): a joint that
+ends a step past its limit is put back on it and its velocity into the limit set to 0 (an
+inelastic stop; the held torque is still applied, so a joint pushed into its stop stays there).
+The first time a joint reaches a stop it is logged by name (``l_gripper_l_finger_joint reached
+its lower limit 0 m ...``), and the exit summary counts the steps each joint ended on one. A
+gripper finger that starts at its limit and sags under gravity just rests there.
+
+A non-finite state, or one beyond 1e6 rad (m) or rad/s (m/s), stops the run with an error
+naming the joints and exit code 1 -- the bad state is not published. A parameter problem at
+start-up exits with code 2 (an ``initial_positions`` outside a joint's limits names the joint).
 """
 from __future__ import annotations
 
@@ -106,6 +116,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.command_timing import Piece, integrate_pieces
+from ..core.end_stop import EndStops, divergence, unit
 from ..core.params import PLANT_PARAMS, ParameterError, build_plant
 from ..core.reduced import hold_torque
 from . import codecs
@@ -155,8 +166,10 @@ class ArmSim(Node):
         self._clock_wait = None  # when joint_states had its subscribers, clock not yet
         model = setup.model
         self._n = model.n
-        self._lower = np.array(model.position_lower)
-        self._upper = np.array(model.position_upper)
+        self._names = model.joint_names
+        self._types = model.joint_types
+        self._stops = EndStops(model.position_lower, model.position_upper)
+        self._stop_steps = np.zeros(model.n, dtype=np.int64)  # steps ended on a stop
         # `joints`: command data[i] drives model joint _cmd_idx[i]; the others are held at q(0)
         self._cmd_idx = np.array(setup.commanded, dtype=int)
         self._n_cmd = self._cmd_idx.size
@@ -232,12 +245,15 @@ class ArmSim(Node):
         setup = build_plant(values)
         if not changed:  # start-up: the initial state must be inside the model's domain
             m = setup.model
-            bad = (setup.q0 < m.position_lower) | (setup.q0 > m.position_upper)
-            if np.any(bad):
+            bad = np.flatnonzero((setup.q0 < m.position_lower) | (setup.q0 > m.position_upper))
+            if bad.size:
+                i = int(bad[0])
+                side = 'lower' if setup.q0[i] < m.position_lower[i] else 'upper'
                 raise ParameterError(
-                    f'initial_positions = {setup.q0.tolist()} outside the limits of '
-                    f'{m.name}: lower {m.position_lower.tolist()}, upper '
-                    f'{m.position_upper.tolist()}')
+                    f'initial_positions[{i}] = {setup.q0[i]:g} for {m.joint_names[i]} is outside '
+                    f'its URDF position limits [{m.position_lower[i]:g}, '
+                    f'{m.position_upper[i]:g}]: it breaks the {side} limit'
+                    + (f' ({bad.size - 1} more joints outside theirs)' if bad.size > 1 else ''))
         return setup
 
     def _apply(self, values: dict, changed: tuple):
@@ -286,17 +302,28 @@ class ArmSim(Node):
         except Exception as exc:  # noqa: BLE001 -- whatever the integrator raises stops the run
             raise Diverged(f'integration failed at t = {t:.6f} s: {type(exc).__name__}: {exc}') \
                 from None
-        if not (np.isfinite(q).all() and np.isfinite(dq).all()):
-            raise Diverged(f'non-finite state at t = {t + self._T:.6f} s: q = {q.tolist()}, '
-                           f'dq = {dq.tolist()} (torque {np.asarray(u).tolist()})')
-        if (q < self._lower).any() or (q > self._upper).any():
-            raise Diverged(f'position outside the limits of {model.name} at t = '
-                           f'{t + self._T:.6f} s: q = {q.tolist()}, lower '
-                           f'{self._lower.tolist()}, upper {self._upper.tolist()}')
+        bad = divergence(self._names, q, dq, u, t + self._T)
+        if bad is not None:
+            raise Diverged(bad)
+        q, dq, hit = self._stops.apply(q, dq)  # the URDF's limits: inelastic end stops
+        if hit is not None:
+            self._at_stop(hit, q)
         self._k += 1
         self._q, self._dq = q, dq
         self._effort = u.tolist()
         self._publish()
+
+    def _at_stop(self, hit, q) -> None:
+        """Count the steps each joint ended on an end stop; say so at a joint's first."""
+        self._stop_steps[hit] += 1
+        for i in hit.tolist():
+            if self._stop_steps[i] == 1:
+                side = self._stops.side(i, q[i])
+                limit = self._stops.lower[i] if side == 'lower' else self._stops.upper[i]
+                self.get_logger().info(
+                    f'{self._names[i]} reached its {side} limit {limit:g} '
+                    f'{unit(self._types[i])} at t = {(self._k + 1) * self._T:.6f} s: an end '
+                    'stop holds it there (position clamped, velocity into the limit zeroed)')
 
     def _placed(self, hold, u):
         """The model-order torque: `u` (data[i] of joints[i]) on the commanded joints, `hold`
@@ -524,6 +551,10 @@ class ArmSim(Node):
                      f'schedule resets, {self._stale} steps without a fresh command')
         if self._bad_commands:
             text += f', {self._bad_commands} bad commands dropped'
+        if self._stop_steps.any():
+            text += ', steps ended on an end stop: ' + ', '.join(
+                f'{self._names[i]} {int(self._stop_steps[i])}'
+                for i in np.flatnonzero(self._stop_steps))
         text += self._ct.summary()
         self.get_logger().info(text)
 
