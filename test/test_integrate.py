@@ -305,3 +305,52 @@ def test_step_function_api():
         step(model, data, q, dq, u, 0.0, 0.0)
     with pytest.raises(ValueError, match='substeps'):
         step(model, data, q, dq, u, 0.0, T, None, 0)
+
+
+# ---------------------------------------------------------------------- many joints (issue 25)
+@pytest.mark.parametrize('spec', ['example-robot-data/ur_description/urdf/ur5_robot.urdf',
+                                  'example-robot-data/tiago_description/robots/tiago.urdf'])
+def test_the_vector_rk4_of_many_joints_gives_the_bits_of_the_per_joint_one(spec, monkeypatch):
+    """From integrate.VECTOR_FROM joints on the smooth RK4 runs in numpy, below it on Python
+    floats per joint: the same operations in the same order, so the same states bit for bit,
+    with viscous friction and a disturbance, or neither."""
+    from tvsl_control.core import integrate
+    base = load_model(spec)
+    n = base.n
+    rng = np.random.default_rng(25)
+    q0 = np.clip(rng.uniform(-1, 1, n), base.position_lower, base.position_upper)
+    dq0, u = rng.uniform(-1, 1, n), rng.uniform(-2, 2, n)
+    for visc, dist in ((None, None), (0.3, Disturbance(np.full(n, 0.5), np.full(n, 3.0),
+                                                         np.linspace(0, 1, n)))):
+        model = base if visc is None else base.with_friction(Friction(np.full(n, visc),
+                                                                      np.zeros(n)))
+        out = []
+        for first in (10 ** 6, 0):  # all per joint, all numpy
+            monkeypatch.setattr(integrate, 'VECTOR_FROM', first)
+            integ = Integrator(model)
+            q, dq = q0, dq0
+            for k in range(10):
+                q, dq = integ.step(q, dq, u, k * 0.002, 0.002, dist, 4)
+            out.append((q, dq))
+        assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+        assert np.abs(out[0][0] - q0).max() > 1e-3, 'the state moved'
+
+
+def test_hold_torque_is_the_critically_damped_hold_on_its_rows():
+    """core.reduced.hold_torque from one RNEA: h_h - D_hh z_h on the held rows (0 elsewhere),
+    and h - D z without rows, z = 2 w dq + w^2 (q - q_hold), as the formulas from NLE and CRBA."""
+    from tvsl_control.core.reduced import hold_torque
+    m = load_model('example-robot-data/baxter_description/urdf/baxter.urdf')
+    rng = np.random.default_rng(3)
+    q, dq, qh = rng.uniform(-0.5, 0.5, m.n), rng.uniform(-1, 1, m.n), rng.uniform(-0.1, 0.1, m.n)
+    w = 50.0
+    z = 2 * w * dq + w * w * (q - qh)
+    h, D = m.nonlinear(q, dq), m.inertia(q)
+    rows = np.arange(8, 19)
+    want = np.zeros(m.n)
+    want[rows] = h[rows] - D[np.ix_(rows, rows)] @ z[rows]
+    got = hold_torque(m, m.create_data(), q, dq, qh, w, rows)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)
+    assert np.all(got[:8] == 0.0)
+    np.testing.assert_allclose(hold_torque(m, None, q, dq, qh, w), h - D @ z, rtol=1e-12,
+                               atol=1e-9)

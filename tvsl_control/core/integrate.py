@@ -43,6 +43,12 @@ __all__ = ['SwitchEvent', 'Integrator', 'step', 'DEFAULT_MAX_SUBSTEP']
 DEFAULT_MAX_SUBSTEP = 1e-3
 """Default longest RK4 sub-step [s]: T = 2 ms gives 2 sub-steps."""
 
+VECTOR_FROM = 10
+"""From this many joints on, the smooth RK4's vector arithmetic is numpy's (`_smooth_rk4_vec`),
+below it per joint on Python floats (`_smooth_rk4`): a numpy operation costs ~0.3-1 us whatever
+the size, a Python float one ~0.05 us per joint, and they cross near 10 joints (measured, the
+plant benchmark's joint-count rows). Both do the same IEEE operations in the same order."""
+
 
 @dataclass(frozen=True)
 class SwitchEvent:
@@ -217,7 +223,8 @@ class Integrator:
         ~1 us a step to make), with the held torque ``ubl`` set for this mode."""
         cached = self._rk_cache  # one read, as in _dist_for
         if cached is None or cached[0] is not data or cached[1] is not dist:
-            cached = (data, dist) + _smooth_rk4(self._pm, data, self._visc_l, dist)
+            make = _smooth_rk4 if self._n < VECTOR_FROM else _smooth_rk4_vec
+            cached = (data, dist) + make(self._pm, data, self._visc_l, dist)
             self._rk_cache = cached
         cached[3](ubl)
         return cached[2]
@@ -489,6 +496,47 @@ def _smooth_rk4(pm, data, viscl, dist):
             q1.append(a + h6 * (b + 2.0 * (b2 + b3) + b4))
             v1.append(b + h6 * (c1 + 2.0 * (c2 + c3) + c4))
         return arr(q1), arr(v1)
+    return rk, set_ub
+
+
+def _smooth_rk4_vec(pm, data, viscl, dist):
+    """`_smooth_rk4` with its vector arithmetic in numpy, for many joints (:data:`VECTOR_FROM`).
+
+    The same operations in the same order, element by element (numpy's float64 +, -, * are
+    the IEEE ones, one rounding each, no fused multiply-add), so the same bits: only the cost
+    changes, ~13 numpy calls per stage instead of ~7 Python float operations per joint.
+    """
+    aba = pin.aba
+    visc = None if viscl is None else np.array(viscl, dtype=float)
+    dvals = None if dist is None else dist   # dist(t): the array of d(t)
+    first = [None] * 4   # t, q, v -> k1
+    held = [None]        # ub
+
+    def set_ub(ubl):
+        held[0] = np.array(ubl, dtype=float)
+        first[1] = None
+
+    def torque(ub, w, t):
+        tau = ub - visc * w if visc is not None else ub
+        return tau - dvals(t) if dvals is not None else tau
+
+    def rk(t, q, v, h):
+        h2 = 0.5 * h
+        th2 = t + h2
+        ub = held[0]
+        if first[1] is q and first[2] is v and first[0] == t:
+            k1 = first[3]
+        else:
+            k1 = aba(pm, data, q, v, torque(ub, v, t))  # (a new array: eigenpy copies ddq)
+            first[:] = t, q, v, k1
+        v2 = v + h2 * k1
+        k2 = aba(pm, data, q + h2 * v, v2, torque(ub, v2, th2))
+        v3 = v + h2 * k2
+        k3 = aba(pm, data, q + h2 * v2, v3, torque(ub, v3, th2))
+        v4 = v + h * k3
+        k4 = aba(pm, data, q + h * v3, v4, torque(ub, v4, t + h))
+        h6 = h / 6.0
+        return q + h6 * (v + 2.0 * (v2 + v3) + v4), v + h6 * (k1 + 2.0 * (k2 + k3) + k4)
     return rk, set_ub
 
 

@@ -243,13 +243,19 @@ def hold_torque(model, data, q, dq, q_hold, omega: float, rows=None) -> np.ndarr
     (``u_h = h_h - D_hh z_h``), so a gripper held this way is not driven by the arm's motion
     (it feels it only through the coupling D_ha of the arm's acceleration, and returns).
     """
-    h = model.nonlinear(q, dq, data)
-    z = 2.0 * omega * np.asarray(dq) + omega * omega * (np.asarray(q) - np.asarray(q_hold))
+    dq = np.asarray(dq, dtype=float)
+    z = 2.0 * omega * dq + omega * omega * (np.asarray(q, dtype=float) - np.asarray(q_hold))
+    pm = model.pin_model
+    data = model._data if data is None else data  # the ArmModel's own scratch, as its methods
+    # one inverse dynamics instead of C dq + G and D: rnea(q, dq, a) = D a + C dq + G, so
+    # a = -z gives h - D z, and a = -z on the held rows only (0 on the others) gives
+    # h_h - D_hh z_h on those rows (a 48-joint TIAGo: one RNEA ~20 us, not NLE + CRBA ~50 us)
     if rows is None:
-        return h - model.inertia(q, data) @ z
+        return pin.rnea(pm, data, np.asarray(q, dtype=float), dq, -z)
     rows = np.asarray(rows, dtype=int)
     u = np.zeros(model.n)
     if rows.size:
-        D = model.inertia(q, data)
-        u[rows] = h[rows] - D[np.ix_(rows, rows)] @ z[rows]
+        a = np.zeros(model.n)
+        a[rows] = -z[rows]
+        u[rows] = pin.rnea(pm, data, np.asarray(q, dtype=float), dq, a)[rows]
     return u
