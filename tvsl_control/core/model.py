@@ -35,7 +35,8 @@ from importlib import resources
 import numpy as np
 import pinocchio as pin
 
-from .urdf_arm import ERD_PREFIX, UrdfArmError, angle_model, example_robot_data_path
+from .urdf_arm import (ERD_PREFIX, UrdfArmError, angle_model, example_robot_data_path,
+                       singular_joints, unique_frame_names, urdf_cause)
 
 __all__ = ['ModelError', 'Friction', 'ModelScale', 'ArmModel', 'NominalModel',
            'BUILTIN_MODELS', 'builtin_urdf_path', 'load_model', 'joint_label']
@@ -193,6 +194,7 @@ def _limits(values, sign):
     return a
 
 
+
 class ArmModel:
     """An immutable arm: a Pinocchio model (revolute, continuous, prismatic joints), gravity, friction.
 
@@ -259,6 +261,7 @@ class ArmModel:
                 raise ModelError(f'joint {pin_model.names[j]!r} of {name!r} is {short}; only '
                                  'revolute and prismatic joints are supported')
         pin_model = pin_model.copy()
+        unique_frame_names(pin_model)
         grav = pin_model.gravity
         grav.linear = np.array([0.0, 0.0, -g])
         pin_model.gravity = grav
@@ -291,6 +294,9 @@ class ArmModel:
         probe = np.linspace(0.3, 1.1, n)
         M = pin.crba(pin_model, self._data, probe)
         s(self, '_needs_sym', not np.array_equal(M, M.T))
+        why = singular_joints(np.triu(M) + np.triu(M, 1).T, self.joint_names)
+        if why is not None:
+            raise ModelError(f'model {name!r}: {why}')
         s(self, '_visc', friction.viscous)
         s(self, '_coul', friction.coulomb)
         s(self, '_stat', None if friction.static is None else friction.static - friction.coulomb)
@@ -337,9 +343,15 @@ class ArmModel:
         try:
             pm = pin.buildModelFromUrdf(path)
         except Exception as exc:  # pinocchio raises ValueError / RuntimeError / std::exception
-            raise ModelError(f'cannot build a model from URDF {path!r}: {exc}') from exc
+            raise ModelError(f'cannot build a model from URDF {path!r}: {exc}'
+                             f'{urdf_cause(path)}') from exc
         return cls(pm, name=name or pm.name or os.path.splitext(os.path.basename(path))[0],
                    gravity=gravity, friction=friction, urdf_path=path)
+
+    def singular_at(self, q) -> str | None:
+        """None, or why D(q) is singular at ``q`` naming the joints (a point mass that lies on
+        a joint's axis there: iCub's head on neck_yaw at q = 0); the plant cannot start there."""
+        return singular_joints(self.inertia(q, self.create_data()), self.joint_names)
 
     def with_friction(self, friction: Friction) -> 'ArmModel':
         """The same arm with another friction (shares the Pinocchio model)."""

@@ -42,7 +42,7 @@ import numpy as np
 import pinocchio as pin
 
 __all__ = ['ERD_PREFIX', 'example_robot_data_path', 'angle_model', 'configuration',
-           'wrap_near']
+           'wrap_near', 'unique_frame_names', 'singular_joints', 'urdf_cause', 'SINGULAR']
 
 ERD_PREFIX = 'example-robot-data/'
 _ERD_ROBOTS = 'share/example-robot-data/robots/'
@@ -170,3 +170,52 @@ def wrap_near(q, centre, mask) -> np.ndarray:
     c = np.asarray(centre, dtype=float)[mask]
     q[mask] = c + (np.mod(q[mask] - c + math.pi, 2.0 * math.pi) - math.pi)
     return q
+
+
+SINGULAR = 1e-9
+"""D(q)'s smallest eigenvalue over its largest below which a model is refused (singular)."""
+
+
+def unique_frame_names(pm) -> None:
+    """Rename, in place, the non-joint frames whose name another frame has (SO-100's link
+    'gripper' beside its joint 'gripper'): pin.buildReducedModel looks the frames of a
+    `joints` subset up by name and throws "Several frames match the filter"."""
+    names = [f.name for f in pm.frames]
+    for i, f in enumerate(pm.frames):
+        if names.count(f.name) > 1 and f.type != pin.FrameType.JOINT:
+            g = pin.Frame(f)
+            g.name = f'{f.name}_{str(f.type).rsplit(".", 1)[-1].lower()}'
+            pm.frames[i] = g
+
+
+def singular_joints(M, joint_names) -> str | None:
+    """None, or why D(q) = ``M`` is singular, naming the joints that move no inertia about
+    their axis (massless links, or a point mass on the axis): ABA answers such a model
+    with NaN, so both nodes refuse it."""
+    w, V = np.linalg.eigh(M)
+    if w[-1] > 0.0 and w[0] > SINGULAR * w[-1]:
+        return None
+    null = V[:, w <= SINGULAR * max(w[-1], 0.0)]
+    weak = np.flatnonzero(np.abs(null).max(axis=1) > 0.3) if null.size else np.arange(len(w))
+    listed = [joint_names[i] for i in weak[:8]]
+    more = f' and {weak.size - 8} more' if weak.size > 8 else ''
+    return (f'D(q) is singular (smallest eigenvalue {w[0]:.3g} of {w[-1]:.3g} kg m^2): joints '
+            f'{listed}{more} move no inertia about their axes (links without mass, or a point '
+            'mass on the axis); the plant cannot be integrated')
+
+
+def urdf_cause(path: str) -> str:
+    """What urdfdom printed on stderr but Pinocchio's exception does not say, when the XML
+    shows it: not well-formed, no <robot> root, or a <robot> without a name."""
+    import xml.etree.ElementTree as ET
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        return f' (not well-formed XML: {exc})'
+    except OSError:
+        return ''
+    if root.tag != 'robot':
+        return f' (its root element is <{root.tag}>, not <robot>)'
+    if not root.get('name'):
+        return ' (its <robot> element has no name attribute, which urdfdom requires)'
+    return ''

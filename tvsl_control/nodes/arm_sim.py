@@ -254,6 +254,9 @@ class ArmSim(Node):
                     f'its URDF position limits [{m.position_lower[i]:g}, '
                     f'{m.position_upper[i]:g}]: it breaks the {side} limit'
                     + (f' ({bad.size - 1} more joints outside theirs)' if bad.size > 1 else ''))
+            why = m.singular_at(setup.q0)
+            if why is not None:
+                raise ParameterError(f'initial_positions = {setup.q0.tolist()}: {why}')
         return setup
 
     def _apply(self, values: dict, changed: tuple):
