@@ -14,6 +14,7 @@ Nothing here is part of ``make test``: timing is never asserted in the unit suit
 FIGURE_MODULES = [
     'tvsl_control.bench.law_figures',
     'tvsl_control.bench.core_figures',
+    'tvsl_control.bench.plant_figures',
     'tvsl_control.bench.bag_figures',
     'tvsl_control.bench.dds_figures',
     'tvsl_control.bench.delay_figures',

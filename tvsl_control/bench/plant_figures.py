@@ -1,0 +1,170 @@
+"""arm_sim's plant step on URDF models of 2 to 48 joints, beside Pinocchio's own ABA (issue 25).
+
+The step is the node's own: an :class:`~tvsl_control.nodes.arm_sim.ArmSim` made in this
+process (rclpy, no subscriber), its ``_advance`` called with one whole-period piece -- the
+gripper hold of the joints not in ``joints`` (one RNEA), RK4 with ``substeps`` sub-steps (4 ABA
+calls each), divergence check, end stops, the JointState publish. The baseline is one
+``pin.aba`` call on the same model and state, timed in the same run, so the ratio step / ABA
+is what the numbers mean on a loaded machine. The lockstep row runs TIAGo through arm_sim and
+smc_controller as processes (DDS on loopback) and reads arm_sim's real-time factor.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .harness import Result, Row, figure
+
+T = 0.002
+ERD = 'example-robot-data/'
+TIAGO = ERD + 'tiago_description/robots/tiago.urdf'
+TIAGO_ARM = [f'arm_{i}_joint' for i in range(1, 8)]
+TIAGO_Q0 = [0.0, 0.2, 0.0, -1.5, 1.0] + [0.0] * 43
+#: (label, model, joints: [] for all, q(0): None for 0 clipped to the limits)
+MODELS = (
+    ('planar_2dof', 'planar_2dof', [], None),
+    ('UR5', ERD + 'ur_description/urdf/ur5_robot.urdf', [], None),
+    ('Panda', ERD + 'panda_description/urdf/panda.urdf', [f'panda_joint{i}' for i in range(1, 8)],
+     None),
+    ('Baxter', ERD + 'baxter_description/urdf/baxter.urdf',
+     ['left_s0', 'left_s1', 'left_e0', 'left_e1', 'left_w0', 'left_w1', 'left_w2'],
+     [0.0] + [0.0, -0.8, 0.0, 1.8, 0.0, 0.5, 0.0, 0.0, 0.0] * 2),
+    ('TIAGo', TIAGO, TIAGO_ARM, TIAGO_Q0),
+)
+
+
+def _node_step(spec, joints, q0, substeps, samples):
+    """(step times, ABA times, n) [s] of arm_sim's `_advance` and of one pin.aba, alternating."""
+    import pinocchio as pin
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from ..core.command_timing import whole_step
+    from ..nodes.arm_sim import ArmSim
+
+    from ..core.model import load_model
+    if q0 is None:
+        m = load_model(spec)
+        q0 = np.clip(np.zeros(m.n), m.position_lower, m.position_upper).tolist()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = ArmSim(context=ctx, parameter_overrides=[
+            Parameter('model', value=spec), Parameter('joints', value=list(joints)),
+            Parameter('lockstep', value=True), Parameter('substeps', value=substeps),
+            Parameter('initial_positions', value=[float(x) for x in q0])])
+        node.get_logger().set_level(30)  # WARN: the end stops' first-contact lines are INFO
+        model = node._plant[0]
+        data = model.create_data()
+        # the arm's gravity held from its start (so it stays where it is, as under control)
+        u = model.gravity(node._q)[node._cmd_idx]
+        piece = whole_step(u, T)
+        q, v, tau = node._q.copy(), node._dq.copy(), np.zeros(model.n)
+        pm, aba_fn, advance = model.pin_model, pin.aba, node._advance
+        clock = time.perf_counter_ns
+        steps, aba = np.empty(samples), np.empty(samples)
+        for i in range(-20, samples):  # alternating: both see the machine's load of the moment
+            t0 = clock()
+            advance(piece)
+            t1 = clock()
+            aba_fn(pm, data, q, v, tau)
+            t2 = clock()
+            if i >= 0:
+                steps[i], aba[i] = (t1 - t0) * 1e-9, (t2 - t1) * 1e-9
+        n = model.n
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+    return steps, aba, n
+
+
+def _lockstep_tiago(workdir: Path, duration: float) -> dict:
+    """TIAGo's raw URDF, its arm as `joints`, both nodes as processes in lockstep."""
+    from .dds_common import CONTROLLER_READY, _node, _wait_for_text, domain_id, node_env, sim_summary
+    workdir.mkdir(parents=True, exist_ok=True)
+    q0 = TIAGO_Q0
+    common = {'model': TIAGO, 'sample_time': T, 'joints': TIAGO_ARM}
+    params = workdir / 'tiago.yaml'
+    params.write_text(yaml.safe_dump({
+        'arm_sim': {'ros__parameters': {**common, 'joints': list(TIAGO_ARM),
+                                        'initial_positions': q0, 'lockstep': True,
+                                        'publish_clock': True, 'duration': duration}},
+        'smc_controller': {'ros__parameters': {
+            **common, 'joints': list(TIAGO_ARM), 'use_sim_time': True, 'law': 'tvsl_discrete',
+            'target_positions': [0.5, -0.3, -1.2, 1.3, 0.3, -0.3, 0.3],
+            'tvsl': {'v_max': [], 'a_max': [1.0], 'c_f': [3.0]}}}}))
+    env = node_env(domain_id(), True)
+    procs = {}
+    try:
+        procs['controller'] = _node('smc_controller', '--params-file', str(params), env=env,
+                                    log=workdir / 'controller.log')
+        _wait_for_text(procs['controller'], [CONTROLLER_READY], 60.0,
+                       'the controller did not start')
+        procs['sim'] = _node('arm_sim', '--params-file', str(params), env=env,
+                             log=workdir / 'sim.log')
+        rc = procs['sim'].wait(120.0 + 20 * duration)
+        text = procs['sim'].text()
+        if rc != 0:
+            raise RuntimeError(f'arm_sim exited with {rc}:\n{text[-2000:]}')
+    finally:
+        for p in procs.values():
+            p.stop()
+    return sim_summary(text)
+
+
+@figure('urdf_plant', title="arm_sim's plant step on URDF models of 2-48 joints beside "
+        "Pinocchio's ABA, T = 2 ms", order=25)
+def urdf_plant(ctx) -> Result:
+    samples = 300 if ctx.quick else 2000
+    rows, ratios = [], {}
+    for label, spec, joints, q0 in MODELS:
+        steps, aba, n = _node_step(spec, joints, q0, 4, samples)
+        st, ab = float(np.median(steps)), float(np.median(aba))
+        ratios[label] = (n, float(np.median(steps / aba)), st, ab)
+        rows.append(Row('urdf_plant', f'{label} ({n} joints): arm_sim step, 4 sub-steps',
+                        st * 1e6, float(np.percentile(steps, 99)) * 1e6, 'us',
+                        'pin.aba, one call', ab * 1e6, float(np.percentile(aba, 99)) * 1e6,
+                        '-', None, samples, note=f'step / ABA = {ratios[label][1]:.1f}'))
+    for sub in (1, 2):
+        steps, aba, n = _node_step(TIAGO, TIAGO_ARM, TIAGO_Q0, sub, samples)
+        st, ab = float(np.median(steps)), float(np.median(aba))
+        rows.append(Row('urdf_plant', f'TIAGo (48 joints): arm_sim step, {sub} sub-step(s)',
+                        st * 1e6, float(np.percentile(steps, 99)) * 1e6, 'us',
+                        'pin.aba, one call', ab * 1e6, float(np.percentile(aba, 99)) * 1e6,
+                        '-', None, samples,
+                        note=f'step / ABA = {float(np.median(steps / aba)):.1f}'))
+    duration = 1.0 if ctx.quick else 3.0
+    lk = _lockstep_tiago(Path(ctx.tmpdir) / 'tiago', duration)
+    rows.append(Row('urdf_plant', f'TIAGo lockstep through DDS, arm_sim + smc_controller, '
+                    f'{duration:g} s, 4 sub-steps', lk['rtf'], lk['rtf'], 'x', target='>= 5x',
+                    met=lk['rtf'] >= 5.0, samples=1))
+    table = '\n'.join(f'| {k} | {n} | {st * 1e6:.0f} | {ab * 1e6:.1f} | {r:.1f} |'
+                      for k, (n, r, st, ab) in ratios.items())
+    big, small = ratios['TIAGo'], ratios['UR5']
+    growth = (big[2] / small[2]) / (big[3] / small[3])
+    details = f"""
+Method: arm_sim's own step (`ArmSim._advance`, one whole-period piece holding the arm's
+gravity torque from its start) in this process, {samples} calls, beside {samples} calls of
+`pin.aba` on the same model and state, alternating call by call (both see the same load);
+medians, and the median of the per-call ratios. A step at 4 sub-steps is
+16 ABA calls (RK4), one RNEA (the hold of the joints not in `joints`) and the numpy around
+them; from 10 joints on the RK4's vector arithmetic is numpy's (`integrate.VECTOR_FROM`), below
+per joint on Python floats, the same bits either way.
+
+| model | joints | step [us] | ABA [us] | step / ABA |
+|---|---|---|---|---|
+{table}
+
+From UR5 to TIAGo the step grew {big[2] / small[2]:.1f}x and ABA {big[3] / small[3]:.1f}x
+(growth of the step relative to ABA's: {growth:.2f}; the step / ABA ratio
+{small[1]:.1f} -> {big[1]:.1f}). Lockstep through DDS (TIAGo, 48 joints,
+arm as `joints`, {duration:g} s): real-time factor {lk['rtf']:.2f}. At 4 sub-steps the 16 ABA
+calls alone cost 16 x {big[3] * 1e6:.1f} us = {16 * big[3] * 1e6:.0f} us of the 400 us that
+RTF 5 at T = 2 ms allows for the whole round trip (the controller's step and two DDS hops
+included); `substeps: 1` or `2` is the setting for a big model when speed matters more than
+the integration error of RK4 at h = 2 ms / 1 ms.
+"""
+    return Result(rows, details)
