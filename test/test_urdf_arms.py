@@ -38,6 +38,9 @@ URDFS = {
     'z1': 'z1_description/urdf/z1.urdf',
     'so101': 'so_arm_description/urdf/so101.urdf',
     'xarm7': 'xarm_description/urdf/xarm7.urdf',
+    'kinova5': 'kinova_description/robots/kinova.urdf',
+    'tiago': 'tiago_description/robots/tiago.urdf',
+    'baxter': 'baxter_description/urdf/baxter.urdf',
 }
 T = 0.002
 
@@ -64,23 +67,25 @@ def raw_dynamics(raw, data, q, dq):
 
 
 # ------------------------------------------------------------------ dynamics against Pinocchio
-@pytest.mark.parametrize('name', sorted(URDFS))
+@pytest.mark.parametrize('name', sorted(set(URDFS) - {'kinova5'}))
 def test_dynamics_equal_pinocchio_on_the_raw_urdf(name):
     raw, model = raw_and_model(name)
     assert model.n == raw.nv and model.joint_names == tuple(raw.names[1:])
     if name == 'kinova':
         assert raw.nq == 9 and model.continuous.tolist() == [True, False, False, True, False, True]
-        assert np.all(np.isinf(model.position_lower[model.continuous]))
+    elif name == 'tiago':
+        assert raw.nq == 50 and np.flatnonzero(model.continuous).tolist() == [46, 47]
     else:
         assert not model.continuous.any()
+    assert np.all(np.isinf(model.position_lower[model.continuous]))
     np.testing.assert_array_equal(model.effort_limits, raw.effortLimit)
     np.testing.assert_array_equal(model.velocity_limits, raw.velocityLimit)
     rng = np.random.default_rng(12)
     data = raw.createData()
     for _ in range(20):
         q, dq = random_state(model, rng)
-        if name == 'kinova':
-            q[model.continuous] += rng.integers(-3, 4, 3) * 2 * math.pi  # any turn
+        if model.continuous.any():
+            q[model.continuous] += rng.integers(-3, 4, model.continuous.sum()) * 2 * math.pi
         D, C, G = raw_dynamics(raw, data, q, dq)
         # the same Pinocchio algorithms on models whose joints agree to the last bit for
         # bounded joints; a continuous joint's (cos, sin) from pin.integrate vs the revolute
@@ -111,6 +116,55 @@ def test_view_in_another_order_with_locked_fingers_equals_the_raw_rows():
         np.testing.assert_allclose(view.coriolis(q[idx], dq[idx]), C[ix], rtol=1e-12, atol=1e-11)
         np.testing.assert_allclose(view.gravity(q[idx]), G[idx], rtol=1e-12, atol=1e-11)
         np.testing.assert_allclose(b, (C @ dq + G)[idx], rtol=1e-12, atol=1e-10)
+
+
+@pytest.mark.parametrize('locked', [(5,), (0,), (0, 3, 5), (2,)])
+def test_continuous_joints_locked_or_controlled_in_a_subset_equal_the_raw_rows(locked):
+    """Issue 25: Kinova (continuous joints 1, 4, 6) with a `joints` subset. The angle model
+    carries the URDF's frames (without them pin.buildReducedModel segfaulted), and the reduced
+    model equals the raw URDF model's rows at pin.integrate's (cos, sin) configuration, with a
+    locked continuous joint any number of turns away."""
+    raw, model = raw_and_model('kinova')
+    assert [f.name for f in model.pin_model.frames] == [f.name for f in raw.frames]
+    assert [f.parentJoint for f in model.pin_model.frames] == [f.parentJoint for f in raw.frames]
+    active = [i for i in range(6) if i not in locked]
+    view = controller_model({'model': ERD + URDFS['kinova'],
+                             'joints': [model.joint_names[i] for i in active]})
+    assert view.locked_names == tuple(model.joint_names[i] for i in locked)
+    rng = np.random.default_rng(25)
+    data = raw.createData()
+    for _ in range(8):
+        q, dq = random_state(model, rng)
+        q[model.continuous] += rng.integers(-3, 4, 3) * 2 * math.pi
+        dq[list(locked)] = 0.0
+        view.lock(q[list(locked)])
+        D, C, G = raw_dynamics(raw, data, q, dq)
+        M, b = view.inertia_and_bias(q[active], dq[active])
+        np.testing.assert_allclose(M, D[np.ix_(active, active)], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(view.gravity(q[active]), G[active], rtol=1e-12, atol=1e-11)
+        np.testing.assert_allclose(b, (C @ dq + G)[active], rtol=1e-12, atol=1e-10)
+    # and the law builds on it (the issue's crash: build_law -> lock -> buildReducedModel)
+    law = build_law({'model': ERD + URDFS['kinova'], 'law': 'tvsl_discrete',
+                     'joints': [model.joint_names[i] for i in active],
+                     'target_positions': [[0.3, 2.0, 1.5, 0.3, 2.0, 0.3][i] for i in active]},
+                    q_start=np.array([[0.0, 2.3, 1.8, 0.0, 2.3, 0.0][i] for i in active]))
+    assert law.model.joint_names == tuple(model.joint_names[i] for i in active)
+
+
+def test_tiago_raw_urdf_with_its_arm_as_joints_builds_in_both_nodes_models():
+    """TIAGo's raw URDF: two continuous wheel joints among 48, the arm's seven as `joints`."""
+    spec = ERD + 'tiago_description/robots/tiago.urdf'
+    arm = [f'arm_{i}_joint' for i in range(1, 8)]
+    plant = build_plant({'model': spec, 'joints': arm})
+    m = plant.model
+    assert m.n == 48 and m.continuous.sum() == 2
+    assert [m.joint_names[i] for i in plant.commanded] == arm
+    view = controller_model({'model': spec, 'joints': arm})
+    assert len(view.locked_names) == 41 and 'wheel_left_joint' in view.locked_names
+    law = build_law({'model': spec, 'law': 'tvsl_discrete', 'joints': arm,
+                     'target_positions': [0.5, 0.2, -1.2, 1.0, 0.3, -0.3, 0.3]},
+                    q_start=np.full(7, 0.2))
+    assert law.model.n == 7
 
 
 def test_locked_joints_rebuild_only_beyond_the_tolerance():
@@ -173,6 +227,21 @@ ARMS = {
     'kinova': ([], [0.2 + 2 * math.pi, 2.0, 1.5, 0.0, 2.0, 0.0], [0.5, 2.3, 1.8, 0.3, 2.3, -0.3]),
     'z1': ([f'joint{i}' for i in range(1, 7)], [0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -0.5],
            [0.3, 1.3, -1.3, 0.3, 0.3, 0.3]),
+    # issue 25: continuous joints with a subset (SIGSEGV in smc_controller before): Kinova's
+    # last continuous joint held by arm_sim and locked by the controller
+    'kinova5': ([f'j2s6s200_joint_{i}' for i in range(1, 6)],
+                [0.2 + 2 * math.pi, 2.0, 1.5, 0.0, 2.0, 0.0], [0.5, 2.3, 1.8, -0.3, 2.3]),
+    # TIAGo's raw URDF (48 joints, two continuous wheels) with its arm as joints; the torso and
+    # most finger joints start at their lower limit 0 and rest there on the end stop
+    'tiago': ([f'arm_{i}_joint' for i in range(1, 8)],
+              [0.0, 0.2, 0.0, -1.5, 1.0] + [0.0] * 43,
+              [0.5, -0.3, -1.2, 1.3, 0.3, -0.3, 0.3]),
+    # Baxter's left arm; its fingers start at 0, their URDF limit (arm_sim stopped with
+    # "position outside the limits" on a 1-2 um sag before). Both shoulders bent: at q = 0
+    # gravity on s1 (56 N m) is beyond its 50 N m limit, and the held right arm would fall
+    'baxter': (['left_s0', 'left_s1', 'left_e0', 'left_e1', 'left_w0', 'left_w1', 'left_w2'],
+               [0.0] + [0.0, -0.8, 0.0, 1.8, 0.0, 0.5, 0.0, 0.0, 0.0] * 2,
+               [0.3, -1.1, 0.3, 2.1, -0.3, 0.8, 0.3]),
 }
 
 

@@ -35,10 +35,11 @@ from importlib import resources
 import numpy as np
 import pinocchio as pin
 
-from .urdf_arm import ERD_PREFIX, UrdfArmError, angle_model, example_robot_data_path
+from .urdf_arm import (ERD_PREFIX, UrdfArmError, angle_model, example_robot_data_path,
+                       singular_joints, unique_frame_names, urdf_cause)
 
 __all__ = ['ModelError', 'Friction', 'ModelScale', 'ArmModel', 'NominalModel',
-           'BUILTIN_MODELS', 'builtin_urdf_path', 'load_model']
+           'BUILTIN_MODELS', 'builtin_urdf_path', 'load_model', 'joint_label']
 
 BUILTIN_MODELS = ('planar_2dof', 'scara_3dof')
 
@@ -53,6 +54,13 @@ _BUILTIN_DEFAULTS = {
 def _sign0(v: float) -> float:
     """np.sign of a float that is neither > 0 nor < 0: +0.0 for +-0.0, NaN for NaN."""
     return 0.0 if v == 0.0 else v
+
+def joint_label(model, i: int) -> str:
+    """How a message names joint ``i`` of ``model``: its name (``left_s1``), or ``joint i+1``
+    for a model without names (a closed-form arm)."""
+    names = getattr(model, 'joint_names', None)
+    return str(names[i]) if names is not None and 0 <= i < len(names) else f'joint {i + 1}'
+
 
 class ModelError(ValueError):
     """A model cannot be built or used: unknown builtin, bad URDF path or content, bad sizes."""
@@ -186,6 +194,7 @@ def _limits(values, sign):
     return a
 
 
+
 class ArmModel:
     """An immutable arm: a Pinocchio model (revolute, continuous, prismatic joints), gravity, friction.
 
@@ -252,6 +261,7 @@ class ArmModel:
                 raise ModelError(f'joint {pin_model.names[j]!r} of {name!r} is {short}; only '
                                  'revolute and prismatic joints are supported')
         pin_model = pin_model.copy()
+        unique_frame_names(pin_model)
         grav = pin_model.gravity
         grav.linear = np.array([0.0, 0.0, -g])
         pin_model.gravity = grav
@@ -284,6 +294,9 @@ class ArmModel:
         probe = np.linspace(0.3, 1.1, n)
         M = pin.crba(pin_model, self._data, probe)
         s(self, '_needs_sym', not np.array_equal(M, M.T))
+        why = singular_joints(np.triu(M) + np.triu(M, 1).T, self.joint_names)
+        if why is not None:
+            raise ModelError(f'model {name!r}: {why}')
         s(self, '_visc', friction.viscous)
         s(self, '_coul', friction.coulomb)
         s(self, '_stat', None if friction.static is None else friction.static - friction.coulomb)
@@ -330,9 +343,15 @@ class ArmModel:
         try:
             pm = pin.buildModelFromUrdf(path)
         except Exception as exc:  # pinocchio raises ValueError / RuntimeError / std::exception
-            raise ModelError(f'cannot build a model from URDF {path!r}: {exc}') from exc
+            raise ModelError(f'cannot build a model from URDF {path!r}: {exc}'
+                             f'{urdf_cause(path)}') from exc
         return cls(pm, name=name or pm.name or os.path.splitext(os.path.basename(path))[0],
                    gravity=gravity, friction=friction, urdf_path=path)
+
+    def singular_at(self, q) -> str | None:
+        """None, or why D(q) is singular at ``q`` naming the joints (a point mass that lies on
+        a joint's axis there: iCub's head on neck_yaw at q = 0); the plant cannot start there."""
+        return singular_joints(self.inertia(q, self.create_data()), self.joint_names)
 
     def with_friction(self, friction: Friction) -> 'ArmModel':
         """The same arm with another friction (shares the Pinocchio model)."""
