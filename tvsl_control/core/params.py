@@ -295,8 +295,12 @@ def build_reference(params: dict, n: int, q_start=None):
     return SetPoint(target)
 
 
-def build_law(params: dict, model=None, q_start=None):
+def build_law(params: dict, model=None, q_start=None, reference=None):
     """smc_controller's law from its parameters; `model` defaults to `controller_model(params)`.
+
+    `reference`, if given, is tracked instead of the parameters' (a trajectory taken on
+    ``~/joint_trajectory``: core/trajectory.py, its points checked there); a tvsl law takes a
+    SetPoint only.
 
     Raises
     ------
@@ -315,15 +319,19 @@ def build_law(params: dict, model=None, q_start=None):
     lim = _arr(p, 'effort_limits')
     if lim.size == 0:  # the URDF's
         lim = urdf.effort if np.any(np.isfinite(urdf.effort)) else None
-    ref = build_reference(p, n, q_start)
-    if _arr(p, 'target_positions').size:  # (a hold where the arm is measured is not checked)
-        _check_position_limits(ref, urdf, model.joint_names)
+    if reference is not None:
+        ref = reference
+    else:
+        ref = build_reference(p, n, q_start)
+        if _arr(p, 'target_positions').size:  # (a hold where the arm is measured: unchecked)
+            _check_position_limits(ref, urdf, model.joint_names)
     try:
         delay = check_delay(p['command_delay'])
         if law in ('tvsl', 'tvsl_discrete'):
             if not isinstance(ref, SetPoint):
                 raise ParameterError("tvsl laws drive a set-point: reference.type must be "
-                                     "'setpoint'")
+                                     "'setpoint'" if reference is None else
+                                     'tvsl laws drive a set-point, not a spline')
             discrete = law == 'tvsl_discrete'
             law_obj = TvslLaw(model, ref, v_max=_v_max(p, urdf, model.joint_names),
                               a_max=_arr(p, 'tvsl.a_max'), c_f=_arr(p, 'tvsl.c_f'),
@@ -383,6 +391,8 @@ def _check_sample_time_bound(p: dict, law: DsmcLaw, ref) -> None:
     # delta_A + delta_D max|ddq_d| + h Delta_max (eq. 31 with |s| <= Delta_max).
     if isinstance(ref, Sinusoid):
         acc = np.abs(ref.amplitude) * ref.frequency**2
+    elif hasattr(ref, 'peak_acceleration'):  # a trajectory's spline (core/trajectory.py)
+        acc = ref.peak_acceleration()
     else:
         acc = np.zeros(law.n)
     eps_max = law.delta_a + law.delta_d @ acc + law.h * band

@@ -64,14 +64,16 @@ class Scenario:
         return Scenario(self.name, self.path, {**self.plant, **(plant or {})},
                         {**self.controller, **(controller or {})})
 
-    def simulate(self, duration: float | None = None, substeps: int | None = None) -> SimResult:
-        """Run the scenario in-process (same settings as the node pipeline in lockstep)."""
+    def simulate(self, duration: float | None = None, substeps: int | None = None,
+                 reference=None) -> SimResult:
+        """Run the scenario in-process (same settings as the node pipeline in lockstep);
+        `reference`: tracked instead of the parameters' (e.g. a trajectory's spline)."""
         setup = build_plant(self.plant)
         if setup.commanded != tuple(range(setup.model.n)) or self.controller.get('joints'):
             # the in-process loop has no joint mapping or gripper hold: that is arm_sim's
             raise ScenarioError(f'{self.name}: joints given (another order or a subset of the '
                                 'model); run it through the nodes (tvsl_demo)')
-        law = build_law(self.controller, q_start=setup.q0)
+        law = build_law(self.controller, q_start=setup.q0, reference=reference)
         dur = float(self.plant.get('duration') or 10.0) if duration is None else duration
         if substeps is None:      # arm_sim's default, from the same table: runs stay equal
             substeps = self.plant.get('substeps', defaults(PLANT_PARAMS)['substeps'])

@@ -31,7 +31,10 @@ class ControllerStatus:
         c.update({f'dropped: {k}': v for k, v in self.dropped.items()})
         c.update({'non-finite law outputs replaced': self.unsafe, 'stamp gaps': self.gaps,
                   'state timeouts': self.timeouts, 'motions started': self.motions,
-                  'stop commands': self.stops})
+                  'stop commands': self.stops,
+                  'trajectories received': self._traj.received,
+                  'trajectories refused': sum(self._traj.refused.values())})
+        c.update({f'trajectories refused: {k}': v for k, v in self._traj.refused.items()})
         c.update({f'saturated steps: {j}': int(v) for j, v in zip(self._joints, self.saturated)})
         return c
 
@@ -41,8 +44,10 @@ class ControllerStatus:
         now = self._counters()
         last = self._diag_last or {}
         self._diag_last = now
-        news = [k for k, v in now.items() if k not in ('answered', 'motions started')
-                and not k.startswith('dropped: ') and v > last.get(k, 0)]
+        news = [k for k, v in now.items()
+                if k not in ('answered', 'motions started', 'trajectories received')
+                and not k.startswith(('dropped: ', 'trajectories refused: '))
+                and v > last.get(k, 0)]
         if self._idle:
             level, text = DiagnosticStatus.ERROR, (f'no joint_states for {self._timeout:g} s: '
                                                    'stop command published, waiting for states')
