@@ -82,7 +82,8 @@ RECORDER_PARAMS = (
     _p('output', 'bag_<YYYY_MM_DD-HH_MM_SS>', 'string', '-', 'bag directory to create '
        '(default: bag_ and the start time)', live=False),
     _p('topics', ['joint_states', 'effort_controller/commands', 'smc_controller/reference',
-                  'smc_controller/sliding', 'smc_controller/motion', '/clock'], 'string[]', '-',
+                  'smc_controller/sliding', 'smc_controller/motion',
+                  'smc_controller/joint_trajectory', '/clock'], 'string[]', '-',
        'topics to record; relative names resolve in the node namespace', live=False),
     _p('overwrite', False, 'bool', '-', 'replace an existing bag in output', live=False),
     _p('flush_period', 1.0, 'double', 's', 'longest time a received message stays unwritten '

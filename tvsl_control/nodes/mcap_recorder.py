@@ -7,7 +7,7 @@ Parameters (read-only, set at start):
   topics        topic names; relative names resolve in the node's namespace (default: what the
                 demo publishes: joint_states, effort_controller/commands,
                 smc_controller/reference, smc_controller/sliding, smc_controller/motion,
-                /clock)
+                smc_controller/joint_trajectory (the trajectories a planner sent), /clock)
   overwrite     replace an existing bag in `output` (default false: refuse)
   flush_period  the longest time [s] a received message stays in memory before it is in the
                 file (a chunk is closed at least this often; default 1.0)

@@ -27,6 +27,12 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     first answered state), ``name`` = joints, ``position`` = e(0) = q(0) - q_d(0) [rad | m],
     ``velocity`` = de(0) = dq(0) - dq_d(0) [rad/s | m/s]. Published with the first answer of the
     motion, before its ``~/reference``; ``itae_report`` takes each as a motion boundary.
+``~/joint_trajectory`` (trajectory_msgs/JointTrajectory, subscribed, reliable, depth 10)
+    joint_trajectory_controller's topic (README, "Trajectories"; core/trajectory.py,
+    nodes/trajectory_input.py): checked on arrival (a refusal names its rule, is warned once per
+    2 s per rule and counted, and changes nothing), taken in at the first state that reaches
+    its ``header.stamp`` (zero: the next state) as a new motion: the spline for the DSMC laws,
+    one set-point motion per point for the tvsl laws.
 ``~/sliding`` (sensor_msgs/JointState, published, same stamp)
     ``name`` = joints, ``position`` = sliding variable s [rad/s], ``velocity`` = slope c(t) of
     the switching line (TVSL; lambda for DSMC) [1/s], ``effort`` = switching gain (gamma_i of
@@ -37,7 +43,8 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     the previous message a state was dropped, a law output replaced, a stamp gap seen or a torque
     saturated at ``effort_limits``, else OK. ``values``: ``answered``, ``duplicate stamps``,
     ``dropped`` and ``dropped: <reason>`` per reason, ``non-finite law outputs replaced``,
-    ``stamp gaps``, ``state timeouts``, ``motions started``, ``saturated steps: <joint>`` per
+    ``stamp gaps``, ``state timeouts``, ``motions started``, ``trajectories received``,
+    ``trajectories refused`` (and ``trajectories refused: <rule>``), ``saturated steps: <joint>`` per
     joint (steps whose torque the controller's ``effort_limits`` clipped; a throttled warning
     too), ``law``. The same counters are logged at exit.
 
