@@ -124,3 +124,22 @@ def test_a_law_refuses_a_spline_it_cannot_take():
     build_law({**p, 'dsmc.band_max': []}, reference=fast)
     with pytest.raises(ParameterError, match='set-point, not a spline'):
         build_law({'law': 'tvsl', 'model': 'scara_3dof'}, reference=fast)
+
+
+def test_tracking_error_of_a_motion_read_in_pieces():
+    """metrics: rms and peak |e| per joint (itae_report's rms_error, max_abs_error) are those
+    of the whole motion when it arrives in pieces, as a bag is read."""
+    from tvsl_control.core.metrics import MetricsAccumulator, evaluate
+    rng = np.random.default_rng(3)
+    t = np.arange(500) * 0.002
+    q, q_d = rng.normal(size=(500, 2)), rng.normal(size=(500, 2))
+    whole = evaluate(t, q, q * 0, q_d, q_d * 0)
+    e = q - q_d
+    np.testing.assert_allclose(whole.rms_error, np.sqrt(np.mean(e**2, axis=0)), rtol=1e-12)
+    np.testing.assert_array_equal(whole.max_abs_error, np.abs(e).max(axis=0))
+    acc = MetricsAccumulator()
+    for k in range(0, 500, 77):
+        acc.add(t[k:k + 77], e[k:k + 77], e[k:k + 77] * 0)
+    parts = acc.result()
+    np.testing.assert_allclose(parts.rms_error, whole.rms_error, rtol=1e-12)
+    np.testing.assert_array_equal(parts.max_abs_error, whole.max_abs_error)

@@ -169,7 +169,9 @@ def report(run: Run | Summary, limits: Limits | None = None,
              'final_abs_error': float(m.final_abs_error[i]),
              'largest_rise': float(m.largest_rise[i]),
              'max_abs_torque': float(m.max_abs_torque[i]),
-             'chattering': float(m.chattering[i])}
+             'chattering': float(m.chattering[i]),
+             # tracking (a trajectory's or sinusoid's motion): over the motion's samples
+             'rms_error': float(m.rms_error[i]), 'max_abs_error': float(m.max_abs_error[i])}
         if limits is not None:
             v, a = float(limits.v_max[i]), float(limits.a_max[i])
             j.update(v_max=v, a_max=a,

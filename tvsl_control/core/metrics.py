@@ -48,7 +48,9 @@ class MotionMetrics:
 
     itae [rad s^2], max_abs_velocity = max |de| [rad/s], max_abs_acceleration = max |dde|
     through `window` [rad/s^2], final_abs_error [rad], largest_rise of |e| [rad],
-    max_abs_torque [N m], chattering = total variation of u [N m]; t0 and duration [s].
+    max_abs_torque [N m], chattering = total variation of u [N m]; t0 and duration [s];
+    rms_error = sqrt(mean e^2) over the samples and max_abs_error = max |e| [rad]: the
+    tracking error of a time-varying reference (a trajectory, a sinusoid).
     """
 
     itae: np.ndarray
@@ -61,6 +63,8 @@ class MotionMetrics:
     t0: float
     duration: float
     window: float = ACCELERATION_WINDOW
+    rms_error: np.ndarray | None = None
+    max_abs_error: np.ndarray | None = None
 
 
 class MetricsAccumulator:
@@ -103,6 +107,8 @@ class MetricsAccumulator:
             self._tv = np.zeros(n)
             self._min = np.full(n, np.inf)
             self._rise = np.full(n, -np.inf)
+            self._sq = np.zeros(n)
+            self._emax = np.full(n, -np.inf)
             self._carry_t, self._carry_v = tau[:0], de[:0]
         else:
             lt, ly, _, lu = self._last
@@ -113,6 +119,8 @@ class MetricsAccumulator:
         self._itae = self._itae + np.sum(0.5 * dt * (y[1:] + y[:-1]), axis=0)
         self._tv = self._tv + np.nansum(np.abs(np.diff(u if first else u_i, axis=0)), axis=0)
         self._vmax = np.maximum(self._vmax, np.max(np.abs(de), axis=0))
+        self._sq = self._sq + np.sum(e * e, axis=0)
+        self._emax = np.maximum(self._emax, np.max(a, axis=0))
         self._umax = np.fmax(self._umax, np.fmax.reduce(au, axis=0))
         low = np.minimum.accumulate(np.vstack((self._min, a)), axis=0)[1:]
         self._rise = np.maximum(self._rise, np.max(a - low, axis=0))
@@ -154,7 +162,8 @@ class MetricsAccumulator:
             itae=self._itae, max_abs_velocity=self._vmax, max_abs_acceleration=amax,
             final_abs_error=self._last[2], largest_rise=self._rise,
             max_abs_torque=self._umax, chattering=self._tv, t0=float(t0),
-            duration=float(self._last[0]), window=self.window)
+            duration=float(self._last[0]), window=self.window,
+            rms_error=np.sqrt(self._sq / self.samples), max_abs_error=self._emax)
 
 
 def evaluate(t, q, dq, q_d, dq_d, u=None, window: float = ACCELERATION_WINDOW) -> MotionMetrics:
