@@ -14,6 +14,7 @@ import time
 import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.duration import Duration as RclpyDuration
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -31,8 +32,9 @@ SCARA = ['joint1', 'joint2', 'joint3']
 Q0 = np.array([0.3, -0.3, 0.1])
 
 
-def traj_msg(names, points, stamp_s: float = 0.0) -> JointTrajectory:
-    """points: (time_from_start [s], positions, velocities, accelerations)."""
+def traj_msg(names, points, stamp_s: float = 0.0, effort=()) -> JointTrajectory:
+    """points: (time_from_start [s], positions, velocities, accelerations); `effort` given to
+    every point."""
     msg = JointTrajectory()
     msg.header.stamp.sec, ns = divmod(int(round(stamp_s * 1e9)), 1_000_000_000)
     msg.header.stamp.nanosec = ns
@@ -42,6 +44,7 @@ def traj_msg(names, points, stamp_s: float = 0.0) -> JointTrajectory:
         p.positions = [float(x) for x in pos]
         p.velocities = [float(x) for x in vel]
         p.accelerations = [float(x) for x in acc]
+        p.effort = [float(x) for x in effort]
         sec, nsec = divmod(int(round(tfs * 1e9)), 1_000_000_000)
         p.time_from_start = Duration(sec=sec, nanosec=nsec)
         msg.points.append(p)
@@ -107,6 +110,13 @@ BAD = {
     'time not increasing': traj_msg(SCARA, [(1.0, [0, 0, 0], [], []), (1.0, [0, 0, 0], [], [])]),
     'outside position limits': traj_msg(SCARA, [(1.0, [0, 0, 5.0], [], [])]),
     'velocity at the end': traj_msg(SCARA, [(1.0, [0, 0, 0.1], [0.1, 0, 0], [])]),
+    'no joint names': traj_msg([], [(1.0, [], [], [])]),
+    'no points': traj_msg(SCARA, []),
+    'positions missing': traj_msg(SCARA, [(1.0, [], [0, 0, 0], [])]),
+    'accelerations without velocities': traj_msg(SCARA, [(1.0, [0, 0, 0.1], [], [0, 0, 0])]),
+    'effort given': traj_msg(SCARA, [(1.0, [0, 0, 0.1], [], [])], effort=[0.0, 0.0, 0.0]),
+    # stamped 1 ns, its only point at time_from_start 0: ends before any state after the first
+    'ends in the past': traj_msg(SCARA, [(0.0, [0, 0, 0.1], [], [])], stamp_s=1e-9),
 }
 
 
@@ -131,9 +141,11 @@ def test_dtsmc_tracks_a_trajectory_in_lockstep_and_refusals_change_nothing(ros, 
     time.sleep(0.5)  # the controller holds it pending until the first state
     sim = ros.start('tvsl_control.nodes.arm_sim', '--ros-args', '--params-file', DTSMC,
                     '-p', 'wait_for_subscribers:=2', '-p', f'duration:={duration}')
-    wait_until(lambda: len(refs) > 0, 30.0, 'the first reference')
-    for msg in BAD.values():
+    # a state after the first answered (the controller's last_ns > 1 ns: 'ends in the past')
+    wait_until(lambda: refs and stamp_ns(refs[-1][1]) > 0, 30.0, 'a second reference')
+    for msg in BAD.values():  # one at a time: more than the depth (10) at once could be lost
         pub.publish(msg)
+        assert pub.wait_for_all_acked(RclpyDuration(seconds=10.0))
     rc, sim_out = finish(ros, sim)
     N = int(round(duration / T))
     wait_until(lambda: refs and stamp_ns(refs[-1][1]) >= N * 2_000_000, 30.0, 'last reference')
@@ -175,18 +187,25 @@ def test_dtsmc_tracks_a_trajectory_in_lockstep_and_refusals_change_nothing(ros, 
     assert re.search(r'trajectory accepted: 3 points over 3 s \(cubic\)', ctl_out)
 
 
-QUINTIC = [(0.5, [0.4, -0.2, 0.12], [0.2, 0.1, 0.0], [0.0, 0.1, 0.0]),
-           (1.5, [0.7, 0.1, 0.08], [0.1, 0.2, -0.02], [-0.2, 0.0, 0.0]),
-           (3.0, [0.9, 0.3, 0.1], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])]
+QUINTIC = [(1.0, [0.4, -0.2, 0.12], [0.2, 0.1, 0.0], [0.0, 0.1, 0.0]),
+           (3.0, [0.7, 0.1, 0.08], [0.1, 0.2, -0.02], [-0.2, 0.0, 0.0]),
+           (6.0, [0.9, 0.3, 0.1], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])]
 REPLACEMENT = [(0.5, [0.5, 0.0, 0.1], [], []), (1.0, [0.2, -0.1, 0.05], [], [])]
-SWITCH = 1.5  # s: the replacement's header.stamp
+# s of wall time between the replacement's publish and its stamp (its delivery and one pass of
+# the controller's loop take ~1-5 ms here; the rest is room for a loaded machine)
+MARGIN_WALL = 0.5
 
 
 def test_a_stamped_trajectory_replaces_the_running_one_at_its_stamp(ros, probe):
-    """DTSMC, lockstep: a quintic trajectory from the first state; mid-way one stamped at
-    1.5 s (positions only: linear) replaces what is left of it from that state, starting from
-    the quintic's reference state there."""
-    duration = 3.2
+    """DTSMC, lockstep: a quintic trajectory from the first state; mid-way one stamped ahead
+    (positions only: linear) replaces what is left of it from that state, starting from the
+    quintic's reference state there.
+
+    The stamp is chosen during the run: the latest reference seen plus MARGIN_WALL s of wall
+    time at the real-time factor measured just before, so that the message is in the
+    controller before the lockstep reaches the stamp however fast or slow the machine runs it
+    (checked: acknowledged before a reference at the stamp was seen). arm_sim runs until the
+    replacement has ended, then is stopped."""
     states, refs, _, _ = start_lockstep_pair(ros, probe, params=DTSMC)
     motions = probe.collect(JointState, 'smc_controller/motion')
     pub = probe.node.create_publisher(JointTrajectory, 'smc_controller/joint_trajectory',
@@ -198,38 +217,51 @@ def test_a_stamped_trajectory_replaces_the_running_one_at_its_stamp(ros, probe):
     for topic in ('smc_controller/reference', 'smc_controller/sliding'):
         wait_until(lambda: probe.subs[topic].get_publisher_count() > 0, 30.0, topic)
     pub.publish(traj_msg(SCARA, QUINTIC))
-    time.sleep(0.5)
+    assert pub.wait_for_all_acked(RclpyDuration(seconds=10.0))
     sim = ros.start('tvsl_control.nodes.arm_sim', '--ros-args', '--params-file', DTSMC,
-                    '-p', 'wait_for_subscribers:=2', '-p', f'duration:={duration}')
+                    '-p', 'wait_for_subscribers:=2', '-p', 'duration:=30.0')
     wait_until(lambda: len(refs) > 0, 30.0, 'the first reference')
-    pub.publish(traj_msg(SCARA, REPLACEMENT, stamp_s=SWITCH))
-    rc, sim_out = finish(ros, sim)
-    N = int(round(duration / T))
-    wait_until(lambda: refs and stamp_ns(refs[-1][1]) >= N * 2_000_000, 30.0, 'last reference')
+    wall0, ns0 = refs[-1][0], stamp_ns(refs[-1][1])
+    time.sleep(0.3)
+    wall1, ns1 = refs[-1][0], stamp_ns(refs[-1][1])
+    rtf = (ns1 - ns0) * 1e-9 / (wall1 - wall0) if wall1 > wall0 else 0.0
+    T_ns = int(round(T * 1e9))
+    switch_ns = -(-(ns1 + max(round(rtf * MARGIN_WALL * 1e9), 50 * T_ns)) // T_ns) * T_ns
+    switch = switch_ns * 1e-9
+    print(f'real-time factor {rtf:.3g}: the replacement stamped {switch:.3f} s, '
+          f'{switch - ns1 * 1e-9:.3f} s after the latest reference seen')
+    assert switch < QUINTIC[-1][0], 'mid-trajectory: the machine runs the lockstep too fast'
+    pub.publish(traj_msg(SCARA, REPLACEMENT, stamp_s=switch))
+    assert pub.wait_for_all_acked(RclpyDuration(seconds=10.0))
+    assert stamp_ns(refs[-1][1]) < switch_ns, 'the replacement arrived after its stamp'
+    end_ns = switch_ns + round((REPLACEMENT[-1][0] + 0.2) * 1e9)
+    wait_until(lambda: stamp_ns(refs[-1][1]) >= end_ns, 60.0, 'the end of the replacement')
+    sim_out = ros.stop(sim)
     ctl_out = ros.stop(ctl)
     print(ctl_out)
-    assert rc == 0, sim_out
-    # taken in at its stamp (not when it arrived): the test relies on it arriving before
-    assert f'trajectory taken in at stamp {SWITCH:.6f} s' in ctl_out
-    assert [stamp_ns(m) for _, m in motions] == [0, int(SWITCH * 1e9)]
+    assert 'stopped:' in sim_out, sim_out
+    # taken in at its stamp (not when it arrived)
+    assert f'trajectory taken in at stamp {switch:.6f} s' in ctl_out
+    assert [stamp_ns(m) for _, m in motions] == [0, switch_ns]
 
     rf = by_stamp(refs)
     zero = np.zeros(3)
     # the quintic's state at the switch, by this file's own evaluation (ddq by differences
     # of the independent dq: the replacement is linear, so only q is used)
-    q_sw, _ = expected(SWITCH, 0.0, (Q0, zero, zero), QUINTIC, 'quintic')
+    q_sw, _ = expected(switch, 0.0, (Q0, zero, zero), QUINTIC, 'quintic')
     worst = 0.0
     for s in sorted(rf):
         t = s * 1e-9
-        if t < SWITCH - 1e-12:
+        if s < switch_ns:
             want = expected(t, 0.0, (Q0, zero, zero), QUINTIC, 'quintic')
         else:  # a linear segment from the state before to the first point, then on
-            want = expected(t - SWITCH, 0.0, (q_sw, zero, zero), REPLACEMENT, 'linear')
+            want = expected((s - switch_ns) * 1e-9, 0.0, (q_sw, zero, zero), REPLACEMENT,
+                            'linear')
         got = (np.array(rf[s].position), np.array(rf[s].velocity))
         worst = max(worst, np.abs(got[0] - want[0]).max(), np.abs(got[1] - want[1]).max())
     print(f'max |reference - independent quintic, then linear| = {worst:.3g}')
     assert worst < 1e-9
-    assert len(rf) > 0.8 * (N + 1)
+    assert len(rf) > 0.8 * (max(rf) // T_ns + 1)
 
 
 WAYPOINTS = [(1.0, [0.5, 0.4], [], []), (2.0, [-0.3, 0.2], [], []), (3.0, [0.2, -0.4], [], [])]

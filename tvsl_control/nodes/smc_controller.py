@@ -96,7 +96,6 @@ from __future__ import annotations
 
 import math
 import sys
-import time
 
 import numpy as np
 import rclpy
@@ -108,19 +107,16 @@ from rclpy.qos import QoSProfile
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from trajectory_msgs.msg import JointTrajectory
 
 from ..core.params import (CONTROLLER_PARAMS, ParameterError, build_law, check_used_by_law,
                            controller_model)
-from ..core.reduced import JointView, continuous_mask, joint_limits
-from ..core.reference import SetPoint
-from ..core.trajectory import Spline, TrajectoryError, set_points
+from ..core.reduced import JointView, continuous_mask
 from ..core.urdf_arm import wrap_near
 from . import codecs, executor, lifecycle
 from .controller_status import WARN_EVERY, ControllerStatus
 from .qos_profiles import command_qos
 from .parameters import NodeParameters, run_node
-from .trajectory_input import TrajectoryInput
+from .trajectory_input import TrajectoryNode
 
 # History of the reliable publishers: the repair window of a subscriber that stalls (a recorder
 # on a busy machine). 100 lost ~2 % of the messages to a recorder under CPU contention in
@@ -142,7 +138,7 @@ def _model_key(values: dict) -> tuple:
     return tuple(tuple(v) if isinstance(v, list) else v for v in (values[k] for k in _MODEL_KEYS))
 
 
-class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
+class SmcController(lifecycle.Managed, ControllerStatus, TrajectoryNode, LifecycleNode):
     """The sliding-mode controller node (see the module docstring)."""
 
     def __init__(self, **kwargs):
@@ -210,11 +206,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         self._sub = self.create_subscription(
             JointState, 'joint_states', self._on_state, executor.state_qos(),
             qos_overriding_options=QoSOverridingOptions.with_default_policies())
-        # ~/joint_trajectory (JTC's topic; reliable, volatile: what a planner's publisher offers)
-        self._traj = TrajectoryInput()
-        self._reference = None  # what a trajectory made the law track (None: the parameters')
-        self._traj_sub = self.create_subscription(JointTrajectory, '~/joint_trajectory',
-                                                  self._on_trajectory, QoSProfile(depth=10))
+        self._init_trajectory_input()  # ~/joint_trajectory (nodes/trajectory_input.py)
         self._timeout_timer = None
         self._idle = False
         self._after_timeout = False  # the next answered state is the first after a state timeout
@@ -419,8 +411,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         if restart:
             # a new target (or a restarted plant): a set-point motion of the parameters,
             # replacing any trajectory (core/trajectory.py's times would not apply)
-            self._reference = None
-            self._traj.cancel()
+            self._drop_trajectory()
             try:
                 self._begin(ns, q, dq, values, model)
             except ValueError as exc:
@@ -572,89 +563,6 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         msg.position = (q - out.q_d).tolist()
         msg.velocity = (dq - out.dq_d).tolist()
         self._motion_pub.publish(msg)
-
-    # ------------------------------------------------------------------ trajectories
-    def _refuse_trajectory(self, rule: str, why: str) -> None:
-        """Counted, and warned at most once per WARN_EVERY per rule (a planner repeating one
-        bad message does not flood the log, another rule broken is still said)."""
-        if self._traj.refuse(rule, time.monotonic(), WARN_EVERY):
-            self.get_logger().warn(f'trajectory refused ({rule}): {why} '
-                                   f'({sum(self._traj.refused.values())} refused so far)')
-
-    def _reference_state(self, ns: int, q) -> tuple:
-        """(q_d, dq_d, ddq_d) of the running motion at stamp `ns`; (q, 0, 0) before any."""
-        if self._law is None or self._t0_ns is None:
-            z = np.zeros(len(q))
-            return q, z, z
-        return self._law.reference((ns - self._t0_ns) * 1e-9)
-
-    def _on_trajectory(self, msg: JointTrajectory) -> None:
-        """A trajectory on ~/joint_trajectory: checked now, taken in at its start (README,
-        Trajectories); refused with its rule, changing nothing."""
-        if not self._active:
-            self._traj.received += 1
-            self._refuse_trajectory('not active', 'the controller is not active (lifecycle '
-                                    f'state {lifecycle.state_label(self)})')
-            return
-        model = self._model_cache[1]
-        lim = joint_limits(model)
-        try:
-            p = self._traj.receive(msg, self._joints, lim.lower, lim.upper, self._last_ns)
-            # the law must take it: a trial build (tvsl: set-points at rest; dsmc: the
-            # sample-time bound of dsmc.band_max on the spline's acceleration)
-            if self._law_name.startswith('tvsl'):
-                set_points(p.points, 0.0)
-                ref = SetPoint(p.points.positions[-1])
-            else:
-                q = self._last_q if self._last_q is not None else p.points.positions[0]
-                ref = Spline(p.points, 0.0, self._reference_state(self._last_ns, q))
-            build_law(self._values, model=model, reference=ref)
-        except TrajectoryError as exc:
-            self._refuse_trajectory(exc.rule, str(exc))
-            return
-        except ValueError as exc:
-            self._refuse_trajectory('law cannot take it', str(exc))
-            return
-        replaced = self._traj.pending is not None
-        self._traj.accept(p)
-        w = p.points
-        when = f'at stamp {p.start_ns * 1e-9:.9f} s' if p.start_ns else 'at the next state'
-        self.get_logger().info(
-            f'trajectory accepted: {len(w.times)} points over {w.duration:.6g} s '
-            f'({w.interpolation}), starts {when}'
-            f'{"; it replaces the one still pending" if replaced else ""}')
-
-    def _take_trajectory(self, ns: int, q, dq) -> None:
-        """What a trajectory makes due at this state starts a new motion: the spline from the
-        running reference (tracking laws), or the next point's set-point motion (tvsl)."""
-        p = self._traj.take(ns)
-        try:
-            if self._law_name.startswith('tvsl'):
-                if p is not None:
-                    self._traj.plan_set_points(p, ns)
-                target = self._traj.next_set_point(ns)
-                if target is None:
-                    return
-                ref = SetPoint(target)
-            else:
-                start = (p.start_ns - ns) * 1e-9 if p.start_ns else 0.0
-                ref = Spline(p.points, start, self._reference_state(ns, q))
-        except TrajectoryError as exc:
-            self._traj.cancel()
-            self._refuse_trajectory(exc.rule, str(exc))
-            return
-        old = self._reference
-        self._reference = ref
-        try:
-            self._begin(ns, q, dq, self._values, self._model_cache[1])
-        except ValueError as exc:
-            self._reference = old
-            self._traj.cancel()
-            self._refuse_trajectory('law cannot take it', f'no motion starts at stamp '
-                                    f'{ns * 1e-9:.6f} s: {exc}')
-            return
-        if p is not None:
-            self.get_logger().info(f'trajectory taken in at stamp {ns * 1e-9:.6f} s')
 
     # ------------------------------------------------------------------ state timeout
     def _check_timeout(self) -> None:

@@ -1,8 +1,15 @@
 """smc_controller's ``~/joint_trajectory`` input: messages -> checked points -> what is due when.
 
-The node (nodes/smc_controller.py) calls `TrajectoryInput.receive` from its subscription
-callback and `due` / `take` from its state callback; the splines and the rules are the core's
-(core/trajectory.py). Only this node's executor thread calls in (no locking).
+`TrajectoryNode` is smc_controller's part that handles the topic (a mixin of
+nodes/smc_controller.py's node): its subscription callback checks a message with
+`TrajectoryInput.receive`, its state callback calls `due` / `take`; the splines and the rules
+are the core's (core/trajectory.py). Only the node's executor thread calls in (no locking).
+
+The subscription is raw (serialized messages, deserialized here): the lean executor
+(nodes/executor.py) serves raw subscriptions in its own wait set, every pass; a typed one
+without a codec would wait for rclpy's executor, which looks at the rest once a second and
+took one trajectory per second (measured: 14 refused trajectories published at once were
+warned about 1.0 s apart, and 4 of them were lost to the depth-10 queues meanwhile).
 
 One trajectory is pending at a time: it is taken in at the first state whose stamp reaches its
 ``header.stamp`` (zero: the next state), and a newer message replaces a pending one. Taken in,
@@ -10,9 +17,20 @@ it replaces what is left of the running one at that state.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
-from ..core.trajectory import TrajectoryError, Waypoints, set_points, waypoints
+import numpy as np
+from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
+from trajectory_msgs.msg import JointTrajectory
+
+from ..core.params import build_law
+from ..core.reduced import joint_limits
+from ..core.reference import SetPoint
+from ..core.trajectory import Spline, TrajectoryError, Waypoints, set_points, waypoints
+from . import lifecycle
+from .controller_status import WARN_EVERY
 
 
 @dataclass(frozen=True)
@@ -111,3 +129,109 @@ class TrajectoryInput:
             q = self.schedule.pop(0)[1]
         self._update()
         return q
+
+
+class TrajectoryNode:
+    """smc_controller's ``~/joint_trajectory`` (a mixin of its node; module docstring).
+
+    Uses the node's ``_active``, ``_model_cache``, ``_joints``, ``_last_ns``, ``_last_q``,
+    ``_law``, ``_law_name``, ``_t0_ns``, ``_values`` and ``_begin``; gives it ``_traj`` (the
+    `TrajectoryInput`), ``_reference`` (what a trajectory made the law track; None: the
+    parameters'), ``_take_trajectory`` (at a state where ``_traj.due``) and
+    ``_drop_trajectory`` (a new set-point motion of the parameters replaces it).
+    """
+
+    def _init_trajectory_input(self) -> None:
+        self._traj = TrajectoryInput()
+        self._reference = None
+        # JTC's topic; reliable, volatile: what a planner's publisher offers
+        self._traj_sub = self.create_subscription(JointTrajectory, '~/joint_trajectory',
+                                                  self._on_trajectory, QoSProfile(depth=10),
+                                                  raw=True)
+
+    def _drop_trajectory(self) -> None:
+        self._reference = None
+        self._traj.cancel()
+
+    def _refuse_trajectory(self, rule: str, why: str) -> None:
+        """Counted, and warned at most once per WARN_EVERY per rule (a planner repeating one
+        bad message does not flood the log, another rule broken is still said)."""
+        if self._traj.refuse(rule, time.monotonic(), WARN_EVERY):
+            self.get_logger().warn(f'trajectory refused ({rule}): {why} '
+                                   f'({sum(self._traj.refused.values())} refused so far)')
+
+    def _reference_state(self, ns: int, q) -> tuple:
+        """(q_d, dq_d, ddq_d) of the running motion at stamp `ns`; (q, 0, 0) before any."""
+        if self._law is None or self._t0_ns is None:
+            z = np.zeros(len(q))
+            return q, z, z
+        return self._law.reference((ns - self._t0_ns) * 1e-9)
+
+    def _on_trajectory(self, raw: bytes) -> None:
+        """A trajectory on ~/joint_trajectory: checked now, taken in at its start (README,
+        Trajectories); refused with its rule, changing nothing."""
+        msg = deserialize_message(raw, JointTrajectory)
+        if not self._active:
+            self._traj.received += 1
+            self._refuse_trajectory('not active', 'the controller is not active (lifecycle '
+                                    f'state {lifecycle.state_label(self)})')
+            return
+        model = self._model_cache[1]
+        lim = joint_limits(model)
+        try:
+            p = self._traj.receive(msg, self._joints, lim.lower, lim.upper, self._last_ns)
+            # the law must take it: a trial build (tvsl: set-points at rest; dsmc: the
+            # sample-time bound of dsmc.band_max on the spline's acceleration)
+            if self._law_name.startswith('tvsl'):
+                set_points(p.points, 0.0)
+                ref = SetPoint(p.points.positions[-1])
+            else:
+                q = self._last_q if self._last_q is not None else p.points.positions[0]
+                ref = Spline(p.points, 0.0, self._reference_state(self._last_ns, q))
+            build_law(self._values, model=model, reference=ref)
+        except TrajectoryError as exc:
+            self._refuse_trajectory(exc.rule, str(exc))
+            return
+        except ValueError as exc:
+            self._refuse_trajectory('law cannot take it', str(exc))
+            return
+        replaced = self._traj.pending is not None
+        self._traj.accept(p)
+        w = p.points
+        when = f'at stamp {p.start_ns * 1e-9:.9f} s' if p.start_ns else 'at the next state'
+        self.get_logger().info(
+            f'trajectory accepted: {len(w.times)} points over {w.duration:.6g} s '
+            f'({w.interpolation}), starts {when}'
+            f'{"; it replaces the one still pending" if replaced else ""}')
+
+    def _take_trajectory(self, ns: int, q, dq) -> None:
+        """What a trajectory makes due at this state starts a new motion: the spline from the
+        running reference (tracking laws), or the next point's set-point motion (tvsl)."""
+        p = self._traj.take(ns)
+        try:
+            if self._law_name.startswith('tvsl'):
+                if p is not None:
+                    self._traj.plan_set_points(p, ns)
+                target = self._traj.next_set_point(ns)
+                if target is None:
+                    return
+                ref = SetPoint(target)
+            else:
+                start = (p.start_ns - ns) * 1e-9 if p.start_ns else 0.0
+                ref = Spline(p.points, start, self._reference_state(ns, q))
+        except TrajectoryError as exc:
+            self._traj.cancel()
+            self._refuse_trajectory(exc.rule, str(exc))
+            return
+        old = self._reference
+        self._reference = ref
+        try:
+            self._begin(ns, q, dq, self._values, self._model_cache[1])
+        except ValueError as exc:
+            self._reference = old
+            self._traj.cancel()
+            self._refuse_trajectory('law cannot take it', f'no motion starts at stamp '
+                                    f'{ns * 1e-9:.6f} s: {exc}')
+            return
+        if p is not None:
+            self.get_logger().info(f'trajectory taken in at stamp {ns * 1e-9:.6f} s')
