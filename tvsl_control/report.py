@@ -98,11 +98,12 @@ class Summary:
     index: int = 0            # the motion's place in the bag (0-based)
     cause: str = 'first'      # why it starts (tvsl_control.join.MotionStart)
     de0: np.ndarray | None = None  # de(0) [rad/s]: a motion started while moving
+    tracking: bool = False    # the reference moves (dq_d != 0 somewhere): a trajectory, a sinusoid
 
 
 def summarize(run: Run, window: float = ACCELERATION_WINDOW) -> Summary:
     return Summary(run.names, run.metrics(window), run.q[0] - run.q_d[0], int(run.t.size),
-                   run.t0, de0=run.dq[0] - run.dq_d[0])
+                   run.t0, de0=run.dq[0] - run.dq_d[0], tracking=bool(np.any(run.dq_d != 0.0)))
 
 
 class _Summaries:
@@ -116,11 +117,13 @@ class _Summaries:
         self._m, self._names = m, tuple(names)
         self._acc = MetricsAccumulator(self.window)
         self._e0 = self._de0 = None
+        self._tracking = False
 
     def add(self, rows: Rows) -> None:
         if self._e0 is None:
             self._e0 = rows.q[0] - rows.q_d[0]
             self._de0 = rows.dq[0] - rows.dq_d[0]
+        self._tracking = self._tracking or bool(np.any(rows.dq_d != 0.0))
         t = rows.stamp_ns * 1e-9 - self._m.start_ns * 1e-9
         self._acc.add(t, rows.q - rows.q_d, rows.dq - rows.dq_d, rows.u)
 
@@ -128,7 +131,7 @@ class _Summaries:
         m = self._m
         self.out.append(Summary(self._names, self._acc.result(m.start_ns * 1e-9), self._e0,
                                 self._acc.samples, m.start_ns * 1e-9, m.index, m.cause,
-                                self._de0))
+                                self._de0, self._tracking))
 
 
 def summarize_bag(path, window: float = ACCELERATION_WINDOW, *, states=STATES,
@@ -193,7 +196,8 @@ def report(run: Run | Summary, limits: Limits | None = None,
             'acceleration_window': window, 'samples': summary.samples,
             'tolerances': {'velocity': 0.01, 'acceleration': 0.02, 'rise': 1e-5}
             if limits is not None else None, 'n': n,
-            'start': summary.t0, 'motion': summary.index + 1, 'cause': summary.cause}
+            'start': summary.t0, 'motion': summary.index + 1, 'cause': summary.cause,
+            'tracking': summary.tracking}
 
 
 def report_motions(summaries: list, limits: Limits | None = None) -> dict:
@@ -206,12 +210,16 @@ def report_motions(summaries: list, limits: Limits | None = None) -> dict:
 
 
 def format_table(doc: dict) -> str:
-    """A plain-text table of `report`'s document."""
+    """A plain-text table of `report`'s document; a tracking motion's (its ``tracking``: the
+    reference moves) adds the rms and peak of |e| over the motion."""
     has_cf = any('itae_closed_form' in j for j in doc['joints'])
+    tracking = bool(doc.get('tracking'))
     head = f'{"joint":<10}{"ITAE":>10}'
     if has_cf:
         head += f'{"eq.(12)":>10}{"ratio":>8}'
     head += f'{"max|de|":>10}{"max|dde|":>10}{"|e| end":>11}{"rise":>10}'
+    if tracking:
+        head += f'{"rms|e|":>11}{"max|e|":>11}'
     if doc['joints'] and 'velocity_ok' in doc['joints'][0]:
         head += '  verdict (v, a, monotone)'
     lines = [head]
@@ -222,6 +230,8 @@ def format_table(doc: dict) -> str:
             row += f'{cf:>10.4f}{j["itae"] / cf if cf else math.nan:>8.4f}'
         row += (f'{j["max_abs_velocity"]:>10.4f}{j["max_abs_acceleration"]:>10.4f}'
                 f'{j["final_abs_error"]:>11.2e}{j["largest_rise"]:>10.2e}')
+        if tracking:
+            row += f'{j["rms_error"]:>11.3e}{j["max_abs_error"]:>11.3e}'
         if 'velocity_ok' in j:
             row += '  ' + ' '.join('ok' if j[k] else 'FAIL'
                                    for k in ('velocity_ok', 'acceleration_ok', 'monotone'))

@@ -9,7 +9,8 @@ The subscription is raw (serialized messages, deserialized here): the lean execu
 (nodes/executor.py) serves raw subscriptions in its own wait set, every pass; a typed one
 without a codec would wait for rclpy's executor, which looks at the rest once a second and
 took one trajectory per second (measured: 14 refused trajectories published at once were
-warned about 1.0 s apart, and 4 of them were lost to the depth-10 queues meanwhile).
+warned about 1.0 s apart; now within 15 ms). A burst of more than the depth (10) from one
+publisher can still lose its oldest, as any keep-last topic: a planner sends one at a time.
 
 One trajectory is pending at a time: it is taken in at the first state whose stamp reaches its
 ``header.stamp`` (zero: the next state), and a newer message replaces a pending one. Taken in,
