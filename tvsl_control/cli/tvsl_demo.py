@@ -2,10 +2,14 @@
 
     tvsl_demo SCENARIO [--output DIR] [--overwrite] [--duration S] [--law LAW] [--compose]
 
-SCENARIO is paper000 | paper001_dlsmc | paper001_dtsmc | panda or a parameter file. The demo starts
-mcap_recorder, smc_controller and arm_sim as separate processes on this machine's loopback
-(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), waits for arm_sim to finish its `duration`, stops
-the others with SIGINT, and runs itae_report on the bag (table, JSON, plots under DIR).
+SCENARIO is paper000 | paper001_dlsmc | paper001_dtsmc | panda | xarm7 | scara_trajectories |
+xarm7_waypoints or a parameter file. The demo starts mcap_recorder, smc_controller and arm_sim
+as separate processes on this machine's loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST),
+waits for arm_sim to finish its `duration`, stops the others with SIGINT, and runs itae_report
+on the bag (table, JSON, plots under DIR). A scenario with a ``tvsl_demo`` section of
+trajectories (scara_trajectories, xarm7_waypoints; cli/demo_planner.py) also sends those, one
+after another, on ``smc_controller/joint_trajectory`` as a planner would, and prints when each
+was taken in; the report then has a motion per take-in (per waypoint for the tvsl laws).
 ``--compose`` runs the same three nodes in one process instead (tvsl_control.nodes.compose,
 what a component container does): the same bag, delivered intra-process, faster.
 
@@ -110,6 +114,16 @@ def main(argv=None) -> int:
     except ScenarioError as exc:
         print(f'tvsl_demo: {exc}', file=sys.stderr)
         return 2
+    from .demo_planner import load_trajectories
+    try:
+        trajectories = load_trajectories(sc.path)
+    except ScenarioError as exc:
+        print(f'tvsl_demo: {exc}', file=sys.stderr)
+        return 2
+    if trajectories and args.compose:
+        print('tvsl_demo: --compose does not send the scenario\'s trajectories: run it without '
+              '--compose', file=sys.stderr)
+        return 2
     out = Path(args.output)
     bag = out / 'bag'
     existing = own_outputs(out)
@@ -140,6 +154,7 @@ def main(argv=None) -> int:
         return _report_run(sc, bag, out)
     log = open(out / 'nodes.log', 'w')
     procs = {}
+    planner = None
     t_start = time.monotonic()
     try:
         procs['recorder'] = _node('mcap_recorder', '-p', f'output:={bag}',
@@ -154,6 +169,16 @@ def main(argv=None) -> int:
                   'tvsl_demo: the recorder did not subscribe within 30 s (see nodes.log)',
                   file=sys.stderr)
             return 1
+        if trajectories:
+            from .demo_planner import Planner
+            planner = Planner(trajectories)
+            # the controller and the recorder (which subscribes once it sees this publisher)
+            if not planner.wait_matched(2, 30.0, give_up=lambda: first_exit(procs)):
+                print('tvsl_demo: smc_controller/joint_trajectory did not get the controller '
+                      f'and the recorder as subscribers within 30 s (see {out / "nodes.log"})',
+                      file=sys.stderr)
+                return 1
+            planner.send_first()  # taken in at arm_sim's first state
         # lockstep: arm_sim holds state 0 until the controller and the recorder listen
         procs['sim'] = _node('arm_sim', *params, '-p',
                              f'wait_for_subscribers:={args.wait_for_subscribers}', *extra_sim,
@@ -177,11 +202,15 @@ def main(argv=None) -> int:
             return 1
         time.sleep(0.3)  # the last command and reference reach the recorder
     finally:
+        if planner is not None:
+            planner.close()
         for name in ('controller', 'recorder', 'sim'):
             if name in procs:
                 _stop(procs[name])
         log.close()
     print(f'{sc.name}: pipeline of 3 processes finished in {wall:.1f} s wall time; bag {bag}')
+    if planner is not None:
+        print(planner.summary())
     return _report_run(sc, bag, out)
 
 

@@ -20,6 +20,9 @@ SCENARIOS = {
     'paper001_dtsmc': 'paper001_dtsmc.yaml',
     'panda': 'panda_tvsl.yaml',  # a real 7-joint arm from example-robot-data (issue 12)
     'xarm7': 'xarm7_tvsl.yaml',  # 7 joints, no gripper: runs in-process too (issue 10)
+    # trajectories sent by tvsl_demo on smc_controller/joint_trajectory (issue 28)
+    'scara_trajectories': 'paper001_dtsmc_trajectories.yaml',
+    'xarm7_waypoints': 'xarm7_waypoints.yaml',
 }
 
 

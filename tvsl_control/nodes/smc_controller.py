@@ -44,9 +44,9 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     saturated at ``effort_limits``, else OK. ``values``: ``answered``, ``duplicate stamps``,
     ``dropped`` and ``dropped: <reason>`` per reason, ``non-finite law outputs replaced``,
     ``stamp gaps``, ``state timeouts``, ``motions started``, ``trajectories received``,
-    ``trajectories refused`` (and ``trajectories refused: <rule>``), ``saturated steps: <joint>`` per
-    joint (steps whose torque the controller's ``effort_limits`` clipped; a throttled warning
-    too), ``law``. The same counters are logged at exit.
+    ``trajectories refused`` (and ``trajectories refused: <rule>``), ``saturated steps:
+    <joint>`` per joint (steps whose torque the controller's ``effort_limits`` clipped; a
+    throttled warning too), ``law``. The same counters are logged at exit.
 
 A state is answered only once somebody subscribes to the commands: an answer nobody can hear
 would be lost, and in lockstep the re-sent state would then be dropped as already answered.
