@@ -311,3 +311,22 @@ def test_discrete_tvsl_moves_through_waypoints_one_set_point_motion_each(ros, pr
     # c_f = [1, 2] 1/s: after t_f the error decays as exp(-c_f t); 4 s after the last start
     # (0.5 rad away) it is 0.014 rad on joint 1 (measured)
     assert np.abs(q_end - WAYPOINTS[-1][1]).max() < 0.03
+
+
+def test_a_controller_not_active_refuses_a_trajectory_naming_why(ros, probe):
+    """autostart false: the node waits unconfigured; a trajectory then is refused ('not
+    active', with the lifecycle state), and nothing else happens to it."""
+    pub = probe.node.create_publisher(JointTrajectory, 'smc_controller/joint_trajectory',
+                                      QoSProfile(depth=10))
+    probe.start()
+    ctl = ros.start('tvsl_control.nodes.smc_controller', '--ros-args', '--params-file', DTSMC,
+                    '-p', 'autostart:=false')
+    wait_until(lambda: pub.get_subscription_count() > 0, 30.0, 'the trajectory subscriber')
+    pub.publish(traj_msg(SCARA, CUBIC))
+    assert pub.wait_for_all_acked(RclpyDuration(seconds=10.0))
+    time.sleep(0.5)  # the controller's loop takes it
+    out = ros.stop(ctl)
+    print(out)
+    assert re.search(r'trajectory refused \(not active\): the controller is not active '
+                     r'\(lifecycle state unconfigured\)', out), out
+    assert 'trajectory accepted' not in out and 'Traceback' not in out
