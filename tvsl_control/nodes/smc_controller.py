@@ -27,6 +27,12 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     first answered state), ``name`` = joints, ``position`` = e(0) = q(0) - q_d(0) [rad | m],
     ``velocity`` = de(0) = dq(0) - dq_d(0) [rad/s | m/s]. Published with the first answer of the
     motion, before its ``~/reference``; ``itae_report`` takes each as a motion boundary.
+``~/joint_trajectory`` (trajectory_msgs/JointTrajectory, subscribed, reliable, depth 10)
+    joint_trajectory_controller's topic (README, "Trajectories"; core/trajectory.py,
+    nodes/trajectory_input.py): checked on arrival (a refusal names its rule, is warned once per
+    2 s per rule and counted, and changes nothing), taken in at the first state that reaches
+    its ``header.stamp`` (zero: the next state) as a new motion: the spline for the DSMC laws,
+    one set-point motion per point for the tvsl laws.
 ``~/sliding`` (sensor_msgs/JointState, published, same stamp)
     ``name`` = joints, ``position`` = sliding variable s [rad/s], ``velocity`` = slope c(t) of
     the switching line (TVSL; lambda for DSMC) [1/s], ``effort`` = switching gain (gamma_i of
@@ -37,9 +43,10 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     the previous message a state was dropped, a law output replaced, a stamp gap seen or a torque
     saturated at ``effort_limits``, else OK. ``values``: ``answered``, ``duplicate stamps``,
     ``dropped`` and ``dropped: <reason>`` per reason, ``non-finite law outputs replaced``,
-    ``stamp gaps``, ``state timeouts``, ``motions started``, ``saturated steps: <joint>`` per
-    joint (steps whose torque the controller's ``effort_limits`` clipped; a throttled warning
-    too), ``law``. The same counters are logged at exit.
+    ``stamp gaps``, ``state timeouts``, ``motions started``, ``trajectories received``,
+    ``trajectories refused`` (and ``trajectories refused: <rule>``), ``saturated steps:
+    <joint>`` per joint (steps whose torque the controller's ``effort_limits`` clipped; a
+    throttled warning too), ``law``. The same counters are logged at exit.
 
 A state is answered only once somebody subscribes to the commands: an answer nobody can hear
 would be lost, and in lockstep the re-sent state would then be dropped as already answered.
@@ -109,6 +116,7 @@ from . import codecs, executor, lifecycle
 from .controller_status import WARN_EVERY, ControllerStatus
 from .qos_profiles import command_qos
 from .parameters import NodeParameters, run_node
+from .trajectory_input import TrajectoryNode
 
 # History of the reliable publishers: the repair window of a subscriber that stalls (a recorder
 # on a busy machine). 100 lost ~2 % of the messages to a recorder under CPU contention in
@@ -130,7 +138,7 @@ def _model_key(values: dict) -> tuple:
     return tuple(tuple(v) if isinstance(v, list) else v for v in (values[k] for k in _MODEL_KEYS))
 
 
-class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
+class SmcController(lifecycle.Managed, ControllerStatus, TrajectoryNode, LifecycleNode):
     """The sliding-mode controller node (see the module docstring)."""
 
     def __init__(self, **kwargs):
@@ -198,6 +206,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         self._sub = self.create_subscription(
             JointState, 'joint_states', self._on_state, executor.state_qos(),
             qos_overriding_options=QoSOverridingOptions.with_default_policies())
+        self._init_trajectory_input()  # ~/joint_trajectory (nodes/trajectory_input.py)
         self._timeout_timer = None
         self._idle = False
         self._after_timeout = False  # the next answered state is the first after a state timeout
@@ -366,7 +375,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
 
     def _begin(self, ns: int, q, dq, values: dict, model) -> None:
         """A new motion at this state (t = 0 of the law)."""
-        law = build_law(values, model=model, q_start=q)
+        law = build_law(values, model=model, q_start=q, reference=self._reference)
         q = self._near_target(law, 0.0, q)
         old, carry = self._law, getattr(law, 'continue_loop', None)
         if carry is not None and old is not None and self._t0_ns is not None \
@@ -400,6 +409,9 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         """Take the pending parameters into use at this state; False: do not answer it."""
         values, model, restart = self._pending
         if restart:
+            # a new target (or a restarted plant): a set-point motion of the parameters,
+            # replacing any trajectory (core/trajectory.py's times would not apply)
+            self._drop_trajectory()
             try:
                 self._begin(ns, q, dq, values, model)
             except ValueError as exc:
@@ -414,7 +426,8 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         self._pending = None
         self._values = values
         try:
-            law = build_law(values, model=model, q_start=self._q_start)
+            law = build_law(values, model=model, q_start=self._q_start,
+                            reference=self._reference)
             law.resume(self._law)
         except ValueError as exc:  # validated already; keep the running law if it still fails
             self.get_logger().error(f'could not take the new parameters into use: {exc}')
@@ -480,6 +493,8 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
                 return
         elif self._t0_ns is not None and abs(ns - self._last_ns - self._T_ns) * 2 > self._T_ns:
             self._gap(ns)
+        if self._traj.due(ns):
+            self._take_trajectory(ns, q, dq)
         if self._t0_ns is None:
             try:
                 self._begin(ns, q, dq, self._values, self._model_cache[1])
