@@ -10,13 +10,25 @@ services and hands a ready one to rclpy's executor, as it does for the parameter
 rclpy turns an exception in a transition callback into ERROR without a word; :func:`transition`
 logs it and answers FAILURE (the node stays where it was), which is what a refused configure
 (a bad model, an invalid parameter) should do.
+
+A request for a transition the current state does not have (``configure`` while active,
+``activate`` after a failed configure, an unknown id) raised RCLError 'Transition is not
+registered' out of rclpy's ``~/change_state`` callback, which ended the process: `Managed`
+answers it ``success: false`` with a warning and the node goes on in its state, as rclcpp's
+managed nodes do. After the ``shutdown`` transition (finalized: no transition leaves it) the
+node is ``done`` and its main() ends, exit 0.
 """
 from __future__ import annotations
 
+from lifecycle_msgs.msg import Transition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import TransitionCallbackReturn
 
 from ..core.hold import stop_command
 
+# lifecycle_msgs/msg/Transition's ids, for the log: {1: ' (configure)', ...}
+_TRANSITION_NAMES = {getattr(Transition, k): f' ({k[len("TRANSITION_"):].lower()})'
+                     for k in dir(Transition) if k.startswith('TRANSITION_')}
 STOP_FLUSH = 0.5  # s: how long a stop command waits for its subscribers' acknowledgement
 
 
@@ -75,7 +87,41 @@ class Managed:
     """The lifecycle callbacks of smc_controller (a mixin before rclpy's LifecycleNode): each
     runs the node's ``_configure`` / ``_activate`` / ``_deactivate(why)`` / ``_cleanup`` through
     `transition`; and the stop_action command, published on deactivate, shutdown, a state
-    timeout and ``destroy_node`` (every way out of main() that Python sees)."""
+    timeout and ``destroy_node`` (every way out of main() that Python sees); a change_state
+    request invalid for the current state answered ``success: false``; ``done`` once finalized."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        srv = getattr(self, '_service_change_state', None)  # enable_communication_interface
+        if srv is not None:
+            self._rclpy_change_state = srv.callback
+            srv.callback = self._on_change_state
+
+    def _on_change_state(self, req, resp):
+        """``~/change_state``: rclpy's own handler for a transition the current state has;
+        any other is answered ``success: false`` (logged) and nothing changes."""
+        t = req.transition
+        state = state_label(self)
+        have = self._state_machine.available_transitions  # (id, label, start, ..., goal)
+        known = any((t.label == d[1]) if t.label else (t.id == d[0]) for d in have)
+        if known:
+            try:
+                return self._rclpy_change_state(req, resp)
+            except _rclpy.RCLError as exc:  # the state machine refused it after all
+                why = str(exc).split(', at ')[0]
+        else:
+            why = 'the state has no such transition'
+        asked = f"'{t.label}'" if t.label else f'id {t.id}{_TRANSITION_NAMES.get(t.id, "")}'
+        offered = ', '.join(f'{d[1]} (id {d[0]})' for d in have) or 'none'
+        self.get_logger().warn(f'refused lifecycle transition {asked} in state {state}: {why};'
+                               f' available: {offered}')
+        resp.success = False
+        return resp
+
+    @property
+    def done(self) -> bool:
+        """Finalized (the shutdown transition): nothing more can happen; main() ends."""
+        return state_label(self) == 'finalized'
 
     def on_configure(self, state):
         return transition(self, 'configure', self._configure)

@@ -49,7 +49,9 @@ and to ``joint_states``.
 Lifecycle (rclpy.lifecycle; ``~/change_state``, ``~/get_state``; nodes/lifecycle.py):
 configure loads the nominal model and checks the law (a failure is logged, the node stays
 unconfigured), activate answers from the next state (a new motion, t = 0 there), deactivate and
-shutdown publish the stop command and stop answering, cleanup drops the model. ``autostart``
+shutdown publish the stop command and stop answering (after shutdown, finalized, the process
+ends: exit 0), cleanup drops the model. A transition the current state does not have is
+answered ``success: false`` with a warning and changes nothing. ``autostart``
 (default true) configures and activates at start-up; a failure there is a start-up error (exit
 2). The stop command (``stop_action``, core/hold.py: ``zero`` or ``hold`` = G^(q) at the last
 measured q within effort_limits) is also published on a state timeout and on every way out of
@@ -596,8 +598,6 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
             self._pending = (self._values, self._model_cache[1], True)
         else:
             self._pending = (*self._pending[:2], True)
-
-    done = False  # the controller runs until it is shut down
 
     def begin(self) -> None:
         pass
