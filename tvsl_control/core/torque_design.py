@@ -291,8 +291,10 @@ def _static_peaks(model, lines, q_d):
     s_end = max(math.sqrt(2.0 * L / d.A) for d in moving)
     m = max(MIN_SEGMENT_SAMPLES, math.ceil(max(abs(d.e0) for d in moving) / ANGLE_STEP))
     s = np.linspace(0.0, s_end, m + 1)
-    q = np.array([q_d[i] + (d.e0 if _held(d) else d.e0 * np.exp(-d.A * s * s / 2.0))
-                  for i, d in enumerate(lines)]).T  # the rotation-phase path of eq. (7)
+    # the rotation-phase path of eq. (7); a held joint stays at q_d + e0 all along it
+    q = np.array([q_d[i] + (np.full(s.shape, d.e0) if _held(d) else
+                            d.e0 * np.exp(-d.A * s * s / 2.0))
+                  for i, d in enumerate(lines)]).T
     z = np.zeros(q.shape)
     tau = np.abs(_Torque(model)(q, z, z, _direction(lines)))
     return tau.max(axis=0)
