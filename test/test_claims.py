@@ -213,6 +213,8 @@ def test_demo_refuses_to_replace_its_own_outputs_without_overwrite(tmp_path):
 #: The messages the README's reliability section quotes (the parts around a '...' elision
 #: separately) and the test that asserts each of them in the real output.
 QUOTED = {
+    "'smc_controler' is not 'smc_controller' -- a typo?":
+        'test_params_files.py::test_a_file_without_a_section_for_the_node_is_said',
     'sample_time = 0.002 s is not below T_max = 0.00123 s of eq. (34)':
         'test_reliability.py::test_parameter_refusals_name_the_rule',
     '1 - h T': 'test_reliability.py::test_parameter_refusals_name_the_rule',

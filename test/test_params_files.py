@@ -76,3 +76,67 @@ def test_live_gain_of_another_law_is_refused_with_the_reason(ros, probe):
     r = params.set('tvsl.gamma', [0.5, 0.5])  # the running law's own gain: accepted
     assert r.successful, r.reason
     ros.stop(ctl)
+
+
+# rcl's own match, measured through rclpy (the oracle for _applies): section -> node
+SECTIONS = ('/**', '/**/smc', '/*/smc', '/ns/*', 'smc', '/smc', '/ns/smc', 'ns/smc', '/ns/**',
+            '/*', '/**/*', '/other', '/ns/other', '/**/other')
+
+
+def test_a_section_applies_as_rcl_matches_it(tmp_path):
+    """missing_section_warnings' rule against rcl itself: each section alone in a file, a node
+    of that name with and without a namespace; rclpy's overrides say whether it applied."""
+    import rclpy
+    from rclpy.node import Node
+
+    from tvsl_control.nodes.params_files import _applies
+
+    for i, sec in enumerate(SECTIONS):
+        f = tmp_path / f's{i}.yaml'
+        f.write_text(yaml.safe_dump({sec: {'ros__parameters': {'x': 1}}}))
+        for ns in ('', 'ns'):
+            ctx = rclpy.Context()
+            rclpy.init(context=ctx, args=['t', '--ros-args', '--params-file', str(f)])
+            try:
+                node = Node('smc', namespace=ns, context=ctx)
+                rcl = bool(node._parameter_overrides)
+                fqn = node.get_fully_qualified_name()
+                node.destroy_node()
+            finally:
+                rclpy.shutdown(context=ctx)
+            assert _applies('/' + sec.strip('/'), fqn) == rcl, (sec, fqn, rcl)
+
+
+def test_a_file_without_a_section_for_the_node_is_said(ros, probe, tmp_path):
+    """A section typo (smc_controler:) or a node in a namespace under a plain section: rcl
+    ignores the file for the node and the defaults run; the node says so, naming the file's
+    sections, and runs on (the default law, read back through the parameter service)."""
+    typo = tmp_path / 'typo.yaml'
+    typo.write_text(yaml.safe_dump({
+        'smc_controler': {'ros__parameters': {'law': 'dlsmc'}},
+        'arm_sim': {'ros__parameters': {'lockstep': True}}}))
+    params = Params(probe, 'smc_controller')
+    probe.start()
+    ctl = ros.start(CTL, '--ros-args', '--params-file', str(typo), '-p', 'use_sim_time:=false')
+    assert params.client.wait_for_services(timeout_sec=20.0)
+    assert params.value('law') == 'tvsl'  # the file did not apply: the default law
+    out = ros.stop(ctl)
+    assert ctl.returncode == 0, out
+    want = (f'--params-file {typo} has no section for this node (/smc_controller), so none of '
+            'its parameters apply here and the defaults stand; its sections: /arm_sim, '
+            '/smc_controler')  # safe_dump sorts the keys
+    assert want in out, out
+    assert "'smc_controler' is not 'smc_controller' -- a typo?" in out, out
+    # a namespaced node and a plain section of its name: not applied (rcl), said so
+    ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-r', '__ns:=/robot1',
+                    '-p', 'autostart:=false')
+    assert Params(probe, '/robot1/smc_controller').client.wait_for_services(timeout_sec=20.0)
+    out = ros.stop(ctl)
+    assert 'has no section for this node (/robot1/smc_controller)' in out, out
+    assert '/robot1/smc_controller is in a namespace' in out, out
+    # the same file for the node it names: nothing said
+    ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-p', 'autostart:=false')
+    assert params.client.wait_for_services(timeout_sec=20.0)
+    assert params.value('tvsl.c_f') == [1.0, 2.0]  # paper000's
+    out = ros.stop(ctl)
+    assert 'has no section' not in out, out

@@ -36,7 +36,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.parameter import Parameter
 
 from ..core.param_spec import Param, ParameterError
-from .params_files import wildcard_only_names
+from .params_files import missing_section_warnings, wildcard_only_names
 
 Type = Parameter.Type
 
@@ -226,6 +226,8 @@ class NodeParameters:
         # rclpy keeps the --ros-args overrides for this node (params files, -p) here; it has no
         # public accessor in Jazzy.
         overrides = dict(getattr(self.node, '_parameter_overrides', {}) or {})
+        for text in missing_section_warnings(self.node.get_fully_qualified_name()):
+            self.node.get_logger().warn(text)  # a typo'd section: the defaults run
         values = self.startup_values(
             overrides, wildcard_only_names(self.node.get_fully_qualified_name()))
         node = self.node

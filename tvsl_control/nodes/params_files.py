@@ -18,9 +18,19 @@ section that names this node (``arm_sim:``, ``/arm_sim:``, ``/ns/arm_sim:``, or 
 ``/ns: arm_sim:``) is still checked: an unknown one there is a typo. This module reads the
 files named on the command line (``--params-file FILE`` after ``--ros-args``) to tell the two
 apart.
+
+:func:`missing_section_warnings` says when a file given with ``--params-file`` holds no section
+that applies to the node at all (``smc_controler:``, a typo, or ``smc_controller:`` for a node
+in a namespace): rcl then ignores the whole file for it without a word, and the node runs on its
+defaults. A section applies as rcl matches it (measured with rclpy 7.1.6): its path, with a
+leading ``/`` added, equals the node's fully qualified name, where ``*`` stands for one name
+and ``**`` for any number (``/**``, ``/ns/*``, ``/**/smc_controller``); ``smc_controller:``
+alone is ``/smc_controller``, outside any namespace.
 """
 from __future__ import annotations
 
+import difflib
+import re
 import sys
 
 import yaml
@@ -96,3 +106,38 @@ def wildcard_only_names(node_fqn: str, argv=None) -> frozenset:
             elif section in (fqn, '/' + name):
                 own |= names
     return frozenset(wild - own)
+
+
+def _applies(section: str, fqn: str) -> bool:
+    """rcl's match of a section path (``/ns/node``, ``/**``, ``/ns/*``) with a node's name."""
+    rx = ''
+    for tok in section.strip('/').split('/'):
+        rx += '(?:/[^/]+)*' if tok == '**' else '/[^/]+' if tok == '*' else '/' + re.escape(tok)
+    return re.fullmatch(rx, fqn) is not None
+
+
+def missing_section_warnings(node_fqn: str, argv=None) -> list[str]:
+    """One message per ``--params-file`` in `argv` (default sys.argv) that holds no section
+    applying to the node `node_fqn` (module docstring), naming the sections it has."""
+    argv = sys.argv if argv is None else argv
+    fqn = '/' + node_fqn.strip('/')
+    name = fqn.rsplit('/', 1)[-1]
+    out = []
+    for path in params_files(argv):
+        try:
+            with open(path, encoding='utf-8') as f:
+                sections = [sec for sec, _ in _sections(yaml.safe_load(f))]
+        except (OSError, yaml.YAMLError):
+            continue  # rclpy has already refused it at init
+        if any(_applies(sec, fqn) for sec in sections):
+            continue
+        near = difflib.get_close_matches(name, [sec.rsplit('/', 1)[-1] for sec in sections],
+                                         n=1, cutoff=0.75)
+        hint = (f"; '{near[0]}' is not '{name}' -- a typo?" if near and near[0] != name else
+                f'; {fqn} is in a namespace: name it in the section ({fqn}:) or use /**/{name}:'
+                if near else '')
+        out.append(f'--params-file {path} has no section for this node ({fqn}), so none of its '
+                   f'parameters apply here and the defaults stand; its sections: '
+                   f'{", ".join(sections) or "none"} (a section applies when it is {fqn}, or a '
+                   f'wildcard that matches it: /**, /**/{name}){hint}')
+    return out
