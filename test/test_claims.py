@@ -127,7 +127,7 @@ def test_stamp_gap_is_counted_diagnostics_warn_then_ok_and_warnings_throttled(pl
     lines = [ln for ln in out.splitlines() if 'dropped joint_states: non-finite' in ln]
     assert len(lines) == 2, out
     assert '(1 dropped so far)' in lines[0] and '(26 dropped so far)' in lines[1], lines
-    assert len([ln for ln in out.splitlines() if 'joint_states stamp advanced by' in ln]) == 1
+    assert len([ln for ln in out.splitlines() if 'joint_states stamps advanced by' in ln]) == 1
 
 
 def _small_bag(path: Path, duration=0.1) -> Path:

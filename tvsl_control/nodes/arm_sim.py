@@ -160,6 +160,7 @@ class ArmSim(Node):
         # `joints`: command data[i] drives model joint _cmd_idx[i]; the others are held at q(0)
         self._cmd_idx = np.array(setup.commanded, dtype=int)
         self._n_cmd = self._cmd_idx.size
+        self._cmd_names = [model.joint_names[i] for i in self._cmd_idx]
         self._held = np.array([i for i in range(self._n) if i not in setup.commanded], dtype=int)
         self._mapped = self._held.size > 0 or not np.array_equal(self._cmd_idx,
                                                                   np.arange(self._n))
@@ -173,6 +174,7 @@ class ArmSim(Node):
         self._cmd = None  # (seq, u, states published when it came) of the last good command
         self._cmd_seq = 0
         self._bad_commands = 0
+        self._bad_length = None  # values in the last command, if dropped for its length
         self._resends = 0
         self.done = False
         self.exit_code = 0
@@ -334,14 +336,23 @@ class ArmSim(Node):
     def _on_command(self, msg: Float64MultiArray) -> None:
         self._timing.received()
         data = msg.data
-        if len(data) != self._n_cmd or not all(map(math.isfinite, data)):
+        if len(data) != self._n_cmd:
+            # a controller for other joints: every command of it is dropped (an error, repeated)
             self._bad_commands += 1
-            why = (f'{len(data)} values, expected {self._n_cmd}' if len(data) != self._n_cmd
-                   else 'non-finite values')
-            self.get_logger().warn(
-                f'dropped a command with {why} ({self._bad_commands} so far); holding the last '
-                'good command', throttle_duration_sec=WARN_EVERY)
+            self._bad_length = len(data)
+            self.get_logger().error(
+                f'dropped a command with {len(data)} values, expected {self._n_cmd}: one per '
+                f'commanded joint {self._cmd_names} ({self._bad_commands} so far); the '
+                "controller's joints must be these, in this order; holding the last good "
+                'command', throttle_duration_sec=WARN_EVERY)
             return
+        if not all(map(math.isfinite, data)):
+            self._bad_commands += 1
+            self.get_logger().warn(
+                f'dropped a command with non-finite values ({self._bad_commands} so far); '
+                'holding the last good command', throttle_duration_sec=WARN_EVERY)
+            return
+        self._bad_length = None
         u = np.array(data, dtype=float)
         self._cmd_seq += 1
         self._cmd = (self._cmd_seq, u, self._k)   # k: the states published until it came
@@ -370,7 +381,13 @@ class ArmSim(Node):
         if self.done or time.monotonic() - self._sent_wall < RESEND_AFTER:
             return
         self._resends += 1
-        if self._resends == 1 or self._resends % 25 == 0:
+        if self._bad_length is not None:  # answered, but not with a command it can apply
+            self.get_logger().error(
+                f'lockstep: waiting for a command of {self._n_cmd} values for state {self._k} '
+                f'(t = {self._k * self._T:g} s), one per joint {self._cmd_names}; the '
+                f'controller answered with {self._bad_length} values ({self._bad_commands} '
+                'dropped so far): re-sending the state', throttle_duration_sec=WARN_EVERY)
+        elif self._resends == 1 or self._resends % 25 == 0:
             self.get_logger().info(
                 f'no command for state {self._k} (t = {self._k * self._T:g} s) within '
                 f'{RESEND_AFTER:g} s; re-sending it (waiting for the controller)')

@@ -7,6 +7,8 @@ A mixin of `SmcController` (nodes/smc_controller.py), which owns the counters it
 """
 from __future__ import annotations
 
+import time
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from . import lifecycle
@@ -24,6 +26,41 @@ class ControllerStatus:
             f'torque saturated at effort_limits on {", ".join(names)} (steps so far: '
             f'{dict(zip(self._joints, self.saturated.tolist()))})',
             throttle_duration_sec=WARN_EVERY)
+
+    def _gap(self, ns: int) -> None:
+        """States were skipped (or the stamps do not advance by sample_time): counted, warned.
+
+        The laws take their time from the stamps; the discrete TVSL's observer divides by the
+        real spacing and skips its one-step prediction over such a gap (core/tvsl.py).
+        """
+        self.gaps += 1
+        step = self._gap_ns = ns - self._last_ns
+        said = self._gap_said
+        if said is not None and abs(step - said[1]) * 100 <= self._T_ns:
+            return  # this spacing was said (a plant of another period: every state a gap)
+        now = time.monotonic()
+        if said is not None and now - said[0] < WARN_EVERY:
+            return  # throttled; said when it comes again
+        self._gap_said = (now, step)
+        self.get_logger().warn(
+            f'joint_states stamps advanced by {step * 1e-9:.6g} s where sample_time is '
+            f'{self._T:g} s: states skipped, or the plant runs at another period (then set '
+            'sample_time to it); gaps of this spacing are not logged again, counted as '
+            f'"stamp gaps" in /diagnostics and at exit ({self.gaps} so far)')
+
+    def _not_taken(self, ns: int) -> None:
+        """The answered state keeps coming again: the plant did not take the command (in
+        lockstep it waits for one it accepts; arm_sim drops a command of the wrong length)."""
+        self.get_logger().error(
+            f'the state at stamp {ns * 1e-9:.6f} s came {self._resent + 1} times: the plant has '
+            f'not taken the command that answered it ({self._n} values, for joints '
+            f'{list(self._joints)}); a lockstep plant waits for one it accepts -- does it '
+            'command these joints, in this order (its joints parameter)?',
+            throttle_duration_sec=WARN_EVERY)
+
+    def _gap_text(self) -> str:
+        return (f'stamps {self._gap_ns * 1e-9:g} s apart at the last gap, sample_time '
+                f'{self._T:g} s')
 
     def _counters(self) -> dict:
         c = {'answered': self.answered, 'duplicate stamps': self.duplicates,
@@ -52,6 +89,8 @@ class ControllerStatus:
             level, text = DiagnosticStatus.OK, 'waiting for joint_states'
         elif news:
             level, text = DiagnosticStatus.WARN, 'since the last report: ' + ', '.join(news)
+            if 'stamp gaps' in news:
+                text += f' ({self._gap_text()})'
         else:
             level, text = DiagnosticStatus.OK, 'running'
         st = DiagnosticStatus(level=level, name=f'{self.get_name()}: control loop',
@@ -59,6 +98,9 @@ class ControllerStatus:
                                                                  self._values['model']))
         st.values = [KeyValue(key=k, value=str(v)) for k, v in now.items()]
         st.values.append(KeyValue(key='law', value=self._law_name))
+        st.values.append(KeyValue(key='sample_time [s]', value=f'{self._T:g}'))
+        if self._gap_ns is not None:
+            st.values.append(KeyValue(key='last stamp gap [s]', value=f'{self._gap_ns * 1e-9:g}'))
         msg = DiagnosticArray(status=[st])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
@@ -68,5 +110,6 @@ class ControllerStatus:
         sat = ', '.join(f'{j}: {int(v)}' for j, v in zip(self._joints, self.saturated))
         self.get_logger().info(
             f'answered {self.answered} states, {self.duplicates} duplicate stamps, dropped '
-            f'{drops}, {self.unsafe} non-finite law outputs replaced, {self.gaps} stamp gaps, '
+            f'{drops}, {self.unsafe} non-finite law outputs replaced, {self.gaps} stamp gaps'
+            f'{f" ({self._gap_text()})" if self.gaps else ""}, '
             f'{self.timeouts} state timeouts, {self.motions} motions, saturated steps {sat}')

@@ -39,7 +39,10 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     ``dropped`` and ``dropped: <reason>`` per reason, ``non-finite law outputs replaced``,
     ``stamp gaps``, ``state timeouts``, ``motions started``, ``saturated steps: <joint>`` per
     joint (steps whose torque the controller's ``effort_limits`` clipped; a throttled warning
-    too), ``law``. The same counters are logged at exit.
+    too), ``law``, ``sample_time [s]``, ``last stamp gap [s]`` (once one was seen; a gap is a
+    spacing >= 1.5 T or <= T / 2, warned once per spacing). The same counters are logged at
+    exit. An answered state that comes 3 times (a lockstep plant re-sending it: it did not
+    take the command, e.g. one for other joints) is an error naming the joints, every 2 s.
 
 A state is answered only once somebody subscribes to the commands: an answer nobody can hear
 would be lost, and in lockstep the re-sent state would then be dropped as already answered.
@@ -116,6 +119,9 @@ from .parameters import NodeParameters, run_node
 # on a busy machine). 100 lost ~2 % of the messages to a recorder under CPU contention in
 # lockstep (README, RELIABILITY); 1000 (2 s at 500 Hz) lost none, for ~3 MB.
 PUBLISH_DEPTH = 1000
+# copies of an answered state (a lockstep plant re-sends it every 0.2 s while no command it
+# accepts came) before the controller says its answers are not taken
+RESENT_ERROR = 3
 DIAGNOSTICS_PERIOD = 1.0  # s (steady clock) between DiagnosticArray messages on /diagnostics
 _MODEL_KEYS = ('model', 'model_scale.inertia', 'model_scale.coriolis', 'model_scale.gravity',
                'model_scale.friction', 'friction.viscous', 'friction.coulomb')
@@ -168,9 +174,12 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         # counters
         self.answered = 0
         self.duplicates = 0
+        self._resent = 0  # copies of the last answered state since it was answered
         self.dropped = {}
         self.unsafe = 0
         self.gaps = 0
+        self._gap_ns = None  # spacing of the last stamp gap [ns]
+        self._gap_said = None  # (monotonic time [s], spacing [ns]) of the last gap logged
         self._unanswered = 0
         self.timeouts = 0
         self.motions = 0
@@ -425,18 +434,6 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         self.get_logger().info(f'retuned law in use from the state at stamp {ns * 1e-9:.6f} s')
         return True
 
-    def _gap(self, ns: int) -> None:
-        """States were skipped (or the stamps do not advance by sample_time): counted, warned.
-
-        The laws take their time from the stamps; the discrete TVSL's observer divides by the
-        real spacing and skips its one-step prediction over such a gap (core/tvsl.py).
-        """
-        self.gaps += 1
-        gap = (ns - self._last_ns) * 1e-9
-        self.get_logger().warn(
-            f'joint_states stamp advanced by {gap:.6g} s, sample_time is {self._T:g} s '
-            f'({self.gaps} gaps so far)', throttle_duration_sec=WARN_EVERY)
-
     # ------------------------------------------------------------------ hot path
     def _on_state(self, msg: JointState) -> None:
         if not self._active:
@@ -446,6 +443,9 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         if ns <= self._last_ns:
             if ns == self._last_ns:
                 self.duplicates += 1
+                self._resent += 1
+                if self._resent >= RESENT_ERROR:
+                    self._not_taken(ns)
                 return
             if not (self._idle or self._clock_went_back):
                 self._drop('stamp older than the last answered one',
@@ -480,8 +480,8 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         if self._pending is not None:
             if not self._swap(ns, q, dq):
                 return
-        elif self._t0_ns is not None and abs(ns - self._last_ns - self._T_ns) * 2 > self._T_ns:
-            self._gap(ns)
+        elif self._t0_ns is not None and abs(ns - self._last_ns - self._T_ns) * 2 >= self._T_ns:
+            self._gap(ns)  # a state skipped (>= 1.5 T), or one too soon (<= T / 2)
         if self._t0_ns is None:
             try:
                 self._begin(ns, q, dq, self._values, self._model_cache[1])
@@ -525,6 +525,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, LifecycleNode):
         self._cmd_pub.publish(self._cmd_msg)
         self._commanding = True
         self._last_ns = ns
+        self._resent = 0
         self._last_q, self._last_dq = q, dq
         self.answered += 1
         if ok:
