@@ -206,7 +206,9 @@ def report_motions(summaries: list, limits: Limits | None = None) -> dict:
 def format_table(doc: dict) -> str:
     """A plain-text table of `report`'s document."""
     has_cf = any('itae_closed_form' in j for j in doc['joints'])
-    head = f'{"joint":<10}{"ITAE":>10}'
+    # the name column fits the longest name (URDF names run long: l_gripper_l_finger_joint)
+    w = max([10] + [len(j['name']) + 2 for j in doc['joints']])
+    head = f'{"joint":<{w}}{"ITAE":>10}'
     if has_cf:
         head += f'{"eq.(12)":>10}{"ratio":>8}'
     head += f'{"max|de|":>10}{"max|dde|":>10}{"|e| end":>11}{"rise":>10}'
@@ -214,7 +216,7 @@ def format_table(doc: dict) -> str:
         head += '  verdict (v, a, monotone)'
     lines = [head]
     for j in doc['joints']:
-        row = f'{j["name"]:<10}{j["itae"]:>10.4f}'
+        row = f'{j["name"]:<{w}}{j["itae"]:>10.4f}'
         if has_cf:
             cf = j.get('itae_closed_form', math.nan)
             row += f'{cf:>10.4f}{j["itae"] / cf if cf else math.nan:>8.4f}'

@@ -42,6 +42,7 @@ from ..core.metrics import ACCELERATION_WINDOW
 from ..envelope import Envelopes
 from ..join import SLIDING, join_bag
 from ..report import Limits, ReportError, format_motions, report_motions, summarize_bag
+from .pipes import say
 
 #: What --plot DIR receives (plots.plot_series' names; a figure without data is skipped). The
 #: figures are drawn from a min/max envelope per pixel column (tvsl_control.envelope): a
@@ -124,7 +125,7 @@ def _write_outputs(args, doc, run, limits, existing) -> None:
     if args.json:
         text = json.dumps(doc, indent=2, default=float)
         if args.json == '-':
-            print(text)
+            say(text)
         else:
             path = Path(args.json)
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -141,7 +142,7 @@ def _write_outputs(args, doc, run, limits, existing) -> None:
         for p in plot_series(run.arrays(), run.names, args.plot, limits,
                              prismatic=prismatic_joints(args, run.names),
                              e0=run.motions[0].e0 if one else None, starts=starts):
-            print(f'wrote {p}', file=_text_stream(args))
+            say(f'wrote {p}', _text_stream(args))
 
 
 def _naming(bag, exc) -> str:
@@ -198,7 +199,7 @@ def main(argv=None) -> int:
     except (ReportError, ValueError, OSError) as exc:     # ScenarioError is a ValueError
         print(f'itae_report: {_naming(args.bag, exc)}', file=sys.stderr)
         return 2
-    print(format_motions(doc, total), file=_text_stream(args))
+    say(format_motions(doc, total), _text_stream(args))
     try:
         _write_outputs(args, doc, run, limits, existing)
     except OSError as exc:

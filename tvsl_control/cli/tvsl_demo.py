@@ -18,6 +18,7 @@ If a node exits before arm_sim finished, the demo names that node and its exit c
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import subprocess
@@ -137,7 +138,7 @@ def main(argv=None) -> int:
         code = _run_composed(sc, args, bag, env, out)
         if code is not None:
             return code
-        return _report_run(sc, bag, out)
+        return _report_run(sc, bag, out, args.law)
     log = open(out / 'nodes.log', 'w')
     procs = {}
     t_start = time.monotonic()
@@ -182,13 +183,49 @@ def main(argv=None) -> int:
                 _stop(procs[name])
         log.close()
     print(f'{sc.name}: pipeline of 3 processes finished in {wall:.1f} s wall time; bag {bag}')
-    return _report_run(sc, bag, out)
+    return _report_run(sc, bag, out, args.law)
 
 
-def _report_run(sc, bag: Path, out: Path) -> int:
+def _report_run(sc, bag: Path, out: Path, law: str | None = None) -> int:
     from .itae_report import main as report
-    return report([str(bag), '--params-file', str(sc.path), '--json', str(out / 'report.json'),
-                   '--plot', str(out / 'plots'), '--overwrite'])  # out/ is this run's own
+    rc = report([str(bag), '--params-file', str(sc.path), '--json', str(out / 'report.json'),
+                 '--plot', str(out / 'plots'), '--overwrite'])  # out/ is this run's own
+    note = finding_note(law or sc.controller.get('law'), sc.controller.get('sample_time'),
+                        out / 'report.json') if rc == 0 else None
+    if note:
+        print(note)
+    return rc
+
+
+_CHECKS = (('velocity_ok', 'max|de| above v_max'), ('acceleration_ok', 'max|dde| above a_max'),
+           ('monotone', '|e| rising'))
+
+
+def finding_note(law, sample_time, report_json: Path) -> str | None:
+    """One line when the report's FAIL verdicts are paper 000's finding, not a fault: law (5)
+    as printed (``tvsl``) is a continuous-time law, and sampled with the torque held it
+    chatters (README, "Paper 000's example, reproduced"). None for another law or no FAIL."""
+    if law != 'tvsl':
+        return None
+    try:
+        doc = json.loads(report_json.read_text())
+    except (OSError, ValueError):
+        return None
+    fails = {}
+    for d in doc.get('motions', [doc]):
+        for j in d.get('joints', []):
+            for key, text in _CHECKS:
+                if j.get(key) is False and text not in fails.setdefault(j['name'], []):
+                    fails[j['name']].append(text)
+    fails = {k: v for k, v in fails.items() if v}
+    if not fails:
+        return None
+    at = f' at T = {sample_time * 1e3:g} ms' if sample_time else ''
+    return ('note: ' + '; '.join(f'{nm}: {", ".join(v)}' for nm, v in fails.items())
+            + ' -- the expected finding: law (5) as printed is a continuous-time law, sampled'
+            f'{at} with the torque held it chatters (README, "Paper 000\'s example, '
+            'reproduced"; reproduce paper000 --sweep: the excess vanishes as T falls); '
+            '--law tvsl_discrete keeps the promises at this T')
 
 
 def _run_composed(sc, args, bag: Path, env: dict, out: Path):
