@@ -92,6 +92,31 @@ def test_a_held_joint_in_a_torque_limited_design():
     assert full['joints'][1]['branch'] == 'none'
 
 
+def test_torque_design_with_joints_in_another_order_than_the_models():
+    """A controller's joints in its own order (a JointView that permutes): the torque design
+    evaluated the reduced model, which is in the model's order, on rows in the view's order,
+    and its friction term failed (ValueError 'operands could not be broadcast') -- so
+    tvsl.torque_feasible could not start a motion of such a controller.
+    Now the design is the model-order one, permuted: the same scale and peaks to the bit."""
+    import numpy as np
+
+    from tvsl_control.core.model import load_model
+    from tvsl_control.core.reduced import JointView
+    from tvsl_control.core.torque_design import design_motion
+
+    arm = load_model('scara_3dof')  # with friction (eq. 49)
+    o = [2, 0, 1]
+    view = JointView(arm, None, [arm.joint_names[i] for i in o])
+    q0, qd = np.array([0.6, -0.5, 0.1]), np.array([-0.2, 0.3, 0.0])
+    lim = np.array([60.0, 15.0, 80.0])  # joint2's binds
+    got = design_motion(view, q0[o], qd[o], 2.0, 8.0, 3.0, effort_limits=lim[o])
+    want = design_motion(arm, q0, qd, 2.0, 8.0, 3.0, effort_limits=lim)
+    assert 0.0 < want.scale < 1.0 and got.scale == want.scale
+    assert view.joint_names[got.binding] == arm.joint_names[want.binding] == 'joint2'
+    assert [d.peak_torque for d in got.lines] == [want.lines[i].peak_torque for i in o]
+    assert [d.A for d in got.lines] == [want.lines[i].A for i in o]
+
+
 def test_no_a_inf_note_for_held_joints_or_with_a_max():
     """The 'A = inf ... give --a-max' note is for a moving joint whose line no acceleration
     limit shapes: not a held one (e0 = 0, no line), and not when --a-max was given."""

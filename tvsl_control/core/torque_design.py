@@ -162,8 +162,21 @@ class _Torque:
         self.data = self.pm.createData()
         self.friction = model.friction_torque
         self.n = base.n
+        # a JointView (core/reduced.py) in another order than the model's: `base` (the reduced
+        # arm) is in the model's order, the rows here in the view's; permuted at this boundary
+        self.order = None
+        if getattr(model, 'permuted', False):
+            from .model import NominalModel
+            self.order = (model._inv, model._p)  # x_model = x_view[inv], x_view = x_model[p]
+            self.friction = NominalModel(base, model.scale).friction_torque
 
     def __call__(self, q, dq, ddq, direction) -> np.ndarray:
+        if self.order is not None:
+            inv, p = self.order
+            return self._model_order(q[:, inv], dq[:, inv], ddq[:, inv], direction[inv])[:, p]
+        return self._model_order(q, dq, ddq, direction)
+
+    def _model_order(self, q, dq, ddq, direction) -> np.ndarray:
         pm, data = self.pm, self.data
         a, b, c = self.abc
         out = np.empty(q.shape)
