@@ -163,8 +163,21 @@ class _Torque:
         self.data = self.pm.createData()
         self.friction = model.friction_torque
         self.n = base.n
+        # a JointView (core/reduced.py) in another order than the model's: `base` (the reduced
+        # arm) is in the model's order, the rows here in the view's; permuted at this boundary
+        self.order = None
+        if getattr(model, 'permuted', False):
+            from .model import NominalModel
+            self.order = (model._inv, model._p)  # x_model = x_view[inv], x_view = x_model[p]
+            self.friction = NominalModel(base, model.scale).friction_torque
 
     def __call__(self, q, dq, ddq, direction) -> np.ndarray:
+        if self.order is not None:
+            inv, p = self.order
+            return self._model_order(q[:, inv], dq[:, inv], ddq[:, inv], direction[inv])[:, p]
+        return self._model_order(q, dq, ddq, direction)
+
+    def _model_order(self, q, dq, ddq, direction) -> np.ndarray:
         pm, data = self.pm, self.data
         a, b, c = self.abc
         out = np.empty(q.shape)
@@ -292,8 +305,10 @@ def _static_peaks(model, lines, q_d):
     s_end = max(math.sqrt(2.0 * L / d.A) for d in moving)
     m = max(MIN_SEGMENT_SAMPLES, math.ceil(max(abs(d.e0) for d in moving) / ANGLE_STEP))
     s = np.linspace(0.0, s_end, m + 1)
-    q = np.array([q_d[i] + (d.e0 if _held(d) else d.e0 * np.exp(-d.A * s * s / 2.0))
-                  for i, d in enumerate(lines)]).T  # the rotation-phase path of eq. (7)
+    # the rotation-phase path of eq. (7); a held joint stays at q_d + e0 all along it
+    q = np.array([q_d[i] + (np.full(s.shape, d.e0) if _held(d) else
+                            d.e0 * np.exp(-d.A * s * s / 2.0))
+                  for i, d in enumerate(lines)]).T
     z = np.zeros(q.shape)
     tau = np.abs(_Torque(model)(q, z, z, _direction(lines)))
     return tau.max(axis=0)
