@@ -161,13 +161,30 @@ def test_discrete_tvsl_is_robust_to_paper001_model_errors():
     assert np.max(printed.simulate(duration=HORIZON).metrics().largest_rise) > 0.05
 
 
-def test_zero_initial_error_holds_the_joint():
+@pytest.mark.parametrize('discrete, bound', [(False, 3e-3), (True, 1e-5)])
+def test_zero_initial_error_holds_the_joint(discrete, bound):
+    """A joint that starts on its target (the trivial case of eq. 2) is held on its final line
+    s = de + c_f e while the other joint moves 0.8 rad, shaking it through the coupling, and
+    paper 000's d(t) pushes both (gamma = d_max): in a closed loop at T = 1 ms joint 1 stays
+    within `bound` of its target (measured: 1.4e-3 rad for law (5), whose sign switching at
+    the sample rate is O(T); 4.0e-6 rad for the discrete law, in its first steps, before the
+    observer has learnt d(t)), and the discrete law's error then decays along that line (to
+    7.5e-8 rad at 3 s; a line left at c = 0, s = de, would keep it: 3.3e-6)."""
+    from tvsl_control.core.sim import simulate
     arm = load_model('planar_2dof')
-    law = TvslLaw(arm, [0.5, 0.2], v_max=2, a_max=4, c_f=1, gamma=0.1)
-    designs = law.start(0.0, [0.5, 1.0], [0.0, 0.0])
+
+    def law():
+        return TvslLaw(arm, [0.5, 0.2], v_max=2, a_max=4, c_f=1, gamma=[0.3, 0.4],
+                       discrete=discrete, sample_time=1e-3)
+    designs = law().start(0.0, [0.5, 1.0], [0.0, 0.0])
     assert designs[0].branch == 'none' and designs[1].branch in dz.BRANCHES
-    out = law.step(0.0, np.array([0.5, 1.0]), np.zeros(2))
-    assert np.all(np.isfinite(out.u))
+    r = simulate(arm, law(), sample_time=1e-3, duration=3.0, q0=[0.5, 1.0],
+                 disturbance=Disturbance([0.3, 0.4], [10.0, 5.0]))
+    e = np.abs(r.q - r.q_d)
+    assert np.max(e[:, 0]) < bound, np.max(e[:, 0])
+    if discrete:
+        assert e[-1, 0] < 0.1 * np.max(e[:, 0]), e[-1, 0]  # measured 0.019 (exp(-c_f t))
+    assert e[-1, 1] < 0.06 * 0.8  # joint 2 on its way in (4.4 % of its 0.8 rad left at 3 s)
 
 
 def test_effort_limits_saturate_and_report():
@@ -374,6 +391,25 @@ def test_a_state_moving_away_starts_from_rest_design_and_steers_back():
     assert t_s == 0.0 and d == dz.design_line(1.0, 2.0, 4.0, 1.0)
     d, t_s = design_through(1.0, -1.5, 2.0, 4.0, 1.0)  # faster than the final line c_f e
     assert t_s == 0.0
+    # the closed loop of paper 000 (its d(t)) from such states: joint 1 moving away at
+    # 0.4 rad/s, joint 2 towards at 1.5 rad/s, 1.5x its final line's c_f e. s(0) = de (c(0) = 0)
+    # and s(k+1) = rho s(k), rho = exp(-steer_rate T) = 0.65 at the auto gains: measured
+    # 0.647-0.659 over the first 5 steps (the observer's first samples), |s| < 8e-5 from 0.2 s
+    from tvsl_control.core.params import build_plant
+    from tvsl_control.core.sim import simulate
+    sc = load_scenario('paper000')
+    setup = build_plant(sc.plant)
+    q_d = np.array(sc.controller['target_positions'])
+    e0, dq0 = np.array([1.0, 0.5]), np.array([0.4, -1.5])
+    law = TvslLaw(setup.model, q_d, v_max=2, a_max=4, c_f=[1, 2], discrete=True,
+                  sample_time=2e-3)
+    r = simulate(setup.model, law, sample_time=2e-3, duration=1.0, q0=q_d + e0, dq0=dq0,
+                 disturbance=setup.disturbance)
+    assert law._shift is None  # neither joint joined a motion: both lines start from rest
+    assert law._rho == pytest.approx(0.65, abs=1e-12)
+    np.testing.assert_allclose(r.s[0], dq0, rtol=1e-12)
+    np.testing.assert_allclose(r.s[1:6] / r.s[:5], law._rho, atol=0.015)
+    assert np.all(np.abs(r.s[r.t >= 0.2]) < 1e-4)
 
 
 @pytest.mark.parametrize('delay', [0, 1])
