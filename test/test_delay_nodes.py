@@ -61,7 +61,12 @@ def test_lockstep_one_period_late_equals_the_in_process_delayed_loop(ros, probe,
     got = metrics.evaluate(t[1:] - 0.002, q[1:], dq[1:], q_d, np.zeros(2)).itae
     print(f'ITAE {got} vs eq. (12) {J}')
     np.testing.assert_allclose(got, J, rtol=0.02)
-    assert 'command delay (sample, command_delay 1)' in sim_out or 'command_delay 1' in sim_out
+    # arm_sim's own account of the delay: every answer held exactly d T = 2 ms late, the answers
+    # to states 0 .. N-2 taking effect at steps 1 .. N-1 (step 0 braked), none missed in lockstep
+    m = re.search(r'command delay \(lockstep, command_delay 1\): median ([\d.]+) ms, p99 '
+                  r'([\d.]+) ms over (\d+) commands, (\d+) of (\d+) steps missed', sim_out)
+    assert m, sim_out
+    assert (m[1], m[2], int(m[3]), int(m[4]), int(m[5])) == ('2.000', '2.000', N - 1, 0, N)
 
 
 def _collect_and_start(probe):
