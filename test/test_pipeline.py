@@ -95,8 +95,35 @@ def test_demo_bag_is_what_was_received_and_its_report_matches_eq12(demo_run, tmp
                                           rel=1.5e-4)
         assert doc['duration'] == pytest.approx(DURATION, abs=1e-9)
         assert j['velocity_ok'] and j['acceleration_ok']
-    assert sorted(p.name for p in (out / 'plots').glob('*.png'))
+    _assert_the_figures(out / 'plots', n_joints=2)
     assert 'ITAE' in text
+
+
+#: plots.py's figures (paper 000's Figs. 2-4, paper 001's Figs. 2-8), as the report names them
+FIGURES = ('positions', 'errors', 'velocities', 'accelerations', 'torques', 'sliding')
+
+
+def _assert_the_figures(plots, n_joints):
+    """Exactly the six figures, each a real PNG (read back with Pillow) of 7.5 in x
+    (2.3 n + 0.6) in at 110 dpi (plots._panels, save_figure), with a measured curve drawn on
+    it: matplotlib's C0 (#1f77b4) on more than 100 pixel rows (measured 156-399 on the demo's
+    figures; the same figures of a run that never moves: 2), and more than 15 kB (measured
+    39-60 kB; of a run that never moves 26-31 kB)."""
+    from PIL import Image
+    assert sorted(p.name for p in plots.iterdir()) == sorted(f'{f}.png' for f in FIGURES)
+    size = (round(7.5 * 110), round((2.3 * n_joints + 0.6) * 110))
+    for name in FIGURES:
+        path = plots / f'{name}.png'
+        assert path.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n', path
+        with Image.open(path) as im:
+            im.verify()
+        with Image.open(path) as im:
+            assert im.format == 'PNG' and im.size == size, (path, im.size)
+            rgb = np.asarray(im.convert('RGB'), dtype=int)
+        rows = int(np.all(np.abs(rgb - (0x1f, 0x77, 0xb4)) <= 40, axis=-1).any(axis=1).sum())
+        print(f'{name}: {path.stat().st_size} B, {im.size}, C0 on {rows} rows')
+        assert rows > 100, (path, rows)
+        assert path.stat().st_size > 15_000, path
 
 
 def test_replay_of_the_bag_reports_the_same_itae(demo_run, ros, tmp_path):
