@@ -82,14 +82,20 @@ def test_report_flags_a_broken_constraint(run_bag, tmp_path):
     assert doc['joints'][1]['velocity_ok'] is True
 
 
-@pytest.mark.parametrize('content', [b'', b'not an mcap file at all', b'\x89MCAP0\r\n' + b'\x00' * 7])
-def test_report_of_a_corrupt_bag_is_one_line_and_nonzero(tmp_path, content):
+@pytest.mark.parametrize('content, message', [
+    (b'', 'empty or truncated to nothing (0 bytes)'),
+    (b'\x89MCAP0\r\n', 'empty or truncated to nothing (8 bytes)'),  # the magic only
+    (b'\x89MCAP0\r\n' + b'\x00' * 7, 'empty or truncated to nothing (15 bytes)'),
+    (b'not an mcap file at all', 'not an MCAP file (bad magic)')])
+def test_report_of_a_corrupt_bag_is_one_line_and_nonzero(tmp_path, content, message):
+    """The README's reliability row: one line on stderr naming the bag, the file and what is
+    wrong with it, in the README's words, and exit 2."""
     bag = tmp_path / 'bad'
     bag.mkdir()
     (bag / 'bad_0.mcap').write_bytes(content)
     out = _report(bag)
-    assert out.returncode != 0
-    assert 'Traceback' not in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    assert (out.returncode, out.stdout) == (2, ''), out
+    assert out.stderr == f'itae_report: {bag}: {bag / "bad_0.mcap"}: {message}\n', out.stderr
 
 
 def test_report_names_a_corrupt_file_once(tmp_path):
