@@ -133,9 +133,25 @@ def test_invalid_dsmc_parameters_are_refused_naming_the_rule(change, rule):
 
 
 def test_band_max_accepts_a_sample_time_below_T_max():
+    """T_max of eq. (34), 2 Delta / (eps_max + h Delta + delta_A), by hand for paper 001's
+    section 5 with Delta = 0.05 rad/s: eps_max = delta_A + delta_D |ddq_d| + h Delta (eq. 31 on
+    the surface, |ddq_d| = amplitude w^2 = [1, 1, 0.2]) gives joint 2's 0.1 / 13.3 = 7.5188 ms,
+    the bound: T = 7.51 ms is accepted, 7.52 ms refused naming it. At T = 2 ms the closed loop
+    keeps |s| inside the band after the transient (measured max 0.021 rad/s, joint 2). (Not a
+    promise up to T_max: at 7.5 ms the model error of section 5 puts joint 2 at 0.060.)"""
     base = dict(load_scenario('paper001_dlsmc').controller)
-    law = build_law({**base, 'dsmc.band_max': [0.05, 0.05, 0.05]})
-    assert isinstance(law, DsmcLaw)
+    band = np.full(3, 0.05)
+    d_a, h = np.array(base['dsmc.delta_a']), np.array(base['dsmc.h'])
+    acc = np.abs(base['reference.amplitude']) * np.array(base['reference.frequency']) ** 2
+    eps = d_a + np.reshape(base['dsmc.delta_d'], (3, 3)) @ acc + h * band
+    t_max = np.min(2 * band / (eps + h * band + d_a))
+    assert t_max == pytest.approx(0.1 / 13.3, rel=1e-12)
+    assert isinstance(build_law({**base, 'dsmc.band_max': band.tolist(),
+                                 'sample_time': 0.00751}), DsmcLaw)
+    with pytest.raises(ParameterError, match=r'T_max = 0\.0075188 s of eq\. \(34\)'):
+        build_law({**base, 'dsmc.band_max': band.tolist(), 'sample_time': 0.00752})
+    r, late, _ = _run('paper001_dlsmc', T, duration=6.0, **{'dsmc.band_max': band.tolist()})
+    assert np.all(np.max(np.abs(r.s[late]), axis=0) < band)
 
 
 def test_dsmc_law_rejects_bad_construction():
