@@ -187,20 +187,25 @@ def test_controller_drops_bad_states_reports_saturation_and_stops_on_stale_state
         time.sleep(0.002)
         assert k < 5000, 'no diagnostics'
     answered = 15 + k
+    r = params.set('state_timeout', 1000000)  # no further timeout before the summary
+    assert r.successful, r.reason
+    # a report made after the last answer (the reports come every second): its counts are the
+    # run's whole, so they are held exactly
+    n_diag = len(diags)
+    wait_until(lambda: len(diags) > n_diag, 5.0, 'a report after the last answer')
     d = newest_diag(diags)
     print(f'diagnostics after {answered} answers:', d, f'zero commands skipped: {spurious}')
     assert d['level'] != DiagnosticStatus.ERROR and d['motions started'] == '2'
+    assert int(d['answered']) == answered, (d['answered'], answered)
     # the two timeouts made above; this process, the fake plant, pausing longer than the 50 ms
     # state_timeout on a loaded machine adds one (the answers above still matched the law)
-    assert int(d['state timeouts']) >= 2 and int(d['answered']) >= answered - 600
-    for why in ('non-finite position or velocity', 'missing joints', 'duplicate joint names',
-                'array lengths differ from name', 'stamp older than the last answered one'):
-        assert int(d[f'dropped: {why}']) >= 1, (why, d)
-    assert int(d['dropped: non-finite position or velocity']) == 3
-    assert int(d['dropped: array lengths differ from name']) == 2
-    assert int(d['saturated steps: joint1']) >= 1, d      # the README's diagnostics key
-    r = params.set('state_timeout', 1000000)  # no second timeout before the summary
-    assert r.successful, r.reason
+    assert int(d['state timeouts']) >= 2
+    # each bad state above was sent once: counted once each under its rule
+    for why, count in (('non-finite position or velocity', 3), ('missing joints', 1),
+                       ('duplicate joint names', 1), ('array lengths differ from name', 2),
+                       ('stamp older than the last answered one', 1)):
+        assert int(d[f'dropped: {why}']) == count, (why, d)
+    assert int(d['saturated steps: joint1']) == saturated[0], d  # the README's diagnostics key
     out = ros.stop(ctl)
     print(out)
     assert ctl.returncode == 0 and 'Traceback' not in out
@@ -215,6 +220,7 @@ def test_controller_drops_bad_states_reports_saturation_and_stops_on_stale_state
     # every zero command ask() skipped came from a state timeout the controller counted (one
     # zero per timeout), beyond the two this test forced: not any all-zero answer
     assert int(m.group(2)) >= 2 + len(spurious), (m.group(0), spurious)
+    assert m.group(2) == d['state timeouts'], (m.group(0), d)  # none after that last report
     assert [int(m.group(i)) for i in (4, 5)] == saturated.tolist(), (m.group(0), saturated)
 
 
@@ -262,7 +268,7 @@ def test_parameter_refusals_name_the_rule(ros, probe, tmp_path):
             ('band', lambda d: d['smc_controller']['ros__parameters']['dsmc'].update(
                 band_max=[0.01]), 'is not below T_max'),
             ('law', lambda d: d['smc_controller']['ros__parameters'].update(law='pid'),
-             'law = ')):
+             "law = 'pid' must be one of")):
         d = yaml.safe_load(yaml.safe_dump(doc))
         edit(d)
         path = tmp_path / f'{name}.yaml'
@@ -299,7 +305,9 @@ def test_parameter_refusals_name_the_rule(ros, probe, tmp_path):
         (params, 'dsmc.lambda', [1.0, 2.0], r'dsmc\.lambda has 2 values, expected 1 or one per '
                                             r'joint \(3\)'),
         (params, 'joints', ['a', 'b', 'c'], r'read-only'),
-        (params, 'state_timeout', 0, r'state_timeout|range|Min'),
+        # rclpy's own rule for an integer range descriptor (the README: "out of range")
+        (params, 'state_timeout', 0, r'^Parameter state_timeout out of range\. Min: 1, '
+                                     r'Max: 1000000, value: 0$'),
         (sim_params, 'effort_limits', [1.0, 2.0], r'effort_limits has 2 values'),
         (sim_params, 'effort_limits', [-1.0], r'effort_limits.*> 0'),
         (sim_params, 'timeout_action', 'brake', r"timeout_action = 'brake' must be one of: "
