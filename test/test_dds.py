@@ -5,6 +5,7 @@ ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: binding a socket to 0.0.0.0 sends nothi
 from __future__ import annotations
 
 import os
+import re
 import select
 import subprocess
 import sys
@@ -212,12 +213,23 @@ def test_system_profile_reaches_a_controller_on_another_host(ros):
 
 
 def test_loopback_profile_never_finds_the_other_host(ros):
-    """The same two hosts with the loopback profile: arm_sim never gets a command (its state
-    re-sends go unanswered) in 12 s -- the multi-host failure the README warns about. 12 s
-    is twice what the whole system run above takes here (5 s, start-up included), and
-    discovery with the loopback profile on one host takes well under a second (participant
-    announcements every 0.25 s: test_nodes)."""
-    out, ctl_out, finished = two_host_run(ros, 'loopback', timeout=12.0)
+    """The same two hosts with the loopback profile: arm_sim, up and waiting for a subscriber
+    of joint_states, never gets one (the controller on the other host, up and active, answers
+    nothing) for more than 6 s -- the multi-host failure the README warns about. 6 s is more
+    than the whole system run above takes here (5 s, start-up included), and discovery with
+    the loopback profile on one host takes well under a second (participant announcements
+    every 0.25 s: test_nodes). Held from arm_sim's own log stamps, so a slow start-up cannot
+    pass for a failed discovery (measured: 10.2 s waited of the 15 s run)."""
+    out, ctl_out, finished = two_host_run(ros, 'loopback', timeout=15.0)
+    print(out, ctl_out, sep='\n')
     assert not finished, out
-    assert 'TVSL_DDS_PROFILE=loopback' in out + ctl_out
-    assert 'finished' not in out
+    assert 'TVSL_DDS_PROFILE=loopback' in out and 'TVSL_DDS_PROFILE=loopback' in ctl_out
+
+    def stamp(text, words):
+        (line,) = [ln for ln in text.splitlines() if words in ln]
+        return float(re.match(r'\[INFO\] \[(\d+\.\d+)\]', line)[1])
+    waited = (stamp(out, 'stopped: 0 steps, sim time 0.000 s')
+              - stamp(out, 'waiting for 1 subscribers of joint_states (have 0)'))
+    assert waited > 6.0, out
+    assert 'active: the motion starts at the next joint_states' in ctl_out
+    assert 'answered 0 states' in ctl_out and 'finished' not in out
