@@ -5,6 +5,7 @@ process is the fake plant (`Probe` of test_nodes).
 """
 from __future__ import annotations
 
+import ast
 import math
 import re
 import shutil
@@ -249,30 +250,38 @@ QUOTED = {
 }
 
 
-def _function_source(where: str) -> str:
-    """The source of test function `file::name` (a name prefix is enough)."""
+def _code_strings(where: str) -> list[str]:
+    """The string literals of test function `file::name` (a name prefix is enough) that its
+    code uses: not its docstring, not a comment, not an argument of print() (adjacent
+    literals come joined, as Python joins them; an f-string gives its literal parts)."""
     file, name = where.split('::')
-    text = (REPO / 'test' / file).read_text()
-    m = re.search(rf'^def ({re.escape(name)}\w*)\(.*?(?=^def |^# -+|\Z)', text, re.S | re.M)
-    assert m, where
-    return m.group(0)
+    tree = ast.parse((REPO / 'test' / file).read_text())
+    (fn,) = [f for f in tree.body if isinstance(f, ast.FunctionDef) and f.name.startswith(name)]
+    body = fn.body[1:] if ast.get_docstring(fn) is not None else fn.body
+    printed = {id(a) for node in ast.walk(fn) if isinstance(node, ast.Call)
+               and isinstance(node.func, ast.Name) and node.func.id == 'print'
+               for arg in node.args for a in ast.walk(arg)}
+    return [node.value for stmt in body for node in ast.walk(stmt)
+            if isinstance(node, ast.Constant) and isinstance(node.value, str)
+            and id(node) not in printed]
 
 
 def test_every_message_the_readme_quotes_is_asserted_by_a_test():
     """Each message the README quotes is in the README as listed here, and the test named for
-    it holds it: its source has the message (as a string, or a regular expression whose
-    escapes, removed, give it), so that test fails if the message changes."""
+    it holds it: a string literal of its code has the message (as a string, or a regular
+    expression whose escapes, removed, give it), so that test fails if the message changes.
+    A docstring or a comment that quotes the message does not count."""
     readme = (REPO / 'README.md').read_text()
     section = readme[readme.index('<!-- reliability:begin -->'):]
     assert [q for q in QUOTED if q not in section] == []
     unheld = []
     for q, where in QUOTED.items():
-        src = _function_source(where)
-        # adjacent string literals joined, regex escapes dropped
-        flat = re.sub(r"['\"]\s*\n\s*r?['\"]", '', src)
-        flat = re.sub(r'\\d\*', '', flat)
-        flat = re.sub(r'\\(.)', r'\1', flat)
-        if q not in src and q not in flat:
+        held = False
+        for lit in _code_strings(where):
+            flat = re.sub(r'\\d\*', '', lit)  # a regex's digits (0.00123\d*) dropped
+            flat = re.sub(r'\\(.)', r'\1', flat)
+            held = held or q in lit or q in flat
+        if not held:
             unheld.append((q, where))
     assert unheld == []
 
