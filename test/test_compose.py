@@ -15,6 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from mcap.reader import make_reader
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -52,6 +53,7 @@ def _demo(ros, out: Path, *extra: str) -> str:
     return text
 
 
+@pytest.mark.timeout(2 * 300 + 60)  # two demos of up to 300 s each (pytest.ini: 300)
 def test_composed_bag_equals_three_processes(ros, tmp_path):
     """Lockstep is deterministic: whatever the layout, every state, command, reference,
     sliding record, clock and the final stop command are the same bytes in the same order."""

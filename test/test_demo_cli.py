@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from conftest import REPO
 
 DEMO = 'tvsl_control.cli.tvsl_demo'
@@ -14,6 +16,7 @@ def run(ros, *args, timeout=240):
     return proc.returncode, text
 
 
+@pytest.mark.timeout(3 * 240 + 60)  # three demos of up to 240 s each (pytest.ini: 300)
 def test_overwrite_replaces_only_the_demos_own_outputs(ros, tmp_path):
     """--compose (the three nodes in one process: the same outputs, test_compose) keeps the
     three runs short; what is checked here is what the demo writes and removes."""

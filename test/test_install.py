@@ -39,6 +39,8 @@ def ros2_run(prefix_path: str, package: str, executable: str) -> Path:
     raise FileNotFoundError(f'{package} {executable}')
 
 
+# the first test of the module pays for install_tree's colcon build (up to 300 s)
+@pytest.mark.timeout(300 + 60)
 def test_install_tree_has_executables_marker_and_data(install_tree):
     assert EXECUTABLES <= {p.name for p in (install_tree / 'lib' / 'tvsl_control').iterdir()}
     share = install_tree / 'share' / 'tvsl_control'
@@ -48,6 +50,7 @@ def test_install_tree_has_executables_marker_and_data(install_tree):
     assert {'planar_2dof.urdf', 'scara_3dof.urdf'} <= {p.name for p in (share / 'urdf').iterdir()}
 
 
+@pytest.mark.timeout(300 + 60 + 60)  # install_tree (if run alone) and its 60 s
 def test_installed_executable_runs_from_the_install_tree(install_tree):
     exe = ros2_run(str(install_tree), 'tvsl_control', 'tvsl_design')
     site = next((install_tree / 'lib').glob('python3*/site-packages'))

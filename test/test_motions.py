@@ -29,6 +29,8 @@ def _motion_messages(bag):
                 for c, _, raw in reader.messages(connections=conns)]
 
 
+# its waits: 3 x 60 s for the nodes and motions, 300 s for the report (pytest.ini: 300)
+@pytest.mark.timeout(3 * 60 + 300 + 60)
 def test_a_live_new_target_is_a_second_motion_row(ros, tmp_path):
     probe = Probe()
     refs = probe.collect(JointState, 'smc_controller/reference')

@@ -662,6 +662,8 @@ def test_no_output_is_overwritten_or_followed(ros, run_bag, tmp_path):
 
 
 # ---------------------------------------------------------------------- load, sockets
+# pytest.ini's 300 s would cut its own 900 s wait for the soak (240 s ran out at load 20)
+@pytest.mark.timeout(900 + 60)
 def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, domain_id):
     """50 s simulated (25 000 steps, lockstep) through the three nodes with a recorder, a new
     target every 3 s, a busy loop competing for the CPU; tvsl_control.cli.soak samples /proc

@@ -227,6 +227,8 @@ def test_tvsl_design_cli_model_json():
 
 
 # ---------------------------------------------------------------------- through DDS
+# its waits: the pair's start-up (2 x 30 s), 300 s for arm_sim's run (pytest.ini: 300)
+@pytest.mark.timeout(2 * 30 + 300 + 60)
 def test_lockstep_nodes_ur5_torque_feasible(ros, probe, tmp_path):
     """arm_sim + smc_controller (tvsl_discrete, tvsl.torque_feasible default) on the UR5: the
     controller logs the torque design, and no step's applied torque reaches the URDF limit."""
