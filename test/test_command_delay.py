@@ -418,7 +418,10 @@ def test_real_time_arrival_takes_effect_when_the_command_arrives(ros, probe, tmp
         j = run.ctl.by_answer[tuple(run.data[i])] // T_NS
         assert j <= run.answered[i]
     print(f'{mid} of {len(applied)} commands took effect within a step')
-    assert mid > 0.5 * len(applied), 'answers arrive within their period on loopback'
+    # each command above met the rule; what is asserted of the count is that the mid-step
+    # case was exercised, not how fast this host answers: how many answers arrive within
+    # their period is the Python fake's and the load's (measured 864 of 987 here, quiet)
+    assert mid >= 10, 'no command took effect within its step: the mid-step rule went unchecked'
     assert run.check_states(run.pieces()) >= MIN_CHECKED
     # the first command: brakes until it arrived, then it: effort = u (T - tau) / T
     i = applied[0]
