@@ -139,7 +139,7 @@ def test_lean_executor_over_nodes_of_one_context(ros):  # ros: a domain of its o
     try:
         a = rclpy.create_node('lean_a', context=ctx)
         b = rclpy.create_node('lean_b', context=ctx)
-        pongs, ticks = [], []
+        pongs, ticks, pong_times = [], [], []
         ping_pub = b.create_publisher(Float64MultiArray, 'ping', 10)
         pong_pub = a.create_publisher(Float64MultiArray, 'pong', 10)
         a.create_subscription(Float64MultiArray, 'ping',  # the lean loop hands over views
@@ -149,6 +149,7 @@ def test_lean_executor_over_nodes_of_one_context(ros):  # ros: a domain of its o
 
         def on_pong(msg):
             pongs.append(msg)
+            pong_times.append(time.monotonic())
             if looping[0]:
                 ping_pub.publish(Float64MultiArray(data=list(msg.data)))  # never pauses
         b.create_subscription(Float64MultiArray, 'pong', on_pong, QoSProfile(depth=10))
@@ -165,12 +166,21 @@ def test_lean_executor_over_nodes_of_one_context(ros):  # ros: a domain of its o
         looping[0] = True
         ping_pub.publish(Float64MultiArray(data=[2.0]))
         ticks.clear()
+        pong_times.clear()
         t0 = time.monotonic()
         while time.monotonic() - t0 < 0.5:
             ex.spin_once(0.05)
-        # 50 periods of 10 ms: at least a fifth of them, even on a loaded machine; with no
-        # full pass while messages flow there would be none
-        assert len(pongs) > 100 and len(ticks) >= 10, (len(pongs), len(ticks))
+        # the timer's 10 ms periods while the ping-pong flowed without a pause (from its first
+        # to its last pong, however fast this host passes them): at least a fifth of them
+        # ticked; with no full pass while messages flow there would be none. (Measured here:
+        # ~20 000 pongs in the 0.5 s, 49 ticks.)
+        print(f'{len(pongs)} pongs, {len(ticks)} ticks')
+        assert len(pong_times) >= 20, 'the ping-pong did not flow'
+        first, last = pong_times[0], pong_times[-1]
+        flowing = [t for t in ticks if first <= t <= last]
+        periods = (last - first) / 0.01
+        assert periods >= 10, 'the ping-pong stopped early'
+        assert len(flowing) >= max(1, periods / 5), (len(flowing), periods)
         ex.shutdown()
         a.destroy_node()
         b.destroy_node()
