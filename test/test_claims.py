@@ -111,14 +111,16 @@ def test_stamp_gap_is_counted_diagnostics_warn_then_ok_and_warnings_throttled(pl
     n = len(diags)
     wait_until(lambda: len(diags) > n, 5.0, 'a report without news')
     assert diag_values(diags[-1][1])['level'] == DiagnosticStatus.OK, diag_values(diags[-1][1])
-    # 25 bad states within ~0.5 s, then one more 2.2 s after the first
+    # 25 bad states within ~0.5 s, then one more 2.2 s after the last of them
     bad = _state(7, [math.nan, 0.0], dq)
     t_first = time.monotonic()
     for _ in range(25):
         pub.publish(bad)
         time.sleep(0.02)
+    spread = time.monotonic() - t_first  # ~0.5 s; longer if this process is starved
     wait_until(lambda: diag_values(diags[-1][1]).get('dropped') == '25', 10.0, '25 drops')
-    while time.monotonic() < t_first + 2.2:   # the throttle period is wall time
+    t_25 = time.monotonic()
+    while time.monotonic() < t_25 + 2.2:   # the throttle period is wall time
         time.sleep(0.05)
     pub.publish(bad)
     wait_until(lambda: diag_values(diags[-1][1]).get('dropped') == '26', 10.0, 'the 26th drop')
@@ -126,8 +128,16 @@ def test_stamp_gap_is_counted_diagnostics_warn_then_ok_and_warnings_throttled(pl
     assert d['level'] in (DiagnosticStatus.WARN, DiagnosticStatus.OK)
     out = ros.stop(ctl)
     lines = [ln for ln in out.splitlines() if 'dropped joint_states: non-finite' in ln]
-    assert len(lines) == 2, out
-    assert '(1 dropped so far)' in lines[0] and '(26 dropped so far)' in lines[1], lines
+    # the rule, from the log's own stamps: the first drop logged, no two lines within 2 s,
+    # the 26th (more than 2 s after every earlier drop) logged; the 25 spread over `spread`
+    # give one line per started 2 s of it: exactly one when they came within 2 s (quiet: 0.5)
+    stamps = [float(re.search(r'\] \[(\d+\.\d+)\] \[', ln)[1]) for ln in lines]
+    print(f'25 bad states over {spread:.2f} s; warnings at', stamps)
+    assert '(1 dropped so far)' in lines[0] and '(26 dropped so far)' in lines[-1], lines
+    assert all(b - a >= 2.0 for a, b in zip(stamps, stamps[1:])), stamps
+    assert len(lines) - 1 <= math.ceil(spread / 2.0), (spread, lines)
+    if spread < 1.9:
+        assert len(lines) == 2, out
     assert len([ln for ln in out.splitlines() if 'joint_states stamp advanced by' in ln]) == 1
 
 
