@@ -1,0 +1,172 @@
+"""The command-delay envelope's targets as the README words them (issue 27, finding 1).
+
+The targets are written once, in the README's paragraph before the delay-targets table; this
+file reads that paragraph's literals and holds (a) the product's constants (studies/delay.py
+``TIGHT``, ``WIDE``, ``JITTERED``, ``JITTER``) to them, (b) the envelope's runs (the very runs
+readme_tables prints, cached) to them and to the prose's tighter summary of those runs, and
+(c) every verdict the three envelope tables print to the README's targets applied to the
+numbers printed beside it. A changed target, in the README or in the product, fails here.
+"""
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tvsl_control.cli import readme_tables
+from tvsl_control.studies import delay as study
+
+README = Path(__file__).resolve().parents[1] / 'README.md'
+NUM = r'([0-9]+(?:\.[0-9]+)?(?:e-?[0-9]+)?)'
+
+
+def _flat(text: str) -> str:
+    return ' '.join(text.split())
+
+
+def _find(pattern: str, text: str):
+    """`pattern` with NUM for each number (a literal otherwise); the numbers as floats."""
+    rx = re.escape(pattern).replace(re.escape('NUM'), NUM)
+    m = re.search(rx, text)
+    assert m, f'the README no longer says: {pattern}'
+    return [float(x) for x in m.groups()]
+
+
+def readme_targets() -> dict:
+    """{'tight', 'wide', 'jitter'}: the targets as the README prints them, in the product's
+    form (relative ITAE, ratios to v_max / a_max, rise [rad]); 'share': the jitter's share."""
+    text = _flat(README.read_text())
+    (t_lo, t_hi, t_itae, t_vel, t_acc, t_rise, w_lo, w_hi, w_itae, w_acc, j_share,
+     j_itae) = _find(
+        'Targets: for D^/D in [NUM, NUM] (tight) ITAE within NUM % of eq. (12), '
+        '|de| <= NUM v_max, |dde| <= NUM a_max, |e| never rising by more than NUM rad; '
+        'for D^/D in [NUM, NUM] (wide) no divergence, ITAE within NUM %, |dde| <= NUM a_max; '
+        'with the real delay one period off on NUM % of the steps (jitter) no divergence, '
+        'ITAE within NUM %, the peaks not bounded.', text)
+    return {'tight': {'kappa': (t_lo, t_hi), 'itae': t_itae / 100, 'velocity': t_vel,
+                      'acceleration': t_acc, 'rise': t_rise},
+            'wide': {'kappa': (w_lo, w_hi), 'itae': w_itae / 100, 'acceleration': w_acc},
+            'jitter': {'itae': j_itae / 100, 'acceleration': math.inf},
+            'share': j_share / 100}
+
+
+def band(targets: dict, kappa: float, jitter: bool) -> str | None:
+    """The README's band of a run: 'jitter', 'tight' or 'wide' (None: no target there)."""
+    if jitter:
+        return 'jitter'
+    for name in ('tight', 'wide'):
+        lo, hi = targets[name]['kappa']
+        if lo <= kappa <= hi:
+            return name
+    return None
+
+
+def judge(targets: dict, name: str, diverged: bool, itae_pct, vel, acc, rise,
+          printed: bool = False) -> bool | None:
+    """The README's words applied to a run's figures (ITAE excess [%], ratios, rise [rad]).
+    `printed`: the figures are the table's rounded ones, so a figure that prints as its limit
+    decides nothing (None unless another figure decides)."""
+    if diverged:
+        return False
+    t = targets[name]
+    checks = [(np.abs(itae_pct), 100 * t['itae']), (acc, t['acceleration'])]
+    if 'velocity' in t:
+        checks.append((vel, t['velocity']))
+    if 'rise' in t:
+        checks.append((rise, t['rise']))
+    undecided = False
+    for values, limit in checks:
+        values = np.atleast_1d(np.asarray(values, dtype=float))
+        if np.any(values > limit):
+            return False
+        undecided = undecided or (printed and np.any(np.isclose(values, limit, rtol=1e-12)))
+    return None if undecided else True
+
+
+def test_the_products_targets_are_the_readmes_words():
+    """studies/delay.py's constants, which readme_tables prints the verdicts with, are the
+    README's targets."""
+    t = readme_targets()
+    for ours, theirs in ((study.TIGHT, t['tight']), (study.WIDE, t['wide']),
+                         (study.JITTERED, t['jitter'])):
+        assert ours.keys() == theirs.keys()
+        for k, v in theirs.items():
+            assert ours[k] == pytest.approx(v, rel=1e-12), (k, ours[k], v)
+    assert study.JITTER == pytest.approx(t['share'], rel=1e-12)
+    # the jitter rows run each D^/D of the tight band
+    assert study.JITTER_KAPPAS == t['tight']['kappa']
+
+
+@pytest.fixture(scope='module')
+def envelope_runs():
+    """The discrete TVSL's envelope on paper 000: the runs of the README's delay-targets table
+    (readme_tables' cache, shared with test_readme and test_delay in one pytest process)."""
+    return readme_tables.delay_targets_runs()
+
+
+def _figures(r):
+    return (r['diverged'], 100 * (np.asarray(r['itae_ratio']) - 1), r['velocity_ratio'],
+            r['acceleration_ratio'], r['largest_rise'])
+
+
+def test_the_envelope_runs_meet_the_readmes_targets(envelope_runs):
+    """Every target met at d = 0, 1 and 2, D^/D from 0.5 to 2, and jittering (the README's
+    'Every target is met ...'), judged by the README's numbers; and the prose's summary of
+    those runs ('ITAE within 0.8 % of eq. (12), |dde| within 1 % of a_max, |e| rising by at
+    most 9e-5 rad') held at its printed digits."""
+    t = readme_targets()
+    assert {r['delay'] for r in envelope_runs} == {0, 1, 2}
+    assert {r['kappa'] for r in envelope_runs} == {0.5, 0.8, 1.0, 1.25, 2.0}
+    for r in envelope_runs:
+        name = band(t, r['kappa'], bool(r['jitter']))
+        assert name is not None, r['kappa']
+        assert judge(t, name, *_figures(r)), (name, r['delay'], r['kappa'], r['jitter'])
+    itae, acc, rise = _find('seeded): ITAE within NUM % of eq. (12), |dde| within NUM % of '
+                            'a_max, |e| rising by at most NUM rad', _flat(README.read_text()))
+    worst_itae = max(float(np.max(np.abs(_figures(r)[1]))) for r in envelope_runs)
+    worst_acc = max(float(np.max(r['acceleration_ratio'])) for r in envelope_runs)
+    worst_rise = max(float(np.max(r['largest_rise'])) for r in envelope_runs)
+    print(f'worst: ITAE {worst_itae:.3f} %, |dde| {worst_acc:.4f} a_max, rise {worst_rise:.3g}')
+    assert round(worst_itae, 1) <= itae and worst_acc <= 1 + acc / 100, (worst_itae, worst_acc)
+    assert float(f'{worst_rise:.0e}') <= rise, worst_rise
+
+
+def _rows(section: str):
+    """(d cell, D^/D, ITAE cell, velocity cell, acceleration cell, rise cell, verdict) of each
+    row of a generated envelope table in the README."""
+    body = readme_tables.section(README.read_text(), section)
+    assert body is not None, section
+    rows = []
+    for line in body.splitlines()[2:]:
+        cells = [c.strip() for c in line.strip().strip('|').split('|')]
+        assert len(cells) == 7, line
+        rows.append(cells)
+    return rows
+
+
+def _numbers(cell: str) -> list[float]:
+    """'a / b' per joint or 'x (j)' of the worst joint: the figures (not the joint number)."""
+    return [float(x) for x in re.findall(r'[-+]?[0-9.]+(?:e[-+]?[0-9]+)?',
+                                         re.sub(r'\(\d+\)', '', cell))]
+
+
+@pytest.mark.parametrize('section', ['delay-targets', 'delay-targets-fixed',
+                                     'delay-targets-urdf'])
+def test_every_printed_verdict_is_the_readmes_targets_on_its_row(section):
+    """Each row's 'tight: met' / 'wide: MISSED' / 'jitter: met' is what the README's targets
+    say of the figures printed beside it (a figure printed as its limit decides nothing)."""
+    t = readme_targets()
+    rows = _rows(section)
+    assert len(rows) >= 15
+    for d, kappa, itae, vel, acc, rise, verdict in rows:
+        name = band(t, float(kappa), 'on ' in d and '% of the steps' in d)
+        said, result = verdict.split(': ')
+        assert said == name, (section, d, kappa, verdict)
+        if itae == 'diverged':
+            assert result == 'MISSED', (section, d, kappa)
+            continue
+        ok = judge(t, name, False, _numbers(itae), _numbers(vel), _numbers(acc),
+                   _numbers(rise), printed=True)
+        if ok is not None:
+            assert result == ('met' if ok else 'MISSED'), (section, d, kappa, verdict)
