@@ -54,8 +54,30 @@ def test_a_host_sensitive_section_is_held_to_its_margin_and_its_words():
     assert not readme_tables.same_section(name, body, body.replace('dtsmc', 'dlsmc'))
     assert not readme_tables.same_section(name, None, body)
     # every other section: to the last digit
-    assert not readme_tables.same_section('reproduce-paper001', body,
+    assert not readme_tables.same_section('paper001-findings', body,
                                           body.replace('8.9e-05', '8.8e-05'))
+
+
+def test_the_section5_table_carries_its_margin_on_dtsmcs_rows_only():
+    """reproduce-paper001: a DTSMC row's numbers may move by the README's stated 15 %, a
+    DLSMC row's not by one digit, and the words of both rows not at all."""
+    name = 'reproduce-paper001'
+    printed = readme_tables.section(README.read_text(), name)
+    words = ' '.join(README.read_text().split())
+    pct = float(re.search(r"DTSMC's rows carry the host's rounding .*?: `test_readme` holds them "
+                          r"within (\d+) %, the DLSMC rows to the last digit", words)[1])
+    assert readme_tables.HOST_SENSITIVE[name] == pct / 100
+    lines = printed.split('\n')
+    (i,) = [k for k, ln in enumerate(lines) if ln.startswith('dtsmc   0.004')]
+    (j,) = [k for k, ln in enumerate(lines) if ln.startswith('dlsmc   0.004')]
+
+    def changed(k, old, new):
+        assert old in lines[k]
+        return '\n'.join(lines[:k] + [lines[k].replace(old, new, 1)] + lines[k + 1:])
+    assert readme_tables.same_section(name, printed, changed(i, '7.26e-05', '6.64e-05'))
+    assert not readme_tables.same_section(name, printed, changed(i, '7.26e-05', '5.90e-05'))
+    assert not readme_tables.same_section(name, printed, changed(i, 'dtsmc', 'dlsmc'))
+    assert not readme_tables.same_section(name, printed, changed(j, '1.29e-03', '1.30e-03'))
 
 
 def test_readme_tables_check_names_a_drifted_section(tmp_path):

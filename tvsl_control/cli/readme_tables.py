@@ -321,15 +321,34 @@ def delay_findings() -> str:
 #: late chatters at kN m, so its rms error carries the rounding of the BLAS products and of
 #: np.power, whose kernels differ between hosts: an AVX2 and an AVX-512 host of this kind gave
 #: 8.9 / 8.7e-05, 6.0 / 6.2e-05, 5.1 / 5.0e-05, 2.7 / 2.8e-04 (2-4 %, printed to 2 digits).
-#: The text around the numbers, and every 'diverged', must still be equal.
-HOST_SENSITIVE = {'delay-findings': 0.10}
+#: DTSMC's rows of the section-5 table likewise: a relative 1e-16 .. 2e-15 added to every step's
+#: q (one or a few ulps, alternating in sign: what another host's rounding does) moved joint 3's
+#: rms error at T = 4 ms between 6.64e-05 and 7.78e-05 (7.26e-05 printed, -8.5 / +7.2 %), its
+#: max|s| 3.88 -> 3.91e-02; DLSMC's rows, law (5)'s and every envelope table did not move a
+#: printed digit under the same test. The text around the numbers, and every 'diverged', must
+#: still be equal.
+HOST_SENSITIVE = {'delay-findings': 0.10, 'reproduce-paper001': 0.15}
+#: Of these sections, only the lines that start so carry the margin; the others are held to the
+#: last digit.
+HOST_SENSITIVE_LINES = {'reproduce-paper001': 'dtsmc '}
 
 _NUMBER = re.compile(r'[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?')
 
 
+def _within(printed: str, computed: str, margin: float) -> bool:
+    """The same text with every number within `margin` (relative)."""
+    if _NUMBER.split(printed) != _NUMBER.split(computed):
+        return False
+    a = [float(x) for x in _NUMBER.findall(printed)]
+    b = [float(x) for x in _NUMBER.findall(computed)]
+    return len(a) == len(b) and all(abs(x - y) <= margin * max(abs(x), abs(y))
+                                    for x, y in zip(a, b))
+
+
 def same_section(name: str, printed: str | None, computed: str) -> bool:
     """Whether the README's body of section `name` is what the code computed: equal, or for a
-    `HOST_SENSITIVE` section the same text with every number within its margin."""
+    `HOST_SENSITIVE` section the same text with every number (of its `HOST_SENSITIVE_LINES`
+    lines, if it names some) within its margin."""
     if printed is None:
         return False
     if printed == computed:
@@ -337,12 +356,13 @@ def same_section(name: str, printed: str | None, computed: str) -> bool:
     margin = HOST_SENSITIVE.get(name)
     if margin is None:
         return False
-    if _NUMBER.split(printed) != _NUMBER.split(computed):
-        return False
-    a = [float(x) for x in _NUMBER.findall(printed)]
-    b = [float(x) for x in _NUMBER.findall(computed)]
-    return len(a) == len(b) and all(abs(x - y) <= margin * max(abs(x), abs(y))
-                                    for x, y in zip(a, b))
+    prefix = HOST_SENSITIVE_LINES.get(name)
+    if prefix is None:
+        return _within(printed, computed, margin)
+    a, b = printed.split('\n'), computed.split('\n')
+    return len(a) == len(b) and all(
+        _within(x, y, margin) if x.startswith(prefix) and y.startswith(prefix) else x == y
+        for x, y in zip(a, b))
 
 
 #: Sections whose full run is too long for the unit suite (3 min on a loaded machine): a test
