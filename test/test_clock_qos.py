@@ -122,3 +122,38 @@ def test_namespaced_arm_sim_publishes_the_absolute_clock(ros, probe):
     out = ros.stop(sim)
     assert not relative, 'clock under the namespace'
     assert 'Traceback' not in out
+
+
+def test_publishers_keep_the_history_the_readme_says(ros):  # ros: a domain of its own
+    """README (reliability, the starved recorder): arm_sim's joint_states and /clock and
+    smc_controller's reference and sliding keep the last 1000 messages, its commands keep the
+    last 1 (its QoS paragraph). Read from the publishers of the two nodes built in this
+    process from paper 000's file (depth is not in DDS discovery data: a remote reader cannot
+    see it)."""
+    import re
+
+    import rclpy
+    from rclpy.qos import HistoryPolicy
+
+    from conftest import REPO
+    from tvsl_control.nodes.arm_sim import ArmSim
+    from tvsl_control.nodes.smc_controller import SmcController
+    words = ' '.join((REPO / 'README.md').read_text().split())
+    keep = int(re.search(r"arm_sim's publishers \(joint_states, /clock\) and smc_controller's "
+                         r"reference and sliding keep (\d+) \(", words)[1])
+    commands = int(re.search(r'commands are keep-last (\d+) \(', words)[1])
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=['--ros-args', '--params-file', PAPER000])
+    try:
+        sim, ctl = ArmSim(context=ctx), SmcController(context=ctx)
+        depth = {p.topic_name: (p.qos_profile.history, p.qos_profile.depth)
+                 for node in (sim, ctl) for p in node.publishers}
+        print(depth)
+        for topic in ('/joint_states', '/clock', '/smc_controller/reference',
+                      '/smc_controller/sliding'):
+            assert depth[topic] == (HistoryPolicy.KEEP_LAST, keep), topic
+        assert depth[CMD] == (HistoryPolicy.KEEP_LAST, commands)
+        for node in (sim, ctl):
+            node.destroy_node()
+    finally:
+        ctx.try_shutdown()
