@@ -170,3 +170,28 @@ def test_every_printed_verdict_is_the_readmes_targets_on_its_row(section):
                    _numbers(rise), printed=True)
         if ok is not None:
             assert result == ('met' if ok else 'MISSED'), (section, d, kappa, verdict)
+
+
+def test_the_fixed_gain_loop_rejects_d_more_slowly_at_a_longer_period():
+    """README (the fixed-gain loop's gains are per step): 'in-process, d = 1, D^/D = 1: joint
+    2's ITAE +0.90 % at 2 ms, +3.9 % at 4 ms, +36 % at 10 ms', each at its printed digits:
+    studies.delay.run_one of that loop (FIXED_GAINS: no inertia estimate, AUTO_GAINS for d = 1)
+    on paper 000 with the plant's and the controller's period set to T."""
+    words = _flat(README.read_text())
+    rx = (r"in-process, d = 1, D\^/D = 1: joint 2's ITAE \+([0-9.]+) % at 2 ms, \+([0-9.]+) % "
+          r"at 4 ms, \+([0-9.]+) % at 10 ms")
+    m = re.search(rx, words)
+    assert m, 'the README no longer says it'
+    base = study.scenario
+    for T, printed in zip((0.002, 0.004, 0.010), m.groups()):
+        study.scenario = lambda name, plant=None, T=T: base(name, plant=plant).with_overrides(
+            plant={'sample_time': T}, controller={'sample_time': T})
+        try:
+            r = study.run_one('tvsl_discrete', 1, 1.0, gains='fixed')
+        finally:
+            study.scenario = base
+        assert not r['diverged'], T
+        got = 100 * (r['itae_ratio'][1] - 1)
+        decimals = len(printed.split('.')[1]) if '.' in printed else 0
+        print(f'T = {T * 1e3:g} ms: joint 2 ITAE {got:+.4f} % (README +{printed} %)')
+        assert f'{got:.{decimals}f}' == printed, (T, got, printed)
