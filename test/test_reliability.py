@@ -35,6 +35,7 @@ from tvsl_control.bag.from_run import write_run_bag
 from tvsl_control.bag.reader import read_bag
 from tvsl_control.cli.itae_report import PLOT_FILES
 from tvsl_control.core import design
+from tvsl_control.core.model import load_model
 from tvsl_control.core.params import build_law
 from tvsl_control.core.scenario import load_scenario
 
@@ -451,13 +452,38 @@ def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe
     w = 20.0
     drift_bound = dq_kill * (26 * T + 1.0 / (w * math.e)) + 0.02
     assert drift < drift_bound, (drift, drift_bound)
-    assert speed < 0.3   # measured 0.15: the disturbance (0.3 / 0.4 N m) keeps it jiggling
-    # the hold torque C dq + G - D (2 w dq + w^2 (q - q_hold)): the planar arm's max |G| is
-    # 10.8 N m and max eig D 0.72 kg m^2 over all q, so braking from v_max = 2 rad/s needs up
-    # to 10.8 + 0.72 * 2 w * 2 = 68 N m; 60 holds it below that (measured <= 11 N m from 0.1 s
-    # after the kill, when most of the braking is done). Not tighter: how much braking falls
-    # after 0.1 s depends on when the timeout began, i.e. on the controller's last answer
-    assert np.abs(u[hold]).max() < 60.0
+    # the hold is the README's law from the arm's model, state by state: the torque held over
+    # step k (reported with state k + 1) is C dq + G - D (2 w dq + w^2 (q - q_hold)) of state
+    # k, q_hold the state at which the timeout began (the first step whose torque is not the
+    # last command's, held for the 25 periods after the controller's last answer)
+    arm = load_model('planar_2dof')
+    after = [s for s in stamps if k_kill - 100 * MS < s <= k_held]
+
+    def same(a, b):
+        return a in js and b in js and np.array_equal(js[a].effort, js[b].effort)
+    k_t = next(s for s in after if not same(s, s - 2 * MS)
+               and all(same(s - 2 * MS * i, s - 2 * MS * (i + 1)) for i in range(1, 21))) - 2 * MS
+    assert k_kill - 2 * MS <= k_t - 25 * 2 * MS <= k_kill + 10 * MS, (k_t, k_kill)
+    q_hold = np.array(js[k_t].position)
+    checked = 0
+    for s in after:
+        if s < k_t or s + 2 * MS not in js or s + 2 * MS > k_held:
+            continue
+        qs, dqs = np.array(js[s].position), np.array(js[s].velocity)
+        want = arm.nonlinear(qs, dqs) - arm.inertia(qs) @ (2 * w * dqs + w * w * (qs - q_hold))
+        np.testing.assert_allclose(js[s + 2 * MS].effort, want, rtol=1e-9, atol=1e-9)
+        checked += 1
+    assert checked > 0.8 * (k_held - k_t) / (2 * MS), checked  # nearly every step heard
+    # late in the hold, d(t) (0.3 cos 10t, 0.4 cos 5t N m) alone moves the arm: on the hold's
+    # linear loop (ddq = -2 w dq - w^2 e + D^-1 d), |dq_i| <= sum_j |D^-1(q_hold)_ij| A_j
+    # om_j / |w^2 - om_j^2 + 2 i w om_j|, plus what is left of the braking 0.55 s after the
+    # timeout began (v0 |1 - w t| exp(-w t), 4e-4 rad/s); 10 % for the sampled hold
+    amp, om = np.array([0.3, 0.4]), np.array([10.0, 5.0])
+    steady = np.abs(np.linalg.inv(arm.inertia(q_hold))) @ (amp * om / np.abs(w * w - om * om
+                                                                               + 2j * w * om))
+    print(f'|dq| late in the hold: {np.abs(dq[late]).max(axis=0)} rad/s, bound {steady}')
+    assert np.all(np.abs(dq[late]).max(axis=0) <= 1.1 * steady + 4e-4), steady
+    assert speed < 0.3   # the same bound over every position of the arm: 0.11 / 0.30 rad/s
     # the new controller: a new motion (t = 0) from the state it first saw, to the target
     m = re.search(r'motion start at stamp ([\d.]+) s: law tvsl_discrete, q = \[([^\]]+)\]', out2)
     assert m, out2
@@ -475,8 +501,14 @@ def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe
     print(f'new motion: e {e0} -> {e_end} rad after {t_end:.2f} s (on its line: {e_line})')
     # measured 2-4e-5 rad off the line after 3 s alone (five runs), 1.2e-4 beside a busy loop,
     # 1.1e-2 once inside a full make test: answers later than their period (a delay of 1 on
-    # those steps, which the law declaring 0 does not expect) push it off and it comes back
-    np.testing.assert_allclose(e_end, e_line, atol=0.05)
+    # those steps, which the law declaring 0 does not expect) push it off and it comes back.
+    # So the bound follows what this run measured: a step that held the previous answer
+    # (command_timing 'sample': a late answer leaves the last one applied, the same effort
+    # twice; fresh answers during a motion under d(t) never repeat a torque exactly)
+    motion = [s for s in stamps if start < s <= k_end and s - 2 * MS in js]
+    stale = sum(np.array_equal(js[s].effort, js[s - 2 * MS].effort) for s in motion)
+    print(f'new motion: {stale} of {len(motion)} steps held a stale answer')
+    np.testing.assert_allclose(e_end, e_line, atol=1e-4 if stale == 0 else 0.05)
 
 
 # ---------------------------------------------------------------------- restarts (lockstep)
