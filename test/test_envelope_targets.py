@@ -195,3 +195,30 @@ def test_the_fixed_gain_loop_rejects_d_more_slowly_at_a_longer_period():
         decimals = len(printed.split('.')[1]) if '.' in printed else 0
         print(f'T = {T * 1e3:g} ms: joint 2 ITAE {got:+.4f} % (README +{printed} %)')
         assert f'{got:.{decimals}f}' == printed, (T, got, printed)
+
+
+def test_where_the_envelope_stops_working_at_d_3():
+    """README: 'at d = 3 (beyond the envelope asked for; measured, not a table) nothing diverges
+    for D^/D 0.4-2.5 and the ITAE stays within 1.3 %, but on paper 000 |e| rises by 1.3e-4 rad
+    (tight band: 1e-4) and D^/D = 2.5 reaches 1.19 a_max', at its printed digits, at the ends
+    and the middle of the study's D^/D grid (studies.delay.KAPPAS: 0.4, 1, 2.5, where the ITAE
+    and the peak are largest; over all nine: ITAE +1.28 %, rise 1.29e-4 rad, 1.190 a_max, none
+    diverged). The xArm7 clause of that sentence is not recomputed here (5 runs of 6 s)."""
+    from tvsl_control.studies.runner import run_many
+    words = _flat(README.read_text())
+    lo, hi, itae, rise, kappa, acc = _find(
+        'at d = 3 (beyond the envelope asked for; measured, not a table) nothing diverges for '
+        'D^/D NUM-NUM and the ITAE stays within NUM %, but on paper 000 |e| rises by NUM rad '
+        '(tight band: 1e-4) and D^/D = NUM reaches NUM a_max', words)
+    assert (min(study.KAPPAS), max(study.KAPPAS)) == (lo, hi) and kappa == hi
+    rows = run_many(study.run_one, [dict(law='tvsl_discrete', delay=3, kappa=float(k))
+                                    for k in (lo, 1.0, hi)], workers=2)
+    assert not any(r['diverged'] for r in rows)
+    worst_itae = max(float(np.max(np.abs(r['itae_ratio'] - 1))) * 100 for r in rows)
+    worst_rise = max(float(np.max(r['largest_rise'])) for r in rows)
+    (last,) = [r for r in rows if r['kappa'] == kappa]
+    print(f'd = 3: ITAE {worst_itae:.3f} %, rise {worst_rise:.3g} rad, '
+          f'{np.max(last["acceleration_ratio"]):.4f} a_max at D^/D = {kappa:g}')
+    assert worst_itae <= itae
+    assert f'{worst_rise:.1e}' == f'{rise:.1e}' and worst_rise > 1e-4  # misses the tight band
+    assert f'{np.max(last["acceleration_ratio"]):.2f}' == f'{acc:.2f}'
