@@ -184,7 +184,7 @@ def test_zero_initial_error_holds_the_joint(discrete, bound):
     assert np.max(e[:, 0]) < bound, np.max(e[:, 0])
     if discrete:
         assert e[-1, 0] < 0.1 * np.max(e[:, 0]), e[-1, 0]  # measured 0.019 (exp(-c_f t))
-    assert e[-1, 1] < 0.06 * 0.8  # joint 2 on its way in (4.4 % of its 0.8 rad left at 3 s)
+    assert e[-1, 1] < 0.06 * 0.8  # joint 2 on its way in (0.044 of its 0.8 rad left at 3 s)
 
 
 def test_effort_limits_saturate_and_report():
