@@ -699,13 +699,15 @@ def test_no_output_is_overwritten_or_followed(ros, run_bag, tmp_path):
 def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, domain_id):
     """50 s simulated (25 000 steps, lockstep) through the three nodes with a recorder, a new
     target every 3 s, a busy loop competing for the CPU; tvsl_control.cli.soak samples /proc
-    every second and checks that the bag holds every message. RSS growth bound: 4 MB
-    per node from the sample 15 s (wall) after arm_sim started to the end (~16 000 steps
-    later here at a real-time factor of ~1.2). The recorder's RSS climbs by ~3 MB over its
+    every second and checks that the bag holds every message. RSS growth bound: 250 B per
+    step of the window from the sample 15 s (wall) after arm_sim started to the end (~16 000
+    steps, 4 MB, here at a real-time factor of ~1.2; the window must hold 8000 steps or more,
+    so a run too fast for its warm-up fails instead of measuring over nothing). The
+    recorder's RSS climbs by ~3 MB over its
     first ~15 s (the chunk buffer grows to 768 KiB, DDS and allocator pools fill; with a
     warm-up of 10 s it once measured 4.2 MB under load) and then stays within +-0.6 MB for 10
     minutes (make soak, which holds the long-run claim); a leak of 250 bytes per step in any
-    node would exceed the bound."""
+    node exceeds the bound."""
     report = tmp_path / 'soak.json'
     # a busy loop competes for the 2 cores: the recorder is starved now and then, and still
     # nothing may be lost (the publishers' history is the repair window)
@@ -728,8 +730,15 @@ def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, dom
     assert doc['retargets'] >= 3
     for name, m in doc['memory'].items():
         assert m['samples'] >= 5, name
-        assert m['growth_mb'] < 4.0, (name, m)
-        assert m['hwm_end_mb'] - m['hwm_start_mb'] < 4.0, (name, m)
+        # the steps the growth is measured over (arm_sim's rate taken as even over the run):
+        # a run faster than its warm-up leaves none (memory_report then compares the end
+        # sample with itself), so the bound is 250 B per step of the window, over a window long
+        # enough for that to stand above the plateau's +-0.6 MB wander (8000 steps: 2 MB)
+        window = doc['steps'] * (m['t_end'] - m['t_start']) / doc['wall_s']
+        print(f'{name}: growth {m["growth_mb"]:.2f} MB over {window:.0f} steps')
+        assert window >= 8000, (name, window, 'too fast a run for its 15 s warm-up')
+        assert m['growth_mb'] < 250e-6 * window, (name, m, window)
+        assert m['hwm_end_mb'] - m['hwm_start_mb'] < 250e-6 * window, (name, m, window)
     # sockets seen during the run: UDP only; the domain's RTPS ports among them
     rtps = range(7400 + 250 * domain_id, 7400 + 250 * (domain_id + 1))
     for name, socks in doc['sockets'].items():
