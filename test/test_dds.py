@@ -7,8 +7,10 @@ from __future__ import annotations
 import os
 import re
 import select
+import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -182,10 +184,13 @@ def in_namespace(ros, ns: str, module: str, *args: str, env: dict):
     return proc
 
 
-def two_host_run(ros, profile: str, timeout: float) -> tuple[str, str, bool]:
+def two_host_run(ros, profile: str, timeout: float,
+                 quiet: float | None = None) -> tuple[str, str, bool]:
     """arm_sim (lockstep, 0.2 s of paper 000) on host A, smc_controller on host B, both with
     TVSL_DDS_PROFILE=`profile` and Jazzy's default discovery range (SUBNET) inside the
-    namespaces; (arm_sim's output, the controller's, whether arm_sim finished)."""
+    namespaces; (arm_sim's output, the controller's, whether arm_sim finished). `quiet`: stop
+    arm_sim that many seconds after it said it waits for a subscriber (`timeout` then bounds
+    its start-up too), instead of at `timeout` from its start."""
     env = dict(ros.env, TVSL_DDS_PROFILE=profile, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
     env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
     tag = f'{os.getpid() % 10000}{profile[0]}'
@@ -194,14 +199,46 @@ def two_host_run(ros, profile: str, timeout: float) -> tuple[str, str, bool]:
                            str(PAPER000), env=env)
         sim = in_namespace(ros, hosts.ns[0], 'arm_sim', '--ros-args', '--params-file',
                            str(PAPER000), '-p', 'duration:=0.2', env=env)
-        try:
-            out, _ = sim.communicate(timeout=timeout)
+        if quiet is None:
+            try:
+                out, _ = sim.communicate(timeout=timeout)
+                finished = sim.returncode == 0 and 'finished: 100 steps' in out
+            except subprocess.TimeoutExpired:
+                finished = False
+                out = ros.stop(sim)
+        else:
+            out = _until_quiet(sim, timeout, quiet)
             finished = sim.returncode == 0 and 'finished: 100 steps' in out
-        except subprocess.TimeoutExpired:
-            finished = False
-            out = ros.stop(sim)
         ctl_out = ros.stop(ctl)
     return out, ctl_out, finished
+
+
+def _until_quiet(sim, timeout: float, quiet: float) -> str:
+    """arm_sim's output, read as it comes; SIGINT `quiet` s after its 'waiting for 1
+    subscribers' line (or at `timeout` from now, or when it exits)."""
+    lines = []
+
+    def read():
+        for line in iter(sim.stdout.readline, ''):
+            lines.append(line)
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    deadline, seen = time.monotonic() + timeout, None
+    while time.monotonic() < deadline and sim.poll() is None:
+        if seen is None and any('waiting for 1 subscribers' in ln for ln in list(lines)):
+            seen = time.monotonic()
+        if seen is not None and time.monotonic() - seen >= quiet:
+            break
+        time.sleep(0.1)
+    if sim.poll() is None:
+        sim.send_signal(signal.SIGINT)
+    try:
+        sim.wait(timeout=10.0)
+    except subprocess.TimeoutExpired:
+        sim.kill()
+        sim.wait()
+    reader.join(timeout=5.0)
+    return ''.join(lines)
 
 
 def test_system_profile_reaches_a_controller_on_another_host(ros):
@@ -219,8 +256,9 @@ def test_loopback_profile_never_finds_the_other_host(ros):
     than the whole system run above takes here (5 s, start-up included), and discovery with
     the loopback profile on one host takes well under a second (participant announcements
     every 0.25 s: test_nodes). Held from arm_sim's own log stamps, so a slow start-up cannot
-    pass for a failed discovery (measured: 10.2 s waited of the 15 s run)."""
-    out, ctl_out, finished = two_host_run(ros, 'loopback', timeout=15.0)
+    pass for a failed discovery (measured: 10.2 s waited in a 15 s run; now 7 s are waited
+    from that line, however long the start-up takes, up to 60 s)."""
+    out, ctl_out, finished = two_host_run(ros, 'loopback', timeout=60.0, quiet=7.0)
     print(out, ctl_out, sep='\n')
     assert not finished, out
     assert 'TVSL_DDS_PROFILE=loopback' in out and 'TVSL_DDS_PROFILE=loopback' in ctl_out
