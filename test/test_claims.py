@@ -5,6 +5,7 @@ process is the fake plant (`Probe` of test_nodes).
 """
 from __future__ import annotations
 
+import ast
 import math
 import re
 import shutil
@@ -110,14 +111,16 @@ def test_stamp_gap_is_counted_diagnostics_warn_then_ok_and_warnings_throttled(pl
     n = len(diags)
     wait_until(lambda: len(diags) > n, 5.0, 'a report without news')
     assert diag_values(diags[-1][1])['level'] == DiagnosticStatus.OK, diag_values(diags[-1][1])
-    # 25 bad states within ~0.5 s, then one more 2.2 s after the first
+    # 25 bad states within ~0.5 s, then one more 2.2 s after the last of them
     bad = _state(7, [math.nan, 0.0], dq)
     t_first = time.monotonic()
     for _ in range(25):
         pub.publish(bad)
         time.sleep(0.02)
+    spread = time.monotonic() - t_first  # ~0.5 s; longer if this process is starved
     wait_until(lambda: diag_values(diags[-1][1]).get('dropped') == '25', 10.0, '25 drops')
-    while time.monotonic() < t_first + 2.2:   # the throttle period is wall time
+    t_25 = time.monotonic()
+    while time.monotonic() < t_25 + 2.2:   # the throttle period is wall time
         time.sleep(0.05)
     pub.publish(bad)
     wait_until(lambda: diag_values(diags[-1][1]).get('dropped') == '26', 10.0, 'the 26th drop')
@@ -125,8 +128,16 @@ def test_stamp_gap_is_counted_diagnostics_warn_then_ok_and_warnings_throttled(pl
     assert d['level'] in (DiagnosticStatus.WARN, DiagnosticStatus.OK)
     out = ros.stop(ctl)
     lines = [ln for ln in out.splitlines() if 'dropped joint_states: non-finite' in ln]
-    assert len(lines) == 2, out
-    assert '(1 dropped so far)' in lines[0] and '(26 dropped so far)' in lines[1], lines
+    # the rule, from the log's own stamps: the first drop logged, no two lines within 2 s,
+    # the 26th (more than 2 s after every earlier drop) logged; the 25 spread over `spread`
+    # give one line per started 2 s of it: exactly one when they came within 2 s (quiet: 0.5)
+    stamps = [float(re.search(r'\] \[(\d+\.\d+)\] \[', ln)[1]) for ln in lines]
+    print(f'25 bad states over {spread:.2f} s; warnings at', stamps)
+    assert '(1 dropped so far)' in lines[0] and '(26 dropped so far)' in lines[-1], lines
+    assert all(b - a >= 2.0 for a, b in zip(stamps, stamps[1:])), stamps
+    assert len(lines) - 1 <= math.ceil(spread / 2.0), (spread, lines)
+    if spread < 1.9:
+        assert len(lines) == 2, out
     assert len([ln for ln in out.splitlines() if 'joint_states stamps advanced by' in ln]) == 1
 
 
@@ -251,30 +262,38 @@ QUOTED = {
 }
 
 
-def _function_source(where: str) -> str:
-    """The source of test function `file::name` (a name prefix is enough)."""
+def _code_strings(where: str) -> list[str]:
+    """The string literals of test function `file::name` (a name prefix is enough) that its
+    code uses: not its docstring, not a comment, not an argument of print() (adjacent
+    literals come joined, as Python joins them; an f-string gives its literal parts)."""
     file, name = where.split('::')
-    text = (REPO / 'test' / file).read_text()
-    m = re.search(rf'^def ({re.escape(name)}\w*)\(.*?(?=^def |^# -+|\Z)', text, re.S | re.M)
-    assert m, where
-    return m.group(0)
+    tree = ast.parse((REPO / 'test' / file).read_text())
+    (fn,) = [f for f in tree.body if isinstance(f, ast.FunctionDef) and f.name.startswith(name)]
+    body = fn.body[1:] if ast.get_docstring(fn) is not None else fn.body
+    printed = {id(a) for node in ast.walk(fn) if isinstance(node, ast.Call)
+               and isinstance(node.func, ast.Name) and node.func.id == 'print'
+               for arg in node.args for a in ast.walk(arg)}
+    return [node.value for stmt in body for node in ast.walk(stmt)
+            if isinstance(node, ast.Constant) and isinstance(node.value, str)
+            and id(node) not in printed]
 
 
 def test_every_message_the_readme_quotes_is_asserted_by_a_test():
     """Each message the README quotes is in the README as listed here, and the test named for
-    it holds it: its source has the message (as a string, or a regular expression whose
-    escapes, removed, give it), so that test fails if the message changes."""
+    it holds it: a string literal of its code has the message (as a string, or a regular
+    expression whose escapes, removed, give it), so that test fails if the message changes.
+    A docstring or a comment that quotes the message does not count."""
     readme = (REPO / 'README.md').read_text()
     section = readme[readme.index('<!-- reliability:begin -->'):]
     assert [q for q in QUOTED if q not in section] == []
     unheld = []
     for q, where in QUOTED.items():
-        src = _function_source(where)
-        # adjacent string literals joined, regex escapes dropped
-        flat = re.sub(r"['\"]\s*\n\s*r?['\"]", '', src)
-        flat = re.sub(r'\\d\*', '', flat)
-        flat = re.sub(r'\\(.)', r'\1', flat)
-        if q not in src and q not in flat:
+        held = False
+        for lit in _code_strings(where):
+            flat = re.sub(r'\\d\*', '', lit)  # a regex's digits (0.00123\d*) dropped
+            flat = re.sub(r'\\(.)', r'\1', flat)
+            held = held or q in lit or q in flat
+        if not held:
             unheld.append((q, where))
     assert unheld == []
 

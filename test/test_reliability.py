@@ -35,6 +35,7 @@ from tvsl_control.bag.from_run import write_run_bag
 from tvsl_control.bag.reader import read_bag
 from tvsl_control.cli.itae_report import PLOT_FILES
 from tvsl_control.core import design
+from tvsl_control.core.model import load_model
 from tvsl_control.core.params import build_law
 from tvsl_control.core.scenario import load_scenario
 
@@ -187,20 +188,25 @@ def test_controller_drops_bad_states_reports_saturation_and_stops_on_stale_state
         time.sleep(0.002)
         assert k < 5000, 'no diagnostics'
     answered = 15 + k
+    r = params.set('state_timeout', 1000000)  # no further timeout before the summary
+    assert r.successful, r.reason
+    # a report made after the last answer (the reports come every second): its counts are the
+    # run's whole, so they are held exactly
+    n_diag = len(diags)
+    wait_until(lambda: len(diags) > n_diag, 5.0, 'a report after the last answer')
     d = newest_diag(diags)
     print(f'diagnostics after {answered} answers:', d, f'zero commands skipped: {spurious}')
     assert d['level'] != DiagnosticStatus.ERROR and d['motions started'] == '2'
+    assert int(d['answered']) == answered, (d['answered'], answered)
     # the two timeouts made above; this process, the fake plant, pausing longer than the 50 ms
     # state_timeout on a loaded machine adds one (the answers above still matched the law)
-    assert int(d['state timeouts']) >= 2 and int(d['answered']) >= answered - 600
-    for why in ('non-finite position or velocity', 'missing joints', 'duplicate joint names',
-                'array lengths differ from name', 'stamp older than the last answered one'):
-        assert int(d[f'dropped: {why}']) >= 1, (why, d)
-    assert int(d['dropped: non-finite position or velocity']) == 3
-    assert int(d['dropped: array lengths differ from name']) == 2
-    assert int(d['saturated steps: joint1']) >= 1, d      # the README's diagnostics key
-    r = params.set('state_timeout', 1000000)  # no second timeout before the summary
-    assert r.successful, r.reason
+    assert int(d['state timeouts']) >= 2
+    # each bad state above was sent once: counted once each under its rule
+    for why, count in (('non-finite position or velocity', 3), ('missing joints', 1),
+                       ('duplicate joint names', 1), ('array lengths differ from name', 2),
+                       ('stamp older than the last answered one', 1)):
+        assert int(d[f'dropped: {why}']) == count, (why, d)
+    assert int(d['saturated steps: joint1']) == saturated[0], d  # the README's diagnostics key
     out = ros.stop(ctl)
     print(out)
     assert ctl.returncode == 0 and 'Traceback' not in out
@@ -215,6 +221,7 @@ def test_controller_drops_bad_states_reports_saturation_and_stops_on_stale_state
     # every zero command ask() skipped came from a state timeout the controller counted (one
     # zero per timeout), beyond the two this test forced: not any all-zero answer
     assert int(m.group(2)) >= 2 + len(spurious), (m.group(0), spurious)
+    assert m.group(2) == d['state timeouts'], (m.group(0), d)  # none after that last report
     assert [int(m.group(i)) for i in (4, 5)] == saturated.tolist(), (m.group(0), saturated)
 
 
@@ -264,7 +271,7 @@ def test_parameter_refusals_name_the_rule(ros, probe, tmp_path):
             ('band', lambda d: d['smc_controller']['ros__parameters']['dsmc'].update(
                 band_max=[0.01]), 'is not below T_max'),
             ('law', lambda d: d['smc_controller']['ros__parameters'].update(law='pid'),
-             'law = ')):
+             "law = 'pid' must be one of")):
         d = yaml.safe_load(yaml.safe_dump(doc))
         edit(d)
         path = tmp_path / f'{name}.yaml'
@@ -301,7 +308,9 @@ def test_parameter_refusals_name_the_rule(ros, probe, tmp_path):
         (params, 'dsmc.lambda', [1.0, 2.0], r'dsmc\.lambda has 2 values, expected 1 or one per '
                                             r'joint \(3\)'),
         (params, 'joints', ['a', 'b', 'c'], r'read-only'),
-        (params, 'state_timeout', 0, r'state_timeout|range|Min'),
+        # rclpy's own rule for an integer range descriptor (the README: "out of range")
+        (params, 'state_timeout', 0, r'^Parameter state_timeout out of range\. Min: 1, '
+                                     r'Max: 1000000, value: 0$'),
         (sim_params, 'effort_limits', [1.0, 2.0], r'effort_limits has 2 values'),
         (sim_params, 'effort_limits', [-1.0], r'effort_limits.*> 0'),
         (sim_params, 'timeout_action', 'brake', r"timeout_action = 'brake' must be one of: "
@@ -445,13 +454,40 @@ def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe
     w = 20.0
     drift_bound = dq_kill * (26 * T + 1.0 / (w * math.e)) + 0.02
     assert drift < drift_bound, (drift, drift_bound)
-    assert speed < 0.3   # measured 0.15: the disturbance (0.3 / 0.4 N m) keeps it jiggling
-    # the hold torque C dq + G - D (2 w dq + w^2 (q - q_hold)): the planar arm's max |G| is
-    # 10.8 N m and max eig D 0.72 kg m^2 over all q, so braking from v_max = 2 rad/s needs up
-    # to 10.8 + 0.72 * 2 w * 2 = 68 N m; 60 holds it below that (measured <= 11 N m from 0.1 s
-    # after the kill, when most of the braking is done). Not tighter: how much braking falls
-    # after 0.1 s depends on when the timeout began, i.e. on the controller's last answer
-    assert np.abs(u[hold]).max() < 60.0
+    # the hold is the README's law from the arm's model, state by state: the torque held over
+    # step k (reported with state k + 1) is C dq + G - D (2 w dq + w^2 (q - q_hold)) of state
+    # k, q_hold the state at which the timeout began (the first step whose torque is not the
+    # last command's, held for the 25 periods after the controller's last answer)
+    arm = load_model('planar_2dof')
+    after = [s for s in stamps if k_kill - 100 * MS < s <= k_held]
+
+    def same(a, b):
+        return a in js and b in js and np.array_equal(js[a].effort, js[b].effort)
+    k_t = next(s for s in after if not same(s, s - 2 * MS)
+               and all(same(s - 2 * MS * i, s - 2 * MS * (i + 1)) for i in range(1, 21))) - 2 * MS
+    # (the probe may hear the last states late: k_kill is the newest it had heard at the kill)
+    assert k_kill - 2 * MS <= k_t - 25 * 2 * MS <= k_kill + 200 * MS, (k_t, k_kill)
+    q_hold = np.array(js[k_t].position)
+    checked = 0
+    for s in after:
+        if s < k_t or s + 2 * MS not in js or s + 2 * MS > k_held:
+            continue
+        qs, dqs = np.array(js[s].position), np.array(js[s].velocity)
+        want = arm.nonlinear(qs, dqs) - arm.inertia(qs) @ (2 * w * dqs + w * w * (qs - q_hold))
+        np.testing.assert_allclose(js[s + 2 * MS].effort, want, rtol=1e-9, atol=1e-9)
+        checked += 1
+    print(f'hold law checked on {checked} of {(k_held - k_t) // (2 * MS)} steps')
+    assert checked >= 100, checked  # of ~600: the steps the probe heard both ends of
+    # late in the hold, d(t) (0.3 cos 10t, 0.4 cos 5t N m) alone moves the arm: on the hold's
+    # linear loop (ddq = -2 w dq - w^2 e + D^-1 d), |dq_i| <= sum_j |D^-1(q_hold)_ij| A_j
+    # om_j / |w^2 - om_j^2 + 2 i w om_j|, plus what is left of the braking 0.55 s after the
+    # timeout began (v0 |1 - w t| exp(-w t), 4e-4 rad/s); 10 % for the sampled hold
+    amp, om = np.array([0.3, 0.4]), np.array([10.0, 5.0])
+    steady = np.abs(np.linalg.inv(arm.inertia(q_hold))) @ (amp * om / np.abs(w * w - om * om
+                                                                               + 2j * w * om))
+    print(f'|dq| late in the hold: {np.abs(dq[late]).max(axis=0)} rad/s, bound {steady}')
+    assert np.all(np.abs(dq[late]).max(axis=0) <= 1.1 * steady + 4e-4), steady
+    assert speed < 0.3   # the same bound over every position of the arm: 0.11 / 0.30 rad/s
     # the new controller: a new motion (t = 0) from the state it first saw, to the target
     m = re.search(r'motion start at stamp ([\d.]+) s: law tvsl_discrete, q = \[([^\]]+)\]', out2)
     assert m, out2
@@ -469,8 +505,14 @@ def test_killed_controller_leaves_the_arm_held_and_a_new_one_picks_up(ros, probe
     print(f'new motion: e {e0} -> {e_end} rad after {t_end:.2f} s (on its line: {e_line})')
     # measured 2-4e-5 rad off the line after 3 s alone (five runs), 1.2e-4 beside a busy loop,
     # 1.1e-2 once inside a full make test: answers later than their period (a delay of 1 on
-    # those steps, which the law declaring 0 does not expect) push it off and it comes back
-    np.testing.assert_allclose(e_end, e_line, atol=0.05)
+    # those steps, which the law declaring 0 does not expect) push it off and it comes back.
+    # So the bound follows what this run measured: a step that held the previous answer
+    # (command_timing 'sample': a late answer leaves the last one applied, the same effort
+    # twice; fresh answers during a motion under d(t) never repeat a torque exactly)
+    motion = [s for s in stamps if start < s <= k_end and s - 2 * MS in js]
+    stale = sum(np.array_equal(js[s].effort, js[s - 2 * MS].effort) for s in motion)
+    print(f'new motion: {stale} of {len(motion)} steps held a stale answer')
+    np.testing.assert_allclose(e_end, e_line, atol=1e-4 if stale == 0 else 0.05)
 
 
 # ---------------------------------------------------------------------- restarts (lockstep)
@@ -656,16 +698,20 @@ def test_no_output_is_overwritten_or_followed(ros, run_bag, tmp_path):
 
 
 # ---------------------------------------------------------------------- load, sockets
+# pytest.ini's 300 s would cut its own 900 s wait for the soak (240 s ran out at load 20)
+@pytest.mark.timeout(900 + 60)
 def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, domain_id):
     """50 s simulated (25 000 steps, lockstep) through the three nodes with a recorder, a new
     target every 3 s, a busy loop competing for the CPU; tvsl_control.cli.soak samples /proc
-    every second and checks that the bag holds every message. RSS growth bound: 4 MB
-    per node from the sample 15 s (wall) after arm_sim started to the end (~16 000 steps
-    later here at a real-time factor of ~1.2). The recorder's RSS climbs by ~3 MB over its
+    every second and checks that the bag holds every message. RSS growth bound: 250 B per
+    step of the window from the sample 15 s (wall) after arm_sim started to the end (~16 000
+    steps, 4 MB, here at a real-time factor of ~1.2; the window must hold 8000 steps or more,
+    so a run too fast for its warm-up fails instead of measuring over nothing). The
+    recorder's RSS climbs by ~3 MB over its
     first ~15 s (the chunk buffer grows to 768 KiB, DDS and allocator pools fill; with a
     warm-up of 10 s it once measured 4.2 MB under load) and then stays within +-0.6 MB for 10
     minutes (make soak, which holds the long-run claim); a leak of 250 bytes per step in any
-    node would exceed the bound."""
+    node exceeds the bound."""
     report = tmp_path / 'soak.json'
     # a busy loop competes for the 2 cores: the recorder is starved now and then, and still
     # nothing may be lost (the publishers' history is the repair window)
@@ -688,8 +734,15 @@ def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, dom
     assert doc['retargets'] >= 3
     for name, m in doc['memory'].items():
         assert m['samples'] >= 5, name
-        assert m['growth_mb'] < 4.0, (name, m)
-        assert m['hwm_end_mb'] - m['hwm_start_mb'] < 4.0, (name, m)
+        # the steps the growth is measured over (arm_sim's rate taken as even over the run):
+        # a run faster than its warm-up leaves none (memory_report then compares the end
+        # sample with itself), so the bound is 250 B per step of the window, over a window long
+        # enough for that to stand above the plateau's +-0.6 MB wander (8000 steps: 2 MB)
+        window = doc['steps'] * (m['t_end'] - m['t_start']) / doc['wall_s']
+        print(f'{name}: growth {m["growth_mb"]:.2f} MB over {window:.0f} steps')
+        assert window >= 8000, (name, window, 'too fast a run for its 15 s warm-up')
+        assert m['growth_mb'] < 250e-6 * window, (name, m, window)
+        assert m['hwm_end_mb'] - m['hwm_start_mb'] < 250e-6 * window, (name, m, window)
     # sockets seen during the run: UDP only; the domain's RTPS ports among them
     rtps = range(7400 + 250 * domain_id, 7400 + 250 * (domain_id + 1))
     for name, socks in doc['sockets'].items():
