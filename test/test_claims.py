@@ -32,6 +32,7 @@ from tvsl_control.core.scenario import load_scenario
 from conftest import REPO
 from test_nodes import PAPER000, Probe, joint_state, publish_until_answered, wait_until
 from test_reliability import diag_values
+from tvsl_control.cli import readme_tables
 
 CTL = 'tvsl_control.nodes.smc_controller'
 MS = 1_000_000
@@ -283,7 +284,7 @@ def test_every_message_the_readme_quotes_is_asserted_by_a_test():
     it holds it: a string literal of its code has the message (as a string, or a regular
     expression whose escapes, removed, give it), so that test fails if the message changes.
     A docstring or a comment that quotes the message does not count."""
-    readme = (REPO / 'README.md').read_text()
+    readme = readme_tables.docs_text()
     section = readme[readme.index('<!-- reliability:begin -->'):]
     assert [q for q in QUOTED if q not in section] == []
     unheld = []

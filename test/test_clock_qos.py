@@ -15,6 +15,7 @@ from tvsl_control.core.scenario import load_scenario
 
 from test_lifecycle import MS, Plant
 from test_nodes import PAPER000, Params, Probe, joint_state, wait_until
+from tvsl_control.cli import readme_tables
 
 CTL = 'tvsl_control.nodes.smc_controller'
 SIM = 'tvsl_control.nodes.arm_sim'
@@ -138,7 +139,7 @@ def test_publishers_keep_the_history_the_readme_says(ros):  # ros: a domain of i
     from conftest import REPO
     from tvsl_control.nodes.arm_sim import ArmSim
     from tvsl_control.nodes.smc_controller import SmcController
-    words = ' '.join((REPO / 'README.md').read_text().split())
+    words = ' '.join(readme_tables.docs_text().split())
     keep = int(re.search(r"arm_sim's publishers \(joint_states, /clock\) and smc_controller's "
                          r"reference and sliding keep (\d+) \(", words)[1])
     commands = int(re.search(r'commands are keep-last (\d+) \(', words)[1])

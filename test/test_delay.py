@@ -421,7 +421,7 @@ def test_urdf_arm_envelope_rows_are_the_readmes():
              dict(law='tvsl_discrete', delay=2, kappa=0.5, arm=study.URDF_ARM,
                   disturbance=False, gains='fixed')]
     exact, late, fixed, calm = run_many(study.run_one, tasks)
-    table = readme_tables.section(readme_tables.README.read_text(), 'delay-targets-urdf')
+    table = readme_tables.section(readme_tables.docs_text(), 'delay-targets-urdf')
     rows = table.splitlines()
     for r in (exact, late, fixed, calm):
         assert readme_tables.delay_target_line(r, worst=True) in rows, r

@@ -36,7 +36,7 @@ def _find(pattern: str, text: str):
 def readme_targets() -> dict:
     """{'tight', 'wide', 'jitter'}: the targets as the README prints them, in the product's
     form (relative ITAE, ratios to v_max / a_max, rise [rad]); 'share': the jitter's share."""
-    text = _flat(README.read_text())
+    text = _flat(readme_tables.docs_text())
     (t_lo, t_hi, t_itae, t_vel, t_acc, t_rise, w_lo, w_hi, w_itae, w_acc, j_share,
      j_itae) = _find(
         'Targets: for D^/D in [NUM, NUM] (tight) ITAE within NUM % of eq. (12), '
@@ -114,7 +114,7 @@ def test_the_envelope_runs_meet_the_readmes_targets(envelope_runs):
     """Every target met at d = 0, 1 and 2, D^/D from 0.5 to 2, and jittering (the README's
     'Every target is met ...'), judged by the README's numbers; and the prose's summary of
     those runs ('ITAE within 0.8 % of eq. (12), |dde| within 1 % of a_max, |e| rising by at
-    most 9e-5 rad') held at its printed digits."""
+    most 9e-5 rad, 1.3e-4 in the jitter rows') held at its printed digits."""
     t = readme_targets()
     assert {r['delay'] for r in envelope_runs} == {0, 1, 2}
     assert {r['kappa'] for r in envelope_runs} == {0.5, 0.8, 1.0, 1.25, 2.0}
@@ -122,20 +122,26 @@ def test_the_envelope_runs_meet_the_readmes_targets(envelope_runs):
         name = band(t, r['kappa'], bool(r['jitter']))
         assert name is not None, r['kappa']
         assert judge(t, name, *_figures(r)), (name, r['delay'], r['kappa'], r['jitter'])
-    itae, acc, rise = _find('seeded): ITAE within NUM % of eq. (12), |dde| within NUM % of '
-                            'a_max, |e| rising by at most NUM rad', _flat(README.read_text()))
+    itae, acc, rise, rise_jitter = _find(
+        'seeded): ITAE within NUM % of eq. (12), |dde| within NUM % of a_max, |e| rising by at '
+        'most NUM rad, NUM in the jitter rows', _flat(readme_tables.docs_text()))
     worst_itae = max(float(np.max(np.abs(_figures(r)[1]))) for r in envelope_runs)
     worst_acc = max(float(np.max(r['acceleration_ratio'])) for r in envelope_runs)
-    worst_rise = max(float(np.max(r['largest_rise'])) for r in envelope_runs)
-    print(f'worst: ITAE {worst_itae:.3f} %, |dde| {worst_acc:.4f} a_max, rise {worst_rise:.3g}')
+    steady = [r for r in envelope_runs if not r['jitter']]
+    jittered = [r for r in envelope_runs if r['jitter']]
+    worst_rise = max(float(np.max(r['largest_rise'])) for r in steady)
+    worst_rise_jitter = max(float(np.max(r['largest_rise'])) for r in jittered)
+    print(f'worst: ITAE {worst_itae:.3f} %, |dde| {worst_acc:.4f} a_max, rise {worst_rise:.3g}, '
+          f'{worst_rise_jitter:.3g} jittered')
     assert round(worst_itae, 1) <= itae and worst_acc <= 1 + acc / 100, (worst_itae, worst_acc)
     assert float(f'{worst_rise:.0e}') <= rise, worst_rise
+    assert float(f'{worst_rise_jitter:.1e}') <= rise_jitter, worst_rise_jitter
 
 
 def _rows(section: str):
     """(d cell, D^/D, ITAE cell, velocity cell, acceleration cell, rise cell, verdict) of each
     row of a generated envelope table in the README."""
-    body = readme_tables.section(README.read_text(), section)
+    body = readme_tables.section(readme_tables.docs_text(), section)
     assert body is not None, section
     rows = []
     for line in body.splitlines()[2:]:
@@ -177,7 +183,7 @@ def test_the_fixed_gain_loop_rejects_d_more_slowly_at_a_longer_period():
     2's ITAE +0.90 % at 2 ms, +3.9 % at 4 ms, +36 % at 10 ms', each at its printed digits:
     studies.delay.run_one of that loop (FIXED_GAINS: no inertia estimate, AUTO_GAINS for d = 1)
     on paper 000 with the plant's and the controller's period set to T."""
-    words = _flat(README.read_text())
+    words = _flat(readme_tables.docs_text())
     rx = (r"in-process, d = 1, D\^/D = 1: joint 2's ITAE \+([0-9.]+) % at 2 ms, \+([0-9.]+) % "
           r"at 4 ms, \+([0-9.]+) % at 10 ms")
     m = re.search(rx, words)
@@ -205,7 +211,7 @@ def test_where_the_envelope_stops_working_at_d_3():
     and the peak are largest; over all nine: ITAE +1.28 %, rise 1.29e-4 rad, 1.190 a_max, none
     diverged). The xArm7 clause of that sentence is not recomputed here (5 runs of 6 s)."""
     from tvsl_control.studies.runner import run_many
-    words = _flat(README.read_text())
+    words = _flat(readme_tables.docs_text())
     lo, hi, itae, rise, kappa, acc = _find(
         'at d = 3 (beyond the envelope asked for; measured, not a table) nothing diverges for '
         'D^/D NUM-NUM and the ITAE stays within NUM %, but on paper 000 |e| rises by NUM rad '

@@ -1,6 +1,6 @@
-"""The README's promises: the two commands first, the parameter reference equal to the tables,
-and every generated numeric section (python -m tvsl_control.cli.readme_tables) equal to what the
-code gives now."""
+"""The docs' promises: the README's two commands first and its length, the parameter reference
+equal to the tables, and every generated numeric section (python -m tvsl_control.cli.readme_tables)
+equal to what the code gives now, wherever in README.md and docs/*.md it stands."""
 import re
 from pathlib import Path
 
@@ -10,6 +10,7 @@ from tvsl_control.cli import readme_tables
 from tvsl_control.cli.param_reference import reference
 
 README = Path(__file__).resolve().parents[1] / 'README.md'
+DOCS = readme_tables.docs_text  # README.md and docs/*.md, one text
 
 
 def test_readme_starts_with_the_two_commands():
@@ -18,8 +19,22 @@ def test_readme_starts_with_the_two_commands():
     assert 'make demo' in first_block and 'make test' in first_block
 
 
-def test_parameter_reference_is_generated_from_the_descriptors():
+def test_readme_is_a_page_a_newcomer_reads_and_links_the_docs():
+    """README.md at most ~150 lines, every docs page it links exists (issue 26: the user guide and
+    the results moved to docs/)."""
     text = README.read_text()
+    assert len(text.splitlines()) <= 150
+    links = re.findall(r'\]\(([^)#]+\.(?:md|png))\)', text)
+    assert {'docs/user-guide.md', 'docs/results.md', 'docs/reliability.md'} <= set(links), links
+    for link in links:
+        assert (README.parent / link).is_file(), link
+    for page in readme_tables.doc_files()[1:]:
+        for link in re.findall(r'\]\(([^)#:]+\.(?:md|png))\)', page.read_text()):
+            assert (page.parent / link).is_file(), (page.name, link)
+
+
+def test_parameter_reference_is_generated_from_the_descriptors():
+    text = DOCS()
     m = re.search(r'<!-- param-reference:begin -->\n(.*)\n<!-- param-reference:end -->', text, re.S)
     assert m, 'README lacks the parameter reference markers'
     assert m.group(1) == reference(), 'regenerate: python -m tvsl_control.cli.param_reference'
@@ -30,8 +45,8 @@ def test_parameter_reference_is_generated_from_the_descriptors():
 @pytest.mark.parametrize('name', [n for n in readme_tables.SECTIONS if n != 'param-reference'
                                   and n not in readme_tables.HELD_ELSEWHERE])
 def test_numeric_sections_are_what_the_code_gives(name):
-    body = readme_tables.section(README.read_text(), name)
-    assert body is not None, f'README lacks the markers of section {name}'
+    body = readme_tables.section(DOCS(), name)
+    assert body is not None, f'no doc holds the markers of section {name}'
     computed = readme_tables.SECTIONS[name]()
     if name in readme_tables.HOST_SENSITIVE:  # (its margin and why: readme_tables)
         assert readme_tables.same_section(name, body, computed), \
@@ -62,8 +77,8 @@ def test_the_section5_table_carries_its_margin_on_dtsmcs_rows_only():
     """reproduce-paper001: a DTSMC row's numbers may move by the README's stated 15 %, a
     DLSMC row's not by one digit, and the words of both rows not at all."""
     name = 'reproduce-paper001'
-    printed = readme_tables.section(README.read_text(), name)
-    words = ' '.join(README.read_text().split())
+    printed = readme_tables.section(DOCS(), name)
+    words = ' '.join(DOCS().split())
     pct = float(re.search(r"DTSMC's rows carry the host's rounding .*?: `test_readme` holds them "
                           r"within (\d+) %, the DLSMC rows to the last digit", words)[1])
     assert readme_tables.HOST_SENSITIVE[name] == pct / 100
@@ -82,17 +97,21 @@ def test_the_section5_table_carries_its_margin_on_dtsmcs_rows_only():
 
 def test_readme_tables_check_names_a_drifted_section(tmp_path):
     """--check exits 1 naming the section whose text differs (here a table digit changed)."""
-    text = README.read_text()
+    (page,) = [p for p in readme_tables.doc_files()
+               if readme_tables.section(p.read_text(), 'param-reference') is not None]
+    text = page.read_text()
     body = readme_tables.section(text, 'param-reference')
-    broken = tmp_path / 'README.md'
+    broken = tmp_path / page.name
     broken.write_text(readme_tables.splice(text, 'param-reference', body.replace('0.002', '0.003', 1)))
     assert readme_tables.section(broken.read_text(), 'param-reference') != body
     saved = dict(readme_tables.SECTIONS)
     try:   # only the cheap section: the check itself is what is tested
         readme_tables.SECTIONS.clear()
         readme_tables.SECTIONS['param-reference'] = reference
-        assert readme_tables.main(['--check', '--readme', str(broken)]) == 1
-        assert readme_tables.main(['--check', '--readme', str(README)]) == 0
+        assert readme_tables.main(['--check', '--docs', str(broken)]) == 1
+        assert readme_tables.main(['--check']) == 0
+        # a section no doc holds is drift too
+        assert readme_tables.main(['--check', '--docs', str(README)]) == 1
     finally:
         readme_tables.SECTIONS.clear()
         readme_tables.SECTIONS.update(saved)

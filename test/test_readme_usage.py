@@ -9,8 +9,9 @@ import sys
 import pytest
 
 from conftest import REPO
+from tvsl_control.cli import readme_tables
 
-README = (REPO / 'README.md').read_text()
+README = readme_tables.docs_text()  # README.md and docs/*.md
 TOOLS = {'itae_report': 'tvsl_control.cli.itae_report', 'tvsl_design': 'tvsl_control.cli.tvsl_design',
          'tvsl_demo': 'tvsl_control.cli.tvsl_demo', 'tvsl_study': 'tvsl_control.cli.tvsl_study',
          'bag_play': 'tvsl_control.nodes.bag_play'}

@@ -57,7 +57,7 @@ def test_timing_fault_rows(task):
     assert np.all(row['final_error_ratio'] <= study.FINAL), row
     assert np.all(np.abs(row['itae_ratio'] - 1.0) <= bound), row
     assert study.meets_timing(row, ref, bound)
-    section = readme_tables.section(README.read_text(), 'delay-timing')
+    section = readme_tables.section(readme_tables.docs_text(), 'delay-timing')
     assert readme_tables.timing_line(task, row, ref) in section.split('\n')
 
 

@@ -18,7 +18,7 @@ first trajectory goes out before arm_sim's first state (``header.stamp`` zero: t
 takes it in at the first state); each next one as soon as the controller announces the
 previous one's motion on ``smc_controller/motion``, stamped at that motion's start plus the
 previous trajectory's last ``time_from_start``: they follow each other without a gap, each
-from the reference state where the previous one ends (README, "Trajectories"). The controller
+from the reference state where the previous one ends (docs/user-guide.md, "Trajectories"). The controller
 holds one trajectory pending at a time, so the next one is not sent earlier.
 """
 from __future__ import annotations

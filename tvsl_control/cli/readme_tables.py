@@ -1,10 +1,11 @@
-"""The README's generated sections: every number they print comes from the code here.
+"""The docs' generated sections: every number they print comes from the code here.
 
     python -m tvsl_control.cli.readme_tables           # print every section
-    python -m tvsl_control.cli.readme_tables --write   # rewrite them in README.md in place
+    python -m tvsl_control.cli.readme_tables --write   # rewrite them in place, where they stand
     python -m tvsl_control.cli.readme_tables --check   # exit 1 naming the sections that drifted
 
-A section is the text between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` in README.md;
+A section is the text between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` in one of the
+docs (`doc_files`: README.md and docs/*.md);
 `SECTIONS` maps each NAME to the function that writes it (the parameter reference of
 `param_reference` among them). test/test_readme.py holds the README to this output, so after a
 change of a law or a default one ``--write`` refreshes every table and sentence, and the test
@@ -25,7 +26,18 @@ import numpy as np
 
 from . import param_reference, reproduce
 
-README = Path(__file__).resolve().parents[2] / 'README.md'
+ROOT = Path(__file__).resolve().parents[2]
+README = ROOT / 'README.md'
+
+
+def doc_files() -> list:
+    """The docs a user reads: README.md, then docs/*.md."""
+    return [README, *sorted((ROOT / 'docs').glob('*.md'))]
+
+
+def docs_text() -> str:
+    """Every doc's text, one after the other (what the tests hold to the code)."""
+    return '\n'.join(p.read_text() for p in doc_files())
 MODEL_ERRORS = {'model_scale.inertia': 0.95, 'model_scale.coriolis': 0.8,
                 'model_scale.gravity': 0.9}    # paper 001's D^, C^, G^ (the README's sentence)
 
@@ -442,7 +454,7 @@ def section(text: str, name: str) -> str | None:
 def splice(text: str, name: str, body: str) -> str:
     """`text` with section `name`'s body replaced by `body`; ValueError if it has no markers."""
     if section(text, name) is None:
-        raise ValueError(f'README lacks the markers of section {name!r}')
+        raise ValueError(f'the text lacks the markers of section {name!r}')
     return re.sub(rf'(<!-- {name}:begin -->\n).*?(\n<!-- {name}:end -->)',
                   lambda m: m.group(1) + body + m.group(2), text, count=1, flags=re.S)
 
@@ -450,25 +462,35 @@ def splice(text: str, name: str, body: str) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='readme_tables', description=__doc__.split('\n')[0])
     mode = ap.add_mutually_exclusive_group()
-    mode.add_argument('--write', action='store_true', help='rewrite the sections in README.md')
+    mode.add_argument('--write', action='store_true',
+                      help='rewrite the sections in the docs that hold them')
     mode.add_argument('--check', action='store_true', help='exit 1 if a section drifted')
-    ap.add_argument('--readme', type=Path, default=README)
+    ap.add_argument('--docs', type=Path, nargs='+', default=None,
+                    help='the files to look in (default: README.md and docs/*.md)')
     args = ap.parse_args(argv)
     bodies = {name: make() for name, make in SECTIONS.items()}
     if not (args.write or args.check):
         for name, body in bodies.items():
             print(f'<!-- {name}:begin -->\n{body}\n<!-- {name}:end -->\n')
         return 0
-    text = args.readme.read_text()
+    texts = {p: p.read_text() for p in (args.docs or doc_files())}
+    where = {n: next((p for p, text in texts.items() if section(text, n) is not None), None)
+             for n in bodies}
     if args.check:
-        stale = [n for n, b in bodies.items() if not same_section(n, section(text, n), b)]
+        stale = [n for n, b in bodies.items()
+                 if where[n] is None or not same_section(n, section(texts[where[n]], n), b)]
         for n in stale:
-            print(f'{args.readme}: section {n} differs from the code', file=sys.stderr)
+            print(f'{where[n] or "docs"}: section {n} '
+                  f'{"differs from the code" if where[n] else "has no markers"}', file=sys.stderr)
         return 1 if stale else 0
+    missing = [n for n, p in where.items() if p is None]
+    if missing:
+        raise ValueError(f'no doc holds the markers of section(s) {missing}')
     for name, body in bodies.items():
-        text = splice(text, name, body)
-    args.readme.write_text(text)
-    print(f'{args.readme}: {len(bodies)} sections written')
+        texts[where[name]] = splice(texts[where[name]], name, body)
+    for p, text in texts.items():
+        p.write_text(text)
+    print(f'{len(bodies)} sections written into {len({*where.values()})} files')
     return 0
 
 

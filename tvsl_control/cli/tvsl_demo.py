@@ -233,7 +233,7 @@ _CHECKS = (('velocity_ok', 'max|de| above v_max'), ('acceleration_ok', 'max|dde|
 def finding_note(law, sample_time, report_json: Path) -> str | None:
     """One line when the report's FAIL verdicts are paper 000's finding, not a fault: law (5)
     as printed (``tvsl``) is a continuous-time law, and sampled with the torque held it
-    chatters (README, "Paper 000's example, reproduced"). None for another law or no FAIL."""
+    chatters (docs/results.md, "Paper 000's example, reproduced"). None for another law or no FAIL."""
     if law != 'tvsl':
         return None
     try:
@@ -252,7 +252,7 @@ def finding_note(law, sample_time, report_json: Path) -> str | None:
     at = f' at T = {sample_time * 1e3:g} ms' if sample_time else ''
     return ('note: ' + '; '.join(f'{nm}: {", ".join(v)}' for nm, v in fails.items())
             + ' -- the expected finding: law (5) as printed is a continuous-time law, sampled'
-            f'{at} with the torque held it chatters (README, "Paper 000\'s example, '
+            f'{at} with the torque held it chatters (docs/results.md, "Paper 000\'s example, '
             'reproduced"; reproduce paper000 --sweep: the excess vanishes as T falls); '
             '--law tvsl_discrete keeps the promises at this T')
 

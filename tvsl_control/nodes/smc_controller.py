@@ -28,7 +28,7 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     ``velocity`` = de(0) = dq(0) - dq_d(0) [rad/s | m/s]. Published with the first answer of the
     motion, before its ``~/reference``; ``itae_report`` takes each as a motion boundary.
 ``~/joint_trajectory`` (trajectory_msgs/JointTrajectory, subscribed, reliable, depth 10)
-    joint_trajectory_controller's topic (README, "Trajectories"; core/trajectory.py,
+    joint_trajectory_controller's topic (docs/user-guide.md, "Trajectories"; core/trajectory.py,
     nodes/trajectory_input.py): checked on arrival (a refusal names its rule, is warned once per
     2 s per rule and counted, and changes nothing), taken in at the first state that reaches
     its ``header.stamp`` (zero: the next state) as a new motion: the spline for the DSMC laws,

@@ -169,7 +169,7 @@ class TrajectoryNode:
         return self._law.reference((ns - self._t0_ns) * 1e-9)
 
     def _on_trajectory(self, raw: bytes) -> None:
-        """A trajectory on ~/joint_trajectory: checked now, taken in at its start (README,
+        """A trajectory on ~/joint_trajectory: checked now, taken in at its start (docs/user-guide.md,
         Trajectories); refused with its rule, changing nothing."""
         msg = deserialize_message(raw, JointTrajectory)
         if not self._active:
