@@ -285,8 +285,8 @@ def test_every_message_the_readme_quotes_is_asserted_by_a_test():
     expression whose escapes, removed, give it), so that test fails if the message changes.
     A docstring or a comment that quotes the message does not count."""
     readme = readme_tables.docs_text()
-    section = readme[readme.index('<!-- reliability:begin -->'):]
-    assert [q for q in QUOTED if q not in section] == []
+    section = readme_tables.section(readme, 'reliability')
+    assert section is not None and [q for q in QUOTED if q not in section] == []
     unheld = []
     for q, where in QUOTED.items():
         held = False
