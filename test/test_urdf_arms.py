@@ -341,7 +341,41 @@ def test_panda_scenario_is_found_by_name_and_builds():
     assert all(d.branch != 'none' for d in designs)
 
 
-def test_in_process_simulation_of_a_subset_is_refused_clearly():
-    from tvsl_control.core.scenario import ScenarioError, load_scenario
-    with pytest.raises(ScenarioError, match='run it through the nodes'):
-        load_scenario('panda').simulate(0.1)
+def test_panda_with_its_fingers_held_in_process_equals_the_nodes_in_lockstep(ros):
+    """config/panda_tvsl.yaml: arm_sim holds the two fingers (not in `joints`) and the controller
+    locks them in its reduced model where measured; the in-process loop (core/sim.py on
+    core/plant.py, the same plant object arm_sim wraps) gives every joint_states of the
+    lockstep run through DDS, fingers included, to 1e-9 rad, and the effort the arm's joints
+    were held at. Mutations that fail it: the plant's gripper hold removed (the fingers fall
+    under gravity in-process), the in-process lock of the fingers removed (the law's model
+    keeps them at 0 m, not 0.02 m), the end stops or the effort limits left out of one side."""
+    from tvsl_control.core.scenario import load_scenario
+    duration = 1.0
+    sc = load_scenario('panda')
+    probe = Probe()
+    try:
+        states, refs, _, launch = start_lockstep_pair(ros, probe, params=str(sc.path),
+                                                      sim_args=('-p', f'duration:={duration}'))
+        probe.start()
+        sim_proc, ctl_proc = launch()
+        rc, sim_out = finish(ros, sim_proc)
+        ctl_out = ros.stop(ctl_proc)
+    finally:
+        probe.close()
+    print(sim_out, ctl_out, sep='\n')
+    assert rc == 0, sim_out
+    N = int(round(duration / T))
+    js = by_stamp(states)
+    stamps = sorted(js)
+    assert stamps == [k * 2_000_000 for k in range(N + 1)]
+    q = np.array([js[s].position for s in stamps])
+    effort = np.array([js[s].effort for s in stamps])
+    ref = sc.simulate(duration=duration)
+    assert ref.q_model.shape == q.shape == (N + 1, 9)
+    err = np.abs(q - ref.q_model).max(axis=0)
+    print(f'max |q_DDS - q_in-process| per joint {err.tolist()}')
+    assert err.max() < 1e-9
+    np.testing.assert_allclose(effort[1:, :7], ref.u[:-1], rtol=0, atol=1e-9)
+    # the fingers held, not resting on a stop: they moved (sub-millimetre) and came back
+    fingers = q[:, 7:] - q[0, 7:]
+    assert 0 < np.abs(fingers).max() < 5e-3

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import yaml
 
-from .params import PLANT_PARAMS, build_law, build_plant, defaults
+from .params import (CONTROLLER_PARAMS, PLANT_PARAMS, build_law, build_plant,
+                     controller_model, defaults)
 from .sim import SimResult, simulate
 
 SCENARIOS = {
@@ -19,7 +20,7 @@ SCENARIOS = {
     'paper001_dlsmc': 'paper001_dlsmc.yaml',
     'paper001_dtsmc': 'paper001_dtsmc.yaml',
     'panda': 'panda_tvsl.yaml',  # a real 7-joint arm from example-robot-data (issue 12)
-    'xarm7': 'xarm7_tvsl.yaml',  # 7 joints, no gripper: runs in-process too (issue 10)
+    'xarm7': 'xarm7_tvsl.yaml',  # 7 joints, no gripper (issue 10)
     # trajectories sent by tvsl_demo on smc_controller/joint_trajectory (issue 28)
     'scara_trajectories': 'paper001_dtsmc_trajectories.yaml',
     'xarm7_waypoints': 'xarm7_waypoints.yaml',
@@ -72,19 +73,31 @@ class Scenario:
         """Run the scenario in-process (same settings as the node pipeline in lockstep);
         `reference`: tracked instead of the parameters' (e.g. a trajectory's spline)."""
         setup = build_plant(self.plant)
-        if setup.commanded != tuple(range(setup.model.n)) or self.controller.get('joints'):
-            # the in-process loop has no joint mapping or gripper hold: that is arm_sim's
-            raise ScenarioError(f'{self.name}: joints given (another order or a subset of the '
-                                'model); run it through the nodes (tvsl_demo)')
-        law = build_law(self.controller, q_start=setup.q0, reference=reference)
+        # the law's joints (its model's: a subset or another order of the arm's, core/reduced.py)
+        # from the state, as smc_controller takes them by name from joint_states
+        model = controller_model(self.controller)
+        names = setup.model.joint_names
+        missing = [j for j in model.joint_names if j not in names]
+        if missing:
+            raise ScenarioError(f'{self.name}: the controller\'s joints {missing} are not '
+                                f'joints of the plant\'s model {setup.model.name}')
+        if len(model.joint_names) != len(setup.commanded):
+            raise ScenarioError(f'{self.name}: the controller answers for '
+                                f'{len(model.joint_names)} joints, arm_sim takes commands for '
+                                f'{len(setup.commanded)} (its joints)')
+        q_start = setup.q0[[names.index(j) for j in model.joint_names]]
+        law = build_law(self.controller, model=model, q_start=q_start, reference=reference)
         dur = float(self.plant.get('duration') or 10.0) if duration is None else duration
         if substeps is None:      # arm_sim's default, from the same table: runs stay equal
             substeps = self.plant.get('substeps', defaults(PLANT_PARAMS)['substeps'])
         sub = int(substeps)
+        applied = self.controller.get('applied_effort',
+                                      defaults(CONTROLLER_PARAMS)['applied_effort'])
         return simulate(setup.model, law, sample_time=setup.sample_time, duration=dur,
                         q0=setup.q0, dq0=setup.dq0, disturbance=setup.disturbance, substeps=sub,
                         effort_limits=setup.effort_limits,
-                        command_delay=int(self.plant.get('command_delay', 0)))
+                        command_delay=int(self.plant.get('command_delay', 0)),
+                        commanded=setup.commanded, applied_effort=applied == 'state')
 
 
 def load_scenario(name_or_path: str) -> Scenario:

@@ -115,10 +115,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core.command_timing import Piece, integrate_pieces
-from ..core.end_stop import EndStops, divergence, unit
+from ..core.end_stop import unit
 from ..core.params import PLANT_PARAMS, ParameterError, build_plant
-from ..core.reduced import hold_torque
+from ..core.plant import GRIPPER_HOLD_OMEGA, Plant, PlantDiverged
 from . import codecs
 from .command_timing import PlantTiming
 from .parameters import NodeParameters, run_node
@@ -128,19 +127,11 @@ RESEND_AFTER = 0.2  # s without a command before a lockstep state is published a
 CLOCK_GRACE = 1.0  # s the first lockstep state waits for clock to have wait_for_subscribers
 RESYNC_AFTER = 10  # periods of lateness after which the real-time schedule restarts
 WARN_EVERY = 2.0  # s between repeated warnings about bad commands
-HOLD_OMEGA = 20.0  # rad/s: timeout_action 'hold' is a critically damped position hold
-# rad/s: the joints not in `joints` (a gripper) are held stiffly where they start, as a
-# gripper's own controller would; at T = 2 ms w T = 0.1, well inside the sampled hold's stability
-GRIPPER_HOLD_OMEGA = 50.0
 # History of the reliable publishers: the repair window of a subscriber that stalls (a recorder
 # on a busy machine). 100 lost ~2 % of the messages to a recorder under CPU contention in
 # lockstep (README, RELIABILITY); 1000 (2 s at 500 Hz) lost none, for ~3 MB.
 PUBLISH_DEPTH = 1000
 DIAGNOSTICS_PERIOD = 1.0  # s (steady clock) between DiagnosticArray messages on /diagnostics
-
-
-class Diverged(RuntimeError):
-    """The simulated state left the model's domain."""
 
 
 class ArmSim(Node):
@@ -155,12 +146,8 @@ class ArmSim(Node):
         self._T = setup.sample_time
         self._T_ns = int(round(self._T * 1e9))
         self._lockstep = bool(values['lockstep'])
-        self._substeps = int(values['substeps'])
         dur = float(values['duration'])
         self._N = int(round(dur / self._T)) if dur > 0 else None
-        self._plant = self._plant_tuple(setup)
-        self._command_timeout = int(values['command_timeout'])
-        self._timeout_action = str(values['timeout_action'])
         self._wait_for = int(values['wait_for_subscribers']) if self._lockstep else 0
         self._published = False  # lockstep: state 0 is out (after the subscriber handshake)
         self._clock_wait = None  # when joint_states had its subscribers, clock not yet
@@ -168,20 +155,15 @@ class ArmSim(Node):
         self._n = model.n
         self._names = model.joint_names
         self._types = model.joint_types
-        self._stops = EndStops(model.position_lower, model.position_upper)
-        self._stop_steps = np.zeros(model.n, dtype=np.int64)  # steps ended on a stop
-        # `joints`: command data[i] drives model joint _cmd_idx[i]; the others are held at q(0)
-        self._cmd_idx = np.array(setup.commanded, dtype=int)
-        self._n_cmd = self._cmd_idx.size
-        self._held = np.array([i for i in range(self._n) if i not in setup.commanded], dtype=int)
-        self._mapped = self._held.size > 0 or not np.array_equal(self._cmd_idx,
-                                                                  np.arange(self._n))
-        self._q_held = np.array(setup.q0, dtype=float)
-
-        # state
-        self._k = 0
-        self._q = np.array(setup.q0, dtype=float)
-        self._dq = np.array(setup.dq0, dtype=float)
+        # THE plant (core/plant.py): integration, brakes, held joints (`joints`: command
+        # data[i] drives model joint commanded[i]), end stops, divergence, timeout action
+        self.plant = Plant(model, self._T, setup.q0, setup.dq0, commanded=setup.commanded,
+                           disturbance=setup.disturbance, effort_limits=setup.effort_limits,
+                           substeps=int(values['substeps']),
+                           command_delay=int(values['command_delay']),
+                           command_timeout=int(values['command_timeout']),
+                           timeout_action=str(values['timeout_action']))
+        self._n_cmd = self.plant.n_cmd
         self._effort = [0.0] * self._n
         self._cmd = None  # (seq, u, states published when it came) of the last good command
         self._cmd_seq = 0
@@ -200,8 +182,6 @@ class ArmSim(Node):
         self._late_sum = 0.0
         self._resyncs = 0
         self._stale = 0
-        self._timed_out = False
-        self._hold_q = None  # timeout_action 'hold': where the arm is held
 
         # reliable; a deep history lets a briefly starved subscriber (a recorder) catch up
         qos = QoSProfile(depth=PUBLISH_DEPTH)
@@ -219,7 +199,8 @@ class ArmSim(Node):
         # command_delay, command_timing: when each command takes effect, the measured delay
         self._ct = PlantTiming(self._T, int(values['command_delay']),
                                str(values['command_timing']), self._lockstep,
-                               record=self._timing.path is not None)
+                               record=self._timing.path is not None,
+                               schedule=self.plant.schedule)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics,
                                              clock=self._steady)
@@ -233,12 +214,12 @@ class ArmSim(Node):
             f'{"lockstep" if self._lockstep else "real time"}, '
             f'command_delay {self._ct.delay}, command_timing {self._ct.timing}, '
             f'duration {"unlimited" if self._N is None else f"{self._N * self._T:g} s"}, '
-            f'q(0) = {self._q.tolist()}')
-        if self._mapped:
+            f'q(0) = {self.plant.q.tolist()}')
+        if self.plant.mapped:
             names = model.joint_names
             self.get_logger().info(
-                f'commands for {[names[i] for i in self._cmd_idx]}; held where they start '
-                f'(w = {GRIPPER_HOLD_OMEGA:g} rad/s): {[names[i] for i in self._held]}')
+                f'commands for {[names[i] for i in self.plant.commanded]}; held where they '
+                f'start (w = {GRIPPER_HOLD_OMEGA:g} rad/s): {[names[i] for i in self.plant.held]}')
 
     # ------------------------------------------------------------------ parameters
     def _validate(self, values: dict, changed: tuple):
@@ -261,91 +242,60 @@ class ArmSim(Node):
 
     def _apply(self, values: dict, changed: tuple):
         setup = build_plant(values)
-        self._plant = self._plant_tuple(setup)  # one atomic swap, read once per step
-        self._command_timeout = int(values['command_timeout'])
-        self._timeout_action = str(values['timeout_action'])
+        self.plant.retune(setup.model, setup.disturbance, setup.effort_limits,
+                          command_timeout=int(values['command_timeout']),
+                          timeout_action=str(values['timeout_action']))
         self.get_logger().info(f'parameters changed: {", ".join(changed)}')
-
-    @staticmethod
-    def _plant_tuple(setup):
-        dist = setup.disturbance if np.any(setup.disturbance.amplitude) else None
-        lim = setup.effort_limits if np.any(np.isfinite(setup.effort_limits)) else None
-        return setup.model, setup.model.create_data(), dist, lim
 
     # ------------------------------------------------------------------ stepping
     def _publish(self):
-        ns = self._k * self._T_ns
+        plant = self.plant
+        ns = plant.k * self._T_ns
         stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
         js = self._js
         js.header.stamp = stamp
-        js.position = self._q.tolist()
-        js.velocity = self._dq.tolist()
+        js.position = plant.q.tolist()
+        js.velocity = plant.dq.tolist()
         js.effort = self._effort
         self._timing.published()
-        self._ct.published(self._k)
+        self._ct.published(plant.k)
         self._pub.publish(js)
         if self._clock_pub is not None:
             self._clock_msg.clock = stamp
             self._clock_pub.publish(self._clock_msg)
 
-    def _advance(self, pieces) -> None:
-        """Integrate state k -> k+1 over `pieces` (core.command_timing: the torques held, or
-        brakes), then publish k+1; Diverged on a bad state."""
-        model, data, dist, lim = self._plant
-        if self._mapped:  # data[i] of joints[i] into the model's order, the others held
-            hold = hold_torque(model, data, self._q, self._dq, self._q_held, GRIPPER_HOLD_OMEGA,
-                               self._held)
-            pieces = tuple(p if p.u is None else Piece(p.start, p.length,
-                                                       self._placed(hold, p.u))
-                           for p in pieces)
-        t = self._k * self._T
-        try:
-            q, dq, u = integrate_pieces(model, data, self._q, self._dq, pieces, t, self._T,
-                                        dist, self._substeps, lim)
-        except Exception as exc:  # noqa: BLE001 -- whatever the integrator raises stops the run
-            raise Diverged(f'integration failed at t = {t:.6f} s: {type(exc).__name__}: {exc}') \
-                from None
-        bad = divergence(self._names, q, dq, u, t + self._T)
-        if bad is not None:
-            raise Diverged(bad)
-        q, dq, hit = self._stops.apply(q, dq)  # the URDF's limits: inelastic end stops
-        if hit is not None:
-            self._at_stop(hit, q)
-        self._k += 1
-        self._q, self._dq = q, dq
-        self._effort = u.tolist()
+    def _advance(self, last_command=None) -> None:
+        """Step the plant k -> k+1 (core/plant.py) and publish k+1; PlantDiverged on a bad
+        state (not published)."""
+        step = self.plant.advance(last_command)
+        self._ct.took(step.delays)
+        if step.timeout == 'began':
+            self.get_logger().warn(
+                f'no command for {self.plant.command_timeout} periods '
+                f'({self.plant.command_timeout * self._T:g} s): applying '
+                + ('zero torque' if self.plant.timeout_action == 'zero' else
+                   'the hold torque (position held, gravity compensated)'))
+        elif step.timeout == 'ended':
+            self.get_logger().info('commands are back: applying them again')
+        if step.stops is not None:
+            self._at_stop(step.stops)
+        self._effort = self.plant.effort.tolist()
         self._publish()
 
-    def _at_stop(self, hit, q) -> None:
-        """Count the steps each joint ended on an end stop; say so at a joint's first."""
-        self._stop_steps[hit] += 1
+    def _at_stop(self, hit) -> None:
+        """Say so at a joint's first step on an end stop (the plant counts them)."""
+        plant = self.plant
         for i in hit.tolist():
-            if self._stop_steps[i] == 1:
-                side = self._stops.side(i, q[i])
-                limit = self._stops.lower[i] if side == 'lower' else self._stops.upper[i]
+            if plant.stop_steps[i] == 1:
+                q = plant.q
+                side = plant.stops.side(i, q[i])
+                limit = plant.stops.lower[i] if side == 'lower' else plant.stops.upper[i]
                 self.get_logger().info(
                     f'{self._names[i]} reached its {side} limit {limit:g} '
-                    f'{unit(self._types[i])} at t = {(self._k + 1) * self._T:.6f} s: an end '
+                    f'{unit(self._types[i])} at t = {plant.k * self._T:.6f} s: an end '
                     'stop holds it there (position clamped, velocity into the limit zeroed)')
 
-    def _placed(self, hold, u):
-        """The model-order torque: `u` (data[i] of joints[i]) on the commanded joints, `hold`
-        on the others."""
-        full = np.array(hold, dtype=float)
-        full[self._cmd_idx] = u
-        return full
-
-    def _safe_torque(self) -> np.ndarray:
-        """What command_timeout applies: zeros, or 'hold' = C(q, dq) dq + G(q) - D(q) (2 w dq +
-        w^2 (q - q_hold)), w = HOLD_OMEGA, from the arm's true model: the arm is brought back to
-        q_hold (where the timeout began), critically damped."""
-        if self._timeout_action != 'hold':
-            return np.zeros(self._n_cmd)
-        model, data = self._plant[0], self._plant[1]
-        u = hold_torque(model, data, self._q, self._dq, self._hold_q, HOLD_OMEGA)
-        return u[self._cmd_idx] if self._mapped else u
-
-    def _diverged(self, exc: Diverged) -> None:
+    def _diverged(self, exc: PlantDiverged) -> None:
         self.get_logger().error(f'simulation diverged, stopping: {exc}')
         self.exit_code = 1
         self._end()
@@ -374,7 +324,7 @@ class ArmSim(Node):
             return
         u = np.array(data, dtype=float)
         self._cmd_seq += 1
-        self._cmd = (self._cmd_seq, u, self._k)   # k: the states published until it came
+        self._cmd = (self._cmd_seq, u, self.plant.k)   # k: the states published until it came
         if not self._lockstep:
             self._ct.received(u)
             return
@@ -382,13 +332,14 @@ class ArmSim(Node):
             return
         if self._t_first_step is None:
             self._t_first_step = time.monotonic()
-        if self._N is not None and self._k >= self._N:
+        k = self.plant.k
+        if self._N is not None and k >= self._N:
             self._finish()  # the last state has been answered
             return
-        self._ct.answer(self._k, u)  # held over [t_k+d, t_k+d+1]
+        self._ct.answer(k, u)  # held over [t_k+d, t_k+d+1]
         try:
-            self._advance(self._ct.take(self._k))
-        except Diverged as exc:
+            self._advance()
+        except PlantDiverged as exc:
             self._diverged(exc)
             return
         self._sent_wall = time.monotonic()
@@ -402,7 +353,7 @@ class ArmSim(Node):
         self._resends += 1
         if self._resends == 1 or self._resends % 25 == 0:
             self.get_logger().info(
-                f'no command for state {self._k} (t = {self._k * self._T:g} s) within '
+                f'no command for state {self.plant.k} (t = {self.plant.t:g} s) within '
                 f'{RESEND_AFTER:g} s; re-sending it (waiting for the controller)')
         self._pub.publish(self._js)
         if self._clock_pub is not None:
@@ -434,34 +385,17 @@ class ArmSim(Node):
                 if self._stop.is_set():
                     break
                 cmd = self._cmd
-                fresh = self._ct.collect(self._k)
-                # brakes on until the first command takes effect (command_timing, _delay)
-                pieces = self._ct.take(self._k)
-                if cmd is not None:
-                    # counted in states published, not wall time: a stall of arm_sim's own
-                    # (no states went out) is no silence of the controller's
-                    seq, u, k_cmd = cmd
-                    if self._k - k_cmd > self._command_timeout:
-                        if not self._timed_out:
-                            self._timed_out = True
-                            self._hold_q = self._q.copy()
-                            self.get_logger().warn(
-                                f'no command for {self._command_timeout} periods '
-                                f'({self._command_timeout * T:g} s): applying '
-                                + ('zero torque' if self._timeout_action == 'zero' else
-                                   'the hold torque (position held, gravity compensated)'))
-                        pieces = self._ct.whole(self._safe_torque())
-                    elif self._timed_out:
-                        self._timed_out = False
-                        self.get_logger().info('commands are back: applying them again')
-                    if not fresh:
-                        self._stale += 1
-                self._advance(pieces)
+                fresh = self._ct.collect(self.plant.k)
+                # brakes until the first command takes effect (command_timing, _delay); the
+                # plant applies timeout_action past command_timeout periods of silence
+                self._advance(None if cmd is None else cmd[2])
+                if cmd is not None and not fresh:
+                    self._stale += 1
                 self._rt_steps += 1
-                if self._N is not None and self._k >= self._N:
+                if self._N is not None and self.plant.k >= self._N:
                     self._finish()
                     break
-        except Diverged as exc:
+        except PlantDiverged as exc:
             self._diverged(exc)
         except Exception as exc:  # noqa: BLE001 -- never a silently dead stepping thread
             self.get_logger().error(f'real-time loop failed: {type(exc).__name__}: {exc}')
@@ -534,14 +468,14 @@ class ArmSim(Node):
             return
         self._summary_logged = True
         end = self._t_end or time.monotonic()
-        sim = self._k * self._T
+        sim = self.plant.t
         if self._lockstep:
             begin = self._t_first_step or end
         else:
             begin = self._rt_start or end
         wall = max(end - begin, 1e-9)
         text = (f'{"finished" if self.done and self.exit_code == 0 else "stopped"}: '
-                f'{self._k} steps, sim time {sim:.3f} s, wall time {wall:.3f} s, '
+                f'{self.plant.k} steps, sim time {sim:.3f} s, wall time {wall:.3f} s, '
                 f'real-time factor {sim / wall:.2f}')
         if self._lockstep:
             text += f'; lockstep, {self._resends} re-sends'
@@ -554,16 +488,16 @@ class ArmSim(Node):
                      f'schedule resets, {self._stale} steps without a fresh command')
         if self._bad_commands:
             text += f', {self._bad_commands} bad commands dropped'
-        if self._stop_steps.any():
+        stop_steps = self.plant.stop_steps
+        if stop_steps.any():
             text += ', steps ended on an end stop: ' + ', '.join(
-                f'{self._names[i]} {int(self._stop_steps[i])}'
-                for i in np.flatnonzero(self._stop_steps))
+                f'{self._names[i]} {int(stop_steps[i])}' for i in np.flatnonzero(stop_steps))
         text += self._ct.summary()
         self.get_logger().info(text)
 
     def _publish_diagnostics(self) -> None:
         """One DiagnosticStatus '<node>: command timing' (nodes.command_timing.PlantTiming)."""
-        msg = DiagnosticArray(status=[self._ct.status(self.get_name(), self._plant[0].name)])
+        msg = DiagnosticArray(status=[self._ct.status(self.get_name(), self.plant.model.name)])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
 

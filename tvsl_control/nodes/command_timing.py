@@ -11,8 +11,8 @@ The rules (``command_delay``, ``command_timing``, the measured delay) are those 
   published; step k missed its period unless a command arrived less than T after its state
   was published and before state k+1 was (steps counted from the state the first command
   answered on; step k is counted at step k+1, the last step of a run is not);
-* :meth:`PlantTiming.take` gives the pieces of step k and records the delays of the commands
-  that took effect;
+* the plant (core/plant.py) takes the pieces of step k from the same schedule;
+  :meth:`PlantTiming.took` records the delays of the commands that took effect;
 * :meth:`PlantTiming.status` is the ``/diagnostics`` status, :meth:`PlantTiming.summary` the
   clause of the exit summary; with ``TVSL_TIMING_FILE`` set, :meth:`PlantTiming.arrays` are
   saved with timing.Timing's arrays: per received command its arrival, the step and offset at
@@ -29,7 +29,7 @@ from collections import deque
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-from ..core.command_timing import CommandSchedule, DelayStats, effect_instant, whole_step
+from ..core.command_timing import CommandSchedule, DelayStats, effect_instant
 
 
 def _ms(x: float) -> str:
@@ -50,14 +50,20 @@ class PlantTiming:
     lockstep : bool
     record : bool
         Keep per-command records for :meth:`arrays` (TVSL_TIMING_FILE).
+    schedule : CommandSchedule, optional
+        The plant's (core/plant.py ``Plant.schedule``): the commands are added to it here and
+        taken from it by the plant; default a new one.
     """
 
     def __init__(self, sample_time: float, delay: int, timing: str, lockstep: bool,
-                 record: bool = False):
+                 record: bool = False, schedule: CommandSchedule | None = None):
         self.T = float(sample_time)
         self.delay = int(delay)
         self.timing = 'lockstep' if lockstep else timing
-        self.schedule = CommandSchedule(self.T, self.delay)
+        self.schedule = CommandSchedule(self.T, self.delay) if schedule is None else schedule
+        if self.schedule.delay != self.delay:
+            raise ValueError(f'the schedule delays by {self.schedule.delay} periods, '
+                             f'command_delay is {self.delay}')
         self.stats = DelayStats(self.T, self.delay)
         self._inbox: deque = deque()  # (arrival [s, steady], u): callback -> stepping thread
         self._first = None  # the state the first command answered: steps counted from it
@@ -119,14 +125,9 @@ class PlantTiming:
         self._on_time_prev, self._prev_start = on_now, start
         return fresh
 
-    def take(self, k: int):
-        """Pieces of step k (core.command_timing.Piece); the delays are recorded."""
-        pieces, delays = self.schedule.take(k)
+    def took(self, delays) -> None:
+        """The delays [s] of the commands that took effect over a step (Plant.advance)."""
         self.stats.record(delays)
-        return pieces
-
-    def whole(self, u):
-        return whole_step(u, self.T)
 
     # -------------------------------------------------------------- records (timing file)
     def _keep(self, entry, step: int, tau: float) -> None:
