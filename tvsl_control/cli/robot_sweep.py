@@ -10,9 +10,9 @@ then locks and arm_sim holds), and all joints. Each is built as arm_sim builds i
 lockstep motion in-process: the discrete TVSL (v_max from the URDF, a_max 1 rad/s^2, c_f 3 1/s,
 effort limits from the URDF) from q(0) = 0 (clipped into the limits, as arm_sim's default),
 each controlled joint 0.1 rad (or a quarter of its range) towards the inside of its limits,
-through arm_sim's plant step: the gripper hold of the other joints, RK4 with 4 sub-steps, the
-end stops, the divergence check. What is refused is refused with the message that names the
-cause, shown in the table.
+through arm_sim's own plant (core/plant.py, stepped by core/sim.simulate): the gripper hold
+of the other joints, RK4 with 4 sub-steps, the end stops, the divergence check. What is
+refused is refused with the message that names the cause, shown in the table.
 
 ``--write`` rewrites the table of docs/robots.md (between its markers), ``--check`` exits 1
 when it differs from what this run gives (test/test_robot_sweep.py does the same).
@@ -29,16 +29,14 @@ from pathlib import Path
 import numpy as np
 
 from ..core import design
-from ..core.end_stop import EndStops, divergence
-from ..core.integrate import step as plant_step
 from ..core.params import build_law, build_plant
-from ..core.reduced import JointView, hold_torque
+from ..core.plant import PlantDiverged
+from ..core.sim import simulate
 from ..core.urdf_arm import wrap_near
 
 DOC = Path(__file__).resolve().parents[2] / 'docs' / 'robots.md'
 BEGIN, END = '<!-- robot-sweep:begin -->', '<!-- robot-sweep:end -->'
 T = 0.002
-HOLD_OMEGA = 50.0  # arm_sim's GRIPPER_HOLD_OMEGA
 ROBOTS = 'share/example-robot-data/robots/'
 
 
@@ -195,49 +193,24 @@ def run_case(urdf: str, joints, duration: float) -> tuple[int, int, str]:
     why = m.singular_at(q)  # arm_sim's start-up check
     if why is not None:
         raise ValueError(f'initial_positions (0 within the limits): {why}')
-    dq = np.zeros(m.n)
     target = _targets(m.position_lower[idx], m.position_upper[idx], q[idx])
     law = build_law({'model': spec, 'joints': names, 'sample_time': T, 'law': 'tvsl_discrete',
                      'target_positions': target.tolist(), 'tvsl.v_max': [],
                      'tvsl.a_max': [1.0], 'tvsl.c_f': [3.0]}, q_start=q[idx])
-    view = law.model if isinstance(law.model, JointView) else None
-    locked = None if view is None else np.array(view._locked_idx, dtype=int)
-    held = np.array([i for i in range(m.n) if i not in set(idx.tolist())], dtype=int)
+    # the in-process loop on arm_sim's own plant (core/plant.py: the joints outside `joints`
+    # held, end stops, divergence) with the law shown the state as smc_controller shows it
+    try:
+        r = simulate(m, law, sample_time=T, duration=duration, q0=q, dq0=np.zeros(m.n),
+                     substeps=4, effort_limits=plant.effort_limits, commanded=plant.commanded,
+                     applied_effort=False)
+    except PlantDiverged as exc:
+        raise ValueError(f'simulation diverged: {exc}') from None
+    designs = law.designs
+    saturated = r.saturated[:-1].any(axis=0)  # the answers held over the steps of the run
+    stopped = r.stop_steps > 0
     cont = m.continuous[idx]
-    stops = EndStops(m.position_lower, m.position_upper)
-    lim = plant.effort_limits
-    data = m.create_data()
-    steps = int(round(duration / T))
-    qs = np.empty((steps + 1, idx.size))
-    saturated = np.zeros(idx.size, dtype=bool)
-    stopped = np.zeros(m.n, dtype=bool)
-    designs = None
-    q_held = q.copy()
-    for k in range(steps + 1):
-        qs[k] = q[idx]
-        if k == steps:
-            break
-        if locked is not None:
-            view.lock(q[locked])
-        qc = wrap_near(q[idx], target, cont) if cont.any() else q[idx]
-        if designs is None:
-            designs = law.start(0.0, qc, dq[idx])
-        out = law.step(k * T, qc, dq[idx])
-        if not np.all(np.isfinite(out.u)):
-            raise ValueError(f'the law returned a non-finite torque at t = {k * T:.3f} s')
-        saturated |= out.saturated
-        u = hold_torque(m, data, q, dq, q_held, HOLD_OMEGA, held) if held.size else \
-            np.zeros(m.n)
-        u[idx] = out.u
-        u = np.clip(u, -lim, lim)
-        q, dq = plant_step(m, data, q, dq, u, k * T, T, None, 4)
-        bad = divergence(m.joint_names, q, dq, u, (k + 1) * T)
-        if bad is not None:
-            raise ValueError(f'simulation diverged: {bad}')
-        q, dq, hit = stops.apply(q, dq)
-        if hit is not None:
-            stopped[hit] = True
-    t = np.arange(steps + 1) * T
+    qs = r.q
+    t = r.t
     e = wrap_near(qs, np.broadcast_to(target, qs.shape), np.broadcast_to(cont, qs.shape)) - target
     itae = np.trapezoid(t[:, None] * np.abs(e), t, axis=0)
     want = np.array([design.itae(d.A, d.e0, 3.0, t[-1]) if math.isfinite(d.A) and d.A > 0

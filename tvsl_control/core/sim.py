@@ -40,7 +40,8 @@ class SimResult:
     acceleration over the step that starts at t_k [rad/s^2]; u = torque held over that step on
     those joints [N m]; s, c, gain, q_d, dq_d as in `ControlOutput`; saturated (bool).
     q_model, dq_model (N, n_model): the plant's whole state in the model's order (arm_sim's
-    joint_states; the same arrays as q, dq when the law controls the model in its order).
+    joint_states; the same arrays as q, dq when the law controls the model in its order);
+    stop_steps (n_model,): steps each model joint ended on an end stop.
     """
 
     t: np.ndarray
@@ -56,6 +57,7 @@ class SimResult:
     saturated: np.ndarray
     q_model: np.ndarray | None = None
     dq_model: np.ndarray | None = None
+    stop_steps: np.ndarray | None = None
 
     def metrics(self, **kwargs) -> MotionMetrics:
         return evaluate(self.t, self.q, self.dq, self.q_d, self.dq_d, self.u, **kwargs)
@@ -153,7 +155,7 @@ def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
     ddq[:-1] = np.diff(out['dq'], axis=0) / T
     ddq[-1] = ddq[-2] if N > 1 else 0.0
     return SimResult(t=np.arange(N) * T, ddq=ddq, saturated=sat, q_model=QM, dq_model=DQM,
-                     **out)
+                     stop_steps=arm.stop_steps.copy(), **out)
 
 
 class _Controller:
