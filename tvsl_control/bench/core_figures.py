@@ -62,7 +62,7 @@ branch-free stage torque, the disturbance without its call layers, cheaper mode 
 tests (before that: 0.58 s per run at 4 sub-steps, 17x; 0.244 s at 1, 41x). Then, for this
 target: the law step (previous figure); the smooth-mode RK4 step (dry-friction signs frozen,
 eq. 49 friction, and the frictionless arm) with its vector arithmetic and stage torques on
-Python floats per joint in `_rk4`'s order, one loop per stage, only ABA's three arguments made
+Python floats per joint in `rk4`'s order, one loop per stage, only ABA's three arguments made
 arrays (RK4 had 36 numpy operations on 3-vectors at ~0.25 us), the stepper built once per run
 and kept; the disturbance per joint with `math.cos`, cached from one step to the next
 ((k + 1) T == k T + T for ~70 % of k); while a friction event is located, the RK4 step's first
@@ -323,7 +323,13 @@ The design change: one numpy call serves all runs, D, C, G from the closed forms
 an unpivoted elimination for q'' (D is SPD, structurally zero entries skipped), and the
 hybrid stick/slip rule of the single-run integrator vectorised, the runs with a friction event
 in a sub-step handled as a sub-batch (crossings located by a vectorised Illinois iteration).
-substeps = 1 for both (see the closed-loop figure for its accuracy).
+substeps = 1 for both (see the closed-loop figure for its accuracy). The law is `DsmcLaw`
+itself (`DsmcLaw.control` on arrays of runs; the batch's own copy of it, `_BatchDsmc`, went in
+issue 26 for a few per cent: old / new interleaved in one process, 1000 runs x 4 s, CPU time
+(the wall clock swung 3x under a load average of ~12), best of 2: DTSMC 5.07 / 5.35 s (x1.06),
+DLSMC 5.64 / 6.35 s (x1.13; the old code's two runs 5.64 and 7.81 s)).
+The batch keeps its own vectorised plant (core/batch_plant.py) beside core/plant.py: the
+single-run plant stepped run by run is the baseline column (~20x slower).
 
 {chr(10).join('- ' + n for n in notes)}
 """

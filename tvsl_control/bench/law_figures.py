@@ -133,6 +133,15 @@ dtsmc 13.1-13.5, tvsl 10.7-11.2, tvsl_discrete 13.7-14.7 us in the same session;
 moment the new code gave 8.9-9.5, 12.0-12.6, 9.9-10.4 and 12.9-13.8 us, and the previous full
 `make bench` had the old code at 13.4, 18.0, 11.1 and 14.1 us.
 
+Issue 26 (one DSMC law for one run and for the batch): the DSMC step's per-joint float
+arithmetic went; `DsmcLaw.step` is one row of `DsmcLaw.control`, written in numpy on arrays of
+runs, which the batch calls on all its runs (same bits for the single run: 5 closed-loop
+paper 001 variants compared, max difference 0). Measured in one process, old and new law
+objects interleaved, 20 x 200 steps, medians: dlsmc 10.0 -> 17.1 us (x1.72), dtsmc 12.4 ->
+21.8 us (x1.76), under a load average of ~12 on the 2 cores. That is 0.9-1.1 % of a 2 ms
+period against a ~360 us DDS round trip, so the <= 15 us target of these two rows is given up
+for one law instead of two kept equal by tests.
+
 The 7-joint arms have a figure of their own (next section).
 
 Where a DTSMC step's time goes now (medians of single calls on the same states):

@@ -19,8 +19,9 @@ The law (DLSMC or DTSMC, every gain), the reference, T and the plant's arm are s
 
 Same equations as the single run
 --------------------------------
-The law is :class:`tvsl_control.core.dsmc.DsmcLaw` (eqs. 7/23/51 and 38/39/52) written over the
-batch axis, and the plant is the same sampled loop: u held over T, classical RK4 on
+The law is :class:`tvsl_control.core.dsmc.DsmcLaw` itself: its ``control`` on arrays of runs
+(one row per run; the single run is one row), with each run's D^, C^ dq + G^ + F^ from the
+closed forms and its factors; and the plant is the same sampled loop: u held over T, classical RK4 on
 ``substeps`` equal sub-steps, the disturbance at the stage times. D, C, G come from the closed
 forms of :mod:`tvsl_control.core.closed_form` (which the tests hold against Pinocchio to
 1e-9; in practice they agree to rounding), the forward dynamics from an unpivoted symmetric
@@ -49,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .batch_plant import BatchPlant, HybridIntegrator, matvec
+from .batch_plant import BatchPlant, HybridIntegrator
 from .closed_form import ClosedFormArm, closed_form_arm
 from .command_timing import TimingError
 from .dsmc import DsmcLaw
@@ -141,61 +142,27 @@ def monte_carlo_inputs(runs: int, n: int = 3, seed: int = 0) -> dict:
     )
 
 
-# ============================================================== the batched law
+# ============================================================== the controller's model per run
 
-class _BatchDsmc:
-    """DsmcLaw.step over a batch: the law's gains and reference, per-run model errors."""
+class _BatchNominal:
+    """The controller's model of each run: D^ = a D, C^ dq + G^ + F^ = b C dq + c G + f (Fv^ dq
+    + sgn(dq) Fc^) with D, C, G of the closed-form arm and the run's factors (B, 4) and nominal
+    friction (B, n). What DsmcLaw.control needs of a model, for B runs at once."""
 
-    def __init__(self, law: DsmcLaw, arm: ClosedFormArm, scale, nvisc, ncoul):
-        self.law = law
+    def __init__(self, arm: ClosedFormArm, scale, nvisc, ncoul):
         self.arm = arm
-        self.T = law.T
-        self.lam, self.h = law.lam, law.h
-        self.lam_T = law.lam / law.T
-        self.delta_a, self.delta_d_T = law.delta_a, law.delta_d.T
-        self.p = law.p
-        self.terminal = law.terminal
-        self.boundary = law.boundary
-        self.any_boundary = bool(np.any(law.boundary))
-        lim = law.saturate.limits
-        self.limits = lim if law.saturate.active else None
         self.a, self.b, self.c, self.f = (scale[:, i:i + 1] for i in range(4))
+        self.a3 = scale[:, 0:1, None]
         self.nvisc, self.ncoul = nvisc, ncoul
-        self.reference = law.reference
-        self.dq_d_prev = None
 
-    def start(self):
-        _, dq_d_prev, _ = self.reference(-self.T)
-        self.dq_d_prev = np.asarray(dq_d_prev, dtype=float)
-
-    def step(self, tau, q, dq):
-        T, lam, h = self.T, self.lam, self.h
-        q_d, dq_d, _ = self.reference(tau)
-        e_p, e_v = q - q_d, dq - dq_d
-        ff = (dq_d - self.dq_d_prev) / T
-        if self.terminal:
-            p_ep = np.sign(e_p) * np.abs(e_p) ** self.p
-            x = e_p + T * e_v
-            ahead = self.lam_T * (np.sign(x) * np.abs(x) ** self.p)
-            s = e_v + lam * p_ep
-            shaping = ahead - self.lam_T * p_ep
-            eps = self.delta_a + np.abs(ahead - ff) @ self.delta_d_T + h * np.abs(s)
-        else:
-            s = e_v + lam * e_p
-            shaping = lam * e_v
-            eps = self.delta_a + np.abs(shaping - ff) @ self.delta_d_T + h * np.abs(s)
+    def dynamics(self, q, dq):
         arm = self.arm
         D = arm.inertia(q)
         G = arm.gravity(q)
         cdq = arm.nonlinear(q, dq) - G
         n_hat = (self.b * cdq + self.c * G
                  + self.f * (self.nvisc * dq + np.sign(dq) * self.ncoul))
-        sw = s / (np.abs(s) + self.boundary) if self.any_boundary else np.sign(s)
-        u = n_hat + self.a * matvec(D, ff - shaping - h * s - eps * sw)
-        if self.limits is not None:
-            u = np.minimum(np.maximum(u, -self.limits), self.limits)
-        self.dq_d_prev = dq_d
-        return u, s, eps, q_d, dq_d
+        return self.a3 * D, n_hat
 
 
 # ============================================================== the loop
@@ -310,8 +277,8 @@ def simulate_batch(arm, law: DsmcLaw, *, sample_time: float, duration: float, q0
                    pv(phase, zeros, 'phase'))
     if np.any(plant.visc < 0.0) or np.any(plant.coul < 0.0):
         raise ValueError('friction must be >= 0')
-    ctl = _BatchDsmc(law, arm, sc, pv(nominal_viscous, fr.viscous, 'nominal_viscous'),
-                     pv(nominal_coulomb, fr.coulomb, 'nominal_coulomb'))
+    nominal = _BatchNominal(arm, sc, pv(nominal_viscous, fr.viscous, 'nominal_viscous'),
+                            pv(nominal_coulomb, fr.coulomb, 'nominal_coulomb'))
     integ = HybridIntegrator(plant, time_tol=time_tol)
     delays = _delays(command_delay, B)
     T = float(sample_time)
@@ -329,12 +296,19 @@ def simulate_batch(arm, law: DsmcLaw, *, sample_time: float, duration: float, q0
     count = 0
     max_s = np.zeros((B, n))
     max_u = np.zeros((B, n))
-    ctl.start()
+    reference = law.reference
+    law_lim = law.saturate.limits if law.saturate.active else None
+    dq_d_prev = np.asarray(reference(-T)[1], dtype=float)  # DsmcLaw.start's
     e = np.zeros((B, n))
     held = _HeldCommands(delays, n)
     for k in range(N):
         t = k * T
-        u, s, gain, q_d, dq_d = ctl.step(t, q, dq)
+        q_d, dq_d, _ = reference(t)
+        D, n_hat = nominal.dynamics(q, dq)
+        u, s, gain = law.control(q, dq, q_d, dq_d, dq_d_prev, D, n_hat)  # one row per run
+        dq_d_prev = dq_d
+        if law_lim is not None:   # the law's saturation, then the plant's
+            u = np.minimum(np.maximum(u, -law_lim), law_lim)
         if lim is not None:
             u = np.minimum(np.maximum(u, -lim), lim)
         u, moving = held.take(k, u)

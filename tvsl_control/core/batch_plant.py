@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .closed_form import ClosedFormArm
-from .integrate import _rk4  # the single run's RK4 (h a float or (B, 1)): one order of operations
+from .integrate import rk4  # the single run's RK4 (h a float or (B, 1)): one order of operations
 
 __all__ = ['solve_spd', 'matvec', 'BatchPlant', 'BatchMode', 'HybridIntegrator']
 
@@ -155,7 +155,7 @@ class HybridIntegrator:
         """RK4 over one smooth piece of length h (float or (B, 1)) in a frozen mode."""
         if mode.held is not None and mode.held.all():
             return q, v           # everything held: the state does not move
-        return _rk4(lambda tt, qq, vv: plant.accel(tt, qq, vv, mode.ub, mode.held)[0],
+        return rk4(lambda tt, qq, vv: plant.accel(tt, qq, vv, mode.ub, mode.held)[0],
                     t, q, v, h)
 
     def _triggers(self, plant, mode, t, q1, v1):

@@ -16,16 +16,18 @@ x^p is the sign-preserving power sign(x) |x|^p: for p = p1/p2 with odd p1, p2 th
 odd root the paper means. With the Euler model (6) and D^ = D both laws give Gao's reaching law
 (15) s(k+1) = (1 - h T) s(k) - T eps sgn(s(k)), whose band is eq. (17).
 sw(s) is sgn(s), or s / (|s| + delta) with the boundary layer of eq. (47).
+
+One law for one run and for many: :meth:`DsmcLaw.control` is written on arrays of runs (a
+single run is one row, 1-D), given the model's D^ and C^ dq + G^ + F^; :meth:`DsmcLaw.step`
+is one run of it on the law's own model, core/batch.py calls it on B runs with each run's
+model errors.
 """
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
 from .design import DesignError, check_fractional_power, check_reaching_law
-from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, per_joint,
-                  reference_lists)
+from .law import ControlOutput, EffortLimit, control_output, model_dynamics, per_joint
 from .reference import SetPoint
 
 LAWS = ('dlsmc', 'dtsmc')
@@ -90,23 +92,15 @@ class DsmcLaw:
         self.boundary = per_joint(boundary, 'dsmc.boundary', n, nonnegative=True)
         self.saturate = EffortLimit(effort_limits, n)
         self.t0 = None
-        # Per-step constants, fixed here: a retune builds a new law, it never mutates this one.
-        # step() does its per-joint arithmetic on Python floats: on a 3-vector a numpy call
-        # costs ~0.2-0.35 us, the same IEEE operation on floats ~0.03 us. numpy keeps what
-        # would not give the same bits in Python: the power (np.power is not libm's pow) and
-        # the matrix-vector products (BLAS). Hence the constants as lists of floats.
-        lam_T = self.lam / self.T
-        self._joints = tuple(zip(self.lam.tolist(), lam_T.tolist(), self.h.tolist(),
-                                 self.delta_a.tolist(), self.boundary.tolist()))
+        self._lam_T = self.lam / self.T
         self._any_boundary = bool(np.any(self.boundary))
         self._dynamics = model_dynamics(model, self.data)
-        self._reference = reference_lists(self.reference)
 
     def start(self, t0: float, q, dq, first_step: float = 0.0) -> None:
         """Begin tracking at (t0, q, dq); the first step comes at t0 + `first_step` [s] (a
         delay-compensated law answers the state d periods ahead: core/delay.py)."""
         self.t0 = float(t0)
-        self._dq_d_prev = self._reference(float(first_step) - self.T)[1]
+        self._dq_d_prev = self.reference(float(first_step) - self.T)[1]
 
     def resume(self, old: 'DsmcLaw') -> None:
         """Carry on `old`'s motion (same t0, same previous reference velocity)."""
@@ -114,69 +108,68 @@ class DsmcLaw:
             self.t0, self._dq_d_prev = old.t0, old._dq_d_prev
 
     def step(self, t: float, q, dq, applied=None) -> ControlOutput:
-        """Torque for the state (q, dq) sampled at t [s] (`applied` is not used by DSMC)."""
+        """Torque for the state (q, dq) sampled at t [s] (`applied` is not used by DSMC): one
+        run, one row of :meth:`control`."""
         if self.t0 is None:
             self.start(t, q, dq)
-        # float(): a numpy scalar t would make every operation below a slow numpy-scalar one
-        q_d, dq_d = self._reference(float(t) - self.t0)
+        q_d, dq_d, _ = self.reference(float(t) - self.t0)
+        q = np.asarray(q, dtype=float)
+        dq = np.asarray(dq, dtype=float)
         D, n_hat = self._dynamics(q, dq)
-        T = self.T
-        ql = (q if type(q) is np.ndarray else np.asarray(q, dtype=float)).tolist()
-        dql = (dq if type(dq) is np.ndarray else np.asarray(dq, dtype=float)).tolist()
-        # The expressions are those of the module docstring, evaluated in numpy's order (so the
-        # same bits): e.g. |-ff + x| of eqs. (51)/(52) as |x - ff| (IEEE a - b = a + (-b)).
-        e_v, ff, s, shaping, x = [], [], [], [], []
-        joints = self._joints
-        if self.terminal:
-            e_p, y = [], []
-            for qi, vi, qdi, vdi, vdi_prev in zip(ql, dql, q_d, dq_d, self._dq_d_prev):
-                ep = qi - qdi
-                ev = vi - vdi
-                e_p.append(ep)
-                e_v.append(ev)
-                ff.append((vdi - vdi_prev) / T)  # dX_d(k) / T
-                y.append(ep + T * ev)
-            # both odd roots sign(x) |x|^p in one np.power over 2n values (np.power's bits, not
-            # libm's pow); sign(x) |x|^p is copysign(|x|^p, x) as |x|^p is >= 0 or NaN, except
-            # that np.sign(-0.0) is +0.0: a zero power (x = +-0 only, as p < 1) is +0.0.
-            # (np.abs is fabs, as abs() of a float: one call instead of 2n.)
-            mag = (np.abs(np.array(e_p + y)) ** self.p).tolist()
-            copysign = math.copysign
-            for (lam, lam_T, _, _, _), ep, ev, f, m_ep, m_y, yi in zip(
-                    joints, e_p, e_v, ff, mag, mag[self.n:], y):
-                # copysign(m, x) is m for x > 0 and -m for x < 0 (m >= 0 there); the call only
-                # for what is left: x = +-0 (m = 0: +0.0) and NaN (copysign keeps its sign)
-                p_ep = (m_ep if ep > 0.0 else -m_ep if ep < 0.0 else
-                        copysign(m_ep, ep) if m_ep != 0.0 else 0.0)
-                ahead = lam_T * (m_y if yi > 0.0 else -m_y if yi < 0.0 else
-                                 copysign(m_y, yi) if m_y != 0.0 else 0.0)
-                s.append(ev + lam * p_ep)
-                shaping.append(ahead - lam_T * p_ep)
-                x.append(abs(ahead - f))
-        else:
-            for (lam, _, _, _, _), qi, vi, qdi, vdi, vdi_prev in zip(
-                    joints, ql, dql, q_d, dq_d, self._dq_d_prev):
-                ev = vi - vdi
-                f = (vdi - vdi_prev) / T  # dX_d(k) / T
-                s.append(ev + lam * (qi - qdi))
-                sh = lam * ev
-                shaping.append(sh)
-                x.append(abs(sh - f))
-                ff.append(f)
-        cross = self.delta_d.dot(np.array(x)).tolist()
-        eps, v = [], []
-        boundary = self._any_boundary
-        for (_, _, h, delta_a, b), si, sh, f, c in zip(joints, s, shaping, ff, cross):
-            e = delta_a + c + h * abs(si)
-            if boundary:   # s / (|s| + delta) on every joint, 0/0 = NaN as numpy gives
-                den = abs(si) + b
-                sw = si / den if den != 0.0 else math.nan
-            else:          # sgn(s) as np.sign: sgn(+-0) = +0.0, NaN stays NaN
-                sw = 1.0 if si > 0.0 else (-1.0 if si < 0.0 else (0.0 if si == 0.0 else si))
-            eps.append(e)
-            v.append(f - sh - h * si - e * sw)
-        u = n_hat + D.dot(np.array(v))
+        u, s, eps = self.control(q, dq, q_d, dq_d, self._dq_d_prev, D, n_hat)
         u, sat = self.saturate(u)
         self._dq_d_prev = dq_d
-        return control_output(u, np.array(s), self.lam, np.array(eps), np.array(q_d),
-                              np.array(dq_d), sat)
+        return control_output(u, s, self.lam, eps, q_d, dq_d, sat)
+
+    def control(self, q, dq, q_d, dq_d, dq_d_prev, D, n_hat):
+        """The law (module docstring) on arrays of runs, a single run being one row (1-D).
+
+        Parameters
+        ----------
+        q, dq : ndarray, (..., n)
+            The sampled state [rad, rad/s].
+        q_d, dq_d, dq_d_prev : ndarray, (n,) or (..., n)
+            The reference at this sample and dq_d at the previous one [rad, rad/s].
+        D : ndarray, (n, n) or (..., n, n)
+            The model's D^(q).
+        n_hat : ndarray, (..., n)
+            The model's C^ dq + G^ + F^(dq) [N m].
+
+        Returns
+        -------
+        u, s, eps : ndarray, (..., n)
+            Torque before the effort limits [N m], sliding variable [rad/s], switching gain
+            eps(k) of eq. (51) / (52) [rad/s^2].
+        """
+        T, lam, h = self.T, self.lam, self.h
+        e_p = q - q_d
+        e_v = dq - dq_d
+        ff = (dq_d - dq_d_prev) / T          # dX_d(k) / T
+        if self.terminal:
+            p_ep = signed_power(e_p, self.p)
+            ahead = self._lam_T * signed_power(e_p + T * e_v, self.p)
+            s = e_v + lam * p_ep
+            shaping = ahead - self._lam_T * p_ep
+            x = np.abs(ahead - ff)           # |-dX_d/T + (lambda/T)(e_p + T e_v)^p|
+        else:
+            s = e_v + lam * e_p
+            shaping = lam * e_v
+            x = np.abs(shaping - ff)         # |-dX_d/T + lambda e_v|
+        eps = self.delta_a + _mv(self.delta_d, x) + h * np.abs(s)
+        if self._any_boundary:               # eq. (47); 0/0 (s = 0, no layer) is NaN
+            with np.errstate(invalid='ignore'):
+                sw = s / (np.abs(s) + self.boundary)
+        else:
+            sw = np.sign(s)
+        return n_hat + _mv(D, ff - shaping - h * s - eps * sw), s, eps
+
+
+def _mv(M, x):
+    """M x over runs: one run (x 1-D) ``M.dot(x)``; many, M shared (2-D) ``x @ M.T``, one per
+    run (3-D) an einsum -- the products the single run and the batch used before they shared
+    this law, so both keep their bits."""
+    if x.ndim == 1:
+        return M.dot(x)
+    if M.ndim == 2:
+        return x @ M.T
+    return np.einsum('...ij,...j->...i', M, x)

@@ -38,7 +38,7 @@ import pinocchio as pin
 
 from .disturbance import Disturbance
 
-__all__ = ['SwitchEvent', 'Integrator', 'step', 'DEFAULT_MAX_SUBSTEP']
+__all__ = ['SwitchEvent', 'Integrator', 'step', 'rk4', 'DEFAULT_MAX_SUBSTEP']
 
 DEFAULT_MAX_SUBSTEP = 1e-3
 """Default longest RK4 sub-step [s]: T = 2 ms gives 2 sub-steps."""
@@ -248,7 +248,7 @@ class Integrator:
             if dist is not None:
                 tau = tau - dist(tt)
             return aba(pm, data, qq, vv, tau)
-        return lambda t, q, v, h: _rk4(acc, t, q, v, h)
+        return lambda t, q, v, h: rk4(acc, t, q, v, h)
 
     def _stuck_solver(self, data, u, s, S, dist):
         """(t, q, v) -> (q'', lambda_S) with the joints of mask S held at rest."""
@@ -349,7 +349,7 @@ class Integrator:
                 return solve(tt, qq, vv)[0]
 
             def rk(t, q, v, h):
-                return _rk4(acc, t, q, v, h)
+                return rk4(acc, t, q, v, h)
 
         def lam_fn(tt, qq, vv):
             return solve(tt, qq, vv)[1]
@@ -421,7 +421,7 @@ def _record(events, t, crossed, was_held, S_new):
             events.append(SwitchEvent(float(t), int(j), 'breakaway'))
 
 
-def _rk4(acc, t, q, v, h):
+def rk4(acc, t, q, v, h):
     """One classical RK4 step of q' = v, v' = acc(t, q, v)."""
     h2 = 0.5 * h
     k1 = acc(t, q, v)
@@ -436,12 +436,12 @@ def _rk4(acc, t, q, v, h):
 
 
 def _smooth_rk4(pm, data, viscl, dist):
-    """(rk, set_ub): rk(t, q, v, h) -> (q, v) is `_rk4` of q'' = ABA(q, v, ub - visc v - d(t)),
+    """(rk, set_ub): rk(t, q, v, h) -> (q, v) is `rk4` of q'' = ABA(q, v, ub - visc v - d(t)),
     the smooth mode (dry-friction signs frozen into ``ub``, no Stribeck term; ``viscl``,
     ``dist`` may be None), with its vector arithmetic on Python floats per joint; set_ub(ubl)
     sets ub (``ubl``, ``viscl``: lists).
 
-    The same operations in the same order as `_rk4` with that acceleration, so the same bits;
+    The same operations in the same order as `rk4` with that acceleration, so the same bits;
     only ABA's arguments become arrays. On 3-vectors a numpy operation costs ~0.25 us and RK4
     has 36 of them (stage torques included); one loop per stage costs less than that.
     The first stage is kept for the last (t, q, v): `_locate` steps again and again from the
