@@ -20,6 +20,14 @@ smc_controller:
     stop_action: hold          # on deactivate, shutdown and state timeout: G^(q) at the last q
     state_timeout: 25          # periods (50 ms at 500 Hz) without joint_states -> stop_action
     applied_effort: commands   # joint_state_broadcaster's effort is measured, not the held torque
+    # Real-time scheduling, as ros2_control_node asks for its loop (README, "Use it on your own
+    # robot"): SCHED_FIFO 50 for every thread of the node (its DDS threads included) and the
+    # memory locked. Needs an rtprio limit >= 50 and memlock unlimited (limits.conf, or docker
+    # --cap-add=sys_nice --ulimit rtprio=99 --ulimit memlock=-1); without them one warning and
+    # the node runs on the ordinary scheduler.
+    thread_priority: 50
+    lock_memory: true
+    cpu_affinity: []           # the CPUs the node may run on; empty: any
     # The recommended law: the discrete TVSL, declaring the one period of delay of
     # ros2_control's read-update-write (README, "Command delay and model error": paper 000's
     # promises kept one and two periods late, the inertia off by 0.5-2x, with its defaults and

@@ -16,7 +16,8 @@ class ParameterError(ValueError):
 
 @dataclass(frozen=True)
 class Param:
-    """One parameter: ``kind`` is 'double', 'double[]', 'string', 'string[]', 'bool' or 'int'."""
+    """One parameter: ``kind`` is 'double', 'double[]', 'string', 'string[]', 'bool', 'int' or
+    'int[]'."""
 
     name: str
     default: object
@@ -77,6 +78,22 @@ def check_bounds(table, params: dict) -> None:
         if p.name in params:
             p.check(params[p.name])
 
+
+#: Real-time scheduling of a node's process (nodes/scheduling.py), ros2_control_node's names and
+#: meaning. Applied before the node's DDS participant exists, so read-only. The default is the
+#: ordinary scheduler: these nodes also run lockstep simulations and tests, CPU-bound loops that
+#: SCHED_FIFO would let starve a host without RT throttling; config/hardware.yaml asks what
+#: ros2_control_node asks on a robot (50, memory locked).
+SCHEDULING_PARAMS = (
+    _p('thread_priority', 0, 'int', '-', "0: the ordinary scheduler; 1-99: SCHED_FIFO at that "
+       "priority for every thread of the node, its DDS threads included (ros2_control_node "
+       "asks 50); refused with lockstep: true (a lockstep loop never sleeps)", live=False,
+       low=0, high=99),
+    _p('lock_memory', False, 'bool', '-', 'lock the process memory in RAM (mlockall '
+       'MCL_CURRENT | MCL_FUTURE): no page faults on the loop', live=False),
+    _p('cpu_affinity', [], 'int[]', '-', "the CPUs the node's threads may run on; empty: any",
+       live=False, low=0),
+)
 
 RECORDER_PARAMS = (
     _p('output', 'bag_<YYYY_MM_DD-HH_MM_SS>', 'string', '-', 'bag directory to create '

@@ -25,8 +25,8 @@ from .reduced import JointView, joint_limits, resolve_joints
 from .reference import SetPoint, Sinusoid
 from .delay import DelayCompensated, check_delay
 from .tvsl import FORMS, TvslLaw
-from .param_spec import (RECORDER_PARAMS, Param, ParameterError, _p,  # noqa: F401 -- re-exported
-                         check_bounds, defaults)
+from .param_spec import (RECORDER_PARAMS, SCHEDULING_PARAMS, Param,  # noqa: F401 -- re-exported
+                         ParameterError, _p, check_bounds, defaults)
 
 LAW_NAMES = ('tvsl', 'tvsl_discrete', 'dlsmc', 'dtsmc')
 #: Parameter groups that only some laws read (prefix -> those laws).
@@ -77,7 +77,7 @@ PLANT_PARAMS = (
        "command's data; the model's others are held where they start (a stiff critically damped "
        "hold, w = 50 rad/s, as a gripper's own controller would); empty: all, the model's order",
        live=False),
-)
+) + SCHEDULING_PARAMS
 
 CONTROLLER_PARAMS = (
     _p('law', 'tvsl', 'string', '-', "'tvsl' (paper 000 law as printed), 'tvsl_discrete', "
@@ -176,7 +176,7 @@ CONTROLLER_PARAMS = (
        "'state' (joint_states.effort is the torque held over the step, as arm_sim publishes) "
        "or 'commands' (the law's own record of what it sent: for a robot whose effort is "
        "measured)", choices=('state', 'commands')),
-)
+) + SCHEDULING_PARAMS
 
 
 def check_used_by_law(law: str, names) -> None:

@@ -114,6 +114,7 @@ def run(argv=None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from ..bag.errors import BagError
+    from . import scheduling
     from .arm_sim import ArmSim
     from .dds import load_profile
     from .executor import make_executor
@@ -127,6 +128,12 @@ def run(argv=None) -> int:
     except ComposeError as exc:
         print(f'compose: error: {exc}', file=sys.stderr)
         return 2
+    try:  # one process: the pipeline's request, before rclpy.init (nodes/scheduling.py)
+        sched = scheduling.apply(scheduling.merged(
+            scheduling.request('arm_sim', [*ros_args, *per_node['sim']], lockstep_rule=True),
+            scheduling.request('smc_controller', [*ros_args, *per_node['controller']])))
+    except ValueError as exc:
+        return startup_failure(None, 'compose', exc)
     dds_line = load_profile('compose')
     rclpy.init(args=['compose', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     stop = ShutdownSignals()
@@ -157,6 +164,7 @@ def run(argv=None) -> int:
             return startup_failure(None, NAMES[role], exc)
         sim, rec = nodes['sim'], nodes.get('recorder')
         sim.get_logger().info(dds_line + f'; composed: {len(nodes)} nodes, one process')
+        sched.log(sim.get_logger())
         # one loop over the three, in this order: a state published by arm_sim is taken by
         # the recorder and the controller, whose command arm_sim takes in the same pass
         executor.add_node(sim)

@@ -47,6 +47,7 @@ ROS_TYPE = {
     'string[]': Type.STRING_ARRAY,
     'bool': Type.BOOL,
     'int': Type.INTEGER,
+    'int[]': Type.INTEGER_ARRAY,
 }
 
 #: [s] the longest a node's DDS teardown (destroy_node, rclpy.shutdown) may take once its work
@@ -133,6 +134,13 @@ def coerce(p: Param, param: Parameter):
             out = int(v)
         elif t == Type.DOUBLE and math.isfinite(v) and float(v).is_integer():
             out = int(v)
+    elif kind == 'int[]':
+        if t == Type.INTEGER_ARRAY:
+            out = [int(x) for x in v]
+        elif t == Type.INTEGER:
+            out = [int(v)]
+        elif t in _ARRAYS and len(v) == 0:
+            out = []
     elif kind == 'string':
         if t == Type.STRING:
             out = str(v)
@@ -144,7 +152,7 @@ def coerce(p: Param, param: Parameter):
     elif kind == 'bool':
         if t == Type.BOOL:
             out = bool(v)
-    if out is None and t == Type.NOT_SET and kind in ('double[]', 'string[]'):
+    if out is None and t == Type.NOT_SET and kind in ('double[]', 'string[]', 'int[]'):
         out = []  # `[]` in a params file or `-p name:=[]`: rcl gives it no type
     if out is None:
         shown = list(v) if isinstance(v, (list, tuple, array.array)) else v
@@ -361,6 +369,30 @@ def teardown_deadline():
         faulthandler.cancel_dump_traceback_later()
 
 
+def _scheduling(name: str, argv):
+    """thread_priority, lock_memory, cpu_affinity applied (nodes/scheduling.py) for a node
+    whose table has them; None for the others."""
+    from ..core.params import CONTROLLER_PARAMS, PLANT_PARAMS
+    from . import scheduling
+    table = {'arm_sim': PLANT_PARAMS, 'smc_controller': CONTROLLER_PARAMS}.get(name, ())
+    names = {p.name for p in table}
+    if 'thread_priority' not in names:
+        return None
+    return scheduling.apply(scheduling.request(name, argv, lockstep_rule='lockstep' in names))
+
+
+def _check_declared(node, req) -> None:
+    """Warn if the declared scheduling parameters differ from what was read before rclpy.init
+    (a way of passing them that the early reader does not know)."""
+    values = node.params.values
+    asked = {'thread_priority': req.thread_priority, 'lock_memory': req.lock_memory,
+             'cpu_affinity': list(req.cpu_affinity)}
+    differ = {k: values[k] for k in asked if k in values and values[k] != asked[k]}
+    if differ:
+        node.get_logger().warn(f'scheduling parameters {differ} were not seen before rclpy.init '
+                               f'(applied: {asked}); pass them with -p or --params-file')
+
+
 def run_node(name: str, factory, args=None) -> int:
     """The main() of a node: ``--help`` (exit 0), the DDS profile TVSL_DDS_PROFILE chooses
     (nodes/dds.py), rclpy.init, the node (a bad start-up is
@@ -374,6 +406,10 @@ def run_node(name: str, factory, args=None) -> int:
     from .executor import make_executor
 
     _help(name, factory, args)  # --help: before rclpy and DDS, exit 0
+    try:  # before rclpy.init: the DDS threads inherit the policy (nodes/scheduling.py)
+        sched = _scheduling(name, sys.argv if args is None else args)
+    except ValueError as exc:
+        return startup_failure(None, name, exc)
     dds_line = load_profile(name)  # TVSL_DDS_PROFILE (nodes/dds.py)
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -387,6 +423,9 @@ def run_node(name: str, factory, args=None) -> int:
         except ValueError as exc:  # ParameterError, DesignError, ModelError, ...
             return startup_failure(rclpy.logging.get_logger(name), name, exc)
         node.get_logger().info(dds_line)
+        if sched is not None:
+            sched.log(node.get_logger())
+            _check_declared(node, sched.request)
         executor = make_executor(node)  # TVSL_EXECUTOR=default: rclpy's own
         try:
             node.begin()

@@ -1,0 +1,143 @@
+"""thread_priority, lock_memory, cpu_affinity (nodes/scheduling.py): applied where permitted,
+one warning where not, refused with lockstep, read-only through the parameter service.
+
+Real-time priority only for loops that sleep and bounded in time: the nodes here run in real
+time (arm_sim's stepping thread sleeps to its deadlines, the controller waits for states), at
+priority 10, for a few seconds; the lockstep case is refused before anything is applied (and
+with no controller a lockstep arm_sim would only wait).
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import yaml
+from sensor_msgs.msg import JointState
+
+from test_nodes import CTL, PAPER000, SIM, Params, Probe, finish, summary_numbers, wait_until
+
+import pytest
+
+PRIO = 10
+CPU = (os.cpu_count() or 1) - 1  # the last CPU: a mask that differs from the default one
+DENY = ['prlimit', '--rtprio=0:0', '--memlock=65536:65536', 'setpriv',
+        '--inh-caps=-sys_nice,-ipc_lock', '--bounding-set=-sys_nice,-ipc_lock']
+
+
+@pytest.fixture
+def probe(ros):
+    p = Probe()
+    yield p
+    p.close()
+
+
+def policies(pid: int) -> dict:
+    """{tid: (thread name, policy, priority, cpus)} of every thread of `pid`."""
+    out = {}
+    for t in os.listdir(f'/proc/{pid}/task'):
+        tid = int(t)
+        try:
+            with open(f'/proc/{pid}/task/{t}/comm') as f:
+                name = f.read().strip()
+            out[tid] = (name, os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority,
+                        os.sched_getaffinity(tid))
+        except (ProcessLookupError, FileNotFoundError):
+            pass
+    return out
+
+
+def vm_locked_kb(pid: int) -> int:
+    with open(f'/proc/{pid}/status') as f:
+        line = next(ln for ln in f if ln.startswith('VmLck:'))
+    return int(line.split()[1])
+
+
+def test_priority_memory_lock_and_affinity_reach_every_thread(ros, probe, tmp_path):
+    """arm_sim (real time) from a params file, smc_controller from -p: every thread of each --
+    Fast DDS's included, created after the call -- is SCHED_FIFO 10 on the one CPU, the memory
+    is locked; `ros2 param get` shows the values and a `set` is refused as read-only."""
+    states = probe.collect(JointState, 'joint_states')
+    probe.start()
+    doc = yaml.safe_load(open(PAPER000))
+    doc['arm_sim']['ros__parameters'].update(
+        lockstep=False, duration=0.0, publish_clock=False, thread_priority=PRIO,
+        lock_memory=True, cpu_affinity=[CPU])
+    path = tmp_path / 'rt.yaml'
+    path.write_text(yaml.safe_dump(doc))
+    sim = ros.start(SIM, '--ros-args', '--params-file', str(path))
+    ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-p', 'use_sim_time:=false',
+                    '-p', f'thread_priority:={PRIO}', '-p', 'lock_memory:=true',
+                    '-p', f'cpu_affinity:=[{CPU}]')
+    try:
+        wait_until(lambda: len(states) > 200, 60.0, 'arm_sim and the controller in real time')
+        for proc in (sim, ctl):
+            threads = policies(proc.pid)
+            print(proc.args[2], sorted(threads.values()))
+            # the Python main thread, Fast DDS's receive/event/flow threads, the executor's
+            assert len(threads) >= 5, threads
+            assert sum(name.startswith('dds.') for name, *_ in threads.values()) >= 3
+            assert all(pol == os.SCHED_FIFO and prio == PRIO for _, pol, prio, _ in
+                       threads.values()), threads
+            assert all(cpus == {CPU} for *_, cpus in threads.values()), threads
+            assert vm_locked_kb(proc.pid) > 50_000  # the interpreter, numpy, Pinocchio, DDS
+        for node in ('arm_sim', 'smc_controller'):
+            params = Params(probe, node)
+            assert params.value('thread_priority') == PRIO
+            assert params.value('lock_memory') is True
+            assert params.value('cpu_affinity') == [CPU]
+            res = params.set('thread_priority', 0)
+            assert not res.successful and 'read-only' in res.reason, res
+            assert params.value('thread_priority') == PRIO
+    finally:
+        outs = [ros.stop(p) for p in (ctl, sim)]
+    for out in outs:
+        print(out)
+        assert f'scheduling: SCHED_FIFO {PRIO} on' in out and 'memory locked' in out, out
+        assert f'CPUs [{CPU}]' in out
+        assert 'not granted' not in out
+
+
+def test_without_the_permission_one_warning_and_the_node_runs_on(ros):
+    """Under prlimit --rtprio=0:0 --memlock=64k and without CAP_SYS_NICE / CAP_IPC_LOCK: one
+    warning naming what to configure; the real-time run finishes as without the request."""
+    proc = subprocess.Popen(
+        [*DENY, sys.executable, '-m', SIM, '--ros-args', '-p', 'lockstep:=false',
+         '-p', 'duration:=1.0', '-p', f'thread_priority:={PRIO}', '-p', 'lock_memory:=true'],
+        env=ros.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        start_new_session=True)
+    ros.procs.append(proc)
+    rc, out = finish(ros, proc, timeout=60.0)
+    print(out)
+    assert rc == 0, out
+    warnings = [ln for ln in out.splitlines() if 'real-time scheduling not granted' in ln]
+    assert len(warnings) == 1, out
+    (w,) = warnings
+    assert '[WARN]' in w
+    for what in ('SCHED_FIFO not permitted (rtprio limit 0', 'memlock limit is 65536 bytes',
+                 'limits.conf', 'rtprio 99', 'memlock unlimited', 'CAP_SYS_NICE',
+                 '--cap-add=sys_nice', '--ulimit rtprio=99', 'The node runs on'):
+        assert what in w, what
+    assert 'scheduling: the ordinary scheduler, memory not locked' in out
+    assert summary_numbers(out)['steps'] == 500  # 1 s at 500 Hz: it ran on
+
+
+@pytest.mark.parametrize('how', ['-p', 'params-file'])
+def test_priority_with_lockstep_is_refused_naming_the_rule(ros, tmp_path, how):
+    """thread_priority > 0 with lockstep: true exits 2 before anything is applied (a lockstep
+    loop never sleeps: at SCHED_FIFO with no RT throttling it would keep its CPU)."""
+    if how == '-p':
+        args = ['-p', 'lockstep:=true', '-p', f'thread_priority:={PRIO}']
+    else:
+        path = tmp_path / 'lockstep.yaml'
+        path.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'thread_priority': PRIO}},
+                                        'arm_sim': {'ros__parameters': {'lockstep': True}}}))
+        args = ['--params-file', str(path)]
+    proc = ros.start(SIM, '--ros-args', *args)
+    rc, out = finish(ros, proc, timeout=30.0)
+    print(out)
+    assert rc == 2, out
+    lines = [ln for ln in out.splitlines()
+             if f'thread_priority = {PRIO} with lockstep: true is refused' in ln]
+    assert len(lines) == 1 and 'never sleeps' in lines[0], out
+    assert 'Traceback' not in out and 'scheduling:' not in out
