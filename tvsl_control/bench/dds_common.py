@@ -50,11 +50,14 @@ def node_env(domain: int, lean: bool = True, **extra) -> dict:
 class Proc:
     """A child process with its output in a file; `wait` returns rusage CPU seconds too."""
 
-    def __init__(self, args: list, env: dict, log: Path, cpus=None):
+    def __init__(self, args: list, env: dict, log: Path, cpus=None, limit: float | None = None):
+        """`limit` [s]: the child runs under ``timeout`` (SIGINT at `limit`, SIGKILL 10 s
+        later), so that a real-time child ends even if this process dies."""
         self.log = log
         self._fh = open(log, 'w')
         pre = None if cpus is None else (lambda: os.sched_setaffinity(0, cpus))
-        self.p = subprocess.Popen([sys.executable, *args], env=env, stdout=self._fh,
+        prefix = [] if limit is None else ['timeout', '-s', 'INT', '-k', '10', f'{limit:.0f}']
+        self.p = subprocess.Popen([*prefix, sys.executable, *args], env=env, stdout=self._fh,
                                   stderr=subprocess.STDOUT, cwd=REPO, preexec_fn=pre)
         self.cpu = None
         self.rc = None
@@ -99,8 +102,10 @@ class Proc:
         return self.rc
 
 
-def _node(name: str, *ros_args: str, env: dict, log: Path, cpus=None) -> Proc:
-    return Proc(['-m', f'tvsl_control.nodes.{name}', '--ros-args', *ros_args], env, log, cpus)
+def _node(name: str, *ros_args: str, env: dict, log: Path, cpus=None,
+          limit: float | None = None) -> Proc:
+    return Proc(['-m', f'tvsl_control.nodes.{name}', '--ros-args', *ros_args], env, log, cpus,
+                limit)
 
 
 def _wait_for_text(proc: Proc, patterns, timeout: float, what: str) -> None:
