@@ -431,11 +431,11 @@ no late command is the nodes computing for too long. They come in short runs (22
 thread waking late (the state was published late and the next one on time), the rest answers
 that took more than a period through the five wake-ups of the round trip (arm_sim's real-time
 thread, the controller's DDS listener and spin loop, arm_sim's listener and spin loop). The
-busy loops cannot delay a FIFO thread (the bare FIFO sleep loop beside them: max 128 us); what
+busy loops cannot delay a FIFO thread (the bare FIFO sleep loop beside them, above); what
 does is the five FIFO threads of one priority queueing for two vCPUs (FIFO threads of equal
-priority do not preempt each other), the kernel's own work on them, and stalls of a few to
-~30 ms that hit every thread of the host at once (arm_sim's worst lateness in such runs,
-6-29 ms, with the sleep loop quiet minutes apart). The composed layout, one process and one
-wake-up per period, has fewer of them. The issue's target, at most 0.5 % late commands in 2
+priority do not preempt each other), the kernel's own work on their CPUs, and stalls of
+several milliseconds (arm_sim's worst lateness in the two profiled runs: 15 and 29 ms; the
+bare FIFO sleep loop, no ROS, saw up to ~2 ms in these runs). The composed layout, one
+process and one wake-up per period, has fewer of them. The issue's target, at most 0.5 % late commands in 2
 processes with the busy loops and p99 < 0.5 ms: {verdict}
 """
