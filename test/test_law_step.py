@@ -115,17 +115,22 @@ def test_observer_block_equals_the_line_through_the_last_samples():
 
 
 def _discrete_expected(law, t, q, dq, w):
-    """The discrete TVSL's s and u as the module docstring writes them, on arrays."""
+    """The discrete TVSL's s and u as the module docstring writes them, on arrays, over the
+    hold the law measured at this step."""
     D, n_hat = law._dynamics(q, dq)
     if law.inertia is not None:  # the estimate's g D^ (g after the step's own update)
         D = D * law.inertia.g
     tau = t - law.t0
     q_d, dq_d, _ = law.reference(tau)
     c, _ = law.slope(tau)
-    c1, _ = law.slope(tau + law.T)
+    # a command held L periods (the law's measured hold, core/delay.py HoldLength): steered
+    # onto the line over those L periods, s(k+L) = rho^L s(k)
+    L = law.hold.value
+    T_ = L * law.T
+    rho = law._rho ** L if L != 1.0 else law._rho
+    c1, _ = law.slope(tau + T_)
     s = (dq - dq_d) + c * (q - q_d)
-    T_ = law.T
-    a = -(dq - dq_d + c1 * (q + T_ * dq - q_d) - law._rho * s) / (T_ + 0.5 * c1 * T_ * T_)
+    a = -(dq - dq_d + c1 * (q + T_ * dq - q_d) - rho * s) / (T_ + 0.5 * c1 * T_ * T_)
     u = D.dot(a) + n_hat
     if w is not None:
         u = u + w
