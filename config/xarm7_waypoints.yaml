@@ -5,7 +5,7 @@
 # where the segment towards it starts (0, 1.5 and 3 s), through the moving state when the
 # previous one has not converged (README, "Trajectories"); itae_report reports each motion.
 # The waypoints go on in one direction per joint: a start while still moving towards the last
-# waypoint then has a section-3 motion through it (core/moving_start.py); one moving away from
+# waypoint then has a section-3 motion through it (core/design/moving_start.py); one moving away from
 # the new waypoint has none and starts from the design at rest, reversing the arm faster than
 # a_max (measured with a waypoint back: up to 3.8 rad/s^2 against 1.5).
 arm_sim:

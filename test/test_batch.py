@@ -1,4 +1,4 @@
-"""The vectorised batch simulator against the single-run loop it batches (core/sim.py).
+"""The vectorised batch simulator against the single-run loop it batches (core/sim/loop.py).
 
 Tolerances. The batch integrates the same equations in the same order (DSMC law as DsmcLaw
 writes it, u held over T, classical RK4 on the same sub-steps, the same hybrid stick/slip
@@ -16,10 +16,10 @@ events, so the comparison covers stick/slip.
 import numpy as np
 import pytest
 
-from tvsl_control.core.batch import (BatchResult, batch_from_scenario, monte_carlo_inputs,
+from tvsl_control.core.sim.batch import (BatchResult, batch_from_scenario, monte_carlo_inputs,
                                      simulate_batch)
-from tvsl_control.core.params import build_law
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.params.tables import build_law
+from tvsl_control.core.sim.scenario import load_scenario
 
 DURATION = 1.0
 STICK_DURATION = 2.0  # joint 3 of the sticking case slides until it sticks at 1.38 s
@@ -140,7 +140,7 @@ DELAYED_DURATION = {'paper001_dlsmc': DURATION, 'paper001_dtsmc': 0.5}
 @pytest.mark.parametrize('delay', [1, 2])
 def test_command_delay_matches_the_single_run(name, delay):
     """Answer k held over [t_{k+d}, t_{k+d+1}], brakes before: sim.simulate's schedule
-    (core/command_timing.py), so the first d steps hold the state and record u = 0."""
+    (core/sim/command_timing.py), so the first d steps hold the state and record u = 0."""
     sc = load_scenario(name).with_overrides(plant={'command_delay': delay})
     dur = DELAYED_DURATION[name]
     r = _single(sc, duration=dur)

@@ -9,7 +9,7 @@ import subprocess
 import sys
 
 from tvsl_control.bag.from_run import write_run_bag
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.sim.scenario import load_scenario
 
 from conftest import REPO
 

@@ -10,8 +10,8 @@ import yaml
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from tvsl_control.core.params import build_law
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.params.tables import build_law
+from tvsl_control.core.sim.scenario import load_scenario
 
 from test_lifecycle import MS, Plant
 from test_nodes import PAPER000, Params, Probe, joint_state, wait_until

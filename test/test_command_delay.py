@@ -4,7 +4,7 @@ arm_sim runs as a separate process over DDS (the `ros` fixture: loopback, a doma
 The test process plays the controller (`FakeController`): it answers each joint_states stamp
 once with a torque that is a function of the stamp alone (`answer`), so an applied torque says
 which state it answered. Lockstep runs are held to a reference integrated here with the plant
-step of tvsl_control.core.integrate and the commands shifted by d; real-time runs to what
+step of tvsl_control.core.sim.integrate and the commands shifted by d; real-time runs to what
 arm_sim reports in its timing file (TVSL_TIMING_FILE: when each command arrived and where it
 took effect) and to the published states and efforts.
 """
@@ -23,10 +23,10 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from tvsl_control.core import integrate
-from tvsl_control.core.command_timing import (CommandSchedule, DelayStats, Piece,
+from tvsl_control.core.sim import integrate
+from tvsl_control.core.sim.command_timing import (CommandSchedule, DelayStats, Piece,
                                               effect_instant)
-from tvsl_control.core.params import PLANT_PARAMS, build_plant, defaults
+from tvsl_control.core.params.tables import PLANT_PARAMS, build_plant, defaults
 from tvsl_control.nodes import executor
 
 from test_nodes import Params, Probe, by_stamp, finish, stamp_ns, wait_until

@@ -9,18 +9,18 @@ import math
 import numpy as np
 import pytest
 
-from tvsl_control.core import integrate
-from tvsl_control.core import design as dz
-from tvsl_control.core.delay import DelayCompensated, InFlight, Predictor
-from tvsl_control.core.law import control_output
-from tvsl_control.core.model import ModelScale, load_model
-from tvsl_control.core.params import ParameterError, build_law, build_plant
-from tvsl_control.core.scenario import load_scenario
-from tvsl_control.core.metrics import ACCELERATION_WINDOW, windowed_acceleration
-from tvsl_control.core.sim import simulate
-from tvsl_control.core.stability import spectral_radius, stable_range
+from tvsl_control.core.sim import integrate
+from tvsl_control.core.design import lines as dz
+from tvsl_control.core.control.delay import DelayCompensated, InFlight, Predictor
+from tvsl_control.core.control.law import control_output
+from tvsl_control.core.dynamics.model import ModelScale, load_model
+from tvsl_control.core.params.tables import ParameterError, build_law, build_plant
+from tvsl_control.core.sim.scenario import load_scenario
+from tvsl_control.core.sim.metrics import ACCELERATION_WINDOW, windowed_acceleration
+from tvsl_control.core.sim.loop import simulate
+from tvsl_control.core.design.stability import spectral_radius, stable_range
 from tvsl_control.cli import readme_tables
-from tvsl_control.core.tvsl import AUTO_GAINS_ESTIMATE, TvslLaw
+from tvsl_control.core.control.tvsl import AUTO_GAINS_ESTIMATE, TvslLaw
 from tvsl_control.studies import delay as study
 from tvsl_control.studies.runner import run_many
 
@@ -249,7 +249,7 @@ def test_derived_region_predicts_the_closed_loop_fixed_gains(d, kappa, stable):
     law = TvslLaw(load_model('planar_2dof'), [0, 0], v_max=2, a_max=4, c_f=1, discrete=True,
                   sample_time=T, command_delay=d)
     assert law.inertia is None
-    from tvsl_control.core.stability import law_gains
+    from tvsl_control.core.design.stability import law_gains
     rho, beta, m, H = law_gains(law)
     assert (spectral_radius(d, kappa, rho, beta, m, H) < 1.0) == stable
     tail = _paper000_run(d, kappa, duration=3.0)

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
 
-from tvsl_control.core import design, metrics
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.design import lines as design
+from tvsl_control.core.sim import metrics
+from tvsl_control.core.sim.scenario import load_scenario
 
 from test_nodes import (CTL, PAPER000, SIM, by_stamp, finish, probe, stamp_ns,  # noqa: F401
                         start_lockstep_pair,
@@ -27,7 +28,7 @@ def _eq12(q0, sc, horizon):
 def test_lockstep_one_period_late_equals_the_in_process_delayed_loop(ros, probe, settings):
     """arm_sim command_delay 1 (the answer to state k held over [t_k+1, t_k+2]) and the
     controller's command_delay 1: the recorded states are the in-process loop of the same
-    scenario (core/sim.py with command_delay 1) to 1e-9 rad, and its ITAE is eq. (12)'s within
+    scenario (core/sim/loop.py with command_delay 1) to 1e-9 rad, and its ITAE is eq. (12)'s within
     2 % (the lines start where the first command takes effect, one period after the first state).
     Also on a controller whose inertia is twice the arm's (the online inertia estimate, the
     default, at work), and the same without it (set through --ros-args as a user would)."""
@@ -139,7 +140,7 @@ def test_real_time_next_period_with_declared_delay_keeps_eq12(ros, probe):
     """Real time, command_timing next_period (ros2_control's read -> update -> write: the answer
     to state k held from the next period boundary, one period late at best) and the controller
     declaring command_delay 1: ITAE near eq. (12) (see the bound below). T = 2 ms, paper 000's: the delayed
-    law's gains are per step (the stability region, core/stability.py, is in steps), so its
+    law's gains are per step (the stability region, core/design/stability.py, is in steps), so its
     rejection of d(t) slows with T -- in-process at d = 1 joint 2's ITAE is +0.3 % at 2 ms,
     +2.3 % at 4 ms, +30 % at 10 ms. An answer a loaded machine makes one period later still is
     a delay of 2 on that step, which the law survives (test_delay's jitter test)."""

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from tvsl_control.core import design as dz
-from tvsl_control.core.design import DesignError
+from tvsl_control.core.design import lines as dz
+from tvsl_control.core.design.lines import DesignError
 
 
 def test_paper000_example_values():

@@ -100,9 +100,9 @@ def test_torque_design_with_joints_in_another_order_than_the_models():
     Now the design is the model-order one, permuted: the same scale and peaks to the bit."""
     import numpy as np
 
-    from tvsl_control.core.model import load_model
-    from tvsl_control.core.reduced import JointView
-    from tvsl_control.core.torque_design import design_motion
+    from tvsl_control.core.dynamics.model import load_model
+    from tvsl_control.core.dynamics.reduced import JointView
+    from tvsl_control.core.design.torque import design_motion
 
     arm = load_model('scara_3dof')  # with friction (eq. 49)
     o = [2, 0, 1]

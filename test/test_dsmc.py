@@ -3,11 +3,11 @@ import numpy as np
 import pytest
 
 from tvsl_control.cli import readme_tables
-from tvsl_control.core.design import DesignError
-from tvsl_control.core.dsmc import DsmcLaw, signed_power
-from tvsl_control.core.model import load_model
-from tvsl_control.core.params import ParameterError, build_law
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.design.lines import DesignError
+from tvsl_control.core.control.dsmc import DsmcLaw, signed_power
+from tvsl_control.core.dynamics.model import load_model
+from tvsl_control.core.params.tables import ParameterError, build_law
+from tvsl_control.core.sim.scenario import load_scenario
 
 T = 0.002
 DELTA_D = np.array([[1, 0.1, 0], [0.1, 1, 0], [0, 0, 1.0]])

@@ -1,7 +1,7 @@
 """Position limits as inelastic end stops, divergence and messages that name the joint (issue 25).
 
-In-process: :class:`~tvsl_control.core.end_stop.EndStops` puts a joint past a limit back on it
-and zeroes only its velocity into the limit; :func:`~tvsl_control.core.end_stop.divergence`
+In-process: :class:`~tvsl_control.core.sim.end_stop.EndStops` puts a joint past a limit back on it
+and zeroes only its velocity into the limit; :func:`~tvsl_control.core.sim.end_stop.divergence`
 names the joints of a non-finite or absurd state. Through the node: a prismatic finger made in
 the test, starting at its lower limit under gravity with no command on it, rests on its stop
 (arm_sim ran on and exited 0, where it stopped with "position outside the limits" before);
@@ -18,8 +18,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from rclpy.qos import QoSProfile
 
-from tvsl_control.core.end_stop import ABSURD, EndStops, divergence
-from tvsl_control.core.model import ArmModel, joint_label, load_model
+from tvsl_control.core.sim.end_stop import ABSURD, EndStops, divergence
+from tvsl_control.core.dynamics.model import ArmModel, joint_label, load_model
 
 from test_nodes import SIM, by_stamp, finish, probe, wait_until  # noqa: F401 (probe: a fixture)
 

@@ -1,12 +1,12 @@
-"""The discrete TVSL's online inertia estimate (core/inertia_estimate.py): on synthetic steps
+"""The discrete TVSL's online inertia estimate (core/control/inertia_estimate.py): on synthetic steps
 whose lumped error is known, and in paper 000's closed loop one period late."""
 import numpy as np
 
-from tvsl_control.core.inertia_estimate import BOUNDS, QUIET_STEP, InertiaScale
-from tvsl_control.core.observer import LumpedObserver
-from tvsl_control.core.params import build_law, build_plant
-from tvsl_control.core.scenario import load_scenario
-from tvsl_control.core.sim import simulate
+from tvsl_control.core.control.inertia_estimate import BOUNDS, QUIET_STEP, InertiaScale
+from tvsl_control.core.control.observer import LumpedObserver
+from tvsl_control.core.params.tables import build_law, build_plant
+from tvsl_control.core.sim.scenario import load_scenario
+from tvsl_control.core.sim.loop import simulate
 
 T = 2e-3
 
@@ -165,7 +165,7 @@ def _braked_first_step(period, estimate):
     """Paper 000's example at `period` with the first answer a period late (arm_sim's brakes
     hold the arm over the first step and report effort 0): g at the end and max |s| from the
     13th step on (as test_nodes' real-time test measures it)."""
-    from tvsl_control.core import design
+    from tvsl_control.core.design import lines as design
     sc = load_scenario('paper000').with_overrides(
         plant={'sample_time': period},
         controller={'law': 'tvsl_discrete', 'sample_time': period,

@@ -92,7 +92,7 @@ def test_venv_executable_answers_help(exe, tmp_path):
     """Each console script of setup.py is in .venv/bin and answers --help (exit 0, usage) run
     from another directory; a node's help lists every parameter of its table, before any
     rclpy.init (no DDS participant is made: the help is printed and the process exits)."""
-    from tvsl_control.core.params import CONTROLLER_PARAMS, PLANT_PARAMS, RECORDER_PARAMS
+    from tvsl_control.core.params.tables import CONTROLLER_PARAMS, PLANT_PARAMS, RECORDER_PARAMS
     path = VENV_BIN / exe
     assert path.is_file() and os.access(path, os.X_OK), \
         f'{path} missing: `make venv` installs the package into the venv (pip install -e .)'

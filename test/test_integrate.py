@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from tvsl_control.core import closed_form as cf
-from tvsl_control.core.disturbance import Disturbance
-from tvsl_control.core.integrate import Integrator, SwitchEvent, step
-from tvsl_control.core.model import Friction, load_model
+from tvsl_control.core.dynamics import closed_form as cf
+from tvsl_control.core.sim.disturbance import Disturbance
+from tvsl_control.core.sim.integrate import Integrator, SwitchEvent, step
+from tvsl_control.core.dynamics.model import Friction, load_model
 
 T = 0.002
 M3, G = 0.5, 9.8          # SCARA joint 3: point mass [kg], gravity [m/s^2]
@@ -314,7 +314,7 @@ def test_the_vector_rk4_of_many_joints_gives_the_bits_of_the_per_joint_one(spec,
     """From integrate.VECTOR_FROM joints on the smooth RK4 runs in numpy, below it on Python
     floats per joint: the same operations in the same order, so the same states bit for bit,
     with viscous friction and a disturbance, or neither."""
-    from tvsl_control.core import integrate
+    from tvsl_control.core.sim import integrate
     base = load_model(spec)
     n = base.n
     rng = np.random.default_rng(25)
@@ -337,9 +337,9 @@ def test_the_vector_rk4_of_many_joints_gives_the_bits_of_the_per_joint_one(spec,
 
 
 def test_hold_torque_is_the_critically_damped_hold_on_its_rows():
-    """core.reduced.hold_torque from one RNEA: h_h - D_hh z_h on the held rows (0 elsewhere),
+    """core.dynamics.reduced.hold_torque from one RNEA: h_h - D_hh z_h on the held rows (0 elsewhere),
     and h - D z without rows, z = 2 w dq + w^2 (q - q_hold), as the formulas from NLE and CRBA."""
-    from tvsl_control.core.reduced import hold_torque
+    from tvsl_control.core.dynamics.reduced import hold_torque
     m = load_model('example-robot-data/baxter_description/urdf/baxter.urdf')
     rng = np.random.default_rng(3)
     q, dq, qh = rng.uniform(-0.5, 0.5, m.n), rng.uniform(-1, 1, m.n), rng.uniform(-0.1, 0.1, m.n)

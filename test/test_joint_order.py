@@ -8,7 +8,7 @@ run must give the trajectory of the model's own order. Before the fix (dynamics 
 `joints` were the model's order) the swapped planar arm diverged within 3 steps.
 
 The node path is the same code (smc_controller builds its law with `build_law`, whose model is
-the `JointView` of core/reduced.py); one case goes through both nodes over DDS.
+the `JointView` of core/dynamics/reduced.py); one case goes through both nodes over DDS.
 """
 from __future__ import annotations
 
@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
 
-from tvsl_control.core import integrate
-from tvsl_control.core.params import build_law, build_plant
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.sim import integrate
+from tvsl_control.core.params.tables import build_law, build_plant
+from tvsl_control.core.sim.scenario import load_scenario
 
 from conftest import REPO
 from test_nodes import Probe, by_stamp, finish, stamp_ns, start_lockstep_pair, wait_until

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from tvsl_control.bench.law_figures import LAWS, SEVEN_JOINT_ARMS, arm_case
-from tvsl_control.core.law import EffortLimit
-from tvsl_control.core.observer import LumpedObserver, line_taps
-from tvsl_control.core.params import build_law, controller_model
-from tvsl_control.core.reduced import JointView
-from tvsl_control.core.sim import simulate
+from tvsl_control.core.control.law import EffortLimit
+from tvsl_control.core.control.observer import LumpedObserver, line_taps
+from tvsl_control.core.params.tables import build_law, controller_model
+from tvsl_control.core.dynamics.reduced import JointView
+from tvsl_control.core.sim.loop import simulate
 
 T = 0.002
 
@@ -123,7 +123,7 @@ def _discrete_expected(law, t, q, dq, w):
     tau = t - law.t0
     q_d, dq_d, _ = law.reference(tau)
     c, _ = law.slope(tau)
-    # a command held L periods (the law's measured hold, core/delay.py HoldLength): steered
+    # a command held L periods (the law's measured hold, core/control/delay.py HoldLength): steered
     # onto the line over those L periods, s(k+L) = rho^L s(k)
     L = law.hold.value
     T_ = L * law.T
@@ -147,7 +147,7 @@ def test_discrete_tvsl_float_arithmetic_equals_the_array_expressions(arm):
     so that the steps compared are not NaN against NaN."""
     def new_law():
         if arm == 'paper000':
-            from tvsl_control.core.scenario import load_scenario
+            from tvsl_control.core.sim.scenario import load_scenario
             sc = load_scenario('paper000')
             return _started({**sc.controller, 'law': 'tvsl_discrete'},
                             np.array(sc.plant['initial_positions'], dtype=float))
@@ -197,7 +197,7 @@ def test_dtsmc_sliding_variable_is_eq38_on_random_states(label):
     """s(k) = e_v + lambda e_p^p of eq. (38), the odd root as `signed_power` (numpy) computes
     it, against DTSMC's per-joint float step: exactly where finite (signed zeros included),
     NaN where numpy gives NaN (a NaN's sign bit is not a number of the law)."""
-    from tvsl_control.core.dsmc import signed_power
+    from tvsl_control.core.control.dsmc import signed_power
     law, q0, n = _arm_law(label, 'dtsmc')
     rng = np.random.default_rng(4)
     for k, (q, dq) in enumerate(_states(rng, n, 300)):

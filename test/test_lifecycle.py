@@ -22,8 +22,8 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from tvsl_control.core.params import build_law
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.params.tables import build_law
+from tvsl_control.core.sim.scenario import load_scenario
 
 from test_nodes import PAPER000, Params, Probe, joint_state, wait_until
 

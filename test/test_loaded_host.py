@@ -14,7 +14,7 @@ import sys
 import numpy as np
 from sensor_msgs.msg import JointState
 
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.sim.scenario import load_scenario
 
 from test_nodes import CTL, PAPER000, SIM, finish, probe, stamp_ns, wait_until  # noqa: F401
 

@@ -1,4 +1,4 @@
-"""core.metrics against independent references: signals whose ITAE (eq. 11, as the module
+"""core.sim.metrics against independent references: signals whose ITAE (eq. 11, as the module
 discretises it), peak windowed acceleration and largest rise of |e| are known in closed form.
 
 Every check is to 1e-9 (relative, or absolute on O(1) figures): the closed forms below are exact
@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from tvsl_control.core import metrics as mx
+from tvsl_control.core.sim import metrics as mx
 
 
 def _exp_signal(e0=(math.pi, -math.pi / 3), a=(1.3, 4.0), h=0.002, n=3001):

@@ -9,8 +9,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from tvsl_control.core import closed_form as cf
-from tvsl_control.core.model import (BUILTIN_MODELS, ArmModel, Friction, ModelError, ModelScale,
+from tvsl_control.core.dynamics import closed_form as cf
+from tvsl_control.core.dynamics.model import (BUILTIN_MODELS, ArmModel, Friction, ModelError, ModelScale,
                                      NominalModel, builtin_urdf_path, load_model)
 
 N_STATES = 250

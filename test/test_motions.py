@@ -79,7 +79,7 @@ def test_a_live_new_target_is_a_second_motion_row(ros, tmp_path):
     # the second motion is judged against its own design: e(0) from where the first one was
     assert doc['motions'][1]['joints'][0]['A'] != doc['motions'][0]['joints'][0]['A']
     # ... and it is the controller's: the rates it logged at each start (a start while moving
-    # included: core/moving_start.py), to the log's 9 digits
+    # included: core/design/moving_start.py), to the log's 9 digits
     logged = [float(x) for x in re.findall(r'design joint\d: e0 = \S+ rad, A = (\S+) 1/s\^2',
                                             ctl_out)]
     reported = [j['A'] for m in doc['motions'] for j in m['joints']]

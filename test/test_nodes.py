@@ -27,9 +27,10 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from tvsl_control.core import design, metrics
-from tvsl_control.core.params import build_law
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.design import lines as design
+from tvsl_control.core.sim import metrics
+from tvsl_control.core.params.tables import build_law
+from tvsl_control.core.sim.scenario import load_scenario
 
 from conftest import REPO
 
@@ -371,7 +372,7 @@ def test_real_time_discrete_tvsl_keeps_eq12(ros, probe):
         i = row[k]
         u[k] = law.step((k - t0_ns) * 1e-9, q[i], dq[i], effort[i]).u
     # the law's memory is its observer's window deep (6 samples at no delay, each needing the
-    # state before it: core/tvsl.py AUTO_GAINS): where the probe missed an answer (or the
+    # state before it: core/control/tvsl.py AUTO_GAINS): where the probe missed an answer (or the
     # controller a state), the recomputation is exact again 7 answers later. So an answer is
     # checked when the 7 before it were heard one period apart; a state whose newest earlier
     # answer is not checkable is skipped (counted), every other must hold a checked answer.

@@ -16,8 +16,8 @@ import math
 import pytest
 
 from tvsl_control.cli.param_reference import range_text
-from tvsl_control.core import params as P
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.params import tables as P
+from tvsl_control.core.sim.scenario import load_scenario
 from tvsl_control.nodes.parameters import descriptor
 
 S000, S001 = load_scenario('paper000'), load_scenario('paper001_dtsmc')

@@ -18,8 +18,8 @@ from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 
 from conftest import REPO
-from tvsl_control.core import design as dz
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.design import lines as dz
+from tvsl_control.core.sim.scenario import load_scenario
 from test_nodes import Probe, stamp_ns
 
 DURATION = 3.0  # simulated seconds of paper 000's example

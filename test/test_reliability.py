@@ -34,10 +34,10 @@ from std_msgs.msg import Float64MultiArray
 from tvsl_control.bag.from_run import write_run_bag
 from tvsl_control.bag.reader import read_bag
 from tvsl_control.cli.itae_report import PLOT_FILES
-from tvsl_control.core import design
-from tvsl_control.core.model import load_model
-from tvsl_control.core.params import build_law
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.design import lines as design
+from tvsl_control.core.dynamics.model import load_model
+from tvsl_control.core.params.tables import build_law
+from tvsl_control.core.sim.scenario import load_scenario
 
 from conftest import REPO, kill_while_idle
 from test_nodes import (PAPER000, PAPER001, Params, Probe, by_stamp, finish, joint_state,

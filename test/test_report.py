@@ -12,8 +12,8 @@ from std_msgs.msg import Float64MultiArray
 
 from tvsl_control.wire import float64_multi_array, joint_state
 from tvsl_control.bag.from_run import write_run_bag
-from tvsl_control.core import design as dz
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.design import lines as dz
+from tvsl_control.core.sim.scenario import load_scenario
 
 
 def test_offline_cdr_encoder_is_read_by_rclpy():
@@ -121,8 +121,8 @@ def test_report_of_a_missing_bag(tmp_path):
 
 from tvsl_control import report as rp  # noqa: E402
 from tvsl_control.bag.writer import BagWriter  # noqa: E402
-from tvsl_control.core import metrics as M  # noqa: E402
-from tvsl_control.core.metrics import MetricsAccumulator, evaluate  # noqa: E402
+from tvsl_control.core.sim import metrics as M  # noqa: E402
+from tvsl_control.core.sim.metrics import MetricsAccumulator, evaluate  # noqa: E402
 
 
 def _same_doc(a, b, rel=1e-12):

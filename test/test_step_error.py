@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from tvsl_control.bench.step_error import step_error_study
-from tvsl_control.core.scenario import load_scenario
+from tvsl_control.core.sim.scenario import load_scenario
 
 
 @pytest.mark.parametrize('name', ['paper001_dlsmc', 'paper001_dtsmc'])

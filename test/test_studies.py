@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from tvsl_control.cli import readme_tables
-from tvsl_control.core import design as dz
-from tvsl_control.core import fixed_line as fl
-from tvsl_control.core.design import DesignError
+from tvsl_control.core.design import lines as dz
+from tvsl_control.core.control import fixed_line as fl
+from tvsl_control.core.design.lines import DesignError
 from tvsl_control.studies import (chattering, fixed_line, landscape, robustness, runner,
                                   sampling, study_module)
 from tvsl_control.studies.common import StudyError, output_paths, write_outputs
@@ -220,7 +220,7 @@ def test_robustness_common_draws_and_physical_expectations(tmp_path):
 
 def test_discrete_tvsl_survives_an_inertia_overestimated_by_20_percent():
     """The deadbeat law of before diverged at D^ = 1.2 D (its region ended at 1.143:
-    core/stability.py; the fixed-gain loop's at no delay ends at 2.06); the defaults (the
+    core/design/stability.py; the fixed-gain loop's at no delay ends at 2.06); the defaults (the
     inertia estimate on) at the robustness study's worst corner (D^ = 1.2 D with its other
     errors) stay on eq. (12)."""
     u = [0.5, 0.25, 0.25, 0.375, 1 / 3, 0.0, 0.0]  # D^ 1.0 (u0 = 0.5), paper-like others

@@ -1,6 +1,6 @@
 """Timing faults of a loaded host (issue 24): the discrete TVSL degrades, never diverges.
 
-The traces (core/timing_trace.py) say per step which answer the plant holds and which states
+The traces (core/sim/timing_trace.py) say per step which answer the plant holds and which states
 the controller answers: three recorded on this machine in real time at 1 kHz beside two busy
 loops (tvsl_control/data/timing), and synthetic ones (stale runs of 5-50 steps, a delay jumping
 among 1-4 periods, bursts, a 50 ms controller stall, dropped answers). Paper 000's example with
@@ -16,9 +16,9 @@ import pytest
 from tvsl_control.bag.timing_trace import trace_from_bag
 from tvsl_control.bag.writer import BagWriter
 from tvsl_control.cli import readme_tables
-from tvsl_control.core import timing_trace as tt
-from tvsl_control.core.delay import HoldLength
-from tvsl_control.core.sim import simulate
+from tvsl_control.core.sim import timing_trace as tt
+from tvsl_control.core.control.delay import HoldLength
+from tvsl_control.core.sim.loop import simulate
 from tvsl_control.studies import delay as study
 from tvsl_control.wire import float64_multi_array, joint_state
 
@@ -64,7 +64,7 @@ def test_timing_fault_rows(task):
 def test_trace_of_per_answer_delays_is_command_delay_bit_for_bit():
     """simulate(command_timing=from_delays(d)) is simulate(command_delay=d): the trace replays
     arm_sim's schedule (late answers merged, the newest wins), not an approximation of it."""
-    from tvsl_control.core.params import build_law, build_plant
+    from tvsl_control.core.params.tables import build_law, build_plant
     from tvsl_control.studies.common import scenario
     sc = scenario('paper000', controller={'law': 'tvsl_discrete', 'command_delay': 1})
     setup = build_plant(sc.plant)

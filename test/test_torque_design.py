@@ -1,9 +1,9 @@
-"""Torque-feasible TVSL design (core/torque_design.py) on a real arm's URDF (UR5 of
+"""Torque-feasible TVSL design (core/design/torque.py) on a real arm's URDF (UR5 of
 example-robot-data 6.0.0: six revolute joints, URDF effort limits 150, 150, 150, 28, 28, 28 N m).
 
 Closed forms: the designed torque is pin.rnea on the trajectory of eqs. (7)-(10) written out
 here; the feasible rate is the largest (a slightly larger one breaks the limit); a loose limit
-gives paper 000's design. Closed loop: the discrete TVSL in process (core.sim.simulate, effort
+gives paper 000's design. Closed loop: the discrete TVSL in process (core.sim.loop.simulate, effort
 limits on the plant) with and without the torque constraint, and once through DDS.
 """
 from __future__ import annotations
@@ -20,11 +20,11 @@ import pinocchio as pin
 import pytest
 import yaml
 
-from tvsl_control.core import design as dz
-from tvsl_control.core import torque_design as td
-from tvsl_control.core.model import ModelScale, load_model
-from tvsl_control.core.sim import simulate
-from tvsl_control.core.tvsl import TvslLaw
+from tvsl_control.core.design import lines as dz
+from tvsl_control.core.design import torque as td
+from tvsl_control.core.dynamics.model import ModelScale, load_model
+from tvsl_control.core.sim.loop import simulate
+from tvsl_control.core.control.tvsl import TvslLaw
 
 from conftest import REPO
 from test_nodes import by_stamp, finish, probe, start_lockstep_pair  # noqa: F401 (fixture)

@@ -1,11 +1,11 @@
-"""core/trajectory.py: JTC's rules and splines, held to this file's own evaluation."""
+"""core/control/trajectory.py: JTC's rules and splines, held to this file's own evaluation."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from tvsl_control.core.params import ParameterError, build_law
-from tvsl_control.core.trajectory import (Spline, TrajectoryError, set_points, waypoints)
+from tvsl_control.core.params.tables import ParameterError, build_law
+from tvsl_control.core.control.trajectory import (Spline, TrajectoryError, set_points, waypoints)
 
 from test_trajectory_nodes import expected
 
@@ -129,7 +129,7 @@ def test_a_law_refuses_a_spline_it_cannot_take():
 def test_tracking_error_of_a_motion_read_in_pieces():
     """metrics: rms and peak |e| per joint (itae_report's rms_error, max_abs_error) are those
     of the whole motion when it arrives in pieces, as a bag is read."""
-    from tvsl_control.core.metrics import MetricsAccumulator, evaluate
+    from tvsl_control.core.sim.metrics import MetricsAccumulator, evaluate
     rng = np.random.default_rng(3)
     t = np.arange(500) * 0.002
     q, q_d = rng.normal(size=(500, 2)), rng.normal(size=(500, 2))

@@ -117,7 +117,7 @@ def test_report_gives_each_trajectory_s_tracking_error_per_joint(demo):
 def test_a_trajectory_section_of_the_wrong_shape_is_refused_naming_it(tmp_path, capsys):
     from tvsl_control.cli.demo_planner import load_trajectories
     from tvsl_control.cli.tvsl_demo import main
-    from tvsl_control.core.scenario import ScenarioError
+    from tvsl_control.core.sim.scenario import ScenarioError
     doc = yaml.safe_load(CONFIG.read_text())
     doc['tvsl_demo']['ros__parameters']['sweep']['positions'].pop()
     bad = tmp_path / 'bad.yaml'

@@ -19,8 +19,8 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from tvsl_control.core.scenario import load_scenario
-from tvsl_control.core.trajectory import Spline, waypoints
+from tvsl_control.core.sim.scenario import load_scenario
+from tvsl_control.core.control.trajectory import Spline, waypoints
 
 from conftest import REPO
 from test_nodes import by_stamp, finish, probe, start_lockstep_pair, stamp_ns, wait_until  # noqa: F401

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from tvsl_control.cli import readme_tables, reproduce
-from tvsl_control.core import design as dz
-from tvsl_control.core.disturbance import Disturbance
-from tvsl_control.core.model import ModelScale, load_model
-from tvsl_control.core.scenario import load_scenario
-from tvsl_control.core.tvsl import TvslLaw, auto_gains
+from tvsl_control.core.design import lines as dz
+from tvsl_control.core.sim.disturbance import Disturbance
+from tvsl_control.core.dynamics.model import ModelScale, load_model
+from tvsl_control.core.sim.scenario import load_scenario
+from tvsl_control.core.control.tvsl import TvslLaw, auto_gains
 
 E0 = np.array([math.pi, math.pi / 3])
 CF = np.array([1.0, 2.0])
@@ -170,7 +170,7 @@ def test_zero_initial_error_holds_the_joint(discrete, bound):
     the sample rate is O(T); 4.0e-6 rad for the discrete law, in its first steps, before the
     observer has learnt d(t)), and the discrete law's error then decays along that line (to
     7.5e-8 rad at 3 s; a line left at c = 0, s = de, would keep it: 3.3e-6)."""
-    from tvsl_control.core.sim import simulate
+    from tvsl_control.core.sim.loop import simulate
     arm = load_model('planar_2dof')
 
     def law():
@@ -197,7 +197,7 @@ def test_effort_limits_saturate_and_report():
 
 def test_a_retuned_law_resumes_the_same_motion():
     """A live gain change (a new law object) keeps t0, e(0) and the step memory."""
-    from tvsl_control.core.params import build_law
+    from tvsl_control.core.params.tables import build_law
     sc = load_scenario('paper000').with_overrides(controller={'law': 'tvsl_discrete'})
     q0 = np.array([3.9269908169872414, 1.4959965017094252])
     old = build_law(sc.controller, q_start=q0)
@@ -229,7 +229,7 @@ def test_a_retuned_law_resumes_the_same_motion():
 @pytest.mark.parametrize('inertia', [0.7, 1.1])
 def test_discrete_tvsl_keeps_eq12_with_the_inertia_off(inertia, estimate):
     """D^/D = 0.7 and 1.1: within 1 % of eq. (12), the fixed-gain loop (inside its region
-    [0.28, 2.06], core/stability.py) and the default with its inertia estimate alike."""
+    [0.28, 2.06], core/design/stability.py) and the default with its inertia estimate alike."""
     sc = load_scenario('paper000').with_overrides(
         controller={'law': 'tvsl_discrete', 'model_scale.inertia': inertia,
                     'tvsl.inertia_estimate': estimate})
@@ -242,8 +242,8 @@ def test_discrete_tvsl_uses_the_torque_that_was_really_applied():
     torque, the observer does not mistake it for a disturbance and the motion stays optimal.
     (Without `applied` the inertia estimate takes the late commands for an inertia error:
     g = 0.76 on this exact model; README, "Use it on your own robot".)"""
-    from tvsl_control.core import integrate
-    from tvsl_control.core.params import build_law, build_plant
+    from tvsl_control.core.sim import integrate
+    from tvsl_control.core.params.tables import build_law, build_plant
 
     sc = load_scenario('paper000').with_overrides(controller={'law': 'tvsl_discrete'})
     plant = build_plant(sc.plant)
@@ -260,7 +260,7 @@ def test_discrete_tvsl_uses_the_torque_that_was_really_applied():
         if not late[k]:  # a late command: the plant keeps holding the previous torque
             held = out.u
         q, dq = integrate.step(plant.model, data, q, dq, held, k * T, T, plant.disturbance)
-    from tvsl_control.core.metrics import itae
+    from tvsl_control.core.sim.metrics import itae
     assert np.all(np.abs(itae(np.arange(N) * T, e) / _closed_form_itae() - 1) < 0.01)
 
 
@@ -270,8 +270,8 @@ def _gap_run(reset: bool, T=1e-3, at=0.4, gap=27, timeout=25, after=10, estimate
     last command, then the zero one published at the timeout. Then the states come back and the
     motion resumes; `reset`: as smc_controller does, TvslLaw.reset_observer() first;
     `estimate`: tvsl.inertia_estimate."""
-    from tvsl_control.core import integrate
-    from tvsl_control.core.params import build_law, build_plant
+    from tvsl_control.core.sim import integrate
+    from tvsl_control.core.params.tables import build_law, build_plant
 
     sc = load_scenario('paper000').with_overrides(
         plant={'sample_time': T}, controller={'law': 'tvsl_discrete', 'sample_time': T,
@@ -325,7 +325,7 @@ def test_discrete_tvsl_resumes_cleanly_after_a_state_timeout():
 
 def test_reset_observer_restarts_the_estimate_not_the_motion():
     sc = load_scenario('paper000').with_overrides(controller={'law': 'tvsl_discrete'})
-    from tvsl_control.core.params import build_law
+    from tvsl_control.core.params.tables import build_law
     q0 = np.array([3.9269908169872414, 1.4959965017094252])
     law = build_law(sc.controller, q_start=q0)
     law.start(0.0, q0, np.zeros(2))
@@ -344,13 +344,13 @@ def test_reset_observer_restarts_the_estimate_not_the_motion():
 @pytest.mark.parametrize('dq0', [[-0.2, -0.1], [-0.5, -0.3], [-0.9, -0.9]])
 def test_new_target_while_moving_joins_the_designed_motion_through_the_state(dq0, tmp_path):
     """A motion started while the arm moves towards its target (0 < -de/e < c_f): the lines
-    are those of the section-3 motion that passes through the state (core/moving_start.py), so
+    are those of the section-3 motion that passes through the state (core/design/moving_start.py), so
     s(0) = 0 exactly, |de| <= v_max and |dde| <= a_max hold from the start, and e decays along
     that motion (eq. 7/9 of the virtual start) with no rise."""
-    from tvsl_control.core import integrate
-    from tvsl_control.core.metrics import largest_rise, windowed_acceleration
-    from tvsl_control.core.params import build_plant
-    from tvsl_control.core.sim import simulate
+    from tvsl_control.core.sim import integrate
+    from tvsl_control.core.sim.metrics import largest_rise, windowed_acceleration
+    from tvsl_control.core.params.tables import build_plant
+    from tvsl_control.core.sim.loop import simulate
     sc = load_scenario('paper000')
     setup = build_plant(sc.plant)
     q_d = np.array(sc.controller['target_positions'])
@@ -386,7 +386,7 @@ def test_new_target_while_moving_joins_the_designed_motion_through_the_state(dq0
 def test_a_state_moving_away_starts_from_rest_design_and_steers_back():
     """Moving away from the target no motion of section 3 passes through the state: the line
     starts as paper 000's at e (t_s = 0) and the discrete law steers s back at its rate."""
-    from tvsl_control.core.moving_start import design_through
+    from tvsl_control.core.design.moving_start import design_through
     d, t_s = design_through(1.0, 0.4, 2.0, 4.0, 1.0)
     assert t_s == 0.0 and d == dz.design_line(1.0, 2.0, 4.0, 1.0)
     d, t_s = design_through(1.0, -1.5, 2.0, 4.0, 1.0)  # faster than the final line c_f e
@@ -395,8 +395,8 @@ def test_a_state_moving_away_starts_from_rest_design_and_steers_back():
     # 0.4 rad/s, joint 2 towards at 1.5 rad/s, 1.5x its final line's c_f e. s(0) = de (c(0) = 0)
     # and s(k+1) = rho s(k), rho = exp(-steer_rate T) = 0.65 at the auto gains: measured
     # 0.647-0.659 over the first 5 steps (the observer's first samples), |s| < 8e-5 from 0.2 s
-    from tvsl_control.core.params import build_plant
-    from tvsl_control.core.sim import simulate
+    from tvsl_control.core.params.tables import build_plant
+    from tvsl_control.core.sim.loop import simulate
     sc = load_scenario('paper000')
     setup = build_plant(sc.plant)
     q_d = np.array(sc.controller['target_positions'])
@@ -419,8 +419,8 @@ def test_an_answer_that_overflows_once_is_not_the_laws_record(delay):
     what was held (applied_effort: commands). Recording that NaN answer as held made the
     observer's every later sample NaN, and so every later answer: 250 of 250 steps after it.
     Now only that step's answer is non-finite, and the motion goes on as without it."""
-    from tvsl_control.core import integrate
-    from tvsl_control.core.params import build_law, build_plant
+    from tvsl_control.core.sim import integrate
+    from tvsl_control.core.params.tables import build_law, build_plant
 
     sc = load_scenario('paper000').with_overrides(
         controller={'law': 'tvsl_discrete', 'command_delay': delay})

@@ -2,7 +2,7 @@
 
 * D, C, G of the package's model equal Pinocchio's own on the raw URDF at random states, with
   continuous joints compared in the tangent space (the raw model at
-  ``pin.integrate(raw, neutral, q)``, core/urdf_arm.py), and through the controller's
+  ``pin.integrate(raw, neutral, q)``, core/dynamics/urdf_arm.py), and through the controller's
   `JointView` (another order, a subset with the others locked) equal the raw model's rows.
 * URDF limits by default (effort, velocity), a target outside the position limits refused.
 * Four arms through both nodes in lockstep (UR5; Panda with its two fingers held by arm_sim and
@@ -21,11 +21,12 @@ import pytest
 import yaml
 from std_msgs.msg import Float64MultiArray
 
-from tvsl_control.core import design, metrics
-from tvsl_control.core.model import ModelScale, load_model
-from tvsl_control.core.params import ParameterError, build_law, build_plant, controller_model
-from tvsl_control.core.reduced import LOCK_TOLERANCE, JointView
-from tvsl_control.core.urdf_arm import configuration, example_robot_data_path, wrap_near
+from tvsl_control.core.design import lines as design
+from tvsl_control.core.sim import metrics
+from tvsl_control.core.dynamics.model import ModelScale, load_model
+from tvsl_control.core.params.tables import ParameterError, build_law, build_plant, controller_model
+from tvsl_control.core.dynamics.reduced import LOCK_TOLERANCE, JointView
+from tvsl_control.core.dynamics.urdf_arm import configuration, example_robot_data_path, wrap_near
 
 from test_nodes import (Params, Probe, by_stamp, designs_logged, finish, stamp_ns,
                         start_lockstep_pair, wait_until)
@@ -330,7 +331,7 @@ def test_arm_through_the_nodes_keeps_eq12_within_its_limits(ros, tmp_path, name)
 def test_panda_scenario_is_found_by_name_and_builds():
     """config/panda_tvsl.yaml (tvsl_demo panda): both sections build, the URDF limits apply,
     and every controlled joint has a designed line."""
-    from tvsl_control.core.scenario import load_scenario
+    from tvsl_control.core.sim.scenario import load_scenario
     sc = load_scenario('panda')
     plant = build_plant(sc.plant)
     assert plant.model.n == 9 and plant.commanded == tuple(range(7))
@@ -343,13 +344,13 @@ def test_panda_scenario_is_found_by_name_and_builds():
 
 def test_panda_with_its_fingers_held_in_process_equals_the_nodes_in_lockstep(ros):
     """config/panda_tvsl.yaml: arm_sim holds the two fingers (not in `joints`) and the controller
-    locks them in its reduced model where measured; the in-process loop (core/sim.py on
-    core/plant.py, the same plant object arm_sim wraps) gives every joint_states of the
+    locks them in its reduced model where measured; the in-process loop (core/sim/loop.py on
+    core/sim/plant.py, the same plant object arm_sim wraps) gives every joint_states of the
     lockstep run through DDS, fingers included, to 1e-9 rad, and the effort the arm's joints
     were held at. Mutations that fail it: the plant's gripper hold removed (the fingers fall
     under gravity in-process), the in-process lock of the fingers removed (the law's model
     keeps them at 0 m, not 0.02 m), the end stops or the effort limits left out of one side."""
-    from tvsl_control.core.scenario import load_scenario
+    from tvsl_control.core.sim.scenario import load_scenario
     duration = 1.0
     sc = load_scenario('panda')
     probe = Probe()

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .core.metrics import ACCELERATION_WINDOW, MetricsAccumulator
+from .core.sim.metrics import ACCELERATION_WINDOW, MetricsAccumulator
 
 #: Bins per figure: the axes of plots.plot_run are ~700 px wide at its 110 dpi.
 COLUMNS = 1000

@@ -14,7 +14,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .core import design as dz  # noqa: E402
+from .core.design import lines as dz  # noqa: E402
 
 
 def _panels(n: int, title: str):

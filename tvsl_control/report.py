@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bag.reader import WINDOW_MESSAGES
-from .core import design as dz
-from .core.moving_start import design_through
-from .core.metrics import (ACCELERATION_WINDOW, MetricsAccumulator, MotionMetrics, evaluate,
+from .core.design import lines as dz
+from .core.design.moving_start import design_through
+from .core.sim.metrics import (ACCELERATION_WINDOW, MetricsAccumulator, MotionMetrics, evaluate,
                            windowed_acceleration)
 from .join import REFERENCE, SLIDING, STATES, MotionStart, ReportError, Rows, join_bag
 
@@ -183,7 +183,7 @@ def report(run: Run | Summary, limits: Limits | None = None,
                      monotone=bool(m.largest_rise[i] <= 1e-5))
             if limits.c_f is not None and abs(e0[i]) > 1e-12:
                 # the controller's design: the section-3 motion through (e(0), de(0)), joined
-                # at its t_s (at rest: paper 000's, t_s = 0; core/moving_start.py)
+                # at its t_s (at rest: paper 000's, t_s = 0; core/design/moving_start.py)
                 de = 0.0 if summary.de0 is None else float(summary.de0[i])
                 d, t_s = design_through(float(e0[i]), de, v, a, float(limits.c_f[i]))
                 j.update(A=d.A, t_f=d.t_f, branch=d.branch, t_s=t_s,

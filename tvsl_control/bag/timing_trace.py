@@ -1,4 +1,4 @@
-"""A timing trace (core/timing_trace.py) from a recorded bag of arm_sim + smc_controller.
+"""A timing trace (core/sim/timing_trace.py) from a recorded bag of arm_sim + smc_controller.
 
     python -m tvsl_control.bag.timing_trace BAG OUT.npz [--sample-time T] [--name NAME]
 
@@ -18,7 +18,7 @@ import sys
 
 import numpy as np
 
-from ..core.timing_trace import KEEP, TimingTrace, save_trace
+from ..core.sim.timing_trace import KEEP, TimingTrace, save_trace
 from .reader import read_bag
 
 

@@ -286,7 +286,7 @@ is walked in windows of whole chunks of about 131 k messages (`reader.iter_windo
 `Bag` over its messages, decoded by the same vectorised code); the one join
 (`tvsl_control.join`) joins states and reference by stamp and emits the rows whose stamp both
 topics have passed, motion by motion (stamps going back start a new epoch: a restart);
-`core.metrics.MetricsAccumulator` keeps the ITAE, maxima, the running minimum of |e| and a
+`core.sim.metrics.MetricsAccumulator` keeps the ITAE, maxima, the running minimum of |e| and a
 20 ms carry for the windowed acceleration. test_report.py holds the join to expectations
 computed from what its test bags hold (1e-12, sums; maxima bit for bit) for windows of 1
 chunk to the whole bag, on a bag with re-sent states, unanswered states, late and repeated

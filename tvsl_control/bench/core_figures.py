@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.batch import batch_from_scenario, monte_carlo_inputs
-from ..core.closed_form import closed_form_arm
-from ..core.params import build_law, build_plant
-from ..core.scenario import load_scenario
+from ..core.sim.batch import batch_from_scenario, monte_carlo_inputs
+from ..core.dynamics.closed_form import closed_form_arm
+from ..core.params.tables import build_law, build_plant
+from ..core.sim.scenario import load_scenario
 from .harness import Result, Row, figure, profile_text, time_calls, time_runs, median_p99
 from .law_figures import BEFORE_LAW_STEP, BEFORE_ARMS, SCENARIO, T
 from .step_error import describe as describe_step_error, step_error_study
@@ -111,7 +111,7 @@ against what paper 001's DTSMC figures measure. 2 sub-steps would keep DTSMC's r
 within {dt[2]['rms']:.1%} (median deviation {dt[2]['dev']:.1%}) at half of arm_sim's plant cost, but
 run at {10.0 / np.median(walls[2]):.0f}x here, short of the target too. A
 change of the default must change `Scenario.simulate`'s fallback (a literal 4 in
-core/scenario.py) with it, or the lockstep == in-process comparison of test_nodes.py fails
+core/sim/scenario.py) with it, or the lockstep == in-process comparison of test_nodes.py fails
 (paper 000: {p0['dq_1_4']:.1e} rad between 1 and 4 sub-steps, against its 1e-9).
 """ + describe_step_error(se)
     return Result(rows, details)
@@ -134,7 +134,7 @@ def _margin(factor: float) -> str:
 
 def _substep_study() -> dict:
     """Accuracy of 1, 2 and 4 RK4 sub-steps: paper 000's ITAE, paper 001 against 16 sub-steps."""
-    from ..core import design as dz
+    from ..core.design import lines as dz
     out = {}
     sc0 = load_scenario('paper000')
     itae, dq_max, ratio = [], [], {1: [], 4: []}
@@ -183,7 +183,7 @@ def _breakdown(sc, r) -> dict:
     clock around the law step, the recording and the plant step (events counted)."""
     import time
     import pinocchio as pin
-    from ..core.integrate import Integrator
+    from ..core.sim.integrate import Integrator
     setup = build_plant(sc.plant)
     law = build_law(sc.controller, q_start=setup.q0)
     n, N = setup.model.n, len(r.t)
@@ -243,8 +243,8 @@ def _breakdown(sc, r) -> dict:
 
 def _energy_drift(substeps: int) -> float:
     """Relative drift of K + V - u.q over 5 s of the frictionless SCARA (test_integrate.py)."""
-    from ..core import integrate
-    from ..core.model import Friction, load_model
+    from ..core.sim import integrate
+    from ..core.dynamics.model import Friction, load_model
     model = load_model('scara_3dof')
     model = model.with_friction(Friction.none(model.n))
     arm = closed_form_arm('scara_3dof')
@@ -261,7 +261,7 @@ def _energy_drift(substeps: int) -> float:
 
 def _count_events(sc, r, substeps: int = 1) -> int:
     """Friction mode changes the plant integrator locates along a recorded run."""
-    from ..core.integrate import Integrator
+    from ..core.sim.integrate import Integrator
     setup = build_plant(sc.plant)
     integ = Integrator(setup.model)
     n = 0
@@ -311,7 +311,7 @@ def batch(ctx) -> Result:
                      f'over the runs, median {np.array2string(np.median(b.rms_error, 0), precision=3)}'
                      f', worst {np.array2string(b.rms_error.max(0), precision=3)} (rad, rad, m)')
     details = f"""
-Method: `core/batch.py` (`batch_from_scenario` with `monte_carlo_inputs(1000)`: per-run model
+Method: `core/sim/batch.py` (`batch_from_scenario` with `monte_carlo_inputs(1000)`: per-run model
 error factors, plant friction, disturbance amplitude, frequency and phase), the whole 10 s of
 all 1000 runs stepped together over a leading batch axis; {repeat} repetitions for DLSMC, 1
 for DTSMC. Baseline: `Scenario.simulate` of the same settings run by run, {base_runs} runs
@@ -328,7 +328,7 @@ itself (`DsmcLaw.control` on arrays of runs; the batch's own copy of it, `_Batch
 issue 26 for a few per cent: old / new interleaved in one process, 1000 runs x 4 s, CPU time
 (the wall clock swung 3x under a load average of ~12), best of 2: DTSMC 5.07 / 5.35 s (x1.06),
 DLSMC 5.64 / 6.35 s (x1.13; the old code's two runs 5.64 and 7.81 s)).
-The batch keeps its own vectorised plant (core/batch_plant.py) beside core/plant.py: the
+The batch keeps its own vectorised plant (core/sim/batch_plant.py) beside core/sim/plant.py: the
 single-run plant stepped run by run is the baseline column (~20x slower).
 
 {chr(10).join('- ' + n for n in notes)}
@@ -349,7 +349,7 @@ CHANGE_ROWS = {
         "sinusoid reference and the model's C^ dq + G^ + F^ on Python floats (numpy kept for "
         'the odd roots, the BLAS products and Pinocchio). Same numbers bit for bit (24 '
         'closed-loop scenario variants, random-state law and model checks). '
-        '| core/law.py, dsmc.py, tvsl.py, model.py '
+        '| core/control/law.py, dsmc.py, tvsl.py, model.py '
         '| dlsmc 19.2, dtsmc 26.3, tvsl 17.7, tvsl_discrete 19.8 us; before the float '
         'arithmetic: dlsmc {dlsmc}, dtsmc {dtsmc}, tvsl {tvsl}, tvsl_discrete {tvsl_discrete} us '
         '| law step rows |'),
@@ -360,7 +360,7 @@ CHANGE_ROWS = {
         "(one loop per stage, only ABA's arguments as arrays, the stepper kept), d(t) cached "
         'from step to step, the first RK4 stage kept while a friction event is located. Bit '
         'for bit (states and friction events). '
-        '| core/integrate.py, sim.py, dsmc.py '
+        '| core/sim/integrate.py, sim.py, dsmc.py '
         '| 0.58 s per 10 s run at 4 sub-steps (17x), 0.244 s at 1 (41x); before the float '
         'arithmetic: {sub1}x at 1, {sub4}x at 4 | closed loop rows |'),
     'law step, 7 joints rows': (
@@ -369,7 +369,7 @@ CHANGE_ROWS = {
         "each step); `JointView.lock`'s and the effort limit's checks on floats; DTSMC's "
         'magnitudes as one `np.abs` and copysign only for +-0 and NaN. Bit for bit (33 '
         'closed-loop runs, random states on both arms, every law). '
-        '| core/tvsl.py, observer.py, reduced.py, law.py, dsmc.py '
+        '| core/control/tvsl.py, observer.py, reduced.py, law.py, dsmc.py '
         '| medians new / old, interleaved in one process: {arms} | law step, 7 joints rows |'),
 }
 

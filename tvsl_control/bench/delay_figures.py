@@ -81,7 +81,7 @@ def delay_targets(ctx) -> Result:
                               (delay.URDF_ARM, f'{delay.URDF_ARM} (worst joint and its number)',
                                True)))
     tables += ("\n\nPaper 000's example without the inertia estimate (`FIXED_GAINS`, "
-               'studies/delay.py: the fixed-gain loop of core/stability.py):\n\n'
+               'studies/delay.py: the fixed-gain loop of core/design/stability.py):\n\n'
                + '\n'.join(DELAY_TARGETS_HEAD + tuple(delay_target_line(r) for r in fixed)))
     details = f"""
 Method: `studies.delay.run_one` for `target_tasks(arm)` ({len(runs[None])} runs per arm:

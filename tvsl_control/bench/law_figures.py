@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.closed_form import closed_form_arm
-from ..core.params import build_law, build_plant, controller_model
-from ..core.scenario import load_scenario
+from ..core.dynamics.closed_form import closed_form_arm
+from ..core.params.tables import build_law, build_plant, controller_model
+from ..core.sim.scenario import load_scenario
 from .harness import Result, Row, figure, median_p99, profile_text, time_calls
 
 SCENARIO = 'paper001_dlsmc'
@@ -18,7 +18,7 @@ _TVSL = {'reference.type': 'setpoint', 'target_positions': [1.0, 0.5, 0.2], 'tvs
 
 class ClosedFormNominal:
     """The controller's model with D, C, G from the closed-form numpy model
-    (core/closed_form.py) instead of Pinocchio, scaled like NominalModel: the baseline of the
+    (core/dynamics/closed_form.py) instead of Pinocchio, scaled like NominalModel: the baseline of the
     law-step figure (the laws only call these methods)."""
 
     def __init__(self, nominal):
@@ -110,7 +110,7 @@ Method: `law.step(t, q, dq)` of a law built by `build_law` from `config/{SCENARI
 the SCARA to the set-point {_TVSL['target_positions']} with gamma = 1 N m), timed call by call
 with `perf_counter_ns` over the 1001 states of a 2 s closed-loop run of the same law, {passes}
 passes. Baseline: the same law object with a controller model whose D, C, G come from
-`core/closed_form.py` (numpy) instead of Pinocchio.
+`core/dynamics/closed_form.py` (numpy) instead of Pinocchio.
 
 What was changed, same numbers bit for bit (24 closed-loop scenario variants of papers 000 and
 001 -- sub-steps, boundary layers, effort limits, delta_D, model scales, TVSL laws on the SCARA --
@@ -197,8 +197,8 @@ def arm_case(spec, joints, q0, target, law: str):
 
 def _arm_run(values, q0):
     """(model, view or None, states of a 2 s closed loop of the law against the arm)."""
-    from ..core.reduced import JointView
-    from ..core.sim import simulate
+    from ..core.dynamics.reduced import JointView
+    from ..core.sim.loop import simulate
     model = controller_model(values)
     view = model if isinstance(model, JointView) else None
     n = model.n

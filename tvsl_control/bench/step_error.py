@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..core.integrate import Integrator
-from ..core.params import build_plant
+from ..core.sim.integrate import Integrator
+from ..core.params.tables import build_plant
 
 
 @dataclass(frozen=True)

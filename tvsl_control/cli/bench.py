@@ -36,7 +36,7 @@ def changes() -> str:
 OTHER_CHANGES = (
     '| a different design for many runs: the vectorised batch simulator (closed-form dynamics '
     'over a batch axis, the hybrid stick/slip rule vectorised, friction events as '
-    'sub-batches) | core/batch.py (new), closed_form.py (C dq + G written out) | 1000 runs: '
+    'sub-batches) | core/sim/batch.py (new), closed_form.py (C dq + G written out) | 1000 runs: '
     'the single-run loop, ~220 s (DLSMC) | batch rows |',
     '| bag reader: one gather pass per batch for the layout check and all fields, one for the '
     'record headers; mapped pages dropped from the resident set behind the reader '
@@ -46,7 +46,7 @@ OTHER_CHANGES = (
     '| a different design for the report: streamed over the bag in windows of whole chunks '
     '(`iter_windows`), states and reference joined as they become final, the metrics as '
     'running sums and maxima (`MetricsAccumulator`; `evaluate` is it with one piece); '
-    '`--plot` keeps the whole run | bag/reader.py, report.py, core/metrics.py, '
+    '`--plot` keeps the whole run | bag/reader.py, report.py, core/sim/metrics.py, '
     'cli/itae_report.py | 1-hour bag: 13.4 s, 2.7 GB peak RSS (the whole-bag path, measured '
     'again beside it) | itae_report rows |',
     '| zstd chunks (`ros2 bag record -s mcap`): decompressed and CRC-checked 8 chunks ahead '

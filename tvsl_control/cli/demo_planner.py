@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..core.scenario import ScenarioError
+from ..core.sim.scenario import ScenarioError
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.metrics import ACCELERATION_WINDOW
+from ..core.sim.metrics import ACCELERATION_WINDOW
 from ..envelope import Envelopes
 from ..join import SLIDING, join_bag
 from ..report import Limits, ReportError, format_motions, report_motions, summarize_bag
@@ -62,7 +62,7 @@ def _floats(text):
 def _scenario(args):
     # imported here: the scenario loader pulls in Pinocchio, which a report without
     # --params-file does not need (~0.1 s of the start-up)
-    from ..core.scenario import load_scenario
+    from ..core.sim.scenario import load_scenario
     return load_scenario(args.params_file)
 
 
@@ -77,8 +77,8 @@ def limits_from(args, n: int) -> Limits | None:
         if str(ctl.get('law', 'tvsl')).startswith('tvsl'):
             v, a, cf = ctl.get('tvsl.v_max'), ctl.get('tvsl.a_max'), ctl.get('tvsl.c_f')
             if v is not None and len(v) == 0:  # empty: the URDF's velocity limits, as the law
-                from ..core.params import controller_model
-                from ..core.reduced import joint_limits
+                from ..core.params.tables import controller_model
+                from ..core.dynamics.reduced import joint_limits
                 v = joint_limits(controller_model(ctl)).velocity.tolist()
     v = args.v_max or v
     a = args.a_max or a
@@ -96,7 +96,7 @@ def prismatic_joints(args, names) -> list[bool]:
     if not args.params_file:
         return []
     try:
-        from ..core.model import load_model
+        from ..core.dynamics.model import load_model
         model = load_model(str(_scenario(args).controller.get('model', 'planar_2dof')))
     except ValueError:
         return []

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from ..core.params import CONTROLLER_PARAMS, PLANT_PARAMS, RECORDER_PARAMS
+from ..core.params.tables import CONTROLLER_PARAMS, PLANT_PARAMS, RECORDER_PARAMS
 
 
 def range_text(p) -> str:

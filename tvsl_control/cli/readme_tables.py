@@ -56,8 +56,8 @@ def _paper000(law: str, T: float, scale: tuple) -> tuple:
     scale = dict(scale)
     if not scale:
         return tuple(reproduce.paper000_rows(law, T))
-    from ..core import design as dz
-    from ..core.scenario import load_scenario
+    from ..core.design import lines as dz
+    from ..core.sim.scenario import load_scenario
     sc = load_scenario('paper000').with_overrides(controller={'law': law, **scale})
     r = sc.simulate(duration=reproduce.HORIZON)
     m, c = r.metrics(), sc.controller
@@ -310,7 +310,7 @@ TIMING_HEAD = ('| timing trace | T [ms] | stale steps [%] | longest stale run | 
 
 def timing_line(task: dict, row: dict, reference: dict) -> str:
     """One row of the delay-timing table (studies/delay.py `timing_tasks`)."""
-    from ..core.timing_trace import TimingTrace
+    from ..core.sim.timing_trace import TimingTrace
     from ..studies import delay
     T = row['sample_time']
     N = int(round(delay.DURATION['paper000'] / T)) + 1

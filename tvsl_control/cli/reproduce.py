@@ -11,9 +11,9 @@ import sys
 
 import numpy as np
 
-from ..core import design as dz
-from ..core.design import quasi_sliding_band
-from ..core.scenario import load_scenario
+from ..core.design import lines as dz
+from ..core.design.lines import quasi_sliding_band
+from ..core.sim.scenario import load_scenario
 
 HORIZON = 6.0  # [s] simulated; eq. (12) is truncated at the same horizon
 

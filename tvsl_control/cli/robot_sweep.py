@@ -10,7 +10,7 @@ then locks and arm_sim holds), and all joints. Each is built as arm_sim builds i
 lockstep motion in-process: the discrete TVSL (v_max from the URDF, a_max 1 rad/s^2, c_f 3 1/s,
 effort limits from the URDF) from q(0) = 0 (clipped into the limits, as arm_sim's default),
 each controlled joint 0.1 rad (or a quarter of its range) towards the inside of its limits,
-through arm_sim's own plant (core/plant.py, stepped by core/sim.simulate): the gripper hold
+through arm_sim's own plant (core/sim/plant.py, stepped by core/sim.simulate): the gripper hold
 of the other joints, RK4 with 4 sub-steps, the end stops, the divergence check. What is
 refused is refused with the message that names the cause, shown in the table.
 
@@ -28,11 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import design
-from ..core.params import build_law, build_plant
-from ..core.plant import PlantDiverged
-from ..core.sim import simulate
-from ..core.urdf_arm import wrap_near
+from ..core.design import lines as design
+from ..core.params.tables import build_law, build_plant
+from ..core.sim.plant import PlantDiverged
+from ..core.sim.loop import simulate
+from ..core.dynamics.urdf_arm import wrap_near
 
 DOC = Path(__file__).resolve().parents[2] / 'docs' / 'robots.md'
 BEGIN, END = '<!-- robot-sweep:begin -->', '<!-- robot-sweep:end -->'
@@ -168,7 +168,7 @@ def urdf_files() -> list[str]:
 
 def _robots_dir() -> str:
     """The installed package's robots/ directory, with a trailing slash."""
-    from ..core.urdf_arm import example_robot_data_path
+    from ..core.dynamics.urdf_arm import example_robot_data_path
     p = example_robot_data_path('ur_description/urdf/ur5_robot.urdf')
     return p[:p.index('ur_description/urdf/ur5_robot.urdf')]
 
@@ -197,7 +197,7 @@ def run_case(urdf: str, joints, duration: float) -> tuple[int, int, str]:
     law = build_law({'model': spec, 'joints': names, 'sample_time': T, 'law': 'tvsl_discrete',
                      'target_positions': target.tolist(), 'tvsl.v_max': [],
                      'tvsl.a_max': [1.0], 'tvsl.c_f': [3.0]}, q_start=q[idx])
-    # the in-process loop on arm_sim's own plant (core/plant.py: the joints outside `joints`
+    # the in-process loop on arm_sim's own plant (core/sim/plant.py: the joints outside `joints`
     # held, end stops, divergence) with the law shown the state as smc_controller shows it
     try:
         r = simulate(m, law, sample_time=T, duration=duration, q0=q, dq0=np.zeros(m.n),
@@ -233,7 +233,7 @@ def sweep(duration: float = 0.2) -> list[Outcome]:
         for case in ('arm', 'all'):
             try:
                 if case == 'arm' and arm is None:
-                    from ..core.model import load_model
+                    from ..core.dynamics.model import load_model
                     joints = list(load_model('example-robot-data/' + urdf).joint_names[:-1])
                 else:
                     joints = [] if case == 'all' else arm

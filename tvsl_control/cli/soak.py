@@ -39,7 +39,7 @@ import threading
 import time
 from pathlib import Path
 
-from ..core.scenario import ScenarioError, load_scenario
+from ..core.sim.scenario import ScenarioError, load_scenario
 
 NODES = ('recorder', 'controller', 'sim')
 _PROC_NET = ('tcp', 'tcp6', 'udp', 'udp6', 'raw', 'raw6')

@@ -30,7 +30,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..core.scenario import ScenarioError, load_scenario
+from ..core.sim.scenario import ScenarioError, load_scenario
 
 
 def _node(module: str, *ros_args: str, env: dict, log) -> subprocess.Popen:

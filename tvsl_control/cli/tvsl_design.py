@@ -7,7 +7,7 @@
 Lists are comma-separated, one value per joint; a scalar applies to all joints; 'inf' drops a
 limit (sections 3.1 / 3.2 alone). A list may start with a minus sign, as its own argument
 (``--q0 -0.2,-1.2``) or joined (``--q0=-0.2,-1.2``). The --model form designs one motion of
-that arm with its torque limit as a third constraint (core/torque_design.py): --v-max defaults
+that arm with its torque limit as a third constraint (core/design/torque.py): --v-max defaults
 to the URDF's velocity limits, --a-max to none, --effort-limits to the URDF's effort limits;
 each joint also reports the peak torque of the designed motion against its limit, and branch
 'torque' where that limit binds. --joints designs the motion of those joints only (every list
@@ -23,7 +23,7 @@ import math
 import re
 import sys
 
-from ..core.design import BRANCHES, DesignError, design_lines
+from ..core.design.lines import BRANCHES, DesignError, design_lines
 
 
 # the options that take a list of numbers, and such a list when it starts with a minus sign
@@ -123,8 +123,8 @@ def _in_order(values, order):
 def _model(args):
     """(model, order, held): the arm, or the view of its --joints in the model's order;
     `order` maps that order to --joints' (rows shown as given); held = {name: position}."""
-    from ..core.model import load_model
-    from ..core.reduced import JointView, resolve_joints
+    from ..core.dynamics.model import load_model
+    from ..core.dynamics.reduced import JointView, resolve_joints
 
     model = load_model(args.model)
     if args.joints is None:
@@ -138,8 +138,8 @@ def _model(args):
 
 def _motion(ap, args) -> int:
     """The --model form: one motion of a real arm, torque limit included."""
-    from ..core.reduced import joint_limits
-    from ..core.torque_design import design_motion
+    from ..core.dynamics.reduced import joint_limits
+    from ..core.design.torque import design_motion
 
     if args.q0 is None or args.target is None:
         ap.error('--model needs --q0 and --target')

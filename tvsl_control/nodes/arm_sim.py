@@ -12,7 +12,7 @@ Topics (relative names, so ``__ns`` moves them):
     ``data[i]`` for the joint ``joints[i]`` (the ros2_control JointGroupEffortController
     convention; empty ``joints``: the model's joints in its order). The joints of the URDF that
     are not in ``joints`` (a gripper) are held where they start by a critically damped hold
-    from the arm's own model, w = 50 rad/s (``core.reduced.hold_torque``), as a gripper's own
+    from the arm's own model, w = 50 rad/s (``core.dynamics.reduced.hold_torque``), as a gripper's own
     controller would. The last good command is held (zero-order hold, from the instant it takes
     effect: Command timing below) and saturated at ``effort_limits`` (empty: the URDF's
     ``<limit effort>``). A continuous joint's position is its angle, unwrapped (it accumulates
@@ -60,7 +60,7 @@ command are logged at exit.
 Command timing
 --------------
 ``command_delay`` = d [periods] and ``command_timing`` say when a command takes effect (the
-rules: :mod:`tvsl_control.core.command_timing`; this node's side: :mod:`.command_timing`).
+rules: :mod:`tvsl_control.core.sim.command_timing`; this node's side: :mod:`.command_timing`).
 Lockstep: the answer to state k is held over [t_k+d, t_k+d+1]; arm_sim still waits for it
 before integrating [t_k, t_k+1] (deterministic), then applies the answer to state k-d; steps
 k < d are braked (the state does not move, effort 0). Real time, physics on the wall clock:
@@ -86,7 +86,7 @@ Exit summary and ``/diagnostics``: median, p99 (resolution T / 1000) and missed 
 been answered) and exits 0 with a one-line summary (steps, sim time, wall time, real-time factor).
 Position limits
 ---------------
-The URDF's position limits are end stops (:mod:`tvsl_control.core.end_stop`): a joint that
+The URDF's position limits are end stops (:mod:`tvsl_control.core.sim.end_stop`): a joint that
 ends a step past its limit is put back on it and its velocity into the limit set to 0 (an
 inelastic stop; the held torque is still applied, so a joint pushed into its stop stays there).
 The first time a joint reaches a stop it is logged by name (``l_gripper_l_finger_joint reached
@@ -115,9 +115,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core.end_stop import unit
-from ..core.params import PLANT_PARAMS, ParameterError, build_plant
-from ..core.plant import GRIPPER_HOLD_OMEGA, Plant, PlantDiverged
+from ..core.sim.end_stop import unit
+from ..core.params.tables import PLANT_PARAMS, ParameterError, build_plant
+from ..core.sim.plant import GRIPPER_HOLD_OMEGA, Plant, PlantDiverged
 from . import codecs
 from .command_timing import PlantTiming
 from .parameters import NodeParameters, run_node
@@ -155,7 +155,7 @@ class ArmSim(Node):
         self._n = model.n
         self._names = model.joint_names
         self._types = model.joint_types
-        # THE plant (core/plant.py): integration, brakes, held joints (`joints`: command
+        # THE plant (core/sim/plant.py): integration, brakes, held joints (`joints`: command
         # data[i] drives model joint commanded[i]), end stops, divergence, timeout action
         self.plant = Plant(model, self._T, setup.q0, setup.dq0, commanded=setup.commanded,
                            disturbance=setup.disturbance, effort_limits=setup.effort_limits,
@@ -267,7 +267,7 @@ class ArmSim(Node):
             self._clock_pub.publish(self._clock_msg)
 
     def _advance(self, last_command=None) -> None:
-        """Step the plant k -> k+1 (core/plant.py) and publish k+1; PlantDiverged on a bad
+        """Step the plant k -> k+1 (core/sim/plant.py) and publish k+1; PlantDiverged on a bad
         state (not published)."""
         step = self.plant.advance(last_command)
         self._ct.took(step.delays)

@@ -1,7 +1,7 @@
 """arm_sim's command timing: the commands received, when each takes effect, what it reports.
 
 The rules (``command_delay``, ``command_timing``, the measured delay) are those of
-:mod:`tvsl_control.core.command_timing`; this module holds the node's side of them:
+:mod:`tvsl_control.core.sim.command_timing`; this module holds the node's side of them:
 
 * :meth:`PlantTiming.received` (the command callback) stamps each good command with its arrival
   on the steady clock (``time.monotonic``) into an inbox;
@@ -11,7 +11,7 @@ The rules (``command_delay``, ``command_timing``, the measured delay) are those 
   published; step k missed its period unless a command arrived less than T after its state
   was published and before state k+1 was (steps counted from the state the first command
   answered on; step k is counted at step k+1, the last step of a run is not);
-* the plant (core/plant.py) takes the pieces of step k from the same schedule;
+* the plant (core/sim/plant.py) takes the pieces of step k from the same schedule;
   :meth:`PlantTiming.took` records the delays of the commands that took effect;
 * :meth:`PlantTiming.status` is the ``/diagnostics`` status, :meth:`PlantTiming.summary` the
   clause of the exit summary; with ``TVSL_TIMING_FILE`` set, :meth:`PlantTiming.arrays` are
@@ -29,7 +29,7 @@ from collections import deque
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-from ..core.command_timing import CommandSchedule, DelayStats, effect_instant
+from ..core.sim.command_timing import CommandSchedule, DelayStats, effect_instant
 
 
 def _ms(x: float) -> str:
@@ -51,7 +51,7 @@ class PlantTiming:
     record : bool
         Keep per-command records for :meth:`arrays` (TVSL_TIMING_FILE).
     schedule : CommandSchedule, optional
-        The plant's (core/plant.py ``Plant.schedule``): the commands are added to it here and
+        The plant's (core/sim/plant.py ``Plant.schedule``): the commands are added to it here and
         taken from it by the plant; default a new one.
     """
 

@@ -24,7 +24,7 @@ from lifecycle_msgs.msg import Transition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import TransitionCallbackReturn
 
-from ..core.hold import stop_command
+from ..core.control.hold import stop_command
 
 # lifecycle_msgs/msg/Transition's ids, for the log: {1: ' (configure)', ...}
 _TRANSITION_NAMES = {getattr(Transition, k): f' ({k[len("TRANSITION_"):].lower()})'

@@ -40,7 +40,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from ..bag import definitions
-from ..core.param_spec import RECORDER_PARAMS, ParameterError
+from ..core.params.spec import RECORDER_PARAMS, ParameterError
 from ..bag.errors import BagError
 from ..bag.metadata import qos_profile_dict, qos_profiles_yaml
 from ..bag.writer import BagWriter

@@ -8,7 +8,7 @@ One :class:`NodeParameters` per node does four things:
   element), and ``read_only=True`` where the table says a live change is not safe;
 * **reads start-up values** (``--params-file``, ``-p``) itself, before declaring, so that a file
   with an unknown parameter name (a typo) or a bad value is refused with a one-line
-  :class:`~tvsl_control.core.params.ParameterError` naming it -- the node's ``main`` turns that
+  :class:`~tvsl_control.core.params.tables.ParameterError` naming it -- the node's ``main`` turns that
   into exit code 2, not a traceback;
 * **coerces** what ``ros2 param set`` sends: it sends ``1`` as an INTEGER, ``[1, 2]`` as an
   INTEGER_ARRAY, ``[0.3, 1]`` as a STRING (mixed YAML list) and ``[]`` as an empty BOOL_ARRAY.
@@ -35,7 +35,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.parameter import Parameter
 
-from ..core.param_spec import Param, ParameterError
+from ..core.params.spec import Param, ParameterError
 from .params_files import missing_section_warnings, wildcard_only_names
 
 Type = Parameter.Type
@@ -343,7 +343,7 @@ class ShutdownSignals:
 
 
 def _help(name: str, factory, args) -> None:
-    from ..core.params import CONTROLLER_PARAMS, PLANT_PARAMS
+    from ..core.params.tables import CONTROLLER_PARAMS, PLANT_PARAMS
     from .usage import exit_on_help
     tables = {'arm_sim': PLANT_PARAMS, 'smc_controller': CONTROLLER_PARAMS}
     exit_on_help(name, tables.get(name, ()), sys.modules[factory.__module__].__doc__ or '',
@@ -372,7 +372,7 @@ def teardown_deadline():
 def _scheduling(name: str, argv):
     """thread_priority, lock_memory, cpu_affinity applied (nodes/scheduling.py) for a node
     whose table has them; None for the others."""
-    from ..core.params import CONTROLLER_PARAMS, PLANT_PARAMS
+    from ..core.params.tables import CONTROLLER_PARAMS, PLANT_PARAMS
     from . import scheduling
     table = {'arm_sim': PLANT_PARAMS, 'smc_controller': CONTROLLER_PARAMS}.get(name, ())
     names = {p.name for p in table}

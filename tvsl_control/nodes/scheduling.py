@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import yaml
 
-from ..core.param_spec import SCHEDULING_PARAMS, ParameterError
+from ..core.params.spec import SCHEDULING_PARAMS, ParameterError
 from .params_files import PARAMS_KEY, params_files
 
 NAMES = tuple(p.name for p in SCHEDULING_PARAMS)

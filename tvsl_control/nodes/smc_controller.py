@@ -10,7 +10,7 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     then it is a restarted plant and starts a new motion). A stamp equal to the last answered
     one (a lockstep re-send) is dropped silently, but counted. Joints of the model beyond
     ``joints`` (joint_state_broadcaster publishes every joint of the robot, e.g. a gripper) are
-    locked where measured (core/reduced.py: the reduced model, rebuilt past 1e-3 rad | m);
+    locked where measured (core/dynamics/reduced.py: the reduced model, rebuilt past 1e-3 rad | m);
     other names are ignored; a missing joint of ``joints`` drops the state. A continuous
     joint's position may come wrapped or unwrapped: its error is taken the short way round. Non-finite ``effort`` is not a reason to drop (the law then
     takes its own last torque as the applied one). The controller's time t is
@@ -28,7 +28,7 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     ``velocity`` = de(0) = dq(0) - dq_d(0) [rad/s | m/s]. Published with the first answer of the
     motion, before its ``~/reference``; ``itae_report`` takes each as a motion boundary.
 ``~/joint_trajectory`` (trajectory_msgs/JointTrajectory, subscribed, reliable, depth 10)
-    joint_trajectory_controller's topic (docs/user-guide.md, "Trajectories"; core/trajectory.py,
+    joint_trajectory_controller's topic (docs/user-guide.md, "Trajectories"; core/control/trajectory.py,
     nodes/trajectory_input.py): checked on arrival (a refusal names its rule, is warned once per
     2 s per rule and counted, and changes nothing), taken in at the first state that reaches
     its ``header.stamp`` (zero: the next state) as a new motion: the spline for the DSMC laws,
@@ -64,7 +64,7 @@ shutdown publish the stop command and stop answering (after shutdown, finalized,
 ends: exit 0), cleanup drops the model. A transition the current state does not have is
 answered ``success: false`` with a warning and changes nothing. ``autostart``
 (default true) configures and activates at start-up; a failure there is a start-up error (exit
-2). The stop command (``stop_action``, core/hold.py: ``zero`` or ``hold`` = G^(q) at the last
+2). The stop command (``stop_action``, core/control/hold.py: ``zero`` or ``hold`` = G^(q) at the last
 measured q within effort_limits) is also published on a state timeout and on every way out of
 the process that can be caught (SIGINT, SIGTERM, an exception: ``destroy_node``), and waited
 for (acknowledged, at most 0.5 s) before the node goes away; it is sent only if the last
@@ -74,7 +74,7 @@ as the torque held over the step, ``commands`` hands it None (the law's own reco
 At a motion start the TVSL design of section 3 of paper 000 is logged per joint (e(0), A, t_f,
 J of eq. 12 and the branch), matching ``tvsl_design``.
 
-Parameters: ``CONTROLLER_PARAMS`` of tvsl_control.core.params. A valid live change takes effect
+Parameters: ``CONTROLLER_PARAMS`` of tvsl_control.core.params.tables. A valid live change takes effect
 at the next state: the law is rebuilt from the merged parameters and resumes the running motion
 (``new.resume(old)``); a new ``target_positions`` instead starts a new motion at the next state.
 An invalid value is refused with the rule it breaks and the running law goes on.
@@ -114,10 +114,10 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core.params import (CONTROLLER_PARAMS, ParameterError, build_law, check_used_by_law,
+from ..core.params.tables import (CONTROLLER_PARAMS, ParameterError, build_law, check_used_by_law,
                            controller_model)
-from ..core.reduced import JointView, continuous_mask
-from ..core.urdf_arm import wrap_near
+from ..core.dynamics.reduced import JointView, continuous_mask
+from ..core.dynamics.urdf_arm import wrap_near
 from . import codecs, executor, lifecycle
 from .controller_status import WARN_EVERY, ControllerStatus
 from .qos_profiles import command_qos
@@ -137,7 +137,7 @@ _MODEL_KEYS = ('model', 'model_scale.inertia', 'model_scale.coriolis', 'model_sc
 
 
 def _needs_torque_solver(law) -> bool:
-    """True for a TVSL law that scales its rates to effort limits (core/torque_design.py: its
+    """True for a TVSL law that scales its rates to effort limits (core/design/torque.py: its
     peak search refines with scipy.optimize, ~0.6 s to import). Loaded at configure for such a
     law; one that gains effort limits live loads it in that parameter change's trial start."""
     return bool(getattr(getattr(law, 'law', law), 'torque_feasible', False))
@@ -258,7 +258,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, TrajectoryNode, Lifecyc
         self._values = values
         self._joints = joints
         self._n = model.n
-        # URDF arms (core/reduced.py): the joints not in `joints` are locked where measured;
+        # URDF arms (core/dynamics/reduced.py): the joints not in `joints` are locked where measured;
         # continuous joints' errors are taken the short way round
         self._view = model if isinstance(model, JointView) else None
         self._lidx = None
@@ -393,7 +393,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, TrajectoryNode, Lifecyc
         if carry is not None and old is not None and self._t0_ns is not None \
                 and not self._after_timeout and ns > self._last_ns:
             # a new motion of the same loop: the commands in flight and the observer's samples
-            # are still the plant's (core/delay.py, core/observer.py); its clock starts here
+            # are still the plant's (core/control/delay.py, core/control/observer.py); its clock starts here
             carry(old, (ns - self._t0_ns) * 1e-9)
         designs = law.start(0.0, q, dq)
         self._law = law
@@ -422,7 +422,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, TrajectoryNode, Lifecyc
         values, model, restart = self._pending
         if restart:
             # a new target (or a restarted plant): a set-point motion of the parameters,
-            # replacing any trajectory (core/trajectory.py's times would not apply)
+            # replacing any trajectory (core/control/trajectory.py's times would not apply)
             self._drop_trajectory()
             try:
                 self._begin(ns, q, dq, values, model)

@@ -3,7 +3,7 @@
 `TrajectoryNode` is smc_controller's part that handles the topic (a mixin of
 nodes/smc_controller.py's node): its subscription callback checks a message with
 `TrajectoryInput.receive`, its state callback calls `due` / `take`; the splines and the rules
-are the core's (core/trajectory.py). Only the node's executor thread calls in (no locking).
+are the core's (core/control/trajectory.py). Only the node's executor thread calls in (no locking).
 
 The subscription is raw (serialized messages, deserialized here): the lean executor
 (nodes/executor.py) serves raw subscriptions in its own wait set, every pass; a typed one
@@ -26,10 +26,10 @@ from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from trajectory_msgs.msg import JointTrajectory
 
-from ..core.params import build_law
-from ..core.reduced import joint_limits
-from ..core.reference import SetPoint
-from ..core.trajectory import Spline, TrajectoryError, Waypoints, set_points, waypoints
+from ..core.params.tables import build_law
+from ..core.dynamics.reduced import joint_limits
+from ..core.control.reference import SetPoint
+from ..core.control.trajectory import Spline, TrajectoryError, Waypoints, set_points, waypoints
 from . import lifecycle
 from .controller_status import WARN_EVERY
 

@@ -1,5 +1,5 @@
 """``--help`` of the node executables, answered before rclpy is initialised (no DDS, no ROS
-context): usage, the module's description and the node's parameter table (core/params.py)."""
+context): usage, the module's description and the node's parameter table (core/params/tables.py)."""
 from __future__ import annotations
 
 import sys

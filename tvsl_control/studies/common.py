@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.scenario import load_scenario
+from ..core.sim.scenario import load_scenario
 
 #: Steady state of paper 001's runs: after the transient, as in `reproduce paper001` [s].
 STEADY_STATE_FROM = 3.0

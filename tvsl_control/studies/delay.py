@@ -1,8 +1,8 @@
 """Command delay and inertia error: where each law keeps its promises and where it stops working.
 
 The loop as a ros2_control robot closes it: the answer to the state of t_k is held over
-[t_k+d, t_k+d+1] (core/sim.py ``command_delay``), and the controller declares the same d
-(``command_delay``: it predicts the state its command meets, core/delay.py). The inertia
+[t_k+d, t_k+d+1] (core/sim/loop.py ``command_delay``), and the controller declares the same d
+(``command_delay``: it predicts the state its command meets, core/control/delay.py). The inertia
 estimate is off by kappa = D^/D (``model_scale.inertia``). Per law:
 
 - ``tvsl``, ``tvsl_discrete``: paper 000's example (6 s). ITAE over eq. (12) of the designed
@@ -18,7 +18,7 @@ rows repeat paper 001's laws at kappa = 1 without the prediction (the controller
 while the plant delays), so what the prediction buys is measured. ``jitter`` rows: the real
 delay one period longer or shorter than declared on 10 % of the steps, at random (seeded).
 ``timing`` rows (`timing_tasks`): the discrete TVSL under the timing faults of a loaded host
-(core/timing_trace.py), recorded and synthetic, at T = 1 and 2 ms.
+(core/sim/timing_trace.py), recorded and synthetic, at T = 1 and 2 ms.
 """
 from __future__ import annotations
 
@@ -26,11 +26,11 @@ import math
 
 import numpy as np
 
-from ..core import design as dz
-from ..core.metrics import ACCELERATION_WINDOW, itae, largest_rise, windowed_acceleration
-from ..core.params import build_law, build_plant
-from ..core import timing_trace as tt
-from ..core.sim import simulate
+from ..core.design import lines as dz
+from ..core.sim.metrics import ACCELERATION_WINDOW, itae, largest_rise, windowed_acceleration
+from ..core.params.tables import build_law, build_plant
+from ..core.sim import timing_trace as tt
+from ..core.sim.loop import simulate
 from .common import STEADY_STATE_FROM, rms, scenario
 from .runner import run_many, sample_seeds
 
@@ -54,7 +54,7 @@ TIGHT = {'kappa': (0.8, 1.25), 'itae': 0.02, 'velocity': 1.01, 'acceleration': 1
          'rise': 1e-4}
 WIDE = {'kappa': (0.5, 2.0), 'itae': 0.05, 'acceleration': 1.3}
 #: The discrete TVSL without its online inertia estimate (which is on by the node's default):
-#: the fixed-gain loop of core/stability.py with tvsl.py's AUTO_GAINS, kept as the comparison
+#: the fixed-gain loop of core/design/stability.py with tvsl.py's AUTO_GAINS, kept as the comparison
 #: (README, "Command delay": what the estimate buys).
 FIXED_GAINS = {'tvsl.inertia_estimate': False}
 
@@ -77,7 +77,7 @@ def delays_with_jitter(n_steps: int, delay: int, share: float, seed: int) -> np.
 
 def timing_of(spec, n_steps: int, sample_time: float):
     """A TimingTrace from a `TRACES` spec: a recorded trace's name, or (generator, kwargs) of
-    core/timing_trace.py ('stall' lengths given in seconds as ``seconds``)."""
+    core/sim/timing_trace.py ('stall' lengths given in seconds as ``seconds``)."""
     if isinstance(spec, tt.TimingTrace):
         return spec
     if isinstance(spec, str):
@@ -98,7 +98,7 @@ def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
             sample_time: float | None = None, trace=None, timing=None) -> dict:
     """One closed loop; the figures of the module docstring (no series: small and picklable).
 
-    `arm`: a scenario name (core/scenario.py SCENARIOS) run instead of the law's own, e.g.
+    `arm`: a scenario name (core/sim/scenario.py SCENARIOS) run instead of the law's own, e.g.
     `URDF_ARM` for a TVSL law (the row carries it as ``arm``); `disturbance` False: the
     scenario's d(t) switched off (what the disturbance costs, beside the same run with it);
     `gains` 'fixed': the controller runs `FIXED_GAINS` (no inertia estimate) instead of its
@@ -199,7 +199,7 @@ def target_of(row: dict) -> tuple[str, dict]:
     return 'wide', WIDE
 
 
-#: Timing faults of a loaded host (issue 24; core/timing_trace.py), the controller declaring
+#: Timing faults of a loaded host (issue 24; core/sim/timing_trace.py), the controller declaring
 #: d = 1 with its defaults, D^ = D: the traces recorded on a loaded host at their own T (1 ms),
 #: and synthetic ones at T = 1 and 2 ms (`timing_of` specs; 'at' and 'every' as shares of the
 #: run, a stall's length in seconds).

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import design as dz
+from ..core.design import lines as dz
 from ..plots import plt, save_figure
 
 #: One colour per law, the same in every study figure.
@@ -322,7 +322,7 @@ def plot_landscape_study(result: dict, out_dir) -> list[Path]:
         ax.axvspan(L['A_a'], x_hi, color='tab:blue', alpha=0.10, lw=0,
                    label='|dde| > a_max (A |e(0)|, sec. 3.2)')
         ax.axvline(L['A_a'], color='tab:blue', lw=1.0, ls='-.', label='A_a: acceleration boundary')
-        if 'A_tau' in L:  # torque boundary (core/torque_design.py), on a twin axis
+        if 'A_tau' in L:  # torque boundary (core/design/torque.py), on a twin axis
             twins.append(_torque_boundary(ax, L, cv, x_hi))
         j_opt = dz.itae(L['A_opt'], L['e0'], L['c_f'], horizon=H)
         ax.loglog([L['A_opt']], [j_opt], marker='*', ms=16, color='gold', mec='k', ls='none',

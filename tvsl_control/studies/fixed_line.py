@@ -7,7 +7,7 @@ plant's torque held:
 - ``tvsl_discrete``: the TVSL, discrete-time law (steers onto the rotating line);
 - ``tvsl``: law (5) as printed (sign switching, gamma = d_max);
 - ``fixed_constant_rate``: the line s = de + c_f e, reached by ds/dt = -k sgn(s) with the
-  largest k both limits allow (`core.fixed_line`; the analogue of choosing A_opt);
+  largest k both limits allow (`core.control.fixed_line`; the analogue of choosing A_opt);
 - ``fixed_saturated``: the same line, reached as fast as the limits allow (a_max until v_max,
   cruise, then the line).
 
@@ -22,10 +22,10 @@ import math
 
 import numpy as np
 
-from ..core import design as dz
-from ..core import fixed_line as fl
-from ..core.params import build_plant, controller_model
-from ..core.sim import simulate
+from ..core.design import lines as dz
+from ..core.control import fixed_line as fl
+from ..core.params.tables import build_plant, controller_model
+from ..core.sim.loop import simulate
 from .common import scenario
 from .runner import run_many
 
@@ -48,7 +48,7 @@ def _setup(e0_scale: float):
 
 
 def closed_forms(e0, v_max, a_max, c_f, horizon=math.inf) -> dict:
-    """ITAE of the ideal motions per law family (eq. 12 for the TVSL, `core.fixed_line`)."""
+    """ITAE of the ideal motions per law family (eq. 12 for the TVSL, `core.control.fixed_line`)."""
     out = {'tvsl': [], 'fixed_constant_rate': [], 'fixed_saturated': []}
     for i in range(len(e0)):
         d = dz.design_line(e0[i], v_max[i], a_max[i], c_f[i])
@@ -88,7 +88,7 @@ def run_one(law: str, e0_scale: float = 1.0, duration: float = DURATION,
            'max_abs_torque': m.max_abs_torque, 'largest_rise': m.largest_rise,
            'time_off_line': t_off}
     if series:
-        from ..core.metrics import windowed_acceleration
+        from ..core.sim.metrics import windowed_acceleration
         ta, dde = windowed_acceleration(r.t, r.dq - r.dq_d)
         out['series'] = {'t': r.t, 'e': r.q - r.q_d, 'de': r.dq - r.dq_d, 's': r.s,
                          't_a': ta, 'dde': dde}

@@ -11,7 +11,7 @@ printed. A prescribed A is obtained through the public parameters: with v_max hu
 a_max = A |e(0)| the design of section 3 returns exactly A (its acceleration branch, eq. 19);
 the limits of the example are only used to judge the runs (max |de| / v_max, max |dde| / a_max).
 
-Torque boundary (core/torque_design.py): the peak torque of the designed motion (RNEA along
+Torque boundary (core/design/torque.py): the peak torque of the designed motion (RNEA along
 eqs. 7-10 with the controller's model) for both joints at the same multiple k of A_opt, and
 A_tau = k_tau A_opt, the largest multiple whose torque stays within `EFFORT_LIMITS` -- the
 torque-feasible design's rule (one common factor). Paper 000 has no torque limit and the
@@ -24,9 +24,9 @@ import math
 
 import numpy as np
 
-from ..core import design as dz
-from ..core import torque_design as td
-from ..core.params import controller_model
+from ..core.design import lines as dz
+from ..core.design import torque as td
+from ..core.params.tables import controller_model
 from .common import scenario
 from .runner import run_many
 

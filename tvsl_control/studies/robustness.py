@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from ..core import design as dz
+from ..core.design import lines as dz
 from .common import STEADY_STATE_FROM, rms, scenario, steady
 from .runner import run_many
 

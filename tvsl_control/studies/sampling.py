@@ -100,7 +100,7 @@ def _euler_viscous_limit(sc, r) -> np.ndarray:
     """2 min D_jj / F_v,j per joint over the run [s]: above it the Euler model (6) of the
     viscous pole, dq(k+1) = (1 - T F_v / D) dq(k) + ..., is unstable while the arm's is not.
     For reference only (coupling ignored); inf for a joint without viscous friction."""
-    from ..core.params import build_plant
+    from ..core.params.tables import build_plant
     model = build_plant(sc.plant).model
     fv = np.asarray(model.friction.viscous, dtype=float)
     data = model.create_data()

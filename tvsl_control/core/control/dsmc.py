@@ -19,14 +19,14 @@ sw(s) is sgn(s), or s / (|s| + delta) with the boundary layer of eq. (47).
 
 One law for one run and for many: :meth:`DsmcLaw.control` is written on arrays of runs (a
 single run is one row, 1-D), given the model's D^ and C^ dq + G^ + F^; :meth:`DsmcLaw.step`
-is one run of it on the law's own model, core/batch.py calls it on B runs with each run's
+is one run of it on the law's own model, core/sim/batch.py calls it on B runs with each run's
 model errors.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from .design import DesignError, check_fractional_power, check_reaching_law
+from ..design.lines import DesignError, check_fractional_power, check_reaching_law
 from .law import ControlOutput, EffortLimit, control_output, model_dynamics, per_joint
 from .reference import SetPoint
 
@@ -98,7 +98,7 @@ class DsmcLaw:
 
     def start(self, t0: float, q, dq, first_step: float = 0.0) -> None:
         """Begin tracking at (t0, q, dq); the first step comes at t0 + `first_step` [s] (a
-        delay-compensated law answers the state d periods ahead: core/delay.py)."""
+        delay-compensated law answers the state d periods ahead: core/control/delay.py)."""
         self.t0 = float(t0)
         self._dq_d_prev = self.reference(float(first_step) - self.T)[1]
 

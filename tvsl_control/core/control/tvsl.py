@@ -68,15 +68,15 @@ import math
 import numpy as np
 
 from .delay import HoldLength, InFlight, Predictor, check_delay
-from .design import DesignError, LineDesign
-from .moving_start import design_through
-from .model import joint_label
+from ..design.lines import DesignError, LineDesign
+from ..design.moving_start import design_through
+from ..dynamics.model import joint_label
 from .inertia_estimate import InertiaScale
 from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, per_joint,
                   switching_function)
 from .observer import LumpedObserver
 from .reference import SetPoint
-from .torque_design import torque_limited
+from ..design.torque import torque_limited
 
 FORMS = ('inertia', 'identity')
 
@@ -143,17 +143,17 @@ class TvslLaw:
         |u_i| limit [N m]; saturation is reported in the output.
     torque_feasible : bool
         With finite `effort_limits`: scale the rates down so that the designed motion's torque
-        stays within them (core/torque_design.py). If no rate can (the static torque along
+        stays within them (core/design/torque.py). If no rate can (the static torque along
         the path breaks a limit), the lines of section 3 are kept and `torque_infeasible`
         says why.
     command_delay : int
-        d [periods] the discrete law compensates (core/delay.py); the law as printed takes it
+        d [periods] the discrete law compensates (core/control/delay.py); the law as printed takes it
         through delay.DelayCompensated.
     steer_rate, observer_bandwidth, observer_window, observer_horizon : optional
         The discrete law's gains [1/s, rad/s, samples, periods]; None: `auto_gains` for d.
     inertia_estimate : bool
         The discrete law's online estimate of D / D^ (module docstring). False here, the bare
-        loop whose region core/stability.py derives; `params.build_law`, and so every node,
+        loop whose region core/design/stability.py derives; `params.build_law`, and so every node,
         CLI and study, takes the parameter table's default, true.
     """
 

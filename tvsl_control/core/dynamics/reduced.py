@@ -16,7 +16,7 @@ one place that maps between that list and the model:
   gripper that holds still costs no rebuild at all (a build takes ~0.1-1 ms).
 
 Without a permutation or a subset the controller uses the plain
-:class:`~tvsl_control.core.model.NominalModel` (no extra cost on the hot path).
+:class:`~tvsl_control.core.dynamics.model.NominalModel` (no extra cost on the hot path).
 
 :func:`hold_torque` is what arm_sim applies to the joints that are not in *its* ``joints``
 (a gripper's own controller holding it) and on a command timeout with ``timeout_action: hold``.
@@ -96,7 +96,7 @@ def continuous_mask(model) -> np.ndarray:
 class JointView:
     """A controller model in the order and subset of ``joints`` (module docstring).
 
-    Same calls as :class:`~tvsl_control.core.model.NominalModel` (``inertia``, ``coriolis``,
+    Same calls as :class:`~tvsl_control.core.dynamics.model.NominalModel` (``inertia``, ``coriolis``,
     ``gravity``, ``nonlinear``, ``friction_torque``, ``inertia_and_bias``, ``create_data``) on
     vectors in ``joints`` order. The view keeps one Pinocchio Data per build of the reduced
     model and uses it whatever ``data`` is passed (so a law's Data stays valid across

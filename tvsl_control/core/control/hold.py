@@ -59,7 +59,7 @@ def stop_command(action: str, model, q=None, effort_limits=None) -> StopCommand:
     Parameters
     ----------
     action : {'zero', 'hold'}
-    model : tvsl_control.core.model.ArmModel
+    model : tvsl_control.core.dynamics.model.ArmModel
         the controller's nominal model (D^, C^, G^ as scaled).
     q : array_like or None
         last measured position [rad | m]; None (no state seen yet): zero torque whatever

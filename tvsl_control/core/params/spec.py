@@ -1,6 +1,6 @@
 """The declaration of a node parameter (`Param`) and its rule checks, and the recorder's table.
 
-Kept apart from `core.params` (the laws' and the plant's tables and builders, which import the
+Kept apart from `core.params.tables` (the laws' and the plant's tables and builders, which import the
 dynamics): mcap_recorder needs only this, and starts without loading Pinocchio.
 """
 from __future__ import annotations

@@ -35,7 +35,7 @@ from collections import deque
 
 import numpy as np
 
-from .design import DesignError
+from ..design.lines import DesignError
 from .law import control_output, model_dynamics
 
 
@@ -89,7 +89,7 @@ class HoldLength:
     states. A law that steers the next sample onto its line (the discrete TVSL) asks for an
     acceleration sized for one period; held L periods it corrects L times as much, and a fast
     steering (s -> rho s per period, rho = 0.5) then overshoots for L > 2 / (1 - rho) = 4 and
-    diverges when that repeats (the loaded-host traces of core/timing_trace.py). The law sees
+    diverges when that repeats (the loaded-host traces of core/sim/timing_trace.py). The law sees
     two things: the stamps of the states it answers (a gap of G periods: its commands cannot
     change faster than every G periods) and ``applied`` (joint_states.effort, the torque held
     over the step that ended at the state): unchanged from its previous state, the plant has
@@ -180,7 +180,7 @@ class Predictor:
 
     def period(self, q, dq, u, lumped=None, inertia_scale: float = 1.0):
         """(q, dq) one period on, `u` held [N m] (None: held where it is); the model's inertia
-        taken as `inertia_scale` D^ (core/inertia_estimate.py)."""
+        taken as `inertia_scale` D^ (core/control/inertia_estimate.py)."""
         if u is None:
             return q, dq
         g = inertia_scale

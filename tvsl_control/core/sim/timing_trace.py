@@ -146,7 +146,7 @@ def constant(n_steps: int, delay: int) -> TimingTrace:
 
 
 def from_delays(delays, name: str = '') -> TimingTrace:
-    """The trace of per-answer delays under arm_sim's schedule (core/command_timing.py: answer j
+    """The trace of per-answer delays under arm_sim's schedule (core/sim/command_timing.py: answer j
     takes effect at step j + d_j; one that would do so before an older one still in flight takes
     its place, the newest wins): ``simulate(command_timing=from_delays(d))`` is
     ``simulate(command_delay=d)`` step for step."""
@@ -270,7 +270,7 @@ def drops(n_steps: int, delay: int = 1, share: float = 0.2, seed: int = 0) -> Ti
 # -- recorded traces ---------------------------------------------------------------------------
 def data_dir() -> Path:
     """tvsl_control/data/timing: the traces recorded on a loaded host."""
-    return Path(__file__).resolve().parents[1] / 'data' / 'timing'
+    return Path(__file__).resolve().parents[2] / 'data' / 'timing'
 
 
 def save_trace(trace: TimingTrace, path) -> Path:

@@ -111,7 +111,7 @@ class _Dist:
 
 
 class Integrator:
-    """Plant integrator for one :class:`~tvsl_control.core.model.ArmModel`, with its options.
+    """Plant integrator for one :class:`~tvsl_control.core.dynamics.model.ArmModel`, with its options.
 
     Parameters
     ----------
@@ -641,7 +641,7 @@ def step(model, data, q, dq, u, t, T, disturbance=None, substeps=None):
     T : float
         Sample time [s], > 0.
     disturbance : callable, optional
-        ``d(t) -> (n,)`` [N m], e.g. :class:`~tvsl_control.core.disturbance.Disturbance`.
+        ``d(t) -> (n,)`` [N m], e.g. :class:`~tvsl_control.core.sim.disturbance.Disturbance`.
     substeps : int, optional
         RK4 sub-steps; default ``ceil(T / 1 ms)``.
 

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .observer import line_taps
+from ..control.observer import line_taps
 
 
 def state_matrix(delay: int, kappa: float, rho: float, beta: float = 1.0, window: int = 1,

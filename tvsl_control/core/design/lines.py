@@ -88,7 +88,7 @@ def itae(A: float, e0: float, c_f: float, horizon: float = math.inf) -> float:
 def itae_joined(A: float, e0: float, c_f: float, t_s: float,
                 horizon: float = math.inf) -> float:
     """ITAE (11) of a motion joined at t_s [s] of the motion on the line from e0 (a start while
-    moving, core/moving_start.py), with t counted from the join: int_0^H t |e(t + t_s)| dt, in
+    moving, core/design/moving_start.py), with t counted from the join: int_0^H t |e(t + t_s)| dt, in
     closed form (t_s = 0: eq. 12, `itae`).
 
     Parameters

@@ -46,8 +46,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .design import DesignError, LineDesign, design_line, error_on_line, itae, peak_velocity
-from .model import joint_label
+from .lines import DesignError, LineDesign, design_line, error_on_line, itae, peak_velocity
+from ..dynamics.model import joint_label
 
 TORQUE_BRANCH = 'torque'
 ANGLE_STEP = 0.01          # [rad] largest joint travel between samples (grid rule b)
@@ -163,11 +163,11 @@ class _Torque:
         self.data = self.pm.createData()
         self.friction = model.friction_torque
         self.n = base.n
-        # a JointView (core/reduced.py) in another order than the model's: `base` (the reduced
+        # a JointView (core/dynamics/reduced.py) in another order than the model's: `base` (the reduced
         # arm) is in the model's order, the rows here in the view's; permuted at this boundary
         self.order = None
         if getattr(model, 'permuted', False):
-            from .model import NominalModel
+            from ..dynamics.model import NominalModel
             self.order = (model._inv, model._p)  # x_model = x_view[inv], x_view = x_model[p]
             self.friction = NominalModel(base, model.scale).friction_torque
 

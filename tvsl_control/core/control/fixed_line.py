@@ -48,9 +48,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .design import DesignError, bisect_root
+from ..design.lines import DesignError, bisect_root
 from .law import ControlOutput, EffortLimit, per_joint
-from .model import joint_label
+from ..dynamics.model import joint_label
 from .observer import LumpedObserver
 from .reference import SetPoint
 from .tvsl import auto_gains

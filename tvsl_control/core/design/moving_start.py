@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 
-from .design import LineDesign, design_line
+from .lines import LineDesign, design_line
 
 MAX_ITERATIONS = 500
 

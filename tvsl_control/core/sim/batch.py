@@ -2,7 +2,7 @@ r"""Vectorised batch simulation: many closed-loop runs of one law, stepped toget
 
 Paper 001 asks how DLSMC / DTSMC behave under model errors and disturbances; a Monte Carlo of
 that question is a thousand runs of the same loop with other numbers. One run at a time
-(:func:`tvsl_control.core.sim.simulate`) costs ~45 us of Python per step, almost all of it
+(:func:`tvsl_control.core.sim.loop.simulate`) costs ~45 us of Python per step, almost all of it
 numpy's per-call overhead on 3-vectors. Here every quantity carries a leading batch axis
 ``(B, n)``, so one numpy call serves all B runs and the per-run cost falls by two orders of
 magnitude.
@@ -19,16 +19,16 @@ The law (DLSMC or DTSMC, every gain), the reference, T and the plant's arm are s
 
 Same equations as the single run
 --------------------------------
-The law is :class:`tvsl_control.core.dsmc.DsmcLaw` itself: its ``control`` on arrays of runs
+The law is :class:`tvsl_control.core.control.dsmc.DsmcLaw` itself: its ``control`` on arrays of runs
 (one row per run; the single run is one row), with each run's D^, C^ dq + G^ + F^ from the
 closed forms and its factors; and the plant is the same sampled loop: u held over T, classical RK4 on
 ``substeps`` equal sub-steps, the disturbance at the stage times. D, C, G come from the closed
-forms of :mod:`tvsl_control.core.closed_form` (which the tests hold against Pinocchio to
+forms of :mod:`tvsl_control.core.dynamics.closed_form` (which the tests hold against Pinocchio to
 1e-9; in practice they agree to rounding), the forward dynamics from an unpivoted symmetric
 elimination (D is SPD).
 
-Dry friction is the same hybrid model as :mod:`tvsl_control.core.integrate` (the batched
-plant and its stick/slip integrator are :mod:`tvsl_control.core.batch_plant`). Not supported
+Dry friction is the same hybrid model as :mod:`tvsl_control.core.sim.integrate` (the batched
+plant and its stick/slip integrator are :mod:`tvsl_control.core.sim.batch_plant`). Not supported
 (ValueError): static friction / Stribeck (not a parameter of the nodes either), TVSL laws,
 URDF arms.
 
@@ -51,9 +51,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .batch_plant import BatchPlant, HybridIntegrator
-from .closed_form import ClosedFormArm, closed_form_arm
+from ..dynamics.closed_form import ClosedFormArm, closed_form_arm
 from .command_timing import TimingError
-from .dsmc import DsmcLaw
+from ..control.dsmc import DsmcLaw
 
 __all__ = ['BatchResult', 'simulate_batch', 'batch_from_scenario', 'monte_carlo_inputs',
            'RECORDABLE']
@@ -340,7 +340,7 @@ def batch_from_scenario(scenario, runs: int | None = None, *, duration: float | 
                         substeps: int | None = None, **per_run) -> BatchResult:
     """`simulate_batch` with a scenario's settings (as `Scenario.simulate`), per-run inputs
     (keywords of `simulate_batch`, e.g. from `monte_carlo_inputs`) overriding them."""
-    from .params import build_law, build_plant
+    from ..params.tables import build_law, build_plant
     setup = build_plant(scenario.plant)
     law = build_law(scenario.controller, q_start=setup.q0)
     name = setup.model.name

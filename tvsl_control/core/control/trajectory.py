@@ -296,7 +296,7 @@ def set_points(points: Waypoints, start: float) -> tuple[tuple[float, np.ndarray
     towards it starts, the time the planner gives for going there. The law's own ITAE-optimal
     timing (paper 000 section 3) then decides how the arm converges; it does not arrive at
     t_i. A motion started before the previous one converged passes through the moving state
-    (core/moving_start.py).
+    (core/design/moving_start.py).
 
     Raises
     ------

@@ -2,17 +2,17 @@
 
 This is the same sampled loop as arm_sim + smc_controller in lockstep, without DDS: state k is
 sampled at t_k = k T, the law answers with u_k, the plant integrates u_k over [t_k, t_k + T].
-The plant is arm_sim's own object (core/plant.py: brakes, held joints, end stops, divergence),
+The plant is arm_sim's own object (core/sim/plant.py: brakes, held joints, end stops, divergence),
 and the law sees the state as smc_controller shows it: its ``joints`` picked from the model's
-by name, the joints outside them locked in its model where measured (core/reduced.py), a
+by name, the joints outside them locked in its model where measured (core/dynamics/reduced.py), a
 continuous joint's angle moved by whole turns to within pi of its target.
 
 With ``command_delay`` d the answer u_k is held over [t_k+d, t_k+d+1] instead (arm_sim's
 ``command_delay``); until the first answer takes effect the arm is held where it is (brakes).
 d may also be one delay per answer (an array): answer j then takes effect at step j + d_j
-(arm_sim's schedule, core/command_timing.py: an answer that would take effect before an older
+(arm_sim's schedule, core/sim/command_timing.py: an answer that would take effect before an older
 one still in flight takes its place, the newest wins), and a step at which none is new holds
-the last one. ``command_timing`` (core/timing_trace.py) says per step which answer is held and
+the last one. ``command_timing`` (core/sim/timing_trace.py) says per step which answer is held and
 which states the controller answers at all: stale runs, a drifting delay, bursts, stalls, drops.
 The law is told, as arm_sim's ``joint_states.effort`` tells the controller, the torque held over
 the step that ended at each state.
@@ -26,8 +26,8 @@ import numpy as np
 from .disturbance import Disturbance
 from .metrics import MotionMetrics, evaluate
 from .plant import Plant, PlantDiverged
-from .reduced import JointView, continuous_mask
-from .urdf_arm import wrap_near
+from ..dynamics.reduced import JointView, continuous_mask
+from ..dynamics.urdf_arm import wrap_near
 
 __all__ = ['SimResult', 'simulate', 'PlantDiverged']
 
@@ -72,7 +72,7 @@ def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
     Parameters
     ----------
     plant : ArmModel
-        The true arm (with its friction); stepped as core/plant.py's `Plant`.
+        The true arm (with its friction); stepped as core/sim/plant.py's `Plant`.
     law : TvslLaw or DsmcLaw
         Anything with ``start(t0, q, dq)`` and ``step(t, q, dq) -> ControlOutput``. Its model's
         joints (a `JointView`: a subset or another order) say what it is shown.
@@ -93,7 +93,7 @@ def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
         `u` records the torque held over each step (zeros while braked).
     command_timing : TimingTrace, optional
         Instead of `command_delay`: the answer held over each step and the states answered
-        (core/timing_trace.py; fitted to N steps). A state the controller does not answer is
+        (core/sim/timing_trace.py; fitted to N steps). A state the controller does not answer is
         not shown to the law; its row of s, c, gain, q_d, dq_d repeats the last answer's.
     commanded : sequence of int, optional
         Model indices a command's data drives (arm_sim's ``joints``); the others are held

@@ -22,7 +22,7 @@ Builtin arms (:data:`BUILTIN_MODELS`, package data ``tvsl_control/urdf/*.urdf``)
     no friction.
 ``scara_3dof``
     Paper 001 eq. 48 in its consistent form (the printed D12 has the wrong sign, see
-    :mod:`tvsl_control.core.closed_form`): m = (1.0, 0.8, 0.5) kg, l1 = 1.0, l2 = 0.8 m,
+    :mod:`tvsl_control.core.dynamics.closed_form`): m = (1.0, 0.8, 0.5) kg, l1 = 1.0, l2 = 0.8 m,
     g = 9.8 m/s^2, friction of eq. 49: viscous 12, Coulomb 0.2 on every joint.
 """
 from __future__ import annotations
@@ -88,7 +88,7 @@ class Friction:
     with ``sgn(0) = 0``. Without ``static`` the bracket is just ``Fd_i`` (eq. 49).
 
     At rest (``q'_i = 0``) the force is not given by this formula but by stiction: the
-    integrator (:mod:`tvsl_control.core.integrate`) holds the joint while the force needed is
+    integrator (:mod:`tvsl_control.core.sim.integrate`) holds the joint while the force needed is
     within ``breakaway`` (``Fs`` if given, else ``Fd``).
 
     Parameters
@@ -225,7 +225,7 @@ class ArmModel:
     urdf_path : str or None
     continuous : ndarray of bool, shape (n,)
         True for a URDF ``continuous`` joint: Pinocchio's unbounded revolute joint, carried here
-        as its angle (an unlimited revolute joint, :func:`~tvsl_control.core.urdf_arm.angle_model`).
+        as its angle (an unlimited revolute joint, :func:`~tvsl_control.core.dynamics.urdf_arm.angle_model`).
     """
 
     __slots__ = ('name', 'n', 'joint_names', 'joint_types', 'gravity_acceleration', 'friction',
@@ -238,7 +238,7 @@ class ArmModel:
         g = float(gravity)
         if not (math.isfinite(g) and g >= 0):
             raise ModelError(f'gravity must be finite and >= 0, got {gravity}')
-        try:  # continuous joints as unlimited revolute angles (core/urdf_arm.py)
+        try:  # continuous joints as unlimited revolute angles (core/dynamics/urdf_arm.py)
             pin_model, continuous = angle_model(pin_model)
         except UrdfArmError as exc:
             raise ModelError(f'model {name!r}: {exc}') from None
@@ -420,7 +420,7 @@ class ArmModel:
         """q'' solving D q'' + C q' + G + F(q') = tau, shape (n,) (pin.aba).
 
         ``F`` uses sgn(0) = 0, i.e. no stiction at rest: for the stick/slip behaviour use
-        :mod:`tvsl_control.core.integrate`. Subtract a disturbance from ``tau`` first.
+        :mod:`tvsl_control.core.sim.integrate`. Subtract a disturbance from ``tau`` first.
         """
         dq = _f(dq)
         tau = _f(tau) - self.friction_torque(dq)

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import yaml
 
-from .params import (CONTROLLER_PARAMS, PLANT_PARAMS, build_law, build_plant,
+from ..params.tables import (CONTROLLER_PARAMS, PLANT_PARAMS, build_law, build_plant,
                      controller_model, defaults)
-from .sim import SimResult, simulate
+from .loop import SimResult, simulate
 
 SCENARIOS = {
     'paper000': 'paper000_tvsl.yaml',
@@ -34,7 +34,7 @@ class ScenarioError(ValueError):
 def config_dir() -> Path:
     """config/ of the source tree, or share/tvsl_control/config of an install."""
     here = Path(__file__).resolve()
-    candidates = [here.parents[2] / 'config']
+    candidates = [here.parents[3] / 'config']
     for parent in here.parents:
         candidates.append(parent / 'share' / 'tvsl_control' / 'config')
     for c in candidates:
@@ -73,7 +73,7 @@ class Scenario:
         """Run the scenario in-process (same settings as the node pipeline in lockstep);
         `reference`: tracked instead of the parameters' (e.g. a trajectory's spline)."""
         setup = build_plant(self.plant)
-        # the law's joints (its model's: a subset or another order of the arm's, core/reduced.py)
+        # the law's joints (its model's: a subset or another order of the arm's, core/dynamics/reduced.py)
         # from the state, as smc_controller takes them by name from joint_states
         model = controller_model(self.controller)
         names = setup.model.joint_names

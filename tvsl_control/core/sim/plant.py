@@ -35,7 +35,7 @@ import numpy as np
 from .command_timing import CommandSchedule, Piece, integrate_pieces, whole_step
 from .end_stop import EndStops, divergence
 from .integrate import DEFAULT_MAX_SUBSTEP
-from .reduced import hold_torque
+from ..dynamics.reduced import hold_torque
 
 __all__ = ['Plant', 'PlantStep', 'PlantDiverged', 'HOLD_OMEGA', 'GRIPPER_HOLD_OMEGA',
            'TIMEOUT_ACTIONS']

@@ -14,18 +14,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .command_timing import TIMINGS
-from .design import DesignError, sample_time_bound
-from .disturbance import Disturbance
-from .hold import STOP_ACTIONS
-from .dsmc import DsmcLaw
-from .law import per_joint
-from .model import Friction, ModelError, ModelScale, load_model
-from .reduced import JointView, joint_limits, resolve_joints
-from .reference import SetPoint, Sinusoid
-from .delay import DelayCompensated, check_delay
-from .tvsl import FORMS, TvslLaw
-from .param_spec import (RECORDER_PARAMS, SCHEDULING_PARAMS, Param,  # noqa: F401 -- re-exported
+from ..sim.command_timing import TIMINGS
+from ..design.lines import DesignError, sample_time_bound
+from ..sim.disturbance import Disturbance
+from ..control.hold import STOP_ACTIONS
+from ..control.dsmc import DsmcLaw
+from ..control.law import per_joint
+from ..dynamics.model import Friction, ModelError, ModelScale, load_model
+from ..dynamics.reduced import JointView, joint_limits, resolve_joints
+from ..control.reference import SetPoint, Sinusoid
+from ..control.delay import DelayCompensated, check_delay
+from ..control.tvsl import FORMS, TvslLaw
+from .spec import (RECORDER_PARAMS, SCHEDULING_PARAMS, Param,  # noqa: F401 -- re-exported
                          ParameterError, _p, check_bounds, defaults)
 
 LAW_NAMES = ('tvsl', 'tvsl_discrete', 'dlsmc', 'dtsmc')
@@ -139,28 +139,28 @@ CONTROLLER_PARAMS = (
        low_open=True),
     _p('command_delay', 0, 'int', 'periods', 'd: the command answering state k takes effect '
        'at t_k + d T (1 behind a ros2_control robot: read -> update -> write); every law '
-       'answers the state it predicts for that time (core/delay.py)', live=False, low=0,
+       'answers the state it predicts for that time (core/control/delay.py)', live=False, low=0,
        high=1000),
     _p('tvsl.steer_rate', 0.0, 'double', '1/s', "tvsl_discrete: s is steered back to the moving "
        "line as s(k+1) = exp(-steer_rate T) s(k); larger = faster, less robust to an inertia "
-       'error and the delay; 0: chosen for command_delay (core/tvsl.py AUTO_GAINS_ESTIMATE, '
+       'error and the delay; 0: chosen for command_delay (core/control/tvsl.py AUTO_GAINS_ESTIMATE, '
        'T = 2 ms: 215 at d = 0, 347 at d >= 1; without the inertia estimate AUTO_GAINS: 215, '
        '53 at d = 1, 112 at d >= 2)', low=0.0),
     _p('tvsl.observer_bandwidth', 0.0, 'double', 'rad/s', 'tvsl_discrete: low-pass bandwidth '
-       'of the lumped-error observer (core/observer.py); larger = quicker to reject d(t), less '
+       'of the lumped-error observer (core/control/observer.py); larger = quicker to reject d(t), less '
        'robust to an inertia error and the delay; .inf: no filter; 0: chosen for '
        'command_delay (T = 2 ms: no filter at d = 0, 178 at d >= 1; without the inertia '
        'estimate: none at d <= 1, 112 at d >= 2)', low=0.0),
     _p('tvsl.observer_window', 0, 'int', 'periods', "tvsl_discrete: samples of the observer's "
-       'least-squares line (core/observer.py); longer = more robust, slower; 0: chosen for '
+       'least-squares line (core/control/observer.py); longer = more robust, slower; 0: chosen for '
        'command_delay (6 at d = 0, 8 at d >= 1; without the inertia estimate: 6, 12 at d = 1, '
        '2 at d >= 2)', low=0, high=10000),
     _p('tvsl.inertia_estimate', True, 'bool', '-', 'tvsl_discrete: estimate D / D^ online '
        "(one factor, from the lumped error's step changes against D^ a: "
-       'core/inertia_estimate.py) and use g D^ in the torque, the observer and the prediction; '
-       'false: the fixed-gain loop (core/stability.py)'),
+       'core/control/inertia_estimate.py) and use g D^ in the torque, the observer and the prediction; '
+       'false: the fixed-gain loop (core/design/stability.py)'),
     _p('tvsl.observer_horizon', 0.0, 'double', 'periods', "tvsl_discrete: how far ahead of "
-       "its newest sample the observer's line is read (core/observer.py); d + 1 reaches the "
+       "its newest sample the observer's line is read (core/control/observer.py); d + 1 reaches the "
        'step the command is held over, plus (1 - beta) / beta for the low-pass lag; 0: chosen '
        'for command_delay (1 at d = 0, 3.8 at d = 1, d + 2.3 at d >= 2; without the inertia '
        'estimate: 1 at d <= 1, 0.5 at d >= 2)', low=0.0, high=1000.0),
@@ -273,7 +273,7 @@ def controller_model(params: dict):
         raise ParameterError(str(exc)) from None
     if idx == tuple(range(model.n)):
         return model.scaled(scale)
-    return JointView(model, scale, p['joints'])  # another order or a subset (core/reduced.py)
+    return JointView(model, scale, p['joints'])  # another order or a subset (core/dynamics/reduced.py)
 
 
 def build_reference(params: dict, n: int, q_start=None):
@@ -299,7 +299,7 @@ def build_law(params: dict, model=None, q_start=None, reference=None):
     """smc_controller's law from its parameters; `model` defaults to `controller_model(params)`.
 
     `reference`, if given, is tracked instead of the parameters' (a trajectory taken on
-    ``~/joint_trajectory``: core/trajectory.py, its points checked there); a tvsl law takes a
+    ``~/joint_trajectory``: core/control/trajectory.py, its points checked there); a tvsl law takes a
     SetPoint only.
 
     Raises
@@ -391,7 +391,7 @@ def _check_sample_time_bound(p: dict, law: DsmcLaw, ref) -> None:
     # delta_A + delta_D max|ddq_d| + h Delta_max (eq. 31 with |s| <= Delta_max).
     if isinstance(ref, Sinusoid):
         acc = np.abs(ref.amplitude) * ref.frequency**2
-    elif hasattr(ref, 'peak_acceleration'):  # a trajectory's spline (core/trajectory.py)
+    elif hasattr(ref, 'peak_acceleration'):  # a trajectory's spline (core/control/trajectory.py)
         acc = ref.peak_acceleration()
     else:
         acc = np.zeros(law.n)

@@ -1,10 +1,10 @@
-"""The plant of the batch simulator (core/batch.py): B arms stepped together over a leading
+"""The plant of the batch simulator (core/sim/batch.py): B arms stepped together over a leading
 batch axis ``(B, n)``.
 
 `BatchPlant` is the true arm of each run (closed-form D, C, G of
-:mod:`tvsl_control.core.closed_form`, eq. 49 friction, ``d_i = A_i cos(w_i t + phi_i)``) with
+:mod:`tvsl_control.core.dynamics.closed_form`, eq. 49 friction, ``d_i = A_i cos(w_i t + phi_i)``) with
 q'' from an unpivoted symmetric elimination (`solve_spd`: D is SPD). `HybridIntegrator` is
-:class:`tvsl_control.core.integrate.Integrator`'s hybrid stick/slip RK4 written over the batch:
+:class:`tvsl_control.core.sim.integrate.Integrator`'s hybrid stick/slip RK4 written over the batch:
 the dry-friction signs frozen over a sub-step, a sliding joint whose ``s_i q'_i`` turns negative
 has its crossing located (Illinois regula falsi on the RK4 step length, to ``time_tol``) and is
 set to rest there, a joint at rest held while the force that holds it stays within the Coulomb
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .closed_form import ClosedFormArm
+from ..dynamics.closed_form import ClosedFormArm
 from .integrate import rk4  # the single run's RK4 (h a float or (B, 1)): one order of operations
 
 __all__ = ['solve_spd', 'matvec', 'BatchPlant', 'BatchMode', 'HybridIntegrator']
