@@ -147,7 +147,7 @@ def test_exception_in_the_node_publishes_the_stop_command(ros, probe):
     raises RuntimeError from the 4th state on -- the only stand-in in this file."""
     plant = Plant(probe)
     probe.start()
-    code = ('import sys; from tvsl_control.core import tvsl; orig = tvsl.TvslLaw.step\n'
+    code = ('import sys; from tvsl_control.core.control import tvsl; orig = tvsl.TvslLaw.step\n'
             'def step(self, t, *a, **k):\n'
             '    if t > 0.005: raise RuntimeError("injected fault")\n'
             '    return orig(self, t, *a, **k)\n'

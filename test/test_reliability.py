@@ -701,12 +701,14 @@ def test_no_output_is_overwritten_or_followed(ros, run_bag, tmp_path):
 # pytest.ini's 300 s would cut its own 900 s wait for the soak (240 s ran out at load 20)
 @pytest.mark.timeout(900 + 60)
 def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, domain_id):
-    """50 s simulated (25 000 steps, lockstep) through the three nodes with a recorder, a new
+    """100 s simulated (50 000 steps, lockstep) through the three nodes with a recorder, a new
     target every 3 s, a busy loop competing for the CPU; tvsl_control.cli.soak samples /proc
     every second and checks that the bag holds every message. RSS growth bound: 250 B per
-    step of the window from the sample 15 s (wall) after arm_sim started to the end (~16 000
-    steps, 4 MB, here at a real-time factor of ~1.2; the window must hold 8000 steps or more,
-    so a run too fast for its warm-up fails instead of measuring over nothing). The
+    step of the window from the sample 15 s (wall) after arm_sim started to the end (the window
+    must hold 8000 steps or more, so a run too fast for its warm-up fails instead of measuring
+    over nothing: 100 s simulated leave ~20 000 steps at a real-time factor of 4, the fastest
+    lockstep pipeline measured here -- 50 s left none on an idle host -- and ~41 000 at 1.2,
+    a loaded one). The
     recorder's RSS climbs by ~3 MB over its
     first ~15 s (the chunk buffer grows to 768 KiB, DDS and allocator pools fill; with a
     warm-up of 10 s it once measured 4.2 MB under load) and then stays within +-0.6 MB for 10
@@ -717,7 +719,7 @@ def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, dom
     # nothing may be lost (the publishers' history is the repair window)
     hog = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
     try:
-        proc = ros.start('tvsl_control.cli.soak', '--duration', '50', '--retarget', '3',
+        proc = ros.start('tvsl_control.cli.soak', '--duration', '100', '--retarget', '3',
                          '--warmup', '15',
                          '--output', str(tmp_path / 'soak'), '--json', str(report))
         rc, out = finish(ros, proc, timeout=900.0)  # generous: 240 s ran out at load 20
@@ -728,9 +730,9 @@ def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, dom
     assert rc == 0, out
     doc = json.loads(report.read_text())
     assert doc['problems'] == [] and doc['bag']['complete']
-    assert doc['bag']['joint_states_stamps_ok']  # every state 0..25000 (a re-send twice)
+    assert doc['bag']['joint_states_stamps_ok']  # every state 0..50000 (a re-send twice)
     # one answer per state, and the stop command the controller published at its SIGINT
-    assert doc['bag']['counts']['/effort_controller/commands'] == 25002
+    assert doc['bag']['counts']['/effort_controller/commands'] == 50002
     assert doc['retargets'] >= 3
     for name, m in doc['memory'].items():
         assert m['samples'] >= 5, name

@@ -12,6 +12,7 @@ import re
 import time
 
 import numpy as np
+import pytest
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.duration import Duration as RclpyDuration
@@ -27,6 +28,7 @@ from test_nodes import by_stamp, finish, probe, start_lockstep_pair, stamp_ns, w
 
 T = 0.002
 DTSMC = str(REPO / 'config' / 'paper001_dtsmc.yaml')
+DLSMC = str(REPO / 'config' / 'paper001_dlsmc.yaml')
 PAPER000 = str(REPO / 'config' / 'paper000_tvsl.yaml')
 SCARA = ['joint1', 'joint2', 'joint3']
 Q0 = np.array([0.3, -0.3, 0.1])
@@ -120,26 +122,27 @@ BAD = {
 }
 
 
-def test_dtsmc_tracks_a_trajectory_in_lockstep_and_refusals_change_nothing(ros, probe):
-    """Paper 001's SCARA, DTSMC: a cubic trajectory sent before the first state is taken in at
-    t = 0; the reference is the spline, the run is the in-process one; bad trajectories sent
-    mid-run are refused by rule and the reference stays the first trajectory's."""
+@pytest.mark.parametrize('config', [DTSMC, DLSMC], ids=['dtsmc', 'dlsmc'])
+def test_dsmc_tracks_a_trajectory_in_lockstep_and_refusals_change_nothing(ros, probe, config):
+    """Paper 001's SCARA, DTSMC and DLSMC: a cubic trajectory sent before the first state is
+    taken in at t = 0; the reference is the spline, the run is the in-process one; bad
+    trajectories sent mid-run are refused by rule and the reference stays the first one's."""
     duration = 4.0
     states, refs, _, launch = start_lockstep_pair(
-        ros, probe, params=DTSMC)
+        ros, probe, params=config)
     motions = probe.collect(JointState, 'smc_controller/motion')
     diags = probe.collect(DiagnosticArray, '/diagnostics')
     pub = probe.node.create_publisher(JointTrajectory, 'smc_controller/joint_trajectory',
                                       QoSProfile(depth=10))
     probe.start()
-    ctl = ros.start('tvsl_control.nodes.smc_controller', '--ros-args', '--params-file', DTSMC,
+    ctl = ros.start('tvsl_control.nodes.smc_controller', '--ros-args', '--params-file', config,
                     '-p', 'reference.type:=setpoint')
     wait_until(lambda: pub.get_subscription_count() > 0, 30.0, 'the trajectory subscriber')
     for topic in ('smc_controller/reference', 'smc_controller/sliding'):
         wait_until(lambda: probe.subs[topic].get_publisher_count() > 0, 30.0, topic)
     pub.publish(traj_msg(SCARA, CUBIC))
     time.sleep(0.5)  # the controller holds it pending until the first state
-    sim = ros.start('tvsl_control.nodes.arm_sim', '--ros-args', '--params-file', DTSMC,
+    sim = ros.start('tvsl_control.nodes.arm_sim', '--ros-args', '--params-file', config,
                     '-p', 'wait_for_subscribers:=2', '-p', f'duration:={duration}')
     # a state after the first answered (the controller's last_ns > 1 ns: 'ends in the past')
     wait_until(lambda: refs and stamp_ns(refs[-1][1]) > 0, 30.0, 'a second reference')
@@ -175,7 +178,7 @@ def test_dtsmc_tracks_a_trajectory_in_lockstep_and_refusals_change_nothing(ros, 
     assert err < 1e-9
 
     # the same loop in-process, driven by the same trajectory
-    sc = load_scenario(DTSMC).with_overrides(controller={'reference.type': 'setpoint'})
+    sc = load_scenario(config).with_overrides(controller={'reference.type': 'setpoint'})
     pts = [(tfs, p, v, a, []) for tfs, p, v, a in CUBIC]
     spline = Spline(waypoints(SCARA, SCARA, pts), 0.0, (Q0, 0 * Q0, 0 * Q0))
     ref = sc.simulate(duration=duration, reference=spline)
@@ -267,10 +270,11 @@ def test_a_stamped_trajectory_replaces_the_running_one_at_its_stamp(ros, probe):
 WAYPOINTS = [(1.0, [0.5, 0.4], [], []), (2.0, [-0.3, 0.2], [], []), (3.0, [0.2, -0.4], [], [])]
 
 
-def test_discrete_tvsl_moves_through_waypoints_one_set_point_motion_each(ros, probe):
-    """tvsl_discrete on paper 000's arm: each point a set-point motion of section 3, started
-    where the segment towards it starts (0, 1, 2 s after the take-in), announced on ~/motion;
-    a trajectory with velocities is refused (the law stops at every point)."""
+@pytest.mark.parametrize('law', ['tvsl_discrete', 'tvsl'])
+def test_tvsl_moves_through_waypoints_one_set_point_motion_each(ros, probe, law):
+    """tvsl_discrete and law (5) on paper 000's arm: each point a set-point motion of section
+    3, started where the segment towards it starts (0, 1, 2 s after the take-in), announced on
+    ~/motion; a trajectory with velocities is refused (the law stops at every point)."""
     duration = 6.0
     states, refs, _, _ = start_lockstep_pair(ros, probe, params=PAPER000)
     motions = probe.collect(JointState, 'smc_controller/motion')
@@ -278,7 +282,7 @@ def test_discrete_tvsl_moves_through_waypoints_one_set_point_motion_each(ros, pr
                                       QoSProfile(depth=10))
     probe.start()
     ctl = ros.start('tvsl_control.nodes.smc_controller', '--ros-args', '--params-file',
-                    PAPER000, '-p', 'law:=tvsl_discrete')
+                    PAPER000, '-p', f'law:={law}')
     wait_until(lambda: pub.get_subscription_count() > 0, 30.0, 'the trajectory subscriber')
     for topic in ('smc_controller/reference', 'smc_controller/sliding'):
         wait_until(lambda: probe.subs[topic].get_publisher_count() > 0, 30.0, topic)
@@ -309,8 +313,12 @@ def test_discrete_tvsl_moves_through_waypoints_one_set_point_motion_each(ros, pr
     q_end = np.array(js[max(js)].position)
     print(f'final error {q_end - WAYPOINTS[-1][1]}')
     # c_f = [1, 2] 1/s: after t_f the error decays as exp(-c_f t); 4 s after the last start
-    # (0.5 rad away) it is 0.014 rad on joint 1 (measured)
-    assert np.abs(q_end - WAYPOINTS[-1][1]).max() < 0.03
+    # (0.5 rad away) it is 0.014 rad on joint 1 with the discrete TVSL (measured). Law (5) as
+    # printed, sampled at 2 ms and started while the arm moves, leaves its line (0.066 rad
+    # measured): for it, only that the last motion converges, |e| down to a quarter of its e(0)
+    e0_last = np.abs(np.array(motions[-1][1].position)).max()
+    bound = 0.03 if law == 'tvsl_discrete' else 0.25 * e0_last
+    assert np.abs(q_end - WAYPOINTS[-1][1]).max() < bound, (law, e0_last)
 
 
 def test_a_controller_not_active_refuses_a_trajectory_naming_why(ros, probe):
