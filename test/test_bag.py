@@ -259,7 +259,8 @@ def test_every_index_of_the_summary_points_at_its_record(sample):
     assert stats.message_start_time == min(m[2] for m in messages)
     assert stats.message_end_time == max(m[2] for m in messages)
     data_end = next(i for i, r in enumerate(every) if isinstance(r, R.DataEnd))
-    in_data = every[:data_end]
+    flat = list(StreamReader(BytesIO(data)).records)      # chunks opened: their records too
+    in_data = flat[:next(i for i, r in enumerate(flat) if isinstance(r, R.DataEnd))]
     assert (stats.schema_count, stats.channel_count, stats.metadata_count) == tuple(
         sum(isinstance(r, k) for r in in_data) for k in (R.Schema, R.Channel, R.Metadata))
     (meta_index,) = summary.metadata_indexes
@@ -273,9 +274,14 @@ def test_every_index_of_the_summary_points_at_its_record(sample):
              R.MetadataIndex: Opcode.METADATA_INDEX}
     summary_records = every[data_end + 1:-1]
     groups = [r for r in summary_records if isinstance(r, R.SummaryOffset)]
+    # the mcap library also writes an empty group of attachment indexes
+    kinds[R.AttachmentIndex] = Opcode.ATTACHMENT_INDEX
     assert sorted(g.group_opcode for g in groups) == sorted(kinds.values())
     for offset in groups:         # the whole group, nothing more: every record of its kind
         blob = data[offset.group_start:offset.group_start + offset.group_length]
+        if offset.group_opcode == Opcode.ATTACHMENT_INDEX:
+            assert not blob
+            continue
         group = []
         with pytest.raises(EndOfFile):   # a slice has no closing magic: it ends so
             for r in StreamReader(BytesIO(blob), skip_magic=True, emit_chunks=True).records:

@@ -5,7 +5,8 @@ The directory holds ``<dirname>_0.mcap`` and ``metadata.yaml``. The MCAP file ha
 write, see definitions.py), one channel per topic (message encoding ``cdr``, metadata
 ``offered_qos_profiles`` and ``topic_type_hash`` as rosbag2's MCAP plugin writes them),
 uncompressed chunks with message indexes, and at finish a ``rosbag2`` metadata record
-(``serialized_metadata``) and the summary section.
+(``serialized_metadata``) and the summary section. The records are the mcap library's
+(``mcap.writer.Writer``): this class decides when a chunk closes and keeps the counts.
 
 Crash safety: the open chunk is closed, written and flushed to the OS at least every
 ``flush_period_s`` of wall time (a background thread watches it even when no message
@@ -22,12 +23,14 @@ import time
 from pathlib import Path
 from typing import Optional, Union
 
+from mcap.writer import CompressionType, Writer
+
 from . import definitions, metadata
 from .errors import BagError
-from .mcap_writer import McapWriter
 
 DEFAULT_CHUNK_SIZE = 768 * 1024  # the MCAP C++ writer's default, which rosbag2 uses
 _TIME_END = 1 << 64              # MCAP times are uint64 nanoseconds
+_MESSAGE_RECORD = 31             # bytes of a message record besides its data
 
 
 class BagWriter:
@@ -55,11 +58,16 @@ class BagWriter:
         self._topics: dict[str, dict] = {}        # name -> topic record (insertion order)
         self._schemas: dict[str, int] = {}        # type -> schema id
         self._chunk_opened_at: Optional[float] = None
+        self._chunk_bytes = 0                     # message records in the open chunk
+        self._chunk_times: Optional[list] = None  # [least, greatest] log time, open chunk
+        self._written_times: Optional[tuple] = None   # the same over the chunks on disk
         self._finished = False
 
         self._stream = open(self.path, 'xb')
         try:
-            self._mcap = McapWriter(self._stream)
+            # chunks close when this class says (chunk_size, flush_period_s): never by itself
+            self._mcap = Writer(self._stream, chunk_size=1 << 62,
+                                compression=CompressionType.NONE)
             self._mcap.start(profile='ros2', library='tvsl_control 0.1.0')
             self._stream.flush()
             self._write_metadata()
@@ -170,9 +178,17 @@ class BagWriter:
                 t['channel'], log_time_ns, bytes(serialized_cdr), publish_time_ns,
                 t['sequence'] & 0xFFFFFFFF)
             t['pending'] += 1
+            self._chunk_bytes += _MESSAGE_RECORD + len(serialized_cdr)
+            times = self._chunk_times
+            if times is None:
+                self._chunk_times = [log_time_ns, log_time_ns]
+            elif log_time_ns < times[0]:
+                times[0] = log_time_ns
+            elif log_time_ns > times[1]:
+                times[1] = log_time_ns
             if self._chunk_opened_at is None:
                 self._chunk_opened_at = time.monotonic()
-            if self._mcap.chunk_bytes >= self.chunk_size:
+            if self._chunk_bytes >= self.chunk_size:
                 self._close_chunk()
 
     def flush(self) -> None:
@@ -213,6 +229,10 @@ class BagWriter:
         if self._chunk_opened_at is None:
             return
         self._mcap.flush()          # writes the chunk + message indexes, flushes the file
+        lo, hi = self._chunk_times
+        w = self._written_times
+        self._written_times = (lo, hi) if w is None else (min(w[0], lo), max(w[1], hi))
+        self._chunk_bytes, self._chunk_times = 0, None
         for t in self._topics.values():
             t['count'] += t['pending']
             t['pending'] = 0
@@ -228,7 +248,7 @@ class BagWriter:
             'type_description_hash': t['type_description_hash'],
             'message_count': t['count'],
         } for t in self._topics.values()]
-        start_ns, end_ns = self._mcap.written_times or (None, None)   # messages on disk
+        start_ns, end_ns = self._written_times or (None, None)   # messages on disk
         return metadata.build_metadata(relative_file=self.relative_file, topics=topics,
                                        start_ns=start_ns, end_ns=end_ns,
                                        custom_data=self.custom_data)
