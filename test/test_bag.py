@@ -759,10 +759,10 @@ def test_fast_reader_reads_every_layout_of_another_writer(tmp_path, layout, monk
                                                            if m[0] == '/joint_states'])
 
 
-def _windowed(directory, topic, window_messages, process=False):
+def _windowed(directory, topic, window_messages):
     """(stamp_ns, position, effort, windows) of `topic` read through iter_windows."""
     parts, windows = [], 0
-    for w in iter_windows(directory, window_messages=window_messages, process=process):
+    for w in iter_windows(directory, window_messages=window_messages):
         windows += 1
         if topic in w.topics:
             js = w.joint_states(topic)
@@ -770,18 +770,17 @@ def _windowed(directory, topic, window_messages, process=False):
     return (*(np.concatenate([p[i] for p in parts]) for i in range(3)), windows)
 
 
-@pytest.mark.parametrize('process', [False, True])
 @pytest.mark.parametrize('window_messages', [1, 37, 10**6])
-def test_windows_cover_the_bag_once_in_order(sample, window_messages, process):
+def test_windows_cover_the_bag_once_in_order(sample, window_messages):
     """iter_windows (the streaming report's reader) gives the messages read_bag gives, each
-    once, whatever the window size and wherever the walk runs; the sample has two joint
+    once, whatever the window size; the sample has two joint
     layouts and empty efforts."""
     bag, messages = sample
     with read_bag(bag) as whole:
         js = whole.joint_states('/joint_states')
         stamp, position, effort = js.stamp_ns, js.position, js.effort
     counts = {}
-    for w in iter_windows(bag, window_messages=window_messages, process=process):
+    for w in iter_windows(bag, window_messages=window_messages):
         for t, info in w.topics.items():
             counts[t] = counts.get(t, 0) + info.count
     want = {}     # from what was written, so a topic the windows miss is missed here too
@@ -791,7 +790,7 @@ def test_windows_cover_the_bag_once_in_order(sample, window_messages, process):
     # windows are whole chunks, so a window's joint columns follow its own first message:
     # compare by name
     parts = []
-    for w in iter_windows(bag, window_messages=window_messages, process=process):
+    for w in iter_windows(bag, window_messages=window_messages):
         part = w.joint_states('/joint_states')
         cols = [part.names.index(nm) if nm in part.names else None for nm in js.names]
         pos = np.column_stack([part.position[:, c] if c is not None
@@ -801,15 +800,14 @@ def test_windows_cover_the_bag_once_in_order(sample, window_messages, process):
     np.testing.assert_array_equal(np.concatenate([p[1] for p in parts]), position)
 
 
-@pytest.mark.parametrize('process', [False, True])
-def test_windows_of_compressed_chunks_and_a_truncated_file(tmp_path, process):
+def test_windows_of_compressed_chunks_and_a_truncated_file(tmp_path):
     """lz4 chunks of mcap's own writer (each window gets its own decompressed arena), and a
     file cut mid-chunk: the windows end with the last complete chunk, like read_bag."""
     messages = [m for m in make_messages(240) if m[0] == '/joint_states']  # one layout
     d = write_lz4(tmp_path / 'lz4', messages, chunk_size=3000)
     with read_bag(d) as whole:
         want = whole.joint_states('/joint_states')
-    stamp, position, _, windows = _windowed(d, '/joint_states', 40, process)
+    stamp, position, _, windows = _windowed(d, '/joint_states', 40)
     assert windows > 3
     np.testing.assert_array_equal(stamp, want.stamp_ns)
     np.testing.assert_array_equal(position, want.position)
@@ -820,5 +818,5 @@ def test_windows_of_compressed_chunks_and_a_truncated_file(tmp_path, process):
     with read_bag(cut) as whole:
         want = whole.joint_states('/joint_states').stamp_ns
     assert 0 < len(want) < 240
-    np.testing.assert_array_equal(_windowed(cut, '/joint_states', 40, process)[0], want)
+    np.testing.assert_array_equal(_windowed(cut, '/joint_states', 40)[0], want)
 

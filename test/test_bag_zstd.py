@@ -1,16 +1,11 @@
 """The reader on bags as ``ros2 bag record -s mcap`` writes them: zstd chunks of 768 KiB written
 by the mcap library's own writer (the bench's generator), checked against independent readers
 (mcap + mcap-ros2-support, rosbags), against the same messages in uncompressed chunks, and on
-damaged and truncated files. The chunks are decompressed in a background thread
-(tvsl_control.bag.inflate): these tests also hold that thread to its promises (same bytes,
-errors where the walk meets them, no thread left behind)."""
+damaged and truncated files, and the segments the chunks are decompressed into
+(tvsl_control.bag.inflate) to their reuse."""
 from __future__ import annotations
 
-import multiprocessing
-import os
-import signal
 import struct
-import threading
 
 import numpy as np
 import pytest
@@ -46,10 +41,6 @@ def _chunks(path):
         summary = make_reader(fh).get_summary()
     return [(c.chunk_start_offset, c.compression, c.compressed_size)
             for c in summary.chunk_indexes]
-
-
-def _inflate_threads():
-    return [t for t in threading.enumerate() if t.name == 'mcap-inflate']
 
 
 def test_the_generated_bag_is_what_rosbag2_writes(bags):
@@ -90,7 +81,6 @@ def test_zstd_bag_reads_as_mcap_ros2_support_decodes_it(bags):
         np.testing.assert_array_equal(js.position, np.array(pos))
         np.testing.assert_array_equal(js.velocity, np.array(vel))
         np.testing.assert_array_equal(js.effort, np.array(eff))
-    assert not _inflate_threads()
 
 
 @pytest.mark.parametrize('window_messages', [1, 5000, 10**7])
@@ -116,7 +106,6 @@ def test_windows_of_the_zstd_bag_equal_the_uncompressed_bag(bags, window_message
         np.testing.assert_array_equal(a[k], b[k])
     if window_messages == 1:
         assert wa == len(_chunks(_file(zstd)))
-    assert not _inflate_threads()
 
 
 @pytest.mark.parametrize('window_messages', [5000, 10**7])
@@ -178,7 +167,6 @@ def test_a_damaged_zstd_chunk_is_named(bags, tmp_path):
     path = _copy_with(zstd, tmp_path / 'payload', bad_payload)
     with pytest.raises(BagError, match=rf'corrupt (chunk|record) at byte {offset}\b'):
         read_bag(path)
-    assert not _inflate_threads()
 
 
 def test_a_truncated_zstd_bag_reads_to_its_last_whole_chunk(bags, tmp_path):
@@ -199,23 +187,11 @@ def test_a_truncated_zstd_bag_reads_to_its_last_whole_chunk(bags, tmp_path):
         np.testing.assert_array_equal(want, whole.joint_states(STATES).stamp_ns[:len(want)])
 
 
-def test_leaving_the_windows_early_stops_the_read_ahead(bags):
-    """A consumer that stops after one window (a generator closed early) leaves no
-    background thread and no open file behind."""
-    zstd, _ = bags
-    it = iter_windows(zstd, window_messages=2000)
-    first = next(it)
-    assert len(first.joint_states(STATES)) > 0
-    assert _inflate_threads()               # reading ahead while the window is in use
-    it.close()
-    assert not _inflate_threads()
-
-
 @pytest.mark.parametrize('segment_chunks', [1, 2.5])
 def test_segments_are_refilled_only_once_nothing_views_them(bags, monkeypatch,
                                                             segment_chunks):
-    """Windows read their chunks in the inflater's segments, which circulate through a pool
-    of SEGMENTS (segments of 1 and of 2.5 chunks here, so that the bag's ~9 chunks go round it
+    """Windows read their chunks in the inflater's segments, whose buffers are reused (at
+    most SEGMENTS of them; segments of 1 and of 2.5 chunks here, so that the bag's ~9 chunks go round it
     several times): the columns are those of the uncompressed bag, no more buffers are made
     than the pool holds, and a view a consumer kept of a window keeps its bytes (its segment is
     not refilled; a fresh buffer takes its place)."""
@@ -245,7 +221,6 @@ def test_segments_are_refilled_only_once_nothing_views_them(bags, monkeypatch,
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(view, copy)
     assert len(arenas) == inflate.SEGMENTS + 1     # the kept one is never refilled
-    assert not _inflate_threads()
 
 
 def _chunk_records(path):
@@ -254,20 +229,12 @@ def _chunk_records(path):
     return summary.chunk_indexes
 
 
-# ------------------------------------------------------- the walk in a child process
+# ------------------------------------------------------- windows
 
-def _walk_children():
-    return [p for p in multiprocessing.active_children() if p.name == 'mcap-walk']
-
-
-def _read_windows(d, process, window_messages, topics=None, pause=0.0):
-    """Per window: its topics and counts, times, and the columns a report reads. `pause`
-    [s] after each window lets a walk process run ahead of the reader."""
-    import time
+def _read_windows(d, window_messages, topics=None):
+    """Per window: its topics and counts, times, and the columns a report reads."""
     out = []
-    for w in iter_windows(d, window_messages=window_messages, topics=topics,
-                          process=process):
-        time.sleep(pause)
+    for w in iter_windows(d, window_messages=window_messages, topics=topics):
         row = [sorted((t, i.count) for t, i in w.topics.items()), w.message_count,
                w.start_ns, w.end_ns]
         for t in (STATES, REFERENCE):
@@ -280,40 +247,15 @@ def _read_windows(d, process, window_messages, topics=None, pause=0.0):
     return out
 
 
-def _assert_same_windows(a, b):
-    assert len(a) == len(b)
-    for x, y in zip(a, b):
-        assert len(x) == len(y) and x[:4] == y[:4]
-        for u, v in zip(x[4:], y[4:]):
-            np.testing.assert_array_equal(u, v)
-
-
 COMMANDS = '/effort_controller/commands'
 
 
-@pytest.mark.parametrize('window_messages', [1, 5000, 12000, 10**7])
-@pytest.mark.parametrize('container', ['zstd', 'plain'])
-def test_the_walk_in_a_child_process_gives_the_same_windows(bags, container,
-                                                            window_messages):
-    """process=True (the walk forked off, zstd chunks decompressed into shared memory, the
-    decode here) gives the windows of the walk in this process: the same cut, topics,
-    counts, times and columns, bit for bit; and no child is left behind. (12000 messages:
-    windows of two or three chunks, several in one shared segment.)"""
-    d = bags[0] if container == 'zstd' else bags[1]
-    a = _read_windows(d, False, window_messages)
-    b = _read_windows(d, True, window_messages, pause=0.02 if window_messages == 12000 else 0)
-    _assert_same_windows(a, b)
-    assert sum(len(x[4]) for x in a if len(x) > 4) > 0
-    assert not _walk_children() and not _inflate_threads()
-
-
-@pytest.mark.parametrize('process', [False, True])
-def test_windows_of_named_topics_hold_only_those(bags, process):
+def test_windows_of_named_topics_hold_only_those(bags):
     """topics= keeps the messages of the topics the names name (the reference by a suffix
     without its namespace), with their counts and times; the cut is that of all topics."""
     zstd, _ = bags
-    whole = _read_windows(zstd, False, 5000)
-    named = _read_windows(zstd, process, 5000, topics=['joint_states', 'reference'])
+    whole = _read_windows(zstd, 5000)
+    named = _read_windows(zstd, 5000, topics=['joint_states', 'reference'])
     assert len(named) == len(whole)
     for x, y in zip(named, whole):
         assert [t for t, _ in x[0]] == [STATES, REFERENCE]
@@ -323,205 +265,39 @@ def test_windows_of_named_topics_hold_only_those(bags, process):
             np.testing.assert_array_equal(u, v)
 
 
-@pytest.mark.parametrize('container', ['zstd', 'plain'])
-def test_the_report_is_the_same_with_the_walk_in_a_child_process(bags, container):
-    """summarize_bag's numbers do not depend on where the walk runs: bit for bit."""
-    d = bags[0] if container == 'zstd' else bags[1]
-    a = summarize_bag(d, window_messages=5000, process=False)
-    b = summarize_bag(d, window_messages=5000, process=True)
-    assert len(a) == len(b) == 1
-    for f in a[0].metrics.__dataclass_fields__:
-        np.testing.assert_array_equal(getattr(a[0].metrics, f), getattr(b[0].metrics, f))
-    assert a[0].samples == b[0].samples > 0
-
-
 def test_an_error_of_the_walk_is_raised_after_the_windows_before_it(bags, tmp_path):
-    """A CRC-damaged chunk: the child's BagError, naming the chunk, reaches the reader after
-    the same windows as in-process; no child is left behind."""
+    """A CRC-damaged chunk: the BagError naming the chunk comes after the windows before
+    it (one message per window here: every state before the chunk is read)."""
     zstd, _ = bags
-    offset = _chunks(_file(zstd))[3][0]
+    chunks = _chunks(_file(zstd))
+    offset = chunks[3][0]
     crc_at = offset + 9 + 24
 
     def bad_crc(raw):
         raw[crc_at:crc_at + 4] = struct.pack('<I', struct.unpack_from('<I', raw, crc_at)[0] ^ 1)
     path = _copy_with(zstd, tmp_path / 'crc', bad_crc)
-    seen = {}
-    for process in (False, True):
-        n = 0
-        with pytest.raises(BagError, match=rf'corrupt chunk at byte {offset} \(CRC mismatch\)'):
-            for w in iter_windows(path, window_messages=1, process=process):
-                n += len(w.joint_states(STATES)) if STATES in w.topics else 0
-        seen[process] = n
-    assert seen[True] == seen[False] > 0
-    assert not _walk_children()
+    n = 0
+    with pytest.raises(BagError, match=rf'corrupt chunk at byte {offset} \(CRC mismatch\)'):
+        for w in iter_windows(path, window_messages=1):
+            n += len(w.joint_states(STATES)) if STATES in w.topics else 0
+    from io import BytesIO
+
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+    topics, before = {}, 0          # the states of the chunks before it, by mcap's reader
+    with pytest.raises(EndOfFile):
+        for r in StreamReader(BytesIO(_file(zstd).read_bytes()[:offset])).records:
+            if isinstance(r, Channel):
+                topics[r.id] = r.topic
+            before += isinstance(r, Message) and topics[r.channel_id] == STATES
+    assert n == before > 0
 
 
-def test_a_truncated_bag_reads_the_same_with_the_walk_in_a_child_process(bags, tmp_path):
-    zstd, _ = bags
-    chunks = _chunks(_file(zstd))
-    cut_at = chunks[4][0] + chunks[4][2] // 2
-    path = _copy_with(zstd, tmp_path / 'cut', lambda raw: raw.__delitem__(slice(cut_at, None)))
-    _assert_same_windows(_read_windows(path, False, 3000), _read_windows(path, True, 3000))
-
-
-def test_leaving_early_or_losing_the_walk_process(bags, monkeypatch):
-    """A consumer that stops after one window: the child, waiting for a segment (segments of
-    one chunk here), sees the reader's pipes end and exits by itself (code 0, not killed); a
-    child that dies mid-bag is a BagError, not a hang or a short read."""
-    from tvsl_control.bag import inflate
-    zstd, _ = bags
-    sizes = sorted(c.uncompressed_size for c in _chunk_records(_file(zstd)))
-    monkeypatch.setattr(inflate, 'SEGMENT_BYTES', sizes[-1])
-    it = iter_windows(zstd, window_messages=2000, process=True)
-    assert len(next(it).joint_states(STATES)) > 0
-    child, = _walk_children()
-    it.close()
-    assert child.exitcode == 0
-    assert not _walk_children()
-    it = iter_windows(zstd, window_messages=2000, process=True)
-    next(it)
-    os.kill(_walk_children()[0].pid, signal.SIGKILL)
-    with pytest.raises(BagError, match='walk process ended unexpectedly'):
-        for _ in it:
-            pass
-    assert not _walk_children()
-
-
-_ORPHAN = """
-import os, signal, sys
-from tvsl_control.bag import inflate
-from tvsl_control.bag.reader import iter_windows
-inflate.SEGMENT_BYTES = int(sys.argv[2])
-it = iter_windows(sys.argv[1], window_messages=2000, process=True)
-next(it)
-print(' '.join(open(f'/proc/{os.getpid()}/task/{os.getpid()}/children').read().split()),
-      flush=True)
-os.kill(os.getpid(), signal.SIGKILL)
-"""
-
-
-def test_a_killed_reader_leaves_no_walk_process(bags):
-    """The reader's process killed mid-bag (SIGKILL: no cleanup runs): its walk process
-    sees the pipes end and exits, instead of waiting for a segment forever."""
-    import subprocess
-    import sys
-    import time
-    zstd, _ = bags
-    size = max(c.uncompressed_size for c in _chunk_records(_file(zstd)))
-    out = subprocess.run([sys.executable, '-c', _ORPHAN, str(zstd), str(size)],
-                         capture_output=True, text=True, timeout=60)
-    assert out.returncode == -signal.SIGKILL, out.stderr
-    pids = [int(p) for p in out.stdout.split()]
-    assert len(pids) == 1
-    deadline = time.monotonic() + 20
-    while os.path.exists(f'/proc/{pids[0]}') and time.monotonic() < deadline:
-        with open(f'/proc/{pids[0]}/stat') as fh:
-            if fh.read().rsplit(')', 1)[1].split()[0] == 'Z':
-                break                       # exited; a zombie until its new parent reaps it
-        time.sleep(0.05)
-    alive = os.path.exists(f'/proc/{pids[0]}')
-    if alive:
-        with open(f'/proc/{pids[0]}/stat') as fh:
-            alive = fh.read().rsplit(')', 1)[1].split()[0] != 'Z'
-    assert not alive
-
-
-def _says_available(q):
-    import sys
-
-    from tvsl_control.bag import walker
-    sys.modules.pop('rclpy', None)      # this test's own process may have loaded it
-    q.put(walker.available())
-
-
-def test_the_walk_stays_in_a_daemonic_process():
-    """A daemonic process (a Pool worker) may not have children: `available` says no there,
-    so join_bag's default does not fail in one; the same process not daemonic says yes (two
-    CPUs, Linux, one thread: the daemon flag is what decides)."""
-    ctx = multiprocessing.get_context('fork')
-    said = {}
-    for daemon in (True, False):
-        q = ctx.Queue()
-        p = ctx.Process(target=_says_available, args=(q,), daemon=daemon)
-        p.start()
-        said[daemon] = q.get(timeout=30)
-        p.join(timeout=30)
-    assert said[True] is False
-    assert said[False] is (len(os.sched_getaffinity(0)) >= 2)
-
-
-@pytest.mark.parametrize('segment_chunks', [0.01, 2.5])
-def test_shared_segments_are_refilled_only_once_nothing_here_views_them(bags, monkeypatch,
-                                                                       segment_chunks):
-    """Shared maps of 2.5 chunks (the bag goes round them several times) or smaller than a
-    chunk (every window then sent through the pipe): the columns are the uncompressed bag's,
-    and a view kept of a window keeps its bytes (its map retires; the child fills a buffer
-    of its own instead)."""
-    from tvsl_control.bag import inflate
-    zstd, plain = bags
-    sizes = sorted(c.uncompressed_size for c in _chunk_records(_file(zstd)))
-    monkeypatch.setattr(inflate, 'SEGMENT_BYTES', int(sizes[-1] * segment_chunks))
-    from tvsl_control.bag import walker
-    verdicts = []
-    viewed = walker._viewed
-    monkeypatch.setattr(walker, '_viewed', lambda m: verdicts.append(viewed(m)) or verdicts[-1])
-    with read_bag(plain) as bag:
-        want = bag.joint_states(STATES).position
-    for keep_first in (False, True):
-        kept, cols = None, []
-        verdicts.clear()
-        for w in iter_windows(zstd, window_messages=10**7, process=True):
-            f = w._files[0]
-            if keep_first and kept is None:
-                kept = (f.u8, f.u8.copy())
-            cols.append(w.joint_states(STATES).position)
-        np.testing.assert_array_equal(np.concatenate(cols), want)
-        if keep_first:
-            np.testing.assert_array_equal(*kept)
-        if segment_chunks > 1:      # shared maps in use: retired only when viewed
-            assert len(verdicts) > 0 and any(verdicts) == keep_first
-    assert not _walk_children()
-
-
-def test_each_window_of_a_segment_has_room_for_its_headers():
-    """The headers map places a window whose records start at byte a at _heads_at(a): with
-    the least message record (31 bytes), n messages from a leave room for their 26 n bytes of
-    headers before the place of the next window (at a + 31 n or later), at every offset; and
-    windows of 1 to 5 consecutive chunks of a segment, as full of the least records as they
-    can be, get places whose headers do not overlap and fit in the map."""
-    from types import SimpleNamespace
-
-    from tvsl_control.bag.walker import _HEAD_BYTES, _heads_at, _heads_map_size, _heads_place
-    rng = np.random.default_rng(1)
-    for a in [0, 1, 7, 30, 31, 248, *rng.integers(0, 16 << 20, 2000).tolist()]:
-        for n in (1, 2, 3, 8, 100, 4097):
-            assert _heads_at(a) % 8 == 0
-            assert _heads_at(a) + _HEAD_BYTES * n <= _heads_at(a + 31 * n)
-    size = 16 << 20
-    assert _heads_at(size - 31) + _HEAD_BYTES <= _heads_map_size(size)
-    for _ in range(200):
-        sizes = rng.integers(31, 1 << 20, 40)
-        offsets = np.concatenate(([0], np.cumsum(sizes)[:-1]))
-        chunks = [SimpleNamespace(offset=int(o), usize=int(u)) for o, u in zip(offsets, sizes)
-                  if o + u <= size]
-        k, end = 0, 0
-        while k < len(chunks):
-            group = chunks[k:k + int(rng.integers(1, 6))]
-            k += len(group)
-            n = (group[-1].offset + group[-1].usize - group[0].offset) // 31
-            at = _heads_place(group)
-            assert at >= end and at + _HEAD_BYTES * n <= _heads_map_size(size)
-            end = at + _HEAD_BYTES * n
-
-
-def test_windows_of_the_smallest_records_in_a_child_process(tmp_path):
-    """Messages with empty payloads (31-byte records, the least: the most headers per byte
-    of a segment) in zstd chunks, windows of several chunks, several windows to a segment,
-    the reader pausing so that the walk runs ahead: every message of every window as
-    in-process and as mcap's own reader reads the file (the headers of one window must not
-    land where the next one's go)."""
-    import time
-
+def test_windows_of_the_smallest_records(tmp_path):
+    """Messages with empty payloads (31-byte records, the least: the most messages per byte
+    of a segment) in zstd chunks, windows of several chunks, several windows to a segment:
+    every message of every window as mcap's own reader reads the file."""
     from mcap.writer import CompressionType, Writer
     path = tmp_path / 'tiny.mcap'
     with open(path, 'wb') as fh:
@@ -532,19 +308,10 @@ def test_windows_of_the_smallest_records_in_a_child_process(tmp_path):
         for i in range(150_000):
             w.add_message(chans[i % 3], log_time=i * 1000, data=b'', publish_time=i * 1000)
         w.finish()
-
-    def read(process):
-        out = []
-        for bag in iter_windows(path, window_messages=40_000, process=process):
-            out.append(list(bag.records()))
-            if process:
-                time.sleep(0.05)
-        return out
-    a, b = read(False), read(True)
-    assert len(a) >= 3 and sum(map(len, a)) == 150_000
-    assert a == b
+    windows = [list(bag.records()) for bag in iter_windows(path, window_messages=40_000)]
+    assert len(windows) >= 3 and sum(map(len, windows)) == 150_000
     with open(path, 'rb') as fh:
         theirs = [(ch.topic, m.log_time, bytes(m.data))
                   for _, ch, m in make_reader(fh).iter_messages(log_time_order=False)]
-    ours = [(r.topic, r.log_time_ns, r.data) for window in b for r in window]
+    ours = [(r.topic, r.log_time_ns, r.data) for window in windows for r in window]
     assert ours == theirs

@@ -37,7 +37,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bag.errors import BagError
-from .bag import walker
 from .bag.reader import WINDOW_MESSAGES, iter_windows, names_topic
 
 #: How much later than its row a motion message may be logged, and how long a row waits for
@@ -380,19 +379,14 @@ def _find(sorted_stamps: np.ndarray, wanted: np.ndarray):
 
 
 def join_bag(path, consumer, *, states=STATES, reference=REFERENCE, sliding=None,
-             motion=MOTION, window_messages: int = WINDOW_MESSAGES,
-             process: bool | None = None):
+             motion=MOTION, window_messages: int = WINDOW_MESSAGES):
     """Run the join over the bag at `path` into `consumer`; returns the consumer. Errors:
     ReportError (what the bag lacks), BagError (a bag that cannot be read). The bag is read
-    for the joined topics only; `process`: walk it in a child process (default: where
-    `walker.available()`), the same numbers either way."""
+    for the joined topics only."""
     join = MotionJoin(consumer, states=states, reference=reference, sliding=sliding,
                       motion=motion)
     topics = [t for t in (states, reference, sliding, motion) if t]
-    if process is None:
-        process = walker.available()
-    for bag in iter_windows(path, window_messages=window_messages, topics=topics,
-                            process=process):
+    for bag in iter_windows(path, window_messages=window_messages, topics=topics):
         join.push(bag)
     join.finish()
     return consumer

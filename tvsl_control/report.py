@@ -132,15 +132,14 @@ class _Summaries:
 
 
 def summarize_bag(path, window: float = ACCELERATION_WINDOW, *, states=STATES,
-                  reference=REFERENCE, window_messages: int = WINDOW_MESSAGES,
-                  process: bool | None = None) -> list:
+                  reference=REFERENCE, window_messages: int = WINDOW_MESSAGES) -> list:
     """One `Summary` per motion of the bag at `path`, streamed: memory holds one window of
     the reader, the rows the join has not made final (tvsl_control.join: about LAG_NS of log
     time) and one accumulator (a `window` of samples) at a time, plus a few numbers per
     motion. The same numbers as `summarize` on each motion's `Run` (sums up to their order of
-    summation). `process`: as `join.join_bag`'s."""
+    summation)."""
     return join_bag(path, _Summaries(window), states=states, reference=reference,
-                    window_messages=window_messages, process=process).out
+                    window_messages=window_messages).out
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ mcap + mcap-ros2-support) read it.
       .raw(topic), .records(topics) -> Record(topic, type, log_time_ns, data)
   reader.iter_records(directory, topics=None), reader.iter_windows(directory)
   mcap_file.McapFile                            (the record walk under read_bag / iter_windows)
-  inflate.Inflater                              (chunks decompressed + CRC-checked ahead, a thread)
+  inflate.Inflater                              (chunks decompressed + CRC-checked into reused segments)
   definitions.message_definition(type_name) -> (encoding, full schema text)
   errors.BagError (a ValueError): every failure, with a one-line message.
 """

@@ -1,27 +1,21 @@
-"""Chunk payloads of an MCAP file: decompression and CRC check, ahead of the walk.
+"""Chunk payloads of an MCAP file: decompression and CRC check, in the walk's own thread.
 
 A bag from ``ros2 bag record -s mcap`` has zstd chunks of 768 KiB (rosbag2 uses
-``mcap::McapWriterOptions``' defaults): decompressing them and checking their CRC costs about as
-much CPU as the whole vectorised decode. Both run in C with the GIL released, so `Inflater`
-does them in a background thread, a few chunks ahead of the record walk (mcap_file.McapFile)
-that consumes them, while the main thread parses the chunks before: on two cores the
-decompression is off the critical path. One decompressor object is reused, and it
-decompresses each chunk straight to its place in a `Segment`: a reused buffer that holds
-consecutive chunks one after another, so that a window of the streaming reader reads its
-chunks where they were decompressed (without a copy into an arena of its own). A small
-pool of segments circulates: a segment goes back to the pool once the filler has moved on
-from it and every chunk in it is done (`Inflater.done`).
+``mcap::McapWriterOptions``' defaults). `prepare` decompresses a chunk (one decompressor
+object reused per codec, zstandard's ``readinto`` straight into place) and checks its CRC.
+`Inflater` places the chunks of a walk one after another in a `Segment`: a buffer of
+SEGMENT_BYTES that holds consecutive chunks, so that a window of the streaming reader reads
+its chunks where they were decompressed (no copy into an arena of its own; a window ends
+where a segment ends). A segment's buffer is reused once every chunk in it is done and
+nothing views it any more: a new process first touching fresh memory is slow on a virtual
+machine (BENCHMARKS.md, the itae_report figure).
 
-The thread is a pure read-ahead: it walks the top-level records itself and stops at the
-first thing it does not understand. The walk asks for each chunk by file position; a chunk the
-thread did not prepare (it stopped, or an error) is prepared in the caller's thread by the same
-`prepare` function, so errors surface where and as they always did.
+This replaces a read-ahead thread and a walk in a forked child process (bag/walker.py):
+BENCHMARKS.md, "Speed mechanisms", says what they bought and why they went.
 """
 from __future__ import annotations
 
-import queue
 import struct
-import threading
 import zlib
 from typing import Callable, Optional
 
@@ -29,24 +23,13 @@ import numpy as np
 
 from .errors import BagError
 
-OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END, OP_FOOTER = 6, 7, 15, 2
-MAGIC_SIZE = 8
-
-#: Whether `McapFile` walks start an `Inflater` thread. Off, every chunk is prepared inline
-#: by the same `prepare` (the benchmark's "before": one core does it all).
-READ_AHEAD = True
-
-#: Chunks prepared ahead of the walk: enough to ride out the scheduling jitter of a shared
-#: machine, few enough that the read-ahead holds a few MB (768 KiB uncompressed each).
-DEPTH = 8
-
 #: Bytes of a segment (a chunk larger than this gets a segment of its own size). About one
 #: window of the streaming reader (mcap_file.windows ends a window where a segment ends):
 #: ~100 k messages of a pipeline bag.
 SEGMENT_BYTES = 16 << 20
 
-#: Segments in the pool: the one a window reads, the one being filled, one to spare.
-SEGMENTS = 3
+#: Buffers kept for reuse: the one a window reads and the one being filled.
+SEGMENTS = 2
 
 _u64 = struct.Struct('<Q').unpack_from
 _chunk_head = struct.Struct('<QQQI').unpack_from     # start, end, uncompressed size, crc
@@ -121,19 +104,16 @@ class Chunk:
 
 
 class Segment:
-    """Decompressed chunks one after another in one buffer (``buf[:fill]``). It goes back
-    to its pool when it is sealed (its filler moved on) and no chunk in it is held, as the
-    pool token it was made from: its own buffer, reused unless something still views it (a
-    resize tells: it raises; a fresh buffer then takes its place), or ``slot``, the index of
-    one of the `Inflater`'s shared buffers (`retire` gives a fresh buffer back instead)."""
+    """Decompressed chunks one after another in one buffer (``buf[:fill]``). Once it is
+    sealed (its filler moved on) and no chunk in it is held, its buffer goes back to its
+    `Inflater` for reuse (unless something still views it: then it is left to the
+    collector)."""
 
-    __slots__ = ('buf', 'fill', 'holds', 'sealed', 'slot', '_token', '_pool', '_lock')
+    __slots__ = ('buf', 'fill', 'holds', 'sealed', '_owner')
 
-    def __init__(self, buf, slot: Optional[int], token, pool: queue.Queue,
-                 lock: threading.Lock):
+    def __init__(self, buf: bytearray, owner: 'Inflater'):
         self.buf, self.fill, self.holds, self.sealed = buf, 0, 0, False
-        self.slot, self._token = slot, token
-        self._pool, self._lock = pool, lock
+        self._owner = owner
 
     def array(self) -> np.ndarray:
         return np.frombuffer(self.buf, dtype=np.uint8, count=self.fill)
@@ -142,89 +122,23 @@ class Segment:
         """(offset, view) of the next `n` bytes, held until `drop`."""
         off = self.fill
         self.fill += n
-        with self._lock:
-            self.holds += 1
+        self.holds += 1
         return off, memoryview(self.buf)[off:off + n]
 
-    def retire(self) -> None:
-        """Its shared buffer is not to be filled again (something in another process still
-        views it)."""
-        self._token = None
-
     def drop(self) -> None:
-        with self._lock:
-            self.holds -= 1
-            free = self.sealed and self.holds == 0
-        if free:
+        self.holds -= 1
+        if self.sealed and self.holds == 0:
             self._recycle()
 
     def seal(self) -> None:
-        with self._lock:
-            self.sealed = True
-            free = self.holds == 0
-        if free:
+        self.sealed = True
+        if self.holds == 0:
             self._recycle()
 
     def _recycle(self) -> None:
-        token = self._token
-        if token is self.buf:
-            try:
-                token.append(0)
-                token.pop()
-            except BufferError:
-                token = None
-        self.buf = self._token = None
-        _offer(self._pool, token)
-
-
-def _offer(pool: queue.Queue, item) -> None:
-    try:
-        pool.put_nowait(item)
-    except queue.Full:              # a fresh buffer made while the pool was empty
-        pass
-
-
-class _Filler:
-    """Places one thread's chunks in segments from `pool`, one after another. A pool token
-    is a buffer, None (a fresh buffer is made) or the index of a buffer of `shared`."""
-
-    def __init__(self, pool: queue.Queue, lock: threading.Lock, wait: Callable,
-                 shared: tuple = ()):
-        self._pool, self._lock, self._wait, self._shared = pool, lock, wait, shared
-        self.segment: Optional[Segment] = None
-
-    def __call__(self, c: Chunk) -> Optional[memoryview]:
-        """The view `c`'s payload goes to (``c.segment``, ``c.offset`` set); None if the
-        filler was stopped while it waited for a segment."""
-        seg = self.segment
-        if seg is None or seg.fill + c.usize > len(seg.buf):
-            self.seal()
-            token = self._wait()
-            if token is False:
-                return None
-            seg = self.segment = self._segment(token, c.usize)
-        c.segment = seg
-        c.offset, view = seg.place(c.usize)
-        return view
-
-    def _segment(self, token, usize: int) -> Segment:
-        if isinstance(token, int):
-            buf = self._shared[token]
-            if len(buf) >= usize:
-                return Segment(buf, token, token, self._pool, self._lock)
-            # a chunk larger than a shared buffer: a buffer of its own, the token kept
-            return Segment(bytearray(usize), None, token, self._pool, self._lock)
-        buf = token
-        if buf is None:
-            buf = bytearray(max(SEGMENT_BYTES, usize))
-        elif len(buf) < usize:
-            buf.extend(bytes(usize - len(buf)))
-        return Segment(buf, None, buf, self._pool, self._lock)
-
-    def seal(self) -> None:
-        if self.segment is not None:
-            self.segment.seal()
-            self.segment = None
+        buf, self.buf = self.buf, None
+        if buf is not None:
+            self._owner._give_back(buf)
 
 
 def chunk_header(buf, body: int, end: int) -> Chunk:
@@ -288,65 +202,45 @@ def prepare(buf, body: int, end: int, verify_crc: bool, into: dict,
 
 
 class Inflater:
-    """Prepares (`prepare`) the chunks of mapped MCAP `buf` from byte `start` on in a
-    background thread; `take(body, end)` gives the one whose body is at `body`, from the
-    thread if it has it, else prepared in the caller's thread. `done(chunk)` lets go of its
-    payload (its segment goes back to the pool once nothing in it is held); `close()` stops
-    the thread (idempotent)."""
+    """The chunks of mapped MCAP `buf`, prepared (`prepare`) when the walk asks for them:
+    `take(body, end)` gives the chunk whose body is at `body`, its payload in a `Segment`;
+    `done(chunk)` lets go of it (its segment's buffer is reused once nothing in it is held);
+    `close()` seals the last segment (idempotent)."""
 
-    def __init__(self, buf, size: int, start: int, verify_crc: bool, depth: int = DEPTH,
-                 shared: tuple = ()):
-        """`shared`: buffers (say shared memory that another process reads) to place the
-        chunks in, instead of a pool of SEGMENTS buffers of its own. A segment then comes
-        back only when its chunks are done: the read-ahead waits for it, however long."""
-        self._buf, self._size, self._verify = buf, size, verify_crc
-        self._ready: queue.Queue = queue.Queue(maxsize=depth)
-        n = len(shared) or SEGMENTS
-        self._free: queue.Queue = queue.Queue(maxsize=n)      # pool tokens (see _Filler)
-        for k in range(n):
-            self._free.put(k if shared else None)
-        self._patient = bool(shared)
-        lock = threading.Lock()
-        self._fill_thread = _Filler(self._free, lock, self._wait_segment, tuple(shared))
-        self._fill_caller = _Filler(self._free, lock, self._wait_segment if shared
-                                    else self._segment_now, tuple(shared))
-        self._codecs: dict = {}            # the caller's (the thread has its own)
-        self._stop = threading.Event()
-        self._ended = False                # the thread will give nothing more
-        self._starved = False              # the thread waits for a segment
-        self._thread = threading.Thread(target=self._run, args=(start,), name='mcap-inflate',
-                                        daemon=True)
-        if READ_AHEAD:
-            self._thread.start()
-        else:
-            self._ended = True
-
-    # -------------------------------------------------- the walk's side
+    def __init__(self, buf, size: int, start: int, verify_crc: bool):
+        self._buf, self._verify = buf, verify_crc
+        self._codecs: dict = {}
+        self._spare: list = []             # buffers to reuse, at most SEGMENTS
+        self._segment: Optional[Segment] = None
 
     def take(self, body: int, end: int) -> Chunk:
-        file_pos = body - 9
-        while not self._ended:
-            try:
-                item = self._ready.get(timeout=0.5)
-            except queue.Empty:
-                if self._starved and not self._patient:
-                    _offer(self._free, None)   # a segment held on some path: no deadlock
-                continue
-            if item is None:
-                self._ended = True
-                break
-            if item.file_pos == file_pos:
-                return item
-            self.done(item)                # not the one asked for: the walks disagree
-            if item.file_pos > file_pos:
-                break
-        return prepare(self._buf, body, end, self._verify, self._codecs, self._fill_caller)
+        return prepare(self._buf, body, end, self._verify, self._codecs, self._place)
+
+    def _place(self, c: Chunk) -> memoryview:
+        seg = self._segment
+        if seg is None or seg.fill + c.usize > len(seg.buf):
+            if seg is not None:
+                seg.seal()
+            buf = self._spare.pop() if self._spare else bytearray(SEGMENT_BYTES)
+            if len(buf) < c.usize:
+                buf = bytearray(c.usize)
+            seg = self._segment = Segment(buf, self)
+        c.segment = seg
+        c.offset, view = seg.place(c.usize)
+        return view
+
+    def _give_back(self, buf: bytearray) -> None:
+        try:                               # refused while a view of it is exported
+            buf.append(0)
+            buf.pop()
+        except BufferError:
+            return
+        if len(self._spare) < SEGMENTS and len(buf) == SEGMENT_BYTES:
+            self._spare.append(buf)
 
     @staticmethod
     def done(chunk: Chunk) -> None:
-        """Lets go of `chunk`'s payload (idempotent). Its segment is reused once nothing in
-        it is held, unless something still views it (say an array in the traceback of an
-        error): then a fresh buffer takes its place."""
+        """Lets go of `chunk`'s payload (idempotent)."""
         if chunk.payload is not None:
             try:
                 chunk.payload.release()
@@ -357,79 +251,11 @@ class Inflater:
             chunk.segment.drop()
             chunk.segment = None
 
-    def _segment_now(self):
-        try:
-            return self._free.get_nowait()
-        except queue.Empty:
-            return None
-
-    def _wait_segment(self):
-        self._starved = True
-        try:
-            while not self._stop.is_set():
-                try:
-                    return self._free.get(timeout=0.1)
-                except queue.Empty:
-                    pass
-            return False
-        finally:
-            self._starved = False
-
     def close(self) -> None:
-        self._stop.set()
-        while self._thread.ident is not None and self._thread.is_alive():
-            try:                           # unblock a thread waiting to put
-                item = self._ready.get_nowait()
-                if item is not None:
-                    self.done(item)
-            except queue.Empty:
-                pass
-            self._thread.join(timeout=0.05)
-        self._fill_caller.seal()
-        self._ended = True
-
-    # -------------------------------------------------- the thread
-
-    def _run(self, p: int) -> None:
-        buf, size, codecs = self._buf, self._size, {}
-        try:
-            while not self._stop.is_set() and p + 9 <= size:
-                op = buf[p]
-                length = _u64(buf, p + 1)[0]
-                body, end = p + 9, p + 9 + length
-                if end > size or op in (0, OP_DATA_END, OP_FOOTER):
-                    break
-                if op == OP_CHUNK:
-                    try:
-                        chunk = prepare(buf, body, end, self._verify, codecs,
-                                        self._fill_thread)
-                    except Exception:      # the walk meets it again and says what it is
-                        break
-                    if chunk is None or not self._put(chunk):
-                        break
-                elif op == OP_MESSAGE_INDEX and length > 4096:
-                    # touch its pages here (crc32 releases the GIL): the walk reads them
-                    # next, and a first touch of a mapped page costs it ~0.1 ms of fault
-                    with memoryview(buf)[body:end] as index:
-                        zlib.crc32(index)
-                p = end
-        except Exception:                  # a read-ahead gives up quietly: the walk goes on
-            pass
-        finally:
-            self._fill_thread.seal()
-            self._put(None)
-
-    def _put(self, item) -> bool:
-        while not self._stop.is_set():
-            try:
-                self._ready.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                pass
-        if item is not None:
-            self.done(item)
-        return False
+        if self._segment is not None:
+            self._segment.seal()
+            self._segment = None
 
 
-__all__ = ['Chunk', 'Segment', 'Inflater', 'prepare', 'decompressor', 'chunk_header', 'DEPTH',
-           'READ_AHEAD', 'SEGMENT_BYTES', 'SEGMENTS']
+__all__ = ['Chunk', 'Segment', 'Inflater', 'prepare', 'decompressor', 'chunk_header',
+           'SEGMENT_BYTES', 'SEGMENTS']

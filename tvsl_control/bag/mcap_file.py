@@ -1,8 +1,8 @@
 """The MCAP record walk: message positions, schemas and channels of one .mcap file.
 
 `McapFile` indexes every message of a file without decoding it: top-level MCAP records are
-walked once, chunks are located (their payloads decompressed and CRC-checked a few chunks
-ahead by `inflate.Inflater`, in a background thread), and the message positions inside each
+walked once, chunks are located (their payloads decompressed and CRC-checked by
+`inflate.Inflater`), and the message positions inside each
 chunk are taken from the chunk's message-index records (vectorised), with only the gaps
 between indexed messages (schemas, channels, unindexed messages) parsed record by record. No
 summary section is needed, so a file whose writer was killed reads up to its last complete
@@ -127,7 +127,6 @@ class McapFile:
         self.complete = False       # DataEnd (so a summary) reached
         self.truncated = False      # a record was cut
         self.profile = ''
-        self.shared: tuple = ()     # buffers for the inflater's segments (bag/walker.py)
         try:
             size = path.stat().st_size
         except OSError as exc:
@@ -185,7 +184,7 @@ class McapFile:
         once nothing reads it."""
         buf, size = self._mmap, self.size
         p = len(MAGIC)
-        self._inflater = _inflate.Inflater(buf, size, p, verify_crc, shared=self.shared)
+        self._inflater = _inflate.Inflater(buf, size, p, verify_crc)
         try:
             yield from self._records(buf, size, p, verify_crc)
         finally:
@@ -464,7 +463,6 @@ class Window(McapFile):
         self._index_messages(heads)
 
     def close(self) -> None:
-        # the index arrays too: the walk in a child process puts them in shared memory
         self.u8 = self.arena = self._mmap = None
         self.channel_ids = self.log_time = self.data_pos = self.data_len = None
 

@@ -2,7 +2,7 @@
 
 ``read_bag(directory)`` indexes every message of the bag without decoding it
 (tvsl_control.bag.mcap_file walks the MCAP records, tvsl_control.bag.inflate decompresses
-and checks the chunks ahead of it); ``iter_windows`` gives the bag as consecutive windows of
+and checks the chunks); ``iter_windows`` gives the bag as consecutive windows of
 whole chunks, in bounded memory. A bag whose writer was killed reads up to its last complete
 chunk.
 
@@ -36,7 +36,6 @@ from ..wire import clock as _clock, float64_multi_array as _fma, joint_state as 
 from ..wire.cdr import DecodeError
 from . import metadata as _metadata
 from .errors import BagError
-from . import walker as _walker
 from .mcap_file import McapFile as _McapFile, windows as _windows
 
 JOINT_STATE = _js.TYPE
@@ -426,8 +425,7 @@ WINDOW_MESSAGES = 1 << 17
 
 def iter_windows(directory: Union[str, os.PathLike], *, verify_crc: bool = True,
                  window_messages: int = WINDOW_MESSAGES,
-                 topics: Optional[Iterable[str]] = None,
-                 process: bool = False) -> Iterator[Bag]:
+                 topics: Optional[Iterable[str]] = None) -> Iterator[Bag]:
     """The bag as consecutive `Bag` windows of whole chunks (about `window_messages`
     messages each), in file order, for reading a bag of any size in bounded memory.
 
@@ -437,9 +435,7 @@ def iter_windows(directory: Union[str, os.PathLike], *, verify_crc: bool = True,
 
     `topics`: names (as `Bag.topic` takes them, see `names_topic`); a window then holds only
     the messages of the topics they name (its counts and times are theirs). Where windows are
-    cut does not depend on it. `process`: the record walk runs in a child process while this
-    one decodes (bag/walker.py; `walker.available()` says whether it can here): the same
-    windows, the same numbers.
+    cut does not depend on it.
     """
     path = Path(directory)
     root, paths, meta = _resolve_files(path)
@@ -450,11 +446,10 @@ def iter_windows(directory: Union[str, os.PathLike], *, verify_crc: bool = True,
         def keep(channels):
             return [cid for cid, ch in channels.items()
                     if any(names_topic(n, ch[0]) for n in names)]
-    cut = _walker.windows if process else _windows
     for p in paths:
         f = _McapFile(p, verify_crc=verify_crc, index=False)
         try:
-            for w in cut(f, verify_crc, window_messages, keep):
+            for w in _windows(f, verify_crc, window_messages, keep):
                 bag = Bag(root, [w], meta)
                 try:
                     yield bag

@@ -8,8 +8,6 @@ and the peak RSS is the child's and its own children's (VmRSS sampled every 10 m
     python -m tvsl_control.bench.bag_figures phases BAG       # whole-bag path, phases, JSON
     python -m tvsl_control.bench.bag_figures streamed BAG     # streamed report, profile, JSON
     python -m tvsl_control.bench.bag_figures mcap BAG LIMIT   # baseline decode, JSON
-    python -m tvsl_control.bench.bag_figures inline ARGS...   # itae_report ARGS, chunks
-                                                              # decompressed inline
     python -m tvsl_control.bench.bag_figures update [--quick] # the 21-motion figure, spliced
 """
 from __future__ import annotations
@@ -112,26 +110,13 @@ def _phases(bag_path: str) -> dict:
     return {'marks': marks}
 
 
-def _before(inline: bool) -> None:
-    """The designs before: the walk in the report's process (bag/walker.py off) and, with
-    `inline`, the chunks decompressed in the walk's thread too (bag/inflate.py's read-ahead
-    off)."""
-    from ..bag import inflate, walker
-    walker.CHILD_PROCESS = False
-    inflate.READ_AHEAD = not inline
-
-
-def _streamed(bag_path: str, inline: bool = False) -> dict:
-    """`summarize_bag` under cProfile (the profile of the report's main thread; the walk runs
-    in a child process): where the streamed report's time goes; `inline`: the walk in this
-    process, chunks decompressed in its thread."""
+def _streamed(bag_path: str) -> dict:
+    """`summarize_bag` under cProfile: where the streamed report's time goes."""
     import cProfile
     import io
     import pstats
 
     from ..report import report, summarize_bag
-    if inline:
-        _before(inline=True)
     prof = cProfile.Profile()
     t0 = time.perf_counter()
     prof.enable()
@@ -182,11 +167,7 @@ def _main(argv) -> int:
     if mode == 'phases':
         print(json.dumps(_phases(argv[1])))
     elif mode == 'streamed':
-        print(json.dumps(_streamed(argv[1], inline='--inline' in argv[2:])))
-    elif mode in ('inline', 'one_process'):
-        from ..cli import itae_report
-        _before(inline=mode == 'inline')
-        return itae_report.main(argv[1:])
+        print(json.dumps(_streamed(argv[1])))
     elif mode == 'mcap':
         print(json.dumps(_mcap_baseline(argv[1], int(argv[2]))))
     else:
@@ -267,8 +248,8 @@ Method: the benchmark writes a pipeline bag ({label}) at 1 kHz ({n_msgs / 1e6:.1
 {size:.0f} MB: /joint_states, /smc_controller/reference and /smc_controller/sliding as
 sensor_msgs/JointState with 3 joints, /effort_controller/commands as Float64MultiArray; BagWriter
 and cdr.py, {gen:.0f} s, not timed), then runs `python -m tvsl_control.cli.itae_report BAG --json
-FILE` {repeat} times as a child process: wall time from the parent, peak RSS (the report's
-process and its walk process summed) and peak RssAnon sampled every 10 ms from /proc (median
+FILE` {repeat} times as a child process: wall time from the parent, peak RSS of the report's
+process and peak RssAnon sampled every 10 ms from /proc (median
 of the runs: {np.median(anon):.0f} MB; not wait4's ru_maxrss, which a child inherits from the
 benchmark's own process across fork and exec). RSS counts the pages of the memory-mapped bag that were touched (file-backed, reclaimable page
 cache); RssAnon is the process's own memory. Before (same run, alternating with the streamed
@@ -463,7 +444,7 @@ before motion {RESTART_AT + 1} (stamps from 0 again) -- and one single motion of
 {sum(sp.samples for sp in specs)} states ({n_multi / 1e6:.1f} M and {n_single / 1e6:.1f} M
 messages). `python -m tvsl_control.cli.itae_report BAG --json FILE` runs {repeat} times on
 each, alternating, as a child process (wall time from the parent, CPU time from `os.wait4`,
-peak RSS sampled from /proc, the walk process included), and twice with `--plot DIR` on the 21-motion bag. Time ratio 21-motion /
+peak RSS sampled from /proc), and twice with `--plot DIR` on the 21-motion bag. Time ratio 21-motion /
 single-motion bag: wall {ratio:.2f} (median of the pairwise ratios {pair:.2f}), CPU
 {np.median(cpu) / np.median(scpu):.2f} (the CPU time is
 the steadier of the two when other work shares the cores: load average

@@ -4,11 +4,8 @@ The bag is generated here with the mcap library's own writer (``bagfile.write_pi
 with ``container='zstd'``: ``mcap.writer.Writer``, zstd, 768 KiB chunks as rosbag2's default
 ``mcap::McapWriterOptions``, message indexes, summary, rosbag2's metadata.yaml), holding the
 same messages as the uncompressed pipeline bag of the figure. Measured, alternating, as child
-processes: `itae_report` on it (the record walk in a child process, tvsl_control.bag.walker,
-its chunks decompressed a few ahead in a background thread, tvsl_control.bag.inflate), the
-same with the walk in the report's process (``bag_figures one_process``: the design before),
-with the decompression inline in the walk's thread too (``bag_figures inline``: the design
-before that, on one core), and `itae_report` on the uncompressed bag (the baseline: what the
+processes: `itae_report` on it (chunks decompressed in the walk's own thread,
+tvsl_control.bag.inflate) and `itae_report` on the uncompressed bag (the baseline: what the
 reader does without decompressing).
 """
 from __future__ import annotations
@@ -61,57 +58,43 @@ def zstd_rows(ctx, duration: float, plain_bag: str, run_child, repeat: int = 3):
     size = bag_size(bagdir) / 1e6
     ctx.log(f'  zstd bag (mcap writer): {n_msgs} messages, {size:.0f} MB, generated in '
             f'{gen:.0f} s')
-    kinds = ('zstd', 'one_process', 'inline', 'plain')
+    kinds = ('zstd', 'plain')
     out = {k: os.path.join(ctx.tmpdir, f'{k}.json') for k in kinds}
     cli = ['-m', 'tvsl_control.cli.itae_report']
     runs = {k: [] for k in kinds}
-    for _ in range(repeat):        # alternating, so that load drifts hit all four alike
+    for _ in range(repeat):        # alternating, so that load drifts hit both alike
         runs['zstd'].append(run_child([*cli, bagdir, '--json', out['zstd'], '--overwrite']))
-        for k in ('one_process', 'inline'):
-            runs[k].append(run_child(['-m', 'tvsl_control.bench.bag_figures', k, bagdir,
-                                      '--json', out[k], '--overwrite']))
         runs['plain'].append(run_child([*cli, plain_bag, '--json', out['plain'],
                                         '--overwrite']))
     reports = {k: _report(v) for k, v in out.items()}
     rel, other = compare_reports(reports['zstd'], reports['plain'])
-    rel_i, other_i = compare_reports(reports['zstd'], reports['inline'])
-    rel_p, other_p = compare_reports(reports['zstd'], reports['one_process'])
     # a sum of N terms in another order: rounding ~1e-16 x sqrt(N) relative, N = 3.6 M
-    same = (rel <= 1e-12 and other == 0 and rel_i == 0.0 and other_i == 0 and rel_p == 0.0
-            and other_p == 0)
-    profiles = {k: json.loads(run_child(['-m', 'tvsl_control.bench.bag_figures', 'streamed',
-                                         bagdir, *flag])['stdout'])
-                for k, flag in (('after', []), ('before', ['--inline']))}
+    same = rel <= 1e-12 and other == 0
+    profile = json.loads(run_child(['-m', 'tvsl_control.bench.bag_figures', 'streamed',
+                                    bagdir])['stdout'])
     wall = {k: np.array([r['wall'] for r in v]) for k, v in runs.items()}
     rss = {k: np.array([r['maxrss_mb'] for r in v]) for k, v in runs.items()}
     cpu = {k: np.array([r['user'] + r['sys'] for r in v]) for k, v in runs.items()}
     med = {k: median_p99(v) for k, v in wall.items()}
+    ratio = wall['zstd'] / wall['plain']            # per pair, taken in turn
     tail = '' if full else ' (for 1 h)'
     rows = [
         Row('itae_report', f'zstd bag of the mcap writer (rosbag2 default chunks; {label}, '
             f'{n_msgs / 1e6:.1f} M msgs): whole CLI, child process', *med['zstd'], 's',
             'the same messages in uncompressed chunks (BagWriter)', *med['plain'],
-            '<= 5 s' + tail, med['zstd'][0] <= 5.0 if full else None, samples=repeat,
-            note=f'ratio {med["zstd"][0] / med["plain"][0]:.2f}'),
-        Row('itae_report', f'peak RSS of that process and its walk process, summed (zstd, '
-            f'{label}; sampled every 10 ms, shared pages counted twice)',
+            '<= 8 s' + tail, med['zstd'][0] <= 8.0 if full else None, samples=repeat),
+        Row('itae_report', 'zstd / uncompressed wall time, per pair of runs taken in turn',
+            *median_p99(ratio), '', '-', None, None, '<= 1.5', float(np.median(ratio)) <= 1.5,
+            samples=repeat),
+        Row('itae_report', f'peak RSS of that process (zstd, {label}; sampled every 10 ms)',
             *median_p99(rss['zstd']), 'MB', 'uncompressed chunks', *median_p99(rss['plain']),
             '< 512 MB' + tail, float(np.max(rss['zstd'])) < 512 if full else None,
             samples=repeat),
-        Row('itae_report', f'before: the walk in the report\'s process, read-ahead thread '
-            f'({label})', *med['one_process'], 's', 'after: the walk in a child process '
-            '(zstd row)', *med['zstd'], '-', None, samples=repeat,
-            note=f'ratio after/before {med["zstd"][0] / med["one_process"][0]:.2f}'),
-        Row('itae_report', f'before that: zstd chunks decompressed inline, one thread '
-            f'({label})', *med['inline'], 's', 'the walk in the report\'s process, read-ahead '
-            'thread (row above)', *med['one_process'], '-', None, samples=repeat),
         Row('itae_report', 'CPU time (user + system) of the zstd run', *median_p99(cpu['zstd']),
             's', 'uncompressed chunks', *median_p99(cpu['plain']), '-', None, samples=repeat),
         Row('itae_report', 'zstd report vs the uncompressed one: largest relative '
             'difference (sums; every other number equal)', rel, rel, '', '-', None, None,
-            '<= 1e-12', same, samples=1,
-            note=f'{other} other numbers differ; vs the walk in the report\'s process: '
-                 f'{rel_p:.1g}, {other_p}; vs inline: {rel_i:.1g}, {other_i}'),
+            '<= 1e-12', same, samples=1, note=f'{other} other numbers differ'),
     ]
     details = f"""
 The zstd bag: the same {n_msgs / 1e6:.1f} M messages written by the mcap library's own writer
@@ -120,45 +103,27 @@ DefaultChunkSize, which `ros2 bag record -s mcap` uses; message indexes and summ
 metadata.yaml beside it), {size:.0f} MB, {gen:.0f} s to generate (not timed). The Python writer
 compresses at zstandard's default level 3 where the C++ writer's CompressionLevel::Default is
 level 1: the file is a little smaller, decompression runs at the same speed. `itae_report`
-ran {repeat} times on it, on the uncompressed bag, with the walk in the report's process and
-with the decompression inline too, alternating (medians: {med['zstd'][0]:.2f} s,
-{med['plain'][0]:.2f} s, {med['one_process'][0]:.2f} s, {med['inline'][0]:.2f} s; CPU
-{np.median(cpu['zstd']):.2f} s, {np.median(cpu['plain']):.2f} s,
-{np.median(cpu['one_process']):.2f} s, {np.median(cpu['inline']):.2f} s; peak RSS, the
-processes summed, {np.median(rss['zstd']):.0f}, {np.median(rss['plain']):.0f},
-{np.median(rss['one_process']):.0f}, {np.median(rss['inline']):.0f} MB). The reports agree:
+ran {repeat} times on it and on the uncompressed bag, alternating (medians: {med['zstd'][0]:.2f} s,
+{med['plain'][0]:.2f} s, ratio per pair {np.median(ratio):.2f}; CPU
+{np.median(cpu['zstd']):.2f} s, {np.median(cpu['plain']):.2f} s; peak RSS
+{np.median(rss['zstd']):.0f}, {np.median(rss['plain']):.0f} MB). The reports agree:
 sums (ITAE, chattering) to a relative {rel:.1g} (the windows are whole chunks, and the two
 writers cut chunks at other messages, so the sums are added in another order), {other} other
-numbers differ; the three designs give the same report on the zstd bag ({other_p} and
-{other_i} numbers differ, sums to {rel_p:.1g} and {rel_i:.1g}).
+numbers differ.
 
-The design change (bag/inflate.py, bag/mcap_file.py): a background thread walks the file's
-top-level records a few chunks (8) ahead of the reader and decompresses each chunk
-(zstandard's `stream_reader(...).readinto`: one decompressor object, straight to its place
-in a segment: one of a pool of three reused 16 MB buffers, each holding consecutive chunks)
-and checks its CRC, both in C with the GIL released; a window of the reader reads its chunks
-in their segment, without a copy (first touches of fresh memory are slow on this machine, see
-above, hence the reuse), and the thread touches the message-index pages the reader reads
-next. A chunk the thread did not prepare is prepared
-inline by the same function, so errors are raised where the walk meets them. Then the walk
-itself moved to a child process (bag/walker.py, where fork and two CPUs are there): its
-inflater decompresses into shared memory, it writes each window's message headers into
-shared memory too, and the report's process decodes and joins the windows in place, for
-the joined topics only; the child keeps to one CPU, so that the walk reads the chunks its
-inflater has just decompressed from that core's cache.
+The reader (bag/inflate.py, bag/mcap_file.py): each chunk is decompressed when the walk
+reaches it (zstandard's `stream_reader(...).readinto`: one decompressor object, straight to
+its place in a segment, a reused 16 MB buffer of consecutive chunks) and its CRC checked; a
+window of the reader reads its chunks in their segment, without a copy (first touches of
+fresh memory are slow on this machine, see above, hence the reuse). A read-ahead thread and
+a walk in a forked child process were measured and removed (BENCHMARKS.md, "Speed
+mechanisms").
 
-Profile of the streamed report on the zstd bag, the report's main thread, after (the walk in
-its child process is not in it; {profiles['after']['wall']:.1f} s under cProfile; tottime):
+Profile of the streamed report on the zstd bag ({profile['wall']:.1f} s under cProfile;
+tottime):
 
 ```
-{profiles['after']['profile']}
-```
-
-Before (the walk in this process, decompression inline, {profiles['before']['wall']:.1f} s
-under cProfile):
-
-```
-{profiles['before']['profile']}
+{profile['profile']}
 ```
 """
     return rows, details
