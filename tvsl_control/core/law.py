@@ -105,22 +105,9 @@ def reference_lists(reference):
     return evaluate
 
 
-_new = object.__new__
-
-
 def control_output(u, s, c, gain, q_d, dq_d, saturated) -> 'ControlOutput':
-    """A ControlOutput without the frozen dataclass's per-field ``object.__setattr__``
-    (0.25 us instead of 0.7 us; the laws build one per step). Same object as the constructor's."""
-    o = _new(ControlOutput)
-    d = o.__dict__
-    d['u'] = u
-    d['s'] = s
-    d['c'] = c
-    d['gain'] = gain
-    d['q_d'] = q_d
-    d['dq_d'] = dq_d
-    d['saturated'] = saturated
-    return o
+    """``ControlOutput(u, s, c, gain, q_d, dq_d, saturated)``, positionally."""
+    return ControlOutput(u, s, c, gain, q_d, dq_d, saturated)
 
 
 def per_joint(x, name: str, n: int, *, positive: bool = False, nonnegative: bool = False,
@@ -154,23 +141,11 @@ class EffortLimit:
         self.limits = lim
         self.active = bool(np.any(np.isfinite(lim)))
         self._low = -lim
-        self._bounds = tuple(zip(self._low.tolist(), lim.tolist()))
-        # the answer of a step within the limits (most steps): one read-only array, not a new
-        # np.zeros each step (~0.2 us)
-        self._unsaturated = np.zeros(n, dtype=bool)
-        self._unsaturated.setflags(write=False)
 
     def __call__(self, u: np.ndarray):
+        """(u clipped to the limits, which joints were clipped); NaN stays NaN and counts as
+        clipped."""
         if not self.active:
-            return u, self._unsaturated
-        # Within the limits (most steps) the clip below returns u's own values: checked per
-        # joint on floats (~0.3 us for 7 joints against ~1.2 us for the three numpy calls);
-        # a NaN fails the check and takes the clip (NaN stays NaN, and counts as saturated).
-        for x, (lo, hi) in zip(u.tolist(), self._bounds):
-            if not lo <= x <= hi:
-                break
-        else:
-            return u, self._unsaturated
-        # = np.clip(u, -limits, limits) (NaN stays NaN), without np.clip's ~1.5 us of overhead
+            return u, np.zeros(u.shape, dtype=bool)
         clipped = np.minimum(np.maximum(u, self._low), self.limits)
         return clipped, clipped != u
