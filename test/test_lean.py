@@ -71,9 +71,36 @@ def test_executor_switch(monkeypatch):
     assert executor.state_qos().reliability == ReliabilityPolicy.RELIABLE
     monkeypatch.setenv('TVSL_EXECUTOR', 'lean')
     assert executor.state_qos().reliability == ReliabilityPolicy.BEST_EFFORT
+    for kind in ('events', 'single'):       # rclpy's executors, everything else as lean
+        monkeypatch.setenv('TVSL_EXECUTOR', kind)
+        assert executor.lean_enabled()
+        assert executor.state_qos().reliability == ReliabilityPolicy.BEST_EFFORT
     monkeypatch.setenv('TVSL_EXECUTOR', 'fast')
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match='lean, events, single, default'):
         executor.executor_kind()
+
+
+def test_each_executor_kind_is_the_executor_it_names(monkeypatch):
+    """events: rclpy's EventsExecutor; single and default: its SingleThreadedExecutor;
+    lean: the LeanExecutor."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node('kind_under_test', context=ctx)
+        got = {}
+        for kind in executor.EXECUTOR_KINDS:
+            monkeypatch.setenv('TVSL_EXECUTOR', kind)
+            ex = executor.make_executor(node)
+            got[kind] = type(ex).__name__
+            ex.spin_once(timeout_sec=0.01)
+            ex.remove_node(node)
+            ex.shutdown()
+        assert got == {'lean': 'LeanExecutor', 'events': 'EventsExecutor',
+                       'single': 'SingleThreadedExecutor',
+                       'default': 'SingleThreadedExecutor'}
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
 
 
 def test_lean_executor_serves_subscriptions_timers_and_services(ros):

@@ -69,16 +69,17 @@ def run_lockstep(workdir: Path, *, lean: bool, recorder: bool, duration: float =
 
 
 def run_wall(workdir: Path, *, layout: str, wall: float = 30.0, lean: bool = True,
-             cpus: dict | None = None) -> dict:
+             cpus: dict | None = None, executor: str | None = None) -> dict:
     """Paper 000 in lockstep for `wall` seconds of wall clock counted from the first process
     start (the issue's count: start-up included), arm_sim without a `duration`, then SIGINT:
     ``rtf_wall`` = simulated time reached / `wall`. `layout` 'processes' (mcap_recorder,
     smc_controller, arm_sim as three processes, as tvsl_demo) or 'composed' (the three nodes
     in one process, nodes/compose.py, as ``tvsl_demo --compose``). Also arm_sim's own factor
-    (first step to last answer), the recorder's counts and the per-thread CPU budget."""
+    (first step to last answer), the recorder's counts and the per-thread CPU budget.
+    `executor`: TVSL_EXECUTOR for the nodes (nodes/executor.py; None: as `lean` says)."""
     workdir.mkdir(parents=True, exist_ok=True)
     timing = workdir / 'timing.npz'
-    env = node_env(domain_id(), lean)
+    env = node_env(domain_id(), lean, **({'TVSL_EXECUTOR': executor} if executor else {}))
     cpus = cpus or {}
     bag = workdir / 'bag'
     params = ['--params-file', str(PAPER000)]
@@ -388,7 +389,12 @@ def node_work(workdir: Path) -> dict:
 #: the wall-clock runs, alternating: (name, layout, lean, pinning)
 LOCKSTEP_KINDS = (('processes', 'processes', True, None), ('composed', 'composed', True, None),
                   ('processes pinned', 'processes', True, PINNED),
-                  ('default', 'processes', False, None))
+                  ('default', 'processes', False, None),
+                  ('rclpy events', 'processes', True, None),
+                  ('rclpy single', 'processes', True, None))
+#: The kinds spun by rclpy's own executors, everything else lean (nodes/executor.py): what the
+#: lean loop buys, measured against the simplest alternative in the same run.
+EXECUTOR_OF = {'rclpy events': 'events', 'rclpy single': 'single'}
 WALL = 30.0  # s of wall clock per run, start-up included (the issue's count)
 
 
@@ -419,7 +425,7 @@ def lockstep_figure(ctx) -> Result:
     for i in range(repeat):
         for kind, layout, lean, cpus in LOCKSTEP_KINDS:
             r = run_wall(tmp / f'lockstep_{kind.replace(" ", "_")}_{i}', layout=layout,
-                         wall=wall, lean=lean, cpus=cpus)
+                         wall=wall, lean=lean, cpus=cpus, executor=EXECUTOR_OF.get(kind))
             runs[kind].append(r)
             # every state and clock of the steps run, a reference and sliding record for each
             # answered one (SIGINT may come between a state and its answer)
@@ -435,6 +441,12 @@ def lockstep_figure(ctx) -> Result:
         a = np.array([r[field] for r in runs[key]])
         # "p99" of a real-time factor: the slow tail, the 1st percentile of the factor
         return float(np.median(a)), float(np.percentile(a, 1))
+    def pair_ratio(key):
+        # the lean 3-process factor over `key`'s, run by run (taken in turn)
+        a = np.array([r['rtf_wall'] for r in runs['processes']])
+        b = np.array([max(r['rtf_wall'], 1e-9) for r in runs[key]])
+        return float(np.median(a / b))
+
     def startup(key):
         return float(np.median([r['startup'] for r in runs[key]]))
     work = node_work(tmp)
@@ -456,6 +468,15 @@ def lockstep_figure(ctx) -> Result:
         Row('DDS lockstep', '3 processes, arm_sim + controller pinned to CPU 0, recorder to '
             'CPU 1', *rtf('processes pinned'), 'x', '3 processes unpinned', *rtf('processes'),
             '-', None, samples=repeat),
+        Row('DDS lockstep', "3 processes spun by rclpy's EventsExecutor (the recorder by its "
+            "SingleThreadedExecutor: raw subscriptions), everything else lean",
+            *rtf('rclpy events'), 'x', 'lean loop (first row), same run', *rtf('processes'),
+            '-', None, samples=repeat,
+            note=f'lean / this per pair: median {pair_ratio("rclpy events"):.2f}'),
+        Row('DDS lockstep', "3 processes spun by rclpy's SingleThreadedExecutor, everything "
+            'else lean', *rtf('rclpy single'), 'x', 'lean loop (first row), same run',
+            *rtf('processes'), '-', None, samples=repeat,
+            note=f'lean / this per pair: median {pair_ratio("rclpy single"):.2f}'),
         Row('DDS lockstep', 'floor: 2 DDS hops, no work (JointState -> Float64MultiArray '
             'ping-pong), 2 processes: round trip', two['median_us'], two['p99_us'], 'us',
             'the same in one process', one['median_us'], one['p99_us'], '-', None,
@@ -480,7 +501,7 @@ def lockstep_figure(ctx) -> Result:
         cross=wake['across CPUs'], pub0=pub['no reader'], pub1=pub['one reader, another process'],
         pub99=pub['one reader p99'], step3=per_step['processes'], stepc=per_step['composed'],
         r3=rtf('processes')[0], rc=rtf('composed')[0], rp=rtf('processes pinned')[0],
-        rd=rtf('default')[0], f3=rtf('processes', 'rtf')[0], fc=rtf('composed', 'rtf')[0],
+        rd=rtf('default')[0], re=rtf('rclpy events')[0], rs=rtf('rclpy single')[0], f3=rtf('processes', 'rtf')[0], fc=rtf('composed', 'rtf')[0],
         ratio=rtf('composed')[0] / max(rtf('processes')[0], 1e-9),
         s3=startup('processes'), sc=startup('composed'), pair=pair, pwall=pwall,
         pshare=100.0 * pair / max(pwall, 1e-9),
@@ -503,15 +524,19 @@ answer, is in the note). Layouts, {repeat} run(s) of each, alternating: **3 proc
 `wait_for_subscribers: 2` once the recorder has subscribed to the controller's topics: what
 `tvsl_demo` does), **composed** (the same three nodes in one process, `tvsl_demo --compose`,
 tvsl_control/nodes/compose.py), 3 processes with arm_sim and smc_controller pinned to CPU 0
-and the recorder to CPU 1 (`os.sched_setaffinity`), and **default**
+and the recorder to CPU 1 (`os.sched_setaffinity`), **default**
 (`TVSL_EXECUTOR=default TVSL_DDS_PROFILE=system`: rclpy's executor and message conversion,
-Fast DDS defaults, 3 processes). Load average (1, 5, 15 min) at start / end: {load0} /
+Fast DDS defaults, 3 processes), and the 3 processes spun by rclpy's own executors with
+everything else lean (`TVSL_EXECUTOR=events`: EventsExecutor, the recorder keeping a
+SingleThreadedExecutor, whose raw subscriptions EventsExecutor fails on; `TVSL_EXECUTOR=single`:
+SingleThreadedExecutor): what the lean loop buys against the simplest alternative. Load average (1, 5, 15 min) at start / end: {load0} /
 {load1} -- other work shares this machine's two cores, so the absolute factors are low and
 only the ratios of runs taken in turn mean much. Every bag of the 3-process and composed runs
 held every state, clock, reference and sliding message of the steps run: {complete}.
 
 Medians: 3 processes {r3:.2f}x, composed {rc:.2f}x ({ratio:.2f} times the 3 processes in the
-same run), pinned {rp:.2f}x, default {rd:.2f}x. From arm_sim's first step (start-up not
+same run), pinned {rp:.2f}x, default {rd:.2f}x, rclpy's EventsExecutor {re:.2f}x,
+SingleThreadedExecutor {rs:.2f}x. From arm_sim's first step (start-up not
 counted): 3 processes {f3:.2f}x, composed {fc:.2f}x. Start-up (from the first process start to
 arm_sim's first step): 3 processes {s3:.1f} s (three interpreters importing rclpy, numpy and
 Pinocchio side by side, then the recorder's subscriptions and arm_sim's discovery of both

@@ -22,10 +22,16 @@ arm_sim's timing probe :mod:`.timing`.
 
 Switch (environment, read at start-up):
 
-``TVSL_EXECUTOR``    ``lean`` (default) or ``default``: rclpy's SingleThreadedExecutor, rclpy's
-                     message conversion, a reliable joint_states subscription -- the nodes as
-                     they were before the lean path (the benchmark's baseline; mcap_recorder's
-                     writer thread stays).
+``TVSL_EXECUTOR``    ``lean`` (default); ``events`` or ``single``: rclpy's own EventsExecutor or
+                     SingleThreadedExecutor spins the nodes, everything else as lean (the
+                     codecs, the best-effort joint_states, timer slack, frozen heap): the
+                     benchmark's measure of what this loop buys (BENCHMARKS.md, "Speed
+                     mechanisms"). Under ``events`` mcap_recorder keeps a
+                     SingleThreadedExecutor: rclpy 7.1's EventsExecutor fails on its raw
+                     subscriptions ("SystemError: null argument to internal routine").
+                     ``default``: rclpy's SingleThreadedExecutor, rclpy's message conversion, a
+                     reliable joint_states subscription -- the nodes as they were before the
+                     lean path.
 """
 from __future__ import annotations
 
@@ -34,6 +40,7 @@ import os
 import time
 
 EXECUTOR_ENV = 'TVSL_EXECUTOR'
+EXECUTOR_KINDS = ('lean', 'events', 'single', 'default')
 
 SLOW_PERIOD = 1.0  # s: rclpy's executor looks at the rest (QoS events, guards) this often
 # s: while messages keep coming, passes that only take; the timers (arm_sim's 50 ms re-send
@@ -43,13 +50,14 @@ FULL_PASS_PERIOD = 0.005
 
 def executor_kind() -> str:
     kind = os.environ.get(EXECUTOR_ENV, '').strip().lower() or 'lean'
-    if kind not in ('lean', 'default'):
-        raise ValueError(f'{EXECUTOR_ENV}={kind!r}: expected lean or default')
+    if kind not in EXECUTOR_KINDS:
+        raise ValueError(f'{EXECUTOR_ENV}={kind!r}: expected one of {", ".join(EXECUTOR_KINDS)}')
     return kind
 
 
 def lean_enabled() -> bool:
-    return executor_kind() == 'lean'
+    """The lean message path (codecs, best-effort joint_states): every kind but default."""
+    return executor_kind() != 'default'
 
 
 def fine_timer_slack(ns: int = 1000) -> bool:
@@ -294,21 +302,30 @@ class LeanExecutor:
 
 
 def make_executor(node, **kwargs):
-    """LeanExecutor (default) or rclpy's SingleThreadedExecutor (TVSL_EXECUTOR=default; the
-    keyword arguments are the LeanExecutor's), with `node` (one, or a list) added; both have
+    """The executor TVSL_EXECUTOR names (see the module; the keyword arguments are the
+    LeanExecutor's), with `node` (one, or a list) added; every kind has
     ``spin_once(timeout_sec)``, ``remove_node`` and ``shutdown``."""
-    if lean_enabled():
-        ex = LeanExecutor(node, **kwargs)
-        fine_timer_slack()
-        freeze_heap()
-        return ex
-    from rclpy.executors import SingleThreadedExecutor
+    kind = executor_kind()
     nodes = list(node) if isinstance(node, (list, tuple)) else [node]
-    ex = SingleThreadedExecutor(context=nodes[0].context)
-    for each in nodes:
-        ex.add_node(each)
+    if kind == 'lean':
+        ex = LeanExecutor(node, **kwargs)
+    else:
+        from rclpy.executors import SingleThreadedExecutor
+        # the recorder subscribes raw, which EventsExecutor does not take (see the module)
+        recorder = any(type(n).__module__.endswith('mcap_recorder') for n in nodes)
+        if kind == 'events' and not recorder:
+            from rclpy.experimental import EventsExecutor
+            ex = EventsExecutor(context=nodes[0].context)
+        else:
+            ex = SingleThreadedExecutor(context=nodes[0].context)
+        for each in nodes:
+            ex.add_node(each)
+        if kind == 'default':
+            return ex
+    fine_timer_slack()
+    freeze_heap()
     return ex
 
 
-__all__ = ['EXECUTOR_ENV', 'executor_kind', 'lean_enabled', 'freeze_heap', 'fine_timer_slack',
+__all__ = ['EXECUTOR_ENV', 'EXECUTOR_KINDS', 'executor_kind', 'lean_enabled', 'freeze_heap', 'fine_timer_slack',
            'LeanExecutor', 'make_executor', 'state_qos']
