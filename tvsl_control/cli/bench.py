@@ -30,7 +30,20 @@ def changes() -> str:
     fmt = cf.change_values()
     rows = [cf.CHANGE_ROWS[k].format(**fmt) for k in cf.CHANGE_ROWS] + list(OTHER_CHANGES)
     return ('\n## Changes made for speed\n\n| change | files | before | after |\n'
-            '|---|---|---|---|\n' + '\n'.join(rows) + '\n')
+            '|---|---|---|---|\n' + '\n'.join(rows) + '\n' + speed_mechanisms())
+
+
+#: What each speed mechanism bought against its simplest alternative, kept or removed (issue
+#: 26): measured by hand in paired runs, kept as Markdown beside the docs.
+SPEED_MECHANISMS = Path(__file__).resolve().parents[2] / 'docs' / 'speed_mechanisms.md'
+
+
+def speed_mechanisms() -> str:
+    """The 'Speed mechanisms' section (docs/speed_mechanisms.md), '' if it is not there."""
+    try:
+        return SPEED_MECHANISMS.read_text()
+    except OSError:
+        return ''
 
 
 OTHER_CHANGES = (
