@@ -8,6 +8,7 @@ import time
 
 import pytest
 import rclpy
+import rclpy.node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -99,6 +100,17 @@ def test_each_executor_kind_is_the_executor_it_names(monkeypatch):
                        'single': 'SingleThreadedExecutor',
                        'default': 'SingleThreadedExecutor'}
         node.destroy_node()
+
+        # mcap_recorder (its class, also when run as __main__) subscribes raw, which
+        # EventsExecutor fails on: under events it keeps a SingleThreadedExecutor
+        class McapRecorder(rclpy.node.Node):
+            pass
+        rec = McapRecorder('recorder_kind_under_test', context=ctx)
+        monkeypatch.setenv('TVSL_EXECUTOR', 'events')
+        ex = executor.make_executor(rec)
+        assert type(ex).__name__ == 'SingleThreadedExecutor'
+        ex.shutdown()
+        rec.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
 

@@ -312,7 +312,7 @@ def make_executor(node, **kwargs):
     else:
         from rclpy.executors import SingleThreadedExecutor
         # the recorder subscribes raw, which EventsExecutor does not take (see the module)
-        recorder = any(type(n).__module__.endswith('mcap_recorder') for n in nodes)
+        recorder = any(type(n).__name__ == 'McapRecorder' for n in nodes)  # also as __main__
         if kind == 'events' and not recorder:
             from rclpy.experimental import EventsExecutor
             ex = EventsExecutor(context=nodes[0].context)
