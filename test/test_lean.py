@@ -8,6 +8,7 @@ import time
 
 import pytest
 import rclpy
+import rclpy.node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -71,9 +72,47 @@ def test_executor_switch(monkeypatch):
     assert executor.state_qos().reliability == ReliabilityPolicy.RELIABLE
     monkeypatch.setenv('TVSL_EXECUTOR', 'lean')
     assert executor.state_qos().reliability == ReliabilityPolicy.BEST_EFFORT
+    for kind in ('events', 'single'):       # rclpy's executors, everything else as lean
+        monkeypatch.setenv('TVSL_EXECUTOR', kind)
+        assert executor.lean_enabled()
+        assert executor.state_qos().reliability == ReliabilityPolicy.BEST_EFFORT
     monkeypatch.setenv('TVSL_EXECUTOR', 'fast')
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match='lean, events, single, default'):
         executor.executor_kind()
+
+
+def test_each_executor_kind_is_the_executor_it_names(monkeypatch):
+    """events: rclpy's EventsExecutor; single and default: its SingleThreadedExecutor;
+    lean: the LeanExecutor."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node('kind_under_test', context=ctx)
+        got = {}
+        for kind in executor.EXECUTOR_KINDS:
+            monkeypatch.setenv('TVSL_EXECUTOR', kind)
+            ex = executor.make_executor(node)
+            got[kind] = type(ex).__name__
+            ex.spin_once(timeout_sec=0.01)
+            ex.remove_node(node)
+            ex.shutdown()
+        assert got == {'lean': 'LeanExecutor', 'events': 'EventsExecutor',
+                       'single': 'SingleThreadedExecutor',
+                       'default': 'SingleThreadedExecutor'}
+        node.destroy_node()
+
+        # mcap_recorder (its class, also when run as __main__) subscribes raw, which
+        # EventsExecutor fails on: under events it keeps a SingleThreadedExecutor
+        class McapRecorder(rclpy.node.Node):
+            pass
+        rec = McapRecorder('recorder_kind_under_test', context=ctx)
+        monkeypatch.setenv('TVSL_EXECUTOR', 'events')
+        ex = executor.make_executor(rec)
+        assert type(ex).__name__ == 'SingleThreadedExecutor'
+        ex.shutdown()
+        rec.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
 
 
 def test_lean_executor_serves_subscriptions_timers_and_services(ros):
