@@ -78,7 +78,7 @@ def test_live_gain_of_another_law_is_refused_with_the_reason(ros, probe):
     ros.stop(ctl)
 
 
-# rcl's own match, measured through rclpy (the oracle for _applies): section -> node
+# rcl's own match, measured through rclpy (the oracle for applies): section -> node
 SECTIONS = ('/**', '/**/smc', '/*/smc', '/ns/*', 'smc', '/smc', '/ns/smc', 'ns/smc', '/ns/**',
             '/*', '/**/*', '/other', '/ns/other', '/**/other')
 
@@ -89,7 +89,7 @@ def test_a_section_applies_as_rcl_matches_it(tmp_path):
     import rclpy
     from rclpy.node import Node
 
-    from tvsl_control.nodes.params_files import _applies
+    from tvsl_control.nodes.params_files import applies
 
     for i, sec in enumerate(SECTIONS):
         f = tmp_path / f's{i}.yaml'
@@ -104,7 +104,7 @@ def test_a_section_applies_as_rcl_matches_it(tmp_path):
                 node.destroy_node()
             finally:
                 rclpy.shutdown(context=ctx)
-            assert _applies('/' + sec.strip('/'), fqn) == rcl, (sec, fqn, rcl)
+            assert applies('/' + sec.strip('/'), fqn) == rcl, (sec, fqn, rcl)
 
 
 def test_a_file_without_a_section_for_the_node_is_said(ros, probe, tmp_path):

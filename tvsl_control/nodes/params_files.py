@@ -65,17 +65,18 @@ def _flatten(d: dict, prefix: str = '') -> set:
     return names
 
 
-def _sections(data, path: str = ''):
-    """(node path, parameter names) of every ros__parameters section, nested namespaces too."""
+def sections(data, path: str = ''):
+    """(node path, its ros__parameters dict) of every section of a parameter file's `data`,
+    nested namespaces too, in the file's order."""
     if not isinstance(data, dict):
         return
     for key, val in data.items():
         if not isinstance(val, dict):
             continue
         sub = f'{path}/{str(key).strip("/")}'
-        if PARAMS_KEY in val and isinstance(val[PARAMS_KEY], dict):
-            yield sub, _flatten(val[PARAMS_KEY])
-        yield from _sections({k: v for k, v in val.items() if k != PARAMS_KEY}, sub)
+        if isinstance(val.get(PARAMS_KEY), dict):
+            yield sub, val[PARAMS_KEY]
+        yield from sections({k: v for k, v in val.items() if k != PARAMS_KEY}, sub)
 
 
 def wildcard_only_names(node_fqn: str, argv=None) -> frozenset:
@@ -100,7 +101,8 @@ def wildcard_only_names(node_fqn: str, argv=None) -> frozenset:
                 data = yaml.safe_load(f)
         except (OSError, yaml.YAMLError):
             continue
-        for section, names in _sections(data):
+        for section, values in sections(data):
+            names = _flatten(values)
             if '*' in section:
                 wild |= names
             elif section in (fqn, '/' + name):
@@ -108,7 +110,7 @@ def wildcard_only_names(node_fqn: str, argv=None) -> frozenset:
     return frozenset(wild - own)
 
 
-def _applies(section: str, fqn: str) -> bool:
+def applies(section: str, fqn: str) -> bool:
     """rcl's match of a section path (``/ns/node``, ``/**``, ``/ns/*``) with a node's name."""
     rx = ''
     for tok in section.strip('/').split('/'):
@@ -126,18 +128,18 @@ def missing_section_warnings(node_fqn: str, argv=None) -> list[str]:
     for path in params_files(argv):
         try:
             with open(path, encoding='utf-8') as f:
-                sections = [sec for sec, _ in _sections(yaml.safe_load(f))]
+                found = [sec for sec, _ in sections(yaml.safe_load(f))]
         except (OSError, yaml.YAMLError):
             continue  # rclpy has already refused it at init
-        if any(_applies(sec, fqn) for sec in sections):
+        if any(applies(sec, fqn) for sec in found):
             continue
-        near = difflib.get_close_matches(name, [sec.rsplit('/', 1)[-1] for sec in sections],
+        near = difflib.get_close_matches(name, [sec.rsplit('/', 1)[-1] for sec in found],
                                          n=1, cutoff=0.75)
         hint = (f"; '{near[0]}' is not '{name}' -- a typo?" if near and near[0] != name else
                 f'; {fqn} is in a namespace: name it in the section ({fqn}:) or use /**/{name}:'
                 if near else '')
         out.append(f'--params-file {path} has no section for this node ({fqn}), so none of its '
                    f'parameters apply here and the defaults stand; its sections: '
-                   f'{", ".join(sections) or "none"} (a section applies when it is {fqn}, or a '
+                   f'{", ".join(found) or "none"} (a section applies when it is {fqn}, or a '
                    f'wildcard that matches it: /**, /**/{name}){hint}')
     return out

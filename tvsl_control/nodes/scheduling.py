@@ -37,7 +37,6 @@ nodes ask (``merged``), and the same lockstep rule.
 from __future__ import annotations
 
 import ctypes
-import fnmatch
 import os
 import resource
 from dataclasses import dataclass
@@ -45,7 +44,7 @@ from dataclasses import dataclass
 import yaml
 
 from ..core.params.spec import SCHEDULING_PARAMS, ParameterError
-from .params_files import PARAMS_KEY, params_files
+from .params_files import applies, params_files, sections
 
 NAMES = tuple(p.name for p in SCHEDULING_PARAMS)
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
@@ -135,25 +134,6 @@ def _ros_args(argv):
     return params, node, ns
 
 
-def _sections(data, path=''):
-    """(node path, ros__parameters dict) of every section, nested namespaces too, in order."""
-    if not isinstance(data, dict):
-        return
-    for key, val in data.items():
-        if not isinstance(val, dict):
-            continue
-        sub = f'{path}/{str(key).strip("/")}'
-        if isinstance(val.get(PARAMS_KEY), dict):
-            yield sub, val[PARAMS_KEY]
-        yield from _sections({k: v for k, v in val.items() if k != PARAMS_KEY}, sub)
-
-
-def _matches(section: str, fqn: str, name: str) -> bool:
-    if '*' in section:  # rcl: '*' one token, '**' any number of them
-        return fnmatch.fnmatchcase(fqn, section.replace('**', '*')) or section == '/**'
-    return section in (fqn, '/' + name)
-
-
 def startup_values(name: str, argv, names=NAMES + ('lockstep',)) -> dict:
     """The start-up values of `names` for node `name` from `argv`'s ROS arguments (what rcl
     will hand the node: params files in order, then ``-p``); absent names are left out."""
@@ -167,8 +147,8 @@ def startup_values(name: str, argv, names=NAMES + ('lockstep',)) -> dict:
                 data = yaml.safe_load(f)
         except (OSError, yaml.YAMLError):
             continue  # rclpy.init refuses it with its own message
-        for section, values in _sections(data):
-            if _matches(section, fqn, name):
+        for section, values in sections(data):
+            if applies(section, fqn):
                 out.update({k: values[k] for k in names if k in values})
     out.update({k: params[k] for k in names if k in params})
     return out
