@@ -54,12 +54,12 @@ test: $(STAMP)
 	$(PY) -m pytest -q --durations=25 test
 
 bench: $(STAMP)
-	$(PY) -m tvsl_control.cli.bench
+	$(PY) -m benchmarks.run
 
 # 10 minutes of simulated time through the three nodes (lockstep, paper 000 with a new target
 # every 5 s), memory and sockets of every node watched; not part of `make test` (README RELIABILITY).
 soak: $(STAMP)
-	$(PY) -m tvsl_control.cli.soak --duration 600 --retarget 5 --output out/soak --overwrite \
+	$(PY) -m tools.soak --duration 600 --retarget 5 --output out/soak --overwrite \
 		--json out/soak.json --max-growth 8
 
 clean:

@@ -7,7 +7,7 @@ package_name = 'tvsl_control'
 setup(
     name=package_name,
     version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    packages=find_packages(include=['tvsl_control', 'tvsl_control.*']),  # benchmarks/, tools/ stay beside it
     package_data={package_name: ['urdf/*.urdf', 'nodes/fastdds.xml', 'data/timing/*.npz']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),

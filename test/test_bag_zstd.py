@@ -15,7 +15,7 @@ from rosbags.rosbag2 import Reader as RosbagsReader
 
 from tvsl_control.bag.errors import BagError
 from tvsl_control.bag.reader import iter_windows, read_bag
-from tvsl_control.bench.bagfile import write_pipeline_bag
+from benchmarks.bagfile import write_pipeline_bag
 from tvsl_control.report import summarize_bag
 
 STATES, REFERENCE = '/joint_states', '/smc_controller/reference'
@@ -114,7 +114,7 @@ def test_report_of_the_zstd_bag_equals_the_uncompressed_one(bags, window_message
     bit for bit in one window, else to 1e-13 relative (windows are whole chunks, and the
     two writers cut chunks at other messages: the same terms summed in another order,
     rounding ~1e-16 x sqrt(12 000))."""
-    from tvsl_control.bench.bag_zstd import compare_reports
+    from benchmarks.bag_zstd import compare_reports
     from tvsl_control.report import report
     zstd, plain = bags
     a = summarize_bag(zstd, window_messages=window_messages)

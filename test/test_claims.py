@@ -32,7 +32,7 @@ from tvsl_control.core.sim.scenario import load_scenario
 from conftest import REPO
 from test_nodes import PAPER000, Probe, joint_state, publish_until_answered, wait_until
 from test_reliability import diag_values
-from tvsl_control.cli import readme_tables
+from tools import readme_tables
 
 CTL = 'tvsl_control.nodes.smc_controller'
 MS = 1_000_000
@@ -196,7 +196,7 @@ def test_soak_refuses_an_existing_output(tmp_path):
     out = tmp_path / 'out'
     out.mkdir()
     (out / 'keep.txt').write_text('mine')
-    r = subprocess.run([sys.executable, '-m', 'tvsl_control.cli.soak', '--duration', '1',
+    r = subprocess.run([sys.executable, '-m', 'tools.soak', '--duration', '1',
                         '--output', str(out)], capture_output=True, text=True, cwd=str(REPO),
                        timeout=120)
     assert r.returncode == 2, (r.stdout, r.stderr)

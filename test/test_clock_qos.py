@@ -15,7 +15,7 @@ from tvsl_control.core.sim.scenario import load_scenario
 
 from test_lifecycle import MS, Plant
 from test_nodes import PAPER000, Params, Probe, joint_state, wait_until
-from tvsl_control.cli import readme_tables
+from tools import readme_tables
 
 CTL = 'tvsl_control.nodes.smc_controller'
 SIM = 'tvsl_control.nodes.arm_sim'

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from tvsl_control.cli.soak import sockets
+from tools.soak import sockets
 from tvsl_control.nodes import dds
 
 REPO = Path(__file__).resolve().parents[1]

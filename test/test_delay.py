@@ -19,7 +19,7 @@ from tvsl_control.core.sim.scenario import load_scenario
 from tvsl_control.core.sim.metrics import ACCELERATION_WINDOW, windowed_acceleration
 from tvsl_control.core.sim.loop import simulate
 from tvsl_control.core.design.stability import spectral_radius, stable_range
-from tvsl_control.cli import readme_tables
+from tools import readme_tables
 from tvsl_control.core.control.tvsl import AUTO_GAINS_ESTIMATE, TvslLaw
 from tvsl_control.studies import delay as study
 from tvsl_control.studies.runner import run_many
@@ -414,7 +414,7 @@ def test_urdf_arm_envelope_rows_are_the_readmes():
     target, while without the inertia estimate it is missed by the wrist's acceleration alone
     (joint 6, where d(t) through the arm's coupling is 1.75 a_max), the ITAE holding within 1 %,
     and the same run without d(t) meets it."""
-    from tvsl_control.cli import readme_tables
+    from tools import readme_tables
     tasks = [dict(law='tvsl_discrete', delay=1, kappa=1.0, arm=study.URDF_ARM),
              dict(law='tvsl_discrete', delay=2, kappa=0.5, arm=study.URDF_ARM),
              dict(law='tvsl_discrete', delay=2, kappa=0.5, arm=study.URDF_ARM, gains='fixed'),

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from tvsl_control.cli import readme_tables
+from tools import readme_tables
 from tvsl_control.core.design.lines import DesignError
 from tvsl_control.core.control.dsmc import DsmcLaw, signed_power
 from tvsl_control.core.dynamics.model import load_model

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tvsl_control.cli import readme_tables
+from tools import readme_tables
 from tvsl_control.studies import delay as study
 
 README = Path(__file__).resolve().parents[1] / 'README.md'

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from tvsl_control.bench.law_figures import LAWS, SEVEN_JOINT_ARMS, arm_case
+from benchmarks.law_figures import LAWS, SEVEN_JOINT_ARMS, arm_case
 from tvsl_control.core.control.law import EffortLimit
 from tvsl_control.core.control.observer import LumpedObserver, line_taps
 from tvsl_control.core.params.tables import build_law, controller_model

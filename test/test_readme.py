@@ -1,12 +1,12 @@
 """The docs' promises: the README's two commands first and its length, the parameter reference
-equal to the tables, and every generated numeric section (python -m tvsl_control.cli.readme_tables)
+equal to the tables, and every generated numeric section (python -m tools.readme_tables)
 equal to what the code gives now, wherever in README.md and docs/*.md it stands."""
 import re
 from pathlib import Path
 
 import pytest
 
-from tvsl_control.cli import readme_tables
+from tools import readme_tables
 from tvsl_control.cli.param_reference import reference
 
 README = Path(__file__).resolve().parents[1] / 'README.md'
@@ -50,9 +50,9 @@ def test_numeric_sections_are_what_the_code_gives(name):
     computed = readme_tables.SECTIONS[name]()
     if name in readme_tables.HOST_SENSITIVE:  # (its margin and why: readme_tables)
         assert readme_tables.same_section(name, body, computed), \
-            f'{body}\n!=\n{computed}\nregenerate: python -m tvsl_control.cli.readme_tables --write'
+            f'{body}\n!=\n{computed}\nregenerate: python -m tools.readme_tables --write'
     else:
-        assert body == computed, 'regenerate: python -m tvsl_control.cli.readme_tables --write'
+        assert body == computed, 'regenerate: python -m tools.readme_tables --write'
 
 
 def test_a_host_sensitive_section_is_held_to_its_margin_and_its_words():

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from conftest import REPO
-from tvsl_control.cli import readme_tables
+from tools import readme_tables
 
 README = readme_tables.docs_text()  # README.md and docs/*.md
 TOOLS = {'itae_report': 'tvsl_control.cli.itae_report', 'tvsl_design': 'tvsl_control.cli.tvsl_design',

@@ -702,7 +702,7 @@ def test_no_output_is_overwritten_or_followed(ros, run_bag, tmp_path):
 @pytest.mark.timeout(900 + 60)
 def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, domain_id):
     """100 s simulated (50 000 steps, lockstep) through the three nodes with a recorder, a new
-    target every 3 s, a busy loop competing for the CPU; tvsl_control.cli.soak samples /proc
+    target every 3 s, a busy loop competing for the CPU; tools.soak samples /proc
     every second and checks that the bag holds every message. RSS growth bound: 250 B per
     step of the window from the sample 15 s (wall) after arm_sim started to the end (the window
     must hold 8000 steps or more, so a run too fast for its warm-up fails instead of measuring
@@ -719,7 +719,7 @@ def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, dom
     # nothing may be lost (the publishers' history is the repair window)
     hog = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
     try:
-        proc = ros.start('tvsl_control.cli.soak', '--duration', '100', '--retarget', '3',
+        proc = ros.start('tools.soak', '--duration', '100', '--retarget', '3',
                          '--warmup', '15',
                          '--output', str(tmp_path / 'soak'), '--json', str(report))
         rc, out = finish(ros, proc, timeout=900.0)  # generous: 240 s ran out at load 20

@@ -320,7 +320,7 @@ def test_a_name_that_becomes_ambiguous_is_refused(tmp_path):
 
 def _motion_specs(rate=1000):
     """Three motions (two targets live, then a restarted plant) of 1.5 s each at `rate`."""
-    from tvsl_control.bench.bagfile import MotionSpec
+    from benchmarks.bagfile import MotionSpec
     n = int(1.5 * rate)
     T_ns = 1_000_000_000 // rate
     return [MotionSpec(0, n, (0.5, -0.3, 0.05), (0.0, 0.0, 0.0)),
@@ -336,7 +336,7 @@ def test_each_motion_equals_that_motion_recorded_alone(tmp_path, motion_topic):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    from tvsl_control.bench.bagfile import write_motions_bag
+    from benchmarks.bagfile import write_motions_bag
     specs = _motion_specs()
     write_motions_bag(tmp_path / 'all', specs, motion_topic=motion_topic)
     got = rp.summarize_bag(tmp_path / 'all', window_messages=500)
@@ -364,7 +364,7 @@ def test_each_motion_equals_that_motion_recorded_alone(tmp_path, motion_topic):
 
 def test_a_smooth_reference_is_one_motion(tmp_path):
     """No motion topic and a sinusoid reference (paper 001's tracking): no false boundary."""
-    from tvsl_control.bench.bagfile import write_pipeline_bag
+    from benchmarks.bagfile import write_pipeline_bag
     write_pipeline_bag(tmp_path / 'sine', duration=20.0, check=5)
     got = rp.summarize_bag(tmp_path / 'sine', window_messages=1000)
     assert len(got) == 1 and got[0].samples == 20000
@@ -401,7 +401,7 @@ def test_plot_envelope_is_the_min_and_max_of_each_column(tmp_path):
 
 
 def test_plot_of_a_bag_of_several_motions(tmp_path):
-    from tvsl_control.bench.bagfile import write_motions_bag
+    from benchmarks.bagfile import write_motions_bag
     write_motions_bag(tmp_path / 'all', _motion_specs())
     res = _report(tmp_path / 'all', '--plot', tmp_path / 'p')
     assert res.returncode == 0, res.stderr

@@ -1,20 +1,20 @@
 """The sweep of example-robot-data's arms (issue 25), held against docs/robots.md.
 
-`tvsl_control.cli.robot_sweep.sweep` builds every arm URDF of the package as both nodes do,
+`tools.robot_sweep.sweep` builds every arm URDF of the package as both nodes do,
 with the arm as `joints` and with all joints, and runs 0.2 s of a lockstep motion through
 arm_sim's plant step; the table it gives must be the one docs/robots.md shows (regenerate with
-``python -m tvsl_control.cli.robot_sweep --write``). Then the findings the docs state.
+``python -m tools.robot_sweep --write``). Then the findings the docs state.
 """
 from __future__ import annotations
 
-from tvsl_control.cli import robot_sweep as rs
+from tools import robot_sweep as rs
 
 
 def test_the_sweep_gives_the_table_of_docs_robots_md():
     outcomes = rs.sweep()
     text = rs.table(outcomes)
     assert rs._section(rs.DOC.read_text()) == text, (
-        'docs/robots.md is not what the sweep gives: python -m tvsl_control.cli.robot_sweep '
+        'docs/robots.md is not what the sweep gives: python -m tools.robot_sweep '
         '--write')
     got = {(o.urdf, o.case): o for o in outcomes}
     assert len(got) == 2 * len(rs.ARMS)

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from tvsl_control.cli import soak
+from tools import soak
 
 # A child that binds the sockets given as (kind, ip, port) on its command line, says 'ready',
 # and holds them until its stdin closes. Port 0: an ephemeral port. 'tcp' also listens.

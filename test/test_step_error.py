@@ -3,7 +3,7 @@ adaptive sub-step count, checked against what RK4's order and the linear tail mu
 import numpy as np
 import pytest
 
-from tvsl_control.bench.step_error import step_error_study
+from benchmarks.step_error import step_error_study
 from tvsl_control.core.sim.scenario import load_scenario
 
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from tvsl_control.cli import readme_tables
+from tools import readme_tables
 from tvsl_control.core.design import lines as dz
 from tvsl_control.core.control import fixed_line as fl
 from tvsl_control.core.design.lines import DesignError

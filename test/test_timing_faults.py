@@ -15,7 +15,7 @@ import pytest
 
 from tvsl_control.bag.timing_trace import trace_from_bag
 from tvsl_control.bag.writer import BagWriter
-from tvsl_control.cli import readme_tables
+from tools import readme_tables
 from tvsl_control.core.sim import timing_trace as tt
 from tvsl_control.core.control.delay import HoldLength
 from tvsl_control.core.sim.loop import simulate

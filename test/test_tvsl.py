@@ -10,7 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from tvsl_control.cli import readme_tables, reproduce
+from tvsl_control.cli import reproduce
+from tools import readme_tables
 from tvsl_control.core.design import lines as dz
 from tvsl_control.core.sim.disturbance import Disturbance
 from tvsl_control.core.dynamics.model import ModelScale, load_model

@@ -15,7 +15,7 @@ from .harness import Result, Row, figure
 def run_recorder(workdir: Path, *, lean: bool, rate: float, count: int) -> dict:
     """mcap_recorder recording /joint_states from a publisher at `rate` Hz: sent vs recorded,
     and the bag read back (every message, in order)."""
-    from ..bag.reader import read_bag
+    from tvsl_control.bag.reader import read_bag
     workdir.mkdir(parents=True, exist_ok=True)
     env = node_env(domain_id(), lean)
     bag = workdir / 'bag'
@@ -24,7 +24,7 @@ def run_recorder(workdir: Path, *, lean: bool, rate: float, count: int) -> dict:
         procs['recorder'] = _node('mcap_recorder', '-p', f'output:={bag}', '-p',
                                   'topics:=[joint_states]', env=env, log=workdir / 'recorder.log')
         _wait_for_text(procs['recorder'], ['recording into'], 60.0, 'the recorder did not start')
-        procs['source'] = Proc(['-m', 'tvsl_control.bench.dds_figures', 'publish', str(rate),
+        procs['source'] = Proc(['-m', 'benchmarks.dds_figures', 'publish', str(rate),
                                 str(count), '--wait-log', str(workdir / 'recorder.log')],
                                env, workdir / 'source.log')
         procs['source'].wait(120.0 + 3 * count / rate)

@@ -1,4 +1,4 @@
-"""The benchmark suite behind ``make bench`` (``python -m tvsl_control.cli.bench``).
+"""The benchmark suite behind ``make bench`` (``python -m benchmarks.run``).
 
 Each figure of the suite is one function registered with :func:`harness.figure`; it measures
 its numbers *and* its baseline in the same run (repeated samples, median and p99) and returns
@@ -12,10 +12,10 @@ Nothing here is part of ``make test``: timing is never asserted in the unit suit
 """
 
 FIGURE_MODULES = [
-    'tvsl_control.bench.law_figures',
-    'tvsl_control.bench.core_figures',
-    'tvsl_control.bench.plant_figures',
-    'tvsl_control.bench.bag_figures',
-    'tvsl_control.bench.dds_figures',
-    'tvsl_control.bench.delay_figures',
+    'benchmarks.law_figures',
+    'benchmarks.core_figures',
+    'benchmarks.plant_figures',
+    'benchmarks.bag_figures',
+    'benchmarks.dds_figures',
+    'benchmarks.delay_figures',
 ]

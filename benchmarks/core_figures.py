@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.sim.batch import batch_from_scenario, monte_carlo_inputs
-from ..core.dynamics.closed_form import closed_form_arm
-from ..core.params.tables import build_law, build_plant
-from ..core.sim.scenario import load_scenario
+from tvsl_control.core.sim.batch import batch_from_scenario, monte_carlo_inputs
+from tvsl_control.core.dynamics.closed_form import closed_form_arm
+from tvsl_control.core.params.tables import build_law, build_plant
+from tvsl_control.core.sim.scenario import load_scenario
 from .harness import Result, Row, figure, profile_text, time_calls, time_runs, median_p99
 from .law_figures import BEFORE_LAW_STEP, BEFORE_ARMS, SCENARIO, T
 from .step_error import describe as describe_step_error, step_error_study
@@ -134,7 +134,7 @@ def _margin(factor: float) -> str:
 
 def _substep_study() -> dict:
     """Accuracy of 1, 2 and 4 RK4 sub-steps: paper 000's ITAE, paper 001 against 16 sub-steps."""
-    from ..core.design import lines as dz
+    from tvsl_control.core.design import lines as dz
     out = {}
     sc0 = load_scenario('paper000')
     itae, dq_max, ratio = [], [], {1: [], 4: []}
@@ -183,7 +183,7 @@ def _breakdown(sc, r) -> dict:
     clock around the law step, the recording and the plant step (events counted)."""
     import time
     import pinocchio as pin
-    from ..core.sim.integrate import Integrator
+    from tvsl_control.core.sim.integrate import Integrator
     setup = build_plant(sc.plant)
     law = build_law(sc.controller, q_start=setup.q0)
     n, N = setup.model.n, len(r.t)
@@ -243,8 +243,8 @@ def _breakdown(sc, r) -> dict:
 
 def _energy_drift(substeps: int) -> float:
     """Relative drift of K + V - u.q over 5 s of the frictionless SCARA (test_integrate.py)."""
-    from ..core.sim import integrate
-    from ..core.dynamics.model import Friction, load_model
+    from tvsl_control.core.sim import integrate
+    from tvsl_control.core.dynamics.model import Friction, load_model
     model = load_model('scara_3dof')
     model = model.with_friction(Friction.none(model.n))
     arm = closed_form_arm('scara_3dof')
@@ -261,7 +261,7 @@ def _energy_drift(substeps: int) -> float:
 
 def _count_events(sc, r, substeps: int = 1) -> int:
     """Friction mode changes the plant integrator locates along a recorded run."""
-    from ..core.sim.integrate import Integrator
+    from tvsl_control.core.sim.integrate import Integrator
     setup = build_plant(sc.plant)
     integ = Integrator(setup.model)
     n = 0
@@ -429,7 +429,7 @@ def update(path, names, quick: bool) -> int:
     from .harness import update_benchmarks
     return update_benchmarks(path, names, quick, splice=splice,
                              what='This section and its rows were',
-                             command='tvsl_control.bench.core_figures update')
+                             command='benchmarks.core_figures update')
 
 
 def _main(argv=None) -> int:
@@ -442,7 +442,7 @@ def _main(argv=None) -> int:
     u.add_argument('--only', default=','.join(UPDATABLE),
                    help=f'comma-separated, of {", ".join(UPDATABLE)}')
     u.add_argument('--quick', action='store_true')
-    u.add_argument('--output', default=str(Path(__file__).resolve().parents[2] / 'BENCHMARKS.md'))
+    u.add_argument('--output', default=str(Path(__file__).resolve().parents[1] / 'BENCHMARKS.md'))
     args = ap.parse_args(argv)
     names = [n.strip() for n in args.only.split(',') if n.strip()]
     if not set(names) <= set(UPDATABLE):

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..core.sim.integrate import Integrator
-from ..core.params.tables import build_plant
+from tvsl_control.core.sim.integrate import Integrator
+from tvsl_control.core.params.tables import build_plant
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """soak: the node pipeline over a long simulated run, with memory and sockets watched.
 
-    python -m tvsl_control.cli.soak [--duration 600] [--scenario paper000] [--output out/soak]
+    python -m tools.soak [--duration 600] [--scenario paper000] [--output out/soak]
                                     [--overwrite] [--retarget S] [--sample S] [--json FILE]
                                     [--max-growth MB]
 
@@ -39,7 +39,7 @@ import threading
 import time
 from pathlib import Path
 
-from ..core.sim.scenario import ScenarioError, load_scenario
+from tvsl_control.core.sim.scenario import ScenarioError, load_scenario
 
 NODES = ('recorder', 'controller', 'sim')
 _PROC_NET = ('tcp', 'tcp6', 'udp', 'udp6', 'raw', 'raw6')
@@ -241,7 +241,7 @@ def check_bag(path: Path, steps: int, resends: int = 0) -> dict:
     """
     import numpy as np
 
-    from ..bag.reader import read_bag
+    from tvsl_control.bag.reader import read_bag
     out = {'path': str(path), 'problems': []}
     try:
         with read_bag(path) as bag:
@@ -337,7 +337,7 @@ def _table(doc: dict) -> str:
 
 
 def main(argv=None) -> int:
-    from .tvsl_demo import _node, _stop, wait_for_subscribers
+    from tvsl_control.cli.tvsl_demo import _node, _stop, wait_for_subscribers
     ap = argparse.ArgumentParser(prog='soak', description=__doc__.split('\n')[0])
     ap.add_argument('--scenario', default='paper000')
     ap.add_argument('--duration', type=float, default=600.0, help='simulated seconds')

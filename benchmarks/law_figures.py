@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.dynamics.closed_form import closed_form_arm
-from ..core.params.tables import build_law, build_plant, controller_model
-from ..core.sim.scenario import load_scenario
+from tvsl_control.core.dynamics.closed_form import closed_form_arm
+from tvsl_control.core.params.tables import build_law, build_plant, controller_model
+from tvsl_control.core.sim.scenario import load_scenario
 from .harness import Result, Row, figure, median_p99, profile_text, time_calls
 
 SCENARIO = 'paper001_dlsmc'
@@ -197,8 +197,8 @@ def arm_case(spec, joints, q0, target, law: str):
 
 def _arm_run(values, q0):
     """(model, view or None, states of a 2 s closed loop of the law against the arm)."""
-    from ..core.dynamics.reduced import JointView
-    from ..core.sim.loop import simulate
+    from tvsl_control.core.dynamics.reduced import JointView
+    from tvsl_control.core.sim.loop import simulate
     model = controller_model(values)
     view = model if isinstance(model, JointView) else None
     n = model.n

@@ -182,7 +182,7 @@ def sleep_jitter_at(priority: int, duration: float) -> dict:
     """:func:`sleep_jitter` in a child process at SCHED_FIFO `priority` (0: the ordinary
     scheduler) -- a sleeping loop, bounded by ``timeout``."""
     code = ('import json, os, sys\n'
-            'from tvsl_control.bench.dds_realtime import sleep_jitter\n'
+            'from benchmarks.dds_realtime import sleep_jitter\n'
             'p = int(sys.argv[1])\n'
             'if p:\n'
             '    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(p))\n'

@@ -1,8 +1,8 @@
 """The docs' generated sections: every number they print comes from the code here.
 
-    python -m tvsl_control.cli.readme_tables           # print every section
-    python -m tvsl_control.cli.readme_tables --write   # rewrite them in place, where they stand
-    python -m tvsl_control.cli.readme_tables --check   # exit 1 naming the sections that drifted
+    python -m tools.readme_tables           # print every section
+    python -m tools.readme_tables --write   # rewrite them in place, where they stand
+    python -m tools.readme_tables --check   # exit 1 naming the sections that drifted
 
 A section is the text between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` in one of the
 docs (`doc_files`: README.md and docs/*.md);
@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import param_reference, reproduce
+from tvsl_control.cli import param_reference, reproduce
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / 'README.md'
 
 
@@ -56,8 +56,8 @@ def _paper000(law: str, T: float, scale: tuple) -> tuple:
     scale = dict(scale)
     if not scale:
         return tuple(reproduce.paper000_rows(law, T))
-    from ..core.design import lines as dz
-    from ..core.sim.scenario import load_scenario
+    from tvsl_control.core.design import lines as dz
+    from tvsl_control.core.sim.scenario import load_scenario
     sc = load_scenario('paper000').with_overrides(controller={'law': law, **scale})
     r = sc.simulate(duration=reproduce.HORIZON)
     m, c = r.metrics(), sc.controller
@@ -75,7 +75,7 @@ def paper001() -> tuple:
 @functools.lru_cache(maxsize=None)
 def fixed_line_example() -> dict:
     """The fixed-line study at paper 000's e(0) (scale 1), each law once."""
-    from ..studies import fixed_line
+    from tvsl_control.studies import fixed_line
     return {law: fixed_line.run_one(law) for law in fixed_line.LAWS}
 
 
@@ -91,7 +91,7 @@ SAMPLING_BRACKETS = ((0.009, 0.017), (0.06, 0.11))
 
 @functools.lru_cache(maxsize=None)
 def sampling_study() -> dict:
-    from ..studies import sampling
+    from tvsl_control.studies import sampling
     grid = [T for T in sampling.t_grid(sampling.DEFAULT_SAMPLES)
             if any(abs(T - p) < 1e-12 for p in sampling.PAPER_T)
             or any(lo <= T <= hi for lo, hi in SAMPLING_BRACKETS)]
@@ -102,8 +102,8 @@ def sampling_study() -> dict:
 #: 000's example, and the URDF arm (delay.URDF_ARM) for the discrete TVSL and law (5).
 @functools.lru_cache(maxsize=None)
 def delay_targets_runs(arm: str | None = None) -> tuple:
-    from ..studies import delay
-    from ..studies.runner import run_many
+    from tvsl_control.studies import delay
+    from tvsl_control.studies.runner import run_many
     tasks = delay.target_tasks(arm)
     if arm is not None:
         # law (5) in the tight band; without the inertia estimate two periods late, where the
@@ -247,7 +247,7 @@ def delay_target_line(r: dict, worst: bool = False, tag_gains: bool = True) -> s
     """One row of a delay-targets table: the figures per joint ('a / b'), or with `worst` the
     worst joint's and its number ('+0.76 (6)'); law (5) rows, runs without d(t) and (with
     `tag_gains`) runs without the inertia estimate say so."""
-    from ..studies import delay
+    from tvsl_control.studies import delay
     d = f"{r['delay']}" + (f" +- 1 on {r['jitter']:.0%} of the steps" if r['jitter'] else '')
     k = f"{r['kappa']:g}"
     tags = ([] if r['law'] == 'tvsl_discrete' else ['law (5)']) + \
@@ -281,8 +281,8 @@ def delay_targets() -> str:
 @functools.lru_cache(maxsize=None)
 def fixed_gain_runs() -> tuple:
     """Paper 000's envelope without the inertia estimate (`delay.FIXED_GAINS`)."""
-    from ..studies import delay
-    from ..studies.runner import run_many
+    from tvsl_control.studies import delay
+    from tvsl_control.studies.runner import run_many
     tasks = [dict(t, gains='fixed') for t in delay.target_tasks()]
     return tuple(run_many(delay.run_one, tasks, workers=2))
 
@@ -295,7 +295,7 @@ def delay_targets_fixed() -> str:
 
 def delay_targets_urdf() -> str:
     """The same envelope on the URDF arm (7 joints): the worst joint of each run."""
-    from ..studies import delay
+    from tvsl_control.studies import delay
     head = (DELAY_TARGETS_HEAD[0].replace('[%]', '[%] (worst joint)')
             .replace('a_max |', 'a_max (worst joint) |'), DELAY_TARGETS_HEAD[1])
     return '\n'.join(head + tuple(delay_target_line(r, worst=True)
@@ -310,8 +310,8 @@ TIMING_HEAD = ('| timing trace | T [ms] | stale steps [%] | longest stale run | 
 
 def timing_line(task: dict, row: dict, reference: dict) -> str:
     """One row of the delay-timing table (studies/delay.py `timing_tasks`)."""
-    from ..core.sim.timing_trace import TimingTrace
-    from ..studies import delay
+    from tvsl_control.core.sim.timing_trace import TimingTrace
+    from tvsl_control.studies import delay
     T = row['sample_time']
     N = int(round(delay.DURATION['paper000'] / T)) + 1
     trace = delay.timing_of(task['trace'], N, T).fit(N)
@@ -334,8 +334,8 @@ def timing_line(task: dict, row: dict, reference: dict) -> str:
 
 def timing_rows() -> list[tuple[dict, dict, dict]]:
     """(task, row, reference) of every timing row, in `timing_tasks` order."""
-    from ..studies import delay
-    from ..studies.runner import run_many
+    from tvsl_control.studies import delay
+    from tvsl_control.studies.runner import run_many
     tasks = delay.timing_tasks()
     rows = run_many(delay.run_one, tasks, workers=2)
     refs = {T: delay.timing_reference(T) for T in sorted({t['sample_time'] for t in tasks})}
@@ -349,8 +349,8 @@ def delay_timing() -> str:
 
 @functools.lru_cache(maxsize=None)
 def dsmc_prediction_runs() -> dict:
-    from ..studies import delay
-    from ..studies.runner import run_many
+    from tvsl_control.studies import delay
+    from tvsl_control.studies.runner import run_many
     tasks = [dict(law=law, delay=d, kappa=1.0, declared=dec) for law in ('dlsmc', 'dtsmc')
              for d, dec in ((0, 0), (1, 0), (1, 1), (2, 0), (2, 2))]
     return {(r['law'], r['delay'], r['declared']): r

@@ -1,6 +1,6 @@
 """robot_sweep: every arm URDF of example-robot-data through both nodes' model code (issue 25).
 
-    python -m tvsl_control.cli.robot_sweep [--write] [--check] [--duration S]
+    python -m tools.robot_sweep [--write] [--check] [--duration S]
 
 For each URDF of the installed example-robot-data package that has an arm (an arm, or the arm
 of a mobile manipulator, a humanoid, a legged robot or a flying base, named in :data:`ARMS`),
@@ -28,13 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.design import lines as design
-from ..core.params.tables import build_law, build_plant
-from ..core.sim.plant import PlantDiverged
-from ..core.sim.loop import simulate
-from ..core.dynamics.urdf_arm import wrap_near
+from tvsl_control.core.design import lines as design
+from tvsl_control.core.params.tables import build_law, build_plant
+from tvsl_control.core.sim.plant import PlantDiverged
+from tvsl_control.core.sim.loop import simulate
+from tvsl_control.core.dynamics.urdf_arm import wrap_near
 
-DOC = Path(__file__).resolve().parents[2] / 'docs' / 'robots.md'
+DOC = Path(__file__).resolve().parents[1] / 'docs' / 'robots.md'
 BEGIN, END = '<!-- robot-sweep:begin -->', '<!-- robot-sweep:end -->'
 T = 0.002
 ROBOTS = 'share/example-robot-data/robots/'
@@ -168,7 +168,7 @@ def urdf_files() -> list[str]:
 
 def _robots_dir() -> str:
     """The installed package's robots/ directory, with a trailing slash."""
-    from ..core.dynamics.urdf_arm import example_robot_data_path
+    from tvsl_control.core.dynamics.urdf_arm import example_robot_data_path
     p = example_robot_data_path('ur_description/urdf/ur5_robot.urdf')
     return p[:p.index('ur_description/urdf/ur5_robot.urdf')]
 
@@ -233,7 +233,7 @@ def sweep(duration: float = 0.2) -> list[Outcome]:
         for case in ('arm', 'all'):
             try:
                 if case == 'arm' and arm is None:
-                    from ..core.dynamics.model import load_model
+                    from tvsl_control.core.dynamics.model import load_model
                     joints = list(load_model('example-robot-data/' + urdf).joint_names[:-1])
                 else:
                     joints = [] if case == 'all' else arm

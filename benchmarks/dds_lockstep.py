@@ -161,16 +161,16 @@ def pingpong(workdir: Path, rounds: int = 3000) -> dict:
     round trip [us] across two processes and inside one (two nodes of one context), and the
     real-time factor at T = 2 ms that each round trip alone allows."""
     env = node_env(domain_id(), True)
-    echo = Proc(['-m', 'tvsl_control.bench.dds_figures', 'pingpong', 'echo'], env,
+    echo = Proc(['-m', 'benchmarks.dds_figures', 'pingpong', 'echo'], env,
                 workdir / 'pingpong_echo.log')
     try:
-        ping = Proc(['-m', 'tvsl_control.bench.dds_figures', 'pingpong', 'ping',
+        ping = Proc(['-m', 'benchmarks.dds_figures', 'pingpong', 'ping',
                      '--rounds', str(rounds)], env, workdir / 'pingpong_ping.log')
         ping.wait(180.0)
         two = json.loads(ping.text().strip().splitlines()[-1])
     finally:
         echo.stop()
-    one = Proc(['-m', 'tvsl_control.bench.dds_figures', 'pingpong', 'both', '--rounds',
+    one = Proc(['-m', 'benchmarks.dds_figures', 'pingpong', 'both', '--rounds',
                 str(rounds)], env, workdir / 'pingpong_both.log')
     one.wait(180.0)
     return {'two processes': two, 'one process': json.loads(one.text().strip().splitlines()[-1])}
@@ -368,10 +368,10 @@ def _publish_cost(role: str, n: int = 3000) -> dict:
 
 def publish_cost(workdir: Path) -> dict:
     env = node_env(domain_id(), True)
-    reader = Proc(['-m', 'tvsl_control.bench.dds_figures', 'pubcost', 'reader'], env,
+    reader = Proc(['-m', 'benchmarks.dds_figures', 'pubcost', 'reader'], env,
                   workdir / 'pubcost_reader.log')
     try:
-        writer = Proc(['-m', 'tvsl_control.bench.dds_figures', 'pubcost', 'writer'], env,
+        writer = Proc(['-m', 'benchmarks.dds_figures', 'pubcost', 'writer'], env,
                       workdir / 'pubcost_writer.log')
         writer.wait(120.0)
         return json.loads(writer.text().strip().splitlines()[-1])
@@ -381,7 +381,7 @@ def publish_cost(workdir: Path) -> dict:
 
 def node_work(workdir: Path) -> dict:
     env = node_env(domain_id(), True)
-    p = Proc(['-m', 'tvsl_control.bench.dds_figures', 'nodework'], env, workdir / 'nodework.log')
+    p = Proc(['-m', 'benchmarks.dds_figures', 'nodework'], env, workdir / 'nodework.log')
     p.wait(120.0)
     return json.loads(p.text().strip().splitlines()[-1])
 

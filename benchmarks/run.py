@@ -1,6 +1,6 @@
 """bench: the benchmark suite (``make bench``; not part of ``make test``).
 
-    python -m tvsl_control.cli.bench [--quick] [--only NAME[,NAME]] [--list] [--output FILE]
+    python -m benchmarks.run [--quick] [--only NAME[,NAME]] [--list] [--output FILE]
 
 Runs every registered figure (tvsl_control/bench), prints the table and, for a full run of
 every figure, writes BENCHMARKS.md at the repository root with the machine described.
@@ -17,8 +17,8 @@ import time
 import traceback
 from pathlib import Path
 
-from ..bench import FIGURE_MODULES
-from ..bench import harness
+from . import FIGURE_MODULES
+from . import harness
 
 
 # What was changed for speed, with the numbers before (measured with this suite's methods on
@@ -26,7 +26,7 @@ from ..bench import harness
 def changes() -> str:
     """The 'Changes made for speed' section: the core rows from core_figures (their before
     figures live there), the others here."""
-    from ..bench import core_figures as cf
+    from . import core_figures as cf
     fmt = cf.change_values()
     rows = [cf.CHANGE_ROWS[k].format(**fmt) for k in cf.CHANGE_ROWS] + list(OTHER_CHANGES)
     return ('\n## Changes made for speed\n\n| change | files | before | after |\n'
@@ -35,7 +35,7 @@ def changes() -> str:
 
 #: What each speed mechanism bought against its simplest alternative, kept or removed (issue
 #: 26): measured by hand in paired runs, kept as Markdown beside the docs.
-SPEED_MECHANISMS = Path(__file__).resolve().parents[2] / 'docs' / 'speed_mechanisms.md'
+SPEED_MECHANISMS = Path(__file__).resolve().parents[1] / 'docs' / 'speed_mechanisms.md'
 
 
 def speed_mechanisms() -> str:
@@ -137,7 +137,7 @@ def main(argv=None) -> int:
         figures = [f for f in figures if f.name in wanted]
     output = args.output
     if output is None and not args.quick and not args.only:
-        output = str(Path(__file__).resolve().parents[2] / 'BENCHMARKS.md')
+        output = str(Path(__file__).resolve().parents[1] / 'BENCHMARKS.md')
     mach = harness.machine()
     print('machine: ' + '; '.join(f'{k}: {v}' for k, v in mach.items()))
     tmp = tempfile.mkdtemp(prefix='tvsl-bench-')

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[1]
 PAPER000 = REPO / 'config' / 'paper000_tvsl.yaml'
 _domains = itertools.count()
 #: the chain (arm_sim, smc_controller) on one CPU, the recorder on the other

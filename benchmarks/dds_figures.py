@@ -16,14 +16,14 @@ alternate, so both see the same machine.
 
 Worker modes (used by the figures, usable by hand)::
 
-    python -m tvsl_control.bench.dds_figures lockstep [--recorder] [--default] [--duration S]
-    python -m tvsl_control.bench.dds_figures realtime [--rate HZ] [--default] [--duration S]
-    python -m tvsl_control.bench.dds_figures recorder [--rate HZ] [--default] [--count N]
-    python -m tvsl_control.bench.dds_figures publish RATE COUNT   # the 5 kHz source
-    python -m tvsl_control.bench.dds_figures wall [--layout processes|composed] [--wall S]
-    python -m tvsl_control.bench.dds_figures nodework | wakecost | pubcost reader|writer
-    python -m tvsl_control.bench.dds_figures pingpong echo|ping|both   # the two-hop floor
-    python -m tvsl_control.bench.dds_figures update [--quick]     # only these figures, spliced
+    python -m benchmarks.dds_figures lockstep [--recorder] [--default] [--duration S]
+    python -m benchmarks.dds_figures realtime [--rate HZ] [--default] [--duration S]
+    python -m benchmarks.dds_figures recorder [--rate HZ] [--default] [--count N]
+    python -m benchmarks.dds_figures publish RATE COUNT   # the 5 kHz source
+    python -m benchmarks.dds_figures wall [--layout processes|composed] [--wall S]
+    python -m benchmarks.dds_figures nodework | wakecost | pubcost reader|writer
+    python -m benchmarks.dds_figures pingpong echo|ping|both   # the two-hop floor
+    python -m benchmarks.dds_figures update [--quick]     # only these figures, spliced
                                                                   # into BENCHMARKS.md
 """
 from __future__ import annotations
@@ -89,7 +89,7 @@ def update(path: Path, quick: bool) -> int:
     from .harness import update_benchmarks
     return update_benchmarks(path, DDS_FIGURES, quick, splice=splice,
                              what='These DDS sections and their rows were',
-                             command='tvsl_control.bench.dds_figures update')
+                             command='benchmarks.dds_figures update')
 
 
 # ================================================================ CLI

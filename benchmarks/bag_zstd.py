@@ -70,7 +70,7 @@ def zstd_rows(ctx, duration: float, plain_bag: str, run_child, repeat: int = 3):
     rel, other = compare_reports(reports['zstd'], reports['plain'])
     # a sum of N terms in another order: rounding ~1e-16 x sqrt(N) relative, N = 3.6 M
     same = rel <= 1e-12 and other == 0
-    profile = json.loads(run_child(['-m', 'tvsl_control.bench.bag_figures', 'streamed',
+    profile = json.loads(run_child(['-m', 'benchmarks.bag_figures', 'streamed',
                                     bagdir])['stdout'])
     wall = {k: np.array([r['wall'] for r in v]) for k, v in runs.items()}
     rss = {k: np.array([r['maxrss_mb'] for r in v]) for k, v in runs.items()}

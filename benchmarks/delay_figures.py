@@ -18,7 +18,7 @@ from .harness import Result, Row, figure
 
 
 def _envelope(name: str, target: dict) -> str:
-    from ..studies import delay
+    from tvsl_control.studies import delay
     if name == 'jitter':
         return (f"real d +- 1 on {delay.JITTER:.0%} of the steps, D^/D "
                 f"{'/'.join(f'{k:g}' for k in delay.JITTER_KAPPAS)}: no divergence, ITAE within "
@@ -35,7 +35,7 @@ def _envelope(name: str, target: dict) -> str:
 
 def rows_of(runs: list, arm_label: str) -> list:
     """One Row per (d, band) of `runs` (studies.delay.run_one results of `target_tasks`)."""
-    from ..studies import delay
+    from tvsl_control.studies import delay
     out = []
     for d in delay.TARGET_DELAYS:
         for band in ('tight', 'wide', 'jitter'):
@@ -60,9 +60,9 @@ def rows_of(runs: list, arm_label: str) -> list:
 @figure('delay_targets', title='Issue 10: the discrete TVSL\'s delay x inertia-error envelope, '
         'paper 000 and a 7-joint URDF arm (met / missed, not timings)', order=90)
 def delay_targets(ctx) -> Result:
-    from ..cli.readme_tables import DELAY_TARGETS_HEAD, delay_target_line
-    from ..studies import delay
-    from ..studies.runner import run_many
+    from tools.readme_tables import DELAY_TARGETS_HEAD, delay_target_line
+    from tvsl_control.studies import delay
+    from tvsl_control.studies.runner import run_many
     t0 = time.perf_counter()
     runs = {}
     for arm in (None, delay.URDF_ARM):

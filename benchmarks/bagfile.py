@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..wire import float64_multi_array, joint_state
-from ..bag.from_run import COMMANDS, REFERENCE, SLIDING, STATES
-from ..bag import definitions, metadata
-from ..bag.writer import DEFAULT_CHUNK_SIZE, BagWriter
+from tvsl_control.wire import float64_multi_array, joint_state
+from tvsl_control.bag.from_run import COMMANDS, REFERENCE, SLIDING, STATES
+from tvsl_control.bag import definitions, metadata
+from tvsl_control.bag.writer import DEFAULT_CHUNK_SIZE, BagWriter
 
 NAMES = ('joint1', 'joint2', 'joint3')
 _BLOCK = 20000
