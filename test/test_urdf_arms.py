@@ -5,9 +5,11 @@
   ``pin.integrate(raw, neutral, q)``, core/dynamics/urdf_arm.py), and through the controller's
   `JointView` (another order, a subset with the others locked) equal the raw model's rows.
 * URDF limits by default (effort, velocity), a target outside the position limits refused.
-* Four arms through both nodes in lockstep (UR5; Panda with its two fingers held by arm_sim and
-  locked by the controller; Kinova with three continuous joints, one starting a turn away;
-  Z1 with its gripper held): the discrete TVSL keeps eq. (12) within 2 % per joint and the
+* Seven arms through both nodes in lockstep (UR5; Panda with its two fingers held by arm_sim
+  and locked by the controller; Kinova with three continuous joints, one starting a turn away,
+  and with 5 of 6; Z1 with its gripper held; TIAGo; Baxter's left arm): the discrete TVSL keeps
+  ITAE within the user guide's 2e-4 of eq. (12) per joint (eq. (12) designed here from the raw
+  URDF's velocity limits), the held joints within the guide's 0.4 mm / 1.4 mrad, and the
   torque within the URDF's limits on every step.
 """
 from __future__ import annotations
@@ -21,6 +23,7 @@ import pytest
 import yaml
 from std_msgs.msg import Float64MultiArray
 
+from tvsl_control.cli import readme_tables
 from tvsl_control.core.design import lines as design
 from tvsl_control.core.sim import metrics
 from tvsl_control.core.dynamics.model import ModelScale, load_model
@@ -44,6 +47,21 @@ URDFS = {
     'baxter': 'baxter_description/urdf/baxter.urdf',
 }
 T = 0.002
+
+
+def printed(sentence: str, rounded: bool = False) -> float:
+    """The number at NUM in `sentence` as the docs print it (whitespace flattened); with
+    `rounded`, half a unit of its last printed digit above it (0.4 -> 0.45): the bound the
+    printed, rounded figure states."""
+    words = ' '.join(readme_tables.docs_text().split())
+    pattern = re.escape(sentence).replace('NUM', r'([0-9.]+(?:e-?[0-9]+)?)')
+    found = re.findall(pattern, words)
+    assert len(found) == 1, (sentence, found)
+    value = float(found[0])
+    if rounded:
+        digits = len(found[0].split('.')[1]) if '.' in found[0] else 0
+        value += 0.5 * 10.0 ** -digits
+    return value
 
 
 def raw_and_model(name):
@@ -301,12 +319,25 @@ def test_arm_through_the_nodes_keeps_eq12_within_its_limits(ros, tmp_path, name)
                   np.broadcast_to(model.continuous[idx], (len(t), len(idx))))
     logged = designs_logged(ctl_out)
     assert list(logged) == ctl_names, ctl_out
-    want = np.array([design.itae(logged[j]['A'], logged[j]['e0'], 3.0, t[-1]) for j in ctl_names])
+    # eq. (12) from the paper's design on the raw URDF (Pinocchio's own parse, not the package's
+    # model nor the controller's log): e0 the short way round for a continuous joint (nq = 2),
+    # v_max the URDF's <limit velocity> (what `tvsl.v_max: []` means), a_max = 1, c_f = 3
+    raw = pin.buildModelFromUrdf(example_robot_data_path(URDFS[name]))
+    names = list(js[0].name)
+    e0, v_urdf = [], []
+    for j, goal in zip(ctl_names, target):
+        joint = raw.joints[raw.getJointId(j)]
+        e = q0[names.index(j)] - goal
+        e0.append((e + math.pi) % (2 * math.pi) - math.pi if joint.nq == 2 else e)
+        v_urdf.append(raw.velocityLimit[joint.idx_v])
+    want = np.array([design.itae(d.A, d.e0, 3.0, t[-1])
+                     for d in design.design_lines(e0, v_urdf, 1.0, 3.0)])
     got = metrics.evaluate(t, q, np.zeros_like(q), np.broadcast_to(target, q.shape),
                            np.zeros_like(q)).itae
     ratio = np.asarray(got) / want
-    print(f'{name}: ITAE / eq. (12) per joint {np.round(ratio, 5).tolist()}')
-    np.testing.assert_allclose(ratio, 1.0, atol=0.02)  # the issue's 2 % per joint
+    print(f'{name}: ITAE / eq. (12) per joint - 1: {np.round(ratio - 1, 6).tolist()}')
+    # the user guide's "within 2e-4 of eq. (12) per joint" (measured at most 1.6e-4, TIAGo)
+    assert np.abs(ratio - 1).max() <= printed('within NUM of eq. (12) per joint')
     np.testing.assert_allclose([logged[j]['e0'] for j in ctl_names], q[0] - target, atol=1e-12)
     # torque: every command within the URDF's limits (so arm_sim never clipped one), and the
     # controller counted no saturated step
@@ -322,10 +353,13 @@ def test_arm_through_the_nodes_keeps_eq12_within_its_limits(ros, tmp_path, name)
     if held:
         # the gripper stays where it started: arm_sim's hold (w = 50 rad/s) deflects it by about
         # |D_ha ddq_a| / (D_hh w^2); with |ddq_a| <= a_max = 1 rad/s^2 and coupling ratios of a
-        # few, that is ~1e-3 (measured: Panda 0.37 mm, Z1 1.4 mrad); 5e-3 bounds it with margin
+        # few, that is ~1e-3. Panda's and Z1's are printed in the user guide (held to the digit
+        # printed: measured Panda 0.372 mm, Z1 1.41 mrad); the others' 5e-3 bounds them
         drift = np.abs(q_all[:, held] - np.asarray(q0)[held]).max()
         print(f'{name}: held joints drifted at most {drift:.3g}')
-        assert drift < 5e-3
+        bound = {'panda': 1e-3 * printed("Panda's fingers stay within NUM mm", rounded=True),
+                 'z1': 1e-3 * printed("Z1's gripper within NUM mrad", rounded=True)}
+        assert drift < bound.get(name, 5e-3)
 
 
 def test_panda_scenario_is_found_by_name_and_builds():
