@@ -2,7 +2,7 @@
 
     python -m benchmarks.run [--quick] [--only NAME[,NAME]] [--list] [--output FILE]
 
-Runs every registered figure (tvsl_control/bench), prints the table and, for a full run of
+Runs every registered figure (benchmarks/), prints the table and, for a full run of
 every figure, writes BENCHMARKS.md at the repository root with the machine described.
 ``--quick`` (< 2 min) and ``--only`` print only, unless ``--output`` names a file.
 """

@@ -23,7 +23,7 @@ import pytest
 import yaml
 from std_msgs.msg import Float64MultiArray
 
-from tvsl_control.cli import readme_tables
+from tools import readme_tables
 from tvsl_control.core.design import lines as design
 from tvsl_control.core.sim import metrics
 from tvsl_control.core.dynamics.model import ModelScale, load_model
