@@ -122,6 +122,17 @@ BAD = {
 }
 
 
+def _start_controller(ros, probe, pub, params, *args):
+    """smc_controller started with `params` and `args`, once it hears the trajectory
+    publisher `pub` and the probe hears its reference and sliding topics."""
+    ctl = ros.start('tvsl_control.nodes.smc_controller', '--ros-args', '--params-file', params,
+                    *args)
+    wait_until(lambda: pub.get_subscription_count() > 0, 30.0, 'the trajectory subscriber')
+    for topic in ('smc_controller/reference', 'smc_controller/sliding'):
+        wait_until(lambda: probe.subs[topic].get_publisher_count() > 0, 30.0, topic)
+    return ctl
+
+
 @pytest.mark.parametrize('config', [DTSMC, DLSMC], ids=['dtsmc', 'dlsmc'])
 def test_dsmc_tracks_a_trajectory_in_lockstep_and_refusals_change_nothing(ros, probe, config):
     """Paper 001's SCARA, DTSMC and DLSMC: a cubic trajectory sent before the first state is
@@ -135,11 +146,7 @@ def test_dsmc_tracks_a_trajectory_in_lockstep_and_refusals_change_nothing(ros, p
     pub = probe.node.create_publisher(JointTrajectory, 'smc_controller/joint_trajectory',
                                       QoSProfile(depth=10))
     probe.start()
-    ctl = ros.start('tvsl_control.nodes.smc_controller', '--ros-args', '--params-file', config,
-                    '-p', 'reference.type:=setpoint')
-    wait_until(lambda: pub.get_subscription_count() > 0, 30.0, 'the trajectory subscriber')
-    for topic in ('smc_controller/reference', 'smc_controller/sliding'):
-        wait_until(lambda: probe.subs[topic].get_publisher_count() > 0, 30.0, topic)
+    ctl = _start_controller(ros, probe, pub, config, '-p', 'reference.type:=setpoint')
     pub.publish(traj_msg(SCARA, CUBIC))
     time.sleep(0.5)  # the controller holds it pending until the first state
     sim = ros.start('tvsl_control.nodes.arm_sim', '--ros-args', '--params-file', config,
@@ -214,11 +221,7 @@ def test_a_stamped_trajectory_replaces_the_running_one_at_its_stamp(ros, probe):
     pub = probe.node.create_publisher(JointTrajectory, 'smc_controller/joint_trajectory',
                                       QoSProfile(depth=10))
     probe.start()
-    ctl = ros.start('tvsl_control.nodes.smc_controller', '--ros-args', '--params-file', DTSMC,
-                    '-p', 'reference.type:=setpoint')
-    wait_until(lambda: pub.get_subscription_count() > 0, 30.0, 'the trajectory subscriber')
-    for topic in ('smc_controller/reference', 'smc_controller/sliding'):
-        wait_until(lambda: probe.subs[topic].get_publisher_count() > 0, 30.0, topic)
+    ctl = _start_controller(ros, probe, pub, DTSMC, '-p', 'reference.type:=setpoint')
     pub.publish(traj_msg(SCARA, QUINTIC))
     assert pub.wait_for_all_acked(RclpyDuration(seconds=10.0))
     sim = ros.start('tvsl_control.nodes.arm_sim', '--ros-args', '--params-file', DTSMC,
@@ -281,11 +284,7 @@ def test_tvsl_moves_through_waypoints_one_set_point_motion_each(ros, probe, law)
     pub = probe.node.create_publisher(JointTrajectory, 'smc_controller/joint_trajectory',
                                       QoSProfile(depth=10))
     probe.start()
-    ctl = ros.start('tvsl_control.nodes.smc_controller', '--ros-args', '--params-file',
-                    PAPER000, '-p', f'law:={law}')
-    wait_until(lambda: pub.get_subscription_count() > 0, 30.0, 'the trajectory subscriber')
-    for topic in ('smc_controller/reference', 'smc_controller/sliding'):
-        wait_until(lambda: probe.subs[topic].get_publisher_count() > 0, 30.0, topic)
+    ctl = _start_controller(ros, probe, pub, PAPER000, '-p', f'law:={law}')
     pub.publish(traj_msg(['joint2', 'joint1'], [(1.0, [0.1, 0.2], [0.5, 0.0], []),
                                                 (2.0, [0.1, 0.3], [0.0, 0.0], [])]))
     pub.publish(traj_msg(['joint1', 'joint2'], WAYPOINTS))

@@ -44,6 +44,18 @@ def _seq(fmt, a, b):
     return [fmt.format(i) for i in range(a, b + 1)]
 
 
+# the left arms of the humanoids, each once for the URDF variants that share it
+ROMEO_ARM = ['LShoulderPitch', 'LShoulderYaw', 'LElbowRoll', 'LElbowYaw', 'LWristRoll',
+             'LWristYaw', 'LWristPitch']
+ICUB_ARM = ['l_shoulder_pitch', 'l_shoulder_roll', 'l_shoulder_yaw', 'l_elbow',
+            'l_wrist_prosup', 'l_wrist_pitch', 'l_wrist_yaw']
+G1_ARM = [f'left_{j}_joint' for j in ('shoulder_pitch', 'shoulder_roll', 'shoulder_yaw',
+                                      'elbow', 'wrist_roll', 'wrist_pitch', 'wrist_yaw')]
+ALEX_ARM = ['LeftShoulderPitch', 'LeftShoulderRoll', 'LeftShoulderYaw', 'LeftElbowPitch',
+            'LeftWristYaw', 'LeftWristRoll']
+SIMPLE_HUMANOID_ARM = ['LARM_SHOULDER_P', 'LARM_SHOULDER_R', 'LARM_SHOULDER_Y', 'LARM_ELBOW',
+                       'LARM_WRIST_Y', 'LARM_WRIST_P', 'LARM_WRIST_R']
+
 #: URDF under robots/ -> (kind, the arm's joints; None: all but the last joint)
 ARMS = {
     'ur_description/urdf/ur3.urdf': ('arm', None),
@@ -97,47 +109,32 @@ ARMS = {
     'talos_data/robots/talos_reduced_corrected.urdf': ('humanoid',
                                                        _seq('arm_left_{}_joint', 1, 7)),
     'romeo_description/urdf/romeo.urdf': (
-        'humanoid', ['LShoulderPitch', 'LShoulderYaw', 'LElbowRoll', 'LElbowYaw', 'LWristRoll',
-                     'LWristYaw', 'LWristPitch']),
+        'humanoid', ROMEO_ARM),
     'romeo_description/urdf/romeo_small.urdf': (
-        'humanoid', ['LShoulderPitch', 'LShoulderYaw', 'LElbowRoll', 'LElbowYaw', 'LWristRoll',
-                     'LWristYaw', 'LWristPitch']),
+        'humanoid', ROMEO_ARM),
     'romeo_description/urdf/romeo_laas_small.urdf': (
-        'humanoid', [f'{j}_joint' for j in ('LShoulderPitch', 'LShoulderYaw', 'LElbowRoll',
-                                            'LElbowYaw', 'LWristRoll', 'LWristYaw',
-                                            'LWristPitch')]),
+        'humanoid', [f'{j}_joint' for j in ROMEO_ARM]),
     'icub_description/robots/icub.urdf': (
-        'humanoid', ['l_shoulder_pitch', 'l_shoulder_roll', 'l_shoulder_yaw', 'l_elbow',
-                     'l_wrist_prosup', 'l_wrist_pitch', 'l_wrist_yaw']),
+        'humanoid', ICUB_ARM),
     'icub_description/robots/icub_reduced.urdf': (
-        'humanoid', ['l_shoulder_pitch', 'l_shoulder_roll', 'l_shoulder_yaw', 'l_elbow',
-                     'l_wrist_prosup', 'l_wrist_pitch', 'l_wrist_yaw']),
+        'humanoid', ICUB_ARM),
     'g1_description/urdf/g1_29dof_rev_1_0.urdf': (
-        'humanoid', [f'left_{j}_joint' for j in ('shoulder_pitch', 'shoulder_roll',
-                                                 'shoulder_yaw', 'elbow', 'wrist_roll',
-                                                 'wrist_pitch', 'wrist_yaw')]),
+        'humanoid', G1_ARM),
     'g1_description/urdf/g1_29dof_with_hand_rev_1_0.urdf': (
-        'humanoid', [f'left_{j}_joint' for j in ('shoulder_pitch', 'shoulder_roll',
-                                                 'shoulder_yaw', 'elbow', 'wrist_roll',
-                                                 'wrist_pitch', 'wrist_yaw')]),
+        'humanoid', G1_ARM),
     'alex_description/urdf/alex_nub_hands.urdf': (
-        'humanoid', ['LeftShoulderPitch', 'LeftShoulderRoll', 'LeftShoulderYaw',
-                     'LeftElbowPitch', 'LeftWristYaw', 'LeftWristRoll']),
+        'humanoid', ALEX_ARM),
     'alex_description/urdf/alex_psyonic_hands.urdf': (
-        'humanoid', ['LeftShoulderPitch', 'LeftShoulderRoll', 'LeftShoulderYaw',
-                     'LeftElbowPitch', 'LeftWristYaw', 'LeftWristRoll']),
+        'humanoid', ALEX_ARM),
     'alex_description/urdf/alex_sake_hands.urdf': (
-        'humanoid', ['LeftShoulderPitch', 'LeftShoulderRoll', 'LeftShoulderYaw',
-                     'LeftElbowPitch', 'LeftWristYaw', 'LeftWristRoll']),
+        'humanoid', ALEX_ARM),
     'human_description/robots/human.urdf': (
         'humanoid', ['left_shoulder_Z', 'left_shoulder_X', 'left_shoulder_Y', 'left_elbow_Z',
                      'left_elbow_Y', 'left_wrist_Z', 'left_wrist_X']),
     'simple_humanoid_description/urdf/simple_humanoid.urdf': (
-        'humanoid', ['LARM_SHOULDER_P', 'LARM_SHOULDER_R', 'LARM_SHOULDER_Y', 'LARM_ELBOW',
-                     'LARM_WRIST_Y', 'LARM_WRIST_P', 'LARM_WRIST_R']),
+        'humanoid', SIMPLE_HUMANOID_ARM),
     'simple_humanoid_description/urdf/simple_humanoid_classical.urdf': (
-        'humanoid', ['LARM_SHOULDER_P', 'LARM_SHOULDER_R', 'LARM_SHOULDER_Y', 'LARM_ELBOW',
-                     'LARM_WRIST_Y', 'LARM_WRIST_P', 'LARM_WRIST_R']),
+        'humanoid', SIMPLE_HUMANOID_ARM),
 }
 
 
