@@ -29,7 +29,7 @@ from std_msgs.msg import Float64MultiArray
 
 from tvsl_control.core.design import lines as design
 from tvsl_control.core.sim import metrics
-from tvsl_control.core.params.tables import build_law
+from tvsl_control.core.params.tables import CONTROLLER_PARAMS, build_law, defaults
 from tvsl_control.core.sim.scenario import load_scenario
 
 from conftest import REPO
@@ -338,90 +338,90 @@ def test_real_time_discrete_tvsl_keeps_eq12(ros, probe):
         # at T = 10 ms is within 0.03 % / 0.17 % of eq. (12) (same scenario, 5 s); the real-time
         # plant integrates the same steps, so the issue's 2 % holds with a wide margin
         np.testing.assert_allclose(ratio, 1.0, atol=0.02)
-    else:
-        # starved steps put bumps the line carries on (below): +24 % and +32 % seen with 6 and
-        # 28 stale steps at 10 ms. What a shared machine's scheduling cannot break is asserted:
-        # within 50 % of eq. (12), and the per-step property that follows
-        assert np.all(np.abs(ratio - 1.0) < 0.5), (stale, ratio)
-
-    # A real-time run on a shared machine is only as good as the scheduling: a controller
-    # starved for 10-300 ms (seen with two busy loops on the 2 cores) leaves the plant holding a
-    # stale torque, which puts the error off its line by a bump that the line then carries on
-    # (on the line e / e_eq12 stays constant, and joint 2's e is small late in the motion). At
-    # T = 2 ms that made joint 2's ITAE 2-83 % above eq. (12); at 10 ms mostly 0.04-0.5 %, but
-    # 24 % and 32 % in runs with 6 and 28 stale steps. So the ITAE bound above depends on
-    # whether any step was stale, and the property eq. (12) follows from is asserted per step
-    # on the recorded data, which holds however late the commands were:
+    # With stale steps there is no ITAE bound to assert: a controller the host stalls for
+    # 0.33 s (seen in a CI run; reproduced with SIGSTOP) leaves the plant holding one torque
+    # over 33 steps, which puts joint 2 -- whose error is small late in the motion -- at 4-10x
+    # its eq. (12) ITAE, however good the law. What a stall cannot break is asserted instead,
+    # per step on the recorded data:
     # (1) the plant only ever held answers of the controller, and every answer is exactly the
-    #     core discrete TVSL on the states the controller answered (their stamps are those of
-    #     ~/reference), fed the torque arm_sim reports as applied;
+    #     core discrete TVSL on the states the controller answered, fed the torque arm_sim
+    #     reported as applied. The law's memory is the whole motion (the inertia estimate is a
+    #     fit over every step, the hold length forgets slowly), so the replay needs exactly the
+    #     states the controller answered. ~/reference carries each answered state's stamp; the
+    #     probe can miss the first few (its reader is matched a moment after the controller's
+    #     first answer), and the controller's own count says how many it answered: the missing
+    #     ones are then the states before the first heard answer.
+    counts = re.search(r'answered (\d+) states, (\d+) duplicate stamps, .*?(\d+) state timeouts',
+                       ctl_out)
+    assert counts, ctl_out
+    n_answered, n_dup, n_timeouts = map(int, counts.groups())
+    assert n_dup == 0, 'real time: arm_sim never re-sends a state'
+
+    def accounted():
+        heard = sorted(by_stamp(refs))
+        before = [k for k in sorted(js) if t0_ns <= k < heard[0]]
+        return heard, before, n_answered in (len(heard), len(heard) + len(before))
+
+    deadline = time.monotonic() + 2.0  # the last answers may still be on their way
+    while not accounted()[2] and time.monotonic() < deadline:
+        time.sleep(0.05)
+    heard, before, ok = accounted()
+    assert ok, (f'the controller answered {n_answered} states, the probe heard {len(heard)} '
+                f'answers and {len(before)} states before the first: which states were '
+                'answered is unknown')
+    answered = heard if len(heard) == n_answered else before + heard
+    print(f'{n_answered} answers, {len(answered) - len(heard)} of them before '
+          f'the probe heard the first; {n_timeouts} state timeouts')
     law = build_law(sc, q_start=q[0])
     law.start(0.0, q[0], dq[0])
     row = {k: i for i, k in enumerate(stamps)}
-    answered = sorted(k for k in by_stamp(refs) if k in row)
-    # The law's memory is not a window deep: its inertia estimate (on by default) is a fit over
-    # every step of the motion, so the recomputation is exact only on the controller's own
-    # inputs from the motion's start. Its summary says when those were every state: no stamp
-    # gap, nothing dropped, no duplicate -- then every state of the motion was answered,
-    # whichever ~/reference messages the probe missed (under load it missed the first 7, and
-    # the replay from the 8th never met the node's answers again).
-    if re.search(r'0 duplicate stamps, dropped none, .* 0 stamp gaps', ctl_out):
-        answered = list(stamps)
-    u = {}
+    timeout_ns = int(defaults(CONTROLLER_PARAMS)['state_timeout']) * period_ns
+    u, hold_after = {}, {}
+    prev = None
     for k in answered:
+        if k not in row:
+            break  # past the horizon
         i = row[k]
+        if n_timeouts and prev is not None and k - prev > timeout_ns:
+            law.reset_observer()  # the node does so at the first state after a state timeout
         u[k] = law.step((k - t0_ns) * 1e-9, q[i], dq[i], effort[i]).u
-    # the law's memory is its observer's window deep (6 samples at no delay, each needing the
-    # state before it: core/control/tvsl.py AUTO_GAINS): where the probe missed an answer (or the
-    # controller a state), the recomputation is exact again 7 answers later. So an answer is
-    # checked when the 7 before it were heard one period apart; a state whose newest earlier
-    # answer is not checkable is skipped (counted), every other must hold a checked answer.
-    checked, run = set(), 0
-    for a, b in zip(answered, answered[1:]):
-        run = run + 1 if b - a == period_ns else 0
-        if run >= 7:
-            checked.add(b)
-    held_from, skipped = {}, 0  # state row -> stamp of the answer held over the step before it
-    order = sorted(answered)
-    j = 0
-    first = min(checked)
-    for i in range(row[first] + 1, len(stamps)):
+        hold_after[k] = law.hold.value
+        prev = k
+    order = sorted(u)
+    held_from = {}  # state row -> stamp of the answer held over the step before it
+    j = -1
+    for i in range(1, len(stamps)):
         while j + 1 < len(order) and order[j + 1] < stamps[i]:
             j += 1
-        k = next((c for c in reversed(order[:j + 1]) if c in checked
-                  and np.allclose(effort[i], u[c], rtol=0.0, atol=1e-9)), None)
-        # unknowable: the newest answer heard is not checkable, or the answer to the state
-        # just before was not heard (a reference the probe missed, or a state the controller
-        # did not get), which the plant may be holding (a fresh clone's full run once failed
-        # here at 3.67 s with every state heard)
-        if k is None and (order[j] not in checked or order[j] != stamps[i] - period_ns):
-            skipped += 1
-            continue
-        assert k is not None, (f'state at {stamps[i] * 1e-9:.3f} s: applied {effort[i]} is '
-                               'no answer of the controller to an earlier state')
+        if j < 0 or (i == 1 and not np.any(effort[1])):
+            continue  # braked: no answer yet (the first one missed the first step)
+        k = next((c for c in reversed(order[:j + 1])
+                  if np.allclose(effort[i], u[c], rtol=0.0, atol=1e-9)), None)
+        assert k is not None, (f'state at {(stamps[i] - t0_ns) * 1e-9:.3f} s: applied {effort[i]} '
+                               'is no answer of the controller to an earlier state')
         held_from[i] = k
-    print(f'{skipped} states skipped: their newest answer follows a miss by < 7 answers')
-    assert skipped < 0.2 * len(stamps)
     held = list(held_from.values())
+    assert len(held) >= len(stamps) - 2
     assert held == sorted(held), 'commands were applied in the order they were answered'
     # (2) once the loop keeps up -- the answer to each state held over the step after it, for
-    #     KEPT_UP steps in a row -- the state lies near the moving line, s = de + c(t) e ~ 0,
-    #     up to the observer's rejection of d(t): that is eq. (7), whose ITAE is eq. (12).
-    #     Bound 2e-2 rad/s: in-process at T = 10 ms |s| <= 3.6e-3 / 9.4e-3 from the 6th step on
-    #     (the default gains are per step: at a 10 ms period d(t) is rejected 5x slower than at
-    #     2 ms); a stale stretch puts s at 0.03-0.3 rad/s, and the observer's 6-sample window
-    #     carries that excursion for ~7 steps, the steering removes 35 % of s a step.
+    #     KEPT_UP steps in a row, and the law's measured hold length back to one period (after
+    #     a hold of L periods it steers over L periods, delay.HoldLength: a 33-period stall
+    #     takes ~60 periods to be forgotten) -- the state lies near the moving line,
+    #     s = de + c(t) e ~ 0, up to the observer's rejection of d(t): that is eq. (7), whose
+    #     ITAE is eq. (12). Bound 2e-2 rad/s: in-process at T = 10 ms |s| <= 3.6e-3 / 9.4e-3
+    #     from the 6th step on (the default gains are per step: at a 10 ms period d(t) is
+    #     rejected 5x slower than at 2 ms); a stale stretch puts s at 0.03-1 rad/s, and the
+    #     observer's 6-sample window carries that excursion for ~7 steps.
     A = np.array([d.A for d in lines])
     t_f = np.array([d.t_f for d in lines])
     c = np.where(t[:, None] < t_f, A * t[:, None], np.array(sc['tvsl.c_f']))
     s_line = dq + c * (q - q_d)
-    fresh = {i for i, k in held_from.items() if k == stamps[i - 1]}
+    fresh = {i for i, k in held_from.items() if k == stamps[i - 1] and hold_after[k] < 1.05}
     clean = [i for i in sorted(fresh) if all(i - m in fresh for m in range(1, KEPT_UP))]
     worst = np.abs(s_line[clean]).max(axis=0)
-    print(f'{len(fresh)} of {len(stamps) - 1} steps held the answer to the state before, '
-          f'{len(clean)} after {KEPT_UP} such steps in a row: max |s| there {worst} rad/s '
-          f'(all steps: {np.abs(s_line).max(axis=0)}); {len(stamps) - 1 - len(held_from)} '
-          'steps before the third heard answer')
+    print(f'{len(fresh)} of {len(stamps) - 1} steps held the answer to the state before with '
+          f'the hold length back to one period, {len(clean)} after {KEPT_UP} such steps in a '
+          f'row: max |s| there {worst} rad/s (all steps: {np.abs(s_line).max(axis=0)})')
     assert len(clean) >= 100, 'too few steps the loop kept up with to check the line'
     assert np.all(worst < 2e-2), worst
 
