@@ -11,6 +11,7 @@ from tvsl_control.core.design import lines as design
 from tvsl_control.core.sim import metrics
 from tvsl_control.core.sim.scenario import load_scenario
 
+from stall_tolerance import longest_stale, stall_free_states
 from test_nodes import (CTL, PAPER000, SIM, by_stamp, finish, probe, stamp_ns,  # noqa: F401
                         start_lockstep_pair,
                         summary_numbers, wait_until)
@@ -125,10 +126,20 @@ def _real_time_motion(ros, heard, timing, declared, horizon=4.0, period=0.002):
     q = np.array([js[k].position for k in stamps])
     dq = np.array([js[k].velocity for k in stamps])
     t = (np.array(stamps) - t0) * 1e-9
-    got, J = _itae_and_eq12(t, q, dq, declared, period)
+    effort = np.array([js[k].effort for k in stamps])
+    # A host stall (a process stopped for 0.1-0.5 s: a CI run's controller, 0.33 s) holds one
+    # command for its whole length, and the arm drifts under it: a SIGSTOP of the controller
+    # for 0.33 s 0.5 s into the motion put joint 2's ITAE at +87 % of eq. (12), physics, not
+    # the law (test_nodes' discrete TVSL test: 4-10x). The ITAE is then that of the motion
+    # up to its first stale run longer than the recorded loaded-host traces' (stall_tolerance),
+    # against eq. (12) over the same time: the part the stall has not touched.
+    n = stall_free_states(effort, period)
+    if n < len(stamps):
+        print(f'a stale run of {longest_stale(effort, period) * 1e3:.0f} ms from '
+              f'{t[n - 1]:.3f} s: the ITAE of the {t[n - 1]:.3f} s before it')
+    got, J = _itae_and_eq12(t[:n], q[:n], dq[:n], declared, period)
     # steps of the motion over which no new command took effect (the torque held is the one
     # of the step before): what arm_sim's "missed their period" counts, here within the motion
-    effort = np.array([js[k].effort for k in stamps])
     missed = float(np.mean(np.all(effort[2:] == effort[1:-1], axis=1)))
     print(f'real time, {timing}, command_delay {declared}, T = {period * 1e3:g} ms: ITAE {got} '
           f'vs eq. (12) {J}; {100 * missed:.1f} % of the motion\'s steps held a stale command; '
