@@ -134,7 +134,7 @@ def _margin(factor: float) -> str:
 
 def _substep_study() -> dict:
     """Accuracy of 1, 2 and 4 RK4 sub-steps: paper 000's ITAE, paper 001 against 16 sub-steps."""
-    from tvsl_control.core.design import lines as dz
+    from tvsl_control.core.design import tvsl_lines
     out = {}
     sc0 = load_scenario('paper000')
     itae, dq_max, ratio = [], [], {1: [], 4: []}
@@ -143,8 +143,8 @@ def _substep_study() -> dict:
         r = {k: sc.simulate(6.0, substeps=k) for k in (1, 4)}
         e0 = r[4].q[0] - r[4].q_d[0]
         c_f = np.broadcast_to(np.asarray(sc.controller['tvsl.c_f'], dtype=float), e0.shape)
-        cf = np.array([dz.itae(d.A, d.e0, d.c_f, horizon=6.0)
-                       for d in dz.design_lines(e0, sc.controller['tvsl.v_max'][0],
+        cf = np.array([tvsl_lines.itae(d.A, d.e0, d.c_f, horizon=6.0)
+                       for d in tvsl_lines.design_lines(e0, sc.controller['tvsl.v_max'][0],
                                                 sc.controller['tvsl.a_max'][0], c_f)])
         m = {k: r[k].metrics().itae for k in r}
         itae.append(np.max(np.abs(m[1] / m[4] - 1)))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tvsl_control.core.sim import integrate
-from tvsl_control.core.design import lines as dz
+from tvsl_control.core.design import tvsl_lines as dz
 from tvsl_control.core.control.delay import DelayCompensated, InFlight, Predictor
 from tvsl_control.core.control.law import control_output
 from tvsl_control.core.dynamics.model import ModelScale, load_model

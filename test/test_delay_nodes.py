@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
 
-from tvsl_control.core.design import lines as design
+from tvsl_control.core.design import tvsl_lines as design
 from tvsl_control.core.sim import metrics
 from tvsl_control.core.sim.scenario import load_scenario
 

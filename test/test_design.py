@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from tvsl_control.core.design import lines as dz
-from tvsl_control.core.design.lines import DesignError
+from tvsl_control.core.design import dsmc_band
+from tvsl_control.core.design import tvsl_lines as dz
+from tvsl_control.core.design.errors import DesignError
 
 
 def test_paper000_example_values():
@@ -133,19 +134,19 @@ def test_invalid_designs_name_the_rule(kwargs, rule):
 
 def test_paper001_band_and_sample_time_bound():
     eps, h, T = np.array([5.0, 6.0, 5.0]), np.array([2.0, 2.0, 2.0]), 0.002
-    band = dz.quasi_sliding_band(eps, h, T)
+    band = dsmc_band.quasi_sliding_band(eps, h, T)
     np.testing.assert_allclose(band, eps * T / (1 - h * T))  # eq. (17)
     # The band is the fixed point of Gao's law (15) for |s| reached from above: iterate it.
     s = np.array([1.0, -2.0, 0.5])
     for _ in range(5000):
         s = (1 - h * T) * s - T * eps * np.sign(s)
     assert np.all(np.abs(s) <= band * (1 + 1e-12))
-    tmax = dz.sample_time_bound([0.05, 0.05, 0.05], eps + 0.1, h, [5, 6, 5])
+    tmax = dsmc_band.sample_time_bound([0.05, 0.05, 0.05], eps + 0.1, h, [5, 6, 5])
     assert tmax == pytest.approx(min(2 * 0.05 / (e + 0.1 + 2 * 0.05 + d) for e, d in zip(eps, [5, 6, 5])))
     with pytest.raises(DesignError, match=r'1 - h T .* <= 0'):
-        dz.check_reaching_law([2.0, 600.0], 0.002)
+        dsmc_band.check_reaching_law([2.0, 600.0], 0.002)
     with pytest.raises(DesignError, match='must be positive'):
-        dz.check_reaching_law([2.0, -1.0], 0.002)
+        dsmc_band.check_reaching_law([2.0, -1.0], 0.002)
 
 
 @pytest.mark.parametrize('p, ok', [(0.6, True), (3 / 7, True), (1 / 3, True), (0.5, False),
@@ -153,11 +154,11 @@ def test_paper001_band_and_sample_time_bound():
                                    (0.123456, False)])
 def test_terminal_power_must_be_odd_over_odd(p, ok):
     if ok:
-        p1, p2 = dz.check_fractional_power(p)
+        p1, p2 = dsmc_band.check_fractional_power(p)
         assert p1 % 2 == 1 and p2 % 2 == 1 and p1 < p2
     else:
         with pytest.raises(DesignError, match=r'eq\. 38'):
-            dz.check_fractional_power(p)
+            dsmc_band.check_fractional_power(p)
 
 
 def test_tvsl_design_cli_json():

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from tools import readme_tables
-from tvsl_control.core.design.lines import DesignError
+from tvsl_control.core.design.errors import DesignError
 from tvsl_control.core.control.dsmc import DsmcLaw, signed_power
 from tvsl_control.core.dynamics.model import load_model
 from tvsl_control.core.params.tables import ParameterError, build_law

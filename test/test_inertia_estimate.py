@@ -165,7 +165,7 @@ def _braked_first_step(period, estimate):
     """Paper 000's example at `period` with the first answer a period late (arm_sim's brakes
     hold the arm over the first step and report effort 0): g at the end and max |s| from the
     13th step on (as test_nodes' real-time test measures it)."""
-    from tvsl_control.core.design import lines as design
+    from tvsl_control.core.design import tvsl_lines as design
     sc = load_scenario('paper000').with_overrides(
         plant={'sample_time': period},
         controller={'law': 'tvsl_discrete', 'sample_time': period,

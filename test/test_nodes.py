@@ -27,7 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from tvsl_control.core.design import lines as design
+from tvsl_control.core.design import tvsl_lines as design
 from tvsl_control.core.sim import metrics
 from tvsl_control.core.params.tables import CONTROLLER_PARAMS, build_law, defaults
 from tvsl_control.core.sim.scenario import load_scenario

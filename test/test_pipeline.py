@@ -18,7 +18,7 @@ from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 
 from conftest import REPO
-from tvsl_control.core.design import lines as dz
+from tvsl_control.core.design import tvsl_lines as dz
 from tvsl_control.core.sim.scenario import load_scenario
 from test_nodes import Probe, stamp_ns
 

@@ -12,7 +12,7 @@ from std_msgs.msg import Float64MultiArray
 
 from tvsl_control.wire import float64_multi_array, joint_state
 from tvsl_control.bag.from_run import write_run_bag
-from tvsl_control.core.design import lines as dz
+from tvsl_control.core.design import tvsl_lines as dz
 from tvsl_control.core.sim.scenario import load_scenario
 
 

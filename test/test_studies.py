@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from tools import readme_tables
-from tvsl_control.core.design import lines as dz
+from tvsl_control.core.design import tvsl_lines as dz
 from tvsl_control.core.control import fixed_line as fl
-from tvsl_control.core.design.lines import DesignError
+from tvsl_control.core.design.errors import DesignError
 from tvsl_control.studies import (chattering, fixed_line, landscape, robustness, runner,
                                   sampling, study_module)
 from tvsl_control.studies.common import StudyError, output_paths, write_outputs

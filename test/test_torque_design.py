@@ -20,7 +20,7 @@ import pinocchio as pin
 import pytest
 import yaml
 
-from tvsl_control.core.design import lines as dz
+from tvsl_control.core.design import tvsl_lines as dz
 from tvsl_control.core.design import torque as td
 from tvsl_control.core.dynamics.model import ModelScale, load_model
 from tvsl_control.core.sim.loop import simulate

@@ -24,7 +24,7 @@ import yaml
 from std_msgs.msg import Float64MultiArray
 
 from tools import readme_tables
-from tvsl_control.core.design import lines as design
+from tvsl_control.core.design import tvsl_lines as design
 from tvsl_control.core.sim import metrics
 from tvsl_control.core.dynamics.model import ModelScale, load_model
 from tvsl_control.core.params.tables import ParameterError, build_law, build_plant, controller_model

@@ -56,13 +56,13 @@ def _paper000(law: str, T: float, scale: tuple) -> tuple:
     scale = dict(scale)
     if not scale:
         return tuple(reproduce.paper000_rows(law, T))
-    from tvsl_control.core.design import lines as dz
+    from tvsl_control.core.design import tvsl_lines
     from tvsl_control.core.sim.scenario import load_scenario
     sc = load_scenario('paper000').with_overrides(controller={'law': law, **scale})
     r = sc.simulate(duration=reproduce.HORIZON)
     m, c = r.metrics(), sc.controller
-    lines = dz.design_lines(r.q[0] - r.q_d[0], c['tvsl.v_max'], c['tvsl.a_max'], c['tvsl.c_f'])
-    return tuple({'itae_ratio': float(m.itae[i] / dz.itae(d.A, d.e0, d.c_f,
+    lines = tvsl_lines.design_lines(r.q[0] - r.q_d[0], c['tvsl.v_max'], c['tvsl.a_max'], c['tvsl.c_f'])
+    return tuple({'itae_ratio': float(m.itae[i] / tvsl_lines.itae(d.A, d.e0, d.c_f,
                                                          horizon=reproduce.HORIZON))}
                  for i, d in enumerate(lines))
 

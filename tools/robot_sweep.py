@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tvsl_control.core.design import lines as design
+from tvsl_control.core.design import tvsl_lines
 from tvsl_control.core.params.tables import build_law, build_plant
 from tvsl_control.core.sim.plant import PlantDiverged
 from tvsl_control.core.sim.loop import simulate
@@ -210,7 +210,7 @@ def run_case(urdf: str, joints, duration: float) -> tuple[int, int, str]:
     t = r.t
     e = wrap_near(qs, np.broadcast_to(target, qs.shape), np.broadcast_to(cont, qs.shape)) - target
     itae = np.trapezoid(t[:, None] * np.abs(e), t, axis=0)
-    want = np.array([design.itae(d.A, d.e0, 3.0, t[-1]) if math.isfinite(d.A) and d.A > 0
+    want = np.array([tvsl_lines.itae(d.A, d.e0, 3.0, t[-1]) if math.isfinite(d.A) and d.A > 0
                      else np.nan for d in designs])
     ratio = itae / want
     fig = f'ITAE / eq. (12) {np.nanmin(ratio):.4f}-{np.nanmax(ratio):.4f}'

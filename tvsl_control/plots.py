@@ -14,7 +14,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .core.design import lines as dz  # noqa: E402
+from .core.design import tvsl_lines  # noqa: E402
 
 
 def _panels(n: int, title: str):
@@ -74,8 +74,8 @@ def plot_series(series: dict, names, out_dir, limits=None, label: str = '', pris
             if abs(e0[i]) < 1e-12:
                 ideal.append(None)
                 continue
-            d = dz.design_line(e0[i], limits.v_max[i], limits.a_max[i], limits.c_f[i])
-            ideal.append((t, dz.error_on_line(t, d.A, e0[i], d.c_f)))
+            d = tvsl_lines.design_line(e0[i], limits.v_max[i], limits.a_max[i], limits.c_f[i])
+            ideal.append((t, tvsl_lines.error_on_line(t, d.A, e0[i], d.c_f)))
     sfx = f' ({label})' if label else ''
     lin = [bool(p) for p in prismatic] + [False] * (n - len(prismatic))
     unit = lambda i, ang, ln: ln if lin[i] else ang  # noqa: E731

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bag.reader import WINDOW_MESSAGES
-from .core.design import lines as dz
+from .core.design import tvsl_lines
 from .core.design.moving_start import design_through
 from .core.sim.metrics import (ACCELERATION_WINDOW, MetricsAccumulator, MotionMetrics, evaluate,
                            windowed_acceleration)
@@ -186,7 +186,7 @@ def report(run: Run | Summary, limits: Limits | None = None,
                 de = 0.0 if summary.de0 is None else float(summary.de0[i])
                 d, t_s = design_through(float(e0[i]), de, v, a, float(limits.c_f[i]))
                 j.update(A=d.A, t_f=d.t_f, branch=d.branch, t_s=t_s,
-                         itae_closed_form=dz.itae_joined(d.A, d.e0, d.c_f, t_s,
+                         itae_closed_form=tvsl_lines.itae_joined(d.A, d.e0, d.c_f, t_s,
                                                          horizon=m.duration))
         joints.append(j)
     for j, e in zip(joints, e0):

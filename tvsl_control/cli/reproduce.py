@@ -11,8 +11,8 @@ import sys
 
 import numpy as np
 
-from ..core.design import lines as dz
-from ..core.design.lines import quasi_sliding_band
+from ..core.design import tvsl_lines
+from ..core.design.dsmc_band import quasi_sliding_band
 from ..core.sim.scenario import load_scenario
 
 HORIZON = 6.0  # [s] simulated; eq. (12) is truncated at the same horizon
@@ -27,8 +27,8 @@ def paper000_rows(law: str, T: float = 0.002, horizon: float = HORIZON) -> list[
     c = sc.controller
     e0 = r.q[0] - r.q_d[0]
     rows = []
-    for i, d in enumerate(dz.design_lines(e0, c['tvsl.v_max'], c['tvsl.a_max'], c['tvsl.c_f'])):
-        j_cf = dz.itae(d.A, d.e0, d.c_f, horizon=horizon)
+    for i, d in enumerate(tvsl_lines.design_lines(e0, c['tvsl.v_max'], c['tvsl.a_max'], c['tvsl.c_f'])):
+        j_cf = tvsl_lines.itae(d.A, d.e0, d.c_f, horizon=horizon)
         rows.append({'law': law, 'T': T, 'joint': i + 1, 'A': d.A, 't_f': d.t_f,
                      'branch': d.branch, 'itae_closed_form': j_cf, 'itae': float(m.itae[i]),
                      'itae_ratio': float(m.itae[i] / j_cf),

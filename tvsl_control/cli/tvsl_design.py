@@ -23,7 +23,7 @@ import math
 import re
 import sys
 
-from ..core.design.lines import BRANCHES, DesignError, design_lines
+from ..core.design.tvsl_lines import BRANCHES, DesignError, design_lines
 
 
 # the options that take a list of numbers, and such a list when it starts with a minus sign

@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from ..core.design import lines as dz
+from ..core.design import tvsl_lines
 from ..core.sim.metrics import ACCELERATION_WINDOW, itae, largest_rise, windowed_acceleration
 from ..core.params.tables import build_law, build_plant
 from ..core.sim import timing_trace as tt
@@ -154,7 +154,7 @@ def run_one(law: str, delay: int, kappa: float, declared: int | None = None,
         # the law's own limits: an empty tvsl.v_max is the URDF's (params.py)
         v_max, a_max = np.asarray(law_obj.v_max, float), np.asarray(law_obj.a_max, float)
         designs = law_obj.designs
-        J = np.array([dz.itae(x.A, x.e0, x.c_f, horizon=r.t[-1]) for x in designs])
+        J = np.array([tvsl_lines.itae(x.A, x.e0, x.c_f, horizon=r.t[-1]) for x in designs])
         out['itae_ratio'] = out['itae'] / J
         out['velocity_ratio'] = np.max(np.abs(de), axis=0) / v_max
         out['acceleration_ratio'] = out['max_abs_acceleration'] / a_max

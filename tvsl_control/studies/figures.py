@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.design import lines as dz
+from ..core.design import tvsl_lines
 from ..plots import plt, save_figure
 
 #: One colour per law, the same in every study figure.
@@ -324,7 +324,7 @@ def plot_landscape_study(result: dict, out_dir) -> list[Path]:
         ax.axvline(L['A_a'], color='tab:blue', lw=1.0, ls='-.', label='A_a: acceleration boundary')
         if 'A_tau' in L:  # torque boundary (core/design/torque.py), on a twin axis
             twins.append(_torque_boundary(ax, L, cv, x_hi))
-        j_opt = dz.itae(L['A_opt'], L['e0'], L['c_f'], horizon=H)
+        j_opt = tvsl_lines.itae(L['A_opt'], L['e0'], L['c_f'], horizon=H)
         ax.loglog([L['A_opt']], [j_opt], marker='*', ms=16, color='gold', mec='k', ls='none',
                   zorder=5, label='A_opt of eqs. (14)-(23)')
         ax.annotate(f"A_opt = {L['A_opt']:.4g} 1/s$^2$\n(branch {L['branch']})\n"

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from ..core.design import lines as dz
+from ..core.design import tvsl_lines
 from ..core.control import fixed_line as fl
 from ..core.params.tables import build_plant, controller_model
 from ..core.sim.loop import simulate
@@ -51,8 +51,8 @@ def closed_forms(e0, v_max, a_max, c_f, horizon=math.inf) -> dict:
     """ITAE of the ideal motions per law family (eq. 12 for the TVSL, `core.control.fixed_line`)."""
     out = {'tvsl': [], 'fixed_constant_rate': [], 'fixed_saturated': []}
     for i in range(len(e0)):
-        d = dz.design_line(e0[i], v_max[i], a_max[i], c_f[i])
-        out['tvsl'].append(dz.itae(d.A, d.e0, d.c_f, horizon=horizon))
+        d = tvsl_lines.design_line(e0[i], v_max[i], a_max[i], c_f[i])
+        out['tvsl'].append(tvsl_lines.itae(d.A, d.e0, d.c_f, horizon=horizon))
         for law, reaching in FIXED.items():
             f = fl.design_fixed_line(e0[i], v_max[i], a_max[i], c_f[i], reaching)
             out[law].append(fl.itae(f, horizon) if f.closed_form else math.nan)

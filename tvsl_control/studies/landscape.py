@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from ..core.design import lines as dz
+from ..core.design import tvsl_lines
 from ..core.design import torque as td
 from ..core.params.tables import controller_model
 from .common import scenario
@@ -47,9 +47,9 @@ def limits(e0, v_max, a_max, c_f) -> list[dict]:
     out = []
     for i in range(len(e0)):
         E = abs(e0[i])
-        a_v = dz.design_line(e0[i], v_max[i], math.inf, c_f[i]).A  # velocity-only problem
+        a_v = tvsl_lines.design_line(e0[i], v_max[i], math.inf, c_f[i]).A  # velocity-only problem
         a_a = a_max[i] / E
-        d = dz.design_line(e0[i], v_max[i], a_max[i], c_f[i])
+        d = tvsl_lines.design_line(e0[i], v_max[i], a_max[i], c_f[i])
         out.append({'A_v': a_v, 'A_a': a_a, 'A_opt': d.A, 'branch': d.branch,
                     'itae_opt': d.itae, 'e0': float(e0[i]), 'c_f': float(c_f[i]),
                     'v_max': float(v_max[i]), 'a_max': float(a_max[i])})
@@ -60,7 +60,7 @@ def torque_boundary(lim: list[dict], q_d, effort_limits=EFFORT_LIMITS) -> dict:
     """k_tau (largest common multiple of A_opt within `effort_limits`), its binding joint, and
     the peak torque per joint on a grid of multiples; adds 'A_tau' and 'effort_limit' to `lim`."""
     model = controller_model(_example()[0].controller)
-    lines = [dz.design_line(L['e0'], L['v_max'], L['a_max'], L['c_f']) for L in lim]
+    lines = [tvsl_lines.design_line(L['e0'], L['v_max'], L['a_max'], L['c_f']) for L in lim]
     k_tau, binding = td.largest_scale(model, lines, q_d, effort_limits,
                                       upper=CURVE_MULTIPLES[1])
     for L, d, e in zip(lim, lines, effort_limits):
@@ -88,7 +88,7 @@ def run_one(law: str, A, duration: float = DURATION) -> dict:
                                       'tvsl.a_max': (A * np.abs(e0)).tolist()}
                           ).simulate(duration=duration)
     m = r.metrics()
-    J = np.array([dz.itae(A[i], e0[i], c_f[i], horizon=duration) for i in range(e0.size)])
+    J = np.array([tvsl_lines.itae(A[i], e0[i], c_f[i], horizon=duration) for i in range(e0.size)])
     return {'law': law, 'A': A, 'itae': m.itae, 'itae_eq12': J,
             'torque_ratio': np.abs(r.u).max(axis=0) / np.asarray(EFFORT_LIMITS),
             'velocity_ratio': m.max_abs_velocity / v_max,
@@ -145,9 +145,9 @@ def run(samples: int | None = None, workers=None, scheduler=None, duration: floa
     for i in range(n):
         A = np.geomspace(a_opt[i] * CURVE_MULTIPLES[0], a_opt[i] * CURVE_MULTIPLES[1], 300)
         curves.append({'A': A,
-                       'J_H': np.array([dz.itae(a, e0[i], c_f[i], horizon=duration) for a in A]),
-                       'J_inf': np.array([dz.itae(a, e0[i], c_f[i]) for a in A]),
-                       'peak_velocity': np.array([dz.peak_velocity(a, e0[i], c_f[i]) for a in A]),
+                       'J_H': np.array([tvsl_lines.itae(a, e0[i], c_f[i], horizon=duration) for a in A]),
+                       'J_inf': np.array([tvsl_lines.itae(a, e0[i], c_f[i]) for a in A]),
+                       'peak_velocity': np.array([tvsl_lines.peak_velocity(a, e0[i], c_f[i]) for a in A]),
                        'peak_acceleration': A * abs(e0[i]),
                        'A_torque': torque['multiples'] * a_opt[i],
                        'peak_torque': torque['peak_torque'][:, i]})

@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from ..core.design import lines as dz
+from ..core.design import tvsl_lines
 from .common import STEADY_STATE_FROM, rms, scenario, steady
 from .runner import run_many
 
@@ -105,8 +105,8 @@ def run_one(law: str, u, sample: int = 0) -> dict:
         e0 = e[0]
         nj = e0.size
         bc = lambda k: np.broadcast_to(np.asarray(c[k], float), (nj,))
-        ds = dz.design_lines(e0, bc('tvsl.v_max'), bc('tvsl.a_max'), bc('tvsl.c_f'))
-        out['itae_eq12'] = np.array([dz.itae(d.A, d.e0, d.c_f, horizon=dur) for d in ds])
+        ds = tvsl_lines.design_lines(e0, bc('tvsl.v_max'), bc('tvsl.a_max'), bc('tvsl.c_f'))
+        out['itae_eq12'] = np.array([tvsl_lines.itae(d.A, d.e0, d.c_f, horizon=dur) for d in ds])
         out['itae_ratio'] = out['itae'] / out['itae_eq12']
     return out
 

@@ -35,7 +35,7 @@ from collections import deque
 
 import numpy as np
 
-from ..design.lines import DesignError
+from ..design.errors import DesignError
 from .law import control_output, model_dynamics
 
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..design.lines import DesignError, check_fractional_power, check_reaching_law
+from ..design.dsmc_band import DesignError, check_fractional_power, check_reaching_law
 from .law import ControlOutput, EffortLimit, control_output, model_dynamics, per_joint
 from .reference import SetPoint
 

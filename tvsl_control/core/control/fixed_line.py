@@ -48,7 +48,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..design.lines import DesignError, bisect_root
+from ..design.errors import DesignError
+from ..design.tvsl_lines import bisect_root
 from .law import ControlOutput, EffortLimit, per_joint
 from ..dynamics.model import joint_label
 from .observer import LumpedObserver

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..design.lines import DesignError
+from ..design.errors import DesignError
 from .reference import Sinusoid
 
 

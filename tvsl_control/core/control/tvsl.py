@@ -68,7 +68,7 @@ import math
 import numpy as np
 
 from .delay import HoldLength, InFlight, Predictor, check_delay
-from ..design.lines import DesignError, LineDesign
+from ..design.tvsl_lines import DesignError, LineDesign
 from ..design.moving_start import design_through
 from ..dynamics.model import joint_label
 from .inertia_estimate import InertiaScale

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 
-from .lines import LineDesign, design_line
+from .tvsl_lines import LineDesign, design_line
 
 MAX_ITERATIONS = 500
 

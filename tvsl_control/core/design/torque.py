@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .lines import DesignError, LineDesign, design_line, error_on_line, itae, peak_velocity
+from .tvsl_lines import DesignError, LineDesign, design_line, error_on_line, itae, peak_velocity
 from ..dynamics.model import joint_label
 
 TORQUE_BRANCH = 'torque'

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..sim.command_timing import TIMINGS
-from ..design.lines import DesignError, sample_time_bound
+from ..design.dsmc_band import DesignError, sample_time_bound
 from ..sim.disturbance import Disturbance
 from ..control.hold import STOP_ACTIONS
 from ..control.dsmc import DsmcLaw

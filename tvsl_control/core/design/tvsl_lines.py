@@ -1,4 +1,4 @@
-"""Controller design: paper 000 section 3 (optimal TVSL rates) and paper 001 (band, T_max).
+"""Paper 000 section 3: the optimal rotation rate of each time-varying switching line.
 
 Paper 000 (Bartoszewicz & Zuk) moves each error on the line s = de + c(t) e, c(t) = A t up to
 t_f = c_f / A, then c_f. On the line the error is e0 exp(-A t^2 / 2) (eq. 7), then
@@ -7,6 +7,7 @@ A is the largest one for which the peak velocity (eq. 8/10) stays within v_max a
 acceleration A |e0| (section 3.2) within a_max. Eqs. (14)-(23) give it case by case; this module
 implements those formulas literally, with e^B found by a bracketed root finder, and
 `peak_velocity` / `peak_acceleration` give the closed-form peaks the tests hold them against.
+Paper 001's design (band, T_max) is dsmc_band.py.
 """
 from __future__ import annotations
 
@@ -15,16 +16,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import DesignError
+
+__all__ = ['BRANCHES', 'DesignError', 'LineDesign', 'bisect_root', 'boundary_error', 'design_line',
+           'design_lines', 'error_on_line', 'itae', 'itae_joined', 'peak_acceleration',
+           'peak_velocity']
+
 SQRT_E = math.sqrt(math.e)
 
 
-class DesignError(ValueError):
-    """A design input breaks a rule of the method; the message names the rule."""
-
-
-# ----------------------------------------------------------------------------------------------
-# Paper 000: time-varying switching lines
-# ----------------------------------------------------------------------------------------------
 
 #: Branch names: which case of paper 000 section 3 gave A_opt.
 BRANCHES = {
@@ -284,73 +284,3 @@ def design_lines(e0, v_max, a_max, c_f) -> tuple[LineDesign, ...]:
         except DesignError as exc:
             raise DesignError(f'joint {i + 1}: {exc}') from None
     return tuple(out)
-
-
-# ----------------------------------------------------------------------------------------------
-# Paper 001: quasi-sliding band (17) and the sampling-time bound (34)
-# ----------------------------------------------------------------------------------------------
-
-def check_reaching_law(h, T: float) -> None:
-    """Rules of Gao's reaching law (15): h > 0, T > 0 and 1 - h T > 0 for every joint."""
-    h = np.atleast_1d(np.asarray(h, dtype=float))
-    if not (T > 0.0 and math.isfinite(T)):
-        raise DesignError(f'sample time T = {T!r} s must be positive and finite')
-    if np.any(~np.isfinite(h)) or np.any(h <= 0.0):
-        raise DesignError(f'h = {h.tolist()}: the reaching rate h_i must be positive (eq. 15)')
-    bad = np.flatnonzero(1.0 - h * T <= 0.0)
-    if bad.size:
-        i = int(bad[0])
-        raise DesignError(f'1 - h T = {1.0 - h[i] * T:.6g} <= 0 for joint {i + 1} '
-                          f'(h = {h[i]:g}, T = {T:g} s): eq. (15) needs 1 - h T > 0')
-
-
-def quasi_sliding_band(epsilon, h, T: float) -> np.ndarray:
-    """Band width Delta_i = eps_i T / (1 - h_i T) of eq. (17) [rad/s].
-
-    Raises
-    ------
-    DesignError
-        If 1 - h T <= 0 or T <= 0.
-    """
-    check_reaching_law(h, T)
-    epsilon = np.asarray(epsilon, dtype=float)
-    return epsilon * T / (1.0 - np.asarray(h, dtype=float) * T)
-
-
-def sample_time_bound(band, epsilon_max, h, delta_a) -> float:
-    """T_max of eq. (34): min_i 2 Delta_i / (eps_i max + h_i Delta_i + delta_Ai) [s].
-
-    Parameters
-    ----------
-    band : array_like
-        Required steady-state bound Delta_i max on |s_i| [rad/s] (Remark 4: "select the
-        oscillation range").
-    epsilon_max : array_like
-        Largest switching gain eps_i in steady state [rad/s^2].
-    h, delta_a : array_like
-        Reaching rate [1/s] and delta_Ai of eq. (31) [rad/s^2].
-    """
-    band, epsilon_max, h, delta_a = (np.asarray(x, dtype=float)
-                                     for x in (band, epsilon_max, h, delta_a))
-    if np.any(band <= 0.0):
-        raise DesignError(f'band = {band.tolist()}: Delta_i max must be positive (eq. 34)')
-    return float(np.min(2.0 * band / (epsilon_max + h * band + delta_a)))
-
-
-def check_fractional_power(p: float, max_denominator: int = 99) -> tuple[int, int]:
-    """p = p1 / p2 with odd p1 < p2 (eq. 38); returns (p1, p2).
-
-    Raises
-    ------
-    DesignError
-        If p is not in (0, 1) or not a ratio of odd integers with denominator <= max_denominator.
-    """
-    from fractions import Fraction
-
-    if not (0.0 < p < 1.0):
-        raise DesignError(f'p = {p!r}: the terminal power must lie in (0, 1) (eq. 38)')
-    frac = Fraction(p).limit_denominator(max_denominator)
-    if abs(float(frac) - p) > 1e-12 or frac.numerator % 2 == 0 or frac.denominator % 2 == 0:
-        raise DesignError(f'p = {p!r}: must be p1/p2 with odd integers 0 < p1 < p2 (eq. 38), '
-                          f'e.g. 3/5')
-    return frac.numerator, frac.denominator
