@@ -197,7 +197,7 @@ def arm_case(spec, joints, q0, target, law: str):
 
 def _arm_run(values, q0):
     """(model, view or None, states of a 2 s closed loop of the law against the arm)."""
-    from tvsl_control.core.dynamics.reduced import JointView
+    from tvsl_control.core.dynamics.joint_view import JointView
     from tvsl_control.core.sim.loop import simulate
     model = controller_model(values)
     view = model if isinstance(model, JointView) else None

@@ -101,7 +101,7 @@ def test_torque_design_with_joints_in_another_order_than_the_models():
     import numpy as np
 
     from tvsl_control.core.dynamics.model import load_model
-    from tvsl_control.core.dynamics.reduced import JointView
+    from tvsl_control.core.dynamics.joint_view import JointView
     from tvsl_control.core.design.torque import design_motion
 
     arm = load_model('scara_3dof')  # with friction (eq. 49)

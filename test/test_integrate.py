@@ -337,9 +337,9 @@ def test_the_vector_rk4_of_many_joints_gives_the_bits_of_the_per_joint_one(spec,
 
 
 def test_hold_torque_is_the_critically_damped_hold_on_its_rows():
-    """core.dynamics.reduced.hold_torque from one RNEA: h_h - D_hh z_h on the held rows (0 elsewhere),
+    """core.dynamics.position_hold.hold_torque from one RNEA: h_h - D_hh z_h on the held rows (0 elsewhere),
     and h - D z without rows, z = 2 w dq + w^2 (q - q_hold), as the formulas from NLE and CRBA."""
-    from tvsl_control.core.dynamics.reduced import hold_torque
+    from tvsl_control.core.dynamics.position_hold import hold_torque
     m = load_model('example-robot-data/baxter_description/urdf/baxter.urdf')
     rng = np.random.default_rng(3)
     q, dq, qh = rng.uniform(-0.5, 0.5, m.n), rng.uniform(-1, 1, m.n), rng.uniform(-0.1, 0.1, m.n)

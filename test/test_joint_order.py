@@ -8,7 +8,7 @@ run must give the trajectory of the model's own order. Before the fix (dynamics 
 `joints` were the model's order) the swapped planar arm diverged within 3 steps.
 
 The node path is the same code (smc_controller builds its law with `build_law`, whose model is
-the `JointView` of core/dynamics/reduced.py); one case goes through both nodes over DDS.
+the `JointView` of core/dynamics/joint_view.py); one case goes through both nodes over DDS.
 """
 from __future__ import annotations
 

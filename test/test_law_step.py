@@ -14,7 +14,7 @@ from benchmarks.law_figures import LAWS, SEVEN_JOINT_ARMS, arm_case
 from tvsl_control.core.control.law import EffortLimit
 from tvsl_control.core.control.observer import LumpedObserver, line_taps
 from tvsl_control.core.params.tables import build_law, controller_model
-from tvsl_control.core.dynamics.reduced import JointView
+from tvsl_control.core.dynamics.joint_view import JointView
 from tvsl_control.core.sim.loop import simulate
 
 T = 0.002

@@ -78,7 +78,7 @@ def limits_from(args, n: int) -> Limits | None:
             v, a, cf = ctl.get('tvsl.v_max'), ctl.get('tvsl.a_max'), ctl.get('tvsl.c_f')
             if v is not None and len(v) == 0:  # empty: the URDF's velocity limits, as the law
                 from ..core.params.tables import controller_model
-                from ..core.dynamics.reduced import joint_limits
+                from ..core.dynamics.joint_view import joint_limits
                 v = joint_limits(controller_model(ctl)).velocity.tolist()
     v = args.v_max or v
     a = args.a_max or a

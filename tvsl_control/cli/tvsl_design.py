@@ -124,7 +124,7 @@ def _model(args):
     """(model, order, held): the arm, or the view of its --joints in the model's order;
     `order` maps that order to --joints' (rows shown as given); held = {name: position}."""
     from ..core.dynamics.model import load_model
-    from ..core.dynamics.reduced import JointView, resolve_joints
+    from ..core.dynamics.joint_view import JointView, resolve_joints
 
     model = load_model(args.model)
     if args.joints is None:
@@ -138,7 +138,7 @@ def _model(args):
 
 def _motion(ap, args) -> int:
     """The --model form: one motion of a real arm, torque limit included."""
-    from ..core.dynamics.reduced import joint_limits
+    from ..core.dynamics.joint_view import joint_limits
     from ..core.design.torque import design_motion
 
     if args.q0 is None or args.target is None:

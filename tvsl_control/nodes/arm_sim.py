@@ -12,7 +12,7 @@ Topics (relative names, so ``__ns`` moves them):
     ``data[i]`` for the joint ``joints[i]`` (the ros2_control JointGroupEffortController
     convention; empty ``joints``: the model's joints in its order). The joints of the URDF that
     are not in ``joints`` (a gripper) are held where they start by a critically damped hold
-    from the arm's own model, w = 50 rad/s (``core.dynamics.reduced.hold_torque``), as a gripper's own
+    from the arm's own model, w = 50 rad/s (``core.dynamics.position_hold.hold_torque``), as a gripper's own
     controller would. The last good command is held (zero-order hold, from the instant it takes
     effect: Command timing below) and saturated at ``effort_limits`` (empty: the URDF's
     ``<limit effort>``). A continuous joint's position is its angle, unwrapped (it accumulates

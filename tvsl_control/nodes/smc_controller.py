@@ -10,7 +10,7 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     then it is a restarted plant and starts a new motion). A stamp equal to the last answered
     one (a lockstep re-send) is dropped silently, but counted. Joints of the model beyond
     ``joints`` (joint_state_broadcaster publishes every joint of the robot, e.g. a gripper) are
-    locked where measured (core/dynamics/reduced.py: the reduced model, rebuilt past 1e-3 rad | m);
+    locked where measured (core/dynamics/joint_view.py: the reduced model, rebuilt past 1e-3 rad | m);
     other names are ignored; a missing joint of ``joints`` drops the state. A continuous
     joint's position may come wrapped or unwrapped: its error is taken the short way round. Non-finite ``effort`` is not a reason to drop (the law then
     takes its own last torque as the applied one). The controller's time t is
@@ -116,7 +116,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core.params.tables import (CONTROLLER_PARAMS, ParameterError, build_law, check_used_by_law,
                            controller_model)
-from ..core.dynamics.reduced import JointView, continuous_mask
+from ..core.dynamics.joint_view import JointView, continuous_mask
 from ..core.dynamics.urdf_arm import wrap_near
 from . import codecs, executor, lifecycle
 from .controller_status import WARN_EVERY, ControllerStatus
@@ -258,7 +258,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, TrajectoryNode, Lifecyc
         self._values = values
         self._joints = joints
         self._n = model.n
-        # URDF arms (core/dynamics/reduced.py): the joints not in `joints` are locked where measured;
+        # URDF arms (core/dynamics/joint_view.py): the joints not in `joints` are locked where measured;
         # continuous joints' errors are taken the short way round
         self._view = model if isinstance(model, JointView) else None
         self._lidx = None

@@ -27,7 +27,7 @@ from rclpy.serialization import deserialize_message
 from trajectory_msgs.msg import JointTrajectory
 
 from ..core.params.tables import build_law
-from ..core.dynamics.reduced import joint_limits
+from ..core.dynamics.joint_view import joint_limits
 from ..core.control.reference import SetPoint
 from ..core.control.trajectory import Spline, TrajectoryError, Waypoints, set_points, waypoints
 from . import lifecycle

@@ -163,7 +163,7 @@ class _Torque:
         self.data = self.pm.createData()
         self.friction = model.friction_torque
         self.n = base.n
-        # a JointView (core/dynamics/reduced.py) in another order than the model's: `base` (the reduced
+        # a JointView (core/dynamics/joint_view.py) in another order than the model's: `base` (the reduced
         # arm) is in the model's order, the rows here in the view's; permuted at this boundary
         self.order = None
         if getattr(model, 'permuted', False):

@@ -1,3 +1,3 @@
-"""The arm: URDF -> Pinocchio model, D, C, G, friction, joint views (subsets, order), continuous joints, the closed-form arms of the papers."""
+"""The arm: URDF -> Pinocchio model, D, C, G, friction, the controller's joint view (subsets, order), the plant's position hold, continuous joints, the closed-form arms of the papers."""
 
-__all__ = ['closed_form', 'model', 'reduced', 'urdf_arm']
+__all__ = ['closed_form', 'joint_view', 'model', 'position_hold', 'urdf_arm']

@@ -21,7 +21,7 @@ from ..control.hold import STOP_ACTIONS
 from ..control.dsmc import DsmcLaw
 from ..control.law import per_joint
 from ..dynamics.model import Friction, ModelError, ModelScale, load_model
-from ..dynamics.reduced import JointView, joint_limits, resolve_joints
+from ..dynamics.joint_view import JointView, joint_limits, resolve_joints
 from ..control.reference import SetPoint, Sinusoid
 from ..control.delay import DelayCompensated, check_delay
 from ..control.tvsl import FORMS, TvslLaw
@@ -273,7 +273,7 @@ def controller_model(params: dict):
         raise ParameterError(str(exc)) from None
     if idx == tuple(range(model.n)):
         return model.scaled(scale)
-    return JointView(model, scale, p['joints'])  # another order or a subset (core/dynamics/reduced.py)
+    return JointView(model, scale, p['joints'])  # another order or a subset (core/dynamics/joint_view.py)
 
 
 def build_reference(params: dict, n: int, q_start=None):

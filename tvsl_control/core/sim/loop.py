@@ -4,7 +4,7 @@ This is the same sampled loop as arm_sim + smc_controller in lockstep, without D
 sampled at t_k = k T, the law answers with u_k, the plant integrates u_k over [t_k, t_k + T].
 The plant is arm_sim's own object (core/sim/plant.py: brakes, held joints, end stops, divergence),
 and the law sees the state as smc_controller shows it: its ``joints`` picked from the model's
-by name, the joints outside them locked in its model where measured (core/dynamics/reduced.py), a
+by name, the joints outside them locked in its model where measured (core/dynamics/joint_view.py), a
 continuous joint's angle moved by whole turns to within pi of its target.
 
 With ``command_delay`` d the answer u_k is held over [t_k+d, t_k+d+1] instead (arm_sim's
@@ -26,7 +26,7 @@ import numpy as np
 from .disturbance import Disturbance
 from .metrics import MotionMetrics, evaluate
 from .plant import Plant, PlantDiverged
-from ..dynamics.reduced import JointView, continuous_mask
+from ..dynamics.joint_view import JointView, continuous_mask
 from ..dynamics.urdf_arm import wrap_near
 
 __all__ = ['SimResult', 'simulate', 'PlantDiverged']

@@ -10,7 +10,7 @@ step the same object, so the two see one behaviour:
   took effect the **brakes** hold the arm (the state does not move, the torque is 0);
 * **held joints**: a command's data[i] drives the model joint ``commanded[i]`` (arm_sim's
   ``joints``); the other joints (a gripper) are held where they start by a critically damped
-  hold from the arm's own model, w = :data:`GRIPPER_HOLD_OMEGA` (:func:`.reduced.hold_torque`),
+  hold from the arm's own model, w = :data:`GRIPPER_HOLD_OMEGA` (:func:`.position_hold.hold_torque`),
   as a gripper's own controller would; the torque is saturated at ``effort_limits`` (per model
   joint) after that;
 * **end stops** at the URDF's position limits (:mod:`.end_stop`: inelastic, the position
@@ -35,7 +35,7 @@ import numpy as np
 from .command_timing import CommandSchedule, Piece, integrate_pieces, whole_step
 from .end_stop import EndStops, divergence
 from .integrate import DEFAULT_MAX_SUBSTEP
-from ..dynamics.reduced import hold_torque
+from ..dynamics.position_hold import hold_torque
 
 __all__ = ['Plant', 'PlantStep', 'PlantDiverged', 'HOLD_OMEGA', 'GRIPPER_HOLD_OMEGA',
            'TIMEOUT_ACTIONS']

@@ -73,7 +73,7 @@ class Scenario:
         """Run the scenario in-process (same settings as the node pipeline in lockstep);
         `reference`: tracked instead of the parameters' (e.g. a trajectory's spline)."""
         setup = build_plant(self.plant)
-        # the law's joints (its model's: a subset or another order of the arm's, core/dynamics/reduced.py)
+        # the law's joints (its model's: a subset or another order of the arm's, core/dynamics/joint_view.py)
         # from the state, as smc_controller takes them by name from joint_states
         model = controller_model(self.controller)
         names = setup.model.joint_names
