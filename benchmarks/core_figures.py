@@ -244,7 +244,8 @@ def _breakdown(sc, r) -> dict:
 def _energy_drift(substeps: int) -> float:
     """Relative drift of K + V - u.q over 5 s of the frictionless SCARA (test_integrate.py)."""
     from tvsl_control.core.sim import integrate
-    from tvsl_control.core.dynamics.model import Friction, load_model
+    from tvsl_control.core.dynamics.friction import Friction
+    from tvsl_control.core.dynamics.load import load_model
     model = load_model('scara_3dof')
     model = model.with_friction(Friction.none(model.n))
     arm = closed_form_arm('scara_3dof')

@@ -45,7 +45,7 @@ def _node_step(spec, joints, q0, substeps, samples):
     from tvsl_control.core.sim.command_timing import whole_step
     from tvsl_control.nodes.arm_sim import ArmSim
 
-    from tvsl_control.core.dynamics.model import load_model
+    from tvsl_control.core.dynamics.load import load_model
     if q0 is None:
         m = load_model(spec)
         q0 = np.clip(np.zeros(m.n), m.position_lower, m.position_upper).tolist()

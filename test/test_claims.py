@@ -304,7 +304,7 @@ def test_hold_torque_stays_within_effort_limits(ros):
     arm's model, within `effort_limits`. Paper 000's arm at its initial state needs more than
     the 2 N m limit set here against gravity, so the hold saturates: every applied torque
     (joint_states.effort) after the timeout is within +-2 N m and the limit is reached."""
-    from tvsl_control.core.dynamics.model import load_model
+    from tvsl_control.core.dynamics.load import load_model
     q0 = np.array(load_scenario(PAPER000).plant['initial_positions'])
     assert np.abs(load_model('planar_2dof').gravity(q0)).max() > 2.5   # the limit binds
     probe = Probe()

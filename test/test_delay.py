@@ -13,7 +13,8 @@ from tvsl_control.core.sim import integrate
 from tvsl_control.core.design import tvsl_lines as dz
 from tvsl_control.core.control.delay import DelayCompensated, InFlight, Predictor
 from tvsl_control.core.control.law import control_output
-from tvsl_control.core.dynamics.model import ModelScale, load_model
+from tvsl_control.core.dynamics.load import load_model
+from tvsl_control.core.dynamics.model import ModelScale
 from tvsl_control.core.params.tables import ParameterError, build_law, build_plant
 from tvsl_control.core.sim.scenario import load_scenario
 from tvsl_control.core.sim.metrics import ACCELERATION_WINDOW, windowed_acceleration

@@ -100,7 +100,7 @@ def test_torque_design_with_joints_in_another_order_than_the_models():
     Now the design is the model-order one, permuted: the same scale and peaks to the bit."""
     import numpy as np
 
-    from tvsl_control.core.dynamics.model import load_model
+    from tvsl_control.core.dynamics.load import load_model
     from tvsl_control.core.dynamics.joint_view import JointView
     from tvsl_control.core.design.torque import design_motion
 

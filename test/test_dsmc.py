@@ -5,7 +5,7 @@ import pytest
 from tools import readme_tables
 from tvsl_control.core.design.errors import DesignError
 from tvsl_control.core.control.dsmc import DsmcLaw, signed_power
-from tvsl_control.core.dynamics.model import load_model
+from tvsl_control.core.dynamics.load import load_model
 from tvsl_control.core.params.tables import ParameterError, build_law
 from tvsl_control.core.sim.scenario import load_scenario
 

@@ -19,7 +19,8 @@ from std_msgs.msg import Float64MultiArray
 from rclpy.qos import QoSProfile
 
 from tvsl_control.core.sim.end_stop import ABSURD, EndStops, divergence
-from tvsl_control.core.dynamics.model import ArmModel, joint_label, load_model
+from tvsl_control.core.dynamics.load import load_model
+from tvsl_control.core.dynamics.model import ArmModel, joint_label
 
 from test_nodes import SIM, by_stamp, finish, probe, wait_until  # noqa: F401 (probe: a fixture)
 

@@ -10,7 +10,8 @@ from scipy.optimize import brentq
 from tvsl_control.core.dynamics import closed_form as cf
 from tvsl_control.core.sim.disturbance import Disturbance
 from tvsl_control.core.sim.integrate import Integrator, SwitchEvent, step
-from tvsl_control.core.dynamics.model import Friction, load_model
+from tvsl_control.core.dynamics.friction import Friction
+from tvsl_control.core.dynamics.load import load_model
 
 T = 0.002
 M3, G = 0.5, 9.8          # SCARA joint 3: point mass [kg], gravity [m/s^2]

@@ -10,8 +10,10 @@ import pinocchio as pin
 import pytest
 
 from tvsl_control.core.dynamics import closed_form as cf
-from tvsl_control.core.dynamics.model import (BUILTIN_MODELS, ArmModel, Friction, ModelError, ModelScale,
-                                     NominalModel, builtin_urdf_path, load_model)
+from tvsl_control.core.dynamics.errors import ModelError
+from tvsl_control.core.dynamics.friction import Friction
+from tvsl_control.core.dynamics.load import BUILTIN_MODELS, builtin_urdf_path, load_model
+from tvsl_control.core.dynamics.model import ArmModel, ModelScale, NominalModel
 
 N_STATES = 250
 TOL = 1e-9

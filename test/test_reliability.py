@@ -35,7 +35,7 @@ from tvsl_control.bag.from_run import write_run_bag
 from tvsl_control.bag.reader import read_bag
 from tvsl_control.cli.itae_report import PLOT_FILES
 from tvsl_control.core.design import tvsl_lines as design
-from tvsl_control.core.dynamics.model import load_model
+from tvsl_control.core.dynamics.load import load_model
 from tvsl_control.core.params.tables import build_law
 from tvsl_control.core.sim.scenario import load_scenario
 

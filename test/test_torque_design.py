@@ -22,7 +22,8 @@ import yaml
 
 from tvsl_control.core.design import tvsl_lines as dz
 from tvsl_control.core.design import torque as td
-from tvsl_control.core.dynamics.model import ModelScale, load_model
+from tvsl_control.core.dynamics.load import load_model
+from tvsl_control.core.dynamics.model import ModelScale
 from tvsl_control.core.sim.loop import simulate
 from tvsl_control.core.control.tvsl import TvslLaw
 

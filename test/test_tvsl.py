@@ -14,7 +14,8 @@ from tvsl_control.cli import reproduce
 from tools import readme_tables
 from tvsl_control.core.design import tvsl_lines as dz
 from tvsl_control.core.sim.disturbance import Disturbance
-from tvsl_control.core.dynamics.model import ModelScale, load_model
+from tvsl_control.core.dynamics.load import load_model
+from tvsl_control.core.dynamics.model import ModelScale
 from tvsl_control.core.sim.scenario import load_scenario
 from tvsl_control.core.control.tvsl import TvslLaw, auto_gains
 

@@ -26,7 +26,8 @@ from std_msgs.msg import Float64MultiArray
 from tools import readme_tables
 from tvsl_control.core.design import tvsl_lines as design
 from tvsl_control.core.sim import metrics
-from tvsl_control.core.dynamics.model import ModelScale, load_model
+from tvsl_control.core.dynamics.load import load_model
+from tvsl_control.core.dynamics.model import ModelScale
 from tvsl_control.core.params.tables import ParameterError, build_law, build_plant, controller_model
 from tvsl_control.core.dynamics.joint_view import LOCK_TOLERANCE, JointView
 from tvsl_control.core.dynamics.urdf_arm import configuration, example_robot_data_path, wrap_near

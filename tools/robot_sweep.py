@@ -230,7 +230,7 @@ def sweep(duration: float = 0.2) -> list[Outcome]:
         for case in ('arm', 'all'):
             try:
                 if case == 'arm' and arm is None:
-                    from tvsl_control.core.dynamics.model import load_model
+                    from tvsl_control.core.dynamics.load import load_model
                     joints = list(load_model('example-robot-data/' + urdf).joint_names[:-1])
                 else:
                     joints = [] if case == 'all' else arm

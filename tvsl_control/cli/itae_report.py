@@ -96,7 +96,7 @@ def prismatic_joints(args, names) -> list[bool]:
     if not args.params_file:
         return []
     try:
-        from ..core.dynamics.model import load_model
+        from ..core.dynamics.load import load_model
         model = load_model(str(_scenario(args).controller.get('model', 'planar_2dof')))
     except ValueError:
         return []

@@ -123,7 +123,7 @@ def _in_order(values, order):
 def _model(args):
     """(model, order, held): the arm, or the view of its --joints in the model's order;
     `order` maps that order to --joints' (rows shown as given); held = {name: position}."""
-    from ..core.dynamics.model import load_model
+    from ..core.dynamics.load import load_model
     from ..core.dynamics.joint_view import JointView, resolve_joints
 
     model = load_model(args.model)

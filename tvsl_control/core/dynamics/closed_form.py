@@ -8,7 +8,7 @@ every function of an arm accepts all of that arm's parameters (and ignores those
 need), so ``f(q, **params)`` works for any of them.
 
 The model is written ``D(q) q'' + C(q, q') q' + G(q) = tau`` (friction and disturbance are
-outside this module, see :class:`tvsl_control.core.dynamics.model.Friction`). ``C`` is the
+outside this module, see :class:`tvsl_control.core.dynamics.friction.Friction`). ``C`` is the
 Christoffel-symbol matrix ``C_kj = sum_i c_ijk q'_i``, ``c_ijk = (dD_kj/dq_i + dD_ki/dq_j
 - dD_ij/dq_k) / 2``, for which ``D' - 2C`` is skew-symmetric.
 

@@ -27,7 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .model import ArmModel, Friction, ModelError, ModelScale, NominalModel
+from .errors import ModelError
+from .friction import Friction
+from .model import ArmModel, ModelScale, NominalModel
 
 __all__ = ['LOCK_TOLERANCE', 'JointView', 'JointLimits', 'joint_limits', 'resolve_joints',
            'continuous_mask']

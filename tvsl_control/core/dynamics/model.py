@@ -15,40 +15,22 @@ Threading: every dynamics method takes an optional Pinocchio ``data`` (scratch s
 thread or node, from :meth:`ArmModel.create_data`). With ``data=None`` the model's own internal
 scratch Data is used, which is NOT thread-safe. Methods return fresh arrays.
 
-Builtin arms (:data:`BUILTIN_MODELS`, package data ``tvsl_control/urdf/*.urdf``):
-
-``planar_2dof``
-    Paper 000 eq. 24: l1 = 0.4 m, l2 = 0.3 m, point masses m1 = m2 = 1 kg, g = 9.81 m/s^2,
-    no friction.
-``scara_3dof``
-    Paper 001 eq. 48 in its consistent form (the printed D12 has the wrong sign, see
-    :mod:`tvsl_control.core.dynamics.closed_form`): m = (1.0, 0.8, 0.5) kg, l1 = 1.0, l2 = 0.8 m,
-    g = 9.8 m/s^2, friction of eq. 49: viscous 12, Coulomb 0.2 on every joint.
+Friction is friction.py, ModelError errors.py, the builtin arms and `load_model` load.py.
 """
 from __future__ import annotations
 
 import math
 import os
 from dataclasses import dataclass
-from importlib import resources
 
 import numpy as np
 import pinocchio as pin
 
-from .urdf_arm import (ERD_PREFIX, UrdfArmError, angle_model, example_robot_data_path,
-                       singular_joints, unique_frame_names, urdf_cause)
+from .errors import ModelError
+from .friction import Friction
+from .urdf_arm import UrdfArmError, angle_model, singular_joints, unique_frame_names, urdf_cause
 
-__all__ = ['ModelError', 'Friction', 'ModelScale', 'ArmModel', 'NominalModel',
-           'BUILTIN_MODELS', 'builtin_urdf_path', 'load_model', 'joint_label']
-
-BUILTIN_MODELS = ('planar_2dof', 'scara_3dof')
-
-_BUILTIN_DEFAULTS = {
-    # name: (gravity [m/s^2], viscous [N m s/rad], coulomb [N m])
-    'planar_2dof': (9.81, 0.0, 0.0),
-    'scara_3dof': (9.8, 12.0, 0.2),
-}
-
+__all__ = ['ModelScale', 'ArmModel', 'NominalModel', 'joint_label']
 
 
 def _sign0(v: float) -> float:
@@ -60,110 +42,6 @@ def joint_label(model, i: int) -> str:
     for a model without names (a closed-form arm)."""
     names = getattr(model, 'joint_names', None)
     return str(names[i]) if names is not None and 0 <= i < len(names) else f'joint {i + 1}'
-
-
-class ModelError(ValueError):
-    """A model cannot be built or used: unknown builtin, bad URDF path or content, bad sizes."""
-
-
-def _vector(x, n, what, nonneg=True):
-    a = np.array(x, dtype=float).reshape(-1)
-    if a.size == 1 and n != 1:
-        a = np.full(n, a[0])
-    if a.shape != (n,):
-        raise ModelError(f'{what} must have {n} entries (one per joint), got {a.size}')
-    if not np.all(np.isfinite(a)):
-        raise ModelError(f'{what} must be finite, got {a}')
-    if nonneg and np.any(a < 0):
-        raise ModelError(f'{what} must be >= 0, got {a}')
-    a.setflags(write=False)
-    return a
-
-
-@dataclass(frozen=True)
-class Friction:
-    """Joint friction of paper 001, eq. 2 (and eq. 49 when ``static`` is None).
-
-    ``F_i(q') = Fv_i q'_i + sgn(q'_i) [Fd_i + (Fs_i - Fd_i) exp(-|q'_i| / eps)]``,
-    with ``sgn(0) = 0``. Without ``static`` the bracket is just ``Fd_i`` (eq. 49).
-
-    At rest (``q'_i = 0``) the force is not given by this formula but by stiction: the
-    integrator (:mod:`tvsl_control.core.sim.integrate`) holds the joint while the force needed is
-    within ``breakaway`` (``Fs`` if given, else ``Fd``).
-
-    Parameters
-    ----------
-    viscous : array_like, shape (n,)
-        Fv [N m s/rad] (prismatic: N s/m). A scalar (in any of the three) is broadcast to the
-        length of the others.
-    coulomb : array_like, shape (n,)
-        Fd, dynamic (Coulomb) friction [N m] (prismatic: N).
-    static : array_like, shape (n,), optional
-        Fs, static friction [N m]; None: no Stribeck term.
-    stribeck_velocity : float
-        eps of eq. 2 [rad/s], > 0.
-    """
-
-    viscous: np.ndarray
-    coulomb: np.ndarray
-    static: np.ndarray | None = None
-    stribeck_velocity: float = 0.01
-
-    def __post_init__(self):
-        sizes = [np.size(x) for x in (self.viscous, self.coulomb, self.static) if x is not None]
-        n = max(sizes)
-        object.__setattr__(self, 'viscous', _vector(self.viscous, n, 'viscous friction'))
-        object.__setattr__(self, 'coulomb', _vector(self.coulomb, n, 'Coulomb friction'))
-        if self.static is not None:
-            object.__setattr__(self, 'static', _vector(self.static, n, 'static friction'))
-        eps = float(self.stribeck_velocity)
-        if not (eps > 0 and math.isfinite(eps)):
-            raise ModelError('stribeck_velocity must be > 0 and finite, '
-                             f'got {self.stribeck_velocity}')
-        object.__setattr__(self, 'stribeck_velocity', eps)
-
-    def __eq__(self, other):
-        if not isinstance(other, Friction):
-            return NotImplemented
-        same_static = (self.static is None and other.static is None) or (
-            self.static is not None and other.static is not None
-            and np.array_equal(self.static, other.static))
-        return (np.array_equal(self.viscous, other.viscous)
-                and np.array_equal(self.coulomb, other.coulomb) and same_static
-                and self.stribeck_velocity == other.stribeck_velocity)
-
-    def __hash__(self):
-        return hash((self.viscous.tobytes(), self.coulomb.tobytes(),
-                     None if self.static is None else self.static.tobytes(),
-                     self.stribeck_velocity))
-
-    @property
-    def n(self) -> int:
-        return self.viscous.size
-
-    @property
-    def breakaway(self) -> np.ndarray:
-        """The stiction level [N m]: Fs if given, else Fd."""
-        return self.coulomb if self.static is None else self.static
-
-    @property
-    def has_dry(self) -> bool:
-        """True when some joint has a discontinuous (Coulomb or static) term."""
-        return bool(np.any(self.breakaway > 0) or np.any(self.coulomb > 0))
-
-    def torque(self, dq) -> np.ndarray:
-        """F(dq) of eq. 2 (eq. 49 without ``static``) [N m], shape of ``dq`` (..., n)."""
-        dq = np.asarray(dq, dtype=float)
-        s = np.sign(dq)
-        if self.static is None:
-            return self.viscous * dq + s * self.coulomb
-        return self.viscous * dq + s * (self.coulomb + (self.static - self.coulomb)
-                                        * np.exp(-np.abs(dq) / self.stribeck_velocity))
-
-    @classmethod
-    def none(cls, n: int) -> 'Friction':
-        """No friction on ``n`` joints."""
-        return cls(np.zeros(n), np.zeros(n))
 
 
 @dataclass(frozen=True)
@@ -192,7 +70,6 @@ def _limits(values, sign):
     a[~np.isfinite(a) | (np.abs(a) >= 1e300)] = sign * np.inf
     a.setflags(write=False)
     return a
-
 
 
 class ArmModel:
@@ -568,50 +445,3 @@ class NominalModel:
         if self._f != 1.0:
             F *= Fa
         return M, h + F
-
-
-def builtin_urdf_path(name: str) -> str:
-    """Filesystem path of a builtin arm's URDF (package data)."""
-    if name not in BUILTIN_MODELS:
-        raise ModelError(f'unknown builtin model {name!r}; builtins: {", ".join(BUILTIN_MODELS)}')
-    ref = resources.files('tvsl_control').joinpath('urdf', f'{name}.urdf')
-    path = os.fspath(ref)
-    if not os.path.isfile(path):
-        raise ModelError(f'builtin model {name!r}: URDF missing from the package ({path})')
-    return path
-
-
-def load_model(spec: str) -> ArmModel:
-    """A builtin arm by name (with its paper's g and friction), or an arm from a URDF path.
-
-    Parameters
-    ----------
-    spec : str
-        'planar_2dof' (g = 9.81, no friction), 'scara_3dof' (g = 9.8, eq. 49 friction: viscous
-        12, Coulomb 0.2 on every joint), a path to a URDF file (g = 9.81, no friction), or
-        'example-robot-data/<path under robots/>' (a URDF of the installed example-robot-data
-        package, e.g. 'example-robot-data/panda_description/urdf/panda.urdf').
-
-    Raises
-    ------
-    ModelError
-        Unknown name (neither a builtin nor an existing file), or a URDF that cannot be loaded.
-    """
-    spec = os.fspath(spec)
-    if spec in BUILTIN_MODELS:
-        g, visc, coul = _BUILTIN_DEFAULTS[spec]
-        path = builtin_urdf_path(spec)
-        pm = pin.buildModelFromUrdf(path)
-        n = pm.nv
-        return ArmModel(pm, name=spec, gravity=g, urdf_path=path,
-                        friction=Friction(np.full(n, visc), np.full(n, coul)))
-    if spec.startswith(ERD_PREFIX):
-        try:
-            return ArmModel.from_urdf(example_robot_data_path(spec[len(ERD_PREFIX):]))
-        except UrdfArmError as exc:
-            raise ModelError(f'model {spec!r}: {exc}') from None
-    looks_like_path = os.sep in spec or spec.endswith('.urdf') or os.path.exists(spec)
-    if not looks_like_path:
-        raise ModelError(f'unknown model {spec!r}: not a builtin ({", ".join(BUILTIN_MODELS)}) '
-                         'and not a URDF path')
-    return ArmModel.from_urdf(spec)

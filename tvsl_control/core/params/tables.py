@@ -20,7 +20,10 @@ from ..sim.disturbance import Disturbance
 from ..control.hold import STOP_ACTIONS
 from ..control.dsmc import DsmcLaw
 from ..control.law import per_joint
-from ..dynamics.model import Friction, ModelError, ModelScale, load_model
+from ..dynamics.errors import ModelError
+from ..dynamics.friction import Friction
+from ..dynamics.load import load_model
+from ..dynamics.model import ModelScale
 from ..dynamics.joint_view import JointView, joint_limits, resolve_joints
 from ..control.reference import SetPoint, Sinusoid
 from ..control.delay import DelayCompensated, check_delay

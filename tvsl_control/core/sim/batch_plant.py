@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..dynamics.closed_form import ClosedFormArm
-from .integrate import rk4  # the single run's RK4 (h a float or (B, 1)): one order of operations
+from .rk4 import rk4  # the single run's RK4 (h a float or (B, 1)): one order of operations
 
 __all__ = ['solve_spd', 'matvec', 'BatchPlant', 'BatchMode', 'HybridIntegrator']
 
@@ -251,7 +251,7 @@ class HybridIntegrator:
         return out_q, out_v
 
     def _locate(self, plant, mode, t0, q0, v0, h, cross, brk, q1, v1):
-        """integrate._locate over a batch: earliest theta in (0, 1] where an event function
+        """friction_events.locate_event over a batch: earliest theta in (0, 1] where an event function
         (s_j v_j of `cross`, level_j - |lambda_j| of `brk`) changes sign; state there."""
         level = plant.coul
 

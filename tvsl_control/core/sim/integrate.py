@@ -26,88 +26,30 @@ event checks); with no dry friction on any joint the step is plain RK4 on ``pin.
 
 The state at rest is recognised by ``q'_i == 0.0`` exactly, so :func:`step` is stateless: the
 next call sees the stuck joints of the previous one.
+
+The RK4 steppers are rk4.py, the friction switches and their location friction_events.py.
 """
 from __future__ import annotations
 
 import math
 import weakref
-from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from .disturbance import Disturbance
+from .friction_events import SwitchEvent, locate_event, record_switches
+from .rk4 import StageDisturbance, rk4, smooth_rk4, smooth_rk4_vec
 
-__all__ = ['SwitchEvent', 'Integrator', 'step', 'rk4', 'DEFAULT_MAX_SUBSTEP']
+__all__ = ['SwitchEvent', 'Integrator', 'step', 'DEFAULT_MAX_SUBSTEP']
 
 DEFAULT_MAX_SUBSTEP = 1e-3
 """Default longest RK4 sub-step [s]: T = 2 ms gives 2 sub-steps."""
 
 VECTOR_FROM = 10
-"""From this many joints on, the smooth RK4's vector arithmetic is numpy's (`_smooth_rk4_vec`),
-below it per joint on Python floats (`_smooth_rk4`): a numpy operation costs ~0.3-1 us whatever
+"""From this many joints on, the smooth RK4's vector arithmetic is numpy's (`rk4.smooth_rk4_vec`),
+below it per joint on Python floats (`rk4.smooth_rk4`): a numpy operation costs ~0.3-1 us whatever
 the size, a Python float one ~0.05 us per joint, and they cross near 10 joints (measured, the
 plant benchmark's joint-count rows). Both do the same IEEE operations in the same order."""
-
-
-@dataclass(frozen=True)
-class SwitchEvent:
-    """A friction mode change found inside a step.
-
-    t : float
-        Time of the event [s].
-    joint : int
-        Joint index.
-    kind : str
-        'stick' (velocity reached zero and the joint is held), 'reverse' (velocity reached zero
-        and the joint slides on the other way), 'breakaway' (a held joint starts to slide).
-    """
-
-    t: float
-    joint: int
-    kind: str
-
-
-class _Dist:
-    """d(t) with a one-entry cache (RK4 asks twice for t + h/2, and the next step's first stage
-    time is usually this step's last: (k + 1) T == k T + T for ~70 % of k).
-
-    ``values(t)`` is d(t) as a list of n floats (for `_smooth_rk4`), ``dist(t)`` the array. A
-    :class:`Disturbance` is evaluated here with its own formula, ``A cos(w t + phi)``, per
-    joint on Python floats (numpy's float64 cos is the C library's: the same bits), instead of
-    four numpy calls on 3-vectors and the call layers.
-    """
-
-    __slots__ = ('f', 'n', 't', 'v', 'l', '_joints')
-
-    def __init__(self, f, n):
-        self.f = f
-        self.n = n
-        self.t = None
-        self.v = self.l = None
-        self._joints = None
-        if type(f) is Disturbance:
-            # broadcast as `u - d(t)` would, and fail the same way for a wrong size
-            self._joints = tuple(zip(*(np.broadcast_to(x, (n,)).tolist()
-                                       for x in (f.amplitude, f.frequency, f.phase))))
-
-    def values(self, t):
-        if t != self.t:
-            if self._joints is not None:
-                cos = math.cos
-                self.l = [a * cos(w * t + p) for a, w, p in self._joints]
-                self.v = None
-            else:
-                self.v = np.asarray(self.f(t), dtype=float)
-                self.l = np.broadcast_to(self.v, (self.n,)).tolist()
-            self.t = t
-        return self.l
-
-    def __call__(self, t):
-        lst = self.values(t)
-        if self.v is None:
-            self.v = np.array(lst)
-        return self.v
 
 
 class Integrator:
@@ -161,7 +103,7 @@ class Integrator:
         self._needs_sym = getattr(model, '_needs_sym', True)
         self._dist_cache = None
         self._rk_cache = None
-        # as Python floats, for the smooth-mode RK4 (`_smooth_rk4`)
+        # as Python floats, for the smooth-mode RK4 (`rk4.smooth_rk4`)
         self._visc_l = None if self._visc is None else self._visc.tolist()
         self._coul_l = self._coul.tolist()
 
@@ -210,20 +152,20 @@ class Integrator:
     def _dist_for(self, disturbance, data):
         """The cached d(t) of `disturbance`, kept from step to step for a `Disturbance` (a
         function of t alone) used with the same scratch `data` (one user, one thread)."""
-        cached = self._dist_cache  # one read: the (disturbance, data, _Dist) triple stays whole
+        cached = self._dist_cache  # one read: the (disturbance, data, dist) triple stays whole
         if cached is not None and cached[0] is disturbance and cached[1] is data:
             return cached[2]
-        dist = _Dist(disturbance, self._n)
+        dist = StageDisturbance(disturbance, self._n)
         if dist._joints is not None:
             self._dist_cache = (disturbance, data, dist)
         return dist
 
     def _smooth_rk(self, data, dist, ubl):
-        """`_smooth_rk4`'s stepper for (data, dist), built once and kept (its closures cost
+        """`rk4.smooth_rk4`'s stepper for (data, dist), built once and kept (its closures cost
         ~1 us a step to make), with the held torque ``ubl`` set for this mode."""
         cached = self._rk_cache  # one read, as in _dist_for
         if cached is None or cached[0] is not data or cached[1] is not dist:
-            make = _smooth_rk4 if self._n < VECTOR_FROM else _smooth_rk4_vec
+            make = smooth_rk4 if self._n < VECTOR_FROM else smooth_rk4_vec
             cached = (data, dist) + make(self._pm, data, self._visc_l, dist)
             self._rk_cache = cached
         cached[3](ubl)
@@ -358,7 +300,7 @@ class Integrator:
     def _advance_dry(self, data, q, dq, u, t, h, nsub, dist, events):
         s, S, solver = self._mode(data, t, q, dq, u, dist)
         if events is not None:
-            _record(events, t, (), self._dry & (dq == 0.0), S)
+            record_switches(events, t, (), self._dry & (dq == 0.0), S)
         rk, lam_fn, iS = self._dynamics(data, u, s, S, dist, solver)
         sl = s.tolist()
         level = self._level
@@ -386,7 +328,7 @@ class Integrator:
                     q, dq = q1, dq1
                     break
                 nev += 1
-                theta, q1, dq1 = _locate(rk, lam_fn, tc, q, dq, hh, s,
+                theta, q1, dq1 = locate_event(rk, lam_fn, tc, q, dq, hh, s,
                                          _EMPTY if cross is None else cross,
                                          None if brk is None else (iS[brk], brk, level),
                                          tol, q1, dq1)
@@ -401,7 +343,7 @@ class Integrator:
                 S_old = S
                 s, S, solver = self._mode(data, tc, q, dq, u, dist)
                 if events is not None:
-                    _record(events, tc, crossed,
+                    record_switches(events, tc, crossed,
                             np.zeros(self._n, bool) if S_old is None else S_old, S)
                 rk, lam_fn, iS = self._dynamics(data, u, s, S, dist, solver)
                 sl = s.tolist()
@@ -409,212 +351,6 @@ class Integrator:
 
 
 _EMPTY = np.zeros(0, dtype=np.intp)
-
-
-def _record(events, t, crossed, was_held, S_new):
-    """Append the SwitchEvents of a mode change at time t."""
-    held = np.zeros(was_held.shape, bool) if S_new is None else S_new
-    for j in crossed:
-        events.append(SwitchEvent(float(t), int(j), 'stick' if held[j] else 'reverse'))
-    for j in np.flatnonzero(was_held & ~held):
-        if j not in crossed:
-            events.append(SwitchEvent(float(t), int(j), 'breakaway'))
-
-
-def rk4(acc, t, q, v, h):
-    """One classical RK4 step of q' = v, v' = acc(t, q, v)."""
-    h2 = 0.5 * h
-    k1 = acc(t, q, v)
-    v2 = v + h2 * k1
-    k2 = acc(t + h2, q + h2 * v, v2)
-    v3 = v + h2 * k2
-    k3 = acc(t + h2, q + h2 * v2, v3)
-    v4 = v + h * k3
-    k4 = acc(t + h, q + h * v3, v4)
-    h6 = h / 6.0
-    return q + h6 * (v + 2.0 * (v2 + v3) + v4), v + h6 * (k1 + 2.0 * (k2 + k3) + k4)
-
-
-def _smooth_rk4(pm, data, viscl, dist):
-    """(rk, set_ub): rk(t, q, v, h) -> (q, v) is `rk4` of q'' = ABA(q, v, ub - visc v - d(t)),
-    the smooth mode (dry-friction signs frozen into ``ub``, no Stribeck term; ``viscl``,
-    ``dist`` may be None), with its vector arithmetic on Python floats per joint; set_ub(ubl)
-    sets ub (``ubl``, ``viscl``: lists).
-
-    The same operations in the same order as `rk4` with that acceleration, so the same bits;
-    only ABA's arguments become arrays. On 3-vectors a numpy operation costs ~0.25 us and RK4
-    has 36 of them (stage torques included); one loop per stage costs less than that.
-    The first stage is kept for the last (t, q, v): `_locate` steps again and again from the
-    same state with other lengths.
-    """
-    aba, arr = pin.aba, np.array
-    zeros = [0.0] * pm.nv
-    # no disturbance is d = 0 exactly (x - 0.0 is x, -0.0 and NaN included); no viscous term
-    # keeps its own expression (0 * v is not 0 for an infinite v)
-    dvals = dist.values if dist is not None else (lambda tt: zeros)
-    visc = zeros if viscl is None else viscl
-    has_visc = viscl is not None
-    first = [None] * 6   # t, q, v (the arrays) -> ql, vl, k1
-    held = [zeros]       # ub
-
-    def set_ub(ubl):
-        held[0] = ubl
-        first[1] = None  # the kept first stage was for another torque
-
-    def stage(c, ql, vq, vl, kp, dl, ubl):
-        """ABA's arguments q + c vq, v + c kp and ub - visc (v + c kp) - d, as lists."""
-        qs, vs, ts = [], [], []
-        for a, bq, b, k, u, f, d in zip(ql, vq, vl, kp, ubl, visc, dl):
-            w = b + c * k
-            qs.append(a + c * bq)
-            vs.append(w)
-            ts.append(u - f * w - d if has_visc else u - d)
-        return qs, vs, ts
-
-    def rk(t, q, v, h):
-        h2 = 0.5 * h
-        th2 = t + h2
-        ubl = held[0]
-        if first[1] is q and first[2] is v and first[0] == t:  # (never written in place here)
-            ql, vl, k1 = first[3], first[4], first[5]
-        else:
-            ql, vl = q.tolist(), v.tolist()
-            dl = dvals(t)
-            tau = ([u - f * b - d for u, f, b, d in zip(ubl, visc, vl, dl)] if has_visc else
-                   [u - d for u, d in zip(ubl, dl)])
-            k1 = aba(pm, data, q, v, arr(tau)).tolist()
-            first[:] = t, q, v, ql, vl, k1
-        q2, v2, tau = stage(h2, ql, vl, vl, k1, dvals(th2), ubl)
-        k2 = aba(pm, data, arr(q2), arr(v2), arr(tau)).tolist()
-        q3, v3, tau = stage(h2, ql, v2, vl, k2, dvals(th2), ubl)
-        k3 = aba(pm, data, arr(q3), arr(v3), arr(tau)).tolist()
-        q4, v4, tau = stage(h, ql, v3, vl, k3, dvals(t + h), ubl)
-        k4 = aba(pm, data, arr(q4), arr(v4), arr(tau)).tolist()
-        h6 = h / 6.0
-        q1, v1 = [], []
-        for a, b, b2, b3, b4, c1, c2, c3, c4 in zip(ql, vl, v2, v3, v4, k1, k2, k3, k4):
-            q1.append(a + h6 * (b + 2.0 * (b2 + b3) + b4))
-            v1.append(b + h6 * (c1 + 2.0 * (c2 + c3) + c4))
-        return arr(q1), arr(v1)
-    return rk, set_ub
-
-
-def _smooth_rk4_vec(pm, data, viscl, dist):
-    """`_smooth_rk4` with its vector arithmetic in numpy, for many joints (:data:`VECTOR_FROM`).
-
-    The same operations in the same order, element by element (numpy's float64 +, -, * are
-    the IEEE ones, one rounding each, no fused multiply-add), so the same bits: only the cost
-    changes, ~13 numpy calls per stage instead of ~7 Python float operations per joint.
-    """
-    aba = pin.aba
-    visc = None if viscl is None else np.array(viscl, dtype=float)
-    dvals = None if dist is None else dist   # dist(t): the array of d(t)
-    first = [None] * 4   # t, q, v -> k1
-    held = [None]        # ub
-
-    def set_ub(ubl):
-        held[0] = np.array(ubl, dtype=float)
-        first[1] = None
-
-    def torque(ub, w, t):
-        tau = ub - visc * w if visc is not None else ub
-        return tau - dvals(t) if dvals is not None else tau
-
-    def rk(t, q, v, h):
-        h2 = 0.5 * h
-        th2 = t + h2
-        ub = held[0]
-        if first[1] is q and first[2] is v and first[0] == t:
-            k1 = first[3]
-        else:
-            k1 = aba(pm, data, q, v, torque(ub, v, t))  # (a new array: eigenpy copies ddq)
-            first[:] = t, q, v, k1
-        v2 = v + h2 * k1
-        k2 = aba(pm, data, q + h2 * v, v2, torque(ub, v2, th2))
-        v3 = v + h2 * k2
-        k3 = aba(pm, data, q + h2 * v2, v3, torque(ub, v3, th2))
-        v4 = v + h * k3
-        k4 = aba(pm, data, q + h * v3, v4, torque(ub, v4, t + h))
-        h6 = h / 6.0
-        return q + h6 * (v + 2.0 * (v2 + v3) + v4), v + h6 * (k1 + 2.0 * (k2 + k3) + k4)
-    return rk, set_ub
-
-
-def _locate(rk, lam_fn, t0, q0, v0, h, s, cross, brk, tol, q1, v1):
-    """Earliest theta in (0, 1] at which an event function changes sign.
-
-    Event functions: ``s_j v_j`` for the joints in ``cross`` and ``level_j - |lambda_j|`` for the
-    held joints in ``brk``; all are >= 0 at theta = 0 and one is < 0 at theta = 1. Illinois
-    regula falsi on the RK4 step length (bisection when it stalls), to ``tol`` seconds. Returns
-    theta and the state at it, on the crossed side (event function <= 0).
-    """
-    def stepper(hx):
-        return (q0, v0) if rk is None else rk(t0, q0, v0, hx)
-
-    # one crossing joint is the rule: its s_j v_j on floats (4 numpy calls less per evaluation)
-    single = cross.size == 1
-    if single:
-        j_c = int(cross[0])
-        s_c = float(s[j_c])
-
-    def g(theta, qq, vv):
-        vals = []
-        if single:
-            vals.append(s_c * float(vv[j_c]))
-        elif cross.size:
-            vals.append(np.min(s[cross] * vv[cross]))
-        if brk is not None:
-            _, kk, level = brk
-            lam = lam_fn(t0 + theta * h, qq, vv)
-            vals.append(np.min(level[brk[0]] - np.abs(lam[kk])))
-        return min(vals)
-
-    a, ga = 0.0, g(0.0, q0, v0)
-    b, gb = 1.0, g(1.0, q1, v1)
-    qb, vb = q1, v1
-    if gb >= 0.0:  # nothing crossed after all (cannot happen: callers pass a crossing)
-        return 1.0, q1, v1
-    if ga <= 0.0:
-        # an event function starts at zero (a joint just released from rest): find a point
-        # where all are positive before bracketing, else take the event at the start
-        found = False
-        c = 0.5
-        for _ in range(40):
-            qc, vc = stepper(c * h)
-            gc = g(c, qc, vc)
-            if gc > 0.0:
-                a, ga, found = c, gc, True
-                break
-            b, gb, qb, vb = c, gc, qc, vc
-            c *= 0.5
-        if not found:
-            return b, qb, vb
-    side = 0
-    for _ in range(100):
-        if (b - a) * h <= tol:
-            break
-        c = b - gb * (b - a) / (gb - ga)
-        lo, hi = a + 0.01 * (b - a), b - 0.01 * (b - a)
-        if not (lo < c < hi):
-            if (b - a) * h > 1e3 * tol:
-                c = min(max(c, lo), hi)
-            if not (a < c < b):
-                c = 0.5 * (a + b)
-        qc, vc = stepper(c * h)
-        gc = g(c, qc, vc)
-        if gc <= 0.0:
-            b, gb, qb, vb = c, gc, qc, vc
-            if side == -1:
-                ga *= 0.5
-            side = -1
-        else:
-            a, ga = c, gc
-            if side == 1:
-                gb *= 0.5
-            side = 1
-        if gc == 0.0:
-            break
-    return b, qb, vb
 
 
 _CACHE: 'weakref.WeakKeyDictionary' = weakref.WeakKeyDictionary()
