@@ -72,7 +72,7 @@ command was not already one. ``applied_effort``: ``state`` hands joint_states.ef
 as the torque held over the step, ``commands`` hands it None (the law's own record).
 
 At a motion start the TVSL design of section 3 of paper 000 is logged per joint (e(0), A, t_f,
-J of eq. 12 and the branch), matching ``tvsl_design``.
+J of eq. 12 and the branch), matching ``tvsl_design`` (the motion start: nodes/motion_start.py).
 
 Parameters: ``CONTROLLER_PARAMS`` of tvsl_control.core.params.tables. A valid live change takes effect
 at the next state: the law is rebuilt from the merged parameters and resumes the running motion
@@ -114,12 +114,12 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core.params.tables import (CONTROLLER_PARAMS, ParameterError, build_law, check_used_by_law,
-                           controller_model)
+from ..core.params.tables import CONTROLLER_PARAMS, ParameterError, build_law, check_used_by_law
 from ..core.dynamics.joint_view import JointView, continuous_mask
 from ..core.dynamics.urdf_arm import wrap_near
 from . import codecs, executor, lifecycle
 from .controller_status import WARN_EVERY, ControllerStatus
+from .motion_start import MotionStart, model_key, needs_torque_solver
 from .qos_profiles import command_qos
 from .parameters import NodeParameters, run_node
 from .trajectory_input import TrajectoryNode
@@ -132,22 +132,9 @@ PUBLISH_DEPTH = 1000
 # accepts came) before the controller says its answers are not taken
 RESENT_ERROR = 3
 DIAGNOSTICS_PERIOD = 1.0  # s (steady clock) between DiagnosticArray messages on /diagnostics
-_MODEL_KEYS = ('model', 'model_scale.inertia', 'model_scale.coriolis', 'model_scale.gravity',
-               'model_scale.friction', 'friction.viscous', 'friction.coulomb')
 
-
-def _needs_torque_solver(law) -> bool:
-    """True for a TVSL law that scales its rates to effort limits (core/design/torque.py: its
-    peak search refines with scipy.optimize, ~0.6 s to import). Loaded at configure for such a
-    law; one that gains effort limits live loads it in that parameter change's trial start."""
-    return bool(getattr(getattr(law, 'law', law), 'torque_feasible', False))
-
-
-def _model_key(values: dict) -> tuple:
-    return tuple(tuple(v) if isinstance(v, list) else v for v in (values[k] for k in _MODEL_KEYS))
-
-
-class SmcController(lifecycle.Managed, ControllerStatus, TrajectoryNode, LifecycleNode):
+class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, TrajectoryNode,
+                    LifecycleNode):
     """The sliding-mode controller node (see the module docstring)."""
 
     def __init__(self, **kwargs):
@@ -252,9 +239,9 @@ class SmcController(lifecycle.Managed, ControllerStatus, TrajectoryNode, Lifecyc
         if len(set(joints)) != len(joints):
             raise ParameterError(f'joints = {list(joints)} has duplicate names')
         law = build_law(values, model=model)  # start-up check; rebuilt at motion start
-        if _needs_torque_solver(law):
+        if needs_torque_solver(law):
             import scipy.optimize  # noqa: F401 -- now, not in the first motion's first answer
-        self._model_cache = (_model_key(values), model)
+        self._model_cache = (model_key(values), model)
         self._values = values
         self._joints = joints
         self._n = model.n
@@ -280,7 +267,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, TrajectoryNode, Lifecyc
         """Start answering: the next state starts a new motion (t = 0)."""
         if self._pending is not None:  # parameters changed while inactive
             self._values, model = self._pending[:2]
-            self._model_cache = (_model_key(self._values), model)
+            self._model_cache = (model_key(self._values), model)
             self._pending = None
         self._t0_ns = None
         self._last_ns = -1
@@ -305,12 +292,6 @@ class SmcController(lifecycle.Managed, ControllerStatus, TrajectoryNode, Lifecyc
         self._model_cache = (None, None)
 
     # ------------------------------------------------------------------ parameters
-    def _nominal(self, values: dict):
-        key, model = self._model_cache
-        if key is not None and key == _model_key(values):
-            return model
-        return controller_model(values)
-
     def _validate(self, values: dict, changed: tuple) -> None:
         """Build (and trial-start) a candidate law; raises ValueError. No side effects."""
         check_used_by_law(self._law_name, changed)
@@ -330,7 +311,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, TrajectoryNode, Lifecyc
         if self._view is not None and model is not self._view:  # a new model: keep the locks
             model.lock(self._view.locked_positions)
             self._view = model
-        self._model_cache = (_model_key(values), model)
+        self._model_cache = (model_key(values), model)
         restart = 'target_positions' in changed or (
             self._pending is not None and self._pending[2])
         self._pending = (values, model, restart)
@@ -384,69 +365,6 @@ class SmcController(lifecycle.Managed, ControllerStatus, TrajectoryNode, Lifecyc
         if self._wrap is None:
             return q
         return wrap_near(q, law.reference(tau)[0], self._wrap)
-
-    def _begin(self, ns: int, q, dq, values: dict, model) -> None:
-        """A new motion at this state (t = 0 of the law)."""
-        law = build_law(values, model=model, q_start=q, reference=self._reference)
-        q = self._near_target(law, 0.0, q)
-        old, carry = self._law, getattr(law, 'continue_loop', None)
-        if carry is not None and old is not None and self._t0_ns is not None \
-                and not self._after_timeout and ns > self._last_ns:
-            # a new motion of the same loop: the commands in flight and the observer's samples
-            # are still the plant's (core/control/delay.py, core/control/observer.py); its clock starts here
-            carry(old, (ns - self._t0_ns) * 1e-9)
-        designs = law.start(0.0, q, dq)
-        self._law = law
-        self._t0_ns = ns
-        self._announce = True
-        self._q_start = q
-        self.motions += 1
-        log = self.get_logger()
-        log.info(f'motion start at stamp {ns * 1e-9:.6f} s: law {self._law_name}, '
-                 f'q = {q.tolist()}, dq = {dq.tolist()}')
-        if self._law_name.startswith('tvsl'):
-            for name, d in zip(self._joints, designs):
-                peak = getattr(d, 'peak_torque', None)  # TorqueLineDesign (tvsl.torque_feasible)
-                torque = '' if peak is None else (f', peak torque {peak:.6g} of limit '
-                                                  f'{d.effort_limit:g} N m')
-                log.info(f'design {name}: e0 = {d.e0:.9g} rad, A = {d.A:.9g} 1/s^2, '
-                         f't_f = {d.t_f:.9g} s, J = {d.itae:.9g} rad s^2, branch {d.branch}'
-                         f'{torque}')
-            if getattr(law, 'torque_infeasible', None):
-                log.warn(f'tvsl.torque_feasible: no rotation rates keep this motion within '
-                         f'effort_limits ({law.torque_infeasible}); the lines of section 3 are '
-                         'used and the torque saturates')
-
-    def _swap(self, ns: int, q, dq) -> bool:
-        """Take the pending parameters into use at this state; False: do not answer it."""
-        values, model, restart = self._pending
-        if restart:
-            # a new target (or a restarted plant): a set-point motion of the parameters,
-            # replacing any trajectory (core/control/trajectory.py's times would not apply)
-            self._drop_trajectory()
-            try:
-                self._begin(ns, q, dq, values, model)
-            except ValueError as exc:
-                # no new motion from this state: the running law's t0 and memory belong to a
-                # motion that ended (a restarted plant's stamps may even lie before its t0), so
-                # it must not answer; the restart stays pending for the next state
-                self._drop('cannot start a motion here', f': {exc}')
-                return False
-            self._pending = None
-            self._values = values
-            return True
-        self._pending = None
-        self._values = values
-        try:
-            law = build_law(values, model=model, q_start=self._q_start,
-                            reference=self._reference)
-            law.resume(self._law)
-        except ValueError as exc:  # validated already; keep the running law if it still fails
-            self.get_logger().error(f'could not take the new parameters into use: {exc}')
-            return True
-        self._law = law
-        self.get_logger().info(f'retuned law in use from the state at stamp {ns * 1e-9:.6f} s')
-        return True
 
     # ------------------------------------------------------------------ hot path
     def _on_state(self, msg: JointState) -> None:
@@ -547,16 +465,20 @@ class SmcController(lifecycle.Managed, ControllerStatus, TrajectoryNode, Lifecyc
         if ok:
             if self._announce:
                 self._publish_motion(q, dq, out)
-            ref, sl = self._ref_msg, self._sl_msg
-            ref.header.stamp = st
-            ref.position = out.q_d.tolist()
-            ref.velocity = out.dq_d.tolist()
-            self._ref_pub.publish(ref)
-            sl.header.stamp = st
-            sl.position = out.s.tolist()
-            sl.velocity = out.c.tolist()
-            sl.effort = out.gain.tolist()
-            self._sl_pub.publish(sl)
+            self._publish_outputs(st, out)
+
+    def _publish_outputs(self, stamp, out) -> None:
+        """The law's reference on ``~/reference`` and its lines on ``~/sliding`` (state's stamp)."""
+        ref, sl = self._ref_msg, self._sl_msg
+        ref.header.stamp = stamp
+        ref.position = out.q_d.tolist()
+        ref.velocity = out.dq_d.tolist()
+        self._ref_pub.publish(ref)
+        sl.header.stamp = stamp
+        sl.position = out.s.tolist()
+        sl.velocity = out.c.tolist()
+        sl.effort = out.gain.tolist()
+        self._sl_pub.publish(sl)
 
     def _publish_motion(self, q, dq, out) -> None:
         """The motion start on ``~/motion`` (see the module docstring), at its t = 0 stamp."""
