@@ -23,7 +23,7 @@ import math
 import re
 import sys
 
-from ..core.design.lines import BRANCHES, DesignError, design_lines
+from ..core.design.tvsl_lines import BRANCHES, DesignError, design_lines
 
 
 # the options that take a list of numbers, and such a list when it starts with a minus sign
@@ -123,8 +123,8 @@ def _in_order(values, order):
 def _model(args):
     """(model, order, held): the arm, or the view of its --joints in the model's order;
     `order` maps that order to --joints' (rows shown as given); held = {name: position}."""
-    from ..core.dynamics.model import load_model
-    from ..core.dynamics.reduced import JointView, resolve_joints
+    from ..core.dynamics.load import load_model
+    from ..core.dynamics.joint_view import JointView, resolve_joints
 
     model = load_model(args.model)
     if args.joints is None:
@@ -138,7 +138,7 @@ def _model(args):
 
 def _motion(ap, args) -> int:
     """The --model form: one motion of a real arm, torque limit included."""
-    from ..core.dynamics.reduced import joint_limits
+    from ..core.dynamics.joint_view import joint_limits
     from ..core.design.torque import design_motion
 
     if args.q0 is None or args.target is None:

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .lines import DesignError, LineDesign, design_line, error_on_line, itae, peak_velocity
+from .tvsl_lines import DesignError, LineDesign, design_line, error_on_line, itae, peak_velocity
 from ..dynamics.model import joint_label
 
 TORQUE_BRANCH = 'torque'
@@ -163,7 +163,7 @@ class _Torque:
         self.data = self.pm.createData()
         self.friction = model.friction_torque
         self.n = base.n
-        # a JointView (core/dynamics/reduced.py) in another order than the model's: `base` (the reduced
+        # a JointView (core/dynamics/joint_view.py) in another order than the model's: `base` (the reduced
         # arm) is in the model's order, the rows here in the view's; permuted at this boundary
         self.order = None
         if getattr(model, 'permuted', False):
