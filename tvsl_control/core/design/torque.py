@@ -331,9 +331,13 @@ def scaled_lines(lines, lam: float) -> tuple:
     return tuple(out)
 
 
-def largest_scale(model, lines, q_d, effort_limits, upper: float = 1.0):
+def largest_scale(model, lines, q_d, effort_limits, upper: float = 1.0, peaks=None):
     """Largest lambda in (0, upper] whose designed motion (rates lambda A_i) stays within the
     limits, and the joint that binds there (None if `upper` itself is feasible).
+
+    `peaks`: a dict that receives lambda -> (peak, time) of `peak_torques` for each lambda
+    evaluated with refined peaks (the caller's final peaks need not be computed again: at a
+    motion start of a 7-joint arm they were half of the design's time).
 
     Raises
     ------
@@ -345,7 +349,9 @@ def largest_scale(model, lines, q_d, effort_limits, upper: float = 1.0):
     limited = np.isfinite(lim)
 
     def ratio(lam, refine):
-        p, _ = peak_torques(model, scaled_lines(lines, lam), q_d, refine=refine)
+        p, when = peak_torques(model, scaled_lines(lines, lam), q_d, refine=refine)
+        if refine and peaks is not None:
+            peaks[lam] = (p, when)
         r = np.where(limited, p / np.where(limited, lim, 1.0), 0.0)
         return float(r.max()) - 1.0, int(np.argmax(r))
 
@@ -409,13 +415,15 @@ def torque_limited(model, lines, q_d, effort_limits, q0=None) -> MotionDesign:
     if np.any(~(lim > 0.0)):
         raise DesignError(f'effort_limits = {lim.tolist()} must be > 0 (inf: none)')
     moving = [d for d in lines if not _held(d)]
-    lam, binding = 1.0, None
+    lam, binding, known = 1.0, None, {}
     if moving and np.any(np.isfinite(lim)):
-        lam, binding = largest_scale(model, lines, q_d, lim)
+        lam, binding = largest_scale(model, lines, q_d, lim, peaks=known)
     scaled = scaled_lines(lines, lam)
     if any(not math.isfinite(d.A) for d in moving) and not np.any(np.isfinite(lim)):
         # a line at c_f from t = 0 (branch v2) steps the velocity: an impulse of torque
         peak, when = np.full(n, math.inf), np.zeros(n)
+    elif lam in known:
+        peak, when = known[lam]
     else:
         peak, when = peak_torques(model, scaled, q_d)
     out = []
