@@ -132,19 +132,37 @@ def designed_motion(t, lines, q_d):
     (pass ``np.nextafter(t_f, 0)`` for the left-hand one).
     """
     t = np.atleast_1d(np.asarray(t, dtype=float))
+    q_d = np.asarray(q_d, dtype=float)
     n = len(lines)
     q = np.empty((t.size, n))
     dq = np.zeros((t.size, n))
     ddq = np.zeros((t.size, n))
+    rotating = []
     with np.errstate(over='ignore', invalid='ignore'):  # np.where evaluates the unused phase too
         for i, d in enumerate(lines):
             if _held(d):
                 q[:, i] = q_d[i] + d.e0
-                continue
-            e, de, dde = error_on_line(t, d.A, d.e0, d.c_f)
-            q[:, i] = q_d[i] + e
-            dq[:, i] = de
-            ddq[:, i] = dde
+            elif math.isfinite(d.A):
+                rotating.append(i)
+            else:
+                e, de, dde = error_on_line(t, d.A, d.e0, d.c_f)
+                q[:, i] = q_d[i] + e
+                dq[:, i] = de
+                ddq[:, i] = dde
+        if rotating:
+            # error_on_line's eqs. (7)-(10) for all these joints at once, operation for
+            # operation (the same bits): the torque design's refinement evaluates one instant
+            # at a time, where a per-joint call was 3/4 of the time
+            A = np.array([lines[i].A for i in rotating])
+            e0 = np.array([lines[i].e0 for i in rotating])
+            c_f = np.array([lines[i].c_f for i in rotating])
+            tt = t[:, None]
+            before = tt < c_f / A
+            e = np.where(before, e0 * np.exp(-A * tt * tt / 2.0),
+                         e0 * np.exp(c_f * (c_f - 2.0 * A * tt) / (2.0 * A)))
+            q[:, rotating] = q_d[rotating] + e
+            dq[:, rotating] = np.where(before, -A * tt * e, -c_f * e)
+            ddq[:, rotating] = np.where(before, -A * e * (1.0 - A * tt * tt), c_f * c_f * e)
     return q, dq, ddq
 
 
