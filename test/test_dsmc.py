@@ -1,4 +1,6 @@
 """DLSMC / DTSMC (paper 001): the laws against Gao's reaching law, and section 5 in closed loop."""
+import re
+
 import numpy as np
 import pytest
 
@@ -77,33 +79,61 @@ def section5():
                             for k, v in rows[name.split('_')[1], T].items()}
 
 
+def _printed(pattern):
+    """The numbers the docs' paper001-findings print where `pattern` (a regex over the section's
+    words, one group per number) matches: the literal a test holds, not the generator's."""
+    words = ' '.join(readme_tables.section(readme_tables.docs_text(), 'paper001-findings').split())
+    m = re.search(pattern, words)
+    assert m, (pattern, words)
+    return m.groups()
+
+
+def _span_is(values, lo, hi, decimals):
+    """min and max of `values` print as the docs' 'lo-hi' at the docs' digits."""
+    assert f'{np.min(values):.{decimals}f}' == lo and f'{np.max(values):.{decimals}f}' == hi, \
+        (np.round(values, decimals + 2), lo, hi)
+
+
 def test_section5_both_laws_track_with_s_in_the_predicted_band(section5):
-    for name in ('paper001_dlsmc', 'paper001_dtsmc'):
-        r = section5(name, 0.002)
-        rms = r['rms_error_late']
-        assert np.all(rms < 5e-3), (name, rms)  # [rad, rad, m] against references of ~1 rad
-        # eq. (17) with the largest steady-state gain; model errors (D^ = 0.95 D ...) and d(t)
-        # are outside the band's derivation, so allow a factor 2 (measured: up to 1.6)
-        assert np.all(r['max_abs_s_late'] <= 2.0 * r['band_eq17']), name
+    rows = [section5(name, T) for name in ('paper001_dlsmc', 'paper001_dtsmc')
+            for T in (0.002, 0.004, 0.04)]
+    for r in rows[:1] + rows[3:4]:
+        assert np.all(r['rms_error_late'] < 5e-3), r['law']  # [rad, rad, m], references ~1 rad
         assert np.all(np.isfinite(r['max_abs_torque']))  # np.max propagates a NaN of any u
+    # eq. (17) with the largest steady-state gain; model errors (D^ = 0.95 D ...) and d(t)
+    # are outside the band's derivation: the docs print the measured span of max|s| / band
+    # over both laws and the three T, and this holds it at its printed digits
+    lo, hi = _printed(r'\|s\| stays within (\d+\.\d)-(\d+\.\d)x the band of eq\. \(17\)')
+    _span_is([s / b for r in rows for s, b in zip(r['max_abs_s_late'], r['band_eq17'])],
+             lo, hi, 1)
 
 
 def test_section5_dtsmc_tracks_better_with_larger_torques(section5):
-    """Paper 001: "DTSMC presents a better transient response and smaller tracking error"."""
+    """Paper 001: "DTSMC presents a better transient response and smaller tracking error", held
+    at the factor the docs print (rms over t > 3 s, per joint, T = 2 ms)."""
     rl, rt = section5('paper001_dlsmc', 0.002), section5('paper001_dtsmc', 0.002)
-    assert np.all(rt['rms_error_late'] < 0.2 * rl['rms_error_late'])  # measured: ~30x smaller
+    lo, hi = _printed(r'DTSMC tracks (\d+)-(\d+)x better than DLSMC')
+    _span_is(rl['rms_error_late'] / rt['rms_error_late'], lo, hi, 0)
+    e_t, e_l, u_t, u_l = _printed(r'\(rms error (\S+) vs (\S+) rad on joint 1 at T = 2 ms\), '
+                                  r'with much larger torques in the first steps '
+                                  r'\((\d+\.\d) kN m vs (\d+) N m on joint 1\)')
+    assert (f"{rt['rms_error_late'][0]:.1e}", f"{rl['rms_error_late'][0]:.1e}") == (e_t, e_l)
+    assert (f"{rt['max_abs_torque'][0] / 1e3:.1f}", f"{rl['max_abs_torque'][0]:.0f}") == (u_t, u_l)
     # "... while the control signal values are high in the first steps" and it chatters more
     # ('chattering': the total variation sum |u(k+1) - u(k)|)
     assert np.all(rt['max_abs_torque'] > rl['max_abs_torque'])
     assert np.all(rt['chattering'] > rl['chattering'])
 
 
-@pytest.mark.parametrize('name', ['paper001_dlsmc', 'paper001_dtsmc'])
-def test_section5_longer_sampling_time_tracks_worse(name, section5):
-    """Figs. 7-8: T = 0.04 s against T = 0.004 s."""
-    fast = section5(name, 0.004)['rms_error_late']
-    slow = section5(name, 0.04)['rms_error_late']
-    assert np.all(slow > 3 * fast), (fast, slow)  # measured: 5-18x (DLSMC), 44-117x (DTSMC)
+def test_section5_longer_sampling_time_tracks_worse(section5):
+    """Figs. 7-8: T = 0.04 s against T = 0.004 s, the growth of the rms error per joint at the
+    factors the docs print."""
+    dl_lo, dl_hi, dt_lo, dt_hi = _printed(r'grows (\d+)-(\d+)x \(DLSMC\) and (\d+)-(\d+)x \(DTSMC\)')
+    for name, (lo, hi) in (('paper001_dlsmc', (dl_lo, dl_hi)), ('paper001_dtsmc', (dt_lo, dt_hi))):
+        fast = section5(name, 0.004)['rms_error_late']
+        slow = section5(name, 0.04)['rms_error_late']
+        assert np.all(slow > fast), (fast, slow)
+        _span_is(slow / fast, lo, hi, 0)
 
 
 def test_boundary_layer_reduces_chattering():
