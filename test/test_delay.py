@@ -5,6 +5,7 @@ the derived stability region against the nonlinear closed loop, and the discrete
 on paper 000's example (the README's delay table).
 """
 import math
+import re
 
 import numpy as np
 import pytest
@@ -209,6 +210,89 @@ def test_stability_region_closed_forms():
     assert hi2 == pytest.approx(1.143, abs=2e-3)  # studies/robustness: onset at 1.143
 
 
+def _docs_words():
+    return ' '.join(readme_tables.docs_text().split())
+
+
+def _edge(stable, inside, outside):
+    """The edge of the stable set between `inside` (stable) and `outside`, by bisection."""
+    assert stable(inside) and not stable(outside), (inside, outside)
+    for _ in range(40):
+        mid = 0.5 * (inside + outside)
+        inside, outside = (mid, outside) if stable(mid) else (inside, mid)
+    return inside
+
+
+def _region_is(printed, delay, gains):
+    """The docs' region '[lo, hi]' (or '(0, hi]': every D^/D down to 1e-3 stable) of the linear
+    loop (stability.py) with (rho, beta, window, horizon) = `gains`: each printed end is the
+    region's edge rounded to the printed digits, and every D^/D between them is stable."""
+    m = re.fullmatch(r'([\[(])(\d+(?:\.(\d+))?), (\d+\.(\d+))\]', printed)
+    assert m, printed
+    stable = lambda k: spectral_radius(delay, k, *gains) < 1.0  # noqa: E731
+    hi = _edge(stable, 1.0, 10.0)
+    assert f'{hi:.{len(m[5])}f}' == m[4], (printed, hi)
+    if m[1] == '(':
+        assert m[2] == '0', printed
+        lo = 1e-3
+    else:
+        lo = _edge(stable, 1.0, 1e-3)
+        assert f'{lo:.{len(m[3] or "")}f}' == m[2], (printed, lo)
+    assert all(stable(k) for k in np.linspace(lo, hi, 60)[1:-1]), printed
+    return lo, hi
+
+
+def test_stability_regions_are_the_docs():
+    """Every region of D^/D the docs print for the discrete TVSL's linear loop
+    (core/design/stability.py), read from the docs and held at its printed digits: the
+    fixed-gain loop's AUTO_GAINS at d = 0, 1, 2, 3 (and the gains the docs name for them), the
+    deadbeat law of earlier versions at d = 0 and 1."""
+    from tvsl_control.core.control.tvsl import auto_gains
+    from tvsl_control.core.design.stability import law_gains
+    words = _docs_words()
+    m = re.search(r'at d = 0 no filter, a (\d+)-sample line and rho = (\S+) \(stable for D\^/D in '
+                  r'(\[[^]]+\])\); at d = 1 a (\d+)-sample line and rho = (\S+) \((\[[^]]+\])\); '
+                  r'from d = 2 a (\d+) rad/s filter, a (\d+)-sample line and rho = (\S+) '
+                  r'\((\S+ [^]]+\]) at d = 2, (\S+ [^]]+\]) at d = 3', words)
+    assert m, 'the docs no longer state the fixed-gain regions in these words'
+    regions = {}
+    for d, window, rho, printed in ((0, m[1], m[2], m[3]), (1, m[4], m[5], m[6]),
+                                    (2, m[8], m[9], m[10]), (3, m[8], m[9], m[11])):
+        law = TvslLaw(load_model('planar_2dof'), [0, 0], v_max=2, a_max=4, c_f=1, discrete=True,
+                      sample_time=T, command_delay=d)
+        assert law.inertia is None  # the fixed-gain loop
+        gains = law_gains(law)
+        assert (f'{gains[0]:g}', str(gains[2])) == (rho, window), d
+        assert (gains[1] == 1.0) == (d < 2)  # 'no filter' below d = 2 ...
+        if d >= 2:                           # ... then the printed bandwidth
+            assert f'{auto_gains(d, T)[1]:.0f}' == m[7]
+        regions[d] = _region_is(printed, d, gains)
+    no_delay = re.search(r'at no delay it stays stable for D\^/D in (\[[^]]+\]) \(the deadbeat '
+                         r'law of earlier versions: (\[[^]]+\]), the onset `tvsl_study robustness` '
+                         r'measures at (\S+)\)', words)
+    assert no_delay and no_delay[1] == m[3]
+    deadbeat = (0.0, 1.0, 2, 1.0)  # rho = 0, no filter, the one-step extrapolation
+    _, onset = _region_is(no_delay[2], 0, deadbeat)
+    assert f'{onset:.3f}' == no_delay[3]
+    assert re.search(rf"the fixed-gain loop's region reaches D\^/D = {regions[0][1]:.2f}\b", words)
+    once = re.search(r'with no delay it diverges once D\^/D > (\S+), and with a delay it is '
+                     r'stable only for D\^/D in (\[[^]]+\]) \(d = 1\)', words)
+    assert once and once[1] == f'{onset:.2f}'
+    _region_is(once[2], 1, deadbeat)
+
+
+@pytest.mark.parametrize('kappa, stable', [(1.142, True), (1.144, False)])
+def test_deadbeat_onset_on_the_nonlinear_loop(kappa, stable):
+    """The deadbeat law of earlier versions (one-step extrapolation) at no delay: the nonlinear
+    loop's onset is the linear model's 1.143 (8/7) to the printed digit: at D^/D = 1.142 it
+    stays on the designed motion to 1e-5 rad, at 1.144 it is 1000x off and growing."""
+    gains = dict(steer_rate=math.inf, observer_bandwidth=math.inf, observer_window=2,
+                 observer_horizon=1.0)
+    tail = _paper000_run(0, kappa, duration=3.0, **gains)
+    assert (tail is not None and tail < 1e-4) == stable, tail
+    assert stable or tail is None or tail > 1e-3, tail
+
+
 def _paper000_run(d, kappa, duration=6.0, **gains):
     """max |e - e_design| over the last second (None: diverged)."""
     sc = load_scenario('paper000')
@@ -242,10 +326,11 @@ def test_derived_region_predicts_the_closed_loop_deadbeat(d, kappa, stable):
     assert (tail is not None and tail < 0.05) == stable, tail
 
 
-@pytest.mark.parametrize('d,kappa,stable', [(1, 2.2, True), (1, 3.0, False)])
+@pytest.mark.parametrize('d,kappa,stable', [(1, 2.39, True), (1, 2.42, False)])
 def test_derived_region_predicts_the_closed_loop_fixed_gains(d, kappa, stable):
-    """The fixed-gain loop's gains at d = 1 (AUTO_GAINS, no inertia estimate): the region ends
-    at D^/D = 2.40 (stability.stable_range)."""
+    """The fixed-gain loop's gains at d = 1 (AUTO_GAINS, no inertia estimate): the linear
+    model's region ends at D^/D = 2.408 (the docs' 2.41); the nonlinear loop's onset lies within
+    0.02 of it (2.39: 5e-4 rad off the design, 2.42: 0.66 rad)."""
     law = TvslLaw(load_model('planar_2dof'), [0, 0], v_max=2, a_max=4, c_f=1, discrete=True,
                   sample_time=T, command_delay=d)
     assert law.inertia is None

@@ -38,8 +38,8 @@ longer window (the observer's gain at the Nyquist frequency, where these instabi
 falls as 1/m) and a steering slower than deadbeat (rho > 0) restore it, at the price of a slower
 rejection of d(t). `spectral_radius` builds the model's state matrix and returns the largest
 |eigenvalue| (< 1: stable). tvsl.py's AUTO_GAINS are rows whose region covers D^/D in [0.5, 2]
-with radius <= 0.97 ([0.28, 2.06] at d = 0, [0.1, 2.40] at d = 1 and 2); test_delay.py checks
-points inside and outside the region against the nonlinear closed loop.
+with radius <= 0.97 ([0.28, 2.06] at d = 0, [0.075, 2.41] at d = 1, (0, 2.40] at d = 2);
+test_delay.py checks points inside and outside the region against the nonlinear closed loop.
 """
 from __future__ import annotations
 
