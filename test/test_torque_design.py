@@ -27,6 +27,7 @@ from tvsl_control.core.sim.loop import simulate
 from tvsl_control.core.control.tvsl import TvslLaw
 
 from conftest import REPO
+from tools import readme_tables
 from test_nodes import by_stamp, finish, probe, start_lockstep_pair  # noqa: F401 (fixture)
 
 
@@ -174,13 +175,43 @@ def _closed_loop(torque_feasible: bool, horizon: float = 3.0) -> dict:
                   sample_time=T, effort_limits=LIMITS, torque_feasible=torque_feasible)
     r = simulate(UR5, law, sample_time=T, duration=horizon, q0=Q0, effort_limits=LIMITS)
     J = np.array([dz.itae(d.A, d.e0, d.c_f, horizon=horizon) for d in law.designs])
-    return {'designs': law.designs, 'saturated': r.saturated.any(axis=1).sum(),
-            'itae': r.metrics().itae,
-            'per_joint': r.saturated.sum(axis=0), 'loss': r.metrics().itae / J - 1.0,
-            'peak_u': np.abs(r.u).max(axis=0)}
+    m = r.metrics()
+    return {'designs': law.designs, 'saturated': r.saturated.any(axis=1).sum(), 'itae': m.itae,
+            'per_joint': r.saturated.sum(axis=0), 'loss': m.itae / J - 1.0,
+            'peak_u': np.abs(r.u).max(axis=0), 'peak_v': m.max_abs_velocity,
+            'peak_a': m.max_abs_acceleration}
+
+
+def _printed(pattern):
+    """The groups of `pattern` in the docs' words (the UR5 table and its prose, docs/results.md):
+    the literals the tests hold."""
+    words = ' '.join(readme_tables.docs_text().split())
+    m = re.search(pattern, words)
+    assert m, pattern
+    return m.groups()
+
+
+def _at(x, printed):
+    """`x` prints as `printed` at its printed decimals (a sign or a trailing % aside)."""
+    dec = len(printed.split('.')[1]) if '.' in printed else 0
+    return f'{x:.{dec}f}' == f'{float(printed):.{dec}f}'
+
+
+#: The docs' UR5 table: the row of each design, then the prose under it.
+ROW_ON = (r"\| `tvsl.torque_feasible` true \(lambda = (\S+), binds on (\S+) at t = (\S+)\) \| "
+          r"(\d+) \| (\S+) \.\.\. (\S+) % \| (\S+) rad s\^2 \|")
+ROW_OFF = (r"\| false \(section 3's lines\) \| (\d+) \(all (\S+)\) \| ([^|]+) % \| "
+           r"(\S+) rad s\^2 \|")
+PROSE = (r"ITAE (\d+)-(\d+) % above its own eq\. \(12\) on the coupled shoulder/elbow/wrist "
+         r"joints, and the peaks overshoot the limits the lines were designed for \(elbow (\S+) "
+         r"rad/s against (\S+), (\d+) rad/s\^2 against (\d+), the mean over 20 ms windows\)\. "
+         r"With it the design's promise holds \(max \|u\| (\S+) of the shoulder's limit, in "
+         r"process and through DDS in lockstep\), at the price of slower lines: the sum of ITAE "
+         r"is (\S+) % higher than the saturating run's")
 
 
 def test_torque_feasible_lines_never_saturate_and_keep_eq12_on_ur5():
+    """The docs' UR5 table and its prose, every figure at its printed digits."""
     on, off = _closed_loop(True), _closed_loop(False)
     print('UR5, a_max 60, c_f 3, T 2 ms, 3 s: torque_feasible on | off')
     print(f'  saturated steps    {on["saturated"]:5d} | {off["saturated"]:5d} '
@@ -199,6 +230,32 @@ def test_torque_feasible_lines_never_saturate_and_keep_eq12_on_ur5():
     # without the constraint paper 000's lines ask for more than the shoulder has
     assert off['saturated'] > 0 and off['per_joint'][1] > 0
     assert np.max(off['loss']) > 0.02, off['loss']
+    # the table: lambda, the binding joint and when (the design's peak times), the losses
+    lam, joint, when, sat_on, lo, hi, sum_on = _printed(ROW_ON)
+    m = td.design_motion(UR5, Q0, Q_D, UR5.velocity_limits, A_MAX, C_F)
+    _, t_peak = td.peak_torques(UR5, m.lines, Q_D)
+    assert _at(m.scale, lam) and UR5.joint_names[m.binding] == f'{joint}_joint'
+    assert _at(t_peak[m.binding], when)
+    assert [d.A for d in on['designs']] == [d.A for d in m.lines]  # the law's own design
+    assert int(sat_on) == on['saturated']
+    assert _at(100 * on['loss'].min(), lo) and _at(100 * on['loss'].max(), hi), on['loss']
+    assert _at(on['itae'].sum(), sum_on)
+    sat_off, where, losses, sum_off = _printed(ROW_OFF)
+    assert int(sat_off) == off['saturated'] == off['per_joint'][UR5.joint_names.index(
+        f'{where}_joint')]
+    losses = losses.split(', ')
+    assert len(losses) == 6 and all(_at(100 * x, p) for x, p in zip(off['loss'], losses)), \
+        (np.round(100 * off['loss'], 3), losses)
+    assert _at(off['itae'].sum(), sum_off)
+    # the prose
+    lo, hi, v, v_lim, a, a_lim, u_on, price = _printed(PROSE)
+    coupled = 100 * off['loss'][1:4]  # shoulder_lift, elbow, wrist_1
+    assert _at(coupled.min(), lo) and _at(coupled.max(), hi), coupled
+    elbow = UR5.joint_names.index('elbow_joint')
+    assert _at(off['peak_v'][elbow], v) and _at(UR5.velocity_limits[elbow], v_lim)
+    assert _at(off['peak_a'][elbow], a) and _at(A_MAX, a_lim)
+    assert _at(on['peak_u'][m.binding] / LIMITS[m.binding], u_on)
+    assert _at(100 * (on['itae'].sum() / off['itae'].sum() - 1), price)
 
 
 # ---------------------------------------------------------------------- the CLI
@@ -264,4 +321,6 @@ def test_lockstep_nodes_ur5_torque_feasible(ros, probe, tmp_path):
           f'{np.round(np.abs(effort).max(axis=0) / LIMITS, 7).tolist()}')
     # arm_sim clamps at the limit, so |effort| == limit would mean a saturated step
     assert np.all(np.abs(effort) < LIMITS)
+    u_on = _printed(PROSE)[6]  # the docs' 'max |u| 0.99997 ... through DDS in lockstep'
+    assert _at(np.abs(effort).max(axis=0)[want.binding] / LIMITS[want.binding], u_on)
     assert re.search(r'saturated steps shoulder_pan_joint: 0, shoulder_lift_joint: 0', ctl_out)
