@@ -2,6 +2,7 @@
 and physical expectations, output files, the process pool and a Dask cluster on loopback."""
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -168,8 +169,30 @@ def test_fixed_line_tvsl_beats_the_conventional_fixed_line_with_equal_limits(tmp
     _written(fixed_line, tmp_path)
 
 
+def _docs_words():
+    return ' '.join(readme_tables.docs_text().split())
+
+
+def _at(x, printed):
+    """`x` prints as `printed` at its printed decimals."""
+    dec = len(printed.split('.')[1]) if '.' in printed else 0
+    return f'{x:.{dec}f}' == f'{float(printed):.{dec}f}'
+
+
+LANDSCAPE = (r"- \*\*landscape\*\* \(rerun with today's defaults, the inertia estimate on, "
+             r"`tvsl_study landscape`, (\d+) A values per joint from (\S+) to (\S+) A_opt\): "
+             r"J\(A\) of eq\. \(12\) with the limit boundaries; the discrete law's closed-loop "
+             r"points lie on it within (\S+) % \(the largest at (\S+) A_opt; (\S+) % / (\S+) % "
+             r"at A_opt\),.*? law \(5\) sampled at 2 ms lies up to (\d+) % off it \(at \S+ A_opt; "
+             r"joint 2 \+(\d+) % at A_opt;")
+TORQUE_BOUNDARY = (r"the planar URDF's (\d+) N m binds only beyond (\d+) A_opt, so the study uses "
+                   r"(\d+) / (\d+) N m: A_tau = (\S+) A_opt, binding on joint (\d)")
+
+
 def test_landscape_closed_loop_points_lie_on_eq12(tmp_path):
-    res = landscape.run(samples=2, workers=1, duration=6.0)  # A = 0.1, 1, 10 x A_opt
+    # A = 0.1, 1, 10 x A_opt, the study's 10 s horizon: the ends and the optimum of the docs'
+    # 9-point grid, where its largest deviations lie (both laws: at 10 A_opt)
+    res = landscape.run(samples=2, workers=2)
     lim = res['findings']['limits']
     assert lim[0]['A_opt'] == pytest.approx(1.1072, abs=1e-4)  # paper 000's values
     assert lim[1]['A_opt'] == pytest.approx(3.8197, abs=1e-4)
@@ -199,6 +222,26 @@ def test_landscape_closed_loop_points_lie_on_eq12(tmp_path):
     assert over[0] > lim[b]['effort_limit']
     for r in disc:
         assert (r['torque_ratio'] < 1.0) == (r['A_multiple'] < k_tau) or r['joint'] != b + 1, r
+    # the docs' figures at their printed digits
+    n, lo, hi, dev, where, opt1, opt2, law5, law5_opt2 = re.search(LANDSCAPE, _docs_words()).groups()
+    assert int(n) == landscape.DEFAULT_SAMPLES and (float(lo), float(hi)) == landscape.MULTIPLE_RANGE
+    assert res['settings']['duration'] == landscape.DURATION
+    worst = max(disc, key=lambda r: abs(r['ratio'] - 1))
+    assert _at(100 * abs(worst['ratio'] - 1), dev) and _at(worst['A_multiple'], where)
+    at_opt = [r for r in disc if r['A_multiple'] == 1.0]
+    assert _at(100 * (at_opt[0]['ratio'] - 1), opt1) and _at(100 * (at_opt[1]['ratio'] - 1), opt2)
+    rows5 = [r for r in res['rows'] if r['law'] == 'tvsl']
+    assert _at(100 * max(abs(r['ratio'] - 1) for r in rows5), law5)
+    assert max(rows5, key=lambda r: abs(r['ratio'] - 1))['A_multiple'] == float(where)
+    (j2,) = [r for r in rows5 if r['A_multiple'] == 1.0 and r['joint'] == 2]
+    assert _at(100 * (j2['ratio'] - 1), law5_opt2)
+    urdf, beyond, lim1, lim2, k_printed, joint = re.search(TORQUE_BOUNDARY, _docs_words()).groups()
+    assert landscape.EFFORT_LIMITS == (float(lim1), float(lim2))
+    assert _at(k_tau, k_printed) and tb['binding_joint'] == int(joint)
+    q_d = np.asarray(landscape.scenario('paper000').controller['target_positions'], float)
+    # the URDF's limit: no binding joint up to the search's end, 20 A_opt
+    loose = landscape.torque_boundary([dict(L) for L in lim], q_d, (float(urdf),) * 2)
+    assert loose['binding_joint'] is None and loose['multiple'] == float(beyond)
     write_outputs(landscape, res, tmp_path)
     _written(landscape, tmp_path)
 
