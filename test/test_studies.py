@@ -273,15 +273,40 @@ def test_discrete_tvsl_survives_an_inertia_overestimated_by_20_percent():
     assert high['finite'] and np.allclose(high['itae_ratio'], 1.0, atol=0.01)
 
 
+CHATTERING = (r"- \*\*chattering\*\* \(eq\. 47; rerun, `tvsl_study chattering`, (\d+) widths from 0 "
+              r"to (\S+) rad/s\): a boundary layer of (\S+) rad/s \(DLSMC\) / (\S+) rad/s \(DTSMC\) "
+              r"cuts the chattering index tenfold; the rms error then changes by x (\S+) / (\S+) / "
+              r"(\S+) \(DLSMC: joint 2 pays\) and x (\S+) / (\S+) / (\S+) \(DTSMC\); a (\S+) rad/s "
+              r"layer costs up to (\d+)x \(DLSMC\) and (\d+)x \(DTSMC\) in error")
+
+
 def test_chattering_falls_with_the_boundary_layer_and_costs_accuracy(tmp_path):
-    res = chattering.run(samples=3, workers=1, duration=4.0)  # delta = 0, 0.001, 1
-    assert res['settings']['deltas'].tolist() == [0.0, 0.001, 1.0]
-    for law in chattering.LAWS:
+    """The study's 10 s runs, per law at the widths of its 10-point grid the docs' bullet names
+    (the sign law, the width that cuts the chattering tenfold, 1 rad/s); every figure of the
+    bullet at its printed digits."""
+    m = re.search(CHATTERING, _docs_words())
+    assert m, 'the chattering bullet no longer reads as the test expects'
+    g = m.groups()
+    n, top = int(g[0]), float(g[1])
+    grid = chattering.deltas(n).tolist()
+    assert n == chattering.DEFAULT_SAMPLES and grid[0] == 0.0 and grid[-1] == top == float(g[10])
+    printed = {'dlsmc': (float(g[2]), g[4:7], g[11]), 'dtsmc': (float(g[3]), g[7:10], g[12])}
+    cuts = sorted(c for c, _, _ in printed.values())
+    assert set(cuts) <= set(grid)
+    res = chattering.run(workers=2, widths=[0.0, *cuts, top])  # one pool for the 8 runs
+    assert res['settings']['duration'] == chattering.DURATION
+    for law, (cut, change, cost) in printed.items():
+        f = res['findings'][law]
         pts = sorted((r for r in res['rows'] if r['law'] == law and r['joint'] == 2),
                      key=lambda r: r['delta'])
         tv = [r['chattering_rate'] for r in pts]
-        assert tv[0] > tv[1] > tv[2] and tv[2] < 1e-2 * tv[0]
-        assert pts[2]['rms_error'] > 5 * pts[0]['rms_error']  # a wide layer loses precision
+        assert all(a > b for a, b in zip(tv, tv[1:])) and tv[-1] < 1e-2 * tv[0]
+        # every joint 10x less at `cut`; DLSMC's 0.0056 is the grid point before DTSMC's 0.013
+        assert f['first_delta_10x_less_chattering']['delta'] == cut, f
+        assert all(_at(x, p) for x, p in zip(f['first_delta_10x_less_chattering']['error_vs_sign'],
+                                              change)), (law, f, change)
+        wide = f['per_delta'][-1]
+        assert wide['delta'] == top and _at(np.max(wide['error_vs_sign']), cost), (law, wide)
     write_outputs(chattering, res, tmp_path)
     _written(chattering, tmp_path)
 

@@ -57,9 +57,12 @@ def run_one(law: str, delta: float, duration: float = DURATION, excerpt: bool = 
 
 
 def run(samples: int | None = None, workers=None, scheduler=None, duration: float = DURATION,
-        laws=LAWS) -> dict:
-    """Every law at every boundary width; the study result."""
-    ds = deltas(samples or DEFAULT_SAMPLES)
+        laws=LAWS, widths=None) -> dict:
+    """Every law at every boundary width (`widths` [rad/s], 0 first: a part of the grid, else
+    `samples` of `deltas`); the study result."""
+    ds = deltas(samples or DEFAULT_SAMPLES) if widths is None else np.asarray(widths, float)
+    if ds[0] != 0.0:
+        raise ValueError('the first width must be 0 (the sign law every ratio is against)')
     show = {0.0, float(ds[np.argmin(np.abs(ds - EXCERPT_DELTA))])}
     tasks = [dict(law=law, delta=float(d), duration=duration, excerpt=float(d) in show)
              for law in laws for d in ds]
