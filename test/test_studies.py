@@ -257,6 +257,13 @@ def test_robustness_common_draws_and_physical_expectations(tmp_path):
         if r['law'] == 'tvsl_discrete' and r['finite']:
             assert r['itae_ratio'] == pytest.approx(1.0, abs=0.01)  # on eq. (12) under errors
     assert res['findings']['dlsmc']['diverged'] == 0
+    # the docs' bullet: the draws per law, and the largest D^/D they reach (robustness.overrides)
+    n, top = re.search(r'`tvsl_study robustness`, (\d+) draws per law, the same for every law\): '
+                       r'.*? The draws reach D\^/D = (\S+);', _docs_words()).groups()
+    assert int(n) == robustness.DEFAULT_SAMPLES
+    u = robustness.draws(int(n))
+    np.testing.assert_array_equal(u[:3], robustness.draws(3))  # the 3 draws run here are its first
+    assert _at(max(robustness.overrides('paper000', x)[2]['inertia'] for x in u), top)
     write_outputs(robustness, res, tmp_path)
     _written(robustness, tmp_path)
 
