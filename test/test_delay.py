@@ -268,8 +268,8 @@ def test_stability_regions_are_the_docs():
             assert f'{auto_gains(d, T)[1]:.0f}' == m[7]
         regions[d] = _region_is(printed, d, gains)
     no_delay = re.search(r'at no delay it stays stable for D\^/D in (\[[^]]+\]) \(the deadbeat '
-                         r'law of earlier versions: (\[[^]]+\]), its onset (\S+) the nonlinear loop '
-                         r'shows too, `test_delay.py`\)', words)
+                         r'law of earlier versions: (\[[^]]+\]), its onset (\S+) the nonlinear '
+                         r'loop shows too, `test_delay.py`\)', words)
     assert no_delay and no_delay[1] == m[3]
     deadbeat = (0.0, 1.0, 2, 1.0)  # rho = 0, no filter, the one-step extrapolation
     _, onset = _region_is(no_delay[2], 0, deadbeat)

@@ -128,7 +128,8 @@ def test_section5_dtsmc_tracks_better_with_larger_torques(section5):
 def test_section5_longer_sampling_time_tracks_worse(section5):
     """Figs. 7-8: T = 0.04 s against T = 0.004 s, the growth of the rms error per joint at the
     factors the docs print."""
-    dl_lo, dl_hi, dt_lo, dt_hi = _printed(r'grows (\d+)-(\d+)x \(DLSMC\) and (\d+)-(\d+)x \(DTSMC\)')
+    dl_lo, dl_hi, dt_lo, dt_hi = _printed(r'grows (\d+)-(\d+)x \(DLSMC\) and '
+                                          r'(\d+)-(\d+)x \(DTSMC\)')
     for name, (lo, hi) in (('paper001_dlsmc', (dl_lo, dl_hi)), ('paper001_dtsmc', (dt_lo, dt_hi))):
         fast = section5(name, 0.004)['rms_error_late']
         slow = section5(name, 0.04)['rms_error_late']

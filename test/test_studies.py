@@ -223,8 +223,10 @@ def test_landscape_closed_loop_points_lie_on_eq12(tmp_path):
     for r in disc:
         assert (r['torque_ratio'] < 1.0) == (r['A_multiple'] < k_tau) or r['joint'] != b + 1, r
     # the docs' figures at their printed digits
-    n, lo, hi, dev, where, opt1, opt2, law5, law5_opt2 = re.search(LANDSCAPE, _docs_words()).groups()
-    assert int(n) == landscape.DEFAULT_SAMPLES and (float(lo), float(hi)) == landscape.MULTIPLE_RANGE
+    words = _docs_words()
+    n, lo, hi, dev, where, opt1, opt2, law5, law5_opt2 = re.search(LANDSCAPE, words).groups()
+    assert int(n) == landscape.DEFAULT_SAMPLES
+    assert (float(lo), float(hi)) == landscape.MULTIPLE_RANGE
     assert res['settings']['duration'] == landscape.DURATION
     worst = max(disc, key=lambda r: abs(r['ratio'] - 1))
     assert _at(100 * abs(worst['ratio'] - 1), dev) and _at(worst['A_multiple'], where)
@@ -280,8 +282,9 @@ def test_discrete_tvsl_survives_an_inertia_overestimated_by_20_percent():
     assert high['finite'] and np.allclose(high['itae_ratio'], 1.0, atol=0.01)
 
 
-CHATTERING = (r"- \*\*chattering\*\* \(eq\. 47; rerun, `tvsl_study chattering`, (\d+) widths from 0 "
-              r"to (\S+) rad/s\): a boundary layer of (\S+) rad/s \(DLSMC\) / (\S+) rad/s \(DTSMC\) "
+CHATTERING = (r"- \*\*chattering\*\* \(eq\. 47; rerun, `tvsl_study chattering`, (\d+) widths "
+              r"from 0 to (\S+) rad/s\): a boundary layer of (\S+) rad/s \(DLSMC\) / (\S+) rad/s "
+              r"\(DTSMC\) "
               r"cuts the chattering index tenfold; the rms error then changes by x (\S+) / (\S+) / "
               r"(\S+) \(DLSMC: joint 2 pays\) and x (\S+) / (\S+) / (\S+) \(DTSMC\); a (\S+) rad/s "
               r"layer costs up to (\d+)x \(DLSMC\) and (\d+)x \(DTSMC\) in error")
