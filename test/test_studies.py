@@ -2,6 +2,7 @@
 and physical expectations, output files, the process pool and a Dask cluster on loopback."""
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -168,8 +169,30 @@ def test_fixed_line_tvsl_beats_the_conventional_fixed_line_with_equal_limits(tmp
     _written(fixed_line, tmp_path)
 
 
+def _docs_words():
+    return ' '.join(readme_tables.docs_text().split())
+
+
+def _at(x, printed):
+    """`x` prints as `printed` at its printed decimals."""
+    dec = len(printed.split('.')[1]) if '.' in printed else 0
+    return f'{x:.{dec}f}' == f'{float(printed):.{dec}f}'
+
+
+LANDSCAPE = (r"- \*\*landscape\*\* \(rerun with today's defaults, the inertia estimate on, "
+             r"`tvsl_study landscape`, (\d+) A values per joint from (\S+) to (\S+) A_opt\): "
+             r"J\(A\) of eq\. \(12\) with the limit boundaries; the discrete law's closed-loop "
+             r"points lie on it within (\S+) % \(the largest at (\S+) A_opt; (\S+) % / (\S+) % "
+             r"at A_opt\),.*? law \(5\) sampled at 2 ms lies up to (\d+) % off it \(at \S+ A_opt; "
+             r"joint 2 \+(\d+) % at A_opt;")
+TORQUE_BOUNDARY = (r"the planar URDF's (\d+) N m binds only beyond (\d+) A_opt, so the study uses "
+                   r"(\d+) / (\d+) N m: A_tau = (\S+) A_opt, binding on joint (\d)")
+
+
 def test_landscape_closed_loop_points_lie_on_eq12(tmp_path):
-    res = landscape.run(samples=2, workers=1, duration=6.0)  # A = 0.1, 1, 10 x A_opt
+    # A = 0.1, 1, 10 x A_opt, the study's 10 s horizon: the ends and the optimum of the docs'
+    # 9-point grid, where its largest deviations lie (both laws: at 10 A_opt)
+    res = landscape.run(samples=2, workers=2)
     lim = res['findings']['limits']
     assert lim[0]['A_opt'] == pytest.approx(1.1072, abs=1e-4)  # paper 000's values
     assert lim[1]['A_opt'] == pytest.approx(3.8197, abs=1e-4)
@@ -199,6 +222,28 @@ def test_landscape_closed_loop_points_lie_on_eq12(tmp_path):
     assert over[0] > lim[b]['effort_limit']
     for r in disc:
         assert (r['torque_ratio'] < 1.0) == (r['A_multiple'] < k_tau) or r['joint'] != b + 1, r
+    # the docs' figures at their printed digits
+    words = _docs_words()
+    n, lo, hi, dev, where, opt1, opt2, law5, law5_opt2 = re.search(LANDSCAPE, words).groups()
+    assert int(n) == landscape.DEFAULT_SAMPLES
+    assert (float(lo), float(hi)) == landscape.MULTIPLE_RANGE
+    assert res['settings']['duration'] == landscape.DURATION
+    worst = max(disc, key=lambda r: abs(r['ratio'] - 1))
+    assert _at(100 * abs(worst['ratio'] - 1), dev) and _at(worst['A_multiple'], where)
+    at_opt = [r for r in disc if r['A_multiple'] == 1.0]
+    assert _at(100 * (at_opt[0]['ratio'] - 1), opt1) and _at(100 * (at_opt[1]['ratio'] - 1), opt2)
+    rows5 = [r for r in res['rows'] if r['law'] == 'tvsl']
+    assert _at(100 * max(abs(r['ratio'] - 1) for r in rows5), law5)
+    assert max(rows5, key=lambda r: abs(r['ratio'] - 1))['A_multiple'] == float(where)
+    (j2,) = [r for r in rows5 if r['A_multiple'] == 1.0 and r['joint'] == 2]
+    assert _at(100 * (j2['ratio'] - 1), law5_opt2)
+    urdf, beyond, lim1, lim2, k_printed, joint = re.search(TORQUE_BOUNDARY, _docs_words()).groups()
+    assert landscape.EFFORT_LIMITS == (float(lim1), float(lim2))
+    assert _at(k_tau, k_printed) and tb['binding_joint'] == int(joint)
+    q_d = np.asarray(landscape.scenario('paper000').controller['target_positions'], float)
+    # the URDF's limit: no binding joint up to the search's end, 20 A_opt
+    loose = landscape.torque_boundary([dict(L) for L in lim], q_d, (float(urdf),) * 2)
+    assert loose['binding_joint'] is None and loose['multiple'] == float(beyond)
     write_outputs(landscape, res, tmp_path)
     _written(landscape, tmp_path)
 
@@ -214,6 +259,13 @@ def test_robustness_common_draws_and_physical_expectations(tmp_path):
         if r['law'] == 'tvsl_discrete' and r['finite']:
             assert r['itae_ratio'] == pytest.approx(1.0, abs=0.01)  # on eq. (12) under errors
     assert res['findings']['dlsmc']['diverged'] == 0
+    # the docs' bullet: the draws per law, and the largest D^/D they reach (robustness.overrides)
+    n, top = re.search(r'`tvsl_study robustness`, (\d+) draws per law, the same for every law\): '
+                       r'.*? The draws reach D\^/D = (\S+);', _docs_words()).groups()
+    assert int(n) == robustness.DEFAULT_SAMPLES
+    u = robustness.draws(int(n))
+    np.testing.assert_array_equal(u[:3], robustness.draws(3))  # the 3 draws run here are its first
+    assert _at(max(robustness.overrides('paper000', x)[2]['inertia'] for x in u), top)
     write_outputs(robustness, res, tmp_path)
     _written(robustness, tmp_path)
 
@@ -230,15 +282,41 @@ def test_discrete_tvsl_survives_an_inertia_overestimated_by_20_percent():
     assert high['finite'] and np.allclose(high['itae_ratio'], 1.0, atol=0.01)
 
 
+CHATTERING = (r"- \*\*chattering\*\* \(eq\. 47; rerun, `tvsl_study chattering`, (\d+) widths "
+              r"from 0 to (\S+) rad/s\): a boundary layer of (\S+) rad/s \(DLSMC\) / (\S+) rad/s "
+              r"\(DTSMC\) "
+              r"cuts the chattering index tenfold; the rms error then changes by x (\S+) / (\S+) / "
+              r"(\S+) \(DLSMC: joint 2 pays\) and x (\S+) / (\S+) / (\S+) \(DTSMC\); a (\S+) rad/s "
+              r"layer costs up to (\d+)x \(DLSMC\) and (\d+)x \(DTSMC\) in error")
+
+
 def test_chattering_falls_with_the_boundary_layer_and_costs_accuracy(tmp_path):
-    res = chattering.run(samples=3, workers=1, duration=4.0)  # delta = 0, 0.001, 1
-    assert res['settings']['deltas'].tolist() == [0.0, 0.001, 1.0]
-    for law in chattering.LAWS:
+    """The study's 10 s runs, per law at the widths of its 10-point grid the docs' bullet names
+    (the sign law, the width that cuts the chattering tenfold, 1 rad/s); every figure of the
+    bullet at its printed digits."""
+    m = re.search(CHATTERING, _docs_words())
+    assert m, 'the chattering bullet no longer reads as the test expects'
+    g = m.groups()
+    n, top = int(g[0]), float(g[1])
+    grid = chattering.deltas(n).tolist()
+    assert n == chattering.DEFAULT_SAMPLES and grid[0] == 0.0 and grid[-1] == top == float(g[10])
+    printed = {'dlsmc': (float(g[2]), g[4:7], g[11]), 'dtsmc': (float(g[3]), g[7:10], g[12])}
+    cuts = sorted(c for c, _, _ in printed.values())
+    assert set(cuts) <= set(grid)
+    res = chattering.run(workers=2, widths=[0.0, *cuts, top])  # one pool for the 8 runs
+    assert res['settings']['duration'] == chattering.DURATION
+    for law, (cut, change, cost) in printed.items():
+        f = res['findings'][law]
         pts = sorted((r for r in res['rows'] if r['law'] == law and r['joint'] == 2),
                      key=lambda r: r['delta'])
         tv = [r['chattering_rate'] for r in pts]
-        assert tv[0] > tv[1] > tv[2] and tv[2] < 1e-2 * tv[0]
-        assert pts[2]['rms_error'] > 5 * pts[0]['rms_error']  # a wide layer loses precision
+        assert all(a > b for a, b in zip(tv, tv[1:])) and tv[-1] < 1e-2 * tv[0]
+        # every joint 10x less at `cut`; DLSMC's 0.0056 is the grid point before DTSMC's 0.013
+        assert f['first_delta_10x_less_chattering']['delta'] == cut, f
+        assert all(_at(x, p) for x, p in zip(f['first_delta_10x_less_chattering']['error_vs_sign'],
+                                              change)), (law, f, change)
+        wide = f['per_delta'][-1]
+        assert wide['delta'] == top and _at(np.max(wide['error_vs_sign']), cost), (law, wide)
     write_outputs(chattering, res, tmp_path)
     _written(chattering, tmp_path)
 
