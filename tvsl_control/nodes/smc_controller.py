@@ -302,6 +302,13 @@ class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, Trajectory
         law = build_law(values, model=model, q_start=q_start)
         if started:
             if restart:
+                if needs_torque_solver(law):
+                    # the torque-feasible search cannot refuse a motion (no feasible rate: the
+                    # paper's lines, saturating) and took 4-13 ms of this callback, i.e. of the
+                    # control path, on a 7-joint arm: the trial designs without it; scipy is
+                    # imported now, not in the motion's first answer
+                    import scipy.optimize  # noqa: F401
+                    law.torque_feasible = False
                 law.start(0.0, self._last_q, self._last_dq)
             else:
                 law.resume(self._law)
