@@ -371,10 +371,11 @@ def test_the_defaults_meet_the_envelope_and_the_fixed_gain_loop_does_not():
     1.3 a_max: no fixed gains found meet both bands at d = 1 (the README's trade-off)."""
     runs = list(readme_tables.delay_targets_runs())
     assert len(runs) == 21 and {r['delay'] for r in runs} == {0, 1, 2}
-    # the URDF arm's table takes minutes (readme_tables makes it, the bench holds every run): here
-    # its d = 2 runs, where the fixed-gain loop misses (test_urdf_arm_envelope_rows_are_the_readmes)
-    runs += run_many(study.run_one, [t for t in study.target_tasks(study.URDF_ARM)
-                                     if t['delay'] == 2])
+    # the URDF arm's table takes ~16 s (readme_tables makes it, the bench holds every run): here
+    # its d = 2 runs, where the fixed-gain loop misses (test_xarm7_envelope's sample, shared)
+    from test_xarm7_envelope import sample_runs
+    runs += [r for r in sample_runs()[0].values() if r['delay'] == 2 and r['law'] ==
+             'tvsl_discrete' and not r['gains']]
     assert len(runs) == 28
     for r in runs:
         name, target = study.target_of(r)
@@ -404,32 +405,3 @@ def test_eq12_of_the_designed_lines_is_what_the_target_rows_compare_with(target_
     designs = dz.design_lines([math.pi, math.pi / 3], [2, 2], [4, 4], [1, 2])
     J = np.array([dz.itae(x.A, x.e0, x.c_f, horizon=6.0) for x in designs])
     np.testing.assert_allclose(r['itae'] / r['itae_ratio'], J, rtol=1e-12)
-
-
-def test_urdf_arm_envelope_rows_are_the_readmes():
-    """The envelope on the xArm7 (7 joints from its URDF, config/xarm7_tvsl.yaml): four rows of
-    the README's delay-targets-urdf table recomputed (the full table takes minutes: readme_tables
-    makes it) and found there digit for digit, and what they claim: one period late with the exact
-    inertia every tight target is met; two periods late at D^/D = 0.5 the defaults meet the wide
-    target, while without the inertia estimate it is missed by the wrist's acceleration alone
-    (joint 6, where d(t) through the arm's coupling is 1.75 a_max), the ITAE holding within 1 %,
-    and the same run without d(t) meets it."""
-    from tools import readme_tables
-    tasks = [dict(law='tvsl_discrete', delay=1, kappa=1.0, arm=study.URDF_ARM),
-             dict(law='tvsl_discrete', delay=2, kappa=0.5, arm=study.URDF_ARM),
-             dict(law='tvsl_discrete', delay=2, kappa=0.5, arm=study.URDF_ARM, gains='fixed'),
-             dict(law='tvsl_discrete', delay=2, kappa=0.5, arm=study.URDF_ARM,
-                  disturbance=False, gains='fixed')]
-    exact, late, fixed, calm = run_many(study.run_one, tasks)
-    table = readme_tables.section(readme_tables.docs_text(), 'delay-targets-urdf')
-    rows = table.splitlines()
-    for r in (exact, late, fixed, calm):
-        assert readme_tables.delay_target_line(r, worst=True) in rows, r
-    assert len(exact['itae_ratio']) == 7
-    assert study.meets(exact, study.TIGHT)
-    assert study.meets(late, study.WIDE)
-    assert not study.meets(fixed, study.WIDE)
-    assert int(np.argmax(fixed['acceleration_ratio'])) == 5
-    assert study.meets(fixed, {**study.WIDE, 'acceleration': math.inf})
-    assert np.all(np.abs(fixed['itae_ratio'] - 1.0) < 0.01)
-    assert study.meets(calm, study.WIDE)

@@ -209,7 +209,7 @@ def test_where_the_envelope_stops_working_at_d_3():
     (tight band: 1e-4) and D^/D = 2.5 reaches 1.19 a_max', at its printed digits, at the ends
     and the middle of the study's D^/D grid (studies.delay.KAPPAS: 0.4, 1, 2.5, where the ITAE
     and the peak are largest; over all nine: ITAE +1.28 %, rise 1.29e-4 rad, 1.190 a_max, none
-    diverged). The xArm7 clause of that sentence is not recomputed here (5 runs of 6 s)."""
+    diverged). The xArm7 clause of that sentence: test_xarm7_envelope."""
     from tvsl_control.studies.runner import run_many
     words = _flat(readme_tables.docs_text())
     lo, hi, itae, rise, kappa, acc = _find(

@@ -100,10 +100,9 @@ def sampling_study() -> dict:
 
 #: The discrete TVSL's delay x inertia-error envelope (studies/delay.py target_tasks): paper
 #: 000's example, and the URDF arm (delay.URDF_ARM) for the discrete TVSL and law (5).
-@functools.lru_cache(maxsize=None)
-def delay_targets_runs(arm: str | None = None) -> tuple:
+def delay_targets_tasks(arm: str | None = None) -> list[dict]:
+    """run_one's keyword sets of a delay-targets table, one per row in the table's order."""
     from tvsl_control.studies import delay
-    from tvsl_control.studies.runner import run_many
     tasks = delay.target_tasks(arm)
     if arm is not None:
         # law (5) in the tight band; without the inertia estimate two periods late, where the
@@ -111,7 +110,14 @@ def delay_targets_runs(arm: str | None = None) -> tuple:
         tasks += delay.target_tasks(arm, law='tvsl', kappas=(0.8, 1.0, 1.25), jitter=False)
         tasks += [dict(law='tvsl_discrete', delay=2, kappa=k, arm=arm, disturbance=dist,
                        gains='fixed') for dist in (True, False) for k in (0.5, 0.8)]
-    return tuple(run_many(delay.run_one, tasks, workers=2))
+    return tasks
+
+
+@functools.lru_cache(maxsize=None)
+def delay_targets_runs(arm: str | None = None) -> tuple:
+    from tvsl_control.studies import delay
+    from tvsl_control.studies.runner import run_many
+    return tuple(run_many(delay.run_one, delay_targets_tasks(arm), workers=2))
 
 
 # ---------------------------------------------------------------------- the sections
@@ -243,18 +249,25 @@ DELAY_TARGETS_HEAD = ('| d [periods] | D^/D | ITAE vs eq. (12) [%] | max \\|de\\
                       '|---|---|---|---|---|---|---|')
 
 
-def delay_target_line(r: dict, worst: bool = False, tag_gains: bool = True) -> str:
-    """One row of a delay-targets table: the figures per joint ('a / b'), or with `worst` the
-    worst joint's and its number ('+0.76 (6)'); law (5) rows, runs without d(t) and (with
-    `tag_gains`) runs without the inertia estimate say so."""
-    from tvsl_control.studies import delay
-    d = f"{r['delay']}" + (f" +- 1 on {r['jitter']:.0%} of the steps" if r['jitter'] else '')
-    k = f"{r['kappa']:g}"
+def delay_target_label(r: dict, tag_gains: bool = True) -> tuple[str, str]:
+    """The first two cells of a delay-targets row (the delay with its tags, D^/D) of a run or of
+    its task (`delay_targets_tasks`)."""
+    jitter = r.get('jitter', 0.0)
+    d = f"{r['delay']}" + (f" +- 1 on {jitter:.0%} of the steps" if jitter else '')
     tags = ([] if r['law'] == 'tvsl_discrete' else ['law (5)']) + \
         (['no inertia estimate'] if tag_gains and r.get('gains') == 'fixed' else []) + \
         ([] if r.get('disturbance', True) else ['no d(t)'])
     if tags:
         d = f"{d} ({', '.join(tags)})"
+    return d, f"{r['kappa']:g}"
+
+
+def delay_target_line(r: dict, worst: bool = False, tag_gains: bool = True) -> str:
+    """One row of a delay-targets table: the figures per joint ('a / b'), or with `worst` the
+    worst joint's and its number ('+0.76 (6)'); law (5) rows, runs without d(t) and (with
+    `tag_gains`) runs without the inertia estimate say so."""
+    from tvsl_control.studies import delay
+    d, k = delay_target_label(r, tag_gains)
     name, target = delay.target_of(r)
     if r['diverged']:
         return f'| {d} | {k} | diverged | | | | {name}: MISSED |'
@@ -293,12 +306,14 @@ def delay_targets_fixed() -> str:
                                                  for r in fixed_gain_runs()))
 
 
+DELAY_TARGETS_URDF_HEAD = (DELAY_TARGETS_HEAD[0].replace('[%]', '[%] (worst joint)')
+                           .replace('a_max |', 'a_max (worst joint) |'), DELAY_TARGETS_HEAD[1])
+
+
 def delay_targets_urdf() -> str:
     """The same envelope on the URDF arm (7 joints): the worst joint of each run."""
     from tvsl_control.studies import delay
-    head = (DELAY_TARGETS_HEAD[0].replace('[%]', '[%] (worst joint)')
-            .replace('a_max |', 'a_max (worst joint) |'), DELAY_TARGETS_HEAD[1])
-    return '\n'.join(head + tuple(delay_target_line(r, worst=True)
+    return '\n'.join(DELAY_TARGETS_URDF_HEAD + tuple(delay_target_line(r, worst=True)
                                    for r in delay_targets_runs(delay.URDF_ARM)))
 
 
@@ -425,7 +440,7 @@ def same_section(name: str, printed: str | None, computed: str) -> bool:
 
 #: Sections whose full run is too long for the unit suite (3 min on a loaded machine): a test
 #: elsewhere recomputes a subset of their rows and compares them with the README's.
-HELD_ELSEWHERE = {'delay-targets-urdf': 'test_delay.py::test_urdf_arm_envelope_rows_are_the_readmes',
+HELD_ELSEWHERE = {'delay-targets-urdf': 'test_xarm7_envelope.py (a sample of its rows)',
                   'delay-timing': 'test_timing_faults.py (each row recomputed by its test)'}
 
 SECTIONS = {
