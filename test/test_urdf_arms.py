@@ -235,6 +235,45 @@ def test_urdf_limits_by_default():
     build_law({'model': ERD + URDFS['kinova'], 'target_positions': [9.0, 2, 1.5, -9, 2, 9]})
 
 
+def test_an_empty_v_max_is_the_urdf_velocity_limit_where_it_binds():
+    """`tvsl.v_max: []` (config/panda_tvsl.yaml's) is the URDF's <limit velocity> per joint in
+    `joints` order, where it binds: the user guide's in-process case, Panda with `joints`
+    reversed, joints 1 and 7 far from their targets at a_max = 8 rad/s^2, so their lines take
+    the velocity branch of section 3 and |dq| runs at the URDF's limit (Pinocchio's own parse:
+    2.175 and 2.61 rad/s) to the guide's printed relative tolerance, no joint above its limit.
+    Mutations that fail it: core/params/tables.py `_v_max` returning the default [2.0], the
+    first joint's limit for all, or the limits in the URDF's order instead of `joints`'."""
+    from tvsl_control.core.sim.scenario import load_scenario
+    rel = printed('peaks at the URDF\'s limit, within NUM of it (relative)')
+    a_max = printed('targets 2.5 and 2.8 rad away and a_max = NUM rad/s^2')
+    sc = load_scenario('panda')
+    assert sc.controller['tvsl.v_max'] == []  # the params file's `v_max: []`
+    names = sc.controller['joints']
+    order = names[::-1]
+    target = dict(zip(names, [2.0, -0.3, 0.0, -1.7, 0.0, 1.7, -2.4]))
+    sc = sc.with_overrides(plant={'joints': order},  # the command's data[i] is joints[i]'s
+                           controller={'joints': order, 'target_positions':
+                                       [target[j] for j in order], 'tvsl.a_max': [a_max]})
+    q0 = dict(zip(names, sc.plant['initial_positions']))
+    assert (q0['panda_joint1'] - target['panda_joint1'],
+            q0['panda_joint7'] - target['panda_joint7']) == pytest.approx((-2.5, 2.8))
+    raw = pin.buildModelFromUrdf(example_robot_data_path(URDFS['panda']))
+    v_urdf = np.array([raw.velocityLimit[raw.joints[raw.getJointId(j)].idx_v] for j in order])
+    assert len(set(v_urdf)) == 2  # 2.175 on joints 1-4, 2.61 on 5-7
+    r = sc.simulate(duration=0.8)  # on the plateau from ~0.3 s
+    law = build_law(sc.controller, q_start=np.array([q0[j] for j in order]))
+    np.testing.assert_array_equal(law.v_max, v_urdf)
+    far = [order.index('panda_joint1'), order.index('panda_joint7')]
+    designs = design.design_lines([q0[j] - target[j] for j in order], v_urdf, a_max,
+                                  sc.controller['tvsl.c_f'])
+    assert [designs[i].branch[0] for i in far] == ['v', 'v'], designs
+    assert all(designs[i].branch == 'a' for i in range(7) if i not in far)
+    peak = np.abs(r.dq).max(axis=0) / v_urdf
+    print(f'max |dq| / URDF velocity limit, joints {order}: {np.round(peak, 7).tolist()}')
+    assert np.all(np.abs(peak[far] - 1) <= rel), peak
+    assert np.all(peak <= 1 + rel), peak
+
+
 # ------------------------------------------------------------------ four arms through the nodes
 # (model, controlled joints or [] for all, q(0) of every URDF joint, target of the controlled)
 ARMS = {
