@@ -281,8 +281,10 @@ ARMS = {
     'panda': ([f'panda_joint{i}' for i in range(1, 8)],
               [0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.7, 0.02, 0.02],
               [0.3, -0.2, 0.3, -1.7, 0.3, 1.8, 1.0]),
-    # joint 1 starts a turn away: 0.2 + 2 pi; the short way to 0.5 is +0.3 rad, not -5.98
-    'kinova': ([], [0.2 + 2 * math.pi, 2.0, 1.5, 0.0, 2.0, 0.0], [0.5, 2.3, 1.8, 0.3, 2.3, -0.3]),
+    # joint 1 starts a turn away: 0.2 + 2 pi; the short way to 0.5 is +0.3 rad, not -5.98;
+    # joint 6 (continuous too) crosses pi on its way from pi - 0.15 to pi + 0.15
+    'kinova': ([], [0.2 + 2 * math.pi, 2.0, 1.5, 0.0, 2.0, math.pi - 0.15],
+               [0.5, 2.3, 1.8, 0.3, 2.3, math.pi + 0.15]),
     'z1': ([f'joint{i}' for i in range(1, 7)], [0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -0.5],
            [0.3, 1.3, -1.3, 0.3, 0.3, 0.3]),
     # issue 25: continuous joints with a subset (SIGSEGV in smc_controller before): Kinova's
@@ -354,6 +356,22 @@ def test_arm_through_the_nodes_keeps_eq12_within_its_limits(ros, tmp_path, name)
     assert list(js[0].name) == list(model.joint_names), 'arm_sim publishes the whole URDF'
     t = np.array(stamps) * 1e-9
     q_all = np.array([js[s].position for s in stamps])
+    cont = np.flatnonzero(model.continuous)
+    if cont.size:
+        # the user guide: arm_sim publishes a continuous joint's angle unwrapped. State 0 is
+        # q(0) as given (Kinova's joint 1 a turn away: 0.2 + 2 pi, not 0.2), no step jumps by a
+        # turn (the motion moves < 2 mrad a step), joint 6 passes pi without wrapping to -pi,
+        # and each controlled one ends near its target (0.03 rad left on the final slope at
+        # 1.2 s) as many turns away as it started
+        np.testing.assert_array_equal(q_all[0, cont], np.asarray(q0)[cont])
+        assert np.abs(np.diff(q_all[:, cont], axis=0)).max() < 0.01
+        if name == 'kinova':
+            assert q_all[:, 5].min() < math.pi < q_all[:, 5].max() and q_all[:, 5].min() > 2.9
+        for i in cont:
+            if model.joint_names[i] in (joints or model.joint_names):
+                goal = target[(joints or list(model.joint_names)).index(model.joint_names[i])]
+                turns = round((q0[i] - goal) / (2 * math.pi))
+                assert abs(q_all[-1, i] - (goal + 2 * math.pi * turns)) < 0.1, (i, q_all[-1, i])
     q = wrap_near(q_all[:, idx], np.broadcast_to(target, (len(t), len(idx))),
                   np.broadcast_to(model.continuous[idx], (len(t), len(idx))))
     logged = designs_logged(ctl_out)
