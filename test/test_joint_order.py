@@ -13,10 +13,13 @@ the `JointView` of core/dynamics/reduced.py); one case goes through both nodes o
 from __future__ import annotations
 
 import itertools
+import re
+import time
 
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from tvsl_control.core.sim import integrate
 from tvsl_control.core.params.tables import build_law, build_plant
@@ -97,19 +100,32 @@ def test_every_joint_order_gives_the_same_motion(scenario, law):
 
 
 def test_swapped_joints_through_the_nodes_over_dds(ros):
-    """arm_sim and smc_controller both with joints [joint2, joint1], lockstep over DDS: the
-    states equal the in-process run of paper 000 in the model's order."""
+    """arm_sim and smc_controller both with joints [joint2, joint1], lockstep over DDS, and
+    distinct effort limits that bind on joint 2 only (2 N m against its peak 2.7; joint 1's 12
+    against 10.8): the controller's `effort_limits` in `joints` order, arm_sim's in the URDF's
+    (the user guide). The states equal the in-process run of paper 000 in the model's order with
+    the same limits; the commands' data[i], `~/reference` and `~/sliding` are in `joints` order
+    (s, c and the switching gain of each joint equal the in-process run's), and the controller
+    counts its saturated steps on joint 2 alone, as many as in-process. Mutations that fail it:
+    either node taking its effort_limits in the other order (joint 1 then saturates at 2 N m:
+    q off by 2 rad), `~/sliding` published in the model's order."""
     duration = 1.0
     sc = load_scenario(PAPER000)
+    limits = {'joint1': 12.0, 'joint2': 2.0}
+    sc = sc.with_overrides(plant={'effort_limits': [limits['joint1'], limits['joint2']]},
+                           controller={'effort_limits': [limits['joint1'], limits['joint2']]})
     order = ['joint2', 'joint1']
     ctl = permuted(sc.controller, order, ['joint1', 'joint2'])
+    assert ctl['effort_limits'] == [limits[j] for j in order]
     args = ['-p', 'joints:=[joint2, joint1]']
-    for k in ('target_positions', 'tvsl.c_f', 'tvsl.gamma'):
+    for k in ('target_positions', 'tvsl.c_f', 'tvsl.gamma', 'effort_limits'):
         args += ['-p', f'{k}:={ctl[k]}']
     probe = Probe()
     try:
-        states, refs, _, launch = start_lockstep_pair(
-            ros, probe, sim_args=('-p', f'duration:={duration}', '-p', 'joints:=[joint2, joint1]'),
+        commands = probe.collect(Float64MultiArray, 'effort_controller/commands')
+        states, refs, sliding, launch = start_lockstep_pair(
+            ros, probe, sim_args=('-p', f'duration:={duration}', '-p', 'joints:=[joint2, joint1]',
+                                  '-p', f"effort_limits:={sc.plant['effort_limits']}"),
             ctl_args=tuple(args))
         probe.start()
         sim, ctl_proc = launch()
@@ -118,6 +134,7 @@ def test_swapped_joints_through_the_nodes_over_dds(ros):
         if rc == 0:
             wait_until(lambda: refs and stamp_ns(refs[-1][1]) >= N * 2_000_000, 30.0,
                        'the reference of the last state')
+        stopped = time.monotonic()  # what comes after: the stop_action's hold command
         ctl_out = ros.stop(ctl_proc)
     finally:
         probe.close()
@@ -128,7 +145,7 @@ def test_swapped_joints_through_the_nodes_over_dds(ros):
     stamps = sorted(js)
     assert list(js[0].name) == ['joint1', 'joint2'], 'joint_states: the model order'
     q = np.array([js[s].position for s in stamps])
-    ref = load_scenario(PAPER000).simulate(duration=duration)
+    ref = sc.simulate(duration=duration)
     err = np.max(np.abs(q - ref.q[:len(q)]))
     print(f'DDS with joints [joint2, joint1] against the in-process run: max |dq| = {err:.3g}')
     assert err < 1e-9  # the same sampled loop (test_nodes' lockstep bound)
@@ -136,3 +153,23 @@ def test_swapped_joints_through_the_nodes_over_dds(ros):
     assert list(next(iter(rf.values())).name) == order
     np.testing.assert_allclose(next(iter(rf.values())).position, ctl['target_positions'])
     assert isinstance(js[0], JointState)
+    # the torque: in joints order, joint 2's at its 2 N m on the steps in-process saturates
+    perm = [1, 0]  # model order -> joints order
+    assert len(ref.u) == N + 1  # the controller answers states 0..N
+    sat = ref.saturated.sum(axis=0)
+    print(f'in-process saturated steps per model joint {sat.tolist()}')
+    assert sat[0] == 0 and sat[1] > 50
+    u = np.array([m.data for t, m in commands if t < stopped])
+    assert N - 10 <= len(u) <= N + 1  # the probe may miss the first few (discovery)
+    np.testing.assert_allclose(u, ref.u[N + 1 - len(u):][:, perm], rtol=0, atol=1e-9)
+    assert np.abs(u[:, 0]).max() == limits['joint2'] and np.abs(u[:, 1]).max() < limits['joint1']
+    m = re.search(r'saturated steps (.*)$', ctl_out, re.M)
+    assert m, ctl_out
+    assert m.group(1).strip() == f'joint2: {sat[1]}, joint1: 0', m.group(1)
+    # ~/sliding: position s, velocity c(t), effort the switching gain, each in joints order
+    sl = by_stamp(sliding)
+    assert len(sl) > N - 10 and all(list(msg.name) == order for msg in sl.values())
+    ks = [st // 2_000_000 for st in sorted(sl)]
+    for field, want in (('position', ref.s), ('velocity', ref.c), ('effort', ref.gain)):
+        got = np.array([getattr(sl[st], field) for st in sorted(sl)])
+        np.testing.assert_allclose(got, want[ks][:, perm], rtol=0, atol=1e-9, err_msg=field)
