@@ -9,9 +9,9 @@
 * Seven arms through both nodes in lockstep (UR5; Panda with its two fingers held by arm_sim
   and locked by the controller; Kinova with three continuous joints, one starting a turn away,
   one crossing pi, published unwrapped, and with 5 of 6; Z1 with its gripper held; TIAGo;
-  Baxter's left arm): the discrete TVSL keeps ITAE within the user guide's 2e-4 of eq. (12) per joint (eq. (12) designed here from the raw
-  URDF's velocity limits), the held joints within the guide's 0.4 mm / 1.4 mrad, and the
-  torque within the URDF's limits on every step.
+  Baxter's left arm): the discrete TVSL keeps ITAE within the user guide's 2e-4 of eq. (12) per
+  joint (eq. (12) designed here from the raw URDF's velocity limits), the held joints within
+  the guide's 0.4 mm / 1.4 mrad, and the torque within the URDF's limits on every step.
 """
 from __future__ import annotations
 

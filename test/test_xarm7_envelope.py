@@ -43,11 +43,11 @@ def kind(t: dict) -> tuple:
 #: jittering at d = 0 and 2 (d = 1's jitter runs cost 1 s each), law (5) at d = 0 for each D^/D
 #: and at D^ = D for d = 1 and 2 (the prose's 1.09-1.14 a_max), and every run without the
 #: inertia estimate (the prose's miss and its cause).
-SAMPLE = ([('tvsl_discrete', 0, 1.25, False, None, True), ('tvsl_discrete', 1, 1.0, False, None, True),
+SAMPLE = ([('tvsl_discrete', 0, 1.25, False, None, True),
+           ('tvsl_discrete', 1, 1.0, False, None, True),
            ('tvsl_discrete', 1, 2.0, False, None, True)]
           + [('tvsl_discrete', 2, k, False, None, True) for k in study.TARGET_KAPPAS]
-          + [('tvsl_discrete', 0, 0.8, True, None, True), ('tvsl_discrete', 2, 0.8, True, None, True),
-             ('tvsl_discrete', 2, 1.25, True, None, True)]
+          + [('tvsl_discrete', d, k, True, None, True) for d, k in ((0, 0.8), (2, 0.8), (2, 1.25))]
           + [('tvsl', 0, k, False, None, True) for k in (0.8, 1.0, 1.25)]
           + [('tvsl', d, 1.0, False, None, True) for d in (1, 2)]
           + [('tvsl_discrete', 2, k, False, 'fixed', dist) for dist in (True, False)
