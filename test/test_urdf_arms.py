@@ -4,13 +4,14 @@
   continuous joints compared in the tangent space (the raw model at
   ``pin.integrate(raw, neutral, q)``, core/dynamics/urdf_arm.py), and through the controller's
   `JointView` (another order, a subset with the others locked) equal the raw model's rows.
-* URDF limits by default (effort, velocity), a target outside the position limits refused.
+* URDF limits by default (effort, velocity; the velocity binding in-process), a target outside
+  the position limits refused.
 * Seven arms through both nodes in lockstep (UR5; Panda with its two fingers held by arm_sim
   and locked by the controller; Kinova with three continuous joints, one starting a turn away,
-  and with 5 of 6; Z1 with its gripper held; TIAGo; Baxter's left arm): the discrete TVSL keeps
-  ITAE within the user guide's 2e-4 of eq. (12) per joint (eq. (12) designed here from the raw
-  URDF's velocity limits), the held joints within the guide's 0.4 mm / 1.4 mrad, and the
-  torque within the URDF's limits on every step.
+  one crossing pi, published unwrapped, and with 5 of 6; Z1 with its gripper held; TIAGo;
+  Baxter's left arm): the discrete TVSL keeps ITAE within the user guide's 2e-4 of eq. (12) per
+  joint (eq. (12) designed here from the raw URDF's velocity limits), the held joints within
+  the guide's 0.4 mm / 1.4 mrad, and the torque within the URDF's limits on every step.
 """
 from __future__ import annotations
 
@@ -236,6 +237,45 @@ def test_urdf_limits_by_default():
     build_law({'model': ERD + URDFS['kinova'], 'target_positions': [9.0, 2, 1.5, -9, 2, 9]})
 
 
+def test_an_empty_v_max_is_the_urdf_velocity_limit_where_it_binds():
+    """`tvsl.v_max: []` (config/panda_tvsl.yaml's) is the URDF's <limit velocity> per joint in
+    `joints` order, where it binds: the user guide's in-process case, Panda with `joints`
+    reversed, joints 1 and 7 far from their targets at a_max = 8 rad/s^2, so their lines take
+    the velocity branch of section 3 and |dq| runs at the URDF's limit (Pinocchio's own parse:
+    2.175 and 2.61 rad/s) to the guide's printed relative tolerance, no joint above its limit.
+    Mutations that fail it: core/params/tables.py `_v_max` returning the default [2.0], the
+    first joint's limit for all, or the limits in the URDF's order instead of `joints`'."""
+    from tvsl_control.core.sim.scenario import load_scenario
+    rel = printed('peaks at the URDF\'s limit, within NUM of it (relative)')
+    a_max = printed('targets 2.5 and 2.8 rad away and a_max = NUM rad/s^2')
+    sc = load_scenario('panda')
+    assert sc.controller['tvsl.v_max'] == []  # the params file's `v_max: []`
+    names = sc.controller['joints']
+    order = names[::-1]
+    target = dict(zip(names, [2.0, -0.3, 0.0, -1.7, 0.0, 1.7, -2.4]))
+    sc = sc.with_overrides(plant={'joints': order},  # the command's data[i] is joints[i]'s
+                           controller={'joints': order, 'target_positions':
+                                       [target[j] for j in order], 'tvsl.a_max': [a_max]})
+    q0 = dict(zip(names, sc.plant['initial_positions']))
+    assert (q0['panda_joint1'] - target['panda_joint1'],
+            q0['panda_joint7'] - target['panda_joint7']) == pytest.approx((-2.5, 2.8))
+    raw = pin.buildModelFromUrdf(example_robot_data_path(URDFS['panda']))
+    v_urdf = np.array([raw.velocityLimit[raw.joints[raw.getJointId(j)].idx_v] for j in order])
+    assert len(set(v_urdf)) == 2  # 2.175 on joints 1-4, 2.61 on 5-7
+    r = sc.simulate(duration=0.8)  # on the plateau from ~0.3 s
+    law = build_law(sc.controller, q_start=np.array([q0[j] for j in order]))
+    np.testing.assert_array_equal(law.v_max, v_urdf)
+    far = [order.index('panda_joint1'), order.index('panda_joint7')]
+    designs = design.design_lines([q0[j] - target[j] for j in order], v_urdf, a_max,
+                                  sc.controller['tvsl.c_f'])
+    assert [designs[i].branch[0] for i in far] == ['v', 'v'], designs
+    assert all(designs[i].branch == 'a' for i in range(7) if i not in far)
+    peak = np.abs(r.dq).max(axis=0) / v_urdf
+    print(f'max |dq| / URDF velocity limit, joints {order}: {np.round(peak, 7).tolist()}')
+    assert np.all(np.abs(peak[far] - 1) <= rel), peak
+    assert np.all(peak <= 1 + rel), peak
+
+
 # ------------------------------------------------------------------ four arms through the nodes
 # (model, controlled joints or [] for all, q(0) of every URDF joint, target of the controlled)
 ARMS = {
@@ -243,8 +283,10 @@ ARMS = {
     'panda': ([f'panda_joint{i}' for i in range(1, 8)],
               [0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.7, 0.02, 0.02],
               [0.3, -0.2, 0.3, -1.7, 0.3, 1.8, 1.0]),
-    # joint 1 starts a turn away: 0.2 + 2 pi; the short way to 0.5 is +0.3 rad, not -5.98
-    'kinova': ([], [0.2 + 2 * math.pi, 2.0, 1.5, 0.0, 2.0, 0.0], [0.5, 2.3, 1.8, 0.3, 2.3, -0.3]),
+    # joint 1 starts a turn away: 0.2 + 2 pi; the short way to 0.5 is +0.3 rad, not -5.98;
+    # joint 6 (continuous too) crosses pi on its way from pi - 0.15 to pi + 0.15
+    'kinova': ([], [0.2 + 2 * math.pi, 2.0, 1.5, 0.0, 2.0, math.pi - 0.15],
+               [0.5, 2.3, 1.8, 0.3, 2.3, math.pi + 0.15]),
     'z1': ([f'joint{i}' for i in range(1, 7)], [0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -0.5],
            [0.3, 1.3, -1.3, 0.3, 0.3, 0.3]),
     # issue 25: continuous joints with a subset (SIGSEGV in smc_controller before): Kinova's
@@ -316,6 +358,22 @@ def test_arm_through_the_nodes_keeps_eq12_within_its_limits(ros, tmp_path, name)
     assert list(js[0].name) == list(model.joint_names), 'arm_sim publishes the whole URDF'
     t = np.array(stamps) * 1e-9
     q_all = np.array([js[s].position for s in stamps])
+    cont = np.flatnonzero(model.continuous)
+    if cont.size:
+        # the user guide: arm_sim publishes a continuous joint's angle unwrapped. State 0 is
+        # q(0) as given (Kinova's joint 1 a turn away: 0.2 + 2 pi, not 0.2), no step jumps by a
+        # turn (the motion moves < 2 mrad a step), joint 6 passes pi without wrapping to -pi,
+        # and each controlled one ends near its target (0.03 rad left on the final slope at
+        # 1.2 s) as many turns away as it started
+        np.testing.assert_array_equal(q_all[0, cont], np.asarray(q0)[cont])
+        assert np.abs(np.diff(q_all[:, cont], axis=0)).max() < 0.01
+        if name == 'kinova':
+            assert q_all[:, 5].min() < math.pi < q_all[:, 5].max() and q_all[:, 5].min() > 2.9
+        for i in cont:
+            if model.joint_names[i] in (joints or model.joint_names):
+                goal = target[(joints or list(model.joint_names)).index(model.joint_names[i])]
+                turns = round((q0[i] - goal) / (2 * math.pi))
+                assert abs(q_all[-1, i] - (goal + 2 * math.pi * turns)) < 0.1, (i, q_all[-1, i])
     q = wrap_near(q_all[:, idx], np.broadcast_to(target, (len(t), len(idx))),
                   np.broadcast_to(model.continuous[idx], (len(t), len(idx))))
     logged = designs_logged(ctl_out)
