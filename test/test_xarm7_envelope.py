@@ -21,7 +21,7 @@ import pinocchio as pin
 
 from test_envelope_targets import _find, _flat, _numbers, _rows, judge, readme_targets
 from tools import readme_tables
-from tvsl_control.core.design import lines as design
+from tvsl_control.core.design import tvsl_lines as design
 from tvsl_control.core.dynamics.urdf_arm import example_robot_data_path
 from tvsl_control.core.params.tables import build_plant
 from tvsl_control.core.sim.scenario import load_scenario
