@@ -13,6 +13,7 @@ Nothing here is part of ``make test``: timing is never asserted in the unit suit
 
 FIGURE_MODULES = [
     'benchmarks.law_figures',
+    'benchmarks.motion_start',
     'benchmarks.core_figures',
     'benchmarks.plant_figures',
     'benchmarks.bag_figures',
