@@ -21,7 +21,8 @@ from tvsl_control.core.sim.metrics import ACCELERATION_WINDOW, windowed_accelera
 from tvsl_control.core.sim.loop import simulate
 from tvsl_control.core.design.stability import spectral_radius, stable_range
 from tools import readme_tables
-from tvsl_control.core.control.tvsl import AUTO_GAINS_ESTIMATE, TvslLaw
+from tvsl_control.core.control.tvsl import TvslLaw
+from tvsl_control.core.control.tvsl_discrete import AUTO_GAINS_ESTIMATE, DiscreteTvslLaw
 from tvsl_control.studies import delay as study
 from tvsl_control.studies.runner import run_many
 
@@ -151,10 +152,10 @@ def test_delayed_loop_on_the_nominal_model_is_the_ideal_loop_shifted(law_name):
              'tvsl.observer_window': 3}
     for delay in (0, d):
         if law_name == 'tvsl_discrete':
-            law = TvslLaw(setup.model, sc.controller['target_positions'], v_max=2, a_max=4,
-                          c_f=[1, 2], discrete=True, sample_time=T, command_delay=delay,
-                          steer_rate=150.0, observer_bandwidth=150.0, observer_window=3,
-                          observer_horizon=1.0)
+            law = DiscreteTvslLaw(setup.model, sc.controller['target_positions'], v_max=2,
+                                  a_max=4, c_f=[1, 2], sample_time=T, command_delay=delay,
+                                  steer_rate=150.0, observer_bandwidth=150.0, observer_window=3,
+                                  observer_horizon=1.0)
         else:
             law = build_law({**sc.controller, **gains, 'law': law_name,
                              'command_delay': delay}, q_start=setup.q0)
@@ -182,10 +183,10 @@ def test_deadbeat_tvsl_without_prediction_breaks_down_one_period_late():
     setup = build_plant(sc.plant)
     peaks = {}
     for declared in (0, 1):
-        law = TvslLaw(setup.model, sc.controller['target_positions'], v_max=2, a_max=4,
-                      c_f=[1, 2], discrete=True, sample_time=T, command_delay=declared,
-                      steer_rate=math.inf, observer_bandwidth=math.inf, observer_window=2,
-                      observer_horizon=1.0)
+        law = DiscreteTvslLaw(setup.model, sc.controller['target_positions'], v_max=2,
+                              a_max=4, c_f=[1, 2], sample_time=T, command_delay=declared,
+                              steer_rate=math.inf, observer_bandwidth=math.inf, observer_window=2,
+                              observer_horizon=1.0)
         with np.errstate(all='ignore'):
             r = simulate(setup.model, law, sample_time=T, duration=3.0, q0=setup.q0,
                          disturbance=setup.disturbance, command_delay=1)
@@ -214,9 +215,9 @@ def _paper000_run(d, kappa, duration=6.0, **gains):
     """max |e - e_design| over the last second (None: diverged)."""
     sc = load_scenario('paper000')
     setup = build_plant(sc.plant)
-    law = TvslLaw(setup.model.scaled(ModelScale(inertia=kappa)),
-                  sc.controller['target_positions'], v_max=2, a_max=4, c_f=[1, 2],
-                  discrete=True, sample_time=T, command_delay=d, **gains)
+    law = DiscreteTvslLaw(setup.model.scaled(ModelScale(inertia=kappa)),
+                          sc.controller['target_positions'], v_max=2, a_max=4, c_f=[1, 2],
+                          sample_time=T, command_delay=d, **gains)
     with np.errstate(all='ignore'):
         try:
             r = simulate(setup.model, law, sample_time=T, duration=duration, q0=setup.q0,
@@ -247,8 +248,8 @@ def test_derived_region_predicts_the_closed_loop_deadbeat(d, kappa, stable):
 def test_derived_region_predicts_the_closed_loop_fixed_gains(d, kappa, stable):
     """The fixed-gain loop's gains at d = 1 (AUTO_GAINS, no inertia estimate): the region ends
     at D^/D = 2.40 (stability.stable_range)."""
-    law = TvslLaw(load_model('planar_2dof'), [0, 0], v_max=2, a_max=4, c_f=1, discrete=True,
-                  sample_time=T, command_delay=d)
+    law = DiscreteTvslLaw(load_model('planar_2dof'), [0, 0], v_max=2, a_max=4, c_f=1,
+                          sample_time=T, command_delay=d)
     assert law.inertia is None
     from tvsl_control.core.design.stability import law_gains
     rho, beta, m, H = law_gains(law)

@@ -25,7 +25,7 @@ from tvsl_control.core.design import torque as td
 from tvsl_control.core.dynamics.load import load_model
 from tvsl_control.core.dynamics.model import ModelScale
 from tvsl_control.core.sim.loop import simulate
-from tvsl_control.core.control.tvsl import TvslLaw
+from tvsl_control.core.control.tvsl_discrete import DiscreteTvslLaw
 
 from conftest import REPO
 from test_nodes import by_stamp, finish, probe, start_lockstep_pair  # noqa: F401 (fixture)
@@ -160,8 +160,8 @@ def test_no_rate_meets_a_limit_below_the_static_torque():
     with pytest.raises(dz.DesignError, match=r'shoulder_lift_joint: the static torque .* effort limit 20'):
         td.torque_limited(UR5, _lines(), Q_D, lim)
     # the controller keeps section 3's lines then (and saturates), saying why
-    law = TvslLaw(UR5, Q_D, v_max=UR5.velocity_limits, a_max=A_MAX, c_f=C_F, discrete=True,
-                  sample_time=T, effort_limits=lim, torque_feasible=True)
+    law = DiscreteTvslLaw(UR5, Q_D, v_max=UR5.velocity_limits, a_max=A_MAX, c_f=C_F,
+                          sample_time=T, effort_limits=lim, torque_feasible=True)
     law.start(0.0, Q0, np.zeros(6))
     assert [d.A for d in law.designs] == [d.A for d in _lines()]
     assert 'static torque' in law.torque_infeasible
@@ -171,8 +171,8 @@ def test_no_rate_meets_a_limit_below_the_static_torque():
 
 # ---------------------------------------------------------------------- closed loop, in process
 def _closed_loop(torque_feasible: bool, horizon: float = 3.0) -> dict:
-    law = TvslLaw(UR5, Q_D, v_max=UR5.velocity_limits, a_max=A_MAX, c_f=C_F, discrete=True,
-                  sample_time=T, effort_limits=LIMITS, torque_feasible=torque_feasible)
+    law = DiscreteTvslLaw(UR5, Q_D, v_max=UR5.velocity_limits, a_max=A_MAX, c_f=C_F,
+                          sample_time=T, effort_limits=LIMITS, torque_feasible=torque_feasible)
     r = simulate(UR5, law, sample_time=T, duration=horizon, q0=Q0, effort_limits=LIMITS)
     J = np.array([dz.itae(d.A, d.e0, d.c_f, horizon=horizon) for d in law.designs])
     return {'designs': law.designs, 'saturated': r.saturated.any(axis=1).sum(),

@@ -17,7 +17,8 @@ from tvsl_control.core.sim.disturbance import Disturbance
 from tvsl_control.core.dynamics.load import load_model
 from tvsl_control.core.dynamics.model import ModelScale
 from tvsl_control.core.sim.scenario import load_scenario
-from tvsl_control.core.control.tvsl import TvslLaw, auto_gains
+from tvsl_control.core.control.tvsl import TvslLaw
+from tvsl_control.core.control.tvsl_discrete import DiscreteTvslLaw, auto_gains
 
 E0 = np.array([math.pi, math.pi / 3])
 CF = np.array([1.0, 2.0])
@@ -176,8 +177,8 @@ def test_zero_initial_error_holds_the_joint(discrete, bound):
     arm = load_model('planar_2dof')
 
     def law():
-        return TvslLaw(arm, [0.5, 0.2], v_max=2, a_max=4, c_f=1, gamma=[0.3, 0.4],
-                       discrete=discrete, sample_time=1e-3)
+        return (DiscreteTvslLaw if discrete else TvslLaw)(
+            arm, [0.5, 0.2], v_max=2, a_max=4, c_f=1, gamma=[0.3, 0.4], sample_time=1e-3)
     designs = law().start(0.0, [0.5, 1.0], [0.0, 0.0])
     assert designs[0].branch == 'none' and designs[1].branch in dz.BRANCHES
     r = simulate(arm, law(), sample_time=1e-3, duration=3.0, q0=[0.5, 1.0],
@@ -357,8 +358,7 @@ def test_new_target_while_moving_joins_the_designed_motion_through_the_state(dq0
     setup = build_plant(sc.plant)
     q_d = np.array(sc.controller['target_positions'])
     e0 = np.array([1.0, 0.5])
-    law = TvslLaw(setup.model, q_d, v_max=2, a_max=4, c_f=[1, 2], discrete=True,
-                  sample_time=2e-3)
+    law = DiscreteTvslLaw(setup.model, q_d, v_max=2, a_max=4, c_f=[1, 2], sample_time=2e-3)
     r = simulate(setup.model, law, sample_time=2e-3, duration=4.0, q0=q_d + e0, dq0=dq0,
                  disturbance=setup.disturbance)
     assert np.all(law._shift > 0)  # both joints joined their motions at t_s > 0
@@ -403,8 +403,7 @@ def test_a_state_moving_away_starts_from_rest_design_and_steers_back():
     setup = build_plant(sc.plant)
     q_d = np.array(sc.controller['target_positions'])
     e0, dq0 = np.array([1.0, 0.5]), np.array([0.4, -1.5])
-    law = TvslLaw(setup.model, q_d, v_max=2, a_max=4, c_f=[1, 2], discrete=True,
-                  sample_time=2e-3)
+    law = DiscreteTvslLaw(setup.model, q_d, v_max=2, a_max=4, c_f=[1, 2], sample_time=2e-3)
     r = simulate(setup.model, law, sample_time=2e-3, duration=1.0, q0=q_d + e0, dq0=dq0,
                  disturbance=setup.disturbance)
     assert law._shift is None  # neither joint joined a motion: both lines start from rest

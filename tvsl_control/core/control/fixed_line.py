@@ -35,11 +35,11 @@ dde = a (what a computed-torque law commands):
 
 Both use the final slope and the limits of the TVSL they are compared with; neither has a
 parameter left to tune. The sampled law `FixedLineLaw` is built like ``tvsl_discrete``
-(`tvsl.py`): it commands the joint acceleration that puts the *next* sample where the reaching
-law says (s(k+1) = sgn(s_k) max(|s_k| - k T, 0) for ``constant_rate``; s(k+1) = 0 clipped to
-|a| <= a_max and |de(k+1)| <= v_max for ``saturated``), and adds the same lumped-error observer
-(observer.py, with the discrete TVSL's gains at no delay), so the two laws differ only in their
-line.
+(`tvsl_discrete.py`): it commands the joint acceleration that puts the *next* sample where the
+reaching law says (s(k+1) = sgn(s_k) max(|s_k| - k T, 0) for ``constant_rate``; s(k+1) = 0
+clipped to |a| <= a_max and |de(k+1)| <= v_max for ``saturated``), and adds the same
+lumped-error observer (observer.py, with the discrete TVSL's gains at no delay), so the two laws
+differ only in their line.
 """
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ from .law import ControlOutput, EffortLimit, per_joint
 from ..dynamics.model import joint_label
 from .observer import LumpedObserver
 from .reference import SetPoint
-from .tvsl import auto_gains
+from .tvsl_discrete import auto_gains
 
 REACHING_LAWS = ('constant_rate', 'saturated')
 
@@ -286,9 +286,9 @@ class FixedLineLaw:
         self.reaching = reaching
         self.T = float(sample_time)
         self.saturate = EffortLimit(effort_limits, n)
-        # the discrete TVSL's observer with its gains at no delay (tvsl.py AUTO_GAINS): the two
-        # laws differ in their line and in the TVSL's inertia estimate (none here; at D^ = D,
-        # the study's case, it stays at g ~ 1)
+        # the discrete TVSL's observer with its gains at no delay (tvsl_discrete.py AUTO_GAINS):
+        # the two laws differ in their line and in the TVSL's inertia estimate (none here; at
+        # D^ = D, the study's case, it stays at g ~ 1)
         _, bandwidth, window, horizon = auto_gains(0, self.T)
         self.observer = LumpedObserver(self.T, bandwidth, window, horizon)
         self._holding = None

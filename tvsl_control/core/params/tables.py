@@ -28,6 +28,7 @@ from ..dynamics.joint_view import JointView, joint_limits, resolve_joints
 from ..control.reference import SetPoint, Sinusoid
 from ..control.delay import DelayCompensated, check_delay
 from ..control.tvsl import FORMS, TvslLaw
+from ..control.tvsl_discrete import DiscreteTvslLaw
 from .spec import (RECORDER_PARAMS, SCHEDULING_PARAMS, Param,  # noqa: F401 -- re-exported
                          ParameterError, _p, check_bounds, defaults)
 
@@ -146,9 +147,9 @@ CONTROLLER_PARAMS = (
        high=1000),
     _p('tvsl.steer_rate', 0.0, 'double', '1/s', "tvsl_discrete: s is steered back to the moving "
        "line as s(k+1) = exp(-steer_rate T) s(k); larger = faster, less robust to an inertia "
-       'error and the delay; 0: chosen for command_delay (core/control/tvsl.py AUTO_GAINS_ESTIMATE, '
-       'T = 2 ms: 215 at d = 0, 347 at d >= 1; without the inertia estimate AUTO_GAINS: 215, '
-       '53 at d = 1, 112 at d >= 2)', low=0.0),
+       'error and the delay; 0: chosen for command_delay (core/control/tvsl_discrete.py '
+       'AUTO_GAINS_ESTIMATE, T = 2 ms: 215 at d = 0, 347 at d >= 1; without the inertia '
+       'estimate AUTO_GAINS: 215, 53 at d = 1, 112 at d >= 2)', low=0.0),
     _p('tvsl.observer_bandwidth', 0.0, 'double', 'rad/s', 'tvsl_discrete: low-pass bandwidth '
        'of the lumped-error observer (core/control/observer.py); larger = quicker to reject d(t), less '
        'robust to an inertia error and the delay; .inf: no filter; 0: chosen for '
@@ -335,20 +336,21 @@ def build_law(params: dict, model=None, q_start=None, reference=None):
                 raise ParameterError("tvsl laws drive a set-point: reference.type must be "
                                      "'setpoint'" if reference is None else
                                      'tvsl laws drive a set-point, not a spline')
-            discrete = law == 'tvsl_discrete'
-            law_obj = TvslLaw(model, ref, v_max=_v_max(p, urdf, model.joint_names),
-                              a_max=_arr(p, 'tvsl.a_max'), c_f=_arr(p, 'tvsl.c_f'),
-                              gamma=_arr(p, 'tvsl.gamma'), zeta=_arr(p, 'tvsl.zeta'),
-                              form=p['tvsl.form'], boundary=_arr(p, 'tvsl.boundary'),
-                              discrete=discrete, sample_time=T, effort_limits=lim,
-                              command_delay=delay if discrete else 0,
-                              steer_rate=float(p['tvsl.steer_rate']) or None,
-                              observer_bandwidth=float(p['tvsl.observer_bandwidth']) or None,
-                              observer_window=int(p['tvsl.observer_window']) or None,
-                              observer_horizon=float(p['tvsl.observer_horizon']) or None,
-                              torque_feasible=bool(p['tvsl.torque_feasible']),
-                              inertia_estimate=bool(p['tvsl.inertia_estimate']))
-            return law_obj if discrete or not delay else DelayCompensated(law_obj, delay)
+            lines = dict(v_max=_v_max(p, urdf, model.joint_names), a_max=_arr(p, 'tvsl.a_max'),
+                         c_f=_arr(p, 'tvsl.c_f'), gamma=_arr(p, 'tvsl.gamma'),
+                         zeta=_arr(p, 'tvsl.zeta'), form=p['tvsl.form'],
+                         boundary=_arr(p, 'tvsl.boundary'), sample_time=T, effort_limits=lim,
+                         torque_feasible=bool(p['tvsl.torque_feasible']))
+            if law == 'tvsl_discrete':  # the delay compensated inside, with its observer
+                return DiscreteTvslLaw(
+                    model, ref, **lines, command_delay=delay,
+                    steer_rate=float(p['tvsl.steer_rate']) or None,
+                    observer_bandwidth=float(p['tvsl.observer_bandwidth']) or None,
+                    observer_window=int(p['tvsl.observer_window']) or None,
+                    observer_horizon=float(p['tvsl.observer_horizon']) or None,
+                    inertia_estimate=bool(p['tvsl.inertia_estimate']))
+            law_obj = TvslLaw(model, ref, **lines)
+            return DelayCompensated(law_obj, delay) if delay else law_obj
         dd = _arr(p, 'dsmc.delta_d')
         law_obj = DsmcLaw(model, ref, sample_time=T, lam=_arr(p, 'dsmc.lambda'),
                           h=_arr(p, 'dsmc.h'), delta_a=_arr(p, 'dsmc.delta_a'),
