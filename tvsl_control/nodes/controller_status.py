@@ -31,7 +31,8 @@ class ControllerStatus:
         """States were skipped (or the stamps do not advance by sample_time): counted, warned.
 
         The laws take their time from the stamps; the discrete TVSL's observer divides by the
-        real spacing and skips its one-step prediction over such a gap (core/control/tvsl.py).
+        real spacing and skips its one-step prediction over such a gap
+        (core/control/tvsl_discrete.py).
         """
         self.gaps += 1
         step = self._gap_ns = ns - self._last_ns

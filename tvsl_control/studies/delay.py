@@ -54,8 +54,8 @@ TIGHT = {'kappa': (0.8, 1.25), 'itae': 0.02, 'velocity': 1.01, 'acceleration': 1
          'rise': 1e-4}
 WIDE = {'kappa': (0.5, 2.0), 'itae': 0.05, 'acceleration': 1.3}
 #: The discrete TVSL without its online inertia estimate (which is on by the node's default):
-#: the fixed-gain loop of core/design/stability.py with tvsl.py's AUTO_GAINS, kept as the comparison
-#: (README, "Command delay": what the estimate buys).
+#: the fixed-gain loop of core/design/stability.py with tvsl_discrete.py's AUTO_GAINS, kept as
+#: the comparison (README, "Command delay": what the estimate buys).
 FIXED_GAINS = {'tvsl.inertia_estimate': False}
 
 

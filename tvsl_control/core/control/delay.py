@@ -23,7 +23,8 @@ Two models of a period, each consistent with the law that uses it:
   the discretisation part twice.
 
 Model error and disturbance enter as a prediction error; the discrete TVSL corrects that through
-its observer (tvsl.py), the laws as printed and the DSMC laws through their switching term.
+its observer (tvsl_discrete.py), the laws as printed and the DSMC laws through their switching
+term.
 
 A slot whose command is ``None`` (the motion's first d steps: nothing of this controller is
 held yet, arm_sim holds the arm on its brakes; or after a state timeout) is predicted as the
@@ -213,9 +214,9 @@ class DelayCompensated:
     """Any law (``start``, ``step``) answering the state predicted where its command takes effect.
 
     Used for the laws without a lumped-error observer: law (5)/(6) as printed and the DSMC laws
-    (the discrete TVSL predicts inside, with its observer: tvsl.py). The wrapped law sees time
-    t + d T and the predicted state; the output's q_d, dq_d are the reference at the measured
-    time t (what is tracked at the state answered), its s, c, gain the law's at t + d T.
+    (the discrete TVSL predicts inside, with its observer: tvsl_discrete.py). The wrapped law
+    sees time t + d T and the predicted state; the output's q_d, dq_d are the reference at the
+    measured time t (what is tracked at the state answered), its s, c, gain the law's at t + d T.
 
     A TVSL law's lines start where its first command takes effect, t0 + d T: before that the
     arm cannot follow them. A tracking law keeps the reference's time base t0.

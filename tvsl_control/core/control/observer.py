@@ -1,4 +1,4 @@
-r"""The lumped-error observer of the discrete-time laws (tvsl.py, fixed_line.py).
+r"""The lumped-error observer of the discrete-time laws (tvsl_discrete.py, fixed_line.py).
 
 The arm obeys D q'' + n(q, dq) + d(t) = u; the controller knows D^, n^ = C^ dq + G^ + F^. Over
 the step [t_{k-1}, t_k] the torque u_{k-1} was held; the nominal model says it needed

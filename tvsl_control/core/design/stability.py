@@ -1,4 +1,5 @@
-r"""Stability region of the discrete TVSL loop under command delay and inertia error (tvsl.py).
+r"""Stability region of the discrete TVSL loop (tvsl_discrete.py) under command delay and inertia
+error.
 
 The error model
 ---------------
@@ -37,9 +38,9 @@ exact only on the nominal model. A
 longer window (the observer's gain at the Nyquist frequency, where these instabilities live,
 falls as 1/m) and a steering slower than deadbeat (rho > 0) restore it, at the price of a slower
 rejection of d(t). `spectral_radius` builds the model's state matrix and returns the largest
-|eigenvalue| (< 1: stable). tvsl.py's AUTO_GAINS are rows whose region covers D^/D in [0.5, 2]
-with radius <= 0.97 ([0.28, 2.06] at d = 0, [0.1, 2.40] at d = 1 and 2); test_delay.py checks
-points inside and outside the region against the nonlinear closed loop.
+|eigenvalue| (< 1: stable). tvsl_discrete.py's AUTO_GAINS are rows whose region covers D^/D in
+[0.5, 2] with radius <= 0.97 ([0.28, 2.06] at d = 0, [0.1, 2.40] at d = 1 and 2); test_delay.py
+checks points inside and outside the region against the nonlinear closed loop.
 """
 from __future__ import annotations
 
