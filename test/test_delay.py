@@ -22,7 +22,8 @@ from tvsl_control.core.sim.metrics import ACCELERATION_WINDOW, windowed_accelera
 from tvsl_control.core.sim.loop import simulate
 from tvsl_control.core.design.stability import spectral_radius, stable_range
 from tools import readme_tables
-from tvsl_control.core.control.tvsl import AUTO_GAINS_ESTIMATE, TvslLaw
+from tvsl_control.core.control.tvsl import TvslLaw
+from tvsl_control.core.control.tvsl_discrete import AUTO_GAINS_ESTIMATE, DiscreteTvslLaw
 from tvsl_control.studies import delay as study
 from tvsl_control.studies.runner import run_many
 
@@ -152,10 +153,10 @@ def test_delayed_loop_on_the_nominal_model_is_the_ideal_loop_shifted(law_name):
              'tvsl.observer_window': 3}
     for delay in (0, d):
         if law_name == 'tvsl_discrete':
-            law = TvslLaw(setup.model, sc.controller['target_positions'], v_max=2, a_max=4,
-                          c_f=[1, 2], discrete=True, sample_time=T, command_delay=delay,
-                          steer_rate=150.0, observer_bandwidth=150.0, observer_window=3,
-                          observer_horizon=1.0)
+            law = DiscreteTvslLaw(setup.model, sc.controller['target_positions'], v_max=2,
+                                  a_max=4, c_f=[1, 2], sample_time=T, command_delay=delay,
+                                  steer_rate=150.0, observer_bandwidth=150.0, observer_window=3,
+                                  observer_horizon=1.0)
         else:
             law = build_law({**sc.controller, **gains, 'law': law_name,
                              'command_delay': delay}, q_start=setup.q0)
@@ -183,10 +184,10 @@ def test_deadbeat_tvsl_without_prediction_breaks_down_one_period_late():
     setup = build_plant(sc.plant)
     peaks = {}
     for declared in (0, 1):
-        law = TvslLaw(setup.model, sc.controller['target_positions'], v_max=2, a_max=4,
-                      c_f=[1, 2], discrete=True, sample_time=T, command_delay=declared,
-                      steer_rate=math.inf, observer_bandwidth=math.inf, observer_window=2,
-                      observer_horizon=1.0)
+        law = DiscreteTvslLaw(setup.model, sc.controller['target_positions'], v_max=2,
+                              a_max=4, c_f=[1, 2], sample_time=T, command_delay=declared,
+                              steer_rate=math.inf, observer_bandwidth=math.inf, observer_window=2,
+                              observer_horizon=1.0)
         with np.errstate(all='ignore'):
             r = simulate(setup.model, law, sample_time=T, duration=3.0, q0=setup.q0,
                          disturbance=setup.disturbance, command_delay=1)
@@ -248,7 +249,7 @@ def test_stability_regions_are_the_docs():
     (core/design/stability.py), read from the docs and held at its printed digits: the
     fixed-gain loop's AUTO_GAINS at d = 0, 1, 2, 3 (and the gains the docs name for them), the
     deadbeat law of earlier versions at d = 0 and 1."""
-    from tvsl_control.core.control.tvsl import auto_gains
+    from tvsl_control.core.control.tvsl_discrete import auto_gains
     from tvsl_control.core.design.stability import law_gains
     words = _docs_words()
     m = re.search(r'at d = 0 no filter, a (\d+)-sample line and rho = (\S+) \(stable for D\^/D in '
@@ -259,8 +260,8 @@ def test_stability_regions_are_the_docs():
     regions = {}
     for d, window, rho, printed in ((0, m[1], m[2], m[3]), (1, m[4], m[5], m[6]),
                                     (2, m[8], m[9], m[10]), (3, m[8], m[9], m[11])):
-        law = TvslLaw(load_model('planar_2dof'), [0, 0], v_max=2, a_max=4, c_f=1, discrete=True,
-                      sample_time=T, command_delay=d)
+        law = DiscreteTvslLaw(load_model('planar_2dof'), [0, 0], v_max=2, a_max=4, c_f=1,
+                              sample_time=T, command_delay=d)
         assert law.inertia is None  # the fixed-gain loop
         gains = law_gains(law)
         assert (f'{gains[0]:g}', str(gains[2])) == (rho, window), d
@@ -298,9 +299,9 @@ def _paper000_run(d, kappa, duration=6.0, **gains):
     """max |e - e_design| over the last second (None: diverged)."""
     sc = load_scenario('paper000')
     setup = build_plant(sc.plant)
-    law = TvslLaw(setup.model.scaled(ModelScale(inertia=kappa)),
-                  sc.controller['target_positions'], v_max=2, a_max=4, c_f=[1, 2],
-                  discrete=True, sample_time=T, command_delay=d, **gains)
+    law = DiscreteTvslLaw(setup.model.scaled(ModelScale(inertia=kappa)),
+                          sc.controller['target_positions'], v_max=2, a_max=4, c_f=[1, 2],
+                          sample_time=T, command_delay=d, **gains)
     with np.errstate(all='ignore'):
         try:
             r = simulate(setup.model, law, sample_time=T, duration=duration, q0=setup.q0,
@@ -332,8 +333,8 @@ def test_derived_region_predicts_the_closed_loop_fixed_gains(d, kappa, stable):
     """The fixed-gain loop's gains at d = 1 (AUTO_GAINS, no inertia estimate): the linear
     model's region ends at D^/D = 2.408 (the docs' 2.41); the nonlinear loop's onset lies within
     0.02 of it (2.39: 5e-4 rad off the design, 2.42: 0.66 rad)."""
-    law = TvslLaw(load_model('planar_2dof'), [0, 0], v_max=2, a_max=4, c_f=1, discrete=True,
-                  sample_time=T, command_delay=d)
+    law = DiscreteTvslLaw(load_model('planar_2dof'), [0, 0], v_max=2, a_max=4, c_f=1,
+                          sample_time=T, command_delay=d)
     assert law.inertia is None
     from tvsl_control.core.design.stability import law_gains
     rho, beta, m, H = law_gains(law)
