@@ -19,7 +19,8 @@ _TVSL = {'reference.type': 'setpoint', 'target_positions': [1.0, 0.5, 0.2], 'tvs
 class ClosedFormNominal:
     """The controller's model with D, C, G from the closed-form numpy model
     (core/dynamics/closed_form.py) instead of Pinocchio, scaled like NominalModel: the baseline of the
-    law-step figure (the laws only call these methods)."""
+    law-step figure. A ControllerModel (core/dynamics/interface.py): the laws only call its
+    members."""
 
     def __init__(self, nominal):
         base = nominal.base
@@ -51,6 +52,15 @@ class ClosedFormNominal:
 
     def friction_torque(self, dq):
         return self._f * self._friction.torque(dq)
+
+    def inertia_and_bias(self, q, dq, data=None):
+        return self.inertia(q), self.nonlinear(q, dq) + self.friction_torque(dq)
+
+    def inverse_dynamics(self, q, dq, ddq, data=None):
+        """a D ddq + b C dq + c G, (n,) or (N, n) rows (the torque design's)."""
+        mv = lambda M, v: np.einsum('...ij,...j->...i', M, v)  # noqa: E731
+        return (self._a * mv(self.arm.inertia(q), ddq) + self._b * mv(self.arm.coriolis(q, dq), dq)
+                + self._c * self.arm.gravity(q))
 
 
 def _law_scenario(law: str):

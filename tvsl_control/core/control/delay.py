@@ -38,6 +38,7 @@ import numpy as np
 
 from ..design.errors import DesignError
 from .law import control_output, model_dynamics
+from ..dynamics.interface import ControllerModel
 
 
 def check_delay(delay) -> int:
@@ -156,7 +157,7 @@ class Predictor:
 
     Parameters
     ----------
-    model : NominalModel or ArmModel
+    model : ControllerModel
         The controller's model.
     data : pinocchio.Data
         Scratch data for `model` (the law's own).
@@ -166,7 +167,7 @@ class Predictor:
         RK4 steps per period; 0: the ``mean_acceleration`` model (module docstring).
     """
 
-    def __init__(self, model, data, sample_time: float, substeps: int = 1):
+    def __init__(self, model: ControllerModel, data, sample_time: float, substeps: int = 1):
         self._dyn = model_dynamics(model, data)
         self.T = float(sample_time)
         self.substeps = int(substeps)

@@ -29,6 +29,7 @@ import numpy as np
 from ..design.dsmc_band import DesignError, check_fractional_power, check_reaching_law
 from .law import ControlOutput, EffortLimit, control_output, model_dynamics, per_joint
 from .reference import SetPoint
+from ..dynamics.interface import ControllerModel
 
 LAWS = ('dlsmc', 'dtsmc')
 
@@ -43,7 +44,7 @@ class DsmcLaw:
 
     Parameters
     ----------
-    model : NominalModel or ArmModel
+    model : ControllerModel
         The controller's estimates D^, C^, G^, F^.
     reference : callable
         t -> (q_d, dq_d, ddq_d) [rad, rad/s, rad/s^2], t since the motion start; or a set-point.
@@ -65,7 +66,7 @@ class DsmcLaw:
         |u_i| limit [N m or N].
     """
 
-    def __init__(self, model, reference, *, sample_time: float, lam, h, delta_a, delta_d,
+    def __init__(self, model: ControllerModel, reference, *, sample_time: float, lam, h, delta_a, delta_d,
                  p: float = 0.6, boundary=0.0, terminal: bool = False, effort_limits=None):
         n = model.n
         self.model = model

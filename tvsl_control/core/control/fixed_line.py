@@ -55,6 +55,7 @@ from ..dynamics.model import joint_label
 from .observer import LumpedObserver
 from .reference import SetPoint
 from .tvsl_discrete import auto_gains
+from ..dynamics.interface import ControllerModel
 
 REACHING_LAWS = ('constant_rate', 'saturated')
 
@@ -256,7 +257,7 @@ class FixedLineLaw:
 
     Parameters
     ----------
-    model : NominalModel or ArmModel
+    model : ControllerModel
         The controller's model (D^, C^, G^, F^).
     target : array_like or SetPoint
         q_d [rad].
@@ -269,7 +270,7 @@ class FixedLineLaw:
         |u_i| limit [N m].
     """
 
-    def __init__(self, model, target, *, v_max, a_max, c_f, sample_time: float,
+    def __init__(self, model: ControllerModel, target, *, v_max, a_max, c_f, sample_time: float,
                  reaching: str = 'constant_rate', effort_limits=None):
         n = model.n
         if reaching not in REACHING_LAWS:

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..dynamics.interface import ArmDynamics
+
 STOP_ACTIONS = ('zero', 'hold')
 
 
@@ -53,14 +55,14 @@ class StopCommand:
     saturated: np.ndarray
 
 
-def stop_command(action: str, model, q=None, effort_limits=None) -> StopCommand:
+def stop_command(action: str, model: ArmDynamics, q=None, effort_limits=None) -> StopCommand:
     """The stop command of `action` for the nominal `model` at the last measured position `q`.
 
     Parameters
     ----------
     action : {'zero', 'hold'}
-    model : tvsl_control.core.dynamics.model.ArmModel
-        the controller's nominal model (D^, C^, G^ as scaled).
+    model : ArmDynamics
+        the controller's nominal model (D^, C^, G^ as scaled; ``n`` and ``gravity`` used).
     q : array_like or None
         last measured position [rad | m]; None (no state seen yet): zero torque whatever
         `action` is, since no position is known to hold.

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..design.errors import DesignError
+from ..dynamics.interface import ControllerModel
 from .reference import Sinusoid
 
 
@@ -64,16 +65,11 @@ def switching_function(boundary: np.ndarray):
     return lambda s: s / (np.abs(s) + boundary)
 
 
-def model_dynamics(model, data):
-    """(q, dq) -> (D^(q), C^ dq + G^ + F^(dq)) of a controller's model with scratch `data`.
-
-    The model's fused ``inertia_and_bias`` when it has one (one call instead of three), else
-    ``inertia`` and ``nonlinear + friction_torque``: the same numbers either way."""
-    fused = getattr(model, 'inertia_and_bias', None)
-    if fused is not None:
-        return lambda q, dq: fused(q, dq, data)
-    return lambda q, dq: (model.inertia(q, data),
-                          model.nonlinear(q, dq, data) + model.friction_torque(dq))
+def model_dynamics(model: ControllerModel, data):
+    """(q, dq) -> (D^(q), C^ dq + G^ + F^(dq)) of a controller's model with scratch `data`:
+    its fused ``inertia_and_bias`` (one call instead of three, the same numbers)."""
+    fused = model.inertia_and_bias
+    return lambda q, dq: fused(q, dq, data)
 
 
 def reference_lists(reference):

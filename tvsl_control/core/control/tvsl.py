@@ -30,6 +30,7 @@ from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, pe
                   switching_function)
 from .reference import SetPoint
 from ..design.torque import torque_limited
+from ..dynamics.interface import ControllerModel
 
 FORMS = ('inertia', 'identity')
 
@@ -39,7 +40,7 @@ class TvslLaw:
 
     Parameters
     ----------
-    model : NominalModel or ArmModel
+    model : ControllerModel
         The controller's model (D^, C^, G^, F^).
     target : array_like or SetPoint
         q_d [rad or m].
@@ -70,7 +71,7 @@ class TvslLaw:
     #: the discrete-time law (tvsl_discrete.DiscreteTvslLaw), not the laws as printed
     discrete = False
 
-    def __init__(self, model, target, *, v_max, a_max, c_f, gamma=0.0, zeta=0.0,
+    def __init__(self, model: ControllerModel, target, *, v_max, a_max, c_f, gamma=0.0, zeta=0.0,
                  form: str = 'inertia', boundary=0.0, sample_time: float | None = None,
                  effort_limits=None, torque_feasible: bool = False):
         n = model.n

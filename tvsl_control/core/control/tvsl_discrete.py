@@ -58,6 +58,7 @@ from .inertia_estimate import InertiaScale
 from .law import ControlOutput, control_output
 from .observer import LumpedObserver
 from .tvsl import TvslLaw
+from ..dynamics.interface import ControllerModel
 
 #: The discrete law's gains when its parameters are left to it, by the declared delay d:
 #: (rho, beta, m, H) = (exp(-steer_rate T), 1 - exp(-observer_bandwidth T), the observer's
@@ -115,7 +116,7 @@ class DiscreteTvslLaw(TvslLaw):
 
     discrete = True
 
-    def __init__(self, model, target, *, v_max, a_max, c_f, gamma=0.0, zeta=0.0,
+    def __init__(self, model: ControllerModel, target, *, v_max, a_max, c_f, gamma=0.0, zeta=0.0,
                  form: str = 'inertia', boundary=0.0, sample_time: float | None = None,
                  effort_limits=None, command_delay: int = 0, steer_rate: float | None = None,
                  observer_bandwidth: float | None = None, observer_window: int | None = None,

@@ -44,9 +44,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from .tvsl_lines import DesignError, LineDesign, design_line, error_on_line, itae, peak_velocity
+from ..dynamics.interface import ControllerModel
 from ..dynamics.model import joint_label
 
 TORQUE_BRANCH = 'torque'
@@ -167,56 +167,22 @@ def designed_motion(t, lines, q_d):
 
 
 class _Torque:
-    """tau = D^ ddq + C^ dq + G^ + F^(dq) of a model (ArmModel or NominalModel) by RNEA.
+    """tau = D^ ddq + C^ dq + G^ + F^(dq) of a controller model, rows of states at once:
+    its ``inverse_dynamics`` (RNEA, scaled as the model's estimate) plus ``friction_torque``."""
 
-    With the scale factors (a, b, c) of D, C, G: a = b = c is one RNEA call scaled; otherwise
-    a RNEA(q, 0, ddq) + b RNEA(q, dq, 0) + (c - a - b) G(q) (= a D ddq + b C dq + c G).
-    """
-
-    def __init__(self, model):
-        base = getattr(model, 'base', model)
-        sc = getattr(model, 'scale', None)
-        self.abc = (1.0, 1.0, 1.0) if sc is None else (sc.inertia, sc.coriolis, sc.gravity)
-        self.pm = base.pin_model
-        self.data = self.pm.createData()
-        self.friction = model.friction_torque
-        self.n = base.n
-        # a JointView (core/dynamics/joint_view.py) in another order than the model's: `base` (the reduced
-        # arm) is in the model's order, the rows here in the view's; permuted at this boundary
-        self.order = None
-        if getattr(model, 'permuted', False):
-            from ..dynamics.model import NominalModel
-            self.order = (model._inv, model._p)  # x_model = x_view[inv], x_view = x_model[p]
-            self.friction = NominalModel(base, model.scale).friction_torque
+    def __init__(self, model: ControllerModel):
+        self.model = model
+        self.data = model.create_data()
 
     def __call__(self, q, dq, ddq, direction) -> np.ndarray:
-        if self.order is not None:
-            inv, p = self.order
-            return self._model_order(q[:, inv], dq[:, inv], ddq[:, inv], direction[inv])[:, p]
-        return self._model_order(q, dq, ddq, direction)
-
-    def _model_order(self, q, dq, ddq, direction) -> np.ndarray:
-        pm, data = self.pm, self.data
-        a, b, c = self.abc
-        out = np.empty(q.shape)
-        if a == b == c:
-            for k in range(q.shape[0]):
-                out[k] = pin.rnea(pm, data, q[k], dq[k], ddq[k])
-            if a != 1.0:
-                out *= a
-        else:
-            z = np.zeros(self.n)
-            for k in range(q.shape[0]):
-                out[k] = (a * pin.rnea(pm, data, q[k], z, ddq[k])
-                          + b * pin.rnea(pm, data, q[k], dq[k], z)
-                          + (c - a - b) * pin.computeGeneralizedGravity(pm, data, q[k]))
+        out = self.model.inverse_dynamics(q, dq, ddq, self.data)
         # At t = 0 the arm rests, and sgn(0) = 0 would drop the Coulomb friction that the motion
         # meets from t = 0+ on: evaluate F^ there just inside the direction of motion.
         dq_f = np.where(dq == 0.0, direction * TINY_SPEED, dq)
-        return out + self.friction(dq_f)
+        return out + self.model.friction_torque(dq_f)
 
 
-def designed_torque(model, lines, q_d, t) -> np.ndarray:
+def designed_torque(model: ControllerModel, lines, q_d, t) -> np.ndarray:
     """Torque the designed motion needs at times t [s] with `model` (nominal), shape (N, n)."""
     q_d = np.asarray(q_d, dtype=float)
     q, dq, ddq = designed_motion(t, lines, q_d)
@@ -266,12 +232,12 @@ def _segments(lines) -> list[np.ndarray]:
     return segs
 
 
-def peak_torques(model, lines, q_d, refine: bool = True):
+def peak_torques(model: ControllerModel, lines, q_d, refine: bool = True):
     """(peak, time): max_t |tau_i(t)| of the designed motion and when, per joint.
 
     Parameters
     ----------
-    model : ArmModel or NominalModel
+    model : ControllerModel
         The controller's nominal model.
     lines : sequence of LineDesign
         One per joint (a held joint, e0 = 0, keeps its position).
@@ -316,7 +282,7 @@ def peak_torques(model, lines, q_d, refine: bool = True):
     return peak, when
 
 
-def _static_peaks(model, lines, q_d):
+def _static_peaks(model: ControllerModel, lines, q_d):
     """max |G^ + Coulomb| along the path of the lambda -> 0 limit (module docstring)."""
     moving = [d for d in lines if not _held(d)]
     L = -math.log(END_FRACTION)
@@ -349,7 +315,8 @@ def scaled_lines(lines, lam: float) -> tuple:
     return tuple(out)
 
 
-def largest_scale(model, lines, q_d, effort_limits, upper: float = 1.0, peaks=None):
+def largest_scale(model: ControllerModel, lines, q_d, effort_limits, upper: float = 1.0,
+                  peaks=None):
     """Largest lambda in (0, upper] whose designed motion (rates lambda A_i) stays within the
     limits, and the joint that binds there (None if `upper` itself is feasible).
 
@@ -408,12 +375,12 @@ def largest_scale(model, lines, q_d, effort_limits, upper: float = 1.0, peaks=No
     return lo, i_bind
 
 
-def torque_limited(model, lines, q_d, effort_limits, q0=None) -> MotionDesign:
+def torque_limited(model: ControllerModel, lines, q_d, effort_limits, q0=None) -> MotionDesign:
     """Torque-feasible version of paper 000's `lines` (one motion): the module's rule.
 
     Parameters
     ----------
-    model : ArmModel or NominalModel
+    model : ControllerModel
         The controller's nominal model.
     lines : sequence of LineDesign
         Section 3's design per joint (`design_line`; held joints with e0 = 0 or branch 'none').
@@ -456,7 +423,8 @@ def torque_limited(model, lines, q_d, effort_limits, q0=None) -> MotionDesign:
     return MotionDesign(lines=tuple(out), scale=lam, binding=binding, q0=q0, q_d=q_d)
 
 
-def design_motion(model, q0, q_d, v_max, a_max, c_f, effort_limits=None) -> MotionDesign:
+def design_motion(model: ControllerModel, q0, q_d, v_max, a_max, c_f,
+                  effort_limits=None) -> MotionDesign:
     """Paper 000's lines for e(0) = q0 - q_d (section 3), then the torque limit (`torque_limited`).
 
     Scalars broadcast to all joints; a joint with q0 = q_d is held. Limits in rad/s, rad/s^2,
@@ -480,5 +448,5 @@ def design_motion(model, q0, q_d, v_max, a_max, c_f, effort_limits=None) -> Moti
             lines.append(design_line(e0, v_max[i], a_max[i], c_f[i]))
         except DesignError as exc:
             raise DesignError(f'{joint_label(model, i)}: {exc}') from None
-    lim = getattr(model, 'effort_limits', None) if effort_limits is None else effort_limits
+    lim = model.effort_limits if effort_limits is None else effort_limits
     return torque_limited(model, lines, q_d, lim, q0=q0)

@@ -229,29 +229,44 @@ _FUNCS = {
 class ClosedFormArm:
     """One arm's closed forms with fixed parameters; every method is vectorised.
 
-    Build with :func:`closed_form_arm`. ``forward_dynamics`` solves ``D q'' = tau - C q' - G``
-    (no friction, no disturbance: subtract those from ``tau`` first).
+    Build with :func:`closed_form_arm`. An
+    :class:`~tvsl_control.core.dynamics.interface.ArmDynamics` (``data`` is accepted and
+    ignored); no friction (``friction_torque`` is zero), so ``forward_dynamics`` solves
+    ``D q'' = tau - C q' - G`` (subtract friction and disturbance from ``tau`` first).
     """
 
     name: str
     n: int
     params: dict = field(default_factory=dict)
 
-    def inertia(self, q):
+    def create_data(self):
+        """None: the closed forms need no scratch space."""
+        return None
+
+    def inertia(self, q, data=None):
         return _FUNCS[self.name][2](q, **self.params)
 
-    def coriolis(self, q, dq):
+    def coriolis(self, q, dq, data=None):
         return _FUNCS[self.name][3](q, dq, **self.params)
 
-    def gravity(self, q):
+    def gravity(self, q, data=None):
         return _FUNCS[self.name][4](q, **self.params)
 
     def potential_energy(self, q):
         return _FUNCS[self.name][5](q, **self.params)
 
-    def nonlinear(self, q, dq):
+    def nonlinear(self, q, dq, data=None):
         """C(q, dq) dq + G(q), shape (..., n) (the product written out, not C @ dq)."""
         return _FUNCS[self.name][6](q, dq, **self.params)
+
+    def friction_torque(self, dq):
+        """Zeros of the shape of ``dq``: the closed forms carry no friction (module docstring)."""
+        return np.zeros(np.shape(dq))
+
+    def inverse_dynamics(self, q, dq, ddq, data=None):
+        """D(q) ddq + C(q, dq) dq + G(q) [N m | N], shape (..., n)."""
+        ddq = np.asarray(ddq, dtype=float)
+        return np.einsum('...ij,...j->...i', self.inertia(q), ddq) + self.nonlinear(q, dq)
 
     def kinetic_energy(self, q, dq):
         """dq^T D dq / 2 [J], shape (...)."""

@@ -29,6 +29,7 @@ import pinocchio as pin
 
 from .errors import ModelError
 from .friction import Friction
+from .interface import ControllerModel
 from .model import ArmModel, ModelScale, NominalModel
 
 __all__ = ['LOCK_TOLERANCE', 'JointView', 'JointLimits', 'joint_limits', 'resolve_joints',
@@ -71,14 +72,14 @@ class JointLimits:
     velocity: np.ndarray
 
 
-def _arm(model):
-    """The ArmModel behind a NominalModel, a JointView or an ArmModel."""
+def _arm(model: ControllerModel) -> ArmModel:
+    """The whole ArmModel behind a controller model (a JointView's ``full``, else ``base``)."""
     if isinstance(model, JointView):
         return model.full
-    return getattr(model, 'base', model)
+    return model.base
 
 
-def joint_limits(model) -> JointLimits:
+def joint_limits(model: ControllerModel) -> JointLimits:
     """The limits of a controller model (NominalModel, JointView or ArmModel), joints order."""
     if isinstance(model, JointView):
         return model.limits
@@ -87,7 +88,7 @@ def joint_limits(model) -> JointLimits:
                        arm.velocity_limits)
 
 
-def continuous_mask(model) -> np.ndarray:
+def continuous_mask(model: ControllerModel) -> np.ndarray:
     """True per controlled joint (joints order) that is a URDF continuous joint."""
     if isinstance(model, JointView):
         return model.continuous
@@ -98,8 +99,9 @@ class JointView:
     """A controller model in the order and subset of ``joints`` (module docstring).
 
     Same calls as :class:`~tvsl_control.core.dynamics.model.NominalModel` (``inertia``, ``coriolis``,
-    ``gravity``, ``nonlinear``, ``friction_torque``, ``inertia_and_bias``, ``create_data``) on
-    vectors in ``joints`` order. The view keeps one Pinocchio Data per build of the reduced
+    ``gravity``, ``nonlinear``, ``friction_torque``, ``inverse_dynamics``, ``inertia_and_bias``,
+    ``create_data``) on vectors in ``joints`` order: a
+    :class:`~tvsl_control.core.dynamics.interface.ControllerModel`. The view keeps one Pinocchio Data per build of the reduced
     model and uses it whatever ``data`` is passed (so a law's Data stays valid across
     rebuilds); like the nominal model's own scratch Data it is for one thread (one node).
 
@@ -225,9 +227,18 @@ class JointView:
         return self._nominal.nonlinear(self._m(q), self._m(dq), self._data)[self._p]
 
     def friction_torque(self, dq) -> np.ndarray:
+        """F^(dq), shape of ``dq``: (n,) or (N, n) rows (the torque design's)."""
         if not self.permuted:
             return self._nominal.friction_torque(dq)
-        return self._nominal.friction_torque(self._m(dq))[self._p]
+        dq = np.asarray(dq, dtype=float)[..., self._inv]
+        return self._nominal.friction_torque(dq)[..., self._p]
+
+    def inverse_dynamics(self, q, dq, ddq, data=None) -> np.ndarray:
+        """D^ ddq + C^ dq + G^ (no friction), shape of ``q``: (n,) or (N, n) rows."""
+        if not self.permuted:
+            return self._nominal.inverse_dynamics(q, dq, ddq, self._data)
+        q, dq, ddq = (np.asarray(x, dtype=float)[..., self._inv] for x in (q, dq, ddq))
+        return self._nominal.inverse_dynamics(q, dq, ddq, self._data)[..., self._p]
 
     def inertia_and_bias(self, q, dq, data=None):
         if not self.permuted:  # a subset in the model's order: no copies on the hot path

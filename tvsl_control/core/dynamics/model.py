@@ -62,6 +62,8 @@ class ModelScale:
             object.__setattr__(self, name, v)
 
 
+_EXACT = ModelScale()
+
 _f = np.asarray  # used as _f(x) with float arrays; lists and int arrays are converted too
 
 
@@ -103,6 +105,9 @@ class ArmModel:
     continuous : ndarray of bool, shape (n,)
         True for a URDF ``continuous`` joint: Pinocchio's unbounded revolute joint, carried here
         as its angle (an unlimited revolute joint, :func:`~tvsl_control.core.dynamics.urdf_arm.angle_model`).
+    base : ArmModel
+        Itself; with ``scale`` (ModelScale(), all 1) what makes the arm a
+        :class:`~tvsl_control.core.dynamics.interface.ControllerModel` (its own exact estimate).
     """
 
     __slots__ = ('name', 'n', 'joint_names', 'joint_types', 'gravity_acceleration', 'friction',
@@ -243,6 +248,16 @@ class ArmModel:
         """A fresh scratch ``pinocchio.Data``, one per user (thread / node)."""
         return self.pin_model.createData()
 
+    @property
+    def base(self) -> 'ArmModel':
+        """The arm itself (a ControllerModel's ``base``, core/dynamics/interface.py)."""
+        return self
+
+    @property
+    def scale(self) -> ModelScale:
+        """ModelScale() (all factors 1): the arm is its own exact estimate."""
+        return _EXACT
+
     # ------------------------------------------------------------------ dynamics (hot)
     def inertia(self, q, data=None) -> np.ndarray:
         """D(q), shape (n, n), symmetric [kg m^2 / kg] (pin.crba)."""
@@ -293,6 +308,18 @@ class ArmModel:
                                                                   _sign0(vi) * coul))))
         return M, np.array(bias)
 
+    def inverse_dynamics(self, q, dq, ddq, data=None) -> np.ndarray:
+        """D(q) ddq + C(q, dq) dq + G(q) (pin.rnea, no friction) [N m / N]; q, dq, ddq of
+        shape (n,), or (N, n) for N rows (one RNEA each), the result of the same shape."""
+        pm, data = self.pin_model, self._data if data is None else data
+        q, dq, ddq = _f(q), _f(dq), _f(ddq)
+        if q.ndim == 1:
+            return pin.rnea(pm, data, q, dq, ddq)
+        out = np.empty(q.shape)
+        for k in range(q.shape[0]):
+            out[k] = pin.rnea(pm, data, q[k], dq[k], ddq[k])
+        return out
+
     def forward_dynamics(self, q, dq, tau, data=None) -> np.ndarray:
         """q'' solving D q'' + C q' + G + F(q') = tau, shape (n,) (pin.aba).
 
@@ -320,9 +347,10 @@ class NominalModel:
     ``G^ = c G``, ``F^ = f F`` with ``(a, b, c, f)`` the fields of :class:`ModelScale`.
 
     Same call signatures as :class:`ArmModel` for ``inertia``, ``coriolis``, ``gravity``,
-    ``nonlinear`` (= C^ dq + G^), ``friction_torque``, ``create_data``; attributes ``n``,
-    ``joint_names``, ``name``, ``scale``, ``base`` (the ArmModel), ``effort_limits``,
-    ``gravity_acceleration``.
+    ``nonlinear`` (= C^ dq + G^), ``friction_torque``, ``inverse_dynamics``,
+    ``inertia_and_bias``, ``create_data``; attributes ``n``, ``joint_names``, ``name``,
+    ``scale``, ``base`` (the ArmModel), ``effort_limits``, ``gravity_acceleration``: a
+    :class:`~tvsl_control.core.dynamics.interface.ControllerModel`.
     """
 
     __slots__ = ('base', 'scale', 'name', 'n', 'joint_names', 'joint_types', 'effort_limits',
@@ -394,6 +422,32 @@ class NominalModel:
             return h
         G = self.base.gravity(q, data)
         return self._b * (h - G) + self._c * G
+
+    def inverse_dynamics(self, q, dq, ddq, data=None) -> np.ndarray:
+        """D^ ddq + C^ dq + G^ (no friction), shape of ``q``: (n,) or (N, n) rows.
+
+        With a = b = c one RNEA scaled; otherwise a RNEA(q, 0, ddq) + b RNEA(q, dq, 0)
+        + (c - a - b) G(q) (= a D ddq + b C dq + c G)."""
+        a, b, c = self._a, self._b, self._c
+        base = self.base
+        if a == b == c:
+            out = base.inverse_dynamics(q, dq, ddq, data)
+            if a != 1.0:
+                out *= a
+            return out
+        pm, data = base.pin_model, base._data if data is None else data
+        q, dq, ddq = _f(q), _f(dq), _f(ddq)
+        z = np.zeros(base.n)
+
+        def one(qk, dqk, ddqk):
+            return (a * pin.rnea(pm, data, qk, z, ddqk) + b * pin.rnea(pm, data, qk, dqk, z)
+                    + (c - a - b) * pin.computeGeneralizedGravity(pm, data, qk))
+        if q.ndim == 1:
+            return one(q, dq, ddq)
+        out = np.empty(q.shape)
+        for k in range(q.shape[0]):
+            out[k] = one(q[k], dq[k], ddq[k])
+        return out
 
     def friction_torque(self, dq) -> np.ndarray:
         """F^(dq) = scale.friction F(dq), shape (n,)."""

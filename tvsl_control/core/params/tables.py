@@ -22,6 +22,7 @@ from ..control.dsmc import DsmcLaw
 from ..control.law import per_joint
 from ..dynamics.errors import ModelError
 from ..dynamics.friction import Friction
+from ..dynamics.interface import ControllerModel
 from ..dynamics.load import load_model
 from ..dynamics.model import ModelScale
 from ..dynamics.joint_view import JointView, joint_limits, resolve_joints
@@ -265,7 +266,7 @@ def build_plant(params: dict) -> PlantSetup:
                       dist, lim, commanded)
 
 
-def controller_model(params: dict):
+def controller_model(params: dict) -> ControllerModel:
     """The controller's nominal model: D^, C^, G^, F^ as scaled copies of `model`."""
     p = {**defaults(CONTROLLER_PARAMS), **params}
     model = _friction(p, _model(p['model']))

@@ -254,13 +254,11 @@ def simulate_batch(arm, law: DsmcLaw, *, sample_time: float, duration: float, q0
     if bad:
         raise ValueError(f'cannot record {sorted(bad)}; recordable: {RECORDABLE}')
     model = law.model
-    base = getattr(model, 'base', model)
-    fr = base.friction
+    fr = model.base.friction
     if fr.static is not None:
         raise ValueError('the batch simulator has no static (Stribeck) friction')
-    ms = getattr(model, 'scale', None)
-    default_scale = [1.0] * 4 if ms is None else [ms.inertia, ms.coriolis, ms.gravity,
-                                                   ms.friction]
+    ms = model.scale
+    default_scale = [ms.inertia, ms.coriolis, ms.gravity, ms.friction]
     B = runs if runs is not None else _runs_of(q0, dq0, scale, nominal_viscous,
                                                  nominal_coulomb, viscous, coulomb, amplitude,
                                                  frequency, phase)

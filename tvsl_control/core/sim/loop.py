@@ -167,7 +167,7 @@ class _Controller:
     def __init__(self, law, plant: Plant):
         model = getattr(law, 'model', None)
         names = plant.names
-        mine = tuple(getattr(model, 'joint_names', names))
+        mine = tuple(names) if model is None else tuple(model.joint_names)
         missing = [j for j in mine if j not in names]
         if missing:
             raise ValueError(f'the law\'s joints {missing} are not joints of the plant '
