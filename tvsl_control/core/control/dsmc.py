@@ -66,8 +66,9 @@ class DsmcLaw:
         |u_i| limit [N m or N].
     """
 
-    def __init__(self, model: ControllerModel, reference, *, sample_time: float, lam, h, delta_a, delta_d,
-                 p: float = 0.6, boundary=0.0, terminal: bool = False, effort_limits=None):
+    def __init__(self, model: ControllerModel, reference, *, sample_time: float, lam, h,
+                 delta_a, delta_d, p: float = 0.6, boundary=0.0, terminal: bool = False,
+                 effort_limits=None):
         n = model.n
         self.model = model
         self.data = model.create_data()

@@ -101,9 +101,10 @@ class JointView:
     Same calls as :class:`~tvsl_control.core.dynamics.model.NominalModel` (``inertia``, ``coriolis``,
     ``gravity``, ``nonlinear``, ``friction_torque``, ``inverse_dynamics``, ``inertia_and_bias``,
     ``create_data``) on vectors in ``joints`` order: a
-    :class:`~tvsl_control.core.dynamics.interface.ControllerModel`. The view keeps one Pinocchio Data per build of the reduced
-    model and uses it whatever ``data`` is passed (so a law's Data stays valid across
-    rebuilds); like the nominal model's own scratch Data it is for one thread (one node).
+    :class:`~tvsl_control.core.dynamics.interface.ControllerModel`. The view keeps one
+    Pinocchio Data per build of the reduced model and uses it whatever ``data`` is passed (so
+    a law's Data stays valid across rebuilds); like the nominal model's own scratch Data it is
+    for one thread (one node).
 
     Parameters
     ----------
