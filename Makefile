@@ -50,8 +50,14 @@ demo: $(STAMP)
 	$(PY) -m tvsl_control.cli.tvsl_demo paper000 --law tvsl_discrete --output out/demo/tvsl_discrete --overwrite
 	$(PY) -m tvsl_control.cli.reproduce paper000
 
+# Two groups (test/conftest.py): the tests that reach no DDS domain on both cores (pytest-xdist,
+# each module on one worker), then the DDS tests one at a time, so no real-time test shares the
+# machine with a neighbour. Both run whether or not the first fails; `pytest test` runs all.
 test: $(STAMP)
-	$(PY) -m pytest -q --durations=25 test
+	@rc=0; \
+	$(PY) -m pytest -q --durations=10 --group inproc -n 2 --dist loadgroup test || rc=$$?; \
+	$(PY) -m pytest -q --durations=25 --group dds test || rc=$$?; \
+	exit $$rc
 
 bench: $(STAMP)
 	$(PY) -m benchmarks.run

@@ -30,6 +30,7 @@ apply_dds_profile()
 
 def ros_env(domain_id: int) -> dict:
     """Environment for a ROS process: loopback discovery, its own domain, the repo importable."""
+    _no_dds_here('ros_env()')
     env = dict(os.environ)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['ROS_DOMAIN_ID'] = str(domain_id)
@@ -37,6 +38,89 @@ def ros_env(domain_id: int) -> dict:
     env['PYTHONUNBUFFERED'] = '1'
     env['MPLBACKEND'] = 'Agg'
     return env
+
+
+# --- Two groups (`make test`): the in-process group on both cores (pytest-xdist), then the DDS
+# group alone, its real-time tests unloaded by a neighbour. A test is in the DDS group when it
+# uses one of DDS_FIXTURES (directly or through another fixture: `ros`, `probe`...) or is named
+# in DDS_TESTS. The in-process group runs guarded: the suite's ways to a DDS domain
+# (new_domain_id, ros_env, rclpy's Context.init) raise there, and ROS_DOMAIN_ID is no number,
+# so a process it starts fails its rcl_init too. A test misfiled into it fails loudly.
+DDS_FIXTURES = {'domain_id', 'ros_module'}
+# tests that reach a domain without those fixtures (the guard below finds them: each fails in
+# the in-process group)
+DDS_TESTS = {
+    'test/test_lean.py::test_each_executor_kind_is_the_executor_it_names',  # rclpy.init here
+    'test/test_params_files.py::test_a_section_applies_as_rcl_matches_it',  # rclpy.init here
+    'test/test_shm_ports.py::test_a_process_deaf_to_sigint_leaves_its_stack',  # a fixed domain
+}
+# In the in-process group each module's tests run on one worker (its module fixtures are made
+# once), and these modules on one worker together: they read the same cached runs of
+# tools.readme_tables (the README's delay tables, the sampling study, paper 000 and 001).
+SHARED_RUNS = {'test_readme.py', 'test_delay.py', 'test_envelope_targets.py', 'test_studies.py',
+               'test_dsmc.py', 'test_tvsl.py'}
+GROUPS = ('all', 'inproc', 'dds')
+_NO_DDS = {'on': False}
+NO_DDS_DOMAIN = 'none-in-the-inproc-group'
+
+
+class DdsInProcGroup(RuntimeError):
+    """A test of the in-process group reached for DDS."""
+
+
+def _no_dds_here(what: str) -> None:
+    if _NO_DDS['on']:
+        raise DdsInProcGroup(
+            f'{what} in the in-process group (pytest --group inproc, run in parallel): this '
+            'test reaches DDS, so it belongs to the DDS group -- give it the domain_id fixture '
+            '(or `ros`) or name it in test/conftest.py DDS_TESTS')
+
+
+def pytest_addoption(parser):
+    parser.addoption('--group', choices=GROUPS, default='all',
+                     help='inproc: only the tests that reach no DDS domain, guarded (run them '
+                          'with -n 2); dds: only the others; all (default): every test')
+
+
+def touches_dds(item) -> bool:
+    """True for a test of the DDS group (see DDS_FIXTURES)."""
+    if DDS_FIXTURES & set(getattr(item, 'fixturenames', ())):
+        return True
+    nodeid = item.nodeid
+    return any(nodeid == name or nodeid.startswith(name + '::') or nodeid.startswith(name + '[')
+               for name in DDS_TESTS)
+
+
+def pytest_configure(config):
+    if config.getoption('group') != 'inproc':
+        return
+    _NO_DDS['on'] = True
+    os.environ['ROS_DOMAIN_ID'] = NO_DDS_DOMAIN  # for every process a test starts, too
+    import rclpy.context
+    init = rclpy.context.Context.init
+
+    def guarded_init(self, *args, **kwargs):
+        _no_dds_here('rclpy Context.init (rclpy.init)')
+        return init(self, *args, **kwargs)  # (not reached)
+
+    rclpy.context.Context.init = guarded_init
+
+
+def pytest_collection_modifyitems(config, items):
+    group = config.getoption('group')
+    if group == 'all':
+        return
+    dds = {item.nodeid for item in items if touches_dds(item)}
+    keep = [item for item in items if (item.nodeid in dds) == (group == 'dds')]
+    dropped = [item for item in items if (item.nodeid in dds) != (group == 'dds')]
+    if dropped:
+        config.hook.pytest_deselected(items=dropped)
+    items[:] = keep
+    if group == 'inproc':  # the work units of `--dist loadgroup`
+        for item in items:
+            module = Path(str(item.fspath)).name
+            item.add_marker(pytest.mark.xdist_group('shared_runs' if module in SHARED_RUNS
+                                                    else module))
 
 
 SHM_DIR = Path('/dev/shm')
@@ -88,6 +172,7 @@ def clear_stale_shm_ports(domain_id: int, shm_dir: Path = SHM_DIR) -> list:
 def new_domain_id() -> int:
     """A domain id unlikely to be used by a parallel run (pid-based) or by another test here,
     cleared of the shared-memory ports that dead participants left in it."""
+    _no_dds_here('new_domain_id()')
     domain = 1 + (os.getpid() * 7 + next(_domains)) % 100
     clear_stale_shm_ports(domain)
     return domain
