@@ -1,6 +1,7 @@
 """mcap_recorder as a process over DDS; its bags checked with rosbags and mcap's stream reader."""
 from __future__ import annotations
 
+import os
 import signal
 import struct
 import time
@@ -20,11 +21,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from tvsl_control.bag.reader import read_bag
+from test_nodes import wait_until
 
 RATE = 200.0
 DURATION = 2.0
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 WRITE_WAIT = 0.01  # s: the recorder's writer thread writes what was taken every 5 ms
+FLUSH = 0.5        # s: the recorder's flush_period in the SIGKILL test (its parameter)
+# metadata.yaml's mtime comes from the kernel's coarse clock: at most one tick behind the write
+MTIME_RES_NS = int(time.clock_getres(getattr(time, 'CLOCK_REALTIME_COARSE', 5)) * 1e9)
 
 
 @pytest.fixture
@@ -56,18 +61,22 @@ def wait_for_subscriber(pub, timeout: float = 20.0) -> None:
         time.sleep(0.02)
 
 
-def publish_at_rate(pubs_and_makers, count: int, rate: float = RATE) -> None:
-    """Publishes `count` messages per publisher on a steady schedule."""
+def publish_at_rate(pubs_and_makers, count: int, rate: float = RATE, first: int = 0) -> list:
+    """Publishes `count` messages per publisher on a steady schedule (indexes `first`...).
+    Returns, per publisher, the system time [ns] just before and just after each publish()
+    call, as this process kept it."""
+    times = [[] for _ in pubs_and_makers]
     start = time.monotonic()
     for i in range(count):
         delay = start + i / rate - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-        if i == 0:
-            first = time.monotonic()
-        for pub, make in pubs_and_makers:
-            pub.publish(make(i))
-    return time.monotonic() - first      # the publishing span [s], as this process kept it
+        for (pub, make), kept in zip(pubs_and_makers, times):
+            msg = make(first + i)
+            before = time.time_ns()
+            pub.publish(msg)
+            kept.append((before, time.time_ns()))
+    return times
 
 
 def all_acked(pub, timeout: float = 20.0) -> None:
@@ -109,17 +118,24 @@ def test_sigint_finishes_a_complete_bag(ros, node, tmp_path):
     wait_for_subscriber(reliable)
     wait_for_subscriber(best_effort)
     count = int(RATE * DURATION)
-    pub_span = publish_at_rate(
-        [(reliable, joint_state),
-         (best_effort, lambda i: Float64MultiArray(data=[float(i), 1.0]))], count)
+    # best effort first: each reliable sample follows the best-effort one of its index from the
+    # same participant to the same one, so once every reliable sample is acked the best-effort
+    # samples sent before them have arrived too (or were lost): no fixed sleep
+    sent_be, sent = publish_at_rate(
+        [(best_effort, lambda i: Float64MultiArray(data=[float(i), 1.0])),
+         (reliable, joint_state)], count)
     all_acked(reliable)
-    time.sleep(0.05)   # best effort has no ack: a moment for its last messages (>= 90 % asked)
+    acked = time.time_ns()        # every reliable sample was received before this
     out = ros.stop(proc, signal.SIGINT)
     assert proc.returncode == 0, out
     assert f'/joint_states {count} [sensor_msgs/msg/JointState]' in out, out
 
     with open(bag / 'rec_0.mcap', 'rb') as handle:
-        summary = make_reader(handle).get_summary()
+        reader = make_reader(handle)
+        summary = reader.get_summary()
+        times = {'/joint_states': [], '/effort_controller/commands': []}
+        for _, channel, m in reader.iter_messages(log_time_order=False):
+            times[channel.topic].append((m.log_time, m.publish_time))
     assert summary is not None and summary.statistics is not None     # finished properly
     check_rosbags_reads_exactly(bag, '/joint_states', count)
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
@@ -136,11 +152,20 @@ def test_sigint_finishes_a_complete_bag(ros, node, tmp_path):
         assert (cmd.data[1:, 0] > cmd.data[:-1, 0]).all()
         js = ours.joint_states()
         assert js.position[:, 0].tolist() == [float(i) for i in range(count)]
-        # log time is receive time: it follows the publishing (not a bag time base of its
-        # own); the first and the last message can each be delayed on a loaded machine, so
-        # the spans agree to a delivery delay, bounded generously
-        span = js.log_time[-1] - js.log_time[0]
-        assert abs(span - pub_span) < 0.2 * pub_span + 0.3, (span, pub_span)
+    # log time is receive time: each message's lies between its publish() call, as this
+    # process timed it, and the moment every sample was acked (not a bag time base of its
+    # own); publish time is the source timestamp, taken inside that call. Bounds measured in
+    # this run: a stall of either process only moves the receptions inside them.
+    assert len(times['/joint_states']) == count
+    for (log, publish), (before, after) in zip(times['/joint_states'], sent):
+        assert before <= publish <= after <= acked and publish <= log <= acked, \
+            (before, publish, after, log, acked)
+    assert [log for log, _ in times['/joint_states']] == \
+        sorted(log for log, _ in times['/joint_states'])       # reliable: received in order
+    for (log, publish), i in zip(times['/effort_controller/commands'], cmd.data[:, 0]):
+        before, after = sent_be[int(i)]
+        assert before <= publish <= after and publish <= log <= acked, \
+            (int(i), before, publish, after, log, acked)
 
 
 def test_sigterm_finishes_a_complete_bag_in_a_namespace(ros, node, tmp_path):
@@ -162,13 +187,48 @@ def test_sigterm_finishes_a_complete_bag_in_a_namespace(ros, node, tmp_path):
     check_rosbags_reads_exactly(bag, '/arm/joint_states', count)
 
 
-def test_sigkill_loses_at_most_about_one_second(ros, node, tmp_path):
-    proc, bag = start_recorder(ros, tmp_path)
+def metadata_count(bag, seen: dict) -> int:
+    """message_count of metadata.yaml, kept in `seen` under its mtime [ns] (the file is
+    replaced atomically: the open file is one version; parsed only when it is a new one)."""
+    with open(bag / 'metadata.yaml', 'rb') as handle:
+        mtime = os.fstat(handle.fileno()).st_mtime_ns
+        if mtime not in seen:
+            seen[mtime] = yaml.safe_load(handle.read())['rosbag2_bagfile_information'][
+                'message_count']
+    return seen[mtime]
+
+
+def test_sigkill_keeps_every_chunk_the_recorder_closed(ros, node, tmp_path):
+    """flush_period 0.5 s: while states arrive and after they stop, the recorder closes a chunk
+    every flush period (never sooner; it says so in metadata.yaml each time); SIGKILLed just
+    after a batch it holds in its open chunk, its bag keeps every message of every chunk it
+    closed, opens in a non-seeking reader, and metadata.yaml counts what is on disk. The
+    bounds come from the run itself (the recorder's metadata writes, the acks), not from a
+    quiet machine's timing: a stalled recorder only closes its chunks later."""
+    proc, bag = start_recorder(ros, tmp_path, '-p', f'flush_period:={FLUSH}')
     pub = node.create_publisher(JointState, 'joint_states', 1000)
     wait_for_subscriber(pub)
-    count = int(RATE * (DURATION + 0.5))      # the kill falls inside a chunk, not at its end
-    publish_at_rate([(pub, joint_state)], count)
-    time.sleep(0.05)
+    closes = {}        # metadata.yaml mtime [ns] -> message count on disk, as the recorder said
+
+    def watch() -> int:
+        return metadata_count(bag, closes)
+
+    # states at RATE until the recorder has closed a chunk while they come, and 0.1 s more
+    count, until = 0, None
+    while until is None or count < until:
+        pub.publish(joint_state(count))
+        count += 1
+        if until is None and watch():
+            until = count + int(0.1 * RATE)
+        assert count < 20 * FLUSH * RATE, 'no chunk closed within 20 flush periods'
+        time.sleep(1.0 / RATE)
+    all_acked(pub)                           # every message is in the recorder's reader
+    # the flusher closes the last chunk although nothing arrives any more (a flusher that
+    # never runs times out here)
+    wait_until(lambda: watch() == count, 20.0, 'the chunk closed after the last message')
+    batch = 20                               # 0.1 s: in a chunk opened after that close
+    publish_at_rate([(pub, joint_state)], batch, first=count)
+    all_acked(pub)
     proc.kill()
     proc.communicate(timeout=10)
 
@@ -183,10 +243,17 @@ def test_sigkill_loses_at_most_about_one_second(ros, node, tmp_path):
                     got.append(record)
         except (EndOfFile, struct.error):
             pass
-    lost = count - len(got)
-    print(f'SIGKILL lost {lost} of {count} messages ({lost / RATE:.2f} s)')
-    assert 0 <= lost <= 1.5 * RATE, f'lost {lost} of {count}'
+    lost = count + batch - len(got)
+    said = sorted((t, n) for t, n in closes.items() if n)   # the metadata writes of closes
+    gaps = [(b - a) * 1e-9 for (a, n), (b, m) in zip(said, said[1:]) if m > n]
+    print(f'SIGKILL lost {lost} of {count + batch} messages; closes said {said}, '
+          f'{[round(g, 3) for g in gaps]} s apart')
+    assert count <= len(got) <= count + batch, f'lost {lost} of {count} + {batch}'
     assert info['message_count'] == len(got)      # metadata.yaml matches what is on disk
+    # one chunk per flush period, not sooner (a write lands at most one coarse-clock tick
+    # late in mtime): the close seen while states came, and the one after them
+    assert len(said) >= 2 and [n for _, n in said] == sorted(n for _, n in said), said
+    assert all(g >= FLUSH - MTIME_RES_NS * 1e-9 for g in gaps), gaps
     decoded = [TYPESTORE.deserialize_cdr(m.data, 'sensor_msgs/msg/JointState') for m in got]
     assert [m.position[0] for m in decoded] == [float(i) for i in range(len(got))]
     with read_bag(bag) as ours:
@@ -197,7 +264,8 @@ def test_sigkill_loses_at_most_about_one_second(ros, node, tmp_path):
 def test_log_time_is_the_dds_reception_time_not_the_take(ros, node, tmp_path):
     """The recorder node in this process, not spun while 20 messages arrive (10 ms apart):
     DDS receives them meanwhile, and the bag's log times are those receptions (rmw's
-    received_timestamp, what rosbag2 writes), not the take 0.5 s later; publish times are the
+    received_timestamp, what rosbag2 writes), not the take after the last was acked (a
+    condition, not a fixed sleep a stalled host could outlast); publish times are the
     publishers' source timestamps. Read back with mcap. (Its callback times, as before, made a
     lockstep bag's states bursts that bag_play replayed faster than a controller answers.)"""
     from rclpy.parameter import Parameter
@@ -221,7 +289,8 @@ def test_log_time_is_the_dds_reception_time_not_the_take(ros, node, tmp_path):
             pub.publish(joint_state(i))
             sent.append((before, time.time_ns()))
             time.sleep(0.01)
-        time.sleep(0.5)
+        # every sample acked: DDS received them all, and nothing was taken yet (no spin)
+        all_acked(pub)
         taken_after = time.time_ns()
         while rec.message_count < 20 and time.monotonic() < deadline + 20.0:
             executor.spin_once(timeout_sec=0.05)
