@@ -95,8 +95,11 @@ def test_nonfinite_effort_is_answered_with_the_laws_own_torque(plant, ros):
 def test_stamp_gap_is_counted_diagnostics_warn_then_ok_and_warnings_throttled(plant, ros):
     """README: a stamp gap is counted (`stamp gaps`), /diagnostics is WARN for the report after
     a drop or a gap and OK again once a report passes without one; a dropped-state warning is
-    logged at most once per 2 s (25 bad states in ~0.5 s: one line; one more after 2 s: a
-    second)."""
+    logged at most once per 2 s: 25 bad states in ~0.5 s and one 1.2 s after the first, one
+    line (on a quiet host); one more bad state 2 s after all of them, a second. The windows
+    come from the run: the controller's depth-1 reader keeps only the newest state, so a
+    stalled controller counts fewer of the burst (the count it reached is the one checked), and
+    a bad state that reaches it 2 s after the last logged one is logged, as it should be."""
     pub, _, diags, ask, ctl, _ = plant
     q, dq = np.array([0.5, 0.2]), np.zeros(2)
     for k in (0, 1, 2, 5, 6):              # 2 -> 5: a gap of 3 periods
@@ -112,33 +115,45 @@ def test_stamp_gap_is_counted_diagnostics_warn_then_ok_and_warnings_throttled(pl
     n = len(diags)
     wait_until(lambda: len(diags) > n, 5.0, 'a report without news')
     assert diag_values(diags[-1][1])['level'] == DiagnosticStatus.OK, diag_values(diags[-1][1])
-    # 25 bad states within ~0.5 s, then one more 2.2 s after the last of them
+    # 25 bad states within ~0.5 s, a 26th 1.2 s after the first (within the throttle period:
+    # a period of half of it logs it), then a good state: its answer comes after the
+    # controller took each bad state before it (or its depth-1 reader let a newer one replace
+    # it, by design), so the drops it counted are final once a report includes that answer
     bad = _state(7, [math.nan, 0.0], dq)
     t_first = time.monotonic()
     for _ in range(25):
         pub.publish(bad)
         time.sleep(0.02)
-    spread = time.monotonic() - t_first  # ~0.5 s; longer if this process is starved
-    wait_until(lambda: diag_values(diags[-1][1]).get('dropped') == '25', 10.0, '25 drops')
-    t_25 = time.monotonic()
-    while time.monotonic() < t_25 + 2.2:   # the throttle period is wall time
-        time.sleep(0.05)
+    while time.monotonic() < t_first + 1.2:
+        time.sleep(0.02)
     pub.publish(bad)
-    wait_until(lambda: diag_values(diags[-1][1]).get('dropped') == '26', 10.0, 'the 26th drop')
+    time.sleep(0.1)              # taken before the good state replaces it (if not: counted 25)
+    ask(_state(7, q, dq))
+    fenced = time.time()         # system time, as the throttle's and the log's: after every drop
+    wait_until(lambda: diag_values(diags[-1][1]).get('answered') == '6', 10.0,
+               'a report with the answer after the bad states')
+    counted = int(diag_values(diags[-1][1])['dropped'])
+    assert 1 <= counted <= 26, counted
+    while time.time() < fenced + 2.0:   # more than the throttle period after every drop
+        time.sleep(0.05)
+    pub.publish(_state(8, [math.nan, 0.0], dq))
+    wait_until(lambda: diag_values(diags[-1][1]).get('dropped') == str(counted + 1), 10.0,
+               'the last drop')
     d = diag_values(diags[-1][1])
     assert d['level'] in (DiagnosticStatus.WARN, DiagnosticStatus.OK)
     out = ros.stop(ctl)
     lines = [ln for ln in out.splitlines() if 'dropped joint_states: non-finite' in ln]
-    # the rule, from the log's own stamps: the first drop logged, no two lines within 2 s,
-    # the 26th (more than 2 s after every earlier drop) logged; the 25 spread over `spread`
-    # give one line per started 2 s of it: exactly one when they came within 2 s (quiet: 0.5)
+    # the rule, from the log's own stamps: the first drop logged, no two lines within 2 s
+    # (the 26th logged 1.2 s after the first: a throttle of half the period), the last drop
+    # (2 s after every earlier one) logged. On a quiet host that is exactly two lines: the
+    # first 26 reached the controller within 2 s, so one of them; a stalled controller that
+    # got them over more than 2 s logs one more, 2 s on
     stamps = [float(re.search(r'\] \[(\d+\.\d+)\] \[', ln)[1]) for ln in lines]
-    print(f'25 bad states over {spread:.2f} s; warnings at', stamps)
-    assert '(1 dropped so far)' in lines[0] and '(26 dropped so far)' in lines[-1], lines
+    print(f'{counted} of 26 bad states counted; warnings at', stamps)
+    assert '(1 dropped so far)' in lines[0], lines
+    assert f'({counted + 1} dropped so far)' in lines[-1], lines
     assert all(b - a >= 2.0 for a, b in zip(stamps, stamps[1:])), stamps
-    assert len(lines) - 1 <= math.ceil(spread / 2.0), (spread, lines)
-    if spread < 1.9:
-        assert len(lines) == 2, out
+    assert stamps[-1] >= fenced + 2.0, (stamps, fenced)
     assert len([ln for ln in out.splitlines() if 'joint_states stamps advanced by' in ln]) == 1
 
 
