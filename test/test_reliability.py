@@ -81,10 +81,15 @@ def test_controller_drops_bad_states_reports_saturation_and_stops_on_stale_state
     params = Params(probe, 'smc_controller')
     probe.start()
     limit = 5.0  # N m: gravity alone needs more on joint 1, so it saturates
-    # stop_action zero: this test is about the zero command (the hold torque: test_lifecycle)
+    # stop_action zero: this test is about the zero command (the hold torque: test_lifecycle).
+    # A reader deeper than the default 1 (qos_overrides, as a user sets it): the bad states come
+    # 30 ms apart, and a depth-1 reader lets the next replace one the controller has not taken
+    # yet when it is stalled that long (a 0.3 s stop: 2 of 3 non-finite ones counted); each is
+    # then taken, so the counts below hold on a loaded host
     ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-p', 'use_sim_time:=false',
                     '-p', 'state_timeout:=1000000', '-p', f'effort_limits:=[{limit}]',
-                    '-p', 'stop_action:=zero')
+                    '-p', 'stop_action:=zero',
+                    '-p', 'qos_overrides./joint_states.subscription.depth:=20')
     names = ('joint1', 'joint2')
 
     spurious = []
