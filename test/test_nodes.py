@@ -19,6 +19,7 @@ import pytest
 import rclpy
 import yaml
 from rcl_interfaces.msg import Parameter as ParameterMsg, SetParametersResult
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -685,15 +686,19 @@ def test_bad_commands_are_dropped_and_a_joint_rests_on_its_end_stop(ros, probe):
     pub = probe.node.create_publisher(Float64MultiArray, 'effort_controller/commands',
                                       QoSProfile(depth=10))
     probe.start()
+    # arm_sim keeps only the newest command (depth 1): a stall of it between two bad commands
+    # would leave one uncounted, so here it keeps 10 (the standard qos_overrides, as a user
+    # would set them)
     sim = ros.start(SIM, '--ros-args', '-p', 'model:=scara_3dof', '-p', 'lockstep:=true',
                     '-p', 'initial_positions:=[0.0, 0.0, 0.5]', '-p', 'effort_limits:=[50.0]',
-                    '-p', 'duration:=0.4')
+                    '-p', 'duration:=0.4',
+                    '-p', 'qos_overrides./effort_controller/commands.subscription.depth:=10')
     wait_until(lambda: states, 30.0, 'state 0')
     wait_until(lambda: pub.get_subscription_count() > 0, 10.0, 'arm_sim to subscribe')
     for data in ([1.0, 2.0], [0.0, math.nan, 0.0], [math.inf, 0.0, 0.0]):
         pub.publish(Float64MultiArray(data=data))
-        time.sleep(0.05)  # arm_sim keeps only the newest command (depth 1)
-    time.sleep(0.3)
+    pub.wait_for_all_acked(Duration(seconds=10))
+    time.sleep(0.3)  # what a bad command would have stepped would be out by now
     assert len(by_stamp(states)) == 1, 'a bad command advanced the simulation'
     for _ in range(2000):  # joint 3 pushed up at the 50 N limit: into its stop at 1 m
         if sim.poll() is not None:

@@ -111,6 +111,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -194,8 +195,11 @@ class ArmSim(Node):
         if values['publish_clock']:
             self._clock_msg = ClockMsg()
             self._clock_pub = codecs.publisher(self.create_publisher(ClockMsg, '/clock', qos))
-        self._sub = self.create_subscription(Float64MultiArray, 'effort_controller/commands',
-                                             self._on_command, QoSProfile(depth=1))
+        # depth 1: the newest command; the standard qos_overrides apply (e.g.
+        # qos_overrides./effort_controller/commands.subscription.depth), as on the controller
+        self._sub = self.create_subscription(
+            Float64MultiArray, 'effort_controller/commands', self._on_command, QoSProfile(depth=1),
+            qos_overriding_options=QoSOverridingOptions.with_default_policies())
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._timing = Timing()  # TVSL_TIMING_FILE: publish / command receipt times
         # command_delay, command_timing: when each command takes effect, the measured delay
