@@ -35,30 +35,43 @@ def _busy_loops(n: int = 2) -> list:
 
 def test_recipe_on_a_loaded_host_converges_with_bounded_torque(ros, probe):
     states = probe.collect(JointState, 'joint_states')
+    refs = probe.collect(JointState, 'smc_controller/reference')
     probe.start()
     loops = _busy_loops()
     ctl = None
     try:
+        # arm_sim first, and the controller once the probe hears it: the probe then has every
+        # state of the motion (which starts, brakes off, with the controller's first answer);
+        # a controller started beside arm_sim can take state 0 before the probe has matched
         sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'lockstep:=false',
-                        '-p', 'publish_clock:=false', '-p', f'duration:={DURATION}',
+                        '-p', 'publish_clock:=false', '-p', 'duration:=0.0',
                         '-p', f'sample_time:={PERIOD}', '-p', 'command_timeout:=1000000',
-                        '-p', 'command_timing:=next_period', '-p', 'wait_for_subscribers:=1')
+                        '-p', 'command_timing:=next_period')
+        wait_until(lambda: states, 30.0, 'joint_states in real time')
         ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-p', 'law:=tvsl_discrete',
                         '-p', f'sample_time:={PERIOD}', '-p', 'command_delay:=1',
                         '-p', 'use_sim_time:=false')
+        wait_until(lambda: refs, 30.0, 'the first answer of the controller')
+        # the motion starts at or before the first reference the probe heard
+        end = stamp_ns(refs[0][1]) + int(round(DURATION * 1e9))
         # real time on a loaded host: arm_sim may run slower than real time; 6x its length
-        rc, sim_out = finish(ros, sim, timeout=6 * DURATION + 30)
+        wait_until(lambda: states and stamp_ns(states[-1][1]) >= end, 6 * DURATION + 30,
+                   f'{DURATION} s of motion')
     finally:
         for p in loops:
             p.kill()
             p.wait()
         ctl_out = ctl and ros.stop(ctl)
+        sim_out = ros.stop(sim)
     print(sim_out, ctl_out, sep='\n')
     assert 'diverged' not in sim_out, sim_out
-    assert rc == 0 and ': finished:' in sim_out, sim_out
-    wait_until(lambda: states and stamp_ns(states[-1][1]) >= (DURATION - PERIOD) * 1e9, 10.0,
-               'the last state')
-    q_end = np.array(states[-1][1].position)
+    assert sim.returncode == 0 and ': stopped:' in sim_out, sim_out
+    m = re.search(r'motion start at stamp ([\d.]+) s', ctl_out or '')
+    assert m, ctl_out
+    t0 = int(round(float(m.group(1)) * 1e9))
+    end = t0 + int(round(DURATION * 1e9))
+    js = by_stamp(states)
+    q_end = np.array(js[end].position)
     effort = np.array([m.effort for _, m in states])
     assert np.all(np.isfinite(effort)) and np.all(np.isfinite(q_end)), q_end
 
@@ -90,12 +103,8 @@ def test_recipe_on_a_loaded_host_converges_with_bounded_torque(ros, probe):
     # every step outside such a recovery, and the final error is the same loop's in-process on
     # the run's own stale steps (stall_tolerance.replay) when the run had a stale run longer
     # than the recorded loaded-host traces'.
-    m = re.search(r'motion start at stamp ([\d.]+) s', ctl_out or '')
-    assert m, ctl_out
-    t0 = int(round(float(m.group(1)) * 1e9))
-    js = by_stamp(states)
-    motion = [k for k in sorted(js) if k >= t0]
-    assert len(motion) == int(round((DURATION - t0 * 1e-9) / PERIOD)) + 1, \
+    motion = [k for k in sorted(js) if t0 <= k <= end]
+    assert len(motion) == int(round(DURATION / PERIOD)) + 1, \
         'the probe heard every state of the motion'
     run_effort = np.array([js[k].effort for k in motion])
     stale = longest_stale(run_effort, PERIOD)
