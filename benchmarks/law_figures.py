@@ -159,8 +159,8 @@ Where a DTSMC step's time goes now (medians of single calls on the same states):
 nonLinearEffects and computeGeneralizedGravity {parts['pin']:.1f} us of it: C^ and G^ have
 different factors, so G is needed apart), the reference {parts['ref']:.1f} us, the numpy side of the step (the power over 2n values, the
 delta_D and D^ products, the saturation check, the four output arrays) {parts['numpy']:.1f} us;
-the rest, ~{parts['step'] - parts['dyn'] - parts['ref'] - parts['numpy']:.1f} us, is the per-joint
-Python arithmetic and the call. Profile
+the rest, ~{parts['step'] - parts['dyn'] - parts['ref'] - parts['numpy']:.1f} us, is the law's other
+numpy calls on n-vectors and the call itself. Profile
 of 4004 DTSMC steps (cProfile, tottime; cProfile inflates the Python-level share):
 
 ```
@@ -488,7 +488,7 @@ def _dtsmc_parts(law, r) -> dict:
     out['pin'] = (med(lambda k: pin.crba(pm, data, r.q[k]))
                   + med(lambda k: pin.nonLinearEffects(pm, data, r.q[k], r.dq[k]))
                   + med(lambda k: pin.computeGeneralizedGravity(pm, data, r.q[k])))
-    out['ref'] = med(lambda k: law._reference(float(r.t[k])))
+    out['ref'] = med(lambda k: law.reference(float(r.t[k])))
     # the numpy side of the step, as the step calls it (3-vectors, the 2n-vector of the roots)
     lst, lst2, vec = r.q[0].tolist(), np.abs(r.q[0]).tolist() * 2, r.q[0]
     D = model.inertia(r.q[0], data)

@@ -42,7 +42,6 @@ def _node_step(spec, joints, q0, substeps, samples):
     import rclpy
     from rclpy.parameter import Parameter
 
-    from tvsl_control.core.sim.command_timing import whole_step
     from tvsl_control.nodes.arm_sim import ArmSim
 
     from tvsl_control.core.dynamics.load import load_model
@@ -57,18 +56,19 @@ def _node_step(spec, joints, q0, substeps, samples):
             Parameter('lockstep', value=True), Parameter('substeps', value=substeps),
             Parameter('initial_positions', value=[float(x) for x in q0])])
         node.get_logger().set_level(30)  # WARN: the end stops' first-contact lines are INFO
-        model = node._plant[0]
+        plant = node.plant
+        model = plant.model
         data = model.create_data()
         # the arm's gravity held from its start (so it stays where it is, as under control)
-        u = model.gravity(node._q)[node._cmd_idx]
-        piece = whole_step(u, T)
-        q, v, tau = node._q.copy(), node._dq.copy(), np.zeros(model.n)
-        pm, aba_fn, advance = model.pin_model, pin.aba, node._advance
+        u = model.gravity(plant.q)[plant.commanded]
+        q, v, tau = plant.q.copy(), plant.dq.copy(), np.zeros(model.n)
+        pm, aba_fn, command, advance = model.pin_model, pin.aba, plant.command, node._advance
         clock = time.perf_counter_ns
         steps, aba = np.empty(samples), np.empty(samples)
         for i in range(-20, samples):  # alternating: both see the machine's load of the moment
             t0 = clock()
-            advance(piece)
+            command(u)  # what lockstep's command callback does before the step
+            advance()
             t1 = clock()
             aba_fn(pm, data, q, v, tau)
             t2 = clock()
