@@ -7,7 +7,10 @@
 A section is the text between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` in one of the
 docs (`doc_files`: README.md and docs/*.md);
 `SECTIONS` maps each NAME to the function that writes it (the parameter reference of
-`param_reference` among them). test/test_readme.py holds the README to this output, so after a
+`param_reference` among them). A section's prose lives in tools/templates/NAME.md, with
+``{field}`` placeholders (`str.format`'s syntax) that the section's function fills, via `render`,
+with values it has formatted, the wording that depends on a result among them; tables are
+built here. test/test_readme.py holds the README to this output, so after a
 change of a law or a default one ``--write`` refreshes every table and sentence, and the test
 then keeps them. The runs are paper 000's example and paper 001's section 5 in-process
 (`reproduce`), the fixed-line study's paper example (`studies.fixed_line`) and the sampling
@@ -19,6 +22,7 @@ import argparse
 import functools
 import math
 import re
+import string
 import sys
 from pathlib import Path
 
@@ -28,6 +32,7 @@ from tvsl_control.cli import param_reference, reproduce
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / 'README.md'
+TEMPLATES = Path(__file__).resolve().parent / 'templates'   # the sections' prose
 
 
 def doc_files() -> list:
@@ -127,6 +132,19 @@ def _span(values, fmt: str) -> str:
     return lo if lo == hi else f'{lo}-{hi}'
 
 
+def render(name: str, **values: str) -> str:
+    """Section `name`'s prose: `TEMPLATES`/<name>.md with its ``{field}``s filled from `values`
+    (`str.format_map`), each already formatted; the file's last newline is not the section's.
+
+    The template holds the fixed words, the code the numbers and the wording that depends on
+    them. KeyError unless the template's fields are exactly the keys of `values`."""
+    text = (TEMPLATES / f'{name}.md').read_text()
+    fields = {f for _, f, _, _ in string.Formatter().parse(text) if f is not None}
+    if fields != values.keys():
+        raise KeyError(f'template {name}.md: fields {sorted(fields)}, values {sorted(values)}')
+    return text.format_map(values).removesuffix('\n')
+
+
 def _pct(x: float, digits: int = 2) -> str:
     return f'{100.0 * x:.{digits}g}'
 
@@ -141,29 +159,21 @@ def paper000_findings() -> str:
     j2 = [paper000('tvsl', T)[1] for T in (0.002, 0.0005, 0.0001)]
     disc = paper000('tvsl_discrete')
     errs = paper000('tvsl_discrete', **MODEL_ERRORS)
-    dev = max(abs(r['itae_ratio'] - 1) for r in disc)
-    dev_err = max(abs(r['itae_ratio'] - 1) for r in errs)
-    v_ok = all(r['velocity_ratio'] <= 1 for r in disc)
     a_peak = max(r['acceleration_ratio'] for r in disc)
-    rise = max(r['largest_rise'] for r in disc)
-    return (
-        'Law (5) as printed is a\n'
-        'continuous-time law: sampled at 2 ms with the torque held, joint 2\'s ITAE is '
-        f'{_pct(j2[0]["itae_ratio"] - 1, 1)} % above eq. (12),\n'
-        f'its 20 ms-mean acceleration {_pct(j2[0]["acceleration_ratio"] - 1)} % above a_max and '
-        f'|e| rises by {j2[0]["largest_rise"] * 1e3:.0f} mrad in the chattering.\n'
-        '`--sweep` shows the excess vanish with T (joint 2: ITAE '
-        f'{100 * (j2[1]["itae_ratio"] - 1):+.1f} % / {100 * (j2[2]["itae_ratio"] - 1):+.1f} %, '
-        f'acceleration {100 * (j2[1]["acceleration_ratio"] - 1):+.1f} % /\n'
-        f'{100 * (j2[2]["acceleration_ratio"] - 1):+.1f} % at T = 0.5 / 0.1 ms). '
-        'The discrete-time law `tvsl_discrete` keeps the promises at 2 ms:\n'
-        f'ITAE within {_pct(dev)} % of eq. (12), '
-        f'|de| {"<=" if v_ok else "above"} v_max, |dde| '
-        + ('<= a_max' if a_peak <= 1 else f'<= {a_peak:.4f} a_max (its first 20 ms: d(t) is not '
-           'learnt yet)') + ', '
-        f'|e| never rising by more than {rise:.1e}\n'
-        f'rad; it stays within {_pct(dev_err)} % under paper 001\'s model errors '
-        '(D^ = 0.95 D, C^ = 0.8 C, G^ = 0.9 G).')
+    signed = lambda r, key: f'{100 * (r[key] - 1):+.1f}'
+    return render(
+        'paper000-findings', j2_itae=_pct(j2[0]['itae_ratio'] - 1, 1),
+        j2_acceleration=_pct(j2[0]['acceleration_ratio'] - 1),
+        j2_rise_mrad=f"{j2[0]['largest_rise'] * 1e3:.0f}",
+        j2_itae_05=signed(j2[1], 'itae_ratio'), j2_itae_01=signed(j2[2], 'itae_ratio'),
+        j2_acceleration_05=signed(j2[1], 'acceleration_ratio'),
+        j2_acceleration_01=signed(j2[2], 'acceleration_ratio'),
+        itae_dev=_pct(max(abs(r['itae_ratio'] - 1) for r in disc)),
+        de_bound='<=' if all(r['velocity_ratio'] <= 1 for r in disc) else 'above',
+        dde_bound='a_max' if a_peak <= 1 else
+        f'{a_peak:.4f} a_max (its first 20 ms: d(t) is not learnt yet)',
+        rise=f"{max(r['largest_rise'] for r in disc):.1e}",
+        itae_dev_model_errors=_pct(max(abs(r['itae_ratio'] - 1) for r in errs)))
 
 
 def reproduce_paper001() -> str:
@@ -176,40 +186,27 @@ def paper001_findings() -> str:
     lo, dl, dt = 0.002, at['dlsmc', 0.002], at['dtsmc', 0.002]
     better = np.array(dl['rms_error_late']) / np.array(dt['rms_error_late'])
     band = [s / b for r in rows for s, b in zip(r['max_abs_s_late'], r['band_eq17'])]
-    growth = {law: np.array(at[law, 0.04]['rms_error_late']) /
-              np.array(at[law, 0.004]['rms_error_late']) for law in ('dlsmc', 'dtsmc')}
-    g = {law: f'{_span(v, ".0f")}x' for law, v in growth.items()}
-    return (
-        f'- The paper\'s claim holds: DTSMC tracks {_span(better, ".0f")}x '
-        'better than DLSMC after the transient\n'
-        f'  (rms error {dt["rms_error_late"][0]:.1e} vs {dl["rms_error_late"][0]:.1e} rad on '
-        f'joint 1 at T = {lo * 1e3:g} ms), with much larger torques in the first\n'
-        f'  steps ({dt["max_abs_torque"][0] / 1e3:.1f} kN m vs {dl["max_abs_torque"][0]:.0f} '
-        'N m on joint 1) and more chattering, as the paper says.\n'
-        f'- |s| stays within {_span(band, ".1f")}x the band of eq. (17) '
-        '(the band\'s derivation ignores the model errors).\n'
-        f'- From T = 0.004 to 0.04 s the rms tracking error grows {g["dlsmc"]} (DLSMC) and '
-        f'{g["dtsmc"]} (DTSMC) (Figs. 7-8).')
+    growth = {law: _span(np.array(at[law, 0.04]['rms_error_late']) /
+                         np.array(at[law, 0.004]['rms_error_late']), '.0f')
+              for law in ('dlsmc', 'dtsmc')}
+    return render(
+        'paper001-findings', better=_span(better, '.0f'),
+        dtsmc_rms=f"{dt['rms_error_late'][0]:.1e}", dlsmc_rms=f"{dl['rms_error_late'][0]:.1e}",
+        T_ms=f'{lo * 1e3:g}', dtsmc_torque_kNm=f"{dt['max_abs_torque'][0] / 1e3:.1f}",
+        dlsmc_torque_Nm=f"{dl['max_abs_torque'][0]:.0f}", band=_span(band, '.1f'),
+        dlsmc_growth=growth['dlsmc'], dtsmc_growth=growth['dtsmc'])
 
 
 def fixed_line_findings() -> str:
     runs = fixed_line_example()
     ref = runs['tvsl_discrete']['itae']
     worse = 100.0 * (runs['fixed_constant_rate']['itae'] / ref - 1)
-    t_off = runs['fixed_constant_rate']['time_off_line']
     sat = 100.0 * (1 - runs['fixed_saturated']['itae'] / ref)
-    return (
-        '- **fixed-line** (paper 000\'s claim): against a time-invariant line s = de + c_f e '
-        'with the same\n'
-        '  limits and a conventional reaching law, the TVSL is '
-        f'{" % / ".join(f"{x:.1f}" for x in worse)} % better in ITAE and has no\n'
-        '  reaching phase (the fixed line reaches its line only after '
-        f'{" s / ".join(f"{x:.2f}" for x in t_off)} s). A fixed line with\n'
-        '  the fastest reaching the limits allow (full acceleration, cruise at v_max, then '
-        f'slide) is {_span(sat, ".0f")} %\n'
-        '  better than the TVSL: the TVSL is optimal among lines that rotate at a constant '
-        'rate, not\n'
-        '  among all motions under those limits.')
+    return render(
+        'fixed-line-findings', itae_better=' % / '.join(f'{x:.1f}' for x in worse),
+        time_off_line=' s / '.join(f'{x:.2f}'
+                                   for x in runs['fixed_constant_rate']['time_off_line']),
+        saturated_better=_span(sat, '.0f'))
 
 
 def sampling_findings() -> str:
@@ -229,19 +226,14 @@ def sampling_findings() -> str:
     ms = lambda v, fmt='.0f': format(1e3 * v, fmt)
     dl, dt = f['dlsmc'], f['dtsmc']
     tau = min(min(x['euler_viscous_limit_per_joint']) for x in f.values())
-    return (
-        '- **sampling** (paper 001 Figs. 7-8): max|s| stays at '
-        f'{_span([round(b, 2) for b in band], ".2g")}x the band of eq. (17) at\n'
-        f'  T = 2, 4 and 40 ms; {"neither law loses" if held else "a law loses"} its '
-        'quasi-sliding mode in the paper\'s range (criterion: the part\n'
-        '  of s(k+1) that Gao\'s law (15) does not predict reaches T eps in rms after t = 3 s). '
-        f'DLSMC loses\n  it from {ms(dl["T_lost"])} ms, DTSMC from {ms(dt["T_lost"])} ms, close '
-        f'to the friction time constant 2 D22 / F_v = {ms(tau)} ms.\n'
-        '  Eq. (34) with a required band of '
-        f'{res["settings"]["band_req"]:g} rad/s gives T_max = {ms(dl["t_max_eq34"], ".1f")} ms '
-        f'(DLSMC), {ms(dt["t_max_eq34"], ".1f")} ms (DTSMC);\n'
-        f'  the measured max|s| reaches {res["settings"]["band_req"]:g} rad/s at '
-        f'{ms(dl["t_measured_band_req"], ".1f")} and {ms(dt["t_measured_band_req"], ".1f")} ms.')
+    return render(
+        'sampling-findings', band=_span([round(b, 2) for b in band], '.2g'),
+        which='neither' if held else 'a', dlsmc_lost_ms=ms(dl['T_lost']),
+        dtsmc_lost_ms=ms(dt['T_lost']), tau_ms=ms(tau),
+        band_req=f"{res['settings']['band_req']:g}",
+        dlsmc_t_max_ms=ms(dl['t_max_eq34'], '.1f'), dtsmc_t_max_ms=ms(dt['t_max_eq34'], '.1f'),
+        dlsmc_band_req_ms=ms(dl['t_measured_band_req'], '.1f'),
+        dtsmc_band_req_ms=ms(dt['t_measured_band_req'], '.1f'))
 
 
 DELAY_TARGETS_HEAD = ('| d [periods] | D^/D | ITAE vs eq. (12) [%] | max \\|de\\| / v_max | '
@@ -385,8 +377,7 @@ def delay_findings() -> str:
     for law in ('dlsmc', 'dtsmc'):
         rows.append(f"| {law} | {rms(law, 0, 0)} | {rms(law, 1, 0)} | {rms(law, 1, 1)} | "
                     f"{rms(law, 2, 0)} | {rms(law, 2, 2)} |")
-    return ('Paper 001\'s laws on its SCARA scenarios (its model errors, T = 2 ms), rms error '
-            'after 3 s [rad, rad, m]:\n\n' + '\n'.join(rows))
+    return render('delay-findings', table='\n'.join(rows))
 
 
 #: Sections whose numbers depend on the host's floating-point kernels, with the relative margin
