@@ -1,4 +1,5 @@
 """itae_report on bags: the offline numbers equal the run's, and match paper 000's eq. (12)."""
+from dataclasses import replace
 import json
 import math
 import subprocess
@@ -144,8 +145,7 @@ def _run_doc(r, names, window=0.02):
     last row's the one before it (it has no successor)."""
     u = r.u.copy()
     u[-1] = u[-2]
-    run = rp.Run(tuple(names), r.t - r.t[0], r.q, r.dq, r.q_d, r.dq_d, u, r.s, r.c, r.gain,
-                 float(r.t[0]))
+    run = rp.run_from_sim(replace(r, u=u), names)
     return rp.report(run, window=window)
 
 
@@ -155,6 +155,24 @@ def test_streamed_report_equals_the_run(run_bag, window_messages):
     got = rp.summarize_bag(path, window_messages=window_messages)
     assert len(got) == 1 and got[0].cause == 'first'
     _same_doc(_run_doc(r, ['joint1', 'joint2']), rp.report(got[0]))
+
+
+def test_a_bags_motion_is_the_same_result_type_as_a_simulated_one(run_bag):
+    """One result type for a motion (issue 26): runs_from_bag gives each motion as a
+    SimResult, the type simulate returns, with the arrays of the run the bag was written from
+    (row k's torque: the effort of state k+1) and its joints named."""
+    from tvsl_control.core.sim.result import SimResult
+    r, path, _ = run_bag
+    runs = rp.runs_from_bag(path)
+    assert len(runs) == 1 and type(runs[0]) is SimResult is type(r)
+    got, want = runs[0], rp.run_from_sim(r, ['joint1', 'joint2'])
+    assert got.names == want.names == ('joint1', 'joint2')
+    assert got.t0 == pytest.approx(want.t0, abs=1e-9)
+    np.testing.assert_allclose(got.t, want.t, rtol=0, atol=1e-9)
+    for f in ('q', 'dq', 'q_d', 'dq_d', 's', 'c', 'gain'):
+        np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f)
+    np.testing.assert_array_equal(got.u[:-1], r.u[:-1])
+    _same_doc(rp.report(got), _run_doc(r, ['joint1', 'joint2']))
 
 
 def _lockstep_like_bag(path, seed=5, restart_at=None, target_at=None):

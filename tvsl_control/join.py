@@ -2,7 +2,7 @@
 
 A bag is read window by window (``reader.iter_windows``; the whole bag is the case of one
 window) and its answered states are handed to a consumer motion by motion, in pieces, as they
-become final. The report, the whole-array `Run` and the bounded plots are consumers of it.
+become final. The report, the whole-array `SimResult` runs and the bounded plots are consumers of it.
 
 Rows. A row is a distinct stamp of the reference (``smc_controller/reference``, what the
 controller answered) joined with the state of the same stamp (``joint_states``); the torque of a

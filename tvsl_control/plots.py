@@ -42,7 +42,7 @@ def plot_run(run, out_dir, limits=None, label: str = '', prismatic=()) -> list[P
 
     Parameters
     ----------
-    run : tvsl_control.report.Run
+    run : tvsl_control.core.sim.result.SimResult
     out_dir : path
         Created if missing.
     limits : tvsl_control.report.Limits, optional

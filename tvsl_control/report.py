@@ -1,64 +1,43 @@
 """From a bag (or an in-process run) to the numbers of the report: ITAE, peaks, verdicts.
 
-A `Run` is the common shape of one closed-loop motion; `runs_from_bag` builds one per motion
-of a bag (through the one join, tvsl_control.join), `run_from_sim` from a `SimResult`, so the
-report, the demo table and the plots work on either. `summarize_bag` gives each motion's
+A run is core/sim/result.py's `SimResult`, the one result type of a motion: `runs_from_bag`
+builds one per motion of a bag (through the one join, tvsl_control.join), `run_from_sim` shifts
+a simulated one to its motion start, so the report, the demo table and the plots work on
+either. `summarize_bag` gives each motion's
 numbers in bounded memory.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .bag.reader import WINDOW_MESSAGES
 from .core.design import tvsl_lines
 from .core.design.moving_start import design_through
+from .core.sim.result import SimResult
 from .core.sim.metrics import (ACCELERATION_WINDOW, MetricsAccumulator, MotionMetrics, evaluate,
                            windowed_acceleration)
 from .join import REFERENCE, SLIDING, STATES, MotionStart, ReportError, Rows, join_bag
 
-__all__ = ['Run', 'Summary', 'Limits', 'ReportError', 'run_from_sim', 'runs_from_bag',
+__all__ = ['Summary', 'Limits', 'ReportError', 'run_from_sim', 'runs_from_bag',
            'summarize', 'summarize_bag', 'report', 'report_motions', 'format_table',
            'format_motions']
 
 
-@dataclass(frozen=True)
-class Run:
-    """One motion, sampled at the answered states; t = 0 is the motion start [s]."""
-
-    names: tuple
-    t: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    q_d: np.ndarray
-    dq_d: np.ndarray
-    u: np.ndarray          # torque applied over the step that starts at t [N m]
-    s: np.ndarray
-    c: np.ndarray
-    gain: np.ndarray
-    t0: float              # stamp of the motion start [s]
-
-    def metrics(self, window: float = ACCELERATION_WINDOW) -> MotionMetrics:
-        m = evaluate(self.t, self.q, self.dq, self.q_d, self.dq_d, self.u, window=window)
-        return m
-
-    def windowed_acceleration(self, window: float = ACCELERATION_WINDOW):
-        return windowed_acceleration(self.t, self.dq - self.dq_d, window)
-
-
-def run_from_sim(r, names=None) -> Run:
+def run_from_sim(r, names=None) -> SimResult:
+    """`r` from its motion start (t = 0 there, t0 its time), its joints named."""
     n = r.q.shape[1]
-    return Run(tuple(names or (f'joint{i + 1}' for i in range(n))), r.t - r.t[0], r.q, r.dq,
-               r.q_d, r.dq_d, r.u, r.s, r.c, r.gain, float(r.t[0]))
+    return replace(r, t=r.t - r.t[0], t0=float(r.t[0]),
+                   names=tuple(names or r.names or (f'joint{i + 1}' for i in range(n))))
 
 
 class _Runs:
-    """Join consumer: each motion as a whole-array `Run` (for short bags and tests)."""
+    """Join consumer: each motion as a whole-array `SimResult` (for short bags and tests)."""
 
     def __init__(self):
-        self.runs: list[Run] = []
+        self.runs: list[SimResult] = []
 
     def start(self, m: MotionStart, names) -> None:
         self._m, self._names, self._parts = m, names, []
@@ -71,14 +50,15 @@ class _Runs:
                for f in ('stamp_ns', 'q', 'dq', 'q_d', 'dq_d', 'u', 's', 'c', 'gain')}
         start = self._m.start_ns
         t = cat['stamp_ns'] * 1e-9 - start * 1e-9
-        self.runs.append(Run(tuple(self._names), t, cat['q'], cat['dq'], cat['q_d'],
-                             cat['dq_d'], cat['u'], cat['s'], cat['c'], cat['gain'],
-                             start * 1e-9))
+        self.runs.append(SimResult(t=t, q=cat['q'], dq=cat['dq'], u=cat['u'], s=cat['s'],
+                                   c=cat['c'], gain=cat['gain'], q_d=cat['q_d'],
+                                   dq_d=cat['dq_d'], names=tuple(self._names),
+                                   t0=start * 1e-9))
 
 
 def runs_from_bag(path, *, states=STATES, reference=REFERENCE, sliding=SLIDING,
                   window_messages: int = WINDOW_MESSAGES) -> list:
-    """Every motion of the bag at `path` as a `Run` (the join of tvsl_control.join; memory
+    """Every motion of the bag at `path` as a `SimResult` (the join of tvsl_control.join; memory
     grows with the bag: for the figures of a long bag see plots' bounded path)."""
     return join_bag(path, _Runs(), states=states, reference=reference, sliding=sliding,
                     window_messages=window_messages).runs
@@ -87,7 +67,7 @@ def runs_from_bag(path, *, states=STATES, reference=REFERENCE, sliding=SLIDING,
 @dataclass(frozen=True)
 class Summary:
     """What the report needs of a run: its joints, metrics, first error [rad], sample count
-    and motion start [s]. `summarize` takes it from a `Run`; `summarize_bag` from a bag of
+    and motion start [s]. `summarize` takes it from a `SimResult`; `summarize_bag` from a bag of
     any size, streaming."""
 
     names: tuple
@@ -101,7 +81,7 @@ class Summary:
     tracking: bool = False    # the reference moves (dq_d != 0 somewhere): a trajectory, a sinusoid
 
 
-def summarize(run: Run, window: float = ACCELERATION_WINDOW) -> Summary:
+def summarize(run: SimResult, window: float = ACCELERATION_WINDOW) -> Summary:
     return Summary(run.names, run.metrics(window), run.q[0] - run.q_d[0], int(run.t.size),
                    run.t0, de0=run.dq[0] - run.dq_d[0], tracking=bool(np.any(run.dq_d != 0.0)))
 
@@ -139,7 +119,7 @@ def summarize_bag(path, window: float = ACCELERATION_WINDOW, *, states=STATES,
     """One `Summary` per motion of the bag at `path`, streamed: memory holds one window of
     the reader, the rows the join has not made final (tvsl_control.join: about LAG_NS of log
     time) and one accumulator (a `window` of samples) at a time, plus a few numbers per
-    motion. The same numbers as `summarize` on each motion's `Run` (sums up to their order of
+    motion. The same numbers as `summarize` on each motion's `SimResult` (sums up to their order of
     summation)."""
     return join_bag(path, _Summaries(window), states=states, reference=reference,
                     window_messages=window_messages).out
@@ -154,7 +134,7 @@ class Limits:
     c_f: np.ndarray | None = None
 
 
-def report(run: Run | Summary, limits: Limits | None = None,
+def report(run: SimResult | Summary, limits: Limits | None = None,
            window: float = ACCELERATION_WINDOW) -> dict:
     """The JSON document of INTERFACE.md ("Reports") plus verdicts and, when c_f is known,
     the closed-form ITAE of eq. (12) over the same horizon. A `Summary` carries its own

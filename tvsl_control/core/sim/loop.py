@@ -19,48 +19,15 @@ the step that ended at each state.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from .disturbance import Disturbance
-from .metrics import MotionMetrics, evaluate
 from .plant import Plant, PlantDiverged
+from .result import SimResult
 from ..dynamics.joint_view import JointView, continuous_mask
 from ..dynamics.urdf_arm import wrap_near
 
 __all__ = ['SimResult', 'simulate', 'PlantDiverged']
-
-
-@dataclass(frozen=True)
-class SimResult:
-    """Sampled closed-loop run, arrays of shape (N,) or (N, n).
-
-    t [s]; q, dq [rad, rad/s] as the law saw them (its joints, in its order); ddq = mean
-    acceleration over the step that starts at t_k [rad/s^2]; u = torque held over that step on
-    those joints [N m]; s, c, gain, q_d, dq_d as in `ControlOutput`; saturated (bool).
-    q_model, dq_model (N, n_model): the plant's whole state in the model's order (arm_sim's
-    joint_states; the same arrays as q, dq when the law controls the model in its order);
-    stop_steps (n_model,): steps each model joint ended on an end stop.
-    """
-
-    t: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    ddq: np.ndarray
-    u: np.ndarray
-    s: np.ndarray
-    c: np.ndarray
-    gain: np.ndarray
-    q_d: np.ndarray
-    dq_d: np.ndarray
-    saturated: np.ndarray
-    q_model: np.ndarray | None = None
-    dq_model: np.ndarray | None = None
-    stop_steps: np.ndarray | None = None
-
-    def metrics(self, **kwargs) -> MotionMetrics:
-        return evaluate(self.t, self.q, self.dq, self.q_d, self.dq_d, self.u, **kwargs)
 
 
 def simulate(plant, law, *, sample_time: float, duration: float, q0, dq0=None,
