@@ -28,6 +28,7 @@ DURATION = 2.0
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 WRITE_WAIT = 0.01  # s: the recorder's writer thread writes what was taken every 5 ms
 FLUSH = 0.5        # s: the recorder's flush_period in the SIGKILL test (its parameter)
+CLOSES = 4         # chunk closes the SIGKILL test waits for while the states come
 # metadata.yaml's mtime comes from the kernel's coarse clock: at most one tick behind the write
 MTIME_RES_NS = int(time.clock_getres(getattr(time, 'CLOCK_REALTIME_COARSE', 5)) * 1e9)
 
@@ -213,12 +214,13 @@ def test_sigkill_keeps_every_chunk_the_recorder_closed(ros, node, tmp_path):
     def watch() -> int:
         return metadata_count(bag, closes)
 
-    # states at RATE until the recorder has closed a chunk while they come, and 0.1 s more
+    # states at RATE until the recorder has closed CLOSES chunks while they come, and 0.1 s
+    # more: CLOSES - 1 gaps between closes of a steady stream
     count, until = 0, None
     while until is None or count < until:
         pub.publish(joint_state(count))
         count += 1
-        if until is None and watch():
+        if until is None and watch() and sum(1 for n in closes.values() if n) >= CLOSES:
             until = count + int(0.1 * RATE)
         assert count < 20 * FLUSH * RATE, 'no chunk closed within 20 flush periods'
         time.sleep(1.0 / RATE)
@@ -254,6 +256,10 @@ def test_sigkill_keeps_every_chunk_the_recorder_closed(ros, node, tmp_path):
     # late in mtime): the close seen while states came, and the one after them
     assert len(said) >= 2 and [n for _, n in said] == sorted(n for _, n in said), said
     assert all(g >= FLUSH - MTIME_RES_NS * 1e-9 for g in gaps), gaps
+    # ... and at least every flush period: a stall of the recorder lengthens the gap it falls
+    # in, not all of them, so the shortest gap of a steady stream is within 1.5 periods (a
+    # flusher at twice the period gives none under 2)
+    assert len(gaps) >= CLOSES - 1 and min(gaps) <= 1.5 * FLUSH, gaps
     decoded = [TYPESTORE.deserialize_cdr(m.data, 'sensor_msgs/msg/JointState') for m in got]
     assert [m.position[0] for m in decoded] == [float(i) for i in range(len(got))]
     with read_bag(bag) as ours:
