@@ -138,3 +138,25 @@ def test_help_says_how():
 
 if __name__ == '__main__':
     sys.exit(pytest.main([__file__, '-q']))
+
+
+def test_the_docs_baxter_example_as_printed():
+    """docs/results.md's tvsl_design example on Baxter's left arm, its arguments read from
+    the page, and its parenthesis: 'left_s1 peaks at 49.1 of its 50 N m; the 12 other joints
+    held at 0'. Fails if the page's numbers or the torque design change."""
+    import re
+    import shlex
+    from pathlib import Path
+    page = ' '.join((Path(__file__).resolve().parents[1] / 'docs' / 'results.md')
+                    .read_text().split())
+    m = re.search(r"Baxter's left arm: `(--model [^`]+)` \(left_s1 peaks at ([0-9.]+) of its "
+                  r"([0-9.]+) N m; the (\d+) other joints held at 0\)", page)
+    assert m, 'docs/results.md no longer gives the Baxter example'
+    args, peak, limit, others = shlex.split(m.group(1)), *m.groups()[1:]
+    doc = json.loads(run(*args, '--json').stdout)
+    by = {j['name']: j for j in doc['joints']}
+    assert f"{by['left_s1']['peak_torque']:.1f}" == peak
+    assert f"{by['left_s1']['effort_limit']:g}" == limit
+    # left_s1 binds: it has the largest share of its limit
+    assert max(by, key=lambda n: by[n]['peak_torque'] / by[n]['effort_limit']) == 'left_s1'
+    assert len(doc['held']) == int(others) and set(doc['held'].values()) == {0.0}

@@ -123,7 +123,7 @@ def test_the_envelope_runs_meet_the_readmes_targets(envelope_runs):
         assert name is not None, r['kappa']
         assert judge(t, name, *_figures(r)), (name, r['delay'], r['kappa'], r['jitter'])
     itae, acc, rise, rise_jitter = _find(
-        'seeded): ITAE within NUM % of eq. (12), |dde| within NUM % of a_max, |e| rising by at '
+        'seeded): ITAE within NUM % of eq. (12), |dde| at most NUM a_max, |e| rising by at '
         'most NUM rad, NUM in the jitter rows', _flat(readme_tables.docs_text()))
     worst_itae = max(float(np.max(np.abs(_figures(r)[1]))) for r in envelope_runs)
     worst_acc = max(float(np.max(r['acceleration_ratio'])) for r in envelope_runs)
@@ -133,9 +133,11 @@ def test_the_envelope_runs_meet_the_readmes_targets(envelope_runs):
     worst_rise_jitter = max(float(np.max(r['largest_rise'])) for r in jittered)
     print(f'worst: ITAE {worst_itae:.3f} %, |dde| {worst_acc:.4f} a_max, rise {worst_rise:.3g}, '
           f'{worst_rise_jitter:.3g} jittered')
-    assert round(worst_itae, 1) <= itae and worst_acc <= 1 + acc / 100, (worst_itae, worst_acc)
-    assert float(f'{worst_rise:.0e}') <= rise, worst_rise
-    assert float(f'{worst_rise_jitter:.1e}') <= rise_jitter, worst_rise_jitter
+    # the worst of the runs, at the printed digits (a looser or tighter figure fails)
+    assert f'{worst_itae:.1f}' == f'{itae:.1f}', worst_itae
+    assert f'{worst_acc:.3f}' == f'{acc:.3f}', worst_acc
+    assert f'{worst_rise:.0e}' == f'{rise:.0e}', worst_rise
+    assert f'{worst_rise_jitter:.1e}' == f'{rise_jitter:.1e}', worst_rise_jitter
 
 
 def _rows(section: str):
@@ -206,10 +208,9 @@ def test_the_fixed_gain_loop_rejects_d_more_slowly_at_a_longer_period():
 def test_where_the_envelope_stops_working_at_d_3():
     """README: 'at d = 3 (beyond the envelope asked for; measured, not a table) nothing diverges
     for D^/D 0.4-2.5 and the ITAE stays within 1.3 %, but on paper 000 |e| rises by 1.3e-4 rad
-    (tight band: 1e-4) and D^/D = 2.5 reaches 1.19 a_max', at its printed digits, at the ends
-    and the middle of the study's D^/D grid (studies.delay.KAPPAS: 0.4, 1, 2.5, where the ITAE
-    and the peak are largest; over all nine: ITAE +1.28 %, rise 1.29e-4 rad, 1.190 a_max, none
-    diverged). The xArm7 clause of that sentence: test_xarm7_envelope."""
+    (tight band: 1e-4) and D^/D = 2.5 reaches 1.19 a_max', at its printed digits, on all nine
+    D^/D of the study's grid (studies.delay.KAPPAS; measured: ITAE +1.28 %, rise 1.29e-4 rad,
+    1.190 a_max, none diverged). The xArm7 clause of that sentence: test_xarm7_envelope."""
     from tvsl_control.studies.runner import run_many
     words = _flat(readme_tables.docs_text())
     lo, hi, itae, rise, kappa, acc = _find(
@@ -218,13 +219,13 @@ def test_where_the_envelope_stops_working_at_d_3():
         '(tight band: 1e-4) and D^/D = NUM reaches NUM a_max', words)
     assert (min(study.KAPPAS), max(study.KAPPAS)) == (lo, hi) and kappa == hi
     rows = run_many(study.run_one, [dict(law='tvsl_discrete', delay=3, kappa=float(k))
-                                    for k in (lo, 1.0, hi)], workers=2)
+                                    for k in study.KAPPAS], workers=2)
     assert not any(r['diverged'] for r in rows)
     worst_itae = max(float(np.max(np.abs(r['itae_ratio'] - 1))) * 100 for r in rows)
     worst_rise = max(float(np.max(r['largest_rise'])) for r in rows)
     (last,) = [r for r in rows if r['kappa'] == kappa]
     print(f'd = 3: ITAE {worst_itae:.3f} %, rise {worst_rise:.3g} rad, '
           f'{np.max(last["acceleration_ratio"]):.4f} a_max at D^/D = {kappa:g}')
-    assert worst_itae <= itae
+    assert f'{worst_itae:.1f}' == f'{itae:.1f}', worst_itae
     assert f'{worst_rise:.1e}' == f'{rise:.1e}' and worst_rise > 1e-4  # misses the tight band
     assert f'{np.max(last["acceleration_ratio"]):.2f}' == f'{acc:.2f}'

@@ -8,6 +8,7 @@ its d(t), the law's defaults (inertia estimate on), the controller declaring com
 """
 import functools
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -148,3 +149,55 @@ def test_trace_from_bag_round_trip(tmp_path):
     np.testing.assert_array_equal(got.answered, trace.answered)
     np.testing.assert_array_equal(got.lag[:-1], trace.lag[:-1])
     assert math.isclose(got.sample_time, 1e-3)
+
+
+def _timing_rows() -> list[list[str]]:
+    body = readme_tables.section(readme_tables.docs_text(), 'delay-timing')
+    return [[c.strip() for c in line.strip().strip('|').split('|')]
+            for line in body.splitlines()[2:]]
+
+
+def test_the_prose_under_the_table_is_the_tables():
+    """docs/results.md under the delay-timing table: 'the recorded traces cost 2.1-5.8 % (joint
+    2), without it 3.9-7.9 % ... 50 ms stalls once a second (5 % stale) +3.8 % at 1 ms, stale
+    runs of up to 214 ms at 2 ms +146 % on joint 2 ... with 79.5 % of its steps stale': each
+    figure from the printed rows (each row held against its run by test_timing_fault_rows), at
+    the prose's digits. Fails if the prose said 2.0-5.8 % or 200 ms."""
+    words = ' '.join(readme_tables.docs_text().split())
+    num = r'([0-9]+(?:\.[0-9]+)?)'
+
+    def find(pattern):
+        m = re.search(re.escape(pattern).replace('NUM', num), words)
+        assert m, f'the docs no longer say: {pattern}'
+        return m.groups()
+    lo, hi, lo_off, hi_off = find('With the inertia estimate the recorded traces cost NUM-NUM % '
+                                  '(joint 2), without it NUM-NUM %, so it stays on by default.')
+    stall_ms, stall_pct, stall_itae, stall_T, run_ms, run_T, run_itae = find(
+        'What still costs ITAE is time without a fresh command: NUM ms stalls once a second '
+        '(NUM % stale) +NUM % at NUM ms, stale runs of up to NUM ms at NUM ms +NUM % on joint 2')
+    (c_stale,) = find('Trace c is this law\'s own run in real time at 1 kHz beside two busy loops '
+                      'and a test run: it finished the motion with NUM % of its steps stale.')
+    rows = _timing_rows()
+    itae2 = {(r[0], r[1]): float(r[5].split('/')[1]) for r in rows}
+
+    def span(vals):
+        return f'{min(vals):.1f}', f'{max(vals):.1f}'
+    on = [v for (name, _), v in itae2.items() if name.startswith('recorded')
+          and 'no inertia' not in name]
+    off = [v for (name, _), v in itae2.items() if name.startswith('recorded')
+           and 'no inertia' in name]
+    assert len(on) == len(off) == 3
+    assert span(on) == (lo, hi) and span(off) == (lo_off, hi_off), (on, off)
+    (stall,) = [r for r in rows if r[0].startswith('stall ') and ' every ' in r[0]
+                and r[1] == stall_T]
+    every = int(re.search(r' every (\d+)', stall[0]).group(1))
+    assert int(stall[3]) * float(stall_T) == float(stall_ms) and every * float(stall_T) == 1000
+    assert f'{float(stall[2]):.0f}' == stall_pct
+    assert f'{itae2[(stall[0], stall[1])]:.1f}' == stall_itae
+    runs = [r for r in rows if r[0].startswith('stale runs') and r[1] == run_T]
+    worst = max(runs, key=lambda r: itae2[(r[0], r[1])])
+    assert int(worst[3]) * float(run_T) == float(run_ms), worst
+    assert int(worst[3]) == max(int(r[3]) for r in runs)
+    assert f'{itae2[(worst[0], worst[1])]:.0f}' == run_itae
+    (c,) = [r for r in rows if r[0] == 'recorded loaded_1khz_c']
+    assert c[2] == c_stale

@@ -1,12 +1,9 @@
 """The delay envelope on a 7-joint URDF arm (docs/results.md, "The delay envelope on a 7-joint
 URDF arm (xArm7)"; issue 27 item 2).
 
-The generated table (readme_tables' delay-targets-urdf, 34 runs: ~16 s of one core, too long for
-the unit suite) is held by a sample of 20 of its rows recomputed to the last printed digit, at
-least one of each kind of row (each delay of the defaults, tight and wide, jittering at d = 0
-and d = 2, law (5) at each delay and each D^/D, all four rows without the inertia estimate);
-every row's label is checked against the table's task list, every verdict against the docs'
-targets (test_envelope_targets). The prose around the table is read from the docs and held:
+The generated table (readme_tables' delay-targets-urdf, 34 runs: ~16 s of one core) is held
+row for row: every run recomputed to the last printed digit, every row's label checked against
+the table's task list, every verdict against the docs' targets (test_envelope_targets). The prose around the table is read from the docs and held:
 against the printed table (what it summarises), the recomputed runs, or a closed form (the
 1.75 a_max of d(t) through the arm's inverse inertia, from Pinocchio's own parse of the URDF).
 """
@@ -38,23 +35,12 @@ def kind(t: dict) -> tuple:
             bool(t.get('disturbance', True)))
 
 
-#: The rows recomputed: (law, d, D^/D, jitter, gains, d(t)). The defaults at d = 0 (tight), d = 1
-#: (tight, wide) and d = 2 (all five: the worst ITAE of the defaults, +0.75 % at D^/D = 0.5),
-#: jittering at d = 0 and 2 (d = 1's jitter runs cost 1 s each), law (5) at d = 0 for each D^/D
-#: and at D^ = D for d = 1 and 2 (the prose's 1.09-1.14 a_max), and every run without the
-#: inertia estimate (the prose's miss and its cause).
-SAMPLE = ([('tvsl_discrete', 0, 1.25, False, None, True),
-           ('tvsl_discrete', 1, 1.0, False, None, True),
-           ('tvsl_discrete', 1, 2.0, False, None, True)]
-          + [('tvsl_discrete', 2, k, False, None, True) for k in study.TARGET_KAPPAS]
-          + [('tvsl_discrete', d, k, True, None, True) for d, k in ((0, 0.8), (2, 0.8), (2, 1.25))]
-          + [('tvsl', 0, k, False, None, True) for k in (0.8, 1.0, 1.25)]
-          + [('tvsl', d, 1.0, False, None, True) for d in (1, 2)]
-          + [('tvsl_discrete', 2, k, False, 'fixed', dist) for dist in (True, False)
-             for k in (0.5, 0.8)])
-#: d = 3 on the arm ("the xArm7 still meets every target there"): all nine D^/D of the study
-#: and both jitter runs met it when measured (16 s); D^/D = 0.8 came nearest its target (1.007
-#: a_max against the tight band's 1.05; ITAE +1.11 % against 2 %), and is the one recomputed.
+#: The rows recomputed: every row of the table, each kind once (law, d, D^/D, jitter, gains, d(t)):
+#: ~16 s of one core, shared by this file's tests and test_delay's.
+SAMPLE = [kind(t) for t in readme_tables.delay_targets_tasks(ARM)]
+#: d = 3 on the arm ("the xArm7 still meets every target there at D^/D = 0.8"): the D^/D that
+#: came nearest its target when the study's nine were measured (1.007 a_max against the tight
+#: band's 1.05; ITAE +1.11 % against 2 %).
 BEYOND = dict(law='tvsl_discrete', delay=3, kappa=0.8, arm=ARM)
 
 
@@ -77,7 +63,7 @@ def table() -> list[str]:
 
 def test_the_tables_rows_are_what_the_code_gives():
     """Its head and every row's label (delay, tags, D^/D) are the task list's, in its order;
-    the sampled rows are the recomputed runs digit for digit. Fails on a change of any law,
+    every row is its recomputed run digit for digit. Fails on a change of any law,
     of the arm's scenario, of the study's figures or of the rows' formatting (e.g.
     studies.delay's SETTLE 0.03 -> 0.02 s)."""
     lines = table()
@@ -89,7 +75,7 @@ def test_the_tables_rows_are_what_the_code_gives():
         d, k = readme_tables.delay_target_label(t)
         assert line.startswith(f'| {d} | {k} | '), (line, t)
     runs, _ = sample_runs()
-    assert len(runs) == len(SAMPLE) == 20
+    assert len(runs) == len(SAMPLE) == 34
     kinds = {kind(r) for r in runs.values()}
     assert {(k[0], k[1]) for k in kinds} == {(law, d) for law in ('tvsl', 'tvsl_discrete')
                                               for d in study.TARGET_DELAYS}
@@ -169,7 +155,7 @@ def test_law_5_as_printed_misses_the_tight_band():
     D^ = D it misses the acceleration bound (1.09-1.14 a_max, ...)': on every law (5) row
     printed (D^/D = 0.8: ITAE / J rounds to 0.5, 1.25: to 1.5; D^/D = 1: the worst joint's
     |dde| / a_max over d = 0, 1, 2 spans the prose's range at its digits, each above the
-    docs' tight 1.05 a_max) and on the five recomputed runs the same (the table's digits are
+    docs' tight 1.05 a_max) and on the nine recomputed runs the same (the table's digits are
     held by the first test). Fails if law (5)'s gamma were sized for the inertia error too
     (gamma 10x d(t)'s amplitudes: the ITAE then no longer halves or adds half)."""
     words = _flat(readme_tables.docs_text())
@@ -191,7 +177,7 @@ def test_law_5_as_printed_misses_the_tight_band():
     assert (f'{min(at_one):.2f}', f'{max(at_one):.2f}') == (f'{lo:.2f}', f'{hi:.2f}'), at_one
     runs, _ = sample_runs()
     law5 = [r for r in runs.values() if r['law'] == 'tvsl']
-    assert len(law5) == 5
+    assert len(law5) == 9
     for r in law5:
         worst = float(np.max(np.abs(r['itae_ratio'] - 1)))
         j = int(np.argmax(np.abs(r['itae_ratio'] - 1)))
@@ -209,8 +195,9 @@ def test_the_arm_still_meets_every_target_at_d_3():
     at d = 3 are that wide)."""
     words = _flat(readme_tables.docs_text())
     assert 'at d = 3 (beyond the envelope asked for' in words
-    assert 'the xArm7 still meets every target there' in words
+    (kappa,) = _find('the xArm7 still meets every target there at D^/D = NUM', words)
     _, r = sample_runs()
+    assert r['kappa'] == kappa and r['delay'] == 3 and not r.get('jitter')
     name, _ = study.target_of(r)
     assert name == 'tight'
     assert judge(readme_targets(), name, r['diverged'], 100 * (r['itae_ratio'] - 1),
