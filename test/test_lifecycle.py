@@ -121,6 +121,24 @@ def test_signal_publishes_the_hold_torque_before_exit(ros, probe, sig):
     assert 'shutdown: published the hold torque' in out
 
 
+def test_the_hold_is_the_nominal_models_gravity_not_the_arms(ros, probe):
+    """docs: 'hold: G^(q) of the nominal model at the last measured position'. With the
+    controller's gravity 10 % off (model_scale.gravity 0.9, paper 001's error) the stop command
+    is 0.9 G(q), not the arm's G(q) (their difference here is ~0.5-3 N m, far above the 1e-9
+    of the comparison). Fails on a hold taken from the true model."""
+    plant = Plant(probe)
+    probe.start()
+    ctl = start_controller(ros, '-p', 'model_scale.gravity:=0.9')
+    q = drive(plant)
+    out = ros.stop(ctl, sig=signal.SIGTERM)
+    assert ctl.returncode == 0, out
+    u = np.array(plant.commands[-1][1].data)
+    g = paper000_gravity(q)
+    assert np.abs(g - 0.9 * g).min() > 0.1
+    np.testing.assert_allclose(u, 0.9 * g, rtol=0, atol=1e-9)
+    assert 'shutdown: published the hold torque' in out
+
+
 def test_stop_action_zero_and_hold_within_effort_limits(ros, probe):
     plant = Plant(probe)
     probe.start()

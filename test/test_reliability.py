@@ -719,13 +719,20 @@ def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, dom
     warm-up of 10 s it once measured 4.2 MB under load) and then stays within +-0.6 MB for 10
     minutes (make soak, which holds the long-run claim); a leak of 250 bytes per step in any
     node exceeds the bound."""
+    # the bound, the window and the warm-up as docs/reliability.md prints them
+    row = (Path(__file__).resolve().parents[1] / 'docs' / 'reliability.md').read_text()
+    m = re.search(r'RSS growth of every node from (\d+) s after start to the end < (\d+) B per '
+                  r'step of that window .*?the window at least (\d+) steps', row)
+    assert m, 'docs/reliability.md no longer prints the memory bound'
+    warmup, per_step, min_window = (int(x) for x in m.groups())
+    assert (warmup, per_step, min_window) == (15, 250, 8000)  # what the docstring explains
     report = tmp_path / 'soak.json'
     # a busy loop competes for the 2 cores: the recorder is starved now and then, and still
     # nothing may be lost (the publishers' history is the repair window)
     hog = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
     try:
         proc = ros.start('tools.soak', '--duration', '100', '--retarget', '3',
-                         '--warmup', '15',
+                         '--warmup', str(warmup),
                          '--output', str(tmp_path / 'soak'), '--json', str(report))
         rc, out = finish(ros, proc, timeout=900.0)  # generous: 240 s ran out at load 20
     finally:
@@ -747,9 +754,9 @@ def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, dom
         # enough for that to stand above the plateau's +-0.6 MB wander (8000 steps: 2 MB)
         window = doc['steps'] * (m['t_end'] - m['t_start']) / doc['wall_s']
         print(f'{name}: growth {m["growth_mb"]:.2f} MB over {window:.0f} steps')
-        assert window >= 8000, (name, window, 'too fast a run for its 15 s warm-up')
-        assert m['growth_mb'] < 250e-6 * window, (name, m, window)
-        assert m['hwm_end_mb'] - m['hwm_start_mb'] < 250e-6 * window, (name, m, window)
+        assert window >= min_window, (name, window, f'too fast a run for its {warmup} s warm-up')
+        assert m['growth_mb'] < per_step * 1e-6 * window, (name, m, window)
+        assert m['hwm_end_mb'] - m['hwm_start_mb'] < per_step * 1e-6 * window, (name, m, window)
     # sockets seen during the run: UDP only; the domain's RTPS ports among them
     rtps = range(7400 + 250 * domain_id, 7400 + 250 * (domain_id + 1))
     for name, socks in doc['sockets'].items():

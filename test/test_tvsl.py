@@ -306,7 +306,8 @@ def test_discrete_tvsl_resumes_cleanly_after_a_state_timeout():
     """A 27 ms stall at 1 kHz, beyond state_timeout (25 ms). With the observer's memory from
     before the gap, the estimate across it takes the zero torque of the last step for what was
     held over the whole gap, and the extrapolation carries that on: the states after the gap
-    are off the line by 0.04 rad/s and the torque wobbles (24, then 1 N m against ~9). Reset, the
+    stay off the line (0.027 rad/s ten states later) and the torque wobbles (17 N m against ~9).
+    Reset, the
     first step back is answered as a motion start and s returns to the line at the steering rate.
     The comparison is the observer's memory alone (the inertia estimate off); reset, the
     default (the estimate on, which keeps its g across the gap) returns as fast."""
@@ -324,6 +325,23 @@ def test_discrete_tvsl_resumes_cleanly_after_a_state_timeout():
         k = np.arange(1, s.size)
         assert np.all(s[1:] <= 1.1 * s[0] * rho ** k + 1e-4)
     assert np.max(s_kept[1:3]) > 0.02  # what the memory from before the gap did instead
+    # docs/reliability.md's state-timeout row prints this run, at its digits
+    from pathlib import Path
+    import re
+    row = ' '.join((Path(__file__).resolve().parents[1] / 'docs' / 'reliability.md')
+                   .read_text().split())
+    num = r'([0-9.]+(?:e-?[0-9]+)?)'
+    m = re.search(re.escape('(in-process, NUM ms without states at 1 kHz, state_timeout NUM: '
+                            "with the observer's memory kept, |s| is still NUM rad/s ten states "
+                            'after the gap and the torque reaches NUM N m against ~NUM; with the '
+                            "reset it is NUM rad/s there, falling at the law's steering rate)")
+                  .replace('NUM', num), row)
+    assert m, 'docs/reliability.md no longer prints the state-timeout run'
+    gap, timeout, kept, peak, regular, reset = m.groups()
+    assert (float(gap), float(timeout)) == (27, 25)  # _gap_run's defaults
+    assert f'{s_kept[9]:.2g}' == kept and f'{max(u_kept[1:]):.0f}' == peak, (s_kept, u_kept)
+    assert f'{u_kept[-1]:.0f}' == regular, u_kept
+    assert f'{s_fixed[9]:.2g}' == f'{s_est[9]:.2g}' == reset, (s_fixed, s_est)
 
 
 def test_reset_observer_restarts_the_estimate_not_the_motion():
