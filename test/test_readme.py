@@ -115,3 +115,37 @@ def test_readme_tables_check_names_a_drifted_section(tmp_path):
     finally:
         readme_tables.SECTIONS.clear()
         readme_tables.SECTIONS.update(saved)
+
+
+def _bench_row(measured: str) -> list[str]:
+    """The cells of BENCHMARKS.md's figure row whose 'measured' column is `measured`."""
+    rows = [[c.strip() for c in line.strip().strip('|').split('|')]
+            for line in (README.parent / 'BENCHMARKS.md').read_text().splitlines()
+            if line.startswith('| ')]
+    found = [r for r in rows if len(r) > 1 and r[1] == measured]
+    assert len(found) == 1, f'BENCHMARKS.md has {len(found)} rows "{measured}"'
+    return found[0]
+
+
+def test_the_user_guides_loaded_host_costs_are_benchmarks_md():
+    """docs/user-guide.md quotes what a loaded host costs from `make bench`: each figure is the
+    BENCHMARKS.md cell it names, as printed there (a rerun of make bench that moves them fails
+    here until the guide says the new ones)."""
+    words = ' '.join(DOCS().split())
+    num = r'([0-9.]+)'
+    m = re.search(re.escape(
+        'at the ordinary scheduler NUM % of the steps without a fresh command in two processes, '
+        'NUM % with the two nodes in one process (`tvsl_demo --compose`); with '
+        '`thread_priority: 50` + `lock_memory: true` on both nodes NUM % and NUM %, p99 '
+        'state-to-command latency NUM us and NUM us.').replace('NUM', num), words)
+    assert m, 'the user guide no longer quotes the loaded-host costs'
+    ordinary2, ordinary1, fifo2, fifo1, p99_2, p99_1 = m.groups()
+    prefix = '1 kHz, {}, thread_priority 50 + lock_memory, two busy loops beside: {}'
+    late2 = _bench_row(prefix.format('2 processes', 'late commands [%]'))
+    late1 = _bench_row(prefix.format('composed', 'late commands [%]'))
+    lat2 = _bench_row(prefix.format('2 processes', 'state-to-command latency'))
+    lat1 = _bench_row(prefix.format('composed', 'state-to-command latency'))
+    # columns: figure, measured, median, p99, baseline, baseline median, baseline p99, ...
+    assert (late2[2], late2[5]) == (f'{fifo2} %', f'{ordinary2} %'), late2
+    assert (late1[2], late1[5]) == (f'{fifo1} %', f'{ordinary1} %'), late1
+    assert (lat2[3], lat1[3]) == (f'{p99_2} us', f'{p99_1} us'), (lat2, lat1)

@@ -106,7 +106,7 @@ def test_report_gives_each_trajectory_s_tracking_error_per_joint(demo):
             rms, peak = np.sqrt(np.mean(e[:, i] ** 2)), np.abs(e[:, i]).max()
             assert j['rms_error'] == pytest.approx(rms, rel=1e-12, abs=1e-15), (k, j['name'])
             assert j['max_abs_error'] == peak, (k, j['name'])
-            assert 0 < j['rms_error'] < 0.01  # DTSMC tracks within mrad (measured 2e-5..5e-4)
+            assert 0 < j['rms_error'] < 1e-3  # docs/user-guide.md: 'rms |e| under 1e-3'
             # the text table: the same numbers, in the tracking columns
             assert f'{j["rms_error"]:>11.3e}{j["max_abs_error"]:>11.3e}' in text
     assert text.count('rms|e|') == 3
