@@ -12,6 +12,7 @@ import re
 import time
 
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from sensor_msgs.msg import JointState
@@ -81,6 +82,8 @@ def record_lockstep_run(ros, tmp_path):
     return bag
 
 
+# its waits add up to 460 s at most (record_lockstep_run's and the replay's), over pytest.ini's 300
+@pytest.mark.timeout(460 + 60)
 def test_a_recorded_lockstep_run_replays_state_for_state(ros, tmp_path):
     bag = record_lockstep_run(ros, tmp_path)
     got = read_with_mcap(bag)
