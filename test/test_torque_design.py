@@ -211,6 +211,22 @@ PROSE = (r"ITAE (\d+)-(\d+) % above its own eq\. \(12\) on the coupled shoulder/
          r"is (\S+) % higher than the saturating run's")
 
 
+def test_the_ur5_set_up_is_the_docs():
+    """The set-up line above the docs' UR5 table: the effort limits (the URDF's), a_max, c_f,
+    e(0), q_d, T and the horizon are the ones the table's runs use. In-process, no run. Fails
+    if the docs or this file's constants change alone."""
+    lists = r'\[([^\]]+)\]'
+    limits, a_max, c_f, e0, q_d, t_ms, horizon = _printed(
+        r"Measured on the UR5 of example-robot-data \(URDF limits (\S+) N m, the URDF's velocity "
+        rf"limits, a_max = (\S+) rad/s\^2, c_f = (\S+) 1/s, e\(0\) = {lists} rad, q_d = {lists} "
+        r"rad, `tvsl_discrete`, T = (\S+) ms, (\S+) s in process")
+    assert [float(x) for x in limits.split('/')] == LIMITS.tolist()
+    assert (float(a_max), float(c_f), float(t_ms) * 1e-3) == (A_MAX, C_F, T)
+    assert [float(x) for x in e0.split(',')] == E0.tolist()
+    assert [float(x) for x in q_d.split(',')] == Q_D.tolist()
+    assert float(horizon) == _closed_loop.__defaults__[0]
+
+
 def test_torque_feasible_lines_never_saturate_and_keep_eq12_on_ur5():
     """The docs' UR5 table and its prose, every figure at its printed digits."""
     on, off = _closed_loop(True), _closed_loop(False)
