@@ -39,3 +39,13 @@ def test_the_sweep_gives_the_table_of_docs_robots_md():
         if 'saturated' not in o.detail:
             lo, hi = map(float, o.detail.split('eq. (12) ')[1].split(';')[0].split('-'))
             assert 0.99 <= lo <= hi <= 1.01, o
+
+
+def test_the_user_guide_counts_the_swept_files():
+    """docs/user-guide.md: 'Every arm URDF of example-robot-data ..., 49 files with the arm as
+    `joints` and with all joints, is swept': the sweep's list of files."""
+    import re
+    page = ' '.join((rs.DOC.parent / 'user-guide.md').read_text().split())
+    m = re.search(r'legged robots\), (\d+) files with the arm as `joints` and with all joints, is '
+                  r'swept', page)
+    assert m and int(m.group(1)) == len(rs.ARMS), (m and m.group(1), len(rs.ARMS))

@@ -242,29 +242,44 @@ def test_discrete_tvsl_keeps_eq12_with_the_inertia_off(inertia, estimate):
 
 def test_discrete_tvsl_uses_the_torque_that_was_really_applied():
     """20 % of the commands arrive late (the plant holds the previous one): told the applied
-    torque, the observer does not mistake it for a disturbance and the motion stays optimal.
-    (Without `applied` the inertia estimate takes the late commands for an inertia error:
-    g = 0.76 on this exact model; README, "Use it on your own robot".)"""
+    torque, the observer does not mistake it for a disturbance, the inertia estimate stays
+    nearer 1 on this exact model and the motion stays optimal. Without `applied` (the law's own record,
+    `applied_effort: commands`) the estimate takes the late commands for an inertia error and
+    drifts from 1 (docs/user-guide.md, "Use it on your own robot")."""
     from tvsl_control.core.sim import integrate
+    from tvsl_control.core.sim.metrics import itae
     from tvsl_control.core.params.tables import build_law, build_plant
 
-    sc = load_scenario('paper000').with_overrides(controller={'law': 'tvsl_discrete'})
-    plant = build_plant(sc.plant)
-    law = build_law(sc.controller, q_start=plant.q0)
-    T, N = plant.sample_time, int(HORIZON / plant.sample_time) + 1
-    q, dq, held = plant.q0.copy(), np.zeros(2), np.zeros(2)
-    data = plant.model.create_data()
-    law.start(0.0, q, dq)
-    e = np.empty((N, 2))
-    late = np.random.default_rng(0).random(N) < 0.2
-    for k in range(N):
-        out = law.step(k * T, q, dq, applied=held if k else None)
-        e[k] = q - out.q_d
-        if not late[k]:  # a late command: the plant keeps holding the previous torque
-            held = out.u
-        q, dq = integrate.step(plant.model, data, q, dq, held, k * T, T, plant.disturbance)
-    from tvsl_control.core.sim.metrics import itae
-    assert np.all(np.abs(itae(np.arange(N) * T, e) / _closed_form_itae() - 1) < 0.01)
+    def run(reported: bool):
+        sc = load_scenario('paper000').with_overrides(controller={'law': 'tvsl_discrete'})
+        plant = build_plant(sc.plant)
+        law = build_law(sc.controller, q_start=plant.q0)
+        T, N = plant.sample_time, int(HORIZON / plant.sample_time) + 1
+        q, dq, held = plant.q0.copy(), np.zeros(2), np.zeros(2)
+        data = plant.model.create_data()
+        law.start(0.0, q, dq)
+        e = np.empty((N, 2))
+        late = np.random.default_rng(0).random(N) < 0.2
+        for k in range(N):
+            out = law.step(k * T, q, dq, applied=held if k and reported else None)
+            e[k] = q - out.q_d
+            if not late[k]:  # a late command: the plant keeps holding the previous torque
+                held = out.u
+            q, dq = integrate.step(plant.model, data, q, dq, held, k * T, T, plant.disturbance)
+        return itae(np.arange(N) * T, e), law.inertia.g
+    J, g = run(True)
+    g_own = run(False)[1]
+    print(f'reported: g = {g:.4f}; own record: g = {g_own:.4f}')
+    assert np.all(np.abs(J / _closed_form_itae() - 1) < 0.01)
+    from pathlib import Path
+    import re
+    page = ' '.join((Path(__file__).resolve().parents[1] / 'docs' / 'user-guide.md')
+                    .read_text().split())
+    m = re.search(r'late at random, g ends at ([0-9.]+) on an exact model, ([0-9.]+) when the '
+                  r'torque really held is reported', page)
+    assert m, 'the user guide no longer prints the drift'
+    assert (f'{g_own:.3f}', f'{g:.3f}') == m.groups()
+    assert abs(g - 1.0) < abs(g_own - 1.0) / 3  # what reporting the applied torque buys
 
 
 def _gap_run(reset: bool, T=1e-3, at=0.4, gap=27, timeout=25, after=10, estimate=True):
