@@ -492,3 +492,41 @@ def test_eq12_of_the_designed_lines_is_what_the_target_rows_compare_with(target_
     designs = dz.design_lines([math.pi, math.pi / 3], [2, 2], [4, 4], [1, 2])
     J = np.array([dz.itae(x.A, x.e0, x.c_f, horizon=6.0) for x in designs])
     np.testing.assert_allclose(r['itae'] / r['itae_ratio'], J, rtol=1e-12)
+
+
+def test_the_docs_gains_table_is_auto_gains_with_the_estimate():
+    """docs/results.md's table of the law's gains with the inertia estimate, every cell: rho and
+    beta as AUTO_GAINS_ESTIMATE holds them, steer_rate / observer_bandwidth at T = 2 ms to the
+    printed integer (auto_gains), window, and the horizon (d >= 2: 'd + 2.3', checked at d = 2..5).
+    Fails if a gain or the table changes alone."""
+    import re
+    from tvsl_control.core.control.tvsl_discrete import auto_gains, AUTO_GAINS_ESTIMATE
+    from tools import readme_tables
+    text = readme_tables.docs_text()
+    head = ('| d [periods] | rho (steer_rate at T = 2 ms) | beta (observer_bandwidth) | window | '
+            'horizon [steps] |')
+    lines = text[text.index(head):].splitlines()[2:5]
+    rows = [[c.strip() for c in ln.strip().strip('|').split('|')] for ln in lines]
+    assert [r[0] for r in rows] == ['0', '1', 'd >= 2']
+    T = 0.002
+    for d, cells in zip((0, 1, 2), rows):
+        rho, beta, window, horizon = AUTO_GAINS_ESTIMATE[d]
+        steer, band, w, h = auto_gains(d, T, True)
+        m = re.fullmatch(r'([0-9.]+)(?: \(([0-9]+) 1/s\))?', cells[1])
+        assert m and float(m.group(1)) == rho, cells
+        if m.group(2):
+            assert f'{steer:.0f}' == m.group(2), (steer, cells)
+        if beta == 1.0:
+            assert cells[2] == '1, no filter' and band == math.inf
+        else:
+            m = re.fullmatch(r'([0-9.]+)(?: \(([0-9]+) rad/s\))?', cells[2])
+            assert m and float(m.group(1)) == beta, cells
+            if m.group(2):
+                assert f'{band:.0f}' == m.group(2), (band, cells)
+        assert int(cells[3]) == window == w
+        if d < 2:
+            assert float(cells[4]) == horizon == h
+        else:
+            (extra,) = re.fullmatch(r'd \+ ([0-9.]+)', cells[4]).groups()
+            for dd in range(2, 6):
+                assert auto_gains(dd, T, True)[3] == pytest.approx(dd + float(extra), abs=1e-12)

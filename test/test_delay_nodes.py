@@ -152,8 +152,8 @@ def test_real_time_next_period_with_declared_delay_keeps_eq12(ros, probe):
     to state k held from the next period boundary, one period late at best) and the controller
     declaring command_delay 1: ITAE near eq. (12) (see the bound below). T = 2 ms, paper 000's: the delayed
     law's gains are per step (the stability region, core/design/stability.py, is in steps), so its
-    rejection of d(t) slows with T -- in-process at d = 1 joint 2's ITAE is +0.3 % at 2 ms,
-    +2.3 % at 4 ms, +30 % at 10 ms. An answer a loaded machine makes one period later still is
+    rejection of d(t) slows with T (docs/results.md gives the in-process figures at 2, 4 and
+    10 ms, held by test_envelope_targets). An answer a loaded machine makes one period later still is
     a delay of 2 on that step, which the law survives (test_delay's jitter test)."""
     got, J, missed, _ = _real_time_motion(ros, _collect_and_start(probe), 'next_period', 1)
     # Run alone on this machine the motion holds a stale command on ~16 % of its steps (an

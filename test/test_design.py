@@ -225,3 +225,22 @@ def test_itae_of_a_joined_motion_is_the_integral_from_the_join(A, e0, c_f):
             want = quad(f, 0.0, upper, points=kink or None, limit=500, epsabs=0.0,
                         epsrel=1e-13)[0]
             assert dz.itae_joined(A, e0, c_f, t_s, H) == pytest.approx(want, rel=1e-9)
+
+
+def test_the_docs_infinite_horizon_itae_of_paper_000():
+    """docs/results.md: '`tvsl_design` and the controller's log give J over an infinite horizon
+    (4.8374 and 0.4292 rad s^2)': eq. (12) without a horizon for paper 000's example (its
+    scenario's e(0) and limits), at the printed digits, and the same as the design's own J."""
+    import re
+    from tools import readme_tables
+    from tvsl_control.core.sim.scenario import load_scenario
+    words = ' '.join(readme_tables.docs_text().split())
+    m = re.search(r"give J over an infinite horizon \(([0-9.]+) and ([0-9.]+) rad s\^2\)", words)
+    assert m, 'the docs no longer give the infinite-horizon J'
+    sc = load_scenario('paper000')
+    e0 = np.asarray(sc.plant['initial_positions']) - np.asarray(sc.controller['target_positions'])
+    lines = dz.design_lines(e0, sc.controller['tvsl.v_max'], sc.controller['tvsl.a_max'],
+                            sc.controller['tvsl.c_f'])
+    J = [dz.itae(d.A, d.e0, d.c_f) for d in lines]
+    assert J == [d.itae for d in lines]
+    assert tuple(f'{j:.4f}' for j in J) == m.groups(), J

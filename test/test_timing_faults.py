@@ -201,3 +201,21 @@ def test_the_prose_under_the_table_is_the_tables():
     assert f'{itae2[(worst[0], worst[1])]:.0f}' == run_itae
     (c,) = [r for r in rows if r[0] == 'recorded loaded_1khz_c']
     assert c[2] == c_stale
+
+
+def test_the_timing_targets_are_the_docs_words():
+    """docs/results.md: 'Targets: no divergence, max |u| within twice the regular loop's, |e| at
+    the end within 1 % of |e(0)|; ITAE within 10 % of eq. (12) under the recorded traces and
+    within 2 % where at most 5 % of the steps are stale': the constants test_timing_fault_rows
+    and the table's verdicts use. Fails if one changes alone (TORQUE 3, FINAL 0.02, ...)."""
+    words = ' '.join(readme_tables.docs_text().split())
+    m = re.search(r"Targets: no divergence, max \|u\| within twice the regular loop's, \|e\| at "
+                  r"the end within ([0-9.]+) % of \|e\(0\)\|; ITAE within ([0-9.]+) % of eq\. "
+                  r"\(12\) under the recorded traces and within ([0-9.]+) % where at most "
+                  r"([0-9.]+) % of the steps are stale", words)
+    assert m, 'the docs no longer state the timing targets'
+    final, loaded, mild, share = (float(x) / 100 for x in m.groups())
+    assert study.TORQUE == 2.0  # 'twice'
+    assert (study.FINAL, study.TIMING_TARGETS['loaded'], study.TIMING_TARGETS['mild'],
+            study.MILD_STALE) == pytest.approx((final, loaded, mild, share), rel=1e-12)
+    assert study.TIMING_TARGETS['degraded'] == math.inf

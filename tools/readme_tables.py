@@ -431,7 +431,7 @@ def same_section(name: str, printed: str | None, computed: str) -> bool:
 
 #: Sections whose full run is too long for the unit suite (3 min on a loaded machine): a test
 #: elsewhere recomputes a subset of their rows and compares them with the README's.
-HELD_ELSEWHERE = {'delay-targets-urdf': 'test_xarm7_envelope.py (a sample of its rows)',
+HELD_ELSEWHERE = {'delay-targets-urdf': 'test_xarm7_envelope.py (every row recomputed)',
                   'delay-timing': 'test_timing_faults.py (each row recomputed by its test)'}
 
 SECTIONS = {
