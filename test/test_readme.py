@@ -56,9 +56,13 @@ def test_numeric_sections_are_what_the_code_gives(name):
 
 
 def test_a_host_sensitive_section_is_held_to_its_margin_and_its_words():
-    """delay-findings' numbers may differ by their stated margin, nothing else may."""
+    """delay-findings' numbers may differ by their stated margin, nothing else may; the margin
+    is the one the docs state ('test_readme holds this table within 10 %')."""
     name = 'delay-findings'
     margin = readme_tables.HOST_SENSITIVE[name]
+    m = re.search(r'test_readme holds this table within ([0-9.]+) % '
+                  r'\(`readme_tables.HOST_SENSITIVE`\)', ' '.join(DOCS().split()))
+    assert m and float(m.group(1)) / 100 == margin
     body = '| dtsmc | [8.9e-05, 6.0e-05] | diverged |'
     assert readme_tables.same_section(name, body, body.replace('8.9e-05', '8.7e-05'))
     inside = f'{8.9e-05 * (1 - 0.9 * margin):.3e}'
@@ -149,3 +153,27 @@ def test_the_user_guides_loaded_host_costs_are_benchmarks_md():
     assert (late2[2], late2[5]) == (f'{fifo2} %', f'{ordinary2} %'), late2
     assert (late1[2], late1[5]) == (f'{fifo1} %', f'{ordinary1} %'), late1
     assert (lat2[3], lat1[3]) == (f'{p99_2} us', f'{p99_1} us'), (lat2, lat1)
+
+
+def test_architecture_quotes_benchmarks_md():
+    """docs/architecture.md's figures from make bench are BENCHMARKS.md's cells: the batch
+    against Plant run by run, and the lean spin loop against rclpy's executors."""
+    words = ' '.join((README.parent / 'docs' / 'architecture.md').read_text().split())
+    m = re.search(r'1000 paper 001 runs of 10 s take ([0-9.]+) s \(DLSMC\) and ([0-9.]+) s '
+                  r'\(DTSMC\), against ([0-9.]+) s and ([0-9.]+) s for `Plant`', words)
+    assert m, 'architecture.md no longer quotes the batch'
+    dl = _bench_row('dlsmc: 1000 runs x 10 s, substeps = 1')
+    dt = _bench_row('dtsmc: 1000 runs x 10 s, substeps = 1')
+    assert m.groups() == tuple(c.split()[0] for c in (dl[2], dt[2], dl[5], dt[5]))
+    m = re.search(r"lockstep figure, 3 processes: ([0-9.]+)x real time, against ([0-9.]+)x with "
+                  r"rclpy's SingleThreadedExecutor and ([0-9.]+)x with its EventsExecutor", words)
+    assert m, 'architecture.md no longer quotes the executors'
+    lean = _bench_row('3 processes with recorder, T = 2 ms, 30 s wall clock incl. start-up, '
+                      'sim time / wall time')
+    single = _bench_row("3 processes spun by rclpy's SingleThreadedExecutor, everything else "
+                        'lean')
+    events = [r for r in (README.parent / 'BENCHMARKS.md').read_text().splitlines()
+              if r.startswith("| DDS lockstep | 3 processes spun by rclpy's EventsExecutor")]
+    assert len(events) == 1
+    events = [c.strip() for c in events[0].strip().strip('|').split('|')]
+    assert m.groups() == tuple(c.rstrip('x') for c in (lean[2], single[2], events[2]))
