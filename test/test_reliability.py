@@ -722,7 +722,7 @@ def test_pipeline_load_memory_stays_flat_and_only_dds_listens(ros, tmp_path, dom
     # the bound, the window and the warm-up as docs/reliability.md prints them
     row = (Path(__file__).resolve().parents[1] / 'docs' / 'reliability.md').read_text()
     m = re.search(r'RSS growth of every node from (\d+) s after start to the end < (\d+) B per '
-                  r'step of that window .*?the window at least (\d+) steps', row)
+                  r'step of that window.*?the window at least (\d+) steps', row)
     assert m, 'docs/reliability.md no longer prints the memory bound'
     warmup, per_step, min_window = (int(x) for x in m.groups())
     assert (warmup, per_step, min_window) == (15, 250, 8000)  # what the docstring explains
