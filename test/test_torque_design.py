@@ -341,3 +341,18 @@ def test_lockstep_nodes_ur5_torque_feasible(ros, probe, tmp_path):
     u_on = _printed(PROSE)[6]  # the docs' 'max |u| 0.99997 ... through DDS in lockstep'
     assert _at(np.abs(effort).max(axis=0)[want.binding] / LIMITS[want.binding], u_on)
     assert re.search(r'saturated steps shoulder_pan_joint: 0, shoulder_lift_joint: 0', ctl_out)
+
+
+def test_designed_motion_is_each_joints_error_on_line_bit_for_bit():
+    """designed_motion evaluates eqs. (7)-(10) for all rotating joints in one call of
+    error_on_line; each column is the per-joint call's, to the bit, on both sides of every t_f."""
+    lines = dz.design_lines([1.5, -1.2, 0.3, 1e-4, -2.0], [2, 1, 3, 1, 1], [4, 2, 5, 3, 2],
+                            [1, 2, 3, 2, 1])
+    t = np.concatenate([np.linspace(0.0, 5.0, 2001), [d.t_f for d in lines],
+                        [np.nextafter(d.t_f, 0.0) for d in lines]])
+    q_d = np.array([0.1, 0.2, 0.3, 0.4, 0.5])
+    q, dq, ddq = td.designed_motion(t, lines, q_d)
+    for i, d in enumerate(lines):
+        e, de, dde = dz.error_on_line(t, d.A, d.e0, d.c_f)
+        assert np.array_equal(q[:, i], q_d[i] + e)
+        assert np.array_equal(dq[:, i], de) and np.array_equal(ddq[:, i], dde)

@@ -150,19 +150,15 @@ def designed_motion(t, lines, q_d):
                 dq[:, i] = de
                 ddq[:, i] = dde
         if rotating:
-            # error_on_line's eqs. (7)-(10) for all these joints at once, operation for
-            # operation (the same bits): the torque design's refinement evaluates one instant
-            # at a time, where a per-joint call was 3/4 of the time
-            A = np.array([lines[i].A for i in rotating])
-            e0 = np.array([lines[i].e0 for i in rotating])
-            c_f = np.array([lines[i].c_f for i in rotating])
-            tt = t[:, None]
-            before = tt < c_f / A
-            e = np.where(before, e0 * np.exp(-A * tt * tt / 2.0),
-                         e0 * np.exp(c_f * (c_f - 2.0 * A * tt) / (2.0 * A)))
+            # all these joints in one call (the same bits as one call each): the torque
+            # design's refinement evaluates one instant at a time, where a per-joint call was
+            # 3/4 of the time
+            A, e0, c_f = (np.array([getattr(lines[i], k) for i in rotating])
+                          for k in ('A', 'e0', 'c_f'))
+            e, de, dde = error_on_line(t[:, None], A, e0, c_f)
             q[:, rotating] = q_d[rotating] + e
-            dq[:, rotating] = np.where(before, -A * tt * e, -c_f * e)
-            ddq[:, rotating] = np.where(before, -A * e * (1.0 - A * tt * tt), c_f * c_f * e)
+            dq[:, rotating] = de
+            ddq[:, rotating] = dde
     return q, dq, ddq
 
 

@@ -126,10 +126,13 @@ def itae_joined(A: float, e0: float, c_f: float, t_s: float,
     return out
 
 
-def error_on_line(t, A: float, e0: float, c_f: float):
-    """e(t), de(t), dde(t) of the motion on the line, eqs. (7)-(10) [rad, rad/s, rad/s^2]."""
+def error_on_line(t, A, e0, c_f):
+    """e(t), de(t), dde(t) of the motion on the line, eqs. (7)-(10) [rad, rad/s, rad/s^2].
+
+    A, e0, c_f: one line's floats, or arrays of finite-A lines broadcast against t (several
+    joints at once: t of shape (N, 1), the lines' of shape (n,))."""
     t = np.asarray(t, dtype=float)
-    if math.isinf(A):
+    if np.ndim(A) == 0 and math.isinf(A):
         e = e0 * np.exp(-c_f * t)
         return e, -c_f * e, c_f * c_f * e
     t_f = c_f / A
