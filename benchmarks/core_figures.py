@@ -48,7 +48,7 @@ def closed_loop(ctx) -> Result:
     prof = profile_text(lambda: _sim_once(sc, 1), top=10)
     per = {k: float(np.median(w)) / 5000 * 1e6 for k, w in walls.items()}
     b = BEFORE_CLOSED_LOOP
-    p0, dl, dt = st['paper000'], st['paper001_dlsmc'], st['paper001_dtsmc']
+    p0, dt = st['paper000'], st['paper001_dtsmc']
     details = f"""
 Method: `load_scenario('{SCENARIO}').simulate(10 s)` (5001 samples: law step, record, plant
 step), {repeat} runs each; the figure is simulated time / wall time (p99 column: the slowest

@@ -23,9 +23,8 @@ from tvsl_control.core.sim.loop import simulate
 from tvsl_control.core.design.stability import spectral_radius, stable_range
 from tools import readme_tables
 from tvsl_control.core.control.tvsl import TvslLaw
-from tvsl_control.core.control.tvsl_discrete import AUTO_GAINS_ESTIMATE, DiscreteTvslLaw
+from tvsl_control.core.control.tvsl_discrete import AUTO_GAINS_ESTIMATE, DiscreteTvslLaw, auto_gains
 from tvsl_control.studies import delay as study
-from tvsl_control.studies.runner import run_many
 
 T = 2e-3
 
@@ -249,7 +248,6 @@ def test_stability_regions_are_the_docs():
     (core/design/stability.py), read from the docs and held at its printed digits: the
     fixed-gain loop's AUTO_GAINS at d = 0, 1, 2, 3 (and the gains the docs name for them), the
     deadbeat law of earlier versions at d = 0 and 1."""
-    from tvsl_control.core.control.tvsl_discrete import auto_gains
     from tvsl_control.core.design.stability import law_gains
     words = _docs_words()
     m = re.search(r'at d = 0 no filter, a (\d+)-sample line and rho = (\S+) \(stable for D\^/D in '
@@ -499,9 +497,6 @@ def test_the_docs_gains_table_is_auto_gains_with_the_estimate():
     beta as AUTO_GAINS_ESTIMATE holds them, steer_rate / observer_bandwidth at T = 2 ms to the
     printed integer (auto_gains), window, and the horizon (d >= 2: 'd + 2.3', checked at d = 2..5).
     Fails if a gain or the table changes alone."""
-    import re
-    from tvsl_control.core.control.tvsl_discrete import auto_gains, AUTO_GAINS_ESTIMATE
-    from tools import readme_tables
     text = readme_tables.docs_text()
     head = ('| d [periods] | rho (steer_rate at T = 2 ms) | beta (observer_bandwidth) | window | '
             'horizon [steps] |')

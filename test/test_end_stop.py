@@ -13,7 +13,6 @@ import math
 import re
 
 import numpy as np
-import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from rclpy.qos import QoSProfile

@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from test_lifecycle import probe  # noqa: F401 -- the fixture
-from test_nodes import PAPER000, finish, stamp_ns, wait_until
+from test_nodes import PAPER000, stamp_ns, wait_until
 
 SIM = 'tvsl_control.nodes.arm_sim'
 CTL = 'tvsl_control.nodes.smc_controller'

@@ -15,7 +15,6 @@ from tools import readme_tables
 from tvsl_control.core.design import tvsl_lines as dz
 from tvsl_control.core.sim.disturbance import Disturbance
 from tvsl_control.core.dynamics.load import load_model
-from tvsl_control.core.dynamics.model import ModelScale
 from tvsl_control.core.sim.scenario import load_scenario
 from tvsl_control.core.control.tvsl import TvslLaw
 from tvsl_control.core.control.tvsl_discrete import DiscreteTvslLaw, auto_gains
@@ -383,7 +382,6 @@ def test_new_target_while_moving_joins_the_designed_motion_through_the_state(dq0
     are those of the section-3 motion that passes through the state (core/design/moving_start.py), so
     s(0) = 0 exactly, |de| <= v_max and |dde| <= a_max hold from the start, and e decays along
     that motion (eq. 7/9 of the virtual start) with no rise."""
-    from tvsl_control.core.sim import integrate
     from tvsl_control.core.sim.metrics import largest_rise, windowed_acceleration
     from tvsl_control.core.params.tables import build_plant
     from tvsl_control.core.sim.loop import simulate

@@ -17,8 +17,7 @@ from .bag.reader import WINDOW_MESSAGES
 from .core.design import tvsl_lines
 from .core.design.moving_start import design_through
 from .core.sim.result import SimResult
-from .core.sim.metrics import (ACCELERATION_WINDOW, MetricsAccumulator, MotionMetrics, evaluate,
-                           windowed_acceleration)
+from .core.sim.metrics import ACCELERATION_WINDOW, MetricsAccumulator, MotionMetrics
 from .join import REFERENCE, SLIDING, STATES, MotionStart, ReportError, Rows, join_bag
 
 __all__ = ['Summary', 'Limits', 'ReportError', 'run_from_sim', 'runs_from_bag',
