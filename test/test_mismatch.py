@@ -68,6 +68,10 @@ def test_joints_mismatch_is_a_repeated_error_on_both_sides(ros, probe):
     probe.start()
     ctl = ros.start(CTL, '--ros-args', '-p', 'joints:=[joint1]', '-p', 'use_sim_time:=false',
                     '-p', 'state_timeout:=1000000')
+    # the controller answers state 0 once (a re-send is a duplicate): the probe must hear its
+    # commands before arm_sim starts (a CI run's probe matched after that one answer)
+    wait_until(lambda: probe.subs['effort_controller/commands'].get_publisher_count() > 0,
+               30.0, "the controller's commands publisher")
     sim = ros.start(SIM, '--ros-args', '--params-file', PAPER000, '-p', 'publish_clock:=false',
                     '-p', 'wait_for_subscribers:=2', '-p', 'duration:=1.0')
     sim_out, ctl_out = LiveOutput(sim), LiveOutput(ctl)
