@@ -177,8 +177,9 @@ def test_delayed_loop_on_the_nominal_model_is_the_ideal_loop_shifted(law_name):
 def test_deadbeat_tvsl_without_prediction_breaks_down_one_period_late():
     """What the issue measured: the deadbeat law of before (no filter, one-step extrapolation),
     commands one period late, exact model. Without the prediction it is driven at the edge of
-    its (empty, stability.py) region: the torque swings at the sample rate, 20x what the same
-    motion needs; declaring the delay (the prediction) the same law stays smooth."""
+    its (empty, stability.py) region: the torque swings at the sample rate, 7x what the same
+    motion needs (20x before its lines waited for the first command, tvsl_discrete's late
+    start); declaring the delay (the prediction) the same law stays smooth."""
     sc = load_scenario('paper000')
     setup = build_plant(sc.plant)
     peaks = {}
@@ -192,7 +193,7 @@ def test_deadbeat_tvsl_without_prediction_breaks_down_one_period_late():
                          disturbance=setup.disturbance, command_delay=1)
         peaks[declared] = np.max(np.abs(r.u))
     assert peaks[1] < 12.0         # the motion needs ~10.8 N m at its start
-    assert peaks[0] > 10 * peaks[1]
+    assert peaks[0] > 5 * peaks[1]
     # declared, the deadbeat law is stable only for D^/D in [0.92, 1.11] (stability.py)
     lo, hi = stable_range(1, 0.0, 1.0, 2, 1.0, kappas=np.arange(0.5, 1.5, 0.001))
     assert 0.9 < lo < 0.95 and 1.08 < hi < 1.13

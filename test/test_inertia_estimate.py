@@ -182,7 +182,10 @@ def _braked_first_step(period, estimate):
     lines = design.design_lines(r.q[0] - q_d, sc.controller['tvsl.v_max'],
                                 sc.controller['tvsl.a_max'], sc.controller['tvsl.c_f'])
     A, t_f = np.array([d.A for d in lines]), np.array([d.t_f for d in lines])
-    c = np.where(r.t[:, None] < t_f, A * r.t[:, None], np.array(sc.controller['tvsl.c_f']))
+    # the law's lines: they waited the braked period for the first command (late start)
+    assert law.late_starts == 1
+    t_l = np.maximum(r.t - period, 0.0)[:, None]
+    c = np.where(t_l < t_f, A * t_l, np.array(sc.controller['tvsl.c_f']))
     s = r.dq + c * (r.q - q_d)
     return (law.inertia.g if law.inertia is not None else None), np.abs(s[13:]).max(axis=0)
 

@@ -328,7 +328,7 @@ def test_real_time_discrete_tvsl_keeps_eq12(ros, probe):
     # two answers of the law on different states are never equal to the bit):
     stale = int(np.sum(np.all(effort[2:] == effort[1:-1], axis=1)))
     # ... and the first step, if the first answer missed it (the brakes held over it: the
-    # motion then starts a period late, which the line's clock does not know of)
+    # motion then starts a period late, and the law's lines with it)
     stale += int(not np.any(effort[1]))
     ratio = np.asarray(got) / np.asarray(want)
     print(f'{stale} steps of the motion held a stale command (first step braked: '
@@ -413,9 +413,12 @@ def test_real_time_discrete_tvsl_keeps_eq12(ros, probe):
     #     from the 6th step on (the default gains are per step: at a 10 ms period d(t) is
     #     rejected 5x slower than at 2 ms); a stale stretch puts s at 0.03-1 rad/s, and the
     #     observer's 6-sample window carries that excursion for ~7 steps.
+    #     The lines are the law's: a first answer that missed its period moved them a
+    #     period later (tvsl_discrete's late start), which the replay did too.
     A = np.array([d.A for d in lines])
     t_f = np.array([d.t_f for d in lines])
-    c = np.where(t[:, None] < t_f, A * t[:, None], np.array(sc['tvsl.c_f']))
+    t_l = np.maximum(t - law.late_starts * period, 0.0)[:, None]
+    c = np.where(t_l < t_f, A * t_l, np.array(sc['tvsl.c_f']))
     s_line = dq + c * (q - q_d)
     fresh = {i for i, k in held_from.items() if k == stamps[i - 1] and hold_after[k] < 1.05}
     clean = [i for i in sorted(fresh) if all(i - m in fresh for m in range(1, KEPT_UP))]

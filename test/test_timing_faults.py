@@ -158,11 +158,11 @@ def _timing_rows() -> list[list[str]]:
 
 
 def test_the_prose_under_the_table_is_the_tables():
-    """docs/results.md under the delay-timing table: 'the recorded traces cost 2.1-5.8 % (joint
-    2), without it 3.9-7.9 % ... 50 ms stalls once a second (5 % stale) +3.8 % at 1 ms, stale
+    """docs/results.md under the delay-timing table: 'the recorded traces cost 2.3-6.0 % (joint
+    2), without it 4.0-7.9 % ... 50 ms stalls once a second (5 % stale) +3.8 % at 1 ms, stale
     runs of up to 214 ms at 2 ms +146 % on joint 2 ... with 79.5 % of its steps stale': each
     figure from the printed rows (each row held against its run by test_timing_fault_rows), at
-    the prose's digits. Fails if the prose said 2.0-5.8 % or 200 ms."""
+    the prose's digits. Fails if the prose said 2.2-6.0 % or 200 ms."""
     words = ' '.join(readme_tables.docs_text().split())
     num = r'([0-9]+(?:\.[0-9]+)?)'
 

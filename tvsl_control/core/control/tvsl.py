@@ -35,6 +35,25 @@ from ..dynamics.interface import ControllerModel
 FORMS = ('inertia', 'identity')
 
 
+#: relative change of a joint's e(0) up to which a prepared start is taken (TvslLaw.prepare):
+#: the start's peak acceleration A |e(0)| and velocity then exceed the design's by at most
+#: this fraction (a held arm drifts by ~1e-9 of its errors over a design's few milliseconds)
+PREPARED_RTOL = 1e-4
+
+
+def _same_start(a, b) -> bool:
+    """Rest lines `a` and `b` (one per joint) start from the same errors, within
+    PREPARED_RTOL: the same joints held, the others' e(0) that close, the same limits."""
+    for x, y in zip(a, b):
+        if (x.branch == 'none') != (y.branch == 'none'):
+            return False
+        if (x.v_max, x.a_max, x.c_f) != (y.v_max, y.a_max, y.c_f):
+            return False
+        if x.branch != 'none' and not abs(x.e0 - y.e0) <= PREPARED_RTOL * abs(x.e0):
+            return False
+    return len(a) == len(b)
+
+
 class TvslLaw:
     """Paper 000's TVSL controller for an n-joint arm: laws (5)/(6) on the lines (3)-(4).
 
@@ -94,6 +113,7 @@ class TvslLaw:
         self.saturate = EffortLimit(effort_limits, n)
         self.torque_feasible = bool(torque_feasible) and self.saturate.active
         self.torque_infeasible: str | None = None
+        self._prepared = None  # (rest lines, their torque-feasible lines, infeasible): prepare()
         self.n = n
         self.t0 = None
         self.designs: tuple[LineDesign, ...] = ()
@@ -114,23 +134,11 @@ class TvslLaw:
         de = np.zeros(self.n) if dq is None else np.asarray(dq, dtype=float) - dq_d
         designs, shift = [], np.zeros(self.n)
         for i, e0 in enumerate(q - q_d):
-            if abs(e0) < 1e-12:  # the trivial case of eq. (2): hold on the final line
-                designs.append(LineDesign(math.inf, 0.0, 0.0, 'none', float(e0),
-                                          self.v_max[i], self.a_max[i], self.c_f[i]))
-                continue
-            try:
-                # at rest: paper 000's line; moving: the designed motion through this state
-                d, shift[i] = design_through(e0, de[i], self.v_max[i], self.a_max[i],
-                                             self.c_f[i])
-            except DesignError as exc:
-                raise DesignError(f'{joint_label(self.model, i)}: {exc}') from None
+            d, shift[i] = self._line(i, e0, de[i])
             designs.append(d)
         self.torque_infeasible = None
         if self.torque_feasible and not np.any(shift):  # (a motion joined while moving keeps
-            try:                                         # the section-3 rates: moving_start.py)
-                designs = torque_limited(self.model, designs, q_d, self.saturate.limits, q).lines
-            except DesignError as exc:  # no rate meets the limits: the paper's lines, saturating
-                self.torque_infeasible = str(exc)
+            designs = self._torque_lines(designs, q_d, q)  # the section-3 rates: moving_start)
         self.designs = tuple(designs)
         # A = inf lines never rotate (t_f = 0); keep the product A t finite
         self._A = np.array([d.A if math.isfinite(d.A) else 0.0 for d in designs])
@@ -151,6 +159,50 @@ class TvslLaw:
         self.t0 = float(t0)
         self.q_start = q.copy()
         return self.designs
+
+    def _line(self, i: int, e0: float, de: float) -> tuple[LineDesign, float]:
+        """Joint i's line and its join time t_s [s] for the error e0 [rad], de [rad/s]."""
+        if abs(e0) < 1e-12:  # the trivial case of eq. (2): hold on the final line
+            return LineDesign(math.inf, 0.0, 0.0, 'none', float(e0), self.v_max[i],
+                              self.a_max[i], self.c_f[i]), 0.0
+        try:
+            # at rest: paper 000's line; moving: the designed motion through this state
+            return design_through(e0, de, self.v_max[i], self.a_max[i], self.c_f[i])
+        except DesignError as exc:
+            raise DesignError(f'{joint_label(self.model, i)}: {exc}') from None
+
+    def prepare(self, q) -> None:
+        """Design ahead what takes milliseconds in a start at rest at q: the torque-feasible
+        rates (core/design/torque.py, ~2-5 ms on a 7-joint arm). smc_controller calls it in a
+        thread while the running motion still answers; the `start` that follows takes the
+        result if its own e(0) is within PREPARED_RTOL of q's on every joint (the arm held
+        still meanwhile), and searches again otherwise. Only for a torque-feasible law.
+
+        Raises
+        ------
+        DesignError
+            As `start` (a joint's line cannot be designed).
+        """
+        if not self.torque_feasible:
+            return
+        q = np.asarray(q, dtype=float)
+        q_d = self.reference(0.0)[0]
+        lines = [self._line(i, e0, 0.0)[0] for i, e0 in enumerate(q - q_d)]
+        self._prepared = (lines, self._torque_lines(lines, q_d, q), self.torque_infeasible)
+
+    def _torque_lines(self, lines, q_d, q) -> list:
+        """The torque-feasible version of the rest `lines` (sets `torque_infeasible`): the
+        prepared one where it was designed for the same start, else searched here."""
+        prepared, self._prepared = self._prepared, None
+        if prepared is not None and _same_start(prepared[0], lines):
+            self.torque_infeasible = prepared[2]
+            return prepared[1]
+        self.torque_infeasible = None
+        try:
+            return list(torque_limited(self.model, lines, q_d, self.saturate.limits, q).lines)
+        except DesignError as exc:  # no rate meets the limits: the paper's lines, saturating
+            self.torque_infeasible = str(exc)
+            return list(lines)
 
     def _start_state(self, t0: float, q: np.ndarray, dq):
         """(t0, q, dq) the lines start from: the measured state here (the discrete law, with a

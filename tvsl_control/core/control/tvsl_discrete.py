@@ -78,6 +78,10 @@ AUTO_GAINS_DELAYED = (0.8, 0.2, 2, 0.5)  # every d >= 2
 #: (studies/delay.py): every target of the envelope at d = 0, 1, 2 on paper 000's example and
 #: the xArm7 (README tables "delay-targets" and "delay-targets-urdf").
 AUTO_GAINS_ESTIMATE = {0: AUTO_GAINS[0], 1: (0.5, 0.3, 8, 3.8), 2: (0.5, 0.3, 8, 4.3)}
+#: A start at rest has begun once a moving joint's |de| reaches this fraction of one period of
+#: its line's initial acceleration (a command that acted for a period gives ~1); see _late_start
+STARTED = 0.1
+MAX_LATE_START = 10  # periods the lines wait at most for a start at rest's first command
 
 
 def auto_gains(delay: int, sample_time: float,
@@ -164,6 +168,8 @@ class DiscreteTvslLaw(TvslLaw):
         self._holding = None  # what this law's record says is held over the current step
         # how many periods the plant holds each command (delay.py): the steering's horizon
         self.hold = HoldLength(self.T)
+        self._waiting = None  # a start at rest waiting for its first command (_late_start)
+        self.late_starts = 0  # periods its lines were moved back for one
         self._sent = None   # the last answer (a list) and how many answers ago one
         self._repeat = 0    # equalled its predecessor (an unchanged applied is no hold then)
         # D^' = g D^ with g estimated online (inertia_estimate.py); None: D^ as it is
@@ -171,6 +177,39 @@ class DiscreteTvslLaw(TvslLaw):
         self._last_state = None   # (q, dq) of the previous step, as lists: a standstill test
 
     # -- the lines' start and the step memory across motions --------------------------------
+    def start(self, t0: float, q, dq):
+        """TvslLaw.start; a start at rest then waits for its first command (`_late_start`)."""
+        designs = super().start(t0, q, dq)
+        moving = [i for i, d in enumerate(designs)
+                  if d.branch != 'none' and math.isfinite(d.A) and d.A * abs(d.e0) > 0.0]
+        self._waiting = None
+        if self._shift is None and moving:
+            # at rest a period after the first command should have acted: |de| < this
+            # [answers since the first (0: it), moving joints, |de| below which one is at rest]
+            self._waiting = [-1, moving, [STARTED * designs[i].A * abs(designs[i].e0) * self.T
+                                         for i in moving]]
+        return designs
+
+    def _late_start(self, dq) -> None:
+        """A start at rest whose first command has not taken effect when it should have (d + 1
+        answers after it): the arm is still at rest, every moving joint slower than STARTED
+        of one period of its line's initial acceleration A |e(0)|. The lines then start a
+        period later (t0 += T), for at most MAX_LATE_START periods, instead of steering the
+        arm after lines that left without it: a first command one period late (a loaded
+        host, a stalled controller) otherwise costs one period of a_max caught up within a
+        few, 1.05 a_max over the report's 20 ms window (test_tvsl_discrete's late start).
+        Needs no measured effort: the arm's own velocity tells it."""
+        w = self._waiting
+        w[0] += 1
+        if w[0] <= self.delay:
+            return  # its first command cannot have acted on the state of this answer yet
+        if w[0] > self.delay + MAX_LATE_START or \
+                any(abs(dq[i]) >= lim for i, lim in zip(w[1], w[2])):
+            self._waiting = None  # moving (or waited long enough): the motion has started
+            return
+        self.t0 += self.T
+        self.late_starts += 1
+
     def _start_state(self, t0: float, q: np.ndarray, dq):
         """With ``command_delay`` d the first command takes effect at t0 + d T: the lines start
         there, from the state predicted for that time (the commands still in flight held)."""
@@ -187,7 +226,11 @@ class DiscreteTvslLaw(TvslLaw):
         delay, self.delay = self.delay, 0  # the lines as they are: no second prediction
         super().resume(old)
         self.delay = delay
+        self._waiting = None  # (a retune: the motion's start is behind it, or waits on in old)
         if old.discrete:
+            if old._waiting is not None:
+                self._waiting = [old._waiting[0], old._waiting[1], old._waiting[2]]
+            self.late_starts = old.late_starts
             self.observer.copy_from(old.observer)
             if old.delay == self.delay:
                 self.in_flight, self._holding = old.in_flight, old._holding
@@ -266,6 +309,8 @@ class DiscreteTvslLaw(TvslLaw):
             self.start(t, q, dq)
         T = self.T
         q = q if type(q) is np.ndarray else np.asarray(q, dtype=float)
+        if self._waiting is not None:
+            self._late_start(dq)
         # the observer and the estimate keep dq until the next step: the law's own copy, so a
         # caller may reuse its buffer (~0.3 us)
         dq = np.array(dq, dtype=float)

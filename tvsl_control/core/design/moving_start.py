@@ -32,6 +32,10 @@ import math
 from .tvsl_lines import LineDesign, design_line
 
 MAX_ITERATIONS = 500
+#: [s] a join this early is a start at rest: a simulator's or a drive's "rest" velocity is a
+#: rounding residue (1e-17 rad/s), which puts t_s near 1e-17 s, and a start at rest keeps
+#: what only it has (the torque-feasible rates, core/design/torque.py)
+AT_REST_JOIN = 1e-9
 
 
 def design_through(e: float, de: float, v_max: float, a_max: float,
@@ -49,12 +53,13 @@ def design_through(e: float, de: float, v_max: float, a_max: float,
     -------
     (LineDesign, float)
         The design of the virtual start (its ``e0`` is e0' of the module docstring) and t_s;
-        t_s = 0 and the design from rest at e where no motion passes through the state.
+        t_s = 0 and the design from rest at e where no motion passes through the state, or
+        where it would join it less than AT_REST_JOIN after its start.
     """
     rest = design_line(e, v_max, a_max, c_f)
     c0 = -de / e
-    if not (0.0 < c0 < c_f) or math.isinf(rest.A):
-        return rest, 0.0
+    if not (0.0 < c0 < c_f) or math.isinf(rest.A) or c0 < AT_REST_JOIN * rest.A:
+        return rest, 0.0  # (the last: t_s < AT_REST_JOIN, A -> A_rest as c0 -> 0)
     A = rest.A
     d = rest
     for _ in range(MAX_ITERATIONS):

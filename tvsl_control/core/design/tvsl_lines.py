@@ -11,7 +11,9 @@ Paper 001's design (band, T_max) is dsmc_band.py.
 """
 from __future__ import annotations
 
+import functools
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,12 +173,15 @@ def _a_v3(e0, v_max, c_f):
     return -c_f**2 / (2.0 * math.log(v_max / (c_f * e0)))  # eq. (16)
 
 
+@functools.lru_cache(maxsize=256)
 def boundary_error(v_max: float, a_max: float, c_f: float) -> float:
     """e^B of eq. (22): the root of A^a(e0) - A^v3(e0) in (v_max/c_f, sqrt(e) v_max/c_f) [rad].
 
     Found by bisection (the paper: "bisection or regula falsi") to the last bits of a double.
     At the left end A^v3 -> +inf and at the right end A^v3 = A^v1 = c_f^2 < A^a whenever
     c_f < a_max / (sqrt(e) v_max), so the bracket always holds a sign change there.
+    Cached: it depends on a joint's limits only, and its ~50 halvings were two thirds of a
+    7-joint motion start (a new target set live, inside the controller's 1 kHz loop).
     """
     lo, hi = v_max / c_f, SQRT_E * v_max / c_f
 
@@ -201,7 +206,7 @@ def bisect_root(f, a: float, b: float) -> float:
     """
     for _ in range(200):
         m = 0.5 * (a + b)
-        if not a < m < b or b - a <= 4.0 * np.finfo(float).eps * abs(m):
+        if not a < m < b or b - a <= 4.0 * sys.float_info.epsilon * abs(m):
             return m
         if f(m) < 0.0:
             a = m

@@ -47,15 +47,19 @@ class Param:
         low / high; non-numeric values are left to the builders' own errors."""
         if self.low is None and self.high is None:
             return
-        try:
-            vals = np.asarray(value, dtype=float).ravel()
-        except (TypeError, ValueError):
-            return
+        if type(value) in (int, float):  # most parameters: no array round trip (a live
+            vals = value                 # target's check runs inside the control loop)
+        else:
+            try:
+                vals = np.asarray(value, dtype=float).ravel()
+            except (TypeError, ValueError):
+                return
         lo_ok = True if self.low is None else (vals > self.low if self.low_open
                                                 else vals >= self.low)
         hi_ok = True if self.high is None else (vals < self.high if self.high_open
                                                  else vals <= self.high)
-        if not np.all(lo_ok & hi_ok):
+        if not (lo_ok & hi_ok if type(vals) is float or type(vals) is int
+                else np.all(lo_ok & hi_ok)):
             shown = value.tolist() if isinstance(value, np.ndarray) else value
             every = ' (every element)' if np.ndim(value) else ''
             rule = self.bounds_text()

@@ -1,0 +1,109 @@
+"""A motion start off the control path (issue 24), in-process and deterministic.
+
+smc_controller designs a new motion in a thread while the running motion answers
+(nodes/motion_start.py): `TvslLaw.prepare` searches the torque-feasible rates there, and the
+`start` that follows at the take must be the start it replaces. In real time the first command
+of a motion can still act a period or two late (a loaded host); the discrete TVSL's lines then
+wait for it (`DiscreteTvslLaw._late_start`) instead of leaving without the arm. The node side
+(the thread, the hold answers, a live target at 1 kHz) is test_live_target.py.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tvsl_control.core.control import tvsl_discrete
+from tvsl_control.core.design.moving_start import AT_REST_JOIN, design_through
+from tvsl_control.core.design.tvsl_lines import design_line
+from tvsl_control.core.params.tables import build_law, controller_model
+from tvsl_control.core.sim.loop import simulate
+from tvsl_control.core.sim.metrics import evaluate
+from tvsl_control.core.sim.scenario import build_plant, load_scenario
+
+T = 1e-3
+A_MAX = 1.5  # config/xarm7_tvsl.yaml
+
+
+def _xarm7(delay: int = 1):
+    sc = load_scenario('xarm7').with_overrides(
+        plant={'sample_time': T, 'disturbance.amplitude': [0.0] * 7},
+        controller={'sample_time': T, 'command_delay': delay})
+    return sc, build_plant(sc.plant), controller_model(sc.controller)
+
+
+def test_a_rounding_residue_of_rest_is_a_start_at_rest():
+    """A simulator's or drive's rest velocity (1e-17 rad/s) is no moving start: the design is
+    the rest one (t_s = 0), so a live target from a hold keeps the torque-feasible rates."""
+    rest = design_line(-0.4, 3.14, 1.5, 2.0)
+    d, t_s = design_through(-0.4, 1e-17, 3.14, 1.5, 2.0)
+    assert (d, t_s) == (rest, 0.0)
+    # a real motion towards the target is still joined where it is
+    d, t_s = design_through(-0.4, 0.05, 3.14, 1.5, 2.0)
+    assert t_s > AT_REST_JOIN and d != rest
+    sc, setup, model = _xarm7()
+    q0 = setup.q0
+    at_rest = build_law(sc.controller, model=model, q_start=q0)
+    noisy = build_law(sc.controller, model=model, q_start=q0)
+    assert at_rest.start(0.0, q0, np.zeros(7)) == noisy.start(0.0, q0, np.full(7, 1e-17))
+    assert hasattr(noisy.designs[0], 'peak_torque')  # the torque-feasible lines
+
+
+def test_a_prepared_start_is_the_start_it_replaces():
+    """prepare(q) in the thread, start at the take: the designs equal to the bit to those of a
+    start that searched itself, at the same state and at one a held arm drifts to."""
+    sc, setup, model = _xarm7()
+    q0, zero = setup.q0, np.zeros(7)
+    searched = build_law(sc.controller, model=model, q_start=q0).start(0.0, q0, zero)
+    for drift in (0.0, 1e-9):
+        law = build_law(sc.controller, model=model, q_start=q0)
+        law.prepare(q0)
+        assert law._prepared is not None
+        assert law.start(0.0, q0 + drift, zero) == searched
+        assert law._prepared is None  # taken
+
+
+def test_a_start_elsewhere_searches_again():
+    """A prepared design for another start (the arm moved meanwhile) is not taken: the start
+    searches for its own state, and its designs are those of a law never prepared."""
+    sc, setup, model = _xarm7()
+    q0, zero = setup.q0, np.zeros(7)
+    q1 = q0 + 0.05
+    own = build_law(sc.controller, model=model, q_start=q1).start(0.0, q1, zero)
+    law = build_law(sc.controller, model=model, q_start=q1)
+    law.prepare(q0)
+    got = law.start(0.0, q1, zero)
+    assert got == own
+    q_d = np.array(sc.controller['target_positions'])
+    assert [d.e0 for d in got] == pytest.approx((q1 - q_d).tolist(), abs=1e-6)
+
+
+def _run(sc, setup, model, first_delay: int, delay: int):
+    N = 1501
+    d = np.full(N, delay, dtype=int)
+    d[0] = first_delay
+    law = build_law(sc.controller, model=model, q_start=setup.q0)
+    r = simulate(setup.model, law, sample_time=T, duration=(N - 1) * T, q0=setup.q0,
+                 substeps=4, effort_limits=setup.effort_limits, command_delay=d)
+    m = evaluate(r.t, r.q, r.dq, r.q_d, r.dq_d, r.u)
+    return float(np.max(m.max_abs_acceleration) / A_MAX), m.itae, law.late_starts
+
+
+@pytest.mark.parametrize('delay', [0, 1])
+def test_a_late_first_command_keeps_the_acceleration_bound(delay, monkeypatch):
+    """The first command acting 1-3 periods later than declared (the arm braked or held
+    meanwhile): the peak of the report's 20 ms windowed |dde| stays that of the start on
+    time (0.9994 a_max here), the lines move back one period per period late, and the ITAE
+    grows by the wait (~0.2 % per period). Without the wait one period late gave 1.049
+    a_max -- the report's 1.02 broken, as a live target in real time broke it."""
+    sc, setup, model = _xarm7(delay)
+    on_time, itae0, shifts = _run(sc, setup, model, delay, delay)
+    assert shifts == 0
+    assert on_time < 1.0
+    for late in (1, 2, 3):
+        peak, itae, shifts = _run(sc, setup, model, delay + late, delay)
+        assert shifts == late
+        assert peak <= on_time + 1e-3
+        assert np.all(itae >= itae0) and np.all(itae <= itae0 * (1 + 3e-3 * late))
+    monkeypatch.setattr(tvsl_discrete, 'MAX_LATE_START', 0)  # the lines leave without the arm
+    peak, _, shifts = _run(sc, setup, model, delay + 1, delay)
+    assert shifts == 0 and peak > 1.04
