@@ -77,8 +77,13 @@ def test_priority_memory_lock_and_affinity_reach_every_thread(ros, probe, tmp_pa
             # the Python main thread, Fast DDS's receive/event/flow threads, the executor's
             assert len(threads) >= 5, threads
             assert sum(name.startswith('dds.') for name, *_ in threads.values()) >= 3
-            assert all(pol == os.SCHED_FIFO and prio == PRIO for _, pol, prio, _ in
-                       threads.values()), threads
+            # every thread at PRIO but the controller's motion design thread, one below the
+            # loop (nodes/motion_start.py: the loop preempts it)
+            assert all(pol == os.SCHED_FIFO and prio == (PRIO - 1 if name == 'motion_design'
+                                                          else PRIO)
+                       for name, pol, prio, _ in threads.values()), threads
+            assert sum(name == 'motion_design' for name, *_ in threads.values()) == \
+                (proc is ctl), threads
             assert all(cpus == {CPU} for *_, cpus in threads.values()), threads
             assert vm_locked_kb(proc.pid) > 50_000  # the interpreter, numpy, Pinocchio, DDS
         for node in ('arm_sim', 'smc_controller'):

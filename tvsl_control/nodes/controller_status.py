@@ -69,6 +69,7 @@ class ControllerStatus:
         c.update({f'dropped: {k}': v for k, v in self.dropped.items()})
         c.update({'non-finite law outputs replaced': self.unsafe, 'stamp gaps': self.gaps,
                   'state timeouts': self.timeouts, 'motions started': self.motions,
+                  'motions designed ahead': self.designed_ahead,
                   'stop commands': self.stops,
                   'trajectories received': self._traj.received,
                   'trajectories refused': sum(self._traj.refused.values())})
@@ -83,7 +84,8 @@ class ControllerStatus:
         last = self._diag_last or {}
         self._diag_last = now
         news = [k for k, v in now.items()
-                if k not in ('answered', 'motions started', 'trajectories received')
+                if k not in ('answered', 'motions started', 'motions designed ahead',
+                             'trajectories received')
                 and not k.startswith(('dropped: ', 'trajectories refused: '))
                 and v > last.get(k, 0)]
         if self._idle:
@@ -118,4 +120,5 @@ class ControllerStatus:
             f'answered {self.answered} states, {self.duplicates} duplicate stamps, dropped '
             f'{drops}, {self.unsafe} non-finite law outputs replaced, {self.gaps} stamp gaps'
             f'{f" ({self._gap_text()})" if self.gaps else ""}, '
-            f'{self.timeouts} state timeouts, {self.motions} motions, saturated steps {sat}')
+            f'{self.timeouts} state timeouts, {self.motions} motions, saturated steps {sat}'
+            + (f', {self.designed_ahead} motions designed ahead' if self.designed_ahead else ''))

@@ -7,14 +7,137 @@ observer carried on, the section-3 designs logged), `_swap` takes pending parame
 a state (a new motion for a new target, else the running law retuned), `_nominal` keeps the
 nominal model while the parameters it is built from are unchanged. The law and its design are
 the core's (core/params/tables.py `build_law`, core/control, core/design). Only the node's
-executor thread calls in.
+executor thread calls in, but for `MotionDesign`'s own thread.
+
+A motion of a torque-feasible TVSL in real time (``use_sim_time`` false) is designed ahead
+(`MotionDesign`): a thread builds the law and, at rest, searches its torque-feasible rates
+(`TvslLaw.prepare`, 2-5 ms on a 7-joint arm) while the running motion answers every state
+(the arm held on its line); the first state after it is ready starts the new motion, its
+clock from that state, so the motion's first command is answered at once. Without the torque
+search a start takes ~0.1-0.3 ms and stays in the callback; in lockstep the plant waits for
+the answer, so the design runs in the callback too, as it always did, and so does a motion
+with no running one to answer meanwhile (the first of an activation: its first state is its
+t = 0; after a state timeout or a plant restart, which ended the running one). While a
+design runs Python switches threads every DESIGN_SWITCH_INTERVAL instead of every 5 ms, and at
+SCHED_FIFO the design thread runs one priority below the loop: preempted by the loop, never by
+the host's ordinary work while it holds the interpreter. The interpreter lock is still shared:
+measured beside a 1 kHz loop, the loop woke up to ~1 ms late during a design (5 ms late at the
+default interval), and ~1-4 ms now and then in the nodes, when the design holding the lock is
+preempted by a FIFO thread of either node (docs/architecture.md, "Still to do").
 """
 from __future__ import annotations
+
+import os
+import queue
+import sys
+import threading
+
+import numpy as np
+
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.logging import LoggingSeverity
 
 from ..core.params.tables import build_law, controller_model
 
 MODEL_KEYS = ('model', 'model_scale.inertia', 'model_scale.coriolis', 'model_scale.gravity',
               'model_scale.friction', 'friction.viscous', 'friction.coulomb')
+
+
+#: [s] Python's thread switch interval while a motion is designed in its thread (5 ms otherwise)
+DESIGN_SWITCH_INTERVAL = 50e-6
+
+
+class MotionDesign:
+    """A new motion's law, built (and at rest prepared: `TvslLaw.prepare`) by `Designer`.
+
+    ``law`` is the built law once ``ready`` (None if building it failed: the take then builds
+    it again in the callback, which reports the error); ``pending`` is the parameter change it
+    was started for (a newer change makes it stale)."""
+
+    def __init__(self, ns: int, pending, q, dq, reference, near_target):
+        self.ns = ns  # the stamp of the state it was started at
+        self.pending = pending
+        self.law = None
+        self.ready = threading.Event()
+        self._args = (q, dq, reference, near_target)
+
+    def run(self) -> None:
+        try:
+            q, dq, reference, near_target = self._args
+            values, model, _ = self.pending
+            law = build_law(values, model=model, q_start=q, reference=reference)
+            prepare = getattr(getattr(law, 'law', law), 'prepare', None)
+            if prepare is not None and not np.any(np.abs(dq) > 1e-9):
+                prepare(near_target(law, 0.0, q))
+            self.law = law
+        except ValueError:
+            pass  # built again at the take, whose error is logged there
+        finally:
+            self.ready.set()
+
+
+class Designer:
+    """The controller's design thread (named motion_design), started once: a thread per
+    motion cost the loop ~0.4 ms to start. `submit` hands it a MotionDesign; Python's switch
+    interval is DESIGN_SWITCH_INTERVAL from then until `done`."""
+
+    def __init__(self):
+        self._jobs = queue.SimpleQueue()
+        self._switch = sys.getswitchinterval()
+        self._busy = 0
+        self._thread = threading.Thread(target=self._serve, name='motion_design', daemon=True)
+        self._thread.start()
+
+    def submit(self, job: MotionDesign) -> MotionDesign:
+        if not self._busy:
+            sys.setswitchinterval(min(self._switch, DESIGN_SWITCH_INTERVAL))
+        self._busy += 1
+        self._jobs.put(job)
+        return job
+
+    def done(self) -> None:
+        """A submitted design was taken or dropped."""
+        self._busy -= 1
+        if not self._busy:
+            sys.setswitchinterval(self._switch)
+
+    def _serve(self) -> None:
+        _name_thread(b'motion_design')
+        _below_the_loop()
+        while True:
+            self._jobs.get().run()
+
+
+def fast_log(logger, level: str, line: str) -> None:
+    """`logger.info(line)` / `.warn(line)` without rclpy's caller lookup: rclpy's log call
+    reads the caller's source line and resolves its path on every call (~0.2 ms, 0.4 ms
+    with a design thread beside), so a 7-joint motion's nine lines made the answers to its
+    next states late; this is ~8 us (rclpy's own C call, as its logger makes it)."""
+    sev = LoggingSeverity.WARN if level == 'warn' else LoggingSeverity.INFO
+    if logger.is_enabled_for(sev):
+        _rclpy.rclpy_logging_rcutils_log(sev, logger.name, line, 'motion_start',
+                                         __file__, 0)
+
+
+def _name_thread(name: bytes) -> None:
+    """The calling thread's name as ps and /proc show it (PR_SET_NAME), where prctl exists."""
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(15, ctypes.c_char_p(name[:15]), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+def _below_the_loop() -> None:
+    """At SCHED_FIFO p (the node's thread_priority, inherited from the loop thread): this
+    thread at p - 1, so that the loop preempts it; at the ordinary scheduler: unchanged."""
+    try:
+        if os.sched_getscheduler(0) == os.SCHED_FIFO:
+            p = os.sched_getparam(0).sched_priority
+            if p > 1:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(p - 1))
+    except (OSError, AttributeError):
+        pass
 
 
 def needs_torque_solver(law) -> bool:
@@ -46,9 +169,11 @@ class MotionStart:
             return model
         return controller_model(values)
 
-    def _begin(self, ns: int, q, dq, values: dict, model) -> None:
-        """A new motion at this state (t = 0 of the law)."""
-        law = build_law(values, model=model, q_start=q, reference=self._reference)
+    def _begin(self, ns: int, q, dq, values: dict, model, law=None, ahead=None) -> None:
+        """A new motion at this state (t = 0 of the law); `law`: built already (MotionDesign),
+        from the state at stamp `ahead` [ns] on."""
+        if law is None:
+            law = build_law(values, model=model, q_start=q, reference=self._reference)
         q = self._near_target(law, 0.0, q)
         old, carry = self._law, getattr(law, 'continue_loop', None)
         if carry is not None and old is not None and self._t0_ns is not None \
@@ -63,35 +188,62 @@ class MotionStart:
         self._announce = True
         self._q_start = q
         self.motions += 1
-        self.get_logger().info(f'motion start at stamp {ns * 1e-9:.6f} s: law {self._law_name}, '
-                               f'q = {q.tolist()}, dq = {dq.tolist()}')
-        if self._law_name.startswith('tvsl'):
-            self._log_designs(law, designs)
+        self._motion_log = self._motion_lines(ns, q, dq, law, designs, ahead)
 
-    def _log_designs(self, law, designs) -> None:
-        """Each joint's section-3 design of a TVSL motion start (and a torque-infeasible one)."""
-        log = self.get_logger()
+    def _motion_lines(self, ns: int, q, dq, law, designs, ahead=None) -> list:
+        """(level, line) of the motion start and each joint's section-3 design of a TVSL one
+        (and a torque-infeasible one's warning), logged once the motion's first command is
+        out (`fast_log`)."""
+        out = [('info', f'motion start at stamp {ns * 1e-9:.6f} s: law {self._law_name}, '
+                        f'q = {q.tolist()}, dq = {dq.tolist()}')]
+        if ahead is not None:
+            out.append(('info', f'designed ahead from the state at stamp {ahead * 1e-9:.6f} s '
+                                f'({(ns - ahead) * 1e-6:.0f} ms before; the running motion '
+                                'or the hold torque answered meanwhile)'))
+        if not self._law_name.startswith('tvsl'):
+            return out
         for name, d in zip(self._joints, designs):
             peak = getattr(d, 'peak_torque', None)  # TorqueLineDesign (tvsl.torque_feasible)
             torque = '' if peak is None else (f', peak torque {peak:.6g} of limit '
                                               f'{d.effort_limit:g} N m')
-            log.info(f'design {name}: e0 = {d.e0:.9g} rad, A = {d.A:.9g} 1/s^2, '
-                     f't_f = {d.t_f:.9g} s, J = {d.itae:.9g} rad s^2, branch {d.branch}'
-                     f'{torque}')
+            out.append(('info', f'design {name}: e0 = {d.e0:.9g} rad, A = {d.A:.9g} 1/s^2, '
+                                f't_f = {d.t_f:.9g} s, J = {d.itae:.9g} rad s^2, branch '
+                                f'{d.branch}{torque}'))
         if getattr(law, 'torque_infeasible', None):
-            log.warn(f'tvsl.torque_feasible: no rotation rates keep this motion within '
-                     f'effort_limits ({law.torque_infeasible}); the lines of section 3 are '
-                     'used and the torque saturates')
+            out.append(('warn', f'tvsl.torque_feasible: no rotation rates keep this motion '
+                                f'within effort_limits ({law.torque_infeasible}); the lines of '
+                                'section 3 are used and the torque saturates'))
+        return out
+
+    def _log_motion(self) -> None:
+        """Log the motion's lines (`_motion_lines`), after its first answer is out."""
+        lines, self._motion_log = self._motion_log, []
+        for level, line in lines:
+            fast_log(self.get_logger(), level, line)
 
     def _swap(self, ns: int, q, dq) -> bool:
         """Take the pending parameters into use at this state; False: do not answer it."""
         values, model, restart = self._pending
         if restart:
+            law = ahead = None
+            if self._real_time and needs_torque_solver(self._law) and self._running(ns):
+                job = self._design
+                if job is None or job.pending is not self._pending:
+                    self._drop_design()
+                    if self._designer is None:
+                        self._designer = Designer()
+                    job = self._design = self._designer.submit(MotionDesign(
+                        ns, self._pending, q, dq, self._reference, self._near_target))
+                if not job.ready.is_set():
+                    return True  # the running motion answers meanwhile
+                law, ahead = job.law, job.ns
+                self.designed_ahead += law is not None
+                self._drop_design()
             # a new target (or a restarted plant): a set-point motion of the parameters,
             # replacing any trajectory (core/control/trajectory.py's times would not apply)
             self._drop_trajectory()
             try:
-                self._begin(ns, q, dq, values, model)
+                self._begin(ns, q, dq, values, model, law, ahead)
             except ValueError as exc:
                 # no new motion from this state: the running law's t0 and memory belong to a
                 # motion that ended (a restarted plant's stamps may even lie before its t0), so
@@ -113,3 +265,15 @@ class MotionStart:
         self._law = law
         self.get_logger().info(f'retuned law in use from the state at stamp {ns * 1e-9:.6f} s')
         return True
+
+    def _running(self, ns: int) -> bool:
+        """A running motion can answer this state (not the first one of an activation, and
+        not after a state timeout or a plant restart: that motion ended)."""
+        return (self._law is not None and self._t0_ns is not None and not self._after_timeout
+                and ns > self._last_ns)
+
+    def _drop_design(self) -> None:
+        """Forget a design in its thread (taken, stale, or the node stops answering)."""
+        if self._design is not None:
+            self._designer.done()
+            self._design = None

@@ -43,8 +43,9 @@ Topics (relative names, so ``__ns`` moves them; ``~/`` names resolve to ``smc_co
     the previous message a state was dropped, a law output replaced, a stamp gap seen or a torque
     saturated at ``effort_limits``, else OK. ``values``: ``answered``, ``duplicate stamps``,
     ``dropped`` and ``dropped: <reason>`` per reason, ``non-finite law outputs replaced``,
-    ``stamp gaps``, ``state timeouts``, ``motions started``, ``trajectories received``,
-    ``trajectories refused`` (and ``trajectories refused: <rule>``), ``saturated steps:
+    ``stamp gaps``, ``state timeouts``, ``motions started``, ``motions designed ahead``
+    (nodes/motion_start.py), ``trajectories received``, ``trajectories refused`` (and
+    ``trajectories refused: <rule>``), ``saturated steps:
     <joint>`` per joint (steps whose torque the controller's ``effort_limits`` clipped; a
     throttled warning too), ``law``, ``sample_time [s]``, ``last stamp gap [s]`` (once one
     was seen; a gap is a spacing >= 1.5 T or <= T / 2, warned once per spacing). The same
@@ -118,7 +119,7 @@ from ..core.dynamics.joint_view import JointView, continuous_mask
 from ..core.dynamics.urdf_arm import wrap_near
 from . import codecs, executor, lifecycle
 from .controller_status import WARN_EVERY, ControllerStatus
-from .motion_start import MotionStart, model_key, needs_torque_solver
+from .motion_start import Designer, MotionStart, fast_log, model_key, needs_torque_solver
 from .qos_profiles import command_qos
 from .parameters import NodeParameters, run_node
 from .trajectory_input import TrajectoryNode
@@ -162,6 +163,10 @@ class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, Trajectory
         self._last_q = None
         self._last_dq = None
         self._pending = None  # (values, model, restart) of an accepted parameter change
+        self._design = None   # a new motion designed in a thread (nodes/motion_start.py)
+        self._designer = None  # that thread, started at the first design in real time
+        self._real_time = False  # use_sim_time false (at configure): design new motions ahead
+        self._motion_log = []  # a motion start's lines, logged after its first answer
         self._safe = []
         self._names_seen = None
         self._idx = None
@@ -178,6 +183,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, Trajectory
         self._unanswered = 0
         self.timeouts = 0
         self.motions = 0
+        self.designed_ahead = 0
         self.stops = 0
         self.saturated = np.zeros(0, dtype=np.int64)  # steps with the joint's torque clipped
         self._diag_last = None  # counters at the previous diagnostics message
@@ -242,6 +248,9 @@ class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, Trajectory
             import scipy.optimize  # noqa: F401 -- now, not in the first motion's first answer
         self._model_cache = (model_key(values), model)
         self._values = values
+        self._real_time = not self.get_parameter('use_sim_time').value
+        if self._real_time and self._designer is None:
+            self._designer = Designer()  # now: starting a thread costs the loop ~0.4 ms
         self._joints = joints
         self._n = model.n
         # URDF arms (core/dynamics/joint_view.py): the joints not in `joints` are locked where measured;
@@ -268,6 +277,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, Trajectory
             self._values, model = self._pending[:2]
             self._model_cache = (model_key(self._values), model)
             self._pending = None
+        self._drop_design()
         self._t0_ns = None
         self._last_ns = -1
         self._idle = False
@@ -280,6 +290,8 @@ class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, Trajectory
         """Stop answering; the stop command is the last one sent."""
         was = self._active
         self._active = False
+        self._drop_design()
+        self._log_motion()
         if self._configured:
             self._publish_stop(why, wait=True)
         if was:
@@ -323,7 +335,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, Trajectory
         self._pending = (values, model, restart)
         if 'state_timeout' in changed:
             self._make_timeout_timer(int(values['state_timeout']))
-        self.get_logger().info(
+        fast_log(self.get_logger(), 'info',  # (on the executor: a stall of the loop)
             f'parameters changed: {", ".join(changed)}; '
             f'{"a new motion starts" if restart else "the law is retuned"} at the next state')
 
@@ -415,10 +427,10 @@ class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, Trajectory
                                            'effort_controller/commands yet; not answering')
                 return
             self._cmd_matched = True
-        if self._pending is not None:
-            if not self._swap(ns, q, dq):
-                return
-        elif self._t0_ns is not None and abs(ns - self._last_ns - self._T_ns) * 2 >= self._T_ns:
+        if self._pending is not None and not self._swap(ns, q, dq):
+            return
+        if self._t0_ns is not None and ns != self._t0_ns \
+                and abs(ns - self._last_ns - self._T_ns) * 2 >= self._T_ns:
             self._gap(ns)  # a state skipped (>= 1.5 T), or one too soon (<= T / 2)
         if self._traj.due(ns):
             self._take_trajectory(ns, q, dq)
@@ -472,6 +484,8 @@ class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, Trajectory
             if self._announce:
                 self._publish_motion(q, dq, out)
             self._publish_outputs(st, out)
+        if self._motion_log:
+            self._log_motion()
 
     def _publish_outputs(self, stamp, out) -> None:
         """The law's reference on ``~/reference`` and its lines on ``~/sliding`` (state's stamp)."""
@@ -548,6 +562,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, Trajectory
         pass
 
     def finish(self) -> int:
+        self._log_motion()
         self.log_summary()
         return 0
 
