@@ -24,10 +24,10 @@ T = 1e-3
 A_MAX = 1.5  # config/xarm7_tvsl.yaml
 
 
-def _xarm7(delay: int = 1):
+def _xarm7(delay: int = 1, kappa: float = 1.0):
     sc = load_scenario('xarm7').with_overrides(
         plant={'sample_time': T, 'disturbance.amplitude': [0.0] * 7},
-        controller={'sample_time': T, 'command_delay': delay})
+        controller={'sample_time': T, 'command_delay': delay, 'model_scale.inertia': kappa})
     return sc, build_plant(sc.plant), controller_model(sc.controller)
 
 
@@ -56,7 +56,7 @@ def test_a_prepared_start_is_the_start_it_replaces():
     searched = build_law(sc.controller, model=model, q_start=q0).start(0.0, q0, zero)
     for drift in (0.0, 1e-9):
         law = build_law(sc.controller, model=model, q_start=q0)
-        law.prepare(q0)
+        law.prepare(q0, zero)
         assert law._prepared is not None
         assert law.start(0.0, q0 + drift, zero) == searched
         assert law._prepared is None  # taken
@@ -70,7 +70,7 @@ def test_a_start_elsewhere_searches_again():
     q1 = q0 + 0.05
     own = build_law(sc.controller, model=model, q_start=q1).start(0.0, q1, zero)
     law = build_law(sc.controller, model=model, q_start=q1)
-    law.prepare(q0)
+    law.prepare(q0, zero)
     got = law.start(0.0, q1, zero)
     assert got == own
     q_d = np.array(sc.controller['target_positions'])
@@ -107,3 +107,56 @@ def test_a_late_first_command_keeps_the_acceleration_bound(delay, monkeypatch):
     monkeypatch.setattr(tvsl_discrete, 'MAX_LATE_START', 0)  # the lines leave without the arm
     peak, _, shifts = _run(sc, setup, model, delay + 1, delay)
     assert shifts == 0 and peak > 1.04
+
+
+def test_a_moving_start_has_nothing_to_prepare():
+    """A moving start keeps the section-3 rates (moving_start.py): prepare leaves nothing for
+    the start to take, and the start is the one of a law never prepared."""
+    sc, setup, model = _xarm7()
+    q0 = setup.q0
+    q_d = np.array(sc.controller['target_positions'])
+    dq = 0.05 * np.sign(q_d - q0)  # towards the target: joined where it is
+    law = build_law(sc.controller, model=model, q_start=q0)
+    law.prepare(q0, dq)
+    assert law._prepared is None
+    own = build_law(sc.controller, model=model, q_start=q0).start(0.0, q0, dq)
+    assert law.start(0.0, q0, dq) == own
+
+
+def test_the_design_thread_outlives_a_design_that_fails():
+    """smc_controller's design thread (nodes/motion_start.py): a design that raises anything
+    leaves no law (the take builds it in the callback, which reports why) and the thread
+    serves the next one; a thread that died would leave every later target pending."""
+    from tvsl_control.nodes.motion_start import Designer, MotionDesign
+    sc, setup, model = _xarm7()
+    q0, zero = setup.q0, np.zeros(7)
+
+    def near(law, tau, q):
+        return q
+    designer = Designer()
+    broken = designer.submit(MotionDesign(0, (sc.controller, object(), True), q0, zero, None,
+                                          near))
+    good = designer.submit(MotionDesign(1, (sc.controller, model, True), q0, zero, None, near))
+    assert broken.ready.wait(30.0) and broken.law is None
+    assert good.ready.wait(30.0) and good.law is not None
+    assert good.law.start(0.0, q0, zero) == \
+        build_law(sc.controller, model=model, q_start=q0).start(0.0, q0, zero)
+    designer.done()
+    designer.done()
+
+
+@pytest.mark.parametrize('kappa', [0.5, 2.0])
+def test_a_late_first_command_with_the_wrong_inertia(kappa):
+    """D^ = kappa D: the arm's first period moves 1/kappa of the design's, far above the 0.1
+    that tells a start (tvsl_discrete.STARTED), so a late first command is still found
+    (one shift per period late) and costs at most 0.5 % of a_max beyond the model error's own
+    peak (measured on time / 1 / 2 periods late: 1.0552 / 1.0552 / 1.0583 a_max at 0.5,
+    1.1490 / 1.1490 / 1.1246 at 2, whose peak is not at the start; without the wait one
+    period late gives 1.0866 at 0.5)."""
+    sc, setup, model = _xarm7(1, kappa)
+    on_time, _, shifts = _run(sc, setup, model, 1, 1)
+    assert shifts == 0
+    for late in (1, 2):
+        peak, _, shifts = _run(sc, setup, model, 1 + late, 1)
+        assert shifts == late
+        assert peak <= on_time + 5e-3, (peak, on_time)

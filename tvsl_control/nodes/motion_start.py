@@ -67,11 +67,11 @@ class MotionDesign:
             values, model, _ = self.pending
             law = build_law(values, model=model, q_start=q, reference=reference)
             prepare = getattr(getattr(law, 'law', law), 'prepare', None)
-            if prepare is not None and not np.any(np.abs(dq) > 1e-9):
-                prepare(near_target(law, 0.0, q))
+            if prepare is not None:
+                prepare(near_target(law, 0.0, q), dq)
             self.law = law
-        except ValueError:
-            pass  # built again at the take, whose error is logged there
+        except Exception:  # noqa: BLE001 -- the thread must outlive any one design: the take
+            pass           # then builds the law in the callback, which reports the error
         finally:
             self.ready.set()
 

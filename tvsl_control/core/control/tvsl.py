@@ -171,10 +171,11 @@ class TvslLaw:
         except DesignError as exc:
             raise DesignError(f'{joint_label(self.model, i)}: {exc}') from None
 
-    def prepare(self, q) -> None:
-        """Design ahead what takes milliseconds in a start at rest at q: the torque-feasible
-        rates (core/design/torque.py, ~2-5 ms on a 7-joint arm). smc_controller calls it in a
-        thread while the running motion still answers; the `start` that follows takes the
+    def prepare(self, q, dq) -> None:
+        """Design ahead what takes milliseconds in a start at (q, dq): the torque-feasible
+        rates of a start at rest (core/design/torque.py, ~2-5 ms on a 7-joint arm; a moving
+        start keeps the section-3 rates and has nothing to prepare). smc_controller calls it
+        in a thread while the running motion still answers; the `start` that follows takes the
         result if its own e(0) is within PREPARED_RTOL of q's on every joint (the arm held
         still meanwhile), and searches again otherwise. Only for a torque-feasible law.
 
@@ -186,8 +187,11 @@ class TvslLaw:
         if not self.torque_feasible:
             return
         q = np.asarray(q, dtype=float)
-        q_d = self.reference(0.0)[0]
-        lines = [self._line(i, e0, 0.0)[0] for i, e0 in enumerate(q - q_d)]
+        q_d, dq_d, _ = self.reference(0.0)
+        de = np.asarray(dq, dtype=float) - dq_d
+        lines, shifts = zip(*(self._line(i, e0, de[i]) for i, e0 in enumerate(q - q_d)))
+        if any(shifts):
+            return
         self._prepared = (lines, self._torque_lines(lines, q_d, q), self.torque_infeasible)
 
     def _torque_lines(self, lines, q_d, q) -> list:

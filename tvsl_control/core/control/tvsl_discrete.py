@@ -197,8 +197,10 @@ class DiscreteTvslLaw(TvslLaw):
         period later (t0 += T), for at most MAX_LATE_START periods, instead of steering the
         arm after lines that left without it: a first command one period late (a loaded
         host, a stalled controller) otherwise costs one period of a_max caught up within a
-        few, 1.05 a_max over the report's 20 ms window (test_tvsl_discrete's late start).
-        Needs no measured effort: the arm's own velocity tells it."""
+        few, 1.05 a_max over the report's 20 ms window (test_motion_start.py). Needs no
+        measured effort: the arm's own velocity tells it. An arm that static friction holds
+        under a command that did act is read as late too: its lines then wait up to
+        MAX_LATE_START periods for it, which asks nothing more of it."""
         w = self._waiting
         w[0] += 1
         if w[0] <= self.delay:
