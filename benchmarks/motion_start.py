@@ -24,42 +24,64 @@ def _start_samples(controller: dict, q0, samples: int) -> np.ndarray:
     return time_calls(one, samples=samples, warmup=3)
 
 
+def _take_samples(controller: dict, q0, samples: int) -> np.ndarray:
+    """Wall times [s] of the take: `start` of a law whose torque-feasible design was prepared
+    beforehand (`TvslLaw.prepare`, smc_controller's design thread), as the callback runs it."""
+    model = controller_model(controller)
+    zero = np.zeros(len(q0))
+    laws = []
+    for _ in range(samples + 3):
+        law = build_law(controller, model=model, q_start=q0)
+        law.prepare(q0, zero)
+        laws.append(law)
+    todo = iter(laws)
+    return time_calls(lambda: next(todo).start(0.0, q0, zero), samples=samples, warmup=3)
+
+
 @figure('motion_start', title='A motion start on a 7-joint arm (xArm7): design time', order=12)
 def motion_start(ctx) -> Result:
     samples = 20 if ctx.quick else 100
     sc = load_scenario(SCENARIO).controller
     q0 = np.array(Q0)
-    ours = _start_samples(sc, q0, samples) * 1e3
+    take = _take_samples(sc, q0, samples) * 1e3
+    whole = _start_samples(sc, q0, samples) * 1e3
     base = _start_samples({**sc, 'tvsl.torque_feasible': False}, q0, samples) * 1e3
-    med, p99 = median_p99(ours)
+    med, p99 = median_p99(take)
+    wmed, wp99 = median_p99(whole)
     bmed, bp99 = median_p99(base)
-    rows = [Row('motion start', 'xArm7 at rest, tvsl_discrete, torque-feasible lines', med, p99,
-                'ms', 'the same start, section-3 lines only (tvsl.torque_feasible: false)',
-                bmed, bp99, '<= 0.5 ms (half a 1 kHz period)', med <= 0.5, samples=samples)]
+    rows = [Row('motion start', 'xArm7 at rest, tvsl_discrete, torque-feasible lines: the '
+                'callback\'s part (start, the design prepared in the thread)', med, p99, 'ms',
+                'the whole design in the callback (build_law + start with the search)', wmed,
+                wp99, '<= 0.5 ms (half a 1 kHz period)', med <= 0.5, samples=samples),
+            Row('motion start', 'the whole design (build_law + start with the search; in the '
+                'thread in real time)', wmed, wp99, 'ms',
+                'the same start, section-3 lines only (tvsl.torque_feasible: false)',
+                bmed, bp99, samples=samples)]
     model = controller_model(sc)
     prof = profile_text(lambda: [build_law(sc, model=model, q_start=q0).start(0.0, q0,
                                                                               np.zeros(7))
                                  for _ in range(5)], top=10)
     details = f"""
-Method: `build_law` + `law.start` at rest at `config/xarm7_tvsl.yaml`'s q(0), as
-smc_controller's motion start runs them inside its joint_states callback (the nominal model
-kept across starts, as the node keeps it), {samples} calls after 3 of warm-up. Baseline: the
-same start with `tvsl.torque_feasible: false` (paper 000's lines, no search for the largest
-rates within the effort limits).
+Method: `build_law` + `law.start` at rest at `config/xarm7_tvsl.yaml`'s q(0) (the nominal model
+kept across starts, as the node keeps it), {samples} calls after 3 of warm-up: the whole
+design, which smc_controller runs in its joint_states callback in lockstep and without the
+torque search. In real time a torque-feasible TVSL's new target is designed in the node's
+`motion_design` thread (`build_law` + `TvslLaw.prepare`) while the running motion answers, and
+the callback only takes it: `start` with the design prepared (first row; its baseline is the
+whole design in the callback, as before). Second row: the whole design against the same start
+with `tvsl.torque_feasible: false` (paper 000's lines, no search for the largest rates within
+the effort limits).
 
-The torque-feasible search (core/design/torque.py) is nearly all of it. Two changes, the
-designs equal to the bit (A, t_f, J, peak torque and its time per joint): the final peaks are
-those `largest_scale` already refined (at lambda = 1 the same call ran twice), and
-`designed_motion` evaluates eqs. (7)-(10) for all joints at once. Measured in one session on a
-loaded host (15 starts each, medians): 12.6 ms before, 6.8 ms after the first, 3.8 ms after
-both. A live target's trial start in the parameter callback no longer runs the search at all
-(it can never refuse a motion). What is left misses half a 1 kHz period: the design of a new
-motion off the control path is still to do (docs/architecture.md, "Still to do").
+The torque-feasible search (core/design/torque.py) is nearly all of the whole design. The
+callback's part is the section-3 lines (`boundary_error`, eq. 22's root, is cached per
+joint's limits: its ~50 halvings were two thirds of a start without the search) and the
+prepared design checked to be for the same e(0). The thread shares Python's interpreter lock
+with the loop (docs/architecture.md, "Still to do").
 
-Profile of 5 starts (cProfile, tottime):
+Profile of 5 whole designs (cProfile, tottime):
 
 ```
-{prof}
+{{prof}}
 ```
 """
-    return Result(rows, details)
+    return Result(rows, details.replace('{prof}', prof))
