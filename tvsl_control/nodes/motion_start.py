@@ -230,8 +230,6 @@ class MotionStart:
                 job = self._design
                 if job is None or job.pending is not self._pending:
                     self._drop_design()
-                    if self._designer is None:
-                        self._designer = Designer()
                     job = self._design = self._designer.submit(MotionDesign(
                         ns, self._pending, q, dq, self._reference, self._near_target))
                 if not job.ready.is_set():

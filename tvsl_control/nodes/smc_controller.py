@@ -164,7 +164,7 @@ class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, Trajectory
         self._last_dq = None
         self._pending = None  # (values, model, restart) of an accepted parameter change
         self._design = None   # a new motion designed in a thread (nodes/motion_start.py)
-        self._designer = None  # that thread, started at the first design in real time
+        self._designer = None  # that thread, started at configure in real time
         self._real_time = False  # use_sim_time false (at configure): design new motions ahead
         self._motion_log = []  # a motion start's lines, logged after its first answer
         self._safe = []
