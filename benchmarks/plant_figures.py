@@ -5,8 +5,10 @@ process (rclpy, no subscriber), its ``_advance`` called with one whole-period pi
 gripper hold of the joints not in ``joints`` (one RNEA), RK4 with ``substeps`` sub-steps (4 ABA
 calls each), divergence check, end stops, the JointState publish. The baseline is one
 ``pin.aba`` call on the same model and state, timed in the same run, so the ratio step / ABA
-is what the numbers mean on a loaded machine. The lockstep row runs TIAGo through arm_sim and
-smc_controller as processes (DDS on loopback) and reads arm_sim's real-time factor.
+is what the numbers mean on a loaded machine. The lockstep rows run TIAGo through arm_sim and
+smc_controller (two processes, and composed in one; DDS on loopback) at 4 and 1 sub-steps and
+read arm_sim's real-time factor, beside the DDS round trip with no work and the integration
+error of fewer sub-steps.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from .dds_lockstep import pingpong
 from .harness import Result, Row, figure
 
 T = 0.002
@@ -81,17 +84,19 @@ def _node_step(spec, joints, q0, substeps, samples):
     return steps, aba, n
 
 
-def _lockstep_tiago(workdir: Path, duration: float) -> dict:
-    """TIAGo's raw URDF, its arm as `joints`, both nodes as processes in lockstep."""
-    from .dds_common import CONTROLLER_READY, _node, _wait_for_text, domain_id, node_env, sim_summary
+def _lockstep_tiago(workdir: Path, duration: float, substeps: int, composed: bool) -> dict:
+    """TIAGo's raw URDF, its arm as `joints`, in lockstep: arm_sim and smc_controller as two
+    processes, or `composed` (both nodes in one process, nodes/compose.py --no-recorder)."""
+    from .dds_common import (CONTROLLER_READY, Proc, _node, _wait_for_text, domain_id,
+                             node_env, sim_summary)
     workdir.mkdir(parents=True, exist_ok=True)
-    q0 = TIAGO_Q0
-    common = {'model': TIAGO, 'sample_time': T, 'joints': TIAGO_ARM}
-    params = workdir / 'tiago.yaml'
+    common = {'model': TIAGO, 'sample_time': T}
+    params = workdir / f'tiago_{substeps}_{int(composed)}.yaml'
     params.write_text(yaml.safe_dump({
         'arm_sim': {'ros__parameters': {**common, 'joints': list(TIAGO_ARM),
-                                        'initial_positions': q0, 'lockstep': True,
-                                        'publish_clock': True, 'duration': duration}},
+                                        'initial_positions': list(TIAGO_Q0), 'lockstep': True,
+                                        'publish_clock': True, 'duration': duration,
+                                        'substeps': substeps}},
         'smc_controller': {'ros__parameters': {
             **common, 'joints': list(TIAGO_ARM), 'use_sim_time': True, 'law': 'tvsl_discrete',
             'target_positions': [0.5, -0.3, -1.2, 1.3, 0.3, -0.3, 0.3],
@@ -99,12 +104,17 @@ def _lockstep_tiago(workdir: Path, duration: float) -> dict:
     env = node_env(domain_id(), True)
     procs = {}
     try:
-        procs['controller'] = _node('smc_controller', '--params-file', str(params), env=env,
-                                    log=workdir / 'controller.log')
-        _wait_for_text(procs['controller'], [CONTROLLER_READY], 60.0,
-                       'the controller did not start')
-        procs['sim'] = _node('arm_sim', '--params-file', str(params), env=env,
-                             log=workdir / 'sim.log')
+        if composed:
+            procs['sim'] = Proc(['-m', 'tvsl_control.nodes.compose', '--no-recorder',
+                                 '--ros-args', '--params-file', str(params)], env,
+                                workdir / f'composed_{substeps}.log')
+        else:
+            procs['controller'] = _node('smc_controller', '--params-file', str(params),
+                                        env=env, log=workdir / 'controller.log')
+            _wait_for_text(procs['controller'], [CONTROLLER_READY], 60.0,
+                           'the controller did not start')
+            procs['sim'] = _node('arm_sim', '--params-file', str(params), env=env,
+                                 log=workdir / f'sim_{substeps}.log')
         rc = procs['sim'].wait(120.0 + 20 * duration)
         text = procs['sim'].text()
         if rc != 0:
@@ -113,6 +123,31 @@ def _lockstep_tiago(workdir: Path, duration: float) -> dict:
         for p in procs.values():
             p.stop()
     return sim_summary(text)
+
+
+def _substep_error(samples: int) -> dict:
+    """{substeps: max |q - q(16 sub-steps)|} [rad] over the arm's joints: TIAGo's plant in
+    closed loop (a w = 10 rad/s computed-torque hold of the arm about a moving set-point, the
+    rest held as arm_sim holds it), the same run at 1, 2, 4 and 16 RK4 sub-steps."""
+    from tvsl_control.core.dynamics.load import load_model
+    from tvsl_control.core.dynamics.position_hold import hold_torque
+    from tvsl_control.core.sim.plant import Plant
+    model = load_model(TIAGO)
+    idx = [model.joint_names.index(j) for j in TIAGO_ARM]
+    q0 = np.clip(np.array(TIAGO_Q0), model.position_lower, model.position_upper)
+    phase = np.arange(len(idx))
+    runs = {}
+    for sub in (1, 2, 4, 16):
+        plant = Plant(model, T, q0, commanded=idx, substeps=sub)
+        qs = np.empty((samples, len(idx)))
+        for k in range(samples):
+            ref = q0.copy()
+            ref[idx] += 0.3 * np.sin(np.pi * k * T + phase)
+            plant.command(hold_torque(model, None, plant.q, plant.dq, ref, 10.0)[idx])
+            plant.advance()
+            qs[k] = plant.q[idx]
+        runs[sub] = qs
+    return {sub: float(np.abs(runs[sub] - runs[16]).max()) for sub in (1, 2, 4)}
 
 
 @figure('urdf_plant', title="arm_sim's plant step on URDF models of 2-48 joints beside "
@@ -137,10 +172,18 @@ def urdf_plant(ctx) -> Result:
                         '-', None, samples,
                         note=f'step / ABA = {float(np.median(steps / aba)):.1f}'))
     duration = 1.0 if ctx.quick else 3.0
-    lk = _lockstep_tiago(Path(ctx.tmpdir) / 'tiago', duration)
-    rows.append(Row('urdf_plant', f'TIAGo lockstep through DDS, arm_sim + smc_controller, '
-                    f'{duration:g} s, 4 sub-steps', lk['rtf'], lk['rtf'], 'x', target='>= 5x',
-                    met=lk['rtf'] >= 5.0, samples=1))
+    lockstep = {}
+    for sub, composed in ((4, False), (4, True), (1, False), (1, True)):
+        lk = _lockstep_tiago(Path(ctx.tmpdir) / 'tiago', duration, sub, composed)
+        lockstep[sub, composed] = lk['rtf']
+        layout = 'arm_sim + smc_controller in one process (compose)' if composed else \
+            'arm_sim + smc_controller, 2 processes'
+        default = ' (the default)' if sub == 4 else ''
+        rows.append(Row('urdf_plant', f'TIAGo lockstep, {layout}, {duration:g} s, '
+                        f'{sub} sub-step(s){default}', lk['rtf'], lk['rtf'], 'x',
+                        target='>= 5x', met=lk['rtf'] >= 5.0, samples=1))
+    error = _substep_error(1500)
+    floor = pingpong(Path(ctx.tmpdir) / 'tiago', 300 if ctx.quick else 2000)
     table = '\n'.join(f'| {k} | {n} | {st * 1e6:.0f} | {ab * 1e6:.1f} | {r:.1f} |'
                       for k, (n, r, st, ab) in ratios.items())
     big, small = ratios['TIAGo'], ratios['UR5']
@@ -160,11 +203,24 @@ per joint on Python floats, the same bits either way.
 
 From UR5 to TIAGo the step grew {big[2] / small[2]:.1f}x and ABA {big[3] / small[3]:.1f}x
 (growth of the step relative to ABA's: {growth:.2f}; the step / ABA ratio
-{small[1]:.1f} -> {big[1]:.1f}). Lockstep through DDS (TIAGo, 48 joints,
-arm as `joints`, {duration:g} s): real-time factor {lk['rtf']:.2f}. At 4 sub-steps the 16 ABA
-calls alone cost 16 x {big[3] * 1e6:.1f} us = {16 * big[3] * 1e6:.0f} us of the 400 us that
-RTF 5 at T = 2 ms allows for the whole round trip (the controller's step and two DDS hops
-included); `substeps: 1` or `2` is the setting for a big model when speed matters more than
-the integration error of RK4 at h = 2 ms / 1 ms.
+{small[1]:.1f} -> {big[1]:.1f}).
+
+Where a TIAGo step goes: at 4 sub-steps the step is RK4's 16 ABA calls and the numpy around
+them; the 16 calls alone are 16 x {big[3] * 1e6:.1f} us = {16 * big[3] * 1e6:.0f} us, {16 * big[3] / big[2] * 100:.0f} % of
+the step ({big[2] * 1e6:.0f} us): Pinocchio's ABA, not the Python around it, is most of the
+plant's cost. A real-time factor of 5 at T = 2 ms leaves 400 us for the whole lockstep round
+trip: the plant, the controller's step and the two deliveries between the nodes; the DDS
+round trip alone, with no work (JointState -> Float64MultiArray ping-pong, this run), is
+{floor['two processes']['median_us']:.0f} us between two processes and
+{floor['one process']['median_us']:.0f} us inside one.
+Lockstep ({duration:g} s, the arm as `joints`, TVSL discrete): real-time factor
+{lockstep[4, False]:.2f} in two processes and {lockstep[4, True]:.2f} composed at the default 4 sub-steps;
+{lockstep[1, False]:.2f} and {lockstep[1, True]:.2f} at `substeps: 1`.
+
+What `substeps: 1` costs: RK4 at h = 2 ms on this arm in closed loop (a w = 10 rad/s hold of
+the arm about a moving set-point, 3 s, the gripper and head held) is within
+{error[1]:.1e} rad of 16 sub-steps ({error[2]:.1e} rad at 2, {error[4]:.1e} rad at 4),
+far below anything the report resolves: for a big model `substeps: 1` and one process
+(`tvsl_demo --compose`, or a component container) are the settings for speed.
 """
     return Result(rows, details)
