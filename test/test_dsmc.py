@@ -88,10 +88,22 @@ def _printed(pattern):
     return m.groups()
 
 
-def _span_is(values, lo, hi, decimals):
-    """min and max of `values` print as the docs' 'lo-hi' at the docs' digits."""
-    assert f'{np.min(values):.{decimals}f}' == lo and f'{np.max(values):.{decimals}f}' == hi, \
-        (np.round(values, decimals + 2), lo, hi)
+def _span_is(values, lo, hi, decimals, margin=0.0):
+    """min and max of `values` print as the docs' 'lo-hi' at the docs' digits, or with `margin`
+    (a figure from DTSMC's runs: the host-rounding margin the docs state) within it of them."""
+    got = (float(np.min(values)), float(np.max(values)))
+    if margin:
+        assert all(abs(g - float(p)) <= margin * max(abs(g), abs(float(p)))
+                   for g, p in zip(got, (lo, hi))), (got, lo, hi, margin)
+    else:
+        assert f'{got[0]:.{decimals}f}' == lo and f'{got[1]:.{decimals}f}' == hi, \
+            (np.round(values, decimals + 2), lo, hi)
+
+
+def _dtsmc_margin() -> float:
+    """The margin the docs state for the findings' figures from DTSMC's runs (host rounding)."""
+    words = ' '.join(readme_tables.docs_text().split())
+    return float(re.search(r"their figures from DTSMC's runs \(.*?\) within (\d+) %", words)[1]) / 100
 
 
 def test_section5_both_laws_track_with_s_in_the_predicted_band(section5):
@@ -105,7 +117,7 @@ def test_section5_both_laws_track_with_s_in_the_predicted_band(section5):
     # over both laws and the three T, and this holds it at its printed digits
     lo, hi = _printed(r'\|s\| stays within (\d+\.\d)-(\d+\.\d)x the band of eq\. \(17\)')
     _span_is([s / b for r in rows for s, b in zip(r['max_abs_s_late'], r['band_eq17'])],
-             lo, hi, 1)
+             lo, hi, 1, _dtsmc_margin())
 
 
 def test_section5_dtsmc_tracks_better_with_larger_torques(section5):
@@ -113,12 +125,14 @@ def test_section5_dtsmc_tracks_better_with_larger_torques(section5):
     at the factor the docs print (rms over t > 3 s, per joint, T = 2 ms)."""
     rl, rt = section5('paper001_dlsmc', 0.002), section5('paper001_dtsmc', 0.002)
     lo, hi = _printed(r'DTSMC tracks (\d+)-(\d+)x better than DLSMC')
-    _span_is(rl['rms_error_late'] / rt['rms_error_late'], lo, hi, 0)
+    margin = _dtsmc_margin()
+    _span_is(rl['rms_error_late'] / rt['rms_error_late'], lo, hi, 0, margin)
     e_t, e_l, u_t, u_l = _printed(r'\(rms error (\S+) vs (\S+) rad on joint 1 at T = 2 ms\), '
                                   r'with much larger torques in the first steps '
                                   r'\((\d+\.\d) kN m vs (\d+) N m on joint 1\)')
-    assert (f"{rt['rms_error_late'][0]:.1e}", f"{rl['rms_error_late'][0]:.1e}") == (e_t, e_l)
-    assert (f"{rt['max_abs_torque'][0] / 1e3:.1f}", f"{rl['max_abs_torque'][0]:.0f}") == (u_t, u_l)
+    assert f"{rl['rms_error_late'][0]:.1e}" == e_l and f"{rl['max_abs_torque'][0]:.0f}" == u_l
+    assert abs(rt['rms_error_late'][0] - float(e_t)) <= margin * float(e_t)
+    assert abs(rt['max_abs_torque'][0] / 1e3 - float(u_t)) <= margin * float(u_t)
     # "... while the control signal values are high in the first steps" and it chatters more
     # ('chattering': the total variation sum |u(k+1) - u(k)|)
     assert np.all(rt['max_abs_torque'] > rl['max_abs_torque'])
@@ -130,11 +144,12 @@ def test_section5_longer_sampling_time_tracks_worse(section5):
     factors the docs print."""
     dl_lo, dl_hi, dt_lo, dt_hi = _printed(r'grows (\d+)-(\d+)x \(DLSMC\) and '
                                           r'(\d+)-(\d+)x \(DTSMC\)')
-    for name, (lo, hi) in (('paper001_dlsmc', (dl_lo, dl_hi)), ('paper001_dtsmc', (dt_lo, dt_hi))):
+    for name, (lo, hi), margin in (('paper001_dlsmc', (dl_lo, dl_hi), 0.0),
+                                   ('paper001_dtsmc', (dt_lo, dt_hi), _dtsmc_margin())):
         fast = section5(name, 0.004)['rms_error_late']
         slow = section5(name, 0.04)['rms_error_late']
         assert np.all(slow > fast), (fast, slow)
-        _span_is(slow / fast, lo, hi, 0)
+        _span_is(slow / fast, lo, hi, 0, margin)
 
 
 def test_boundary_layer_reduces_chattering():

@@ -99,6 +99,34 @@ def test_the_section5_table_carries_its_margin_on_dtsmcs_rows_only():
     assert not readme_tables.same_section(name, printed, changed(j, '1.29e-03', '1.30e-03'))
 
 
+def test_the_section5_findings_carry_the_margin_on_dtsmcs_figures_only():
+    """paper001-findings: a figure from DTSMC's runs may move by the docs' stated 15 %, a DLSMC
+    figure not by one digit, and the words not at all."""
+    name = 'paper001-findings'
+    printed = readme_tables.section(DOCS(), name)
+    words = ' '.join(DOCS().split())
+    pct = float(re.search(r"The findings below quote these runs and are held alike: their figures "
+                          r"from DTSMC's runs \(.*?\) within (\d+) %, DLSMC's to the last digit",
+                          words)[1])
+    assert readme_tables.HOST_SENSITIVE[name] == pct / 100
+    fields = readme_tables.template_fields(name, printed)
+    assert fields is not None and fields['T_ms'] == '2'
+
+    def moved(field, factor):
+        value = fields[field]
+        new = re.sub(r'\d+(?:\.\d+)?(?:e[-+]?\d+)?', lambda m: f'{float(m[0]) * factor:.3g}',
+                     value)
+        return printed.replace(value, new, 1)
+    for field in ('dtsmc_rms', 'dtsmc_torque_kNm', 'better', 'band', 'dtsmc_growth'):
+        assert readme_tables.same_section(name, printed, moved(field, 1 + 0.8 * pct / 100)), field
+        assert not readme_tables.same_section(name, printed, moved(field, 1 + 1.3 * pct / 100)), \
+            field
+    for field in ('dlsmc_rms', 'dlsmc_torque_Nm', 'dlsmc_growth'):
+        assert not readme_tables.same_section(name, printed, moved(field, 1.02)), field
+    assert not readme_tables.same_section(name, printed, printed.replace('the paper says',
+                                                                         'the paper said'))
+
+
 def test_readme_tables_check_names_a_drifted_section(tmp_path):
     """--check exits 1 naming the section whose text differs (here a table digit changed)."""
     (page,) = [p for p in readme_tables.doc_files()

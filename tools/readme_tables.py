@@ -391,10 +391,16 @@ def delay_findings() -> str:
 #: max|s| 3.88 -> 3.91e-02; DLSMC's rows, law (5)'s and every envelope table did not move a
 #: printed digit under the same test. The text around the numbers, and every 'diverged', must
 #: still be equal.
-HOST_SENSITIVE = {'delay-findings': 0.10, 'reproduce-paper001': 0.15}
+#: paper001-findings quotes those DTSMC runs, so its DTSMC figures carry the table's margin.
+HOST_SENSITIVE = {'delay-findings': 0.10, 'reproduce-paper001': 0.15, 'paper001-findings': 0.15}
 #: Of these sections, only the lines that start so carry the margin; the others are held to the
 #: last digit.
 HOST_SENSITIVE_LINES = {'reproduce-paper001': 'dtsmc '}
+#: Of these (templated) sections, only these fields carry the margin: the figures computed from
+#: DTSMC's runs (the factor DLSMC / DTSMC, DTSMC's rms error and torque, the band's span over
+#: both laws, DTSMC's growth); the DLSMC figures and the words are held to the last digit.
+HOST_SENSITIVE_FIELDS = {'paper001-findings': ('better', 'dtsmc_rms', 'dtsmc_torque_kNm', 'band',
+                                               'dtsmc_growth')}
 
 _NUMBER = re.compile(r'[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?')
 
@@ -409,10 +415,20 @@ def _within(printed: str, computed: str, margin: float) -> bool:
                                     for x, y in zip(a, b))
 
 
+def template_fields(name: str, text: str) -> dict | None:
+    """{field: its text} of section `name`'s `text` read back through its template (None when
+    the text is not the template's words around some values)."""
+    parts = string.Formatter().parse((TEMPLATES / f'{name}.md').read_text().removesuffix('\n'))
+    pattern = ''.join(re.escape(lit) + ('' if field is None else f'(?P<{field}>.+?)')
+                      for lit, field, _, _ in parts)
+    m = re.fullmatch(pattern, text, re.S)
+    return None if m is None else m.groupdict()
+
+
 def same_section(name: str, printed: str | None, computed: str) -> bool:
     """Whether the README's body of section `name` is what the code computed: equal, or for a
     `HOST_SENSITIVE` section the same text with every number (of its `HOST_SENSITIVE_LINES`
-    lines, if it names some) within its margin."""
+    lines, or its `HOST_SENSITIVE_FIELDS`, if it names some) within its margin."""
     if printed is None:
         return False
     if printed == computed:
@@ -420,6 +436,11 @@ def same_section(name: str, printed: str | None, computed: str) -> bool:
     margin = HOST_SENSITIVE.get(name)
     if margin is None:
         return False
+    fields = HOST_SENSITIVE_FIELDS.get(name)
+    if fields is not None:
+        a, b = template_fields(name, printed), template_fields(name, computed)
+        return a is not None and b is not None and all(
+            _within(a[k], b[k], margin) if k in fields else a[k] == b[k] for k in b)
     prefix = HOST_SENSITIVE_LINES.get(name)
     if prefix is None:
         return _within(printed, computed, margin)
