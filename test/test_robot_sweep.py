@@ -7,7 +7,16 @@ arm_sim's plant step; the table it gives must be the one docs/robots.md shows (r
 """
 from __future__ import annotations
 
+import re
+from importlib.metadata import version
+
+import numpy as np
+
 from tools import robot_sweep as rs
+
+
+def _words() -> str:
+    return ' '.join(rs.DOC.read_text().split())
 
 
 def test_the_sweep_gives_the_table_of_docs_robots_md():
@@ -32,6 +41,23 @@ def test_the_sweep_gives_the_table_of_docs_robots_md():
                                     'all')].detail
     # SO-100's link and joint both named 'gripper': buildReducedModel threw before
     assert got[('so_arm_description/urdf/so100.urdf', 'arm')].result == 'ok'
+    # "Saturation is physics: ... PR2's shoulder lift and wrist flex, the flying arm's first
+    # joint, and the simple humanoids' waist with all joints, likewise."
+    sat = lambda urdf, case: got[(urdf, case)].detail.split('torque saturated on ')[1].split(';')[0]
+    assert sat('pr2_description/urdf/pr2.urdf', 'arm') == 'l_shoulder_lift_joint, l_wrist_flex_joint'
+    assert sat('borinot_description/urdf/borinot_flying_arm_2.urdf', 'arm') == \
+        'flying_arm_2__j_bl_link1'
+    for urdf in ('simple_humanoid.urdf', 'simple_humanoid_classical.urdf'):
+        assert sat('simple_humanoid_description/urdf/' + urdf, 'all') == 'WAIST_P, WAIST_R'
+    # "Open: the human model with its left arm as `joints` ... diverges within 0.1 s; with all
+    # its joints controlled it does not."
+    within = float(re.search(r'the human model with its left arm as `joints` \(the rest held by '
+                             r'arm_sim\) diverges within ([0-9.]+) s; with all its joints '
+                             r'controlled it does not', _words())[1])
+    human = got[('human_description/robots/human.urdf', 'arm')]
+    assert human.result == 'diverged'
+    assert float(re.search(r'at t = ([0-9.]+) s', human.detail)[1]) < within
+    assert got[('human_description/robots/human.urdf', 'all')].result == 'ok'
     ok = [o for o in outcomes if o.result == 'ok']
     assert len(ok) >= 80
     # where nothing saturates, the motion is eq. (12)'s within 1 %
@@ -49,3 +75,25 @@ def test_the_user_guide_counts_the_swept_files():
     m = re.search(r'legged robots\), (\d+) files with the arm as `joints` and with all joints, is '
                   r'swept', page)
     assert m and int(m.group(1)) == len(rs.ARMS), (m and m.group(1), len(rs.ARMS))
+
+
+def test_the_sweep_runs_as_docs_robots_md_says():
+    """docs/robots.md's account of the sweep: the package version it sweeps, the motion's
+    settings, and Baxter's gravity torque at q = 0 against its limit."""
+    words = _words()
+    assert re.search(r'Every URDF of the installed example-robot-data \(([0-9.]+)\)',
+                     words)[1] == version('example-robot-data')
+    m = re.search(r'Each case then runs ([0-9.]+) s of a lockstep motion .*? RK4 with (\d+) '
+                  r'sub-steps at T = ([0-9.]+) ms, .*? a_max = ([0-9.]+) rad/s\^2, c_f = ([0-9.]+) '
+                  r'1/s .*? each controlled joint ([0-9.]+) rad \(or a quarter of its range\)', words)
+    assert m, 'the settings sentence of docs/robots.md'
+    assert (float(m[1]), int(m[2]), float(m[3]) * 1e-3, float(m[4]), float(m[5]), float(m[6])) == \
+        (rs.DURATION, rs.SUBSTEPS, rs.T, rs.A_MAX, rs.C_F, rs.STEP) and rs.STEP_OF_RANGE == 0.25
+    need, limit = map(int, re.search(r'Baxter at q = 0 needs (\d+) N m on `left_s1` against '
+                                     r'gravity, beyond its (\d+) N m limit', words).groups())
+    from tvsl_control.core.dynamics.load import load_model
+    baxter = load_model('example-robot-data/baxter_description/urdf/baxter.urdf')
+    i = baxter.joint_names.index('left_s1')
+    q = np.clip(np.zeros(baxter.n), baxter.position_lower, baxter.position_upper)
+    assert round(abs(baxter.gravity(q)[i])) == need
+    assert baxter.effort_limits[i] == limit

@@ -37,6 +37,13 @@ from tvsl_control.core.dynamics.urdf_arm import wrap_near
 DOC = Path(__file__).resolve().parents[1] / 'docs' / 'robots.md'
 BEGIN, END = '<!-- robot-sweep:begin -->', '<!-- robot-sweep:end -->'
 T = 0.002
+#: The sweep's settings, as docs/robots.md states them (test_robot_sweep reads its words)
+DURATION = 0.2       # s of lockstep motion per case
+SUBSTEPS = 4         # RK4 sub-steps (arm_sim's default)
+A_MAX = 1.0          # rad/s^2
+C_F = 3.0            # 1/s
+STEP = 0.1           # rad (m): each controlled joint's move towards the inside of its limits,
+STEP_OF_RANGE = 0.25  # or this share of its range when that is less
 ROBOTS = 'share/example-robot-data/robots/'
 
 
@@ -171,9 +178,9 @@ def _robots_dir() -> str:
 
 
 def _targets(lo, hi, q0):
-    """q0 moved 0.1 (or a quarter of the range) towards the inside of [lo, hi]."""
+    """q0 moved STEP (or STEP_OF_RANGE of the range) towards the inside of [lo, hi]."""
     span = np.where(np.isfinite(hi - lo), hi - lo, np.inf)
-    d = np.minimum(0.1, 0.25 * span)
+    d = np.minimum(STEP, STEP_OF_RANGE * span)
     up = (hi - q0) >= (q0 - lo)
     return np.where(up, q0 + d, q0 - d)
 
@@ -193,13 +200,13 @@ def run_case(urdf: str, joints, duration: float) -> tuple[int, int, str]:
     target = _targets(m.position_lower[idx], m.position_upper[idx], q[idx])
     law = build_law({'model': spec, 'joints': names, 'sample_time': T, 'law': 'tvsl_discrete',
                      'target_positions': target.tolist(), 'tvsl.v_max': [],
-                     'tvsl.a_max': [1.0], 'tvsl.c_f': [3.0]}, q_start=q[idx])
+                     'tvsl.a_max': [A_MAX], 'tvsl.c_f': [C_F]}, q_start=q[idx])
     # the in-process loop on arm_sim's own plant (core/sim/plant.py: the joints outside `joints`
     # held, end stops, divergence) with the law shown the state as smc_controller shows it
     try:
         r = simulate(m, law, sample_time=T, duration=duration, q0=q, dq0=np.zeros(m.n),
-                     substeps=4, effort_limits=plant.effort_limits, commanded=plant.commanded,
-                     applied_effort=False)
+                     substeps=SUBSTEPS, effort_limits=plant.effort_limits,
+                     commanded=plant.commanded, applied_effort=False)
     except PlantDiverged as exc:
         raise ValueError(f'simulation diverged: {exc}') from None
     designs = law.designs
@@ -210,7 +217,7 @@ def run_case(urdf: str, joints, duration: float) -> tuple[int, int, str]:
     t = r.t
     e = wrap_near(qs, np.broadcast_to(target, qs.shape), np.broadcast_to(cont, qs.shape)) - target
     itae = np.trapezoid(t[:, None] * np.abs(e), t, axis=0)
-    want = np.array([tvsl_lines.itae(d.A, d.e0, 3.0, t[-1]) if math.isfinite(d.A) and d.A > 0
+    want = np.array([tvsl_lines.itae(d.A, d.e0, C_F, t[-1]) if math.isfinite(d.A) and d.A > 0
                      else np.nan for d in designs])
     ratio = itae / want
     fig = f'ITAE / eq. (12) {np.nanmin(ratio):.4f}-{np.nanmax(ratio):.4f}'
@@ -222,7 +229,7 @@ def run_case(urdf: str, joints, duration: float) -> tuple[int, int, str]:
     return m.n, idx.size, fig
 
 
-def sweep(duration: float = 0.2) -> list[Outcome]:
+def sweep(duration: float = DURATION) -> list[Outcome]:
     """Every case of :data:`ARMS` (module docstring)."""
     out = []
     for urdf in sorted(ARMS):
@@ -266,7 +273,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='robot_sweep', description=__doc__.split('\n')[0])
     ap.add_argument('--write', action='store_true', help=f'rewrite the table in {DOC.name}')
     ap.add_argument('--check', action='store_true', help='exit 1 if the table differs')
-    ap.add_argument('--duration', type=float, default=0.2, help='motion per case [s]')
+    ap.add_argument('--duration', type=float, default=DURATION, help='motion per case [s]')
     args = ap.parse_args(argv)
     text = table(sweep(args.duration))
     print(text)
