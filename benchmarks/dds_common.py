@@ -79,7 +79,12 @@ class Proc:
     def _reaped(self, flags: int) -> bool:
         if self.rc is not None:
             return True
-        pid, status, ru = os.wait4(self.p.pid, flags)
+        try:
+            pid, status, ru = os.wait4(self.p.pid, flags)
+        except ChildProcessError:  # reaped already by Popen.poll (_wait_for_text): no rusage
+            self.rc = self.p.returncode
+            self._fh.close()
+            return True
         if not pid:
             return False
         self.cpu = ru.ru_utime + ru.ru_stime
