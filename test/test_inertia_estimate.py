@@ -56,8 +56,9 @@ def test_quiet_steps_and_unknown_torques_change_nothing():
 
 
 def test_closed_loop_one_period_late_finds_the_inertia_within_20_ms():
-    """README: paper 000's example, d = 1, D^/D = 2, the defaults: g within 0.02 % of 0.5
-    after 20 ms, and it stays within 3 % over the run (measured: 2 % at 2 s, where the motion's
+    """docs/results.md: paper 000's example, d = 1, D^/D = 2, the defaults: g within 0.004 % of
+    0.5 after 20 ms (held at its printed digits by test_doc_figures_results; here within
+    0.02 %), and it stays within 3 % over the run (measured: 2 % at 2 s, where the motion's
     corners are past and d(t) alone moves the fit)."""
     sc = load_scenario('paper000')
     setup = build_plant(sc.plant)

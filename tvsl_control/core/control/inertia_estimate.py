@@ -24,7 +24,7 @@ holds still -- the first steps of a motion, at a_max -- dw is d(t)'s step change
 such pair as the fit's first put g at its bound (paper 000, d = 2: g = 0.25 for two steps, the
 torque a quarter of what it needed, 1.10 a_max in the recovery).
 Measured on paper 000's example (T = 2 ms, d = 1, the law's AUTO_GAINS_ESTIMATE): g within
-0.02 % of 1/kappa after 20 ms at D^/D = 2.
+0.004 % of 1/kappa after 20 ms at D^/D = 2 (docs/results.md, held by test_doc_figures_results).
 """
 from __future__ import annotations
 

@@ -78,6 +78,9 @@ AUTO_GAINS_DELAYED = (0.8, 0.2, 2, 0.5)  # every d >= 2
 #: (studies/delay.py): every target of the envelope at d = 0, 1, 2 on paper 000's example and
 #: the xArm7 (README tables "delay-targets" and "delay-targets-urdf").
 AUTO_GAINS_ESTIMATE = {0: AUTO_GAINS[0], 1: (0.5, 0.3, 8, 3.8), 2: (0.5, 0.3, 8, 4.3)}
+#: The observer forgets its samples when the inertia estimate g moves by more than this share
+#: of itself in one step (they hold the old D^'s share of the error)
+RESCALE_STEP = 0.02
 #: A start at rest has begun once a moving joint's |de| reaches this fraction of one period of
 #: its line's initial acceleration (a command that acted for a period gives ~1); see _late_start
 STARTED = 0.1
@@ -341,7 +344,7 @@ class DiscreteTvslLaw(TvslLaw):
             # (per step, not the drift since the last rescale: a g wandering under static
             # friction then forgot the observer's friction estimate again and again: 13x the
             # final error of paper 000 held by Coulomb friction it models exactly)
-            if abs(g - g_old) > 0.02 * g_old:
+            if abs(g - g_old) > RESCALE_STEP * g_old:
                 self.observer.rescale(g / g_old)
             D = D * g
         w = self.observer.update(t, dq, D, n_hat, held)
