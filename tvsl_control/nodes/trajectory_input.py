@@ -33,6 +33,9 @@ from ..core.control.trajectory import Spline, TrajectoryError, Waypoints, set_po
 from . import lifecycle
 from .controller_status import WARN_EVERY
 
+#: depth of the ~/joint_trajectory subscription (reliable, volatile: QoSProfile's defaults)
+TRAJECTORY_DEPTH = 10
+
 
 @dataclass(frozen=True)
 class Pending:
@@ -147,7 +150,8 @@ class TrajectoryNode:
         self._reference = None
         # JTC's topic; reliable, volatile: what a planner's publisher offers
         self._traj_sub = self.create_subscription(JointTrajectory, '~/joint_trajectory',
-                                                  self._on_trajectory, QoSProfile(depth=10),
+                                                  self._on_trajectory,
+                                                  QoSProfile(depth=TRAJECTORY_DEPTH),
                                                   raw=True)
 
     def _drop_trajectory(self) -> None:
