@@ -60,9 +60,74 @@ def test_architecture_module_length_rule_holds():
     assert not long, long
 
 
-def test_the_speed_rule_is_stated_alike():
-    """The speed mechanisms' rule ('kept only where they buy 30 % or more') in architecture.md
-    and docs/speed_mechanisms.md (which BENCHMARKS.md includes) is one threshold."""
-    (a,) = _find('docs/architecture.md', r'kept only where they buy (\d+) % or more')
-    (b,) = _find('docs/speed_mechanisms.md', r'kept only where it bought about (\d+) % or more')
-    assert a == b
+def test_readme_names_the_real_time_rate_of_the_benchmarks():
+    """'`make bench`: ... DDS lockstep and 1 kHz': the real-time figure's cells."""
+    from benchmarks import dds_realtime
+    (khz,) = _find('README.md', r'DDS lockstep and (\d+) kHz, the report on')
+    rates = {kind[1] for kind in dds_realtime.REALTIME_KINDS}
+    assert max(rates) == int(khz) * 1000.0  # the headline rate (500 Hz is its comparison)
+
+
+def test_the_state_subscription_keeps_the_newest_state():
+    """'keep-last 1: it answers the newest it has' (results.md) and 'its keep-last-1
+    `joint_states` subscription' (user-guide.md): smc_controller's state QoS."""
+    from rclpy.qos import HistoryPolicy
+
+    from tvsl_control.nodes.executor import state_qos
+    (a,) = _find('docs/results.md', r'only some of the states \(keep-last (\d+): it answers the '
+                                    r'newest it has\)')
+    (b,) = _find('docs/user-guide.md', r'the controller keeps its keep-last-(\d+) `joint_states` '
+                                       r'subscription')
+    qos = state_qos()
+    assert qos.history == HistoryPolicy.KEEP_LAST and qos.depth == int(a) == int(b)
+
+
+def test_the_builtin_arms_have_no_torque_limit():
+    """'The builtin arms' URDFs have no torque limit (`effort="0"`)': every builtin URDF's
+    joints say so, and the model reads it as no limit."""
+    (effort,) = _find('docs/user-guide.md', r"The builtin arms' URDFs have no torque limit "
+                                            r'\(`effort="(\d+)"`\)')
+    urdfs = sorted((ROOT / 'tvsl_control' / 'urdf').glob('*.urdf'))
+    assert urdfs
+    for path in urdfs:
+        efforts = re.findall(r'<limit [^>]*effort="([^"]*)"', path.read_text())
+        assert efforts and set(efforts) == {effort}, (path.name, efforts)
+        import numpy as np
+        assert not np.isfinite(load_model(path.stem).effort_limits).any(), path.name
+
+
+def test_the_hardware_configs_boundary_layer_example():
+    """'a boundary layer `tvsl.boundary`, e.g. 0.05 rad/s': what config/hardware.yaml sets."""
+    (boundary,) = _find('docs/user-guide.md', r'with a boundary layer `tvsl\.boundary`, e\.g\. '
+                                              r'([0-9.]+) rad/s')
+    config = yaml.safe_load((ROOT / 'config' / 'hardware.yaml').read_text())
+    assert config['smc_controller']['ros__parameters']['tvsl']['boundary'] == [float(boundary)]
+
+
+def test_the_real_time_paragraph_names_the_delay_test_runs():
+    """results.md: 'In real time with `command_timing: next_period` and the controller's
+    `command_delay: 1`': the real-time run of test_delay_nodes.py."""
+    (d,) = _find('docs/results.md', r"In real time with `command_timing: next_period` and the "
+                                    r"controller's `command_delay: (\d+)`")
+    source = (ROOT / 'test' / 'test_delay_nodes.py').read_text()
+    assert f"_real_time_motion(ros, _collect_and_start(probe), 'next_period', {int(d)})" in source
+
+
+def test_locked_joints_start_at_0_or_the_nearer_limit():
+    """user-guide.md: the joints outside `joints` are locked 'until one is seen, at 0 or the
+    nearer limit': Panda's arm as `joints`, its fingers (limits [0, 0.04]) and, with joint 4
+    locked too, joint 4 (limits [-3.0718, -0.0698]: 0 is outside, the nearer is the upper)."""
+    import numpy as np
+
+    from tvsl_control.core.dynamics.joint_view import JointView
+    (zero,) = _find('docs/user-guide.md', r'until one is seen, at (\d+) or the nearer limit\)')
+    panda = load_model('example-robot-data/panda_description/urdf/panda.urdf')
+    arm = [f'panda_joint{i}' for i in (1, 2, 3, 5, 6, 7)]
+    view = JointView(panda, None, arm)
+    locked = [panda.joint_names.index(n) for n in view.locked_names]
+    lo, hi = panda.position_lower[locked], panda.position_upper[locked]
+    want = np.where(lo > float(zero), lo, np.where(hi < float(zero), hi, float(zero)))
+    assert np.array_equal(view.locked_positions, want)
+    assert 'panda_joint4' in view.locked_names and \
+        view.locked_positions[list(view.locked_names).index('panda_joint4')] == \
+        panda.position_upper[panda.joint_names.index('panda_joint4')]

@@ -68,7 +68,7 @@ def test_the_sweep_gives_the_table_of_docs_robots_md():
 
 
 def test_the_user_guide_counts_the_swept_files():
-    """docs/user-guide.md: 'Every arm URDF of example-robot-data ..., 49 files with the arm as
+    """docs/user-guide.md: 'Every arm URDF of example-robot-data ..., N files with the arm as
     `joints` and with all joints, is swept': the sweep's list of files."""
     import re
     page = ' '.join((rs.DOC.parent / 'user-guide.md').read_text().split())
@@ -89,9 +89,16 @@ def test_the_sweep_runs_as_docs_robots_md_says():
     assert m, 'the settings sentence of docs/robots.md'
     assert (float(m[1]), int(m[2]), float(m[3]) * 1e-3, float(m[4]), float(m[5]), float(m[6])) == \
         (rs.DURATION, rs.SUBSTEPS, rs.T, rs.A_MAX, rs.C_F, rs.STEP) and rs.STEP_OF_RANGE == 0.25
+    horizon = re.search(r"`ITAE / eq\. \(12\)` is the run's ITAE over the ([0-9.]+) s against "
+                        r"eq\. \(12\) over the same horizon", words)[1]
+    assert float(horizon) == rs.DURATION
+    sub, of = map(int, re.search(r'Kinova \(all joints, and (\d+) of (\d+)\)', words).groups())
+    kinova = 'kinova_description/robots/kinova.urdf'
+    from tvsl_control.core.dynamics.load import load_model
+    n = load_model('example-robot-data/' + kinova).n
+    assert rs.ARMS[kinova][1] is None and (sub, of) == (n - 1, n)  # the arm: all but the last
     need, limit = map(int, re.search(r'Baxter at q = 0 needs (\d+) N m on `left_s1` against '
                                      r'gravity, beyond its (\d+) N m limit', words).groups())
-    from tvsl_control.core.dynamics.load import load_model
     baxter = load_model('example-robot-data/baxter_description/urdf/baxter.urdf')
     i = baxter.joint_names.index('left_s1')
     q = np.clip(np.zeros(baxter.n), baxter.position_lower, baxter.position_upper)
