@@ -2,6 +2,7 @@
 what they describe (issue 27: a printed number is generated, asserted, or removed)."""
 from __future__ import annotations
 
+import inspect
 import re
 from pathlib import Path
 
@@ -131,3 +132,78 @@ def test_locked_joints_start_at_0_or_the_nearer_limit():
     assert 'panda_joint4' in view.locked_names and \
         view.locked_positions[list(view.locked_names).index('panda_joint4')] == \
         panda.position_upper[panda.joint_names.index('panda_joint4')]
+
+
+def test_a_trajectorys_first_time_may_be_0_not_less():
+    """user-guide.md: 'Points: `time_from_start` strictly increasing (and >= 0)'."""
+    import pytest
+
+    from tvsl_control.core.control.trajectory import TrajectoryError, waypoints
+    (low,) = _find('docs/user-guide.md', r'`time_from_start` strictly increasing \(and >= (\d+)\)')
+    t0 = float(low)
+    point = lambda t, q: (t, [q], [], [], [])
+    assert waypoints(['j'], ['j'], [point(t0, 0.0), point(t0 + 1.0, 1.0)]).times[0] == t0
+    with pytest.raises(TrajectoryError, match='>= 0'):
+        waypoints(['j'], ['j'], [point(t0 - 1e-9, 0.0), point(t0 + 1.0, 1.0)])
+
+
+def test_continuous_joints_two_coordinates_and_the_short_way_round():
+    """user-guide.md: a continuous joint is Pinocchio's unbounded revolute joint, 'nq = 2',
+    and the controller takes its error 'wrapped to [-pi, pi)'."""
+    import math
+
+    import numpy as np
+    import pinocchio as pin
+
+    from tvsl_control.core.dynamics.urdf_arm import wrap_near
+    (nq,) = _find('docs/user-guide.md', r"unbounded revolute joint, configuration \(cos, sin\), "
+                                        r'nq = (\d+)\)')
+    model = pin.Model()
+    j = model.addJoint(0, pin.JointModelRUBX(), pin.SE3.Identity(), 'wheel')
+    assert model.joints[j].nq == int(nq) and model.joints[j].nv == 1
+    lo, hi = _find('docs/user-guide.md', r'the error of a continuous joint the short way round, '
+                                         r'wrapped to \[(-?pi), (pi)\)')
+    assert (lo, hi) == ('-pi', 'pi')
+    mask = np.array([True])
+    for e in (-math.pi, -1.0, 0.0, 3.0, math.pi, 7.0, -7.0):
+        w = wrap_near(np.array([e]), np.array([0.0]), mask)[0]
+        assert -math.pi <= w < math.pi and math.isclose(math.remainder(w - e, 2 * math.pi), 0.0,
+                                                        abs_tol=1e-12), (e, w)
+    assert wrap_near(np.array([math.pi]), np.array([0.0]), mask)[0] == -math.pi  # [-pi, pi)
+
+
+def test_the_sample_time_example_is_the_rates_period():
+    """user-guide.md: '1 / `update_rate`, e.g. 0.002 for 500 Hz'."""
+    period, rate = _find('docs/user-guide.md', r'\(1 / `update_rate`, e\.g\. ([0-9.]+) for (\d+) '
+                                               r'Hz\)')
+    assert float(period) == 1.0 / int(rate)
+
+
+def test_the_report_counts_motions_from_1():
+    """user-guide.md: '`--motion N` (1-based)': itae_report's option and its bound."""
+    import inspect
+
+    from tvsl_control.cli import itae_report
+    (base,) = _find('docs/user-guide.md', r'`--motion N` \((\d+)-based\) reports and plots')
+    source = inspect.getsource(itae_report)
+    assert f'({base}-based)' in source and f'if not {base} <= args.motion <= len(motions):' \
+        in source
+
+
+def test_results_window_sample_time_and_the_urdf_arms_joints():
+    """results.md: 'max|dde| = mean over 20 ms windows' (the report's window), 'law (5)
+    sampled at 2 ms' (the landscape study's scenario), 'a 7-joint URDF arm (xArm7)' and 'On
+    the 7-joint arm' (the delay study's URDF arm)."""
+    from tvsl_control.core.sim import metrics
+    from tvsl_control.studies import delay, landscape
+    from tvsl_control.studies.common import scenario
+    (window,) = _find('docs/results.md', r'max\|dde\| = mean over (\d+) ms windows')
+    assert int(window) * 1e-3 == metrics.ACCELERATION_WINDOW
+    (ms,) = _find('docs/results.md', r'law \(5\) sampled at (\d+) ms lies up to')
+    assert "scenario('paper000')" in inspect.getsource(landscape.run)
+    assert scenario('paper000').controller['sample_time'] == int(ms) * 1e-3
+    n1, = _find('docs/results.md', r'### The delay envelope on a (\d+)-joint URDF arm \(xArm7\)')
+    n2, = _find('docs/results.md', r'On the (\d+)-joint arm the discrete TVSL with its defaults')
+    xarm = scenario(delay.URDF_ARM)
+    model = load_model(xarm.controller["model"])
+    assert int(n1) == int(n2) == len(xarm.controller["target_positions"]) == model.n
