@@ -207,3 +207,47 @@ def test_results_window_sample_time_and_the_urdf_arms_joints():
     xarm = scenario(delay.URDF_ARM)
     model = load_model(xarm.controller["model"])
     assert int(n1) == int(n2) == len(xarm.controller["target_positions"]) == model.n
+
+
+def test_the_demos_first_report_verdicts_for_joint_2():
+    """README: 'The first run's report shows `ok FAIL FAIL` for joint 2' (law (5) as printed,
+    paper 000 over the file's duration: the lockstep nodes run the in-process loop's run,
+    test_nodes): the report's verdicts (velocity, acceleration, monotone) of that run."""
+    import numpy as np
+
+    from tvsl_control.core.sim.scenario import load_scenario
+    from tvsl_control.report import Limits, report
+    (verdicts,) = _find('README.md', r"The first run's report shows `((?:ok|FAIL) (?:ok|FAIL) "
+                                     r"(?:ok|FAIL))` for joint 2: law \(5\) as printed")
+    sc = load_scenario('paper000')
+    c = sc.controller
+    assert c['law'] == 'tvsl'  # the demo's first run: the file's law
+    config = yaml.safe_load((ROOT / 'config' / 'paper000_tvsl.yaml').read_text())
+    import dataclasses
+    r = sc.simulate(duration=config['arm_sim']['ros__parameters']['duration'])
+    n = len(c['target_positions'])
+    r = dataclasses.replace(r, names=tuple(f'joint{i + 1}' for i in range(n)))
+    limits = Limits(np.broadcast_to(np.asarray(c['tvsl.v_max'], float), n),
+                    np.broadcast_to(np.asarray(c['tvsl.a_max'], float), n),
+                    np.broadcast_to(np.asarray(c['tvsl.c_f'], float), n))
+    j2 = report(r, limits)['joints'][1]
+    got = ' '.join('ok' if j2[k] else 'FAIL' for k in ('velocity_ok', 'acceleration_ok',
+                                                      'monotone'))
+    assert got == verdicts
+
+
+def test_the_arm_is_braked_until_the_first_command():
+    """user-guide.md: before its first command 'the arm is braked (the state does not move,
+    `effort` 0)': a Plant stepped without commands, under gravity."""
+    import numpy as np
+
+    from tvsl_control.core.sim.plant import Plant
+    (effort,) = _find('docs/user-guide.md', r'the arm is braked \(the state does not move, '
+                                            r'`effort` (\d+)\)')
+    model = load_model('planar_2dof')
+    q0 = np.array([0.3, -0.2])
+    plant = Plant(model, 0.002, q0)
+    for _ in range(5):
+        plant.advance()
+    assert np.array_equal(plant.q, q0) and not plant.dq.any()
+    assert np.array_equal(plant.effort, np.full(model.n, float(effort)))
