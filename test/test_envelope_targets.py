@@ -213,10 +213,11 @@ def test_where_the_envelope_stops_working_at_d_3():
     1.190 a_max, none diverged). The xArm7 clause of that sentence: test_xarm7_envelope."""
     from tvsl_control.studies.runner import run_many
     words = _flat(readme_tables.docs_text())
-    lo, hi, itae, rise, kappa, acc = _find(
+    lo, hi, itae, rise, band, kappa, acc = _find(
         'at d = 3 (beyond the envelope asked for; measured, not a table) nothing diverges for '
         'D^/D NUM-NUM and the ITAE stays within NUM %, but on paper 000 |e| rises by NUM rad '
-        '(tight band: 1e-4) and D^/D = NUM reaches NUM a_max', words)
+        '(tight band: NUM) and D^/D = NUM reaches NUM a_max', words)
+    assert band == study.TIGHT['rise'] and rise > band  # the rise this sentence says is beyond
     assert (min(study.KAPPAS), max(study.KAPPAS)) == (lo, hi) and kappa == hi
     rows = run_many(study.run_one, [dict(law='tvsl_discrete', delay=3, kappa=float(k))
                                     for k in study.KAPPAS], workers=2)

@@ -175,8 +175,12 @@ def test_the_prose_under_the_table_is_the_tables():
     stall_ms, stall_pct, stall_itae, stall_T, run_ms, run_T, run_itae = find(
         'What still costs ITAE is time without a fresh command: NUM ms stalls once a second '
         '(NUM % stale) +NUM % at NUM ms, stale runs of up to NUM ms at NUM ms +NUM % on joint 2')
-    (c_stale,) = find('Trace c is this law\'s own run in real time at 1 kHz beside two busy loops '
-                      'and a test run: it finished the motion with NUM % of its steps stale.')
+    c_khz, c_stale = find('Trace c is this law\'s own run in real time at NUM kHz beside two busy '
+                          'loops and a test run: it finished the motion with NUM % of its steps '
+                          'stale.')
+    c_trace = tt.load_trace('loaded_1khz_c')
+    assert c_trace.sample_time == 1e-3 / float(c_khz)
+    assert '2 busy loops and a test run beside: the default law after the fix' in c_trace.name
     rows = _timing_rows()
     itae2 = {(r[0], r[1]): float(r[5].split('/')[1]) for r in rows}
 
