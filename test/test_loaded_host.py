@@ -112,8 +112,16 @@ def test_recipe_on_a_loaded_host_converges_with_bounded_torque(ros, probe):
     calm = ~recovering(run_effort, PERIOD)
     print(f'longest stale run {stale * 1e3:.0f} ms; {np.count_nonzero(~calm)} steps in a '
           f'recovery; max |u| elsewhere {np.max(np.abs(held[calm]), axis=0)}')
+    peak = np.argmax(np.where(calm[:, None], np.abs(held), 0.0), axis=0)
+    k = int(peak[0])
+    # where the peak fell and what the plant held before it (1: the step before's torque
+    # again, a stale step), so that a failure on a loaded CI host says what timing caused it
+    where = (f'peak at steps {peak.tolist()} of {len(held)} ({PERIOD * 1e3:g} ms); stale flags '
+             f'of the 20 steps before joint 1\'s: '
+             f'{[int(np.all(held[i] == held[i - 1])) for i in range(max(1, k - 20), k + 1)]}; '
+             f'first nonzero torque at step {int(np.argmax(np.any(held != 0.0, axis=1)))}')
     assert np.all(np.max(np.abs(held[calm]), axis=0) <= 2.0 * u_ref), \
-        (np.max(np.abs(held[calm]), axis=0), u_ref)
+        (np.max(np.abs(held[calm]), axis=0), u_ref, where)
     if stale > TRACED_STALE:
         rep = replay(sc, run_effort, 1, PERIOD)
         e_ref = np.maximum(e_ref, np.abs(rep.q[-1] - q_d))
