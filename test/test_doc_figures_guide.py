@@ -400,9 +400,11 @@ def test_the_held_joints_figures():
         r"Panda's fingers stay within (\S+) mm and Z1's gripper within (\S+) mrad while the arm "
         r'moves at (\S+) rad/s\^2 \(to the digit printed: the test holds < (\S+) mm and < (\S+) '
         r'mrad\)')
-    for fig, bound in ((mm, mm_b), (mrad, mrad_b)):
-        digits = len(fig.split('.')[1]) if '.' in fig else 0
-        assert bound == f'{float(fig) + 0.5 * 10.0 ** -digits:.{digits + 1}f}', (fig, bound)
+    # the bounds test_urdf_arms enforces (its own reading of the printed figures)
+    enforced = (arms.printed("Panda's fingers stay within NUM mm", rounded=True),
+                arms.printed("Z1's gripper within NUM mrad", rounded=True))
+    assert enforced == pytest.approx((float(mm_b), float(mrad_b)), rel=1e-12), enforced
+    assert (float(mm), float(mrad)) < (float(mm_b), float(mrad_b))
     src = _source(arms.test_arm_through_the_nodes_keeps_eq12_within_its_limits)
     assert _literal_after(src, r"'tvsl': \{'v_max': \[\], 'a_max': (\[[^\]]*\])") == \
         [float(a_max)]

@@ -391,7 +391,13 @@ def test_observer_reading_point_and_the_gain_search():
                            'NUM step ahead of its newest sample, while the command it corrects '
                            'is held over the step NUM steps ahead (d + 1)')
     assert tvsl_discrete.AUTO_GAINS[int(d)][3] == float(ahead)
-    assert int(held) == int(d) + 1
+    # the plant's schedule: the answer to state k (delay d) is first held over step k + d,
+    # the step that ends d + 1 steps after the state it read
+    from tvsl_control.core.sim.command_timing import CommandSchedule
+    sched = CommandSchedule(0.002, int(d))
+    sched.add(0, 0.0, np.zeros(2))
+    first = next(k for k in range(10) if any(p.u is not None for p in sched.take(k)[0]))
+    assert first + 1 == int(held)
     lo, hi, d2, k, acc = _find(
         'among gains stable over D^/D in [NUM, NUM] by `core/design/stability.py`, found no fixed '
         'set that meets both bands at d = NUM: the ones that meet the tight band put D^/D = NUM '
