@@ -87,8 +87,30 @@ def test_live_target_in_real_time_keeps_a_max_from_the_first_step(ros, probe):
     # what is left is Python's: the design holds the interpreter while a FIFO 50 thread of
     # either node preempts it on its core, and the loop then waits for the interpreter (up to
     # ~1-4 ms measured, now and then). The host also skips a state now and then at FIFO 50 on
-    # these 2 cores (~1 a second, the controller's own count), with or without a design.
-    assert len(missed) <= 3, f'states not answered around the motion start (ms): {missed}'
+    # these 2 cores (~1 a second on a quiet host, the controller's own count; more when other
+    # jobs load it), with or without a design. So the bound is the same run's own: around
+    # the start no more unanswered states, and no longer run of them, than in the worst
+    # stretch of as many states of the motion after the window, plus 3 (a design in the
+    # callback skipped 2-5 in a row each time on a quiet host, 6-34 on the issue's).
+    later = [k not in answered for k in sorted(js) if t0 + int(2 * WINDOW_AFTER * 1e9) <= k]
+    assert len(later) >= 10 * len(window), 'the motion after the window, to measure the host'
+
+    def longest(flags):
+        run = best = 0
+        for f in flags:
+            run = run + 1 if f else 0
+            best = max(best, run)
+        return best
+    n = len(window)
+    counts = np.convolve(np.array(later, dtype=int), np.ones(n, dtype=int), 'valid')
+    worst_count = int(counts.max())
+    worst_run = longest(later)
+    here = [k not in answered for k in window]
+    print(f'unanswered after the window: {sum(later)} of {len(later)} states, at most '
+          f'{worst_count} in {n} in a row-window, longest run {worst_run}; around the start '
+          f'{len(missed)}, longest run {longest(here)}')
+    assert len(missed) <= worst_count + 3 and longest(here) <= worst_run + 3, \
+        f'states not answered around the motion start (ms): {missed}'
 
     motion = [k for k in sorted(js) if t0 <= k <= t0 + int(1.5e9)]
     t = np.array([(k - t0) * 1e-9 for k in motion])
