@@ -463,3 +463,13 @@ def test_the_live_target_run_is_test_live_targets():
                         r'time, both nodes at `thread_priority: (\d+)`')
     assert test_live_target.PERIOD == 1.0 / (int(khz) * 1000)
     assert f'thread_priority:={prio}' in test_live_target.RT
+    count, = printed(r"for a new target and for a trajectory of (\w+) points")
+    assert WORDS[count] == len(test_live_target.POINT_TIMES)
+
+
+def test_the_take_tolerance_is_prepared_rtol():
+    """'with the take's tolerance at 1e-3 (`PREPARED_RTOL`, ...)': the constant the start
+    compares a prepared design's e(0) with."""
+    from tvsl_control.core.control.tvsl import PREPARED_RTOL
+    rtol, = printed(r"with the take's tolerance at (\S+) \(`PREPARED_RTOL`")
+    assert float(rtol) == PREPARED_RTOL

@@ -1,5 +1,6 @@
-"""A new target set live in real time on a 7-joint URDF arm at 1 kHz (issue 24): the motion is
-designed off the control path and keeps the acceleration limit from its first step.
+"""A new target set live, and a trajectory's points, in real time on a 7-joint URDF arm at 1 kHz
+(issue 24): each motion is designed off the control path, and a new target's motion keeps the
+acceleration limit from its first step.
 
 arm_sim and smc_controller as separate processes over DDS (loopback), config/xarm7_tvsl.yaml
 at T = 1 ms in real time (no disturbance, the robot recipe's command_delay 1 and
@@ -13,25 +14,84 @@ the host still skip are bounded below), and the peak of
 |dde| over 20 ms windows (itae_report's measure, core/sim/metrics.py) from the motion's
 first state stays at a_max, but for what one late command of the host costs (below). The
 torque-feasible search itself and a late first command are in-process, deterministic, in
-test_motion_start.py."""
+test_motion_start.py. The same holds the motions of a trajectory's points (the second test)."""
 from __future__ import annotations
 
 import re
 import time
 
 import numpy as np
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
 from tvsl_control.core.sim import metrics
 from tvsl_control.core.sim.scenario import load_scenario
 
 from conftest import REPO
 from test_nodes import CTL, SIM, Params, by_stamp, probe, stamp_ns, wait_until  # noqa: F401
+from test_trajectory_nodes import traj_msg
 
 XARM7 = str(REPO / 'config' / 'xarm7_tvsl.yaml')
 PERIOD = 0.001
 WINDOW_AFTER = 0.05  # s of the new motion in which every state must have been answered
 RT = ('-p', 'thread_priority:=50', '-p', 'lock_memory:=true')
+COMMON = ('-p', f'sample_time:={PERIOD}', '-p', 'use_sim_time:=false', *RT)
+POINT_TIMES = (2.0, 4.0, 6.0)  # [s] time_from_start of the trajectory's points
+
+
+def _start_sim(ros):
+    """arm_sim in real time, the robot recipe's command_timing, no disturbance, no end."""
+    return ros.start(SIM, '--ros-args', '--params-file', XARM7, *COMMON, '-p', 'lockstep:=false',
+                     '-p', 'publish_clock:=false', '-p', 'duration:=0.0',
+                     '-p', 'command_timing:=next_period', '-p', 'command_timeout:=1000000',
+                     '-p', f'disturbance.amplitude:={[0.0] * 7}')
+
+
+def _start_holding(ros, q0):
+    """smc_controller in real time (the robot recipe's command_delay 1), holding q0."""
+    return ros.start(CTL, '--ros-args', '--params-file', XARM7, *COMMON,
+                     '-p', 'command_delay:=1', '-p', f'target_positions:={q0}')
+
+
+def _run_holding(ros, q0, states, refs, act, seconds: float, what: str) -> str:
+    """arm_sim and smc_controller holding q0 in real time; once the controller answers,
+    `act()`, then `seconds` more of states. The controller's output."""
+    sim = _start_sim(ros)
+    ctl = None
+    try:
+        wait_until(lambda: states, 30.0, 'joint_states in real time')
+        ctl = _start_holding(ros, q0)
+        wait_until(lambda: refs, 30.0, 'the first answer of the controller')
+        act()
+        since = stamp_ns(states[-1][1])
+        wait_until(lambda: stamp_ns(states[-1][1]) >= since + int(seconds * 1e9), 30.0, what)
+    finally:
+        ctl_out = ctl and ros.stop(ctl)
+        sim_out = ros.stop(sim)
+    print(ctl_out, sim_out, sep='\n')
+    assert 'diverged' not in sim_out
+    return ctl_out
+
+
+def _longest(flags) -> int:
+    run = best = 0
+    for f in flags:
+        run = run + 1 if f else 0
+        best = max(best, run)
+    return best
+
+
+def _host_run(js, answered, after_ns: int, n: int) -> int:
+    """The longest run of unanswered states from stamp `after_ns` to the last one answered
+    (at least 10 n states): what the host alone skips in a row in this run. (The states after
+    the controller stopped are not the host's: they would make the bound vacuous.)"""
+    last = max(answered)
+    later = [k not in answered for k in sorted(js) if after_ns <= k <= last]
+    assert len(later) >= 10 * n, 'the motion after the window, to measure the host'
+    print(f'unanswered from {after_ns * 1e-9:.3f} s to the last answer: {sum(later)} of '
+          f'{len(later)} states, longest run {_longest(later)}')
+    return _longest(later)
 
 
 def test_live_target_in_real_time_keeps_a_max_from_the_first_step(ros, probe):
@@ -43,36 +103,23 @@ def test_live_target_in_real_time_keeps_a_max_from_the_first_step(ros, probe):
     refs = probe.collect(JointState, 'smc_controller/reference')
     params = Params(probe, 'smc_controller')
     probe.start()
-    common = ('-p', f'sample_time:={PERIOD}', '-p', 'use_sim_time:=false', *RT)
-    sim = ros.start(SIM, '--ros-args', '--params-file', XARM7, *common, '-p', 'lockstep:=false',
-                    '-p', 'publish_clock:=false', '-p', 'duration:=0.0',
-                    '-p', 'command_timing:=next_period', '-p', 'command_timeout:=1000000',
-                    '-p', f'disturbance.amplitude:={[0.0] * 7}')
-    ctl = None
-    try:
-        wait_until(lambda: states, 30.0, 'joint_states in real time')
-        ctl = ros.start(CTL, '--ros-args', '--params-file', XARM7, *common,
-                        '-p', 'command_delay:=1', '-p', f'target_positions:={q0}')
-        wait_until(lambda: refs, 30.0, 'the first answer of the controller')
+
+    def set_target():
         time.sleep(1.0)  # holding its start
         r = params.set('target_positions', target)
         assert r.successful, r.reason
-        set_at = stamp_ns(states[-1][1])
-        wait_until(lambda: stamp_ns(states[-1][1]) >= set_at + int(2.0e9), 30.0,
-                   '2 s of the new motion')
-    finally:
-        ctl_out = ctl and ros.stop(ctl)
-        sim_out = ros.stop(sim)
-    print(ctl_out, sim_out, sep='\n')
-    assert 'diverged' not in sim_out
+    ctl_out = _run_holding(ros, q0, states, refs, set_target, 2.0,
+                           '2 s of the new motion')
     starts = re.findall(r'motion start at stamp ([\d.]+) s', ctl_out)
     ahead = re.findall(r'designed ahead from the state at stamp ([\d.]+) s', ctl_out)
-    # the hold at q0 (the activation's first motion: in the callback), then the target
-    assert len(starts) == 2 and len(ahead) == 1, ctl_out
+    # the hold at q0 (the activation's first motion), then the target: both designed ahead
+    assert len(starts) == 2 and len(ahead) == 2, ctl_out
     t0 = int(round(float(starts[1]) * 1e9))
-    since = int(round(float(ahead[0]) * 1e9))
+    since = int(round(float(ahead[1]) * 1e9))
     assert since < t0 <= since + int(0.2e9)
-    assert re.search(r'1 motions designed ahead', ctl_out), ctl_out
+    assert re.search(r'2 motions designed ahead', ctl_out), ctl_out
+    assert 'not answered meanwhile' in ctl_out and 'the running motion answered meanwhile' \
+        in ctl_out, ctl_out
 
     js, answered = by_stamp(states), set(by_stamp(refs))
     window = [k for k in sorted(js) if since <= k <= t0 + int(WINDOW_AFTER * 1e9)]
@@ -88,28 +135,15 @@ def test_live_target_in_real_time_keeps_a_max_from_the_first_step(ros, probe):
     # either node preempts it on its core, and the loop then waits for the interpreter (up to
     # ~1-4 ms measured, now and then). The host also skips a state now and then at FIFO 50 on
     # these 2 cores (~1 a second on a quiet host, the controller's own count; more when other
-    # jobs load it), with or without a design. So the bound is the same run's own: around
-    # the start no more unanswered states, and no longer run of them, than in the worst
-    # stretch of as many states of the motion after the window, plus 3 (a design in the
-    # callback skipped 2-5 in a row each time on a quiet host, 6-34 on the issue's).
-    later = [k not in answered for k in sorted(js) if t0 + int(2 * WINDOW_AFTER * 1e9) <= k]
-    assert len(later) >= 10 * len(window), 'the motion after the window, to measure the host'
-
-    def longest(flags):
-        run = best = 0
-        for f in flags:
-            run = run + 1 if f else 0
-            best = max(best, run)
-        return best
-    n = len(window)
-    counts = np.convolve(np.array(later, dtype=int), np.ones(n, dtype=int), 'valid')
-    worst_count = int(counts.max())
-    worst_run = longest(later)
+    # jobs load it), scattered, with or without a design: their count around a start is the
+    # host's moment (7 scattered over 65 ms measured once, 0-2 usually). A stall is a run of
+    # them. So the bound is the same run's own: around the start no longer run of unanswered
+    # states than the host leaves in a row in the motion after the window, plus one (a design
+    # in the callback skipped 2-5 in a row each time on a quiet host, 6-34 on the issue's).
+    worst_run = _host_run(js, answered, t0 + int(2 * WINDOW_AFTER * 1e9), len(window))
     here = [k not in answered for k in window]
-    print(f'unanswered after the window: {sum(later)} of {len(later)} states, at most '
-          f'{worst_count} in {n} in a row-window, longest run {worst_run}; around the start '
-          f'{len(missed)}, longest run {longest(here)}')
-    assert len(missed) <= worst_count + 3 and longest(here) <= worst_run + 3, \
+    print(f'around the start {len(missed)} unanswered, longest run {_longest(here)}')
+    assert _longest(here) <= worst_run + 1, \
         f'states not answered around the motion start (ms): {missed}'
 
     motion = [k for k in sorted(js) if t0 <= k <= t0 + int(1.5e9)]
@@ -127,3 +161,60 @@ def test_live_target_in_real_time_keeps_a_max_from_the_first_step(ros, probe):
     # 1.049); the design in the callback cost 1.05-1.3 here and 1.30-2.19 on the issue's host.
     # Bound: one such period and half of another.
     assert np.all(peak <= 1.0 + 1.5 * PERIOD / 0.02), peak
+
+
+def test_a_trajectory_in_real_time_designs_each_point_ahead(ros, probe):
+    """tvsl_discrete on the xArm7 at 1 kHz in real time, a JointTrajectory of three points on
+    ~/joint_trajectory (each point a set-point motion, started where the segment towards it
+    starts: 0, 2 and 4 s after the take-in): every motion is designed in the controller's
+    thread, the running motion answering meanwhile, and around each start no longer run of
+    states goes unanswered than the host leaves in a row elsewhere in the run, plus one (the
+    bound of the test above). In the callback the motions from rest skipped 4-6 states in a
+    row each on a quiet host."""
+    sc = load_scenario(XARM7)
+    q0 = list(sc.plant['initial_positions'])
+    target = list(sc.controller['target_positions'])
+    mid = [0.5 * (a + b) for a, b in zip(q0, target)]
+    points = [(t, q, [], []) for t, q in zip(POINT_TIMES, (mid, target, q0))]
+    states = probe.collect(JointState, 'joint_states')
+    refs = probe.collect(JointState, 'smc_controller/reference')
+    pub = probe.node.create_publisher(JointTrajectory, 'smc_controller/joint_trajectory',
+                                      QoSProfile(depth=10))
+    probe.start()
+
+    def send():
+        wait_until(lambda: pub.get_subscription_count() > 0, 30.0, 'the trajectory subscriber')
+        pub.publish(traj_msg([f'joint{i}' for i in range(1, 8)], points))
+    ctl_out = _run_holding(ros, q0, states, refs, send, 8.5,
+                           'the trajectory and 4.5 s of its last motion')
+    assert 'refused' not in ctl_out
+    starts = [int(round(float(x) * 1e9)) for x in
+              re.findall(r'motion start at stamp ([\d.]+) s', ctl_out)]
+    ahead = [int(round(float(x) * 1e9)) for x in
+             re.findall(r'designed ahead from the state at stamp ([\d.]+) s', ctl_out)]
+    taken = re.findall(r'trajectory taken in at stamp ([\d.]+) s', ctl_out)
+    # the activation's hold at q0, then one motion per point, each designed ahead
+    assert len(starts) == 4 and len(ahead) == 4 and len(taken) == 1, ctl_out
+    assert re.search(r'4 motions designed ahead', ctl_out), ctl_out
+    assert int(round(float(taken[0]) * 1e9)) == starts[1]
+    js, answered = by_stamp(states), set(by_stamp(refs))
+    take_in = ahead[1]  # the state the trajectory became due at: its first motion's design
+    for k, (t0, since) in enumerate(zip(starts[1:], ahead[1:])):
+        due = take_in + int(round((0.0, *POINT_TIMES[:-1])[k] * 1e9))
+        assert due <= since < t0 <= since + int(0.2e9), (k, due, since, t0)
+    windows = [[s for s in sorted(js) if since <= s <= t0 + int(WINDOW_AFTER * 1e9)]
+               for t0, since in zip(starts[1:], ahead[1:])]
+    n = max(len(w) for w in windows)
+    worst_run = _host_run(js, answered, starts[-1] + int(2 * WINDOW_AFTER * 1e9), n)
+    for t0, w in zip(starts[1:], windows):
+        here = [s not in answered for s in w]
+        print(f'motion at {t0 * 1e-9:.3f} s: {sum(here)} of {len(w)} states unanswered from '
+              f'its design state to {WINDOW_AFTER * 1e3:.0f} ms in, longest run {_longest(here)}'
+              f' (ms from the start: {[(s - t0) * 1e-6 for s in w if s not in answered]})')
+        assert _longest(here) <= worst_run + 1, t0
+    q_end = np.array(js[max(k for k in js if k in answered)].position)
+    print(f'final error {q_end - np.array(q0)}')
+    # the last motion (0.5-0.8 rad) for 4.5 s. After 3.5 s of it 9e-5 to 1.5e-2 rad were
+    # measured (how long its start waited for the design, and the host); the tail decays as
+    # exp(-c_f t), c_f = 2 1/s, so a second more divides that by 7
+    assert np.abs(q_end - np.array(q0)).max() < 0.01

@@ -49,17 +49,44 @@ def test_a_rounding_residue_of_rest_is_a_start_at_rest():
 
 
 def test_a_prepared_start_is_the_start_it_replaces():
-    """prepare(q) in the thread, start at the take: the designs equal to the bit to those of a
-    start that searched itself, at the same state and at one a held arm drifts to."""
+    """prepare(q) in the thread, start at the take: at the same state the designs equal to the
+    bit those of a start that searched itself. At a state the arm reached meanwhile (a held
+    arm's 1e-9, or an arm still on its previous motion's final line: 1.4e-3 of e(0) measured)
+    the start keeps the prepared rate factor on its own section-3 lines: a_max and v_max exactly
+    as its own search, the rates within the peak torque's change of it (under 1e-3 here);
+    beyond PREPARED_RTOL it searches for its own state."""
+    from tvsl_control.core.control.tvsl import PREPARED_RTOL
+    from tvsl_control.core.design.torque import peak_torques
     sc, setup, model = _xarm7()
+    lim = list(model.effort_limits)
+    lim[0] = 0.3  # joint 1's peak is 0.386 N m and its static torque 0: the search binds
+    sc = sc.with_overrides(controller={'effort_limits': lim})
     q0, zero = setup.q0, np.zeros(7)
+    q_d = np.array(sc.controller['target_positions'])
+    e0 = q0 - q_d
     searched = build_law(sc.controller, model=model, q_start=q0).start(0.0, q0, zero)
-    for drift in (0.0, 1e-9):
+    assert searched[0].branch == 'torque'
+    for rel in (0.0, 1e-9, 1.4e-3, 0.99 * PREPARED_RTOL, 1.01 * PREPARED_RTOL):
+        q = q0 + rel * e0
         law = build_law(sc.controller, model=model, q_start=q0)
         law.prepare(q0, zero)
         assert law._prepared is not None
-        assert law.start(0.0, q0 + drift, zero) == searched
-        assert law._prepared is None  # taken
+        got = law.start(0.0, q, zero)
+        assert law._prepared is None  # taken or dropped
+        own = build_law(sc.controller, model=model, q_start=q).start(0.0, q, zero)
+        if rel == 0.0:
+            assert got == searched
+        elif rel <= PREPARED_RTOL:
+            assert got != own
+            for g, o in zip(got, own):
+                assert (g.e0, g.paper_A, g.branch) == (o.e0, o.paper_A, o.branch)
+                assert g.A <= g.paper_A and abs(g.A - o.A) <= max(2.0 * rel, 1e-12) * o.A
+            # the acceleration bound of section 3 holds as in its own start
+            assert all(g.A * abs(g.e0) <= g.a_max * (1 + 1e-12) for g in got)
+            peak, _ = peak_torques(model, got, q_d)
+            assert np.all(peak <= np.array(lim) * (1.0 + 2.0 * rel)), (rel, peak / lim)
+        else:
+            assert got == own != searched
 
 
 def test_a_start_elsewhere_searches_again():
@@ -134,9 +161,9 @@ def test_the_design_thread_outlives_a_design_that_fails():
     def near(law, tau, q):
         return q
     designer = Designer()
-    broken = designer.submit(MotionDesign(0, (sc.controller, object(), True), q0, zero, None,
+    broken = designer.submit(MotionDesign(0, 'a', sc.controller, object(), q0, zero, None,
                                           near))
-    good = designer.submit(MotionDesign(1, (sc.controller, model, True), q0, zero, None, near))
+    good = designer.submit(MotionDesign(1, 'b', sc.controller, model, q0, zero, None, near))
     assert broken.ready.wait(30.0) and broken.law is None
     assert good.ready.wait(30.0) and good.law is not None
     assert good.law.start(0.0, q0, zero) == \
@@ -160,3 +187,4 @@ def test_a_late_first_command_with_the_wrong_inertia(kappa):
         peak, _, shifts = _run(sc, setup, model, 1 + late, 1)
         assert shifts == late
         assert peak <= on_time + 5e-3, (peak, on_time)
+

@@ -10,17 +10,18 @@ the core's (core/params/tables.py `build_law`, core/control, core/design). Only 
 executor thread calls in, but for `MotionDesign`'s own thread.
 
 A motion of a torque-feasible TVSL in real time (``use_sim_time`` false) is designed ahead
-(`MotionDesign`): a thread builds the law and, at rest, searches its torque-feasible rates
-(`TvslLaw.prepare`, 2-5 ms on a 7-joint arm) while the running motion answers every state
-(the arm held on its line); the first state after it is ready starts the new motion, its
-clock from that state, so the motion's first command is answered at once. Without the torque
-search a start takes ~0.1-0.3 ms and stays in the callback; in lockstep the plant waits for
-the answer, so the design runs in the callback too, as it always did, and so does a motion
-with no running one to answer meanwhile (the first of an activation: its first state is its
-t = 0; after a state timeout or a plant restart, which ended the running one). While a
-design runs Python switches threads every DESIGN_SWITCH_INTERVAL instead of every 5 ms, and at
-SCHED_FIFO the design thread runs one priority below the loop: preempted by the loop, never by
-the host's ordinary work while it holds the interpreter. The interpreter lock is still shared:
+(`MotionDesign`, `_start`), whatever starts it: an activation, a new target, a trajectory's
+next point. A thread builds the law and, at rest, searches its torque-feasible rates
+(`TvslLaw.prepare`, 2-5 ms on a 7-joint arm) while the running motion answers every state (the
+arm held on its line); the first state after it is ready starts the new motion, its clock from
+that state, so the motion's first command is answered at once. With no running motion to
+answer meanwhile (the first of an activation; after a state timeout or a plant restart, which
+ended the running one) the states meanwhile are not answered, and the plant holds what it was
+last sent (nothing, or the stop command). A law without the torque search starts in ~0.1-0.3 ms
+and stays in the callback; in lockstep the plant waits for the answer, so the design runs in
+the callback too. While a design runs Python switches threads every DESIGN_SWITCH_INTERVAL
+instead of every 5 ms, and at SCHED_FIFO the design thread runs one priority below the loop:
+preempted by the loop, never by the host's ordinary work while it holds the interpreter. The interpreter lock is still shared:
 measured beside a 1 kHz loop, the loop woke up to ~1 ms late during a design (5 ms late at the
 default interval), and ~1-4 ms now and then in the nodes, when the design holding the lock is
 preempted by a FIFO thread of either node (docs/architecture.md, "Still to do").
@@ -37,10 +38,8 @@ import numpy as np
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.logging import LoggingSeverity
 
-from ..core.params.tables import build_law, controller_model
+from ..core.params.tables import MODEL_KEYS, build_law, controller_model
 
-MODEL_KEYS = ('model', 'model_scale.inertia', 'model_scale.coriolis', 'model_scale.gravity',
-              'model_scale.friction', 'friction.viscous', 'friction.coulomb')
 
 
 #: [s] Python's thread switch interval while a motion is designed in its thread (5 ms otherwise)
@@ -51,20 +50,20 @@ class MotionDesign:
     """A new motion's law, built (and at rest prepared: `TvslLaw.prepare`) by `Designer`.
 
     ``law`` is the built law once ``ready`` (None if building it failed: the take then builds
-    it again in the callback, which reports the error); ``pending`` is the parameter change it
-    was started for (a newer change makes it stale)."""
+    it again in the callback, which reports the error); ``key`` is what it was started for (a
+    parameter change, a trajectory's set-point, an activation's first motion: another key
+    makes it stale)."""
 
-    def __init__(self, ns: int, pending, q, dq, reference, near_target):
+    def __init__(self, ns: int, key, values: dict, model, q, dq, reference, near_target):
         self.ns = ns  # the stamp of the state it was started at
-        self.pending = pending
+        self.key = key
         self.law = None
         self.ready = threading.Event()
-        self._args = (q, dq, reference, near_target)
+        self._args = (values, model, q, dq, reference, near_target)
 
     def run(self) -> None:
         try:
-            q, dq, reference, near_target = self._args
-            values, model, _ = self.pending
+            values, model, q, dq, reference, near_target = self._args
             law = build_law(values, model=model, q_start=q, reference=reference)
             prepare = getattr(getattr(law, 'law', law), 'prepare', None)
             if prepare is not None:
@@ -169,11 +168,38 @@ class MotionStart:
             return model
         return controller_model(values)
 
-    def _begin(self, ns: int, q, dq, values: dict, model, law=None, ahead=None) -> None:
-        """A new motion at this state (t = 0 of the law); `law`: built already (MotionDesign),
-        from the state at stamp `ahead` [ns] on."""
+    def _start(self, key, ns: int, q, dq, values: dict, model, reference) -> bool:
+        """A new motion at this state (`_begin`), or False while it is designed ahead.
+
+        In real time a torque-feasible TVSL motion is designed in the design thread first
+        (module docstring): the first call submits it, and the first state after it is ready
+        starts the motion (True), its clock from there. Meanwhile the caller answers with the
+        running motion, or not at all (an activation's first motion, or one after a state
+        timeout: the plant holds what it was last sent). `key` names what the motion is for;
+        another key than the design's makes that one stale. Raises ValueError (from
+        `_begin`) if no motion can start here."""
+        law = ahead = None
+        if self._real_time and needs_torque_solver(self._law):
+            job = self._design
+            if job is None or job.key is not key:
+                self._drop_design()
+                job = self._design = self._designer.submit(MotionDesign(
+                    ns, key, values, model, q, dq, reference, self._near_target))
+            if not job.ready.is_set():
+                return False
+            law, ahead = job.law, (job.ns, self._running(ns))
+            self.designed_ahead += law is not None
+            self._drop_design()
+        self._begin(ns, q, dq, values, model, reference, law, ahead)
+        return True
+
+    def _begin(self, ns: int, q, dq, values: dict, model, reference, law=None,
+               ahead=None) -> None:
+        """A new motion at this state (t = 0 of the law) towards `reference` (None: the
+        parameters' target_positions); `law`: built already (MotionDesign) from the state at
+        stamp ``ahead[0]`` [ns] on, ``ahead[1]``: the running motion answered meanwhile."""
         if law is None:
-            law = build_law(values, model=model, q_start=q, reference=self._reference)
+            law = build_law(values, model=model, q_start=q, reference=reference)
         q = self._near_target(law, 0.0, q)
         old, carry = self._law, getattr(law, 'continue_loop', None)
         if carry is not None and old is not None and self._t0_ns is not None \
@@ -184,6 +210,7 @@ class MotionStart:
             carry(old, (ns - self._t0_ns) * 1e-9)
         designs = law.start(0.0, q, dq)
         self._law = law
+        self._reference = reference
         self._t0_ns = ns
         self._announce = True
         self._q_start = q
@@ -197,9 +224,11 @@ class MotionStart:
         out = [('info', f'motion start at stamp {ns * 1e-9:.6f} s: law {self._law_name}, '
                         f'q = {q.tolist()}, dq = {dq.tolist()}')]
         if ahead is not None:
-            out.append(('info', f'designed ahead from the state at stamp {ahead * 1e-9:.6f} s '
-                                f'({(ns - ahead) * 1e-6:.0f} ms before; the running motion '
-                                'or the hold torque answered meanwhile)'))
+            since, answered = ahead
+            meanwhile = ('the running motion answered meanwhile' if answered else
+                         'not answered meanwhile: the plant held the last command it had')
+            out.append(('info', f'designed ahead from the state at stamp {since * 1e-9:.6f} s '
+                                f'({(ns - since) * 1e-6:.0f} ms before; {meanwhile})'))
         if not self._law_name.startswith('tvsl'):
             return out
         for name, d in zip(self._joints, designs):
@@ -225,29 +254,19 @@ class MotionStart:
         """Take the pending parameters into use at this state; False: do not answer it."""
         values, model, restart = self._pending
         if restart:
-            law = ahead = None
-            if self._real_time and needs_torque_solver(self._law) and self._running(ns):
-                job = self._design
-                if job is None or job.pending is not self._pending:
-                    self._drop_design()
-                    job = self._design = self._designer.submit(MotionDesign(
-                        ns, self._pending, q, dq, self._reference, self._near_target))
-                if not job.ready.is_set():
-                    return True  # the running motion answers meanwhile
-                law, ahead = job.law, job.ns
-                self.designed_ahead += law is not None
-                self._drop_design()
             # a new target (or a restarted plant): a set-point motion of the parameters,
             # replacing any trajectory (core/control/trajectory.py's times would not apply)
             self._drop_trajectory()
             try:
-                self._begin(ns, q, dq, values, model, law, ahead)
+                started = self._start(self._pending, ns, q, dq, values, model, None)
             except ValueError as exc:
                 # no new motion from this state: the running law's t0 and memory belong to a
                 # motion that ended (a restarted plant's stamps may even lie before its t0), so
                 # it must not answer; the restart stays pending for the next state
                 self._drop('cannot start a motion here', f': {exc}')
                 return False
+            if not started:  # designed ahead: the running motion answers meanwhile, if any
+                return self._running(ns)
             self._pending = None
             self._values = values
             return True

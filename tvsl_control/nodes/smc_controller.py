@@ -432,11 +432,14 @@ class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, Trajectory
         if self._t0_ns is not None and ns != self._t0_ns \
                 and abs(ns - self._last_ns - self._T_ns) * 2 >= self._T_ns:
             self._gap(ns)  # a state skipped (>= 1.5 T), or one too soon (<= T / 2)
-        if self._traj.due(ns):
-            self._take_trajectory(ns, q, dq)
+        if (self._traj.due(ns) or self._set_point_ahead is not None) \
+                and not self._take_trajectory(ns, q, dq) and not self._running(ns):
+            return  # a trajectory's motion designed ahead, and none running to answer
         if self._t0_ns is None:
             try:
-                self._begin(ns, q, dq, self._values, self._model_cache[1])
+                if not self._start(self._values, ns, q, dq, self._values,
+                                   self._model_cache[1], self._reference):
+                    return  # designed ahead: not answered meanwhile, the plant holds its own
             except ValueError as exc:
                 self._drop('cannot start a motion here', f': {exc}')
                 return

@@ -148,6 +148,7 @@ class TrajectoryNode:
     def _init_trajectory_input(self) -> None:
         self._traj = TrajectoryInput()
         self._reference = None
+        self._set_point_ahead = None  # (reference, taken in) of a motion designed ahead
         # JTC's topic; reliable, volatile: what a planner's publisher offers
         self._traj_sub = self.create_subscription(JointTrajectory, '~/joint_trajectory',
                                                   self._on_trajectory,
@@ -156,7 +157,15 @@ class TrajectoryNode:
 
     def _drop_trajectory(self) -> None:
         self._reference = None
+        self._set_point_ahead = None
         self._traj.cancel()
+
+    def _cancel_trajectory(self) -> None:
+        """The trajectory refused at its take: the running motion and its reference go on."""
+        self._traj.cancel()
+        if self._set_point_ahead is not None:
+            self._set_point_ahead = None
+            self._drop_design()
 
     def _refuse_trajectory(self, rule: str, why: str) -> None:
         """Counted, and warned at most once per WARN_EVERY per rule (a planner repeating one
@@ -209,34 +218,48 @@ class TrajectoryNode:
             f'({w.interpolation}), starts {when}'
             f'{"; it replaces the one still pending" if replaced else ""}')
 
-    def _take_trajectory(self, ns: int, q, dq) -> None:
+    def _take_trajectory(self, ns: int, q, dq) -> bool:
         """What a trajectory makes due at this state starts a new motion: the spline from the
-        running reference (tracking laws), or the next point's set-point motion (tvsl)."""
-        p = self._traj.take(ns)
+        running reference (tracking laws), or the next point's set-point motion (tvsl); False
+        while that motion is designed ahead (nodes/motion_start.py: it starts at a later
+        state, and the running motion answers meanwhile)."""
+        if self._traj.due(ns):
+            taken = self._traj.take(ns)
+            try:
+                ref = self._due_reference(ns, q, taken)
+            except TrajectoryError as exc:
+                self._cancel_trajectory()
+                self._refuse_trajectory(exc.rule, str(exc))
+                return True
+            if ref is not None:
+                was = self._set_point_ahead
+                self._set_point_ahead = (ref, taken is not None or bool(was and was[1]))
+        if self._set_point_ahead is None:
+            return True
+        ref, taken = self._set_point_ahead
         try:
-            if self._law_name.startswith('tvsl'):
-                if p is not None:
-                    self._traj.plan_set_points(p, ns)
-                target = self._traj.next_set_point(ns)
-                if target is None:
-                    return
-                ref = SetPoint(target)
-            else:
-                start = (p.start_ns - ns) * 1e-9 if p.start_ns else 0.0
-                ref = Spline(p.points, start, self._reference_state(ns, q))
-        except TrajectoryError as exc:
-            self._traj.cancel()
-            self._refuse_trajectory(exc.rule, str(exc))
-            return
-        old = self._reference
-        self._reference = ref
-        try:
-            self._begin(ns, q, dq, self._values, self._model_cache[1])
+            started = self._start(ref, ns, q, dq, self._values, self._model_cache[1], ref)
         except ValueError as exc:
-            self._reference = old
-            self._traj.cancel()
+            self._cancel_trajectory()
             self._refuse_trajectory('law cannot take it', f'no motion starts at stamp '
                                     f'{ns * 1e-9:.6f} s: {exc}')
-            return
-        if p is not None:
+            return True
+        if not started:
+            return False
+        self._set_point_ahead = None
+        if taken:
             self.get_logger().info(f'trajectory taken in at stamp {ns * 1e-9:.6f} s')
+        return True
+
+    def _due_reference(self, ns: int, q, p):
+        """The reference of the motion due at this state (`p`: the trajectory taken in here,
+        if any), or None: nothing new starts. Raises TrajectoryError."""
+        if self._law_name.startswith('tvsl'):
+            if p is not None:
+                self._traj.plan_set_points(p, ns)
+            target = self._traj.next_set_point(ns)
+            return None if target is None else SetPoint(target)
+        if p is None:
+            return None
+        start = (p.start_ns - ns) * 1e-9 if p.start_ns else 0.0
+        return Spline(p.points, start, self._reference_state(ns, q))

@@ -23,22 +23,28 @@ import math
 
 import numpy as np
 
-from ..design.tvsl_lines import DesignError, LineDesign
+from ..design.tvsl_lines import DesignError, LineDesign, itae
 from ..design.moving_start import design_through
 from ..dynamics.model import joint_label
 from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, per_joint,
                   switching_function)
 from .reference import SetPoint
-from ..design.torque import torque_limited
+from ..design.torque import TorqueLineDesign, torque_limited
 from ..dynamics.interface import ControllerModel
 
 FORMS = ('inertia', 'identity')
 
 
-#: relative change of a joint's e(0) up to which a prepared start is taken (TvslLaw.prepare):
-#: the start's peak acceleration A |e(0)| and velocity then exceed the design's by at most
-#: this fraction (a held arm drifts by ~1e-9 of its errors over a design's few milliseconds)
-PREPARED_RTOL = 1e-4
+#: relative change of a joint's e(0) up to which a prepared start is taken (TvslLaw.prepare).
+#: The start then keeps the prepared rate factor (core/design/torque.py's lambda) on its own
+#: section-3 lines, so (13) and (18) hold exactly and only the peak torque differs from the
+#: prepared one, by about this fraction (the torque along the path is smooth in e(0)). A held
+#: arm drifts by ~1e-9 of its errors over a design's milliseconds; an arm still on the final
+#: line of its previous motion (a trajectory's next point, the last one not reached) by
+#: c_f |e_old| per second: 3.3e-4 of the new e(0) over a 13 ms design and 1.4e-3 over a 55 ms
+#: one, measured on the xArm7 (a start further off searches again in the callback: 3-6 states
+#: unanswered at 1 kHz)
+PREPARED_RTOL = 1e-2
 
 
 def _same_start(a, b) -> bool:
@@ -52,6 +58,28 @@ def _same_start(a, b) -> bool:
         if x.branch != 'none' and not abs(x.e0 - y.e0) <= PREPARED_RTOL * abs(x.e0):
             return False
     return len(a) == len(b)
+
+
+def _rescaled(prepared, lines) -> list:
+    """The prepared torque-feasible design taken to the rest `lines` of a start a little off
+    its own (`_same_start`): each moving joint's section-3 rate times the prepared factor, the
+    peak torque fields those of the prepared design; the prepared design itself where the
+    start is its own."""
+    rest, designed = prepared[:2]
+    if all(x.e0 == y.e0 for x, y in zip(rest, lines)):
+        return designed
+    out = []
+    for new, old in zip(lines, designed):
+        if new.branch == 'none' or not isinstance(old, TorqueLineDesign):
+            out.append(new)  # held, or the section-3 lines of an infeasible design
+            continue
+        A = old.A / old.paper_A * new.A
+        out.append(TorqueLineDesign(
+            A=A, t_f=new.c_f / A, itae=itae(A, new.e0, new.c_f), branch=old.branch,
+            e0=new.e0, v_max=new.v_max, a_max=new.a_max, c_f=new.c_f,
+            peak_torque=old.peak_torque, peak_time=old.peak_time,
+            effort_limit=old.effort_limit, paper_A=new.A, paper_branch=new.branch))
+    return out
 
 
 class TvslLaw:
@@ -177,7 +205,8 @@ class TvslLaw:
         start keeps the section-3 rates and has nothing to prepare). smc_controller calls it
         in a thread while the running motion still answers; the `start` that follows takes the
         result if its own e(0) is within PREPARED_RTOL of q's on every joint (the arm held
-        still meanwhile), and searches again otherwise. Only for a torque-feasible law.
+        still meanwhile, or nearly: `_rescaled`), and searches again otherwise. Only for a
+        torque-feasible law.
 
         Raises
         ------
@@ -196,11 +225,11 @@ class TvslLaw:
 
     def _torque_lines(self, lines, q_d, q) -> list:
         """The torque-feasible version of the rest `lines` (sets `torque_infeasible`): the
-        prepared one where it was designed for the same start, else searched here."""
+        prepared one where it was designed for (nearly) the same start, else searched here."""
         prepared, self._prepared = self._prepared, None
         if prepared is not None and _same_start(prepared[0], lines):
             self.torque_infeasible = prepared[2]
-            return prepared[1]
+            return _rescaled(prepared, lines)
         self.torque_infeasible = None
         try:
             return list(torque_limited(self.model, lines, q_d, self.saturate.limits, q).lines)

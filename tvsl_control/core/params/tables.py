@@ -266,8 +266,15 @@ def build_plant(params: dict) -> PlantSetup:
                       dist, lim, commanded)
 
 
+#: the controller parameters `controller_model` builds the nominal model from
+MODEL_KEYS = ('model', 'joints', 'model_scale.inertia', 'model_scale.coriolis',
+              'model_scale.gravity', 'model_scale.friction', 'friction.viscous',
+              'friction.coulomb')
+
+
 def controller_model(params: dict) -> ControllerModel:
-    """The controller's nominal model: D^, C^, G^, F^ as scaled copies of `model`."""
+    """The controller's nominal model: D^, C^, G^, F^ as scaled copies of `model` (the
+    parameters of MODEL_KEYS)."""
     p = {**defaults(CONTROLLER_PARAMS), **params}
     model = _friction(p, _model(p['model']))
     scale = ModelScale(*(float(p[f'model_scale.{k}'])
