@@ -19,10 +19,12 @@ import numpy as np
 import pytest
 import yaml
 
+from test_doc_figures_pages import SPELLED
+
 ROOT = Path(__file__).resolve().parents[1]
 GUIDE = ROOT / 'docs' / 'user-guide.md'
 ERD = 'example-robot-data/'
-WORDS = {'one': 1, 'two': 2, 'three': 3, 'four': 4}
+WORDS = SPELLED  # the counts the pages spell out (test_doc_figures_pages)
 
 
 def _page() -> str:
@@ -465,6 +467,8 @@ def test_the_live_target_run_is_test_live_targets():
     assert f'thread_priority:={prio}' in test_live_target.RT
     count, = printed(r"for a new target and for a trajectory of (\w+) points")
     assert WORDS[count] == len(test_live_target.POINT_TIMES)
+    plus, = printed(r"up to the controller's last answer, plus (\d+) \(a stall is a run")
+    assert int(plus) == test_live_target.LOCK_ALLOWANCE
 
 
 def test_the_take_tolerance_is_prepared_rtol():

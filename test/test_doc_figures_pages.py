@@ -253,8 +253,8 @@ def test_the_arm_is_braked_until_the_first_command():
     assert np.array_equal(plant.effort, np.full(model.n, float(effort)))
 
 
-_SPELLED = {'one': 1, 'two': 2, 'three': 3, 'four': 4, 'five': 5, 'six': 6, 'seven': 7,
-            'Seven': 7}
+SPELLED = {'one': 1, 'two': 2, 'three': 3, 'four': 4, 'five': 5, 'six': 6, 'seven': 7,
+           'Seven': 7}
 
 
 def test_the_counts_the_pages_spell_out():
@@ -265,32 +265,32 @@ def test_the_counts_the_pages_spell_out():
     (nodes, names) = _find('README.md', r'runs paper 000\'s example through the (\w+) real nodes '
                                         r'\(([^)]*)\)')
     listed = re.findall(r'`(\w+)`', names)
-    assert _SPELLED[nodes] == len(listed) == len(compose.ROLES)
+    assert SPELLED[nodes] == len(listed) == len(compose.ROLES)
     assert set(listed) == set(compose.NAMES.values())
     # the user guide's demos: the SCARA's trajectories, the xArm7's waypoints, Panda's joints
     traj = yaml.safe_load((ROOT / 'config' / 'paper001_dtsmc_trajectories.yaml').read_text())
     (n_traj,) = _find('docs/user-guide.md', r'\(config/paper001_dtsmc_trajectories\.yaml\) sends '
                                             r'(\w+) trajectories')
-    assert len(traj['tvsl_demo']['ros__parameters']['trajectories']) == _SPELLED[n_traj]
+    assert len(traj['tvsl_demo']['ros__parameters']['trajectories']) == SPELLED[n_traj]
     way = yaml.safe_load((ROOT / 'config' / 'xarm7_waypoints.yaml').read_text())
     (n_way,) = _find('docs/user-guide.md', r'one through (\w+) waypoints to the xArm7')
     (name,) = way['tvsl_demo']['ros__parameters']['trajectories']
-    assert len(way['tvsl_demo']['ros__parameters'][name]['time_from_start']) == _SPELLED[n_way]
+    assert len(way['tvsl_demo']['ros__parameters'][name]['time_from_start']) == SPELLED[n_way]
     panda = yaml.safe_load((ROOT / 'config' / 'panda_tvsl.yaml').read_text())
     (n_arm,) = _find('docs/user-guide.md', r'\(the (\w+) arm joints, the fingers held\)')
-    assert len(panda['smc_controller']['ros__parameters']['joints']) == _SPELLED[n_arm]
+    assert len(panda['smc_controller']['ros__parameters']['joints']) == SPELLED[n_arm]
     # results.md's xArm7: seven revolute joints, seven columns that do not fit a row; four rows
     # without the inertia estimate
     xarm = load_model(scenario(delay.URDF_ARM).controller['model'])
     (seven,) = _find('docs/results.md', r'scenario `xarm7`: (\w+) revolute joints, no gripper')
     (seven_again,) = _find('docs/results.md', r'(\w+) joints do not fit a row')
-    assert _SPELLED[seven] == _SPELLED[seven_again] == xarm.n and not xarm.continuous.any()
+    assert SPELLED[seven] == SPELLED[seven_again] == xarm.n and not xarm.continuous.any()
     (four,) = _find('docs/results.md', r'band; (\w+) rows run the discrete TVSL without its '
                                        r'inertia estimate')
     urdf_table = _words('docs/results.md').split('<!-- delay-targets-urdf:begin -->')[1] \
         .split('<!-- delay-targets-urdf:end -->')[0]
-    assert urdf_table.count('(no inertia estimate') == _SPELLED[four]
+    assert urdf_table.count('(no inertia estimate') == SPELLED[four]
     # 'keep paper 000's promises one and two periods late': the envelope's delays past 0
     one, two = _find('docs/user-guide.md', r"keep paper 000's promises (\w+) and (\w+) periods "
                                            r'late')
-    assert sorted(d for d in delay.TARGET_DELAYS if d) == [_SPELLED[one], _SPELLED[two]]
+    assert sorted(d for d in delay.TARGET_DELAYS if d) == [SPELLED[one], SPELLED[two]]

@@ -21,10 +21,13 @@ last sent (nothing, or the stop command). A law without the torque search starts
 and stays in the callback; in lockstep the plant waits for the answer, so the design runs in
 the callback too. While a design runs Python switches threads every DESIGN_SWITCH_INTERVAL
 instead of every 5 ms, and at SCHED_FIFO the design thread runs one priority below the loop:
-preempted by the loop, never by the host's ordinary work while it holds the interpreter. The interpreter lock is still shared:
-measured beside a 1 kHz loop, the loop woke up to ~1 ms late during a design (5 ms late at the
-default interval), and ~1-4 ms now and then in the nodes, when the design holding the lock is
-preempted by a FIFO thread of either node (docs/architecture.md, "Still to do").
+preempted by the loop, never by the host's ordinary work while it holds the interpreter. The
+interpreter lock is still shared: measured beside a 1 kHz loop, the loop woke up to ~1 ms late
+during a design (5 ms late at the default interval), and ~1-4 ms now and then in the nodes,
+when the design holding the lock is preempted by a FIFO thread of either node
+(docs/architecture.md, "Still to do"). A start the arm drifted from during its design (still
+on its previous motion's final line) keeps the prepared rates within TvslLaw's PREPARED_RTOL
+instead of searching again here.
 """
 from __future__ import annotations
 
