@@ -32,6 +32,7 @@ from ..core.control.reference import SetPoint
 from ..core.control.trajectory import Spline, TrajectoryError, Waypoints, set_points, waypoints
 from . import lifecycle
 from .controller_status import WARN_EVERY
+from .motion_start import fast_log
 
 #: depth of the ~/joint_trajectory subscription (reliable, volatile: QoSProfile's defaults)
 TRAJECTORY_DEPTH = 10
@@ -247,8 +248,8 @@ class TrajectoryNode:
         if not started:
             return False
         self._set_point_ahead = None
-        if taken:
-            self.get_logger().info(f'trajectory taken in at stamp {ns * 1e-9:.6f} s')
+        if taken:  # (rclpy's logger call costs the start's callback ~0.5 ms: fast_log's reason)
+            fast_log(self.get_logger(), 'info', f'trajectory taken in at stamp {ns * 1e-9:.6f} s')
         return True
 
     def _due_reference(self, ns: int, q, p):
