@@ -43,8 +43,6 @@ from rclpy.logging import LoggingSeverity
 
 from ..core.params.tables import MODEL_KEYS, build_law, controller_model
 
-
-
 #: [s] Python's thread switch interval while a motion is designed in its thread (5 ms otherwise)
 DESIGN_SWITCH_INTERVAL = 50e-6
 
