@@ -89,6 +89,25 @@ def test_a_prepared_start_is_the_start_it_replaces():
             assert got == own != searched
 
 
+def test_a_rescaled_start_names_its_own_section3_branch():
+    """A drift across a branch boundary of section 3 (the prepared start velocity-limited,
+    its own start acceleration-limited): where the torque limit does not bind, the rescaled
+    line is named by its own section-3 branch, not the prepared one's; where it binds,
+    'torque'."""
+    from tvsl_control.core.control.tvsl import _rescaled
+    from tvsl_control.core.design.torque import TorqueLineDesign
+    new = design_line(-0.2, 3.14, 1.5, 2.0)
+    old = design_line(-0.4, 0.4, 1.5, 2.0)
+    assert (old.branch, new.branch) == ('v1', 'a')
+    for branch, want in ((old.branch, new.branch), ('torque', 'torque')):
+        prepared = TorqueLineDesign(A=old.A, t_f=old.t_f, itae=old.itae, branch=branch,
+                                    e0=old.e0, v_max=old.v_max, a_max=old.a_max, c_f=old.c_f,
+                                    peak_torque=1.0, peak_time=0.1, effort_limit=2.0,
+                                    paper_A=old.A, paper_branch=old.branch)
+        got, = _rescaled(([old], [prepared]), [new])
+        assert (got.branch, got.paper_branch, got.A) == (want, new.branch, new.A)
+
+
 def test_a_start_elsewhere_searches_again():
     """A prepared design for another start (the arm moved meanwhile) is not taken: the start
     searches for its own state, and its designs are those of a law never prepared."""

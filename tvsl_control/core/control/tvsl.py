@@ -29,7 +29,7 @@ from ..dynamics.model import joint_label
 from .law import (ControlOutput, EffortLimit, control_output, model_dynamics, per_joint,
                   switching_function)
 from .reference import SetPoint
-from ..design.torque import TorqueLineDesign, torque_limited
+from ..design.torque import TORQUE_BRANCH, TorqueLineDesign, torque_limited
 from ..dynamics.interface import ControllerModel
 
 FORMS = ('inertia', 'identity')
@@ -75,7 +75,8 @@ def _rescaled(prepared, lines) -> list:
             continue
         A = old.A / old.paper_A * new.A
         out.append(TorqueLineDesign(
-            A=A, t_f=new.c_f / A, itae=itae(A, new.e0, new.c_f), branch=old.branch,
+            A=A, t_f=new.c_f / A, itae=itae(A, new.e0, new.c_f),
+            branch=TORQUE_BRANCH if old.branch == TORQUE_BRANCH else new.branch,
             e0=new.e0, v_max=new.v_max, a_max=new.a_max, c_f=new.c_f,
             peak_torque=old.peak_torque, peak_time=old.peak_time,
             effort_limit=old.effort_limit, paper_A=new.A, paper_branch=new.branch))
