@@ -111,6 +111,28 @@ def test_joint_state_encode_and_decode_one_against_rclpy():
         assert offline == ours  # the bag writers' bytes are the nodes' bytes
 
 
+def test_joint_state_names_cache_reads_what_rclpy_wrote():
+    """One NameCache across a stream whose names, frame_id (so the names' offset) and lengths
+    change from message to message, each layout twice in a row (the second read from the
+    cache) and a same-names message cut short after its names: every one as rclpy reads it."""
+    cache = js.NameCache()
+    cases = edge_cases()
+    rng = random.Random(3)
+    order = [m for m in rng.sample(cases, len(cases)) for _ in range(2)]
+    for m in order:
+        theirs = serialize_message(m)
+        v = js.decode(theirs, names=cache)
+        assert_same_joint_state(v, m)
+        assert cache.last is not None and cache.last[2] == tuple(m.name)
+    many = cases[8]
+    js.decode(serialize_message(many), names=cache)
+    cut = serialize_message(many)[:cache.last[0] + len(cache.last[1]) + 2]
+    with pytest.raises(DecodeError):
+        js.decode(cut, names=cache)  # the names match the cache; the arrays are cut off
+    other = joint_state((1, 1), '', [f'k{i}' for i in range(64)], [0.0] * 64)
+    assert list(js.decode(serialize_message(other), names=cache).name) == list(other.name)
+
+
 def test_joint_state_column_decoder_against_rclpy():
     """Messages of many layouts in one buffer (as in a bag chunk): every one decoded at its
     place, grouped by layout, values bit for bit -- past one gather batch for the big group."""

@@ -37,7 +37,8 @@ class _Decoders:
             return Clock(clock=Time(sec=sec, nanosec=nanosec))
 
         js, fma, clk = slow(JointState), slow(Float64MultiArray), slow(Clock)
-        self.joint_state = lambda b: _js.decode(b, Time, js)
+        names = _js.NameCache()  # one per process: a stream's names, decoded once
+        self.joint_state = lambda b: _js.decode(b, Time, js, names)
         self.float64_array = lambda b: _fma.decode(b, fma)
         self.clock = lambda b: _clock.decode(b, clock, clk)
         self.by_type = {JointState: self.joint_state, Float64MultiArray: self.float64_array,

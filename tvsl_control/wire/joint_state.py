@@ -143,11 +143,11 @@ def encode(stamp_ns: int, names, position, velocity=(), effort=(), frame_id: str
 
 # ============================================================== decode one
 
-def decode(b, time: Callable = Stamp, fallback: Optional[Callable] = None):
+def decode(b, time: Callable = Stamp, fallback: Optional[Callable] = None, names=None):
     """One little-endian JointState -> :class:`JointStateView` (``header.stamp`` built by
     ``time(sec=, nanosec=)``). Anything else -- big endian, truncated, bad UTF-8 -- goes to
     ``fallback(b)`` if given (the nodes: rclpy's deserializer, for its exact errors), else
-    raises DecodeError."""
+    raises DecodeError. `names`: a :class:`NameCache` for a stream's messages."""
     try:
         if b[:2] != b'\x00\x01':
             raise DecodeError('not little-endian CDR')
@@ -157,12 +157,20 @@ def decode(b, time: Callable = Stamp, fallback: Optional[Callable] = None):
             raise DecodeError('bad frame_id')
         frame = b[16:end - 1].decode()
         p = end + pad(end, 4)
-        count = U32(b, p)[0]
-        p += 4
-        names = []
-        for _ in range(count):
-            s, p = read_string(b, p)
-            names.append(s)
+        last = names.last if names is not None else None
+        if last is not None and last[0] == p and b.startswith(last[1], p):
+            listed = list(last[2])  # the same bytes: the same names (the same str objects)
+            p += len(last[1])
+        else:
+            start = p
+            count = U32(b, p)[0]
+            p += 4
+            listed = []
+            for _ in range(count):
+                s, p = read_string(b, p)
+                listed.append(s)
+            if names is not None:
+                names.last = (start, bytes(b[start:p]), tuple(listed))
         pos, p = read_doubles(b, p)
         vel, p = read_doubles(b, p)
         eff, p = read_doubles(b, p)
@@ -172,8 +180,20 @@ def decode(b, time: Callable = Stamp, fallback: Optional[Callable] = None):
         raise DecodeError(f'not a JointState ({exc})') from None
     v = JointStateView()
     v.header = Header(time(sec=sec, nanosec=nsec), frame)
-    v.name, v.position, v.velocity, v.effort = names, pos, vel, eff
+    v.name, v.position, v.velocity, v.effort = listed, pos, vel, eff
     return v
+
+
+class NameCache:
+    """The names of a stream's last JointState and their bytes: the next message with the same
+    bytes at the same offset has the same names, taken without decoding each string again (most
+    of a many-joint state's decode: BENCHMARKS.md, "urdf_plant"). One reference, swapped whole:
+    safe to share between threads."""
+
+    __slots__ = ('last',)
+
+    def __init__(self):
+        self.last = None  # (offset, bytes of the count and strings, names)
 
 
 # ============================================================== decode a column
@@ -197,5 +217,5 @@ def decode_column(u8: np.ndarray, pos: np.ndarray, lens: np.ndarray,
     return _column(u8, pos, lens, template, release)
 
 
-__all__ = ['TYPE', 'Encoder', 'JointStateView', 'layout', 'encode', 'decode', 'template',
-           'decode_column', 'DecodeError']
+__all__ = ['TYPE', 'Encoder', 'JointStateView', 'NameCache', 'layout', 'encode', 'decode',
+           'template', 'decode_column', 'DecodeError']
