@@ -372,11 +372,13 @@ class SmcController(lifecycle.Managed, ControllerStatus, MotionStart, Trajectory
     def _lock(self, pos) -> None:
         """Lock the joints outside `joints` at their measured positions (a subset of the model)."""
         if self._lidx:
-            q_locked = self._view.locked_positions
+            # on Python floats: per-element writes into an array cost ~0.1 us each, and a
+            # mobile manipulator locks tens of joints (TIAGo: 41) on every state
+            q_locked = self._view.locked_positions.tolist()
             for k, i in self._lidx:
                 q_locked[k] = pos[i]
-            if np.isfinite(q_locked).all() and self._view.lock(q_locked):
-                self.get_logger().debug(f'locked joints rebuilt at {q_locked.tolist()}')
+            if all(map(math.isfinite, q_locked)) and self._view.lock(q_locked):
+                self.get_logger().debug(f'locked joints rebuilt at {q_locked}')
 
     def _near_target(self, law, tau: float, q):
         """q with each continuous joint moved by whole turns to within pi of q_d(tau)."""

@@ -59,12 +59,22 @@ class EndStops:
             return q, dq, None
         below = q < self.lower
         above = q > self.upper
-        if not (below.any() or above.any()):
+        past = below | above
+        if not past.any():
             return q, dq, None
-        q = np.clip(q, self.lower, self.upper)
+        hit = np.flatnonzero(past)  # a few joints (fingers resting on a stop every step)
+        q = q.copy()
         dq = np.array(dq, dtype=float)
-        dq[(below & (dq < 0.0)) | (above & (dq > 0.0))] = 0.0
-        return q, dq, np.flatnonzero(below | above)
+        for i in hit.tolist():
+            if below[i]:
+                q[i] = self.lower[i]
+                if dq[i] < 0.0:
+                    dq[i] = 0.0
+            else:
+                q[i] = self.upper[i]
+                if dq[i] > 0.0:
+                    dq[i] = 0.0
+        return q, dq, hit
 
     def side(self, i: int, q_i: float) -> str:
         """'lower' or 'upper': the stop joint ``i`` at ``q_i`` rests on."""
@@ -87,6 +97,8 @@ def divergence(names, q, dq, u=None, t=None) -> str | None:
     """
     q = np.asarray(q, dtype=float)
     dq = np.asarray(dq, dtype=float)
+    if q.dot(q) + dq.dot(dq) <= ABSURD * ABSURD:
+        return None  # every step's case: each |x| <= ABSURD then (NaN and inf fail the test)
     nonfinite = ~(np.isfinite(q) & np.isfinite(dq))
     absurd = ~nonfinite & ((np.abs(q) > ABSURD) | (np.abs(dq) > ABSURD))
     if not (nonfinite.any() or absurd.any()):
