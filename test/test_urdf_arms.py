@@ -307,6 +307,25 @@ ARMS = {
 }
 
 
+def _first_contacts_named_once_per_step(sim_out: str) -> None:
+    """Every joint the exit summary counts on an end stop was named at its first contact, in
+    one log line per step however many joints met a stop in it (TIAGo's hand: 17 at once)."""
+    m = re.search(r'steps ended on an end stop: (.*?);', sim_out)
+    counted = {} if m is None else dict(re.findall(r'(\S+) (\d+)', m.group(1)))
+    one = re.findall(r'\]: (\S+) reached its (?:lower|upper) limit \S+ (?:rad|m) '
+                     r'at t = ([\d.]+) s', sim_out)
+    many = re.findall(r'(\d+) joints reached an end stop at t = ([\d.]+) s \([^)]*\): (.*)',
+                      sim_out)
+    named = [j for j, _ in one]
+    for n, _, listed in many:
+        joints = re.findall(r'(\S+) its (?:lower|upper) limit', listed)
+        assert len(joints) == int(n), listed
+        named += joints
+    times = [t for _, t in one] + [t for _, t, _ in many]
+    assert sorted(named) == sorted(counted), (named, counted)
+    assert len(times) == len(set(times)), 'one line per step'
+
+
 @pytest.mark.parametrize('name', sorted(ARMS))
 def test_arm_through_the_nodes_keeps_eq12_within_its_limits(ros, tmp_path, name):
     joints, q0, target = ARMS[name]
@@ -349,6 +368,7 @@ def test_arm_through_the_nodes_keeps_eq12_within_its_limits(ros, tmp_path, name)
         probe.close()
     print(sim_out, ctl_out, sep='\n')
     assert rc == 0, sim_out
+    _first_contacts_named_once_per_step(sim_out)
     model = load_model(spec)
     ctl_names = joints or list(model.joint_names)
     idx = [model.joint_names.index(j) for j in ctl_names]

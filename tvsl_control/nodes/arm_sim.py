@@ -289,17 +289,29 @@ class ArmSim(Node):
         self._publish()
 
     def _at_stop(self, hit) -> None:
-        """Say so at a joint's first step on an end stop (the plant counts them)."""
+        """Say so at a joint's first step on an end stop (the plant counts them): one line per
+        step, however many joints (TIAGo's hand puts 18 fingers on their stops at its first
+        step; a log line costs ~0.4 ms of the lockstep loop)."""
         plant = self.plant
-        for i in hit.tolist():
-            if plant.stop_steps[i] == 1:
-                q = plant.q
-                side = plant.stops.side(i, q[i])
-                limit = plant.stops.lower[i] if side == 'lower' else plant.stops.upper[i]
-                self.get_logger().info(
-                    f'{self._names[i]} reached its {side} limit {limit:g} '
-                    f'{unit(self._types[i])} at t = {plant.k * self._T:.6f} s: an end '
-                    'stop holds it there (position clamped, velocity into the limit zeroed)')
+        first = [i for i in hit.tolist() if plant.stop_steps[i] == 1]
+        if not first:
+            return
+        q, stops = plant.q, plant.stops
+        said = []
+        for i in first:
+            side = stops.side(i, q[i])
+            limit = stops.lower[i] if side == 'lower' else stops.upper[i]
+            said.append((self._names[i], side, f'{limit:g} {unit(self._types[i])}'))
+        when = f'at t = {plant.k * self._T:.6f} s'
+        held = 'position clamped, velocity into the limit zeroed'
+        if len(said) == 1:
+            name, side, limit = said[0]
+            self.get_logger().info(f'{name} reached its {side} limit {limit} {when}: an end '
+                                   f'stop holds it there ({held})')
+        else:
+            self.get_logger().info(
+                f'{len(said)} joints reached an end stop {when} (each held there: {held}): '
+                + ', '.join(f'{name} its {side} limit {limit}' for name, side, limit in said))
 
     def _diverged(self, exc: PlantDiverged) -> None:
         self.get_logger().error(f'simulation diverged, stopping: {exc}')
