@@ -84,6 +84,27 @@ def _node_step(spec, joints, q0, substeps, samples):
     return steps, aba, n
 
 
+def _decode_times(spec: str, samples: int):
+    """Per-call seconds of wire.joint_state.decode on a state of the model's joints, with the
+    nodes' NameCache and without, alternating call by call."""
+    from tvsl_control.core.dynamics.load import load_model
+    from tvsl_control.wire import joint_state as js
+    names = load_model(spec).joint_names
+    n = len(names)
+    raw = js.encode(123_456_789, names, np.linspace(-1, 1, n), np.zeros(n), np.ones(n))
+    cache, clock = js.NameCache(), time.perf_counter_ns
+    cached, plain = np.empty(samples), np.empty(samples)
+    for i in range(-20, samples):
+        t0 = clock()
+        js.decode(raw, names=cache)
+        t1 = clock()
+        js.decode(raw)
+        t2 = clock()
+        if i >= 0:
+            cached[i], plain[i] = (t1 - t0) * 1e-9, (t2 - t1) * 1e-9
+    return cached, plain
+
+
 def _lockstep_tiago(workdir: Path, duration: float, substeps: int, composed: bool) -> dict:
     """TIAGo's raw URDF, its arm as `joints`, in lockstep: arm_sim and smc_controller as two
     processes, or `composed` (both nodes in one process, nodes/compose.py --no-recorder)."""
@@ -171,6 +192,12 @@ def urdf_plant(ctx) -> Result:
                         'pin.aba, one call', ab * 1e6, float(np.percentile(aba, 99)) * 1e6,
                         '-', None, samples,
                         note=f'step / ABA = {float(np.median(steps / aba)):.1f}'))
+    cached, plain = _decode_times(TIAGO, samples)
+    rows.append(Row('urdf_plant', "TIAGo's JointState (48 joints) taken by the controller: "
+                    'decode, names cached (the nodes)', float(np.median(cached)) * 1e6,
+                    float(np.percentile(cached, 99)) * 1e6, 'us',
+                    'every name decoded again', float(np.median(plain)) * 1e6,
+                    float(np.percentile(plain, 99)) * 1e6, '-', None, samples))
     duration = 1.0 if ctx.quick else 3.0
     lockstep = {}
     for sub, composed in ((4, False), (4, True), (1, False), (1, True)):
@@ -215,7 +242,10 @@ round trip alone, with no work (JointState -> Float64MultiArray ping-pong, this 
 {floor['one process']['median_us']:.0f} us inside one.
 Lockstep ({duration:g} s, the arm as `joints`, TVSL discrete): real-time factor
 {lockstep[4, False]:.2f} in two processes and {lockstep[4, True]:.2f} composed at the default 4 sub-steps;
-{lockstep[1, False]:.2f} and {lockstep[1, True]:.2f} at `substeps: 1`.
+{lockstep[1, False]:.2f} and {lockstep[1, True]:.2f} at `substeps: 1`. The controller takes
+the state's 48 names from the last state's when their bytes are the same
+(`wire.joint_state.NameCache`): a decode takes {np.median(cached) * 1e6:.1f} us against
+{np.median(plain) * 1e6:.1f} us decoding every name again.
 
 What `substeps: 1` costs: RK4 at h = 2 ms on this arm in closed loop (a w = 10 rad/s hold of
 the arm about a moving set-point, 3 s, the gripper and head held) is within
