@@ -7,7 +7,7 @@ calls each), divergence check, end stops, the JointState publish. The baseline i
 ``pin.aba`` call on the same model and state, timed in the same run, so the ratio step / ABA
 is what the numbers mean on a loaded machine. The lockstep rows run TIAGo through arm_sim and
 smc_controller (two processes, and composed in one; DDS on loopback) at 4 and 1 sub-steps and
-read arm_sim's real-time factor, beside the DDS round trip with no work and the integration
+read arm_sim's real-time factor (the median of LOCKSTEP_RUNS runs of each, taken in turn), beside the DDS round trip with no work and the integration
 error of fewer sub-steps.
 """
 from __future__ import annotations
@@ -22,6 +22,7 @@ from .dds_lockstep import pingpong
 from .harness import Result, Row, figure
 
 T = 0.002
+LOCKSTEP_RUNS = 3  # runs of each lockstep row: the median, and the slowest in the p99 column
 ERD = 'example-robot-data/'
 TIAGO = ERD + 'tiago_description/robots/tiago.urdf'
 TIAGO_ARM = [f'arm_{i}_joint' for i in range(1, 8)]
@@ -200,15 +201,22 @@ def urdf_plant(ctx) -> Result:
                     float(np.percentile(plain, 99)) * 1e6, '-', None, samples))
     duration = 1.0 if ctx.quick else 3.0
     lockstep = {}
-    for sub, composed in ((4, False), (4, True), (1, False), (1, True)):
-        lk = _lockstep_tiago(Path(ctx.tmpdir) / 'tiago', duration, sub, composed)
-        lockstep[sub, composed] = lk['rtf']
+    configs = ((4, False), (4, True), (1, False), (1, True))
+    runs = {c: [] for c in configs}
+    for _ in range(1 if ctx.quick else LOCKSTEP_RUNS):  # in turn: each sees the host's moments
+        for sub, composed in configs:
+            lk = _lockstep_tiago(Path(ctx.tmpdir) / 'tiago', duration, sub, composed)
+            runs[sub, composed].append(lk['rtf'])
+    for sub, composed in configs:
+        got = runs[sub, composed]
+        rtf = lockstep[sub, composed] = float(np.median(got))
         layout = 'arm_sim + smc_controller in one process (compose)' if composed else \
             'arm_sim + smc_controller, 2 processes'
         default = ' (the default)' if sub == 4 else ''
         rows.append(Row('urdf_plant', f'TIAGo lockstep, {layout}, {duration:g} s, '
-                        f'{sub} sub-step(s){default}', lk['rtf'], lk['rtf'], 'x',
-                        target='>= 5x', met=lk['rtf'] >= 5.0, samples=1))
+                        f'{sub} sub-step(s){default}', rtf, min(got), 'x',
+                        target='>= 5x', met=rtf >= 5.0, samples=len(got),
+                        note=f'runs: {", ".join(f"{r:.2f}" for r in got)}'))
     error = _substep_error(1500)
     floor = pingpong(Path(ctx.tmpdir) / 'tiago', 300 if ctx.quick else 2000)
     table = '\n'.join(f'| {k} | {n} | {st * 1e6:.0f} | {ab * 1e6:.1f} | {r:.1f} |'
@@ -242,7 +250,9 @@ round trip alone, with no work (JointState -> Float64MultiArray ping-pong, this 
 {floor['one process']['median_us']:.0f} us inside one.
 Lockstep ({duration:g} s, the arm as `joints`, TVSL discrete): real-time factor
 {lockstep[4, False]:.2f} in two processes and {lockstep[4, True]:.2f} composed at the default 4 sub-steps;
-{lockstep[1, False]:.2f} and {lockstep[1, True]:.2f} at `substeps: 1`. The controller takes
+{lockstep[1, False]:.2f} and {lockstep[1, True]:.2f} at `substeps: 1` (medians of
+{len(runs[1, True])} runs of each, taken in turn; composed at 1 sub-step:
+{', '.join(f'{r:.2f}' for r in runs[1, True])}). The controller takes
 the state's 48 names from the last state's when their bytes are the same
 (`wire.joint_state.NameCache`): a decode takes {np.median(cached) * 1e6:.1f} us against
 {np.median(plain) * 1e6:.1f} us decoding every name again.

@@ -215,7 +215,8 @@ def test_the_loaded_host_figures_are_the_benchmarks_runs():
     rows = re.findall(r'^\| DDS real time \| (\d+) kHz, (?:2 processes|composed), '
                       r'thread_priority 50 \+ lock_memory, two busy loops beside: ', bench, re.M)
     assert len(rows) == 4 and set(rows) == {khz}, rows
-    assert {r for _, r, _, busy in dds_realtime.REALTIME_KINDS if busy} == {int(khz) * 1000.0}
+    assert {r for _, r, _, busy, _ in dds_realtime.REALTIME_KINDS if busy} == \
+        {int(khz) * 1000.0}
     m = re.search(r'^\| cores \| (\d+) logical, (\d+) usable \|', bench, re.M)
     assert m and m.group(2) == cpus, m
     assert dds_realtime.BUSY_CODE == 'while True: pass'
@@ -225,7 +226,7 @@ def test_the_urdf_plant_bench_runs_1_and_4_sub_steps():
     from benchmarks import plant_figures
     a, b = printed(r'beside the real-time factors of both layouts at (\d+) and (\d+) sub-steps')
     kinds = _literal_after(_source(plant_figures.urdf_plant),
-                           r'for sub, composed in (\(\(.*?\)\)):')
+                           r'configs = (\(\(.*?\)\))\n')
     assert {sub for sub, _ in kinds} == {int(a), int(b)}
     assert {composed for _, composed in kinds} == {False, True}  # both layouts
 
