@@ -20,18 +20,21 @@ from .harness import Result, Row, figure
 #: what a node logs of its scheduling (nodes/scheduling.py, Applied.line)
 _SCHED_LINE = re.compile(r'scheduling: (SCHED_FIFO \d+ on \d+ threads|the ordinary scheduler), '
                          r'memory (?:locked|not locked)')
+_LATENCY_LINE = re.compile(r'CPU wake-up latency held to (\d+) us')
 
 
 def run_realtime(workdir: Path, *, lean: bool, rate: float, duration: float,
                  law: str = 'tvsl', cpus: dict | None = None, composed: bool = False,
-                 priority: int = 0) -> dict:
+                 priority: int = 0, dma_latency: int = -1) -> dict:
     """arm_sim in real time at `rate` Hz and smc_controller, `duration` s: late commands and
     the state-to-command latency measured inside arm_sim (TVSL_TIMING_FILE). The controller's
     state_timeout is 1000 periods: a stall of the machine must not turn the latency run into a
     fault-handling run (zero torque, a new motion). `composed`: the two nodes in one process
     (nodes/compose.py ``--no-recorder``) instead of two. `priority` > 0: both nodes with
     ``thread_priority`` at it and ``lock_memory: true`` (sleeping real-time loops; each child
-    bounded by ``timeout``); ``out['scheduling']`` is what the nodes logged they got."""
+    bounded by ``timeout``); ``out['scheduling']`` is what the nodes logged they got.
+    `dma_latency` >= 0: the controller asks ``cpu_dma_latency`` at it (machine-wide: both nodes
+    run under it)."""
     workdir.mkdir(parents=True, exist_ok=True)
     timing = workdir / 'timing.npz'
     env = node_env(domain_id(), lean)
@@ -43,6 +46,8 @@ def run_realtime(workdir: Path, *, lean: bool, rate: float, duration: float,
     if priority:
         sim_p += [f'thread_priority:={priority}', 'lock_memory:=true']
         ctl_p += [f'thread_priority:={priority}', 'lock_memory:=true']
+    if dma_latency >= 0:
+        ctl_p += [f'cpu_dma_latency:={dma_latency}']
     limit = 120.0 + 3 * duration if priority else None
     procs = {}
     try:
@@ -76,6 +81,8 @@ def run_realtime(workdir: Path, *, lean: bool, rate: float, duration: float,
     out.update(latency_from_timing(timing, T))
     texts = [sim_text] + ([procs['controller'].text()] if 'controller' in procs else [])
     out['scheduling'] = sorted({m.group(1) for t in texts for m in _SCHED_LINE.finditer(t)})
+    out['latency_held'] = sorted({int(m.group(1)) for t in texts
+                                  for m in _LATENCY_LINE.finditer(t)})
     out['cpu'] = {k: p.cpu for k, p in procs.items()}
     return out
 
@@ -137,10 +144,12 @@ def _pct(r: dict) -> float:
 
 #: the SCHED_FIFO priority of the scheduled runs: ros2_control_node's (config/hardware.yaml)
 RT_PRIORITY = 50
-#: (layout, rate, thread_priority, busy loops beside): the cells of one run of the figure
-REALTIME_KINDS = tuple((layout, 1000.0, prio, busy) for prio in (0, RT_PRIORITY)
-                       for busy in (False, True) for layout in ('lean', 'composed')) + (
-    ('lean', 500.0, 0, False), ('default', 1000.0, 0, False))
+#: (layout, rate, thread_priority, busy loops beside, cpu_dma_latency): the cells of one run of
+#: the figure (cpu_dma_latency 0 only where it can matter: alone, CPUs idle between periods)
+REALTIME_KINDS = tuple((layout, 1000.0, prio, busy, -1) for prio in (0, RT_PRIORITY)
+                       for busy in (False, True) for layout in ('lean', 'composed')) + tuple(
+    (layout, 1000.0, RT_PRIORITY, False, 0) for layout in ('lean', 'composed')) + (
+    ('lean', 500.0, 0, False, -1), ('default', 1000.0, 0, False, -1))
 BUSY_CODE = 'while True: pass'
 
 
@@ -206,8 +215,9 @@ def _steal() -> tuple:
 
 
 def _cell(kind) -> str:
-    layout, rate, prio, busy = kind
+    layout, rate, prio, busy, dma = kind
     return (f'{layout} {rate:.0f} Hz, {"FIFO %d + lock_memory" % prio if prio else "ordinary"}'
+            f'{", cpu_dma_latency %d" % dma if dma >= 0 else ""}'
             f'{", 2 busy loops" if busy else ""}')
 
 
@@ -229,6 +239,15 @@ def _verdict(late, lat, two, one) -> str:
                                          f'%, p99 {lat(one)[1]:.0f} us.)')
 
 
+def _idle_sentence(alone: float, busy: float, prio: int) -> str:
+    """What this run says of FIFO alone against FIFO beside the busy loops (2 processes)."""
+    if alone > busy:
+        return (f'at FIFO {prio} the two processes did worse alone ({alone:.3f} %) than '
+                f'beside the two busy loops ({busy:.3f} %) in this run.')
+    return (f'at FIFO {prio} the two processes alone ({alone:.3f} %) did not do worse than '
+            f'beside the two busy loops ({busy:.3f} %) in this run.')
+
+
 @figure('dds_realtime', title='Real time through DDS: 1 kHz vs 500 Hz, priority and load',
         order=71, quick_note='quick mode: 10 s runs, 1 of each')
 def realtime_figure(ctx) -> Result:
@@ -240,17 +259,17 @@ def realtime_figure(ctx) -> Result:
     load0 = _load()
     for i in range(repeat):
         for kind in REALTIME_KINDS:
-            layout, rate, prio, busy = kind
+            layout, rate, prio, busy, dma = kind
             if layout == 'default' and i > 0:
                 continue  # the "before" once per suite run: it is far from the target
             for attempt in range(3):
                 s0 = _steal()
                 try:
                     with BusyLoops(2 if busy else 0):
-                        r = run_realtime(tmp / f'rt_{layout}_{rate:.0f}_{prio}_{busy:d}_{i}_'
-                                         f'{attempt}', lean=layout != 'default', rate=rate,
+                        r = run_realtime(tmp / f'rt_{layout}_{rate:.0f}_{prio}_{busy:d}_{dma}_'
+                                         f'{i}_{attempt}', lean=layout != 'default', rate=rate,
                                          duration=duration, composed=layout == 'composed',
-                                         priority=prio)
+                                         priority=prio, dma_latency=dma)
                     break
                 except RuntimeError as exc:  # arm_sim stopped (diverged): noted, run again
                     text = str(exc).splitlines()
@@ -290,8 +309,8 @@ def realtime_figure(ctx) -> Result:
         j = jits[(prio, busy)]
         return 100.0 * j['over_1ms'] / j['n']
 
-    def cell(layout, prio=0, busy=False, rate=1000.0):
-        return runs[(layout, rate, prio, busy)]
+    def cell(layout, prio=0, busy=False, rate=1000.0, dma=-1):
+        return runs[(layout, rate, prio, busy, dma)]
     l1k, c1k, l500, d1k = cell('lean'), cell('composed'), cell('lean', rate=500.0), \
         cell('default')
     sleep_loop = 'bare sleep loop, same run: wake-ups > 1 ms late [%]'
@@ -334,13 +353,25 @@ def realtime_figure(ctx) -> Result:
                     'p99 < 0.5 ms' if target else '-', lat(rt)[1] < 500.0 if target else None,
                     samples=sum(len(r['latency_s']) for r in rt)),
             ]
+        polled, halted = cell(layout, P, dma=0), cell(layout, P)
+        rows += [
+            Row('DDS real time', f'1 kHz, {where}, thread_priority {P} + lock_memory + '
+                'cpu_dma_latency 0, alone: late commands [%]', *late(polled), '%',
+                'without cpu_dma_latency, same run', *late(halted), '-', None,
+                samples=len(polled)),
+            Row('DDS real time', f'1 kHz, {where}, thread_priority {P} + lock_memory + '
+                'cpu_dma_latency 0, alone: state-to-command latency', *lat(polled), 'us',
+                'without cpu_dma_latency, same run', *lat(halted), '-', None,
+                samples=sum(len(r['latency_s']) for r in polled)),
+        ]
     lines = ['| run | scheduling | beside | late commands | late [%] | of them: arm_sim woke '
              'late / runs / longest | latency p50 | p99 | max | achieved | steal |',
              '|---|---|---|---|---|---|---|---|---|---|---|']
-    for (layout, rate, prio, busy), rs in runs.items():
+    for (layout, rate, prio, busy, dma), rs in runs.items():
         for r in rs:
             x = r['latency_s'] * 1e6
             got = '; '.join(r['scheduling']) or '?'
+            got += ''.join(f'; CPU latency held to {us} us' for us in r['latency_held'])
             lines.append(f'| {layout} {rate:.0f} Hz | {got} | '
                          f'{"2 busy loops" if busy else "-"} | {r["stale"]:.0f} of '
                          f'{r["states_after_first_command"]} | {_pct(r):.3f} | '
@@ -370,6 +401,13 @@ def realtime_figure(ctx) -> Result:
                                       rt_comp=late(cell('composed', P))[0],
                                       rt_comp_busy=late(cell('composed', P, True))[0],
                                       jfifo=jpct(P, False), jfifo_busy=jpct(P, True),
+                                      idle_sentence=_idle_sentence(
+                                          late(cell('lean', P))[0],
+                                          late(cell('lean', P, True))[0], P),
+                                      rt_lean_dma=late(cell('lean', P, dma=0))[0],
+                                      rt_comp_dma=late(cell('composed', P, dma=0))[0],
+                                      p99_lean=lat(cell('lean', P))[1],
+                                      p99_lean_dma=lat(cell('lean', P, dma=0))[1],
                                       jfifo_max=jits[(P, True)]['max'],
                                       verdict=_verdict(late, lat, cell(layout='lean', prio=P,
                                                                        busy=True),
@@ -419,6 +457,15 @@ What the scheduling buys (this run). At the ordinary scheduler the late commands
 {rt_lean:.3f} % alone and {rt_lean_busy:.3f} % with the two busy loops beside, composed
 {rt_comp:.3f} % / {rt_comp_busy:.3f} %; the bare sleep loop at FIFO {P} {jfifo:.3f} % /
 {jfifo_busy:.3f} % (max {jfifo_max:.0f} us late beside the busy loops).
+
+Idle CPUs wake slowly here: {idle_sentence} Between periods the vCPUs are idle, and this
+guest's idle driver (cpuidle haltpoll, with `guest_halt_poll_ns=0` on the kernel command line)
+halts them at once; a halted vCPU comes back through the hypervisor, and the two-process round
+trip wakes five threads a period. With `cpu_dma_latency: 0` (nodes/scheduling.py: the Linux PM
+QoS request cyclictest makes, held by the controller while it runs, machine-wide) idle CPUs
+poll instead of halting: alone, 2 processes {rt_lean:.3f} % -> {rt_lean_dma:.3f} % late
+commands (p99 latency {p99_lean:.0f} -> {p99_lean_dma:.0f} us), composed {rt_comp:.3f} % ->
+{rt_comp_dma:.3f} %. Not measured beside the busy loops: there the CPUs never idle.
 
 What the remaining late commands are (profiled when this figure was added: 2 processes at
 FIFO 50 + lock_memory with the two busy loops, 12 s, the host loaded by other jobs, load

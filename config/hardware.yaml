@@ -28,6 +28,11 @@ smc_controller:
     thread_priority: 50
     lock_memory: true
     cpu_affinity: []           # the CPUs the node may run on; empty: any
+    # -1: the machine's own CPU idle policy. 0: idle CPUs poll instead of sleeping while the
+    # node runs (/dev/cpu_dma_latency, as cyclictest asks; machine-wide, costs power; needs
+    # write access to that file): where a sleeping CPU wakes slowly (a VM, deep C-states) it
+    # cuts the steps without a fresh command (BENCHMARKS.md, "Real time through DDS").
+    cpu_dma_latency: -1
     # The recommended law: the discrete TVSL, declaring the one period of delay of
     # ros2_control's read-update-write (README, "Command delay and model error": paper 000's
     # promises kept one and two periods late, the inertia off by 0.5-2x, with its defaults and

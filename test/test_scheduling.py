@@ -1,5 +1,6 @@
-"""thread_priority, lock_memory, cpu_affinity (nodes/scheduling.py): applied where permitted,
-one warning where not, refused with lockstep, read-only through the parameter service.
+"""thread_priority, lock_memory, cpu_affinity, cpu_dma_latency (nodes/scheduling.py): applied
+where permitted, one warning where not, refused with lockstep, read-only through the parameter
+service.
 
 Real-time priority only for loops that sleep and bounded in time: the nodes here run in real
 time (arm_sim's stepping thread sleeps to its deadlines, the controller waits for states), at
@@ -9,6 +10,7 @@ with no controller a lockstep arm_sim would only wait).
 from __future__ import annotations
 
 import os
+import struct
 import subprocess
 import sys
 
@@ -16,6 +18,8 @@ import yaml
 from sensor_msgs.msg import JointState
 
 from test_nodes import CTL, PAPER000, SIM, Params, Probe, finish, summary_numbers, wait_until
+from tvsl_control.core.params.spec import ParameterError
+from tvsl_control.nodes import scheduling
 
 import pytest
 
@@ -47,6 +51,15 @@ def policies(pid: int) -> dict:
     return out
 
 
+LATENCY = 7  # us: a request no other holder here makes (the kernel's default is 2e9)
+
+
+def cpu_latency_now() -> int:
+    """The CPU latency [us] the kernel holds the CPUs to now: the least of the open requests."""
+    with open(scheduling.DMA_LATENCY, 'rb') as f:
+        return struct.unpack('<i', f.read(4))[0]
+
+
 def vm_locked_kb(pid: int) -> int:
     with open(f'/proc/{pid}/status') as f:
         line = next(ln for ln in f if ln.startswith('VmLck:'))
@@ -66,11 +79,14 @@ def test_priority_memory_lock_and_affinity_reach_every_thread(ros, probe, tmp_pa
     path = tmp_path / 'rt.yaml'
     path.write_text(yaml.safe_dump(doc))
     sim = ros.start(SIM, '--ros-args', '--params-file', str(path))
+    before = cpu_latency_now()
     ctl = ros.start(CTL, '--ros-args', '--params-file', PAPER000, '-p', 'use_sim_time:=false',
                     '-p', f'thread_priority:={PRIO}', '-p', 'lock_memory:=true',
-                    '-p', f'cpu_affinity:=[{CPU}]')
+                    '-p', f'cpu_affinity:=[{CPU}]', '-p', f'cpu_dma_latency:={LATENCY}')
     try:
         wait_until(lambda: len(states) > 200, 60.0, 'arm_sim and the controller in real time')
+        # the kernel's PM QoS takes the least request: the controller's while it runs
+        assert cpu_latency_now() == min(before, LATENCY), (before, cpu_latency_now())
         for proc in (sim, ctl):
             threads = policies(proc.pid)
             print(proc.args[2], sorted(threads.values()))
@@ -91,16 +107,42 @@ def test_priority_memory_lock_and_affinity_reach_every_thread(ros, probe, tmp_pa
             assert params.value('thread_priority') == PRIO
             assert params.value('lock_memory') is True
             assert params.value('cpu_affinity') == [CPU]
+            assert params.value('cpu_dma_latency') == (LATENCY if node == 'smc_controller'
+                                                       else -1)
             res = params.set('thread_priority', 0)
             assert not res.successful and 'read-only' in res.reason, res
             assert params.value('thread_priority') == PRIO
     finally:
         outs = [ros.stop(p) for p in (ctl, sim)]
+    assert cpu_latency_now() == before, 'the request ended with the controller'
     for out in outs:
         print(out)
         assert f'scheduling: SCHED_FIFO {PRIO} on' in out and 'memory locked' in out, out
         assert f'CPUs [{CPU}]' in out
         assert 'not granted' not in out
+    assert f'CPU wake-up latency held to {LATENCY} us' in outs[0], outs[0]
+    assert 'wake-up latency' not in outs[1], 'arm_sim asked for none'
+
+
+def test_cpu_dma_latency_is_read_merged_and_refused_by_its_rule():
+    """In-process: the value from -p and params files, the lowest of composed nodes', a value
+    below -1 refused naming the rule; a request the kernel file refuses is one warning part.
+    (The refusal uses a path that cannot be opened: as root here /dev/cpu_dma_latency always
+    can be, and a node test cannot take that permission away without another user.)"""
+    args = ['--ros-args', '-p', 'cpu_dma_latency:=0']
+    assert scheduling.request('smc_controller', args).cpu_dma_latency == 0
+    assert scheduling.request('smc_controller', ['--ros-args']).cpu_dma_latency == -1
+    assert not scheduling.request('arm_sim', args).ordinary
+    both = scheduling.merged(scheduling.Request(cpu_dma_latency=20),
+                             scheduling.Request(), scheduling.Request(cpu_dma_latency=5))
+    assert both.cpu_dma_latency == 5
+    assert scheduling.merged(scheduling.Request(), scheduling.Request()).cpu_dma_latency == -1
+    for bad in ('-2', 'true', '1.5'):
+        with pytest.raises(ParameterError, match=r'cpu_dma_latency = .* must be an integer >= 0'):
+            scheduling.request('arm_sim', ['--ros-args', '-p', f'cpu_dma_latency:={bad}'])
+    failed = scheduling._hold_latency(0, '/nonexistent/cpu_dma_latency')
+    assert failed == 'cpu_dma_latency 0: /nonexistent/cpu_dma_latency: No such file or directory'
+    assert 'write access to /dev/cpu_dma_latency' in scheduling.HOW_TO
 
 
 def test_without_the_permission_one_warning_and_the_node_runs_on(ros):

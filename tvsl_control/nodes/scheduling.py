@@ -15,6 +15,15 @@ Parameters (core/param_spec.SCHEDULING_PARAMS; ros2_control_node's names and mea
     would make a later allocation beyond it fail (a MemoryError in the loop) instead of paging.
 ``cpu_affinity`` (int[])
     ``sched_setaffinity`` of every thread to those CPUs; empty: any.
+``cpu_dma_latency`` (int, us; not one of ros2_control_node's)
+    -1: not asked. N >= 0: the Linux PM QoS request cyclictest makes, N written to
+    ``/dev/cpu_dma_latency`` and the file held open while the process lives: no CPU enters an
+    idle state whose exit latency exceeds N us. What it buys is a prompt wake-up from idle: on
+    this package's 2-vCPU machines (a haltpoll guest that halts at once) a halted vCPU takes
+    tens of microseconds to wake, and the two-process loop wakes five threads a period; with
+    0 an idle CPU polls instead (BENCHMARKS.md, "Real time through DDS"). It is machine-wide
+    (every CPU, as long as the node runs) and costs the power of CPUs that never sleep: the
+    robot computer's owner's choice, so not asked by default (config/hardware.yaml says how).
 
 Because the participant's threads must be created after the policy is set, the values are
 read here from the command line (``-p NAME:=VALUE`` after ``--ros-args``, ``--params-file``
@@ -22,7 +31,8 @@ sections for this node or a wildcard) before ``rclpy.init``; the node still decl
 (read-only, so ``ros2 param get`` shows them and a ``set`` is refused with the reason).
 
 Permission: SCHED_FIFO needs an rtprio limit (``ulimit -r``) at least the priority, or
-CAP_SYS_NICE; mlockall needs an unlimited memlock limit or CAP_IPC_LOCK. Where one is missing
+CAP_SYS_NICE; mlockall needs an unlimited memlock limit or CAP_IPC_LOCK; cpu_dma_latency needs
+write access to /dev/cpu_dma_latency (root's by default). Where one is missing
 the node logs **one** warning naming what to configure and runs on with what it got.
 
 Lockstep: a lockstep arm_sim never sleeps (it integrates the next step as soon as the answer
@@ -31,14 +41,15 @@ is in), so at SCHED_FIFO it would take its CPU whole; with RT throttling off
 back. ``thread_priority`` > 0 with ``lockstep: true`` is therefore refused at start-up (exit 2,
 the rule named), whatever the kernel: a node must not be able to freeze its host.
 
-The composed pipeline (nodes/compose.py) is one process: it takes the highest priority its
-nodes ask (``merged``), and the same lockstep rule.
+The composed pipeline (nodes/compose.py) is one process: it takes the highest priority and
+the lowest latency its nodes ask (``merged``), and the same lockstep rule.
 """
 from __future__ import annotations
 
 import ctypes
 import os
 import resource
+import struct
 from dataclasses import dataclass
 
 import yaml
@@ -54,20 +65,26 @@ _CAP_IPC_LOCK, _CAP_SYS_NICE = 14, 23
 HOW_TO = ('configure it: an rtprio limit >= the priority and memlock unlimited for the user '
           '(/etc/security/limits.conf: "<user> - rtprio 99", "<user> - memlock unlimited"; '
           'or CAP_SYS_NICE and CAP_IPC_LOCK); in docker: --cap-add=sys_nice '
-          '--ulimit rtprio=99 --ulimit memlock=-1')
+          '--ulimit rtprio=99 --ulimit memlock=-1; for cpu_dma_latency, write access to '
+          '/dev/cpu_dma_latency (root, or a udev rule giving the user\'s group write access)')
+DMA_LATENCY = '/dev/cpu_dma_latency'
+_held = []  # the open PM QoS requests: the latency holds while the file is open
 
 
 @dataclass(frozen=True)
 class Request:
-    """What the command line asks (thread_priority, lock_memory, cpu_affinity)."""
+    """What the command line asks (thread_priority, lock_memory, cpu_affinity,
+    cpu_dma_latency)."""
 
     thread_priority: int = 0
     lock_memory: bool = False
     cpu_affinity: tuple = ()
+    cpu_dma_latency: int = -1
 
     @property
     def ordinary(self) -> bool:
-        return self.thread_priority == 0 and not self.lock_memory and not self.cpu_affinity
+        return self.thread_priority == 0 and not self.lock_memory and not self.cpu_affinity \
+            and self.cpu_dma_latency < 0
 
 
 @dataclass(frozen=True)
@@ -83,6 +100,8 @@ class Applied:
         mlockall succeeded.
     cpus : tuple
         the CPUs every thread may run on afterwards.
+    latency_us : int or None
+        the wake-up latency [us] this process holds the CPUs to (None: not asked or refused).
     warning : str or None
         the one warning to log (what was refused and what to configure), None if all was
         granted.
@@ -93,14 +112,17 @@ class Applied:
     locked: bool
     cpus: tuple
     warning: str | None
+    latency_us: int | None = None
 
     def line(self) -> str:
         """One info line for the node's log."""
         r = self.request
         policy = (f'SCHED_FIFO {r.thread_priority} on {self.fifo_threads} threads'
                   if self.fifo_threads else 'the ordinary scheduler')
+        latency = '' if self.latency_us is None else \
+            f', CPU wake-up latency held to {self.latency_us} us (every CPU, while it runs)'
         return (f'scheduling: {policy}, memory {"locked" if self.locked else "not locked"}, '
-                f'CPUs {list(self.cpus)}')
+                f'CPUs {list(self.cpus)}{latency}')
 
     def log(self, logger) -> None:
         logger.info(self.line())
@@ -168,20 +190,25 @@ def request(name: str, argv, lockstep_rule: bool = False) -> Request:
     if not isinstance(cpus, list) or not all(isinstance(c, int) and not isinstance(c, bool)
                                              and c >= 0 for c in cpus):
         raise ParameterError(f'cpu_affinity = {cpus!r} must be a list of CPU numbers >= 0')
+    latency = v.get('cpu_dma_latency', -1)
+    if isinstance(latency, bool) or not isinstance(latency, int) or latency < -1:
+        raise ParameterError(f'cpu_dma_latency = {latency!r} must be an integer >= 0 [us], or '
+                             '-1 (not asked)')
     if lockstep_rule and prio > 0 and v.get('lockstep') is True:
         raise ParameterError(
             f'thread_priority = {prio} with lockstep: true is refused: a lockstep simulation '
             'never sleeps, and at SCHED_FIFO it would take its CPU whole (no RT throttling '
             'here to stop it); use thread_priority 0 for lockstep, or lockstep: false')
-    return Request(prio, lock, tuple(cpus))
+    return Request(prio, lock, tuple(cpus), latency)
 
 
 def merged(*requests: Request) -> Request:
     """One process for several nodes (nodes/compose.py): the highest priority, memory locked if
-    any asks, the first non-empty CPU list."""
+    any asks, the first non-empty CPU list, the lowest latency asked."""
     cpus = next((r.cpu_affinity for r in requests if r.cpu_affinity), ())
+    asked = [r.cpu_dma_latency for r in requests if r.cpu_dma_latency >= 0]
     return Request(max(r.thread_priority for r in requests),
-                   any(r.lock_memory for r in requests), cpus)
+                   any(r.lock_memory for r in requests), cpus, min(asked) if asked else -1)
 
 
 # ---------------------------------------------------------------------- applying it
@@ -209,6 +236,21 @@ def _mlockall() -> int:
     if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
         return 0
     return ctypes.get_errno()
+
+
+def _hold_latency(us: int, path: str = DMA_LATENCY) -> str | None:
+    """Ask the PM QoS CPU latency `us` and keep the request open; None, or what failed."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as exc:
+        return f'cpu_dma_latency {us}: {path}: {exc.strerror}'
+    try:
+        os.write(fd, struct.pack('<i', us))  # the kernel reads a 32-bit value (or hex text)
+    except OSError as exc:
+        os.close(fd)
+        return f'cpu_dma_latency {us}: writing {path}: {exc.strerror}'
+    _held.append(fd)  # closed by the kernel when the process ends: the request ends with it
+    return None
 
 
 def apply(req: Request) -> Applied:
@@ -266,11 +308,18 @@ def apply(req: Request) -> Applied:
                 except OSError:
                     pass
             fifo = 0
+    latency = None
+    if req.cpu_dma_latency >= 0:
+        failed = _hold_latency(req.cpu_dma_latency)
+        if failed:
+            problems.append(failed)
+        else:
+            latency = req.cpu_dma_latency
     warning = None
     if problems:
         warning = ('real-time scheduling not granted: ' + '; '.join(problems) + '. To '
                    + HOW_TO + '. The node runs on.')
-    return Applied(req, fifo, locked, cpus, warning)
+    return Applied(req, fifo, locked, cpus, warning, latency)
 
 
 def thread_policies(pid: int | str = 'self') -> dict:

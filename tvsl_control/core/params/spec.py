@@ -97,6 +97,10 @@ SCHEDULING_PARAMS = (
        'MCL_CURRENT | MCL_FUTURE): no page faults on the loop', live=False),
     _p('cpu_affinity', [], 'int[]', '-', "the CPUs the node's threads may run on; empty: any",
        live=False, low=0),
+    _p('cpu_dma_latency', -1, 'int', 'us', 'the longest wake-up latency the CPUs may take '
+       'while the node runs (Linux PM QoS, /dev/cpu_dma_latency, as cyclictest asks: 0 keeps '
+       'idle CPUs polling instead of halting); machine-wide while it is held; -1: not asked',
+       live=False, low=-1, high=2_000_000_000),
 )
 
 RECORDER_PARAMS = (
