@@ -183,6 +183,24 @@ def test_the_user_guides_loaded_host_costs_are_benchmarks_md():
     assert (lat2[3], lat1[3]) == (f'{p99_2} us', f'{p99_1} us'), (lat2, lat1)
 
 
+def test_the_user_guides_idle_cpu_costs_are_benchmarks_md():
+    """The user guide's cpu_dma_latency figures are BENCHMARKS.md's cells (alone, FIFO 50:
+    without the request, the baseline; with it, the median)."""
+    words = ' '.join(DOCS().split())
+    num = r'([0-9.]+)'
+    m = re.search(re.escape(
+        'alone at `thread_priority: 50` + `lock_memory: true`, NUM % -> NUM % of the steps '
+        'without a fresh command in two processes and NUM % -> NUM % composed').replace(
+        'NUM', num), words)
+    assert m, 'the user guide no longer quotes what cpu_dma_latency buys'
+    two_before, two_after, one_before, one_after = m.groups()
+    what = '1 kHz, {}, thread_priority 50 + lock_memory + cpu_dma_latency 0, alone: late ' \
+        'commands [%]'
+    two, one = _bench_row(what.format('2 processes')), _bench_row(what.format('composed'))
+    assert (two[5], two[2]) == (f'{two_before} %', f'{two_after} %'), two
+    assert (one[5], one[2]) == (f'{one_before} %', f'{one_after} %'), one
+
+
 def test_architecture_quotes_benchmarks_md():
     """docs/architecture.md's figures from make bench are BENCHMARKS.md's cells: the batch
     against Plant run by run, and the lean spin loop against rclpy's executors."""
