@@ -290,7 +290,7 @@ class ArmSim(Node):
 
     def _at_stop(self, hit) -> None:
         """Say so at a joint's first step on an end stop (the plant counts them): one line per
-        step, however many joints (TIAGo's hand puts 18 fingers on their stops at its first
+        step, however many joints (TIAGo's hand puts 17 joints on their stops at its first
         step; a log line costs ~0.4 ms of the lockstep loop)."""
         plant = self.plant
         first = [i for i in hit.tolist() if plant.stop_steps[i] == 1]
