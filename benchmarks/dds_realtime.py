@@ -458,8 +458,8 @@ What the scheduling buys (this run). At the ordinary scheduler the late commands
 {rt_comp:.3f} % / {rt_comp_busy:.3f} %; the bare sleep loop at FIFO {P} {jfifo:.3f} % /
 {jfifo_busy:.3f} % (max {jfifo_max:.0f} us late beside the busy loops).
 
-Idle CPUs wake slowly here: {idle_sentence} Between periods the vCPUs are idle, and this
-guest's idle driver (cpuidle haltpoll, with `guest_halt_poll_ns=0` on the kernel command line)
+Idle CPUs: {idle_sentence} Between periods the vCPUs are idle, and this guest's idle
+driver (cpuidle haltpoll, with `guest_halt_poll_ns=0` on the kernel command line)
 halts them at once; a halted vCPU comes back through the hypervisor, and the two-process round
 trip wakes five threads a period. With `cpu_dma_latency: 0` (nodes/scheduling.py: the Linux PM
 QoS request cyclictest makes, held by the controller while it runs, machine-wide) idle CPUs
